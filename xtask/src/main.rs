@@ -1,1 +1,65 @@
-fn main(){}
+//! `cargo xtask <command>`: workspace automation for egtqc.
+//!
+//! Plain `std::process::Command` orchestration, no third-party dependencies.
+//! Every external command is echoed before it runs; a failing command is
+//! reported with its full command line and its exit status is propagated.
+
+mod bench;
+mod ci;
+mod demo;
+mod json;
+mod provision;
+mod table;
+mod util;
+
+use std::process::ExitCode;
+
+use util::{Error, Result};
+
+const USAGE: &str = "\
+usage: cargo xtask <command> [options]
+
+commands:
+  provision [--bench]          create the ignored cache .cache/; with --bench also the
+                               Python venv .cache/venvs/torch from bench/requirements.txt
+  test                         cargo fmt --check, clippy -D warnings, cargo test (all --release)
+  demo [--steps N] [--out DIR] [--seed S]
+                               train EG-TQC on Pendulum-v1 (default --out runs/demo, --seed 0,
+                               steps from egtqc_core/configs/pendulum.toml)
+  bench [update|learning|all] [--quick]
+                               update throughput vs SB3 TQC and/or the Pendulum learning
+                               benchmark (default all); results go to target/bench/
+  help                         print this message
+";
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match dispatch(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if e.show_usage {
+                eprintln!("error: {}\n\n{USAGE}", e.msg);
+            } else {
+                eprintln!("error: {}", e.msg);
+            }
+            ExitCode::from(e.code)
+        }
+    }
+}
+
+fn dispatch(args: &[String]) -> Result<()> {
+    let Some((cmd, rest)) = args.split_first() else {
+        return Err(Error::usage("no command given"));
+    };
+    match cmd.as_str() {
+        "provision" => provision::run_cli(rest),
+        "test" => ci::run_cli(rest),
+        "demo" => demo::run_cli(rest),
+        "bench" => bench::run_cli(rest),
+        "help" | "-h" | "--help" => {
+            print!("{USAGE}");
+            Ok(())
+        }
+        other => Err(Error::usage(format!("unknown command `{other}`"))),
+    }
+}

@@ -1,0 +1,156 @@
+//! Throughput measurements behind `egtqc bench`: TQC updates per second on Hopper-sized
+//! batches, and the machine's own SGEMM rate for calibration.
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::nn::matmul::{matmul, set_threads, View, ViewMut};
+use crate::rng::Rng;
+use crate::tqc::{Batch, Learner};
+use crate::LearnerConfig;
+
+/// Observation size of the benchmark (Gymnasium Hopper).
+pub const HOPPER_OBS: usize = 11;
+/// Action size of the benchmark (Gymnasium Hopper).
+pub const HOPPER_ACT: usize = 3;
+
+/// Result of `egtqc bench update`.
+#[derive(Clone, Debug, Serialize)]
+pub struct UpdateBench {
+    /// Implementation name.
+    #[serde(rename = "impl")]
+    pub implementation: &'static str,
+    /// Number of critics N.
+    pub critics: usize,
+    /// Threads used.
+    pub threads: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// Observation size.
+    pub obs_dim: usize,
+    /// Action size.
+    pub act_dim: usize,
+    /// Timed updates.
+    pub updates: usize,
+    /// Gradient steps per second.
+    pub updates_per_s: f64,
+    /// Mean milliseconds per update.
+    pub ms_per_update: f64,
+    /// Floating-point operations of one update (2 per multiply-add, GEMMs only).
+    pub flops_per_update: f64,
+    /// Achieved GFLOP/s of the update.
+    pub update_gflops: f64,
+    /// Best SGEMM GFLOP/s measured on this machine with the same threads.
+    pub sgemm_peak_gflops: f64,
+    /// `update_gflops / sgemm_peak_gflops`.
+    pub fraction_of_peak: f64,
+    /// Peak resident memory of the process, MB.
+    pub peak_rss_mb: f64,
+}
+
+/// GEMM multiply-adds of one update, from the layer shapes: policy at s and s′, target
+/// critics, critic forward + weight-gradient + hidden input-gradient passes, the critic pass at
+/// a_π with input gradients only, and the actor backward.
+pub fn update_macs(learner: &Learner) -> f64 {
+    let b = learner.config().batch_size;
+    let actor = learner.actor().net().shape();
+    let critic = learner.critic().shape();
+    let fwd = |s: &crate::nn::EnsembleShape| s.forward_macs(b) as f64;
+    // Backward with weight gradients: dW for all layers + dX for all but the first.
+    let first = |s: &crate::nn::EnsembleShape| (b * s.members() * s.sizes()[0] * s.sizes()[1]) as f64;
+    let bwd_weights = |s: &crate::nn::EnsembleShape| fwd(s) + (fwd(s) - first(s));
+    let actor_macs = 2.0 * fwd(actor) + bwd_weights(actor);
+    let critic_macs = fwd(critic) /* target */ + fwd(critic) + bwd_weights(critic) /* critic step */
+        + fwd(critic) + fwd(critic) /* actor loss: forward + input gradients */;
+    actor_macs + critic_macs
+}
+
+/// Peak resident set size of this process in MB (Linux `VmHWM`; 0 where unknown).
+pub fn peak_rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<f64>().ok()))
+        })
+        .map_or(0.0, |kb| kb / 1024.0)
+}
+
+/// Best observed SGEMM rate over square and update-shaped products, in GFLOP/s.
+pub fn sgemm_peak_gflops() -> f64 {
+    let mut best: f64 = 0.0;
+    for &(m, n, k, reps) in &[(256, 256, 256, 200), (1024, 1024, 1024, 6), (512, 512, 512, 40)] {
+        let a = vec![0.5f32; m * k];
+        let b = vec![0.25f32; k * n];
+        let mut c = vec![0.0f32; m * n];
+        let run = |c: &mut [f32]| {
+            matmul(
+                ViewMut::row_major(c, m, n),
+                View::row_major(&a, m, k),
+                View::row_major(&b, k, n),
+                false,
+            )
+        };
+        run(&mut c);
+        for _ in 0..3 {
+            let t = Instant::now();
+            for _ in 0..reps {
+                run(&mut c);
+            }
+            let secs = t.elapsed().as_secs_f64();
+            best = best.max(2.0 * (m * n * k * reps) as f64 / secs / 1e9);
+        }
+    }
+    best
+}
+
+/// Times `updates` TQC updates (after `warmup`) with `critics` critics on Hopper shapes and
+/// the paper's network sizes, on `threads` threads.
+pub fn bench_update(critics: usize, threads: usize, updates: usize, warmup: usize) -> UpdateBench {
+    set_threads(threads);
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    let config = LearnerConfig {
+        critics,
+        ..LearnerConfig::default()
+    };
+    let mut rng = Rng::seed_from_u64(0);
+    let mut learner = Learner::new(config, HOPPER_OBS, HOPPER_ACT, &mut rng).expect("valid benchmark config");
+    let b = learner.config().batch_size;
+    let mut batch = Batch::zeros(b, HOPPER_OBS, HOPPER_ACT);
+    for v in batch.obs.iter_mut().chain(batch.next_obs.iter_mut()).chain(batch.reward.iter_mut()) {
+        *v = rng.normal() as f32;
+    }
+    for v in &mut batch.action {
+        *v = rng.uniform_range(-1.0, 1.0) as f32;
+    }
+    for _ in 0..warmup {
+        learner.update(&batch, &mut rng);
+    }
+    let t = Instant::now();
+    for _ in 0..updates {
+        learner.update(&batch, &mut rng);
+    }
+    let secs = t.elapsed().as_secs_f64();
+    let flops = 2.0 * update_macs(&learner);
+    let updates_per_s = updates as f64 / secs;
+    let update_gflops = flops * updates_per_s / 1e9;
+    let peak = sgemm_peak_gflops();
+    UpdateBench {
+        implementation: "egtqc",
+        critics,
+        threads,
+        batch: b,
+        obs_dim: HOPPER_OBS,
+        act_dim: HOPPER_ACT,
+        updates,
+        updates_per_s,
+        ms_per_update: 1e3 * secs / updates as f64,
+        flops_per_update: flops,
+        update_gflops,
+        sgemm_peak_gflops: peak,
+        fraction_of_peak: update_gflops / peak,
+        peak_rss_mb: peak_rss_mb(),
+    }
+}

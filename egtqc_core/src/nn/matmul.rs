@@ -1,0 +1,228 @@
+//! Bounds-checked strided matrix views and one safe entry point to the `gemm` crate.
+//!
+//! The networks keep every layer of every ensemble member inside flat buffers, so the matrices
+//! they multiply are strided sub-views (a member's columns of a shared activation buffer, a
+//! transposed weight block). Checking each view against its slice once here keeps all the
+//! `unsafe` of the project in this file.
+
+use gemm::Parallelism;
+use num_traits::Float;
+
+/// How many threads the matrix products may use. One value for the whole process keeps the
+/// hot path free of plumbing; it is set once from the trainer or benchmark configuration.
+static THREADS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(1);
+
+/// Sets the number of threads used by every later matrix product (at least 1).
+pub fn set_threads(threads: usize) {
+    THREADS.store(threads.max(1), std::sync::atomic::Ordering::Relaxed);
+}
+
+/// The number of threads matrix products use.
+pub fn threads() -> usize {
+    THREADS.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+fn parallelism() -> Parallelism {
+    match threads() {
+        1 => Parallelism::None,
+        n => Parallelism::Rayon(n),
+    }
+}
+
+/// A read-only `rows × cols` matrix inside a slice: element (i, j) is `data[i*rs + j*cs]`.
+#[derive(Debug)]
+pub struct View<'a, T = f32> {
+    data: &'a [T],
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+}
+
+impl<T> Clone for View<'_, T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for View<'_, T> {}
+
+/// A writable `rows × cols` matrix inside a slice.
+#[derive(Debug)]
+pub struct ViewMut<'a, T = f32> {
+    data: &'a mut [T],
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+}
+
+fn check_extent(len: usize, rows: usize, cols: usize, rs: usize, cs: usize) {
+    if rows > 0 && cols > 0 {
+        let last = (rows - 1) * rs + (cols - 1) * cs;
+        assert!(
+            last < len,
+            "matrix view {rows}x{cols} (strides {rs},{cs}) exceeds a buffer of {len}"
+        );
+    }
+}
+
+impl<'a, T> View<'a, T> {
+    /// A general strided view. Panics if it reaches outside `data`.
+    pub fn new(data: &'a [T], rows: usize, cols: usize, rs: usize, cs: usize) -> Self {
+        check_extent(data.len(), rows, cols, rs, cs);
+        Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs,
+        }
+    }
+
+    /// A dense row-major `rows × cols` view of the start of `data`.
+    pub fn row_major(data: &'a [T], rows: usize, cols: usize) -> Self {
+        Self::new(data, rows, cols, cols, 1)
+    }
+
+    /// The transpose, without copying.
+    pub fn t(self) -> Self {
+        Self {
+            data: self.data,
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+        }
+    }
+
+    /// Rows of the view.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Columns of the view.
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+}
+
+impl<'a, T> ViewMut<'a, T> {
+    /// A general strided writable view. Panics if it reaches outside `data`.
+    pub fn new(data: &'a mut [T], rows: usize, cols: usize, rs: usize, cs: usize) -> Self {
+        check_extent(data.len(), rows, cols, rs, cs);
+        Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs,
+        }
+    }
+
+    /// A dense row-major `rows × cols` writable view of the start of `data`.
+    pub fn row_major(data: &'a mut [T], rows: usize, cols: usize) -> Self {
+        Self::new(data, rows, cols, cols, 1)
+    }
+}
+
+/// `dst = a · b`, for `f32` (training) or `f64` (the gradient-check path), (or `dst += a · b` when `accumulate`), on the configured number of threads.
+///
+/// Panics on mismatched shapes; views were already checked against their buffers, and
+/// `dst` cannot alias `a` or `b` because it is borrowed mutably.
+pub fn matmul<T: Float + 'static>(
+    dst: ViewMut<'_, T>,
+    a: View<'_, T>,
+    b: View<'_, T>,
+    accumulate: bool,
+) {
+    assert_eq!(a.cols, b.rows, "inner dimensions differ");
+    assert_eq!(dst.rows, a.rows, "output rows differ");
+    assert_eq!(dst.cols, b.cols, "output columns differ");
+    let (m, n, k) = (dst.rows, dst.cols, a.cols);
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            for i in 0..m {
+                for j in 0..n {
+                    dst.data[i * dst.rs + j * dst.cs] = T::zero();
+                }
+            }
+        }
+        return;
+    }
+    // SAFETY: every view was checked to lie inside its slice (check_extent), shapes agree
+    // (asserted above), and `dst` is a unique borrow so it does not overlap `a` or `b`.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.data.as_mut_ptr(),
+            dst.cs as isize,
+            dst.rs as isize,
+            accumulate,
+            a.data.as_ptr(),
+            a.cs as isize,
+            a.rs as isize,
+            b.data.as_ptr(),
+            b.cs as isize,
+            b.rs as isize,
+            T::one(),
+            T::one(),
+            false,
+            false,
+            false,
+            parallelism(),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(a: View<'_>, b: View<'_>) -> Vec<f32> {
+        let mut out = vec![0.0; a.rows * b.cols];
+        for i in 0..a.rows {
+            for j in 0..b.cols {
+                let mut s = 0.0f64;
+                for k in 0..a.cols {
+                    s += a.data[i * a.rs + k * a.cs] as f64 * b.data[k * b.rs + j * b.cs] as f64;
+                }
+                out[i * b.cols + j] = s as f32;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn strided_and_transposed_products_match_naive() {
+        let a: Vec<f32> = (0..6 * 9).map(|i| (i as f32 * 0.37).sin()).collect();
+        let b: Vec<f32> = (0..5 * 7).map(|i| (i as f32 * 0.11).cos()).collect();
+        // a: columns 2..7 of a 6x9 matrix; b: transpose of a 7x5 matrix.
+        let av = View::new(&a[2..], 6, 5, 9, 1);
+        let bv = View::row_major(&b, 7, 5).t().t().t();
+        assert_eq!((bv.rows(), bv.cols()), (5, 7));
+        let mut out = vec![1.0; 6 * 7];
+        matmul(ViewMut::row_major(&mut out, 6, 7), av, bv, false);
+        let want = naive(av, bv);
+        for (o, w) in out.iter().zip(&want) {
+            assert!((o - w).abs() < 1e-5, "{o} vs {w}");
+        }
+        // Accumulating adds the product again.
+        matmul(ViewMut::row_major(&mut out, 6, 7), av, bv, true);
+        for (o, w) in out.iter().zip(&want) {
+            assert!((o - 2.0 * w).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "exceeds a buffer")]
+    fn views_outside_their_buffer_are_refused() {
+        let a = vec![0.0; 10];
+        let _ = View::new(&a, 3, 4, 4, 1);
+    }
+}

@@ -1,0 +1,277 @@
+//! Uniform experience replay over a ring buffer of `f32` transitions.
+//!
+//! Columns are stored separately (structure of arrays) and sized at construction, so memory is
+//! the raw transition bytes and nothing more; `vec![0.0; n]` maps zero pages lazily, so a
+//! 1e6-transition buffer only becomes resident as it fills.
+
+use thiserror::Error;
+
+use crate::rng::Rng;
+use crate::tqc::Batch;
+
+/// Rejected transitions.
+#[derive(Debug, Error, PartialEq)]
+pub enum ReplayError {
+    /// A slice of the wrong length.
+    #[error("{field} has length {got}, expected {expected}")]
+    Length {
+        /// Which column.
+        field: &'static str,
+        /// Given length.
+        got: usize,
+        /// Expected length.
+        expected: usize,
+    },
+    /// NaN or infinity in a transition.
+    #[error("{field} contains a non-finite value")]
+    NonFinite {
+        /// Which column.
+        field: &'static str,
+    },
+    /// Sampling an empty buffer.
+    #[error("cannot sample from an empty replay buffer")]
+    Empty,
+}
+
+/// One transition, borrowed.
+#[derive(Clone, Copy, Debug)]
+pub struct Transition<'a> {
+    /// s.
+    pub obs: &'a [f32],
+    /// a, squashed into [−1, 1].
+    pub action: &'a [f32],
+    /// r.
+    pub reward: f32,
+    /// s′.
+    pub next_obs: &'a [f32],
+    /// Whether s′ is terminal (truncation is not termination).
+    pub terminated: bool,
+}
+
+/// A fixed-capacity ring buffer of transitions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReplayBuffer {
+    capacity: usize,
+    obs_dim: usize,
+    act_dim: usize,
+    len: usize,
+    next: usize,
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    reward: Vec<f32>,
+    next_obs: Vec<f32>,
+    terminated: Vec<f32>,
+}
+
+impl ReplayBuffer {
+    /// An empty buffer for `capacity` transitions.
+    pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
+        assert!(capacity > 0, "replay capacity must be positive");
+        Self {
+            capacity,
+            obs_dim,
+            act_dim,
+            len: 0,
+            next: 0,
+            obs: vec![0.0; capacity * obs_dim],
+            action: vec![0.0; capacity * act_dim],
+            reward: vec![0.0; capacity],
+            next_obs: vec![0.0; capacity * obs_dim],
+            terminated: vec![0.0; capacity],
+        }
+    }
+
+    /// Stored transitions.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Maximum stored transitions.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Bytes of transition storage (the raw `f32` columns).
+    pub fn storage_bytes(&self) -> usize {
+        4 * (self.obs.len() + self.action.len() + self.reward.len() + self.next_obs.len() + self.terminated.len())
+    }
+
+    /// Appends a transition, overwriting the oldest when full.
+    ///
+    /// # Errors
+    /// Wrong lengths or non-finite values; the buffer is then unchanged.
+    pub fn push(&mut self, t: Transition<'_>) -> Result<(), ReplayError> {
+        for (field, v, expected) in [
+            ("obs", t.obs, self.obs_dim),
+            ("action", t.action, self.act_dim),
+            ("next_obs", t.next_obs, self.obs_dim),
+        ] {
+            if v.len() != expected {
+                return Err(ReplayError::Length {
+                    field,
+                    got: v.len(),
+                    expected,
+                });
+            }
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(ReplayError::NonFinite { field });
+            }
+        }
+        if !t.reward.is_finite() {
+            return Err(ReplayError::NonFinite { field: "reward" });
+        }
+        let i = self.next;
+        let (o, a) = (self.obs_dim, self.act_dim);
+        self.obs[i * o..(i + 1) * o].copy_from_slice(t.obs);
+        self.action[i * a..(i + 1) * a].copy_from_slice(t.action);
+        self.reward[i] = t.reward;
+        self.next_obs[i * o..(i + 1) * o].copy_from_slice(t.next_obs);
+        self.terminated[i] = if t.terminated { 1.0 } else { 0.0 };
+        self.next = (i + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+        Ok(())
+    }
+
+    /// Transition `i` in insertion order among those stored (0 = oldest).
+    pub fn get(&self, i: usize) -> Option<Transition<'_>> {
+        if i >= self.len {
+            return None;
+        }
+        let slot = if self.len < self.capacity { i } else { (self.next + i) % self.capacity };
+        Some(self.slot(slot))
+    }
+
+    fn slot(&self, i: usize) -> Transition<'_> {
+        let (o, a) = (self.obs_dim, self.act_dim);
+        Transition {
+            obs: &self.obs[i * o..(i + 1) * o],
+            action: &self.action[i * a..(i + 1) * a],
+            reward: self.reward[i],
+            next_obs: &self.next_obs[i * o..(i + 1) * o],
+            terminated: self.terminated[i] != 0.0,
+        }
+    }
+
+    /// Fills `batch` (its `rows` decide how many) with uniformly drawn transitions.
+    ///
+    /// # Errors
+    /// [`ReplayError::Empty`] when nothing is stored.
+    pub fn sample_into(&self, batch: &mut Batch, rng: &mut Rng) -> Result<(), ReplayError> {
+        if self.len == 0 {
+            return Err(ReplayError::Empty);
+        }
+        let (o, a) = (self.obs_dim, self.act_dim);
+        for r in 0..batch.rows {
+            let i = rng.below(self.len as u64) as usize;
+            batch.obs[r * o..(r + 1) * o].copy_from_slice(&self.obs[i * o..(i + 1) * o]);
+            batch.action[r * a..(r + 1) * a].copy_from_slice(&self.action[i * a..(i + 1) * a]);
+            batch.reward[r] = self.reward[i];
+            batch.next_obs[r * o..(r + 1) * o].copy_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+            batch.terminated[r] = self.terminated[i];
+        }
+        Ok(())
+    }
+
+    /// Dimensions `(obs_dim, act_dim)`.
+    pub fn dims(&self) -> (usize, usize) {
+        (self.obs_dim, self.act_dim)
+    }
+
+    /// The stored columns in insertion order (for checkpoints): obs, action, reward,
+    /// next_obs, terminated.
+    pub fn export(&self) -> [Vec<f32>; 5] {
+        let mut cols: [Vec<f32>; 5] = Default::default();
+        for i in 0..self.len {
+            let t = self.get(i).expect("index in range");
+            cols[0].extend_from_slice(t.obs);
+            cols[1].extend_from_slice(t.action);
+            cols[2].push(t.reward);
+            cols[3].extend_from_slice(t.next_obs);
+            cols[4].push(if t.terminated { 1.0 } else { 0.0 });
+        }
+        cols
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn push(buf: &mut ReplayBuffer, k: f32) {
+        buf.push(Transition {
+            obs: &[k, k],
+            action: &[k],
+            reward: k,
+            next_obs: &[k + 1.0, k + 1.0],
+            terminated: k as u32 % 2 == 0,
+        })
+        .unwrap();
+    }
+
+    #[test]
+    fn ring_overwrites_oldest_and_keeps_order() {
+        let mut buf = ReplayBuffer::new(3, 2, 1);
+        for k in 0..5 {
+            push(&mut buf, k as f32);
+        }
+        assert_eq!(buf.len(), 3);
+        let rewards: Vec<f32> = (0..3).map(|i| buf.get(i).unwrap().reward).collect();
+        assert_eq!(rewards, [2.0, 3.0, 4.0]);
+        assert!(buf.get(0).unwrap().terminated && !buf.get(1).unwrap().terminated);
+        assert_eq!(buf.export()[2], vec![2.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn sampling_is_uniform_seeded_and_consistent() {
+        let mut buf = ReplayBuffer::new(10, 2, 1);
+        for k in 0..10 {
+            push(&mut buf, k as f32);
+        }
+        let mut batch = Batch::zeros(2000, 2, 1);
+        buf.sample_into(&mut batch, &mut Rng::seed_from_u64(4)).unwrap();
+        let mut counts = [0usize; 10];
+        for r in 0..batch.rows {
+            let k = batch.reward[r];
+            assert_eq!(batch.obs[2 * r], k);
+            assert_eq!(batch.next_obs[2 * r], k + 1.0);
+            counts[k as usize] += 1;
+        }
+        assert!(counts.iter().all(|&c| (150..250).contains(&c)), "{counts:?}");
+        let mut again = Batch::zeros(2000, 2, 1);
+        buf.sample_into(&mut again, &mut Rng::seed_from_u64(4)).unwrap();
+        assert_eq!(batch, again);
+    }
+
+    #[test]
+    fn bad_transitions_are_rejected_without_change() {
+        let mut buf = ReplayBuffer::new(4, 2, 1);
+        let bad = Transition {
+            obs: &[0.0],
+            action: &[0.0],
+            reward: 0.0,
+            next_obs: &[0.0, 0.0],
+            terminated: false,
+        };
+        assert!(matches!(buf.push(bad), Err(ReplayError::Length { field: "obs", .. })));
+        let nan = Transition {
+            obs: &[0.0, f32::NAN],
+            ..bad
+        };
+        assert_eq!(buf.push(nan), Err(ReplayError::NonFinite { field: "obs" }));
+        assert!(buf.is_empty());
+        let mut batch = Batch::zeros(1, 2, 1);
+        assert_eq!(buf.sample_into(&mut batch, &mut Rng::seed_from_u64(0)), Err(ReplayError::Empty));
+    }
+
+    #[test]
+    fn storage_is_the_raw_transition_bytes() {
+        let buf = ReplayBuffer::new(1000, 11, 3);
+        let raw = 1000 * 4 * (11 + 3 + 1 + 11 + 1);
+        assert_eq!(buf.storage_bytes(), raw);
+    }
+}

@@ -1,0 +1,565 @@
+//! `cargo xtask bench [update|learning|all] [--quick]`.
+//!
+//! * update: gradient-update throughput and peak RSS of `egtqc bench update`
+//!   against the SB3/sb3-contrib TQC reference (`bench/sb3_tqc_update.py`).
+//! * learning: Pendulum-v1 learning curves for EG-TQC and plain TQC, 3 seeds.
+//!
+//! Results are printed as Markdown tables and written under `target/bench/`.
+
+use std::path::{Path, PathBuf};
+
+use crate::demo::{self, PENDULUM_CONFIG};
+use crate::json::{self, Json};
+use crate::provision;
+use crate::table;
+use crate::util::{self, Arg, Args, Error, Result};
+
+pub const UPDATE_CRITICS: [u32; 2] = [2, 5];
+pub const THREADS: u32 = 2;
+pub const QUICK_UPDATES: u32 = 50;
+pub const LEARNING_ALGOS: [&str; 2] = ["eg-tqc", "tqc"];
+pub const LEARNING_SEEDS: [u64; 3] = [0, 1, 2];
+pub const QUICK_STEPS: u64 = 3000;
+/// Pendulum-v1 counts as solved at a final evaluation return of at least this.
+pub const SOLVED_RETURN: f64 = -250.0;
+const SB3_SCRIPT: &str = "bench/sb3_tqc_update.py";
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    Update,
+    Learning,
+    All,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Options {
+    pub which: Which,
+    pub quick: bool,
+}
+
+pub fn parse(args: &[String]) -> Result<Options> {
+    let mut opts = Options {
+        which: Which::All,
+        quick: false,
+    };
+    let mut which_seen = false;
+    let mut it = Args::new(args);
+    while let Some(arg) = it.next_arg() {
+        match arg {
+            Arg::Flag("quick", v) => {
+                util::no_value("quick", v)?;
+                opts.quick = true;
+            }
+            Arg::Flag(name, _) => {
+                return Err(Error::usage(format!("bench: unknown option --{name}")))
+            }
+            Arg::Positional(p) if !which_seen => {
+                which_seen = true;
+                opts.which = match p {
+                    "update" => Which::Update,
+                    "learning" => Which::Learning,
+                    "all" => Which::All,
+                    other => {
+                        return Err(Error::usage(format!(
+                            "bench: unknown benchmark `{other}` (expected update, learning or all)"
+                        )))
+                    }
+                };
+            }
+            Arg::Positional(p) => {
+                return Err(Error::usage(format!("bench: unexpected argument `{p}`")))
+            }
+        }
+    }
+    Ok(opts)
+}
+
+pub fn run_cli(args: &[String]) -> Result<()> {
+    run(parse(args)?)
+}
+
+pub fn run(opts: Options) -> Result<()> {
+    provision::run(provision::Options { bench: true })?;
+
+    util::header("bench: building egtqc (release)");
+    util::run(util::cargo().args(["build", "--release", "-p", "egtqc_core", "--bin", "egtqc"]))?;
+    let bin = util::target_dir().join("release").join("egtqc");
+    let out_dir = util::target_dir().join("bench");
+    util::create_dir_all(&out_dir)?;
+
+    if matches!(opts.which, Which::Update | Which::All) {
+        run_update(&bin, &out_dir, opts.quick)?;
+    }
+    if matches!(opts.which, Which::Learning | Which::All) {
+        run_learning(&bin, &out_dir, opts.quick)?;
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------- update ---
+
+/// One critic count's raw results from both implementations.
+#[derive(Debug, Clone)]
+pub struct UpdatePair {
+    pub critics: u32,
+    pub egtqc: Json,
+    pub sb3: Json,
+}
+
+impl UpdatePair {
+    fn ratio(&self, key: &str) -> Option<f64> {
+        let (a, b) = (self.egtqc.num(key)?, self.sb3.num(key)?);
+        (b != 0.0).then(|| a / b)
+    }
+
+    /// egtqc updates/s divided by SB3 updates/s.
+    pub fn speed_ratio(&self) -> Option<f64> {
+        self.ratio("updates_per_s")
+    }
+}
+
+fn update_flags(critics: u32, quick: bool) -> Vec<String> {
+    let mut a = vec![
+        "--critics".to_string(),
+        critics.to_string(),
+        "--threads".to_string(),
+        THREADS.to_string(),
+        "--json".to_string(),
+    ];
+    if quick {
+        a.extend(["--updates".to_string(), QUICK_UPDATES.to_string()]);
+    }
+    a
+}
+
+fn run_json(c: &mut std::process::Command) -> Result<Json> {
+    let stdout = util::run_stdout(c)?;
+    let v = json::extract_object(&stdout)
+        .map_err(|e| Error::new(format!("{}: {e}", util::display(c))))?;
+    println!("{v}");
+    Ok(v)
+}
+
+fn run_update(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
+    util::header("bench update: egtqc vs SB3 TQC update throughput");
+    let script = util::root().join(SB3_SCRIPT);
+    if !script.is_file() {
+        return Err(Error::new(format!("{SB3_SCRIPT} does not exist")));
+    }
+    let python = provision::torch_python();
+    let mut pairs = Vec::new();
+    for critics in UPDATE_CRITICS {
+        let flags = update_flags(critics, quick);
+        let egtqc = run_json(util::cmd(bin).args(["bench", "update"]).args(&flags))?;
+        let sb3 = run_json(util::cmd(&python).arg(SB3_SCRIPT).args(&flags))?;
+        pairs.push(UpdatePair {
+            critics,
+            egtqc,
+            sb3,
+        });
+    }
+    for p in &pairs {
+        for (name, v) in [("egtqc", &p.egtqc), ("sb3", &p.sb3)] {
+            if v.num("updates_per_s").is_none() {
+                eprintln!(
+                    "warning: {name} (critics {}) reported no numeric updates_per_s",
+                    p.critics
+                );
+            }
+        }
+    }
+
+    let md = update_markdown(&pairs, quick);
+    util::header("bench update: results");
+    print!("{md}");
+    let json_path = out_dir.join("update.json");
+    let md_path = out_dir.join("update.md");
+    util::write(&json_path, format!("{:#}\n", update_json(&pairs, quick)))?;
+    util::write(&md_path, &md)?;
+    println!(
+        "wrote {} and {}",
+        util::rel(&json_path),
+        util::rel(&md_path)
+    );
+    Ok(())
+}
+
+/// Keys shown in the fixed columns; every other numeric field becomes an extra column.
+const UPDATE_FIXED_KEYS: [&str; 3] = ["updates_per_s", "peak_rss_mb", "critics"];
+
+fn extra_numeric_keys(pairs: &[UpdatePair]) -> Vec<String> {
+    let mut keys: Vec<String> = Vec::new();
+    for p in pairs {
+        for v in [&p.egtqc, &p.sb3] {
+            for (k, field) in v.fields() {
+                let numeric = matches!(field, Json::Number(_));
+                if numeric && !UPDATE_FIXED_KEYS.contains(&k.as_str()) && !keys.contains(k) {
+                    keys.push(k.clone());
+                }
+            }
+        }
+    }
+    keys
+}
+
+pub fn update_table(pairs: &[UpdatePair]) -> String {
+    let extras = extra_numeric_keys(pairs);
+    let mut headers = vec![
+        "implementation",
+        "critics",
+        "updates/s",
+        "peak RSS MB",
+        "ratio egtqc/sb3",
+    ];
+    headers.extend(extras.iter().map(String::as_str));
+    let mut rows = Vec::new();
+    for p in pairs {
+        for (name, v, ratio) in [
+            ("egtqc", &p.egtqc, table::fixed(p.speed_ratio(), 2)),
+            ("sb3", &p.sb3, "".to_string()),
+        ] {
+            let mut row = vec![
+                name.to_string(),
+                p.critics.to_string(),
+                table::fixed(v.num("updates_per_s"), 1),
+                table::fixed(v.num("peak_rss_mb"), 1),
+                ratio,
+            ];
+            row.extend(
+                extras
+                    .iter()
+                    .map(|k| v.num(k).map(table::num).unwrap_or_default()),
+            );
+            rows.push(row);
+        }
+    }
+    table::markdown(&headers, &rows)
+}
+
+fn update_markdown(pairs: &[UpdatePair], quick: bool) -> String {
+    let mode = if quick {
+        format!(", quick ({QUICK_UPDATES} updates)")
+    } else {
+        String::new()
+    };
+    format!(
+        "# Update throughput: egtqc vs SB3 TQC\n\n\
+         {THREADS} threads{mode}. Ratio = egtqc updates/s ÷ SB3 updates/s.\n\n{}",
+        update_table(pairs)
+    )
+}
+
+pub fn update_json(pairs: &[UpdatePair], quick: bool) -> Json {
+    let ratio = |r: Option<f64>| r.map_or(Json::Null, Json::Number);
+    Json::Array(
+        pairs
+            .iter()
+            .map(|p| {
+                Json::Object(vec![
+                    ("critics".into(), Json::Number(p.critics.into())),
+                    ("threads".into(), Json::Number(THREADS.into())),
+                    ("quick".into(), Json::Bool(quick)),
+                    ("egtqc".into(), p.egtqc.clone()),
+                    ("sb3".into(), p.sb3.clone()),
+                    ("ratio_updates_per_s".into(), ratio(p.speed_ratio())),
+                    ("ratio_peak_rss_mb".into(), ratio(p.ratio("peak_rss_mb"))),
+                ])
+            })
+            .collect(),
+    )
+}
+
+// -------------------------------------------------------------- learning ---
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearningRow {
+    pub algo: String,
+    pub seed: u64,
+    pub final_return: Option<f64>,
+    pub best_return: Option<f64>,
+    pub wall_s: Option<f64>,
+}
+
+impl LearningRow {
+    pub fn from_summary(algo: &str, seed: u64, summary: &Json) -> Self {
+        LearningRow {
+            algo: algo.to_string(),
+            seed,
+            final_return: summary.num("final_eval_mean_return"),
+            best_return: summary.num("best_eval_mean_return"),
+            wall_s: summary.num("wall_s"),
+        }
+    }
+
+    pub fn solved(&self) -> bool {
+        self.final_return.is_some_and(|r| r >= SOLVED_RETURN)
+    }
+}
+
+pub fn learning_run_dir(out_dir: &Path, algo: &str, seed: u64) -> PathBuf {
+    out_dir.join("learning").join(format!("{algo}-s{seed}"))
+}
+
+fn run_learning(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
+    util::header("bench learning: Pendulum-v1, EG-TQC vs TQC");
+    let mut rows = Vec::new();
+    let mut run_dirs = Vec::new();
+    for algo in LEARNING_ALGOS {
+        for seed in LEARNING_SEEDS {
+            let dir = learning_run_dir(out_dir, algo, seed);
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir).map_err(|e| {
+                    Error::new(format!("could not remove old run {}: {e}", util::rel(&dir)))
+                })?;
+            }
+            util::header(&format!("bench learning: {algo} seed {seed}"));
+            let mut c = util::cmd(bin);
+            c.args(["train", "--config", PENDULUM_CONFIG, "--algo", algo])
+                .args(["--seed", &seed.to_string(), "--out", &util::rel(&dir)]);
+            if quick {
+                c.args(["--steps", &QUICK_STEPS.to_string()]);
+            }
+            util::run(&mut c)?;
+            let summary = demo::read_summary(&dir)?;
+            rows.push(LearningRow::from_summary(algo, seed, &summary));
+            run_dirs.push(dir);
+        }
+    }
+
+    let md = learning_markdown(&rows, quick);
+    util::header("bench learning: results");
+    print!("{md}");
+    let md_path = out_dir.join("learning.md");
+    util::write(&md_path, &md)?;
+    println!("wrote {}", util::rel(&md_path));
+
+    let help = util::try_stdout(util::cmd(bin).arg("--help")).unwrap_or_default();
+    if help_lists_subcommand(&help, "plot") {
+        let png = out_dir.join("learning").join("pendulum.png");
+        util::header("bench learning: plot");
+        util::run(
+            util::cmd(bin)
+                .arg("plot")
+                .args(run_dirs.iter().map(|d| util::rel(d)))
+                .args(["--out", &util::rel(&png)]),
+        )?;
+        println!("wrote {}", util::rel(&png));
+    }
+    Ok(())
+}
+
+pub fn learning_table(rows: &[LearningRow]) -> String {
+    let headers = [
+        "algo",
+        "seed",
+        "final eval mean return",
+        "best eval return",
+        "wall s",
+        "≥ −250",
+    ];
+    let cells: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.algo.clone(),
+                r.seed.to_string(),
+                table::fixed(r.final_return, 1),
+                table::fixed(r.best_return, 1),
+                table::fixed(r.wall_s, 1),
+                if r.solved() { "yes" } else { "no" }.to_string(),
+            ]
+        })
+        .collect();
+    table::markdown(&headers, &cells)
+}
+
+/// One line per algorithm: mean final return over seeds and how many solved.
+pub fn learning_summary(rows: &[LearningRow]) -> String {
+    let mut out = String::new();
+    let mut algos: Vec<&str> = Vec::new();
+    for r in rows {
+        if !algos.contains(&r.algo.as_str()) {
+            algos.push(&r.algo);
+        }
+    }
+    for algo in algos {
+        let of: Vec<&LearningRow> = rows.iter().filter(|r| r.algo == algo).collect();
+        let finals: Vec<f64> = of.iter().filter_map(|r| r.final_return).collect();
+        let mean = (!finals.is_empty()).then(|| finals.iter().sum::<f64>() / finals.len() as f64);
+        let solved = of.iter().filter(|r| r.solved()).count();
+        out.push_str(&format!(
+            "- {algo}: mean final eval return {} over {} seeds; {solved}/{} at or above {SOLVED_RETURN}\n",
+            table::fixed(mean, 1),
+            finals.len(),
+            of.len(),
+        ));
+    }
+    out
+}
+
+fn learning_markdown(rows: &[LearningRow], quick: bool) -> String {
+    let steps = if quick {
+        format!("{QUICK_STEPS} steps (quick)")
+    } else {
+        format!("steps from {PENDULUM_CONFIG}")
+    };
+    format!(
+        "# Pendulum-v1 learning: EG-TQC vs TQC\n\n{steps}.\n\n{}\n{}",
+        learning_table(rows),
+        learning_summary(rows)
+    )
+}
+
+/// Whether a clap-style `--help` text lists `name` as a subcommand.
+pub fn help_lists_subcommand(help: &str, name: &str) -> bool {
+    help.lines().any(|line| {
+        line.starts_with(char::is_whitespace) && line.split_whitespace().next() == Some(name)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(s: &[&str]) -> Vec<String> {
+        s.iter().map(|a| a.to_string()).collect()
+    }
+
+    fn pair(critics: u32, egtqc: &str, sb3: &str) -> UpdatePair {
+        UpdatePair {
+            critics,
+            egtqc: json::extract_object(egtqc).unwrap(),
+            sb3: json::extract_object(sb3).unwrap(),
+        }
+    }
+
+    #[test]
+    fn parses_bench_args() {
+        let all = Options {
+            which: Which::All,
+            quick: false,
+        };
+        assert_eq!(parse(&[]).unwrap(), all);
+        let o = parse(&args(&["--quick", "update"])).unwrap();
+        assert_eq!((o.which, o.quick), (Which::Update, true));
+        assert_eq!(parse(&args(&["learning"])).unwrap().which, Which::Learning);
+        assert!(parse(&args(&["nope"])).is_err());
+        assert!(parse(&args(&["update", "learning"])).is_err());
+        assert!(parse(&args(&["--fast"])).is_err());
+    }
+
+    #[test]
+    fn update_flags_quick() {
+        assert_eq!(
+            update_flags(5, true).join(" "),
+            "--critics 5 --threads 2 --json --updates 50"
+        );
+        assert_eq!(
+            update_flags(2, false).join(" "),
+            "--critics 2 --threads 2 --json"
+        );
+    }
+
+    #[test]
+    fn update_table_with_extra_fields() {
+        let pairs = vec![
+            pair(
+                2,
+                r#"{"updates_per_s": 900.0, "peak_rss_mb": 40.25, "sgemm_peak_gflops": 110.5, "fraction_of_peak": 0.4123, "impl": "egtqc"}"#,
+                "loading torch\n{\"updates_per_s\": 300, \"peak_rss_mb\": 410.0}",
+            ),
+            pair(
+                5,
+                r#"{"updates_per_s": 400, "peak_rss_mb": 60}"#,
+                r#"{"updates_per_s": 0, "peak_rss_mb": 500}"#,
+            ),
+        ];
+        assert_eq!(pairs[0].speed_ratio(), Some(3.0));
+        assert_eq!(pairs[1].speed_ratio(), None);
+        let t = update_table(&pairs);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(lines.len(), 6);
+        assert!(lines[0].starts_with("| implementation | critics | updates/s |"));
+        assert!(lines[0].contains("| sgemm_peak_gflops | fraction_of_peak |"));
+        assert!(
+            !lines[0].contains("impl |"),
+            "string fields are not columns"
+        );
+        let cells = |l: &str| -> Vec<String> {
+            l.split('|')
+                .map(|c| c.trim().to_string())
+                .filter(|c| !c.is_empty())
+                .collect()
+        };
+        assert_eq!(
+            cells(lines[2]),
+            ["egtqc", "2", "900.0", "40.2", "3.00", "110.5", "0.412"]
+        );
+        assert_eq!(cells(lines[3]), ["sb3", "2", "300.0", "410.0"]);
+        assert_eq!(cells(lines[4]), ["egtqc", "5", "400.0", "60.0", "n/a"]);
+
+        let j = update_json(&pairs, true);
+        let Json::Array(items) = &j else { panic!() };
+        assert_eq!(items.len(), 2);
+        assert_eq!(items[0].num("ratio_updates_per_s"), Some(3.0));
+        assert_eq!(items[1].get("ratio_updates_per_s"), Some(&Json::Null));
+        assert_eq!(
+            items[0]
+                .get("egtqc")
+                .and_then(|e| e.num("sgemm_peak_gflops")),
+            Some(110.5)
+        );
+        // What we write parses back to the same thing.
+        assert_eq!(Json::parse(&format!("{j:#}")).unwrap(), j);
+    }
+
+    #[test]
+    fn learning_rows_from_summaries() {
+        let s0 = Json::parse(
+            r#"{"algo": "eg-tqc", "seed": 0, "steps": 15000, "wall_s": 312.4,
+                "final_eval_mean_return": -160.27, "best_eval_mean_return": -140.0}"#,
+        )
+        .unwrap();
+        let s1 = Json::parse(
+            r#"{"algo": "tqc", "seed": 1, "steps": 15000, "wall_s": 300, "final_eval_mean_return": -900.5}"#,
+        )
+        .unwrap();
+        let rows = vec![
+            LearningRow::from_summary("eg-tqc", 0, &s0),
+            LearningRow::from_summary("tqc", 1, &s1),
+        ];
+        assert!(rows[0].solved());
+        assert!(!rows[1].solved());
+        assert_eq!(rows[1].best_return, None);
+        let t = learning_table(&rows);
+        assert!(t.contains("| eg-tqc | 0    | -160.3"));
+        assert!(t.contains("| -140.0 "));
+        assert!(t.contains("| tqc    | 1    | -900.5"));
+        assert!(t.contains("| n/a "));
+        let s = learning_summary(&rows);
+        assert!(s.contains("- eg-tqc: mean final eval return -160.3 over 1 seeds; 1/1"));
+        assert!(s.contains("- tqc: mean final eval return -900.5 over 1 seeds; 0/1"));
+        let edge = LearningRow {
+            final_return: Some(-250.0),
+            ..rows[1].clone()
+        };
+        assert!(edge.solved());
+    }
+
+    #[test]
+    fn learning_dirs() {
+        let d = learning_run_dir(Path::new("target/bench"), "eg-tqc", 2);
+        assert_eq!(d, Path::new("target/bench/learning/eg-tqc-s2"));
+    }
+
+    #[test]
+    fn detects_plot_subcommand() {
+        let help = "EG-TQC learner\n\nUsage: egtqc <COMMAND>\n\nCommands:\n  train  Train an agent\n  bench  Benchmarks\n  plot   Plot learning curves\n  help   Print this message\n\nOptions:\n  -h, --help  Print help\n";
+        assert!(help_lists_subcommand(help, "plot"));
+        assert!(!help_lists_subcommand(help, "eval"));
+        let no_plot =
+            "Commands:\n  train  Train; see plotting docs\n  plotter  x\nplot at column 0\n";
+        assert!(!help_lists_subcommand(no_plot, "plot"));
+        assert!(!help_lists_subcommand("", "plot"));
+    }
+}

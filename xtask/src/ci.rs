@@ -1,0 +1,32 @@
+//! `cargo xtask test`: the CI gate (formatting, lints, tests). Needs no Python.
+
+use crate::util::{self, Error, Result};
+
+pub fn run_cli(args: &[String]) -> Result<()> {
+    if let Some(a) = args.first() {
+        return Err(Error::usage(format!("test: unexpected argument `{a}`")));
+    }
+    run()
+}
+
+pub fn run() -> Result<()> {
+    util::header("cargo fmt --all -- --check");
+    util::run(util::cargo().args(["fmt", "--all", "--", "--check"]))?;
+
+    util::header("cargo clippy --workspace --all-targets --release -- -D warnings");
+    util::run(util::cargo().args([
+        "clippy",
+        "--workspace",
+        "--all-targets",
+        "--release",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
+
+    util::header("cargo test --workspace --release");
+    util::run(util::cargo().args(["test", "--workspace", "--release"]))?;
+
+    util::header("all checks passed");
+    Ok(())
+}
