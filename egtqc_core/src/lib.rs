@@ -19,3 +19,8 @@ pub mod env;
 pub mod replay;
 pub mod bench;
 pub mod naming;
+pub mod checkpoint;
+pub mod run_config;
+pub mod eval;
+pub mod metrics;
+pub mod trainer;

@@ -33,13 +33,15 @@ pub fn quantile_huber_loss<T: Float>(
         for (col, (&z, g)) in z_row.iter().zip(g_row.iter_mut()).enumerate() {
             let tau = T::from(2 * (col % atoms) + 1).expect("count fits") / two_m;
             let (mut loss, mut slope) = (T::zero(), T::zero());
+            let below = T::one() - tau;
             for &y in y_row {
+                // Branch-free so the loop vectorises: Huber(δ) = c·(|δ| − c/2) with c = min(|δ|, 1).
                 let delta = y - z;
-                let abs = delta.abs();
-                let weight = if delta < T::zero() { T::one() - tau } else { tau };
-                let huber = if abs > T::one() { abs - half } else { half * delta * delta };
+                let clipped = delta.max(-T::one()).min(T::one());
+                let weight = if delta < T::zero() { below } else { tau };
+                let huber = clipped.abs() * (delta.abs() - half * clipped.abs());
                 loss = loss + weight * huber;
-                slope = slope + weight * delta.max(-T::one()).min(T::one());
+                slope = slope + weight * clipped;
             }
             total = total + loss;
             // d/dz of huber(y − z) is −clip(δ, −1, 1).

@@ -182,19 +182,67 @@ impl ReplayBuffer {
         (self.obs_dim, self.act_dim)
     }
 
-    /// The stored columns in insertion order (for checkpoints): obs, action, reward,
-    /// next_obs, terminated.
-    pub fn export(&self) -> [Vec<f32>; 5] {
-        let mut cols: [Vec<f32>; 5] = Default::default();
-        for i in 0..self.len {
-            let t = self.get(i).expect("index in range");
-            cols[0].extend_from_slice(t.obs);
-            cols[1].extend_from_slice(t.action);
-            cols[2].push(t.reward);
-            cols[3].extend_from_slice(t.next_obs);
-            cols[4].push(if t.terminated { 1.0 } else { 0.0 });
+    /// The stored columns in slot order plus the write cursor — exactly what
+    /// [`ReplayBuffer::from_columns`] needs to rebuild an identical buffer (same slots, so the
+    /// same seeded samples). Columns: obs, action, reward, next_obs, terminated.
+    pub fn columns(&self) -> ([&[f32]; 5], usize) {
+        let (o, a, n) = (self.obs_dim, self.act_dim, self.len);
+        (
+            [
+                &self.obs[..n * o],
+                &self.action[..n * a],
+                &self.reward[..n],
+                &self.next_obs[..n * o],
+                &self.terminated[..n],
+            ],
+            self.next,
+        )
+    }
+
+    /// Rebuilds a buffer from [`ReplayBuffer::columns`].
+    ///
+    /// # Errors
+    /// Columns of inconsistent lengths, more rows than `capacity`, a cursor out of range, or
+    /// non-finite values.
+    pub fn from_columns(
+        capacity: usize,
+        obs_dim: usize,
+        act_dim: usize,
+        cols: [&[f32]; 5],
+        next: usize,
+    ) -> Result<Self, ReplayError> {
+        let n = cols[2].len();
+        let mut buf = Self::new(capacity.max(1), obs_dim, act_dim);
+        let expected = [n * obs_dim, n * act_dim, n, n * obs_dim, n];
+        let fields = ["obs", "action", "reward", "next_obs", "terminated"];
+        for ((col, want), field) in cols.iter().zip(expected).zip(fields) {
+            if col.len() != want || n > capacity {
+                return Err(ReplayError::Length {
+                    field,
+                    got: col.len(),
+                    expected: want,
+                });
+            }
+            if col.iter().any(|x| !x.is_finite()) {
+                return Err(ReplayError::NonFinite { field });
+            }
         }
-        cols
+        let cursor_ok = if n < capacity { next == n } else { next < capacity };
+        if !cursor_ok {
+            return Err(ReplayError::Length {
+                field: "cursor",
+                got: next,
+                expected: n % capacity,
+            });
+        }
+        buf.obs[..n * obs_dim].copy_from_slice(cols[0]);
+        buf.action[..n * act_dim].copy_from_slice(cols[1]);
+        buf.reward[..n].copy_from_slice(cols[2]);
+        buf.next_obs[..n * obs_dim].copy_from_slice(cols[3]);
+        buf.terminated[..n].copy_from_slice(cols[4]);
+        buf.len = n;
+        buf.next = next;
+        Ok(buf)
     }
 }
 
@@ -223,7 +271,10 @@ mod tests {
         let rewards: Vec<f32> = (0..3).map(|i| buf.get(i).unwrap().reward).collect();
         assert_eq!(rewards, [2.0, 3.0, 4.0]);
         assert!(buf.get(0).unwrap().terminated && !buf.get(1).unwrap().terminated);
-        assert_eq!(buf.export()[2], vec![2.0, 3.0, 4.0]);
+        let (cols, next) = buf.columns();
+        let copy = ReplayBuffer::from_columns(3, 2, 1, cols, next).unwrap();
+        assert_eq!(copy, buf);
+        assert!(ReplayBuffer::from_columns(3, 2, 1, cols, 7).is_err());
     }
 
     #[test]

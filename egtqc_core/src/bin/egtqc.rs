@@ -1,7 +1,246 @@
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(2);
-    let t: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(2);
-    let r = egtqc_core::bench::bench_update(n, t, 300, 30);
-    println!("{}", serde_json::to_string_pretty(&r).unwrap());
+//! `egtqc`: train, evaluate and benchmark EG-TQC policies.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use egtqc_core::bench::bench_update;
+use egtqc_core::checkpoint;
+use egtqc_core::env;
+use egtqc_core::eval::evaluate;
+use egtqc_core::nn::matmul::set_threads;
+use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
+use egtqc_core::trainer::{train, TrainOptions};
+use serde_json::json;
+
+#[derive(Parser)]
+#[command(name = "egtqc", version, about = "EG-TQC: TQC with an entropy-guided discount factor")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train a policy and write metrics, evaluations and checkpoints into --out.
+    Train(TrainArgs),
+    /// Evaluate a checkpoint with its deterministic policy.
+    Eval(EvalArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+    /// Tasks.
+    #[command(subcommand)]
+    Env(EnvCommand),
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    /// Run configuration (TOML); defaults to the embedded Pendulum configuration.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override the configured task.
+    #[arg(long)]
+    task: Option<String>,
+    /// Learner: eg-tqc (entropy-guided γ_H) or tqc (fixed γ).
+    #[arg(long, value_enum)]
+    algo: Option<Algo>,
+    /// tqc: the fixed discount; eg-tqc: the initial γ_H.
+    #[arg(long)]
+    gamma: Option<f64>,
+    /// Override the number of environment steps.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Override the seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Threads for the matrix products.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Run directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Continue the run in --out from its checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Do not draw the progress bar.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// Checkpoint directory (a run's `checkpoint/`, or the run directory itself).
+    checkpoint: PathBuf,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Evaluation seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// TQC updates per second (batch 256, obs 11, act 3, 2×256 MLPs, M = 25).
+    Update {
+        /// Number of critics N.
+        #[arg(long, default_value_t = 2)]
+        critics: usize,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Timed updates.
+        #[arg(long, default_value_t = 300)]
+        updates: usize,
+        /// Untimed warm-up updates.
+        #[arg(long, default_value_t = 30)]
+        warmup: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum EnvCommand {
+    /// List the task names.
+    List,
+}
+
+fn run_train(args: TrainArgs) -> Result<()> {
+    let mut config = match &args.config {
+        Some(path) => RunConfig::load(path)?,
+        None => RunConfig::parse(PENDULUM_TOML, "embedded pendulum.toml")?,
+    };
+    if let Some(task) = args.task {
+        config.train.task = task;
+    }
+    if let Some(steps) = args.steps {
+        config.train.steps = steps;
+    }
+    if let Some(seed) = args.seed {
+        config.train.seed = seed;
+    }
+    if let Some(threads) = args.threads {
+        config.train.threads = threads;
+    }
+    if args.algo.is_some() || args.gamma.is_some() {
+        let algo = args.algo.unwrap_or(config.algo());
+        config = config.with_algo(algo, args.gamma)?;
+    }
+    config.validate()?;
+    let opts = TrainOptions {
+        out: args.out.clone(),
+        resume: args.resume,
+        progress: !args.no_progress,
+    };
+    tracing::info!(task = %config.train.task, algo = config.algo().name(), seed = config.train.seed, steps = config.train.steps, "training");
+    let summary = train(config, &opts).with_context(|| format!("training into {}", args.out.display()))?;
+    println!(
+        "{} {} seed {}: {} steps, {} updates in {:.1} s; final eval return {:.2} (best {:.2}), γ_H {:.5}, α {:.4}",
+        summary.task,
+        summary.algo,
+        summary.seed,
+        summary.steps,
+        summary.updates,
+        summary.wall_s,
+        summary.final_eval_mean_return,
+        summary.best_eval_mean_return,
+        summary.final_gamma,
+        summary.final_alpha
+    );
+    println!("metrics: {}", args.out.join("metrics.jsonl").display());
+    println!("checkpoint: {}", args.out.join("checkpoint").display());
+    Ok(())
+}
+
+fn run_eval(args: EvalArgs) -> Result<()> {
+    let dir = if args.checkpoint.join(checkpoint::META_FILE).exists() {
+        args.checkpoint.clone()
+    } else {
+        args.checkpoint.join("checkpoint")
+    };
+    let ckpt = checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
+    if args.episodes == 0 {
+        bail!("--episodes must be positive");
+    }
+    set_threads(1);
+    let task = ckpt.meta.config.train.task.clone();
+    let mut env = env::make(&task)?;
+    let mut learner = ckpt.learner;
+    let result = evaluate(&mut learner, env.as_mut(), args.episodes, args.seed)?;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "task": task,
+                "checkpoint": dir.display().to_string(),
+                "episodes": args.episodes,
+                "mean_return": result.mean(),
+                "std_return": result.std(),
+                "returns": result.returns,
+                "updates": learner.updates(),
+                "gamma": learner.discount().gamma(),
+            })
+        );
+    } else {
+        println!(
+            "{task}: mean return {:.2} ± {:.2} over {} episodes ({} updates, γ_H {:.5})",
+            result.mean(),
+            result.std(),
+            args.episodes,
+            learner.updates(),
+            learner.discount().gamma()
+        );
+    }
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match Cli::parse().command {
+        Command::Train(args) => run_train(args),
+        Command::Eval(args) => run_eval(args),
+        Command::Bench(BenchCommand::Update {
+            critics,
+            threads,
+            updates,
+            warmup,
+            json,
+        }) => {
+            if critics == 0 || threads == 0 || updates == 0 {
+                bail!("--critics, --threads and --updates must be positive");
+            }
+            let r = bench_update(critics, threads, updates, warmup);
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!(
+                    "egtqc TQC update, N = {critics}, {threads} thread(s): {:.1} updates/s ({:.2} ms), {:.1} GFLOP/s = {:.0}% of measured SGEMM peak {:.1} GFLOP/s, peak RSS {:.1} MB",
+                    r.updates_per_s,
+                    r.ms_per_update,
+                    r.update_gflops,
+                    100.0 * r.fraction_of_peak,
+                    r.sgemm_peak_gflops,
+                    r.peak_rss_mb
+                );
+            }
+            Ok(())
+        }
+        Command::Env(EnvCommand::List) => {
+            for name in env::task_names() {
+                println!("{name}");
+            }
+            Ok(())
+        }
+    }
 }

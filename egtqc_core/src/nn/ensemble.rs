@@ -176,7 +176,7 @@ pub struct Ensemble<T> {
     params: Vec<T>,
 }
 
-impl<T: Float + 'static> Ensemble<T> {
+impl<T: Float + Send + Sync + 'static> Ensemble<T> {
     /// PyTorch's default `nn.Linear` initialisation: weights and biases ~ U(±1/√fan_in).
     pub fn init(shape: EnsembleShape, rng: &mut Rng) -> Self {
         let mut params = vec![T::zero(); shape.param_count()];
@@ -317,9 +317,8 @@ impl<T: Float + 'static> Ensemble<T> {
             // ReLU: the gradient passes where the activation was positive.
             let act = &ws.outs[l - 1][..rows * prev_width];
             for (d, &a) in dprev[..rows * prev_width].iter_mut().zip(act) {
-                if a <= T::zero() {
-                    *d = T::zero();
-                }
+                // An unconditional select (not a conditional store) so the loop vectorises.
+                *d = if a > T::zero() { *d } else { T::zero() };
             }
         }
     }

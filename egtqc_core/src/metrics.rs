@@ -1,0 +1,124 @@
+//! Run metrics as JSON lines: one object per record, flushed as written, so a crashed or
+//! running job can be plotted at any time.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// Aggregated training statistics over one logging window.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainRecord {
+    /// Environment steps so far.
+    pub step: u64,
+    /// Gradient steps so far.
+    pub updates: u64,
+    /// Episodes finished so far.
+    pub episodes: u64,
+    /// Mean return of the episodes that ended in this window.
+    pub episode_return: Option<f64>,
+    /// γ_H at the end of the window.
+    pub gamma: f64,
+    /// Discount velocity at the end of the window.
+    pub velocity: f64,
+    /// Mean J(α) over the window's updates.
+    pub j_alpha: f64,
+    /// α at the end of the window.
+    pub alpha: f64,
+    /// Mean policy entropy estimate −log π over the window.
+    pub entropy: f64,
+    /// Mean critic loss.
+    pub critic_loss: f64,
+    /// Mean actor loss.
+    pub actor_loss: f64,
+    /// Transitions in the replay buffer.
+    pub buffer: usize,
+    /// Environment steps per second in this window.
+    pub steps_per_s: f64,
+    /// Seconds since the run (or its resumption) started.
+    pub wall_s: f64,
+}
+
+/// One deterministic evaluation.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    /// Environment steps so far.
+    pub step: u64,
+    /// Mean undiscounted return.
+    pub mean_return: f64,
+    /// Standard deviation of the returns.
+    pub std_return: f64,
+    /// Episodes evaluated.
+    pub episodes: usize,
+    /// γ_H at evaluation time.
+    pub gamma: f64,
+    /// α at evaluation time.
+    pub alpha: f64,
+    /// Seconds since the run (or its resumption) started.
+    pub wall_s: f64,
+}
+
+/// A metrics line.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Record {
+    /// Training window.
+    Train(TrainRecord),
+    /// Evaluation.
+    Eval(EvalRecord),
+}
+
+/// Appends records to a JSONL file.
+#[derive(Debug)]
+pub struct MetricsWriter {
+    out: BufWriter<File>,
+}
+
+impl MetricsWriter {
+    /// Creates (or, with `append`, continues) the file.
+    ///
+    /// # Errors
+    /// File system errors.
+    pub fn open(path: &Path, append: bool) -> std::io::Result<Self> {
+        let file = OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(path)?;
+        Ok(Self {
+            out: BufWriter::new(file),
+        })
+    }
+
+    /// Writes one record and flushes it.
+    ///
+    /// # Errors
+    /// File system errors.
+    pub fn write(&mut self, record: &Record) -> std::io::Result<()> {
+        serde_json::to_writer(&mut self.out, record)?;
+        self.out.write_all(b"\n")?;
+        self.out.flush()
+    }
+}
+
+/// Reads every record of a metrics file, skipping lines that do not parse (a line cut by a
+/// crash, say) and reporting how many were skipped.
+///
+/// # Errors
+/// The file cannot be read.
+pub fn read_records(path: &Path) -> std::io::Result<(Vec<Record>, usize)> {
+    let text = std::fs::read_to_string(path)?;
+    let mut skipped = 0;
+    let records = text
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .filter_map(|l| {
+            let r = serde_json::from_str(l).ok();
+            skipped += usize::from(r.is_none());
+            r
+        })
+        .collect();
+    Ok((records, skipped))
+}

@@ -1,0 +1,233 @@
+//! The configuration file of a training run (`egtqc train --config FILE`).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::config::{ConfigError, LearnerConfig};
+use crate::discount::{DiscountConfig, EntropyGuidedConfig};
+
+/// Problems reading or combining run settings.
+#[derive(Debug, Error)]
+pub enum RunConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for a run.
+    #[error("invalid run configuration {path}: {source}")]
+    Parse {
+        /// File.
+        path: String,
+        /// Cause.
+        source: Box<toml::de::Error>,
+    },
+    /// Settings that contradict each other.
+    #[error(transparent)]
+    Learner(#[from] ConfigError),
+    /// A trainer setting out of range.
+    #[error("train.{0}")]
+    Train(String),
+}
+
+/// Which learner a run uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// TQC with the entropy-guided discount.
+    EgTqc,
+    /// TQC with a fixed discount.
+    Tqc,
+}
+
+impl Algo {
+    /// The CLI spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::EgTqc => "eg-tqc",
+            Self::Tqc => "tqc",
+        }
+    }
+}
+
+fn default_learning_starts() -> u64 {
+    100
+}
+fn default_updates_per_step() -> usize {
+    1
+}
+fn default_buffer() -> usize {
+    1_000_000
+}
+fn default_eval_interval() -> u64 {
+    5_000
+}
+fn default_eval_episodes() -> usize {
+    5
+}
+fn default_log_interval() -> u64 {
+    1_000
+}
+fn default_threads() -> usize {
+    2
+}
+
+/// Settings of the training loop.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Task registry name.
+    pub task: String,
+    /// Environment steps in total.
+    pub steps: u64,
+    /// Seed of everything random in the run.
+    #[serde(default)]
+    pub seed: u64,
+    /// Uniformly random actions before this many steps; updates start after it.
+    #[serde(default = "default_learning_starts")]
+    pub learning_starts: u64,
+    /// Gradient steps per environment step.
+    #[serde(default = "default_updates_per_step")]
+    pub updates_per_step: usize,
+    /// Replay capacity.
+    #[serde(default = "default_buffer")]
+    pub buffer_size: usize,
+    /// Deterministic evaluation every this many steps (and at the end).
+    #[serde(default = "default_eval_interval")]
+    pub eval_interval: u64,
+    /// Episodes per evaluation.
+    #[serde(default = "default_eval_episodes")]
+    pub eval_episodes: usize,
+    /// Training metrics are aggregated and written every this many steps.
+    #[serde(default = "default_log_interval")]
+    pub log_interval: u64,
+    /// A resumable checkpoint at the first episode end after every this many steps
+    /// (0: only at the end).
+    #[serde(default)]
+    pub checkpoint_interval: u64,
+    /// Threads for the matrix products.
+    #[serde(default = "default_threads")]
+    pub threads: usize,
+}
+
+/// A whole run: `[train]` and `[learner]` tables.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Training loop.
+    pub train: TrainConfig,
+    /// Learner hyper-parameters.
+    #[serde(default)]
+    pub learner: LearnerConfig,
+}
+
+impl RunConfig {
+    /// Reads a TOML run file.
+    ///
+    /// # Errors
+    /// Unreadable file, invalid TOML or fields, or inconsistent values.
+    pub fn load(path: &Path) -> Result<Self, RunConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// Parses TOML text (`origin` names it in errors).
+    ///
+    /// # Errors
+    /// Invalid TOML or fields, or inconsistent values.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, RunConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|source| RunConfigError::Parse {
+            path: origin.to_string(),
+            source: Box::new(source),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every setting.
+    ///
+    /// # Errors
+    /// The first bad value.
+    pub fn validate(&self) -> Result<(), RunConfigError> {
+        self.learner.validate()?;
+        let t = &self.train;
+        if t.buffer_size == 0 || t.eval_episodes == 0 || t.threads == 0 || t.log_interval == 0 || t.eval_interval == 0 {
+            return Err(RunConfigError::Train(
+                "buffer_size, eval_episodes, eval_interval, log_interval and threads must be positive".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The algorithm this configuration runs.
+    pub fn algo(&self) -> Algo {
+        match self.learner.discount {
+            DiscountConfig::Fixed { .. } => Algo::Tqc,
+            DiscountConfig::EntropyGuided(_) => Algo::EgTqc,
+        }
+    }
+
+    /// Switches the algorithm and/or γ, as `--algo` and `--gamma` do.
+    ///
+    /// For `tqc`, `gamma` is the fixed discount (default: the configured fixed γ, else the
+    /// upper end of the entropy-guided range, else 0.99). For `eg-tqc`, `gamma` is the initial
+    /// γ_H; the range, ω and η come from the file (or the paper's DMC values when the file
+    /// configures a fixed discount).
+    ///
+    /// # Errors
+    /// A γ outside the allowed range.
+    pub fn with_algo(mut self, algo: Algo, gamma: Option<f64>) -> Result<Self, RunConfigError> {
+        let current = self.learner.discount;
+        self.learner.discount = match (algo, current) {
+            (Algo::Tqc, DiscountConfig::Fixed { gamma: g }) => DiscountConfig::Fixed { gamma: gamma.unwrap_or(g) },
+            (Algo::Tqc, DiscountConfig::EntropyGuided(c)) => DiscountConfig::Fixed {
+                gamma: gamma.unwrap_or(c.gamma_max),
+            },
+            (Algo::EgTqc, DiscountConfig::EntropyGuided(c)) => DiscountConfig::EntropyGuided(EntropyGuidedConfig {
+                initial: gamma.or(c.initial),
+                ..c
+            }),
+            (Algo::EgTqc, DiscountConfig::Fixed { .. }) => DiscountConfig::EntropyGuided(EntropyGuidedConfig {
+                initial: gamma,
+                ..EntropyGuidedConfig::dmc()
+            }),
+        };
+        self.validate()?;
+        Ok(self)
+    }
+}
+
+/// The shipped Pendulum configuration, embedded so the binary works from anywhere.
+pub const PENDULUM_TOML: &str = include_str!("../configs/pendulum.toml");
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_pendulum_config_parses_and_switches_algorithms() {
+        let cfg = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        assert_eq!(cfg.train.task, "pendulum");
+        assert_eq!(cfg.algo(), Algo::EgTqc);
+        let tqc = cfg.clone().with_algo(Algo::Tqc, Some(0.98)).unwrap();
+        assert_eq!(tqc.learner.discount, DiscountConfig::Fixed { gamma: 0.98 });
+        let back = tqc.with_algo(Algo::EgTqc, None).unwrap();
+        assert_eq!(back.algo(), Algo::EgTqc);
+        assert!(cfg.with_algo(Algo::EgTqc, Some(0.5)).is_err(), "initial γ_H outside the range");
+    }
+
+    #[test]
+    fn unknown_keys_are_reported_with_the_file_name() {
+        let err = RunConfig::parse("[train]\ntask = \"pendulum\"\nsteps = 1\nstpes = 2\n", "x.toml").unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("x.toml") && msg.contains("stpes"), "{msg}");
+    }
+}

@@ -1,0 +1,327 @@
+//! The training loop: collect with the stochastic policy, learn from replay, evaluate, save.
+//!
+//! Random actions fill the buffer for the first `learning_starts` steps; after that every
+//! environment step is followed by `updates_per_step` gradient steps (sb3's `train_freq = 1`).
+//! Checkpoints are taken between episodes, where the whole trainer state is the learner, the
+//! replay buffer, the counters and one RNG — so `--resume` continues bit for bit.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::checkpoint::{self, CheckpointError, TrainerProgress};
+use crate::env::{self, EnvError};
+use crate::eval::evaluate;
+use crate::metrics::{EvalRecord, MetricsWriter, Record, TrainRecord};
+use crate::nn::matmul::set_threads;
+use crate::replay::{ReplayBuffer, ReplayError, Transition};
+use crate::rng::Rng;
+use crate::run_config::RunConfig;
+use crate::tqc::{Batch, Learner, LearnerError, UpdateStats};
+
+/// Why training stopped early.
+#[derive(Debug, Error)]
+pub enum TrainError {
+    /// Task problems (unknown name, bad action).
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// Learner construction failed.
+    #[error(transparent)]
+    Learner(#[from] LearnerError),
+    /// Checkpoint problems.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// A transition the buffer refused (NaN from the environment, for instance).
+    #[error("replay buffer: {0}")]
+    Replay(#[from] ReplayError),
+    /// Output files.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// `--resume` without a resumable checkpoint, or with a different configuration.
+    #[error("cannot resume: {0}")]
+    Resume(String),
+}
+
+/// Options that are not part of the run configuration.
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// Run directory (metrics.jsonl, summary.json, checkpoint/).
+    pub out: PathBuf,
+    /// Continue from `out/checkpoint`.
+    pub resume: bool,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+}
+
+/// What `summary.json` holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// Task name.
+    pub task: String,
+    /// `eg-tqc` or `tqc`.
+    pub algo: String,
+    /// Run seed.
+    pub seed: u64,
+    /// Environment steps.
+    pub steps: u64,
+    /// Gradient steps.
+    pub updates: u64,
+    /// Seconds of this invocation.
+    pub wall_s: f64,
+    /// Mean return of the last evaluation.
+    pub final_eval_mean_return: f64,
+    /// Best evaluation mean return.
+    pub best_eval_mean_return: f64,
+    /// γ_H at the end.
+    pub final_gamma: f64,
+    /// α at the end.
+    pub final_alpha: f64,
+}
+
+/// Running means of update statistics over one logging window.
+#[derive(Default)]
+struct Window {
+    n: usize,
+    sum: [f64; 4],
+    returns: Vec<f64>,
+    last: UpdateStats,
+    started: Option<Instant>,
+    start_step: u64,
+}
+
+impl Window {
+    fn add(&mut self, s: UpdateStats) {
+        self.n += 1;
+        for (acc, v) in self.sum.iter_mut().zip([s.alpha_loss, s.entropy, s.critic_loss, s.actor_loss]) {
+            *acc += v;
+        }
+        self.last = s;
+    }
+
+    fn mean(&self, i: usize) -> f64 {
+        if self.n == 0 {
+            f64::NAN
+        } else {
+            self.sum[i] / self.n as f64
+        }
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Trains according to `config`, writing into `opts.out`.
+///
+/// # Errors
+/// See [`TrainError`].
+pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
+    let tc = config.train.clone();
+    set_threads(tc.threads);
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(tc.threads).build_global();
+    let mut env = env::make(&tc.task)?;
+    let mut eval_env = env::make(&tc.task)?;
+    let spec = env.spec().clone();
+    let (o, a) = (spec.obs_dim, spec.act_dim());
+    std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
+    let ckpt_dir = opts.out.join("checkpoint");
+
+    let (mut learner, mut replay, mut rng, mut step, mut episodes, mut best) = if opts.resume {
+        let ckpt = checkpoint::load(&ckpt_dir)?;
+        let progress = ckpt
+            .meta
+            .progress
+            .clone()
+            .ok_or_else(|| TrainError::Resume("the checkpoint has no trainer progress".into()))?;
+        let mut saved = ckpt.meta.config.clone();
+        saved.train.steps = tc.steps;
+        if saved != config {
+            return Err(TrainError::Resume(
+                "the configuration differs from the checkpoint's (only --steps may change)".into(),
+            ));
+        }
+        let replay = ckpt
+            .replay
+            .ok_or_else(|| TrainError::Resume("the checkpoint has no replay buffer".into()))?;
+        tracing::info!(step = progress.step, "resuming from {}", ckpt_dir.display());
+        (ckpt.learner, replay, progress.rng, progress.step, progress.episodes, progress.best_eval_return)
+    } else {
+        let mut rng = Rng::seed_from_u64(tc.seed);
+        let learner = Learner::new(config.learner.clone(), o, a, &mut rng)?;
+        (learner, ReplayBuffer::new(tc.buffer_size, o, a), rng, 0, 0, None)
+    };
+
+    let metrics_path = opts.out.join("metrics.jsonl");
+    let mut metrics = MetricsWriter::open(&metrics_path, opts.resume).map_err(io(&metrics_path))?;
+    let bar = if opts.progress {
+        ProgressBar::new(tc.steps)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps ({per_sec}) {msg}")
+            .expect("valid template"),
+    );
+    bar.set_position(step);
+
+    let started = Instant::now();
+    let mut batch = Batch::zeros(config.learner.batch_size, o, a);
+    let mut obs: Option<Vec<f64>> = None;
+    let mut obs32 = vec![0.0f32; o];
+    let mut unit = vec![0.0f32; a];
+    let mut action = vec![0.0f64; a];
+    let mut episode_return = 0.0;
+    let mut window = Window {
+        started: Some(Instant::now()),
+        start_step: step,
+        ..Window::default()
+    };
+    let mut last_eval = f64::NAN;
+    let mut checkpoint_due = false;
+
+    while step < tc.steps {
+        let current = match obs.take() {
+            Some(v) => v,
+            None => env.reset(rng.next_u64()),
+        };
+        for (d, s) in obs32.iter_mut().zip(&current) {
+            *d = *s as f32;
+        }
+        if step < tc.learning_starts {
+            for u in &mut unit {
+                *u = rng.uniform_range(-1.0, 1.0) as f32;
+            }
+        } else {
+            learner.act(&obs32, false, &mut rng, &mut unit);
+        }
+        spec.scale_action(&unit, &mut action);
+        let result = env.step(&action)?;
+        let next32: Vec<f32> = result.obs.iter().map(|&x| x as f32).collect();
+        replay.push(Transition {
+            obs: &obs32,
+            action: &unit,
+            reward: result.reward as f32,
+            next_obs: &next32,
+            terminated: result.terminated,
+        })?;
+        episode_return += result.reward;
+        step += 1;
+        let episode_over = result.terminated || result.truncated;
+        if episode_over {
+            episodes += 1;
+            window.returns.push(episode_return);
+            episode_return = 0.0;
+        } else {
+            obs = Some(result.obs);
+        }
+
+        if step > tc.learning_starts {
+            for _ in 0..tc.updates_per_step {
+                replay.sample_into(&mut batch, &mut rng)?;
+                window.add(learner.update(&batch, &mut rng));
+            }
+        }
+
+        if step % tc.log_interval == 0 {
+            let elapsed = window.started.map_or(0.0, |t| t.elapsed().as_secs_f64());
+            let record = TrainRecord {
+                step,
+                updates: learner.updates(),
+                episodes,
+                episode_return: (!window.returns.is_empty())
+                    .then(|| window.returns.iter().sum::<f64>() / window.returns.len() as f64),
+                gamma: learner.discount().gamma(),
+                velocity: learner.discount().velocity(),
+                j_alpha: window.mean(0),
+                alpha: learner.temperature().alpha() as f64,
+                entropy: window.mean(1),
+                critic_loss: window.mean(2),
+                actor_loss: window.mean(3),
+                buffer: replay.len(),
+                steps_per_s: (step - window.start_step) as f64 / elapsed.max(1e-9),
+                wall_s: started.elapsed().as_secs_f64(),
+            };
+            metrics.write(&Record::Train(record)).map_err(io(&metrics_path))?;
+            window = Window {
+                started: Some(Instant::now()),
+                start_step: step,
+                last: window.last,
+                ..Window::default()
+            };
+        }
+
+        if step % tc.eval_interval == 0 || step == tc.steps {
+            let result = evaluate(&mut learner, eval_env.as_mut(), tc.eval_episodes, tc.seed)?;
+            last_eval = result.mean();
+            best = Some(best.map_or(last_eval, |b: f64| b.max(last_eval)));
+            let record = EvalRecord {
+                step,
+                mean_return: last_eval,
+                std_return: result.std(),
+                episodes: result.returns.len(),
+                gamma: learner.discount().gamma(),
+                alpha: learner.temperature().alpha() as f64,
+                wall_s: started.elapsed().as_secs_f64(),
+            };
+            metrics.write(&Record::Eval(record)).map_err(io(&metrics_path))?;
+            tracing::debug!(step, mean_return = last_eval, "evaluation");
+        }
+        bar.set_position(step);
+        bar.set_message(format!(
+            "eval {last_eval:.1}  γ_H {:.5}  α {:.3}",
+            learner.discount().gamma(),
+            learner.temperature().alpha()
+        ));
+
+        if tc.checkpoint_interval > 0 && step % tc.checkpoint_interval == 0 {
+            checkpoint_due = true;
+        }
+        if checkpoint_due && obs.is_none() && step < tc.steps {
+            let progress = TrainerProgress {
+                step,
+                episodes,
+                rng: rng.clone(),
+                best_eval_return: best,
+            };
+            checkpoint::save(&ckpt_dir, &config, &learner, Some(&replay), Some(progress))?;
+            checkpoint_due = false;
+        }
+    }
+    bar.finish_and_clear();
+
+    // The final checkpoint; if it falls mid-episode a resumed run starts a fresh episode.
+    let progress = TrainerProgress {
+        step,
+        episodes,
+        rng,
+        best_eval_return: best,
+    };
+    checkpoint::save(&ckpt_dir, &config, &learner, Some(&replay), Some(progress))?;
+    let summary = TrainSummary {
+        task: tc.task.clone(),
+        algo: config.algo().name().to_string(),
+        seed: tc.seed,
+        steps: step,
+        updates: learner.updates(),
+        wall_s: started.elapsed().as_secs_f64(),
+        final_eval_mean_return: last_eval,
+        best_eval_mean_return: best.unwrap_or(f64::NAN),
+        final_gamma: learner.discount().gamma(),
+        final_alpha: learner.temperature().alpha() as f64,
+    };
+    let summary_path = opts.out.join("summary.json");
+    let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
+    std::fs::write(&summary_path, json).map_err(io(&summary_path))?;
+    Ok(summary)
+}
