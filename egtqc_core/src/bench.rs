@@ -110,7 +110,16 @@ pub fn sgemm_peak_gflops() -> f64 {
 /// the paper's network sizes, on `threads` threads.
 pub fn bench_update(critics: usize, threads: usize, updates: usize, warmup: usize) -> UpdateBench {
     set_threads(threads);
-    let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("thread pool");
+    // Running inside the pool makes this thread one of its workers, so the row splits of the
+    // matrix products hand half their work to the other worker instead of waking two.
+    pool.install(|| bench_update_in_pool(critics, threads, updates, warmup))
+}
+
+fn bench_update_in_pool(critics: usize, threads: usize, updates: usize, warmup: usize) -> UpdateBench {
     let config = LearnerConfig {
         critics,
         ..LearnerConfig::default()

@@ -2,6 +2,19 @@
 
 use num_traits::Float;
 
+/// Weighted Huber loss of one pair and its slope w.r.t. δ, without branches:
+/// Huber(δ) = c·(|δ| − c/2) with c = clip(δ, −1, 1), weight |τ − 1{δ<0}|.
+#[inline(always)]
+fn pair<T: Float>(delta: T, tau: T, half: T) -> (T, T) {
+    let one = T::one();
+    // Plain selects rather than `max`/`min` (whose NaN rules block vectorisation).
+    let clipped = if delta > one { one } else if delta < -one { -one } else { delta };
+    let negative = delta < T::zero();
+    let weight = if negative { one - tau } else { tau };
+    let c = clipped.abs();
+    (weight * c * (delta.abs() - half * c), weight * clipped)
+}
+
 /// Mean quantile Huber loss (κ = 1) between predicted atoms and target atoms, and its gradient.
 ///
 /// `current` is `rows × (members·atoms)` (the critics' atoms, member-major inside a row; atom
@@ -24,28 +37,31 @@ pub fn quantile_huber_loss<T: Float>(
     let scale = T::one() / T::from(rows * width * kept).expect("count fits");
     let half = T::from(0.5).expect("constant");
     let two_m = T::from(2 * atoms).expect("count fits");
+    let taus: Vec<T> = (0..width)
+        .map(|col| T::from(2 * (col % atoms) + 1).expect("count fits") / two_m)
+        .collect();
+    // Per-atom accumulators: the inner loop runs across the atoms of a row, which are
+    // independent, so it vectorises without reordering any sum.
+    let mut loss_acc = vec![T::zero(); width];
     let mut total = T::zero();
     for ((z_row, y_row), g_row) in current
         .chunks_exact(width)
         .zip(target.chunks_exact(kept))
         .zip(grad.chunks_exact_mut(width))
     {
-        for (col, (&z, g)) in z_row.iter().zip(g_row.iter_mut()).enumerate() {
-            let tau = T::from(2 * (col % atoms) + 1).expect("count fits") / two_m;
-            let (mut loss, mut slope) = (T::zero(), T::zero());
-            let below = T::one() - tau;
-            for &y in y_row {
-                // Branch-free so the loop vectorises: Huber(δ) = c·(|δ| − c/2) with c = min(|δ|, 1).
-                let delta = y - z;
-                let clipped = delta.max(-T::one()).min(T::one());
-                let weight = if delta < T::zero() { below } else { tau };
-                let huber = clipped.abs() * (delta.abs() - half * clipped.abs());
-                loss = loss + weight * huber;
-                slope = slope + weight * clipped;
+        loss_acc.iter_mut().for_each(|l| *l = T::zero());
+        g_row.iter_mut().for_each(|g| *g = T::zero());
+        for &y in y_row {
+            for (((&z, &tau), l), g) in z_row.iter().zip(&taus).zip(loss_acc.iter_mut()).zip(g_row.iter_mut()) {
+                let (loss, slope) = pair(y - z, tau, half);
+                *l = *l + loss;
+                *g = *g + slope;
             }
-            total = total + loss;
-            // d/dz of huber(y − z) is −clip(δ, −1, 1).
-            *g = -slope * scale;
+        }
+        for (l, g) in loss_acc.iter().zip(g_row.iter_mut()) {
+            total = total + *l;
+            // d/dz of Huber(y − z) is −clip(δ, −1, 1).
+            *g = -*g * scale;
         }
     }
     total * scale

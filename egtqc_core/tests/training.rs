@@ -1,0 +1,97 @@
+//! End-to-end training on Pendulum: learning, and bit-exact resumption from checkpoints.
+
+use std::path::Path;
+
+use egtqc_core::checkpoint;
+use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
+use egtqc_core::trainer::{train, TrainOptions};
+
+fn pendulum() -> RunConfig {
+    RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap()
+}
+
+fn opts(out: &Path, resume: bool) -> TrainOptions {
+    TrainOptions {
+        out: out.to_path_buf(),
+        resume,
+        progress: false,
+    }
+}
+
+/// The bar: mean evaluation return ≥ −250 within 15k steps. One seed here; the
+/// three-seed, both-algorithm version is `cargo xtask bench learning`.
+#[test]
+fn eg_tqc_learns_pendulum_within_15k_steps() {
+    let dir = tempdir("learn");
+    let mut config = pendulum();
+    config.train.threads = 2;
+    assert_eq!(config.train.steps, 15_000);
+    let summary = train(config, &opts(&dir, false)).unwrap();
+    assert_eq!(summary.steps, 15_000);
+    assert_eq!(summary.updates, 15_000 - 100);
+    assert!(
+        summary.final_eval_mean_return >= -250.0,
+        "final evaluation return {} < −250",
+        summary.final_eval_mean_return
+    );
+    // γ_H stayed inside its range and moved (the controller is live).
+    assert!((0.97..=0.99).contains(&summary.final_gamma));
+    assert_ne!(summary.final_gamma, 0.98);
+    let (records, skipped) = egtqc_core::metrics::read_records(&dir.join("metrics.jsonl")).unwrap();
+    assert_eq!(skipped, 0);
+    assert!(records.len() >= 30, "15 train windows + 15 evaluations");
+}
+
+#[test]
+fn resumed_training_continues_bit_for_bit() {
+    let mut config = pendulum().with_algo(Algo::EgTqc, None).unwrap();
+    config.learner.actor_hidden = vec![32, 32];
+    config.learner.critic_hidden = vec![32, 32];
+    config.learner.batch_size = 32;
+    config.train.threads = 1;
+    config.train.steps = 1_000;
+    config.train.eval_interval = 500;
+    config.train.eval_episodes = 2;
+    config.train.checkpoint_interval = 400;
+    config.train.buffer_size = 700; // the ring wraps before the end
+
+    let straight = tempdir("straight");
+    train(config.clone(), &opts(&straight, false)).unwrap();
+
+    let split = tempdir("split");
+    let mut first = config.clone();
+    first.train.steps = 600;
+    train(first, &opts(&split, false)).unwrap();
+    let halfway = checkpoint::load_meta(&split.join("checkpoint")).unwrap();
+    assert_eq!(halfway.progress.unwrap().step, 600);
+    train(config, &opts(&split, true)).unwrap();
+
+    let a = std::fs::read(straight.join("checkpoint/model.safetensors")).unwrap();
+    let b = std::fs::read(split.join("checkpoint/model.safetensors")).unwrap();
+    assert!(a == b, "resumed run diverged from the uninterrupted one");
+    let ra = std::fs::read(straight.join("checkpoint/replay.safetensors")).unwrap();
+    let rb = std::fs::read(split.join("checkpoint/replay.safetensors")).unwrap();
+    assert!(ra == rb, "replay buffers differ");
+}
+
+#[test]
+fn resume_refuses_a_changed_configuration() {
+    let mut config = pendulum();
+    config.learner.actor_hidden = vec![8];
+    config.learner.critic_hidden = vec![8];
+    config.learner.batch_size = 8;
+    config.train.steps = 250;
+    config.train.eval_episodes = 1;
+    let dir = tempdir("changed");
+    train(config.clone(), &opts(&dir, false)).unwrap();
+    config.learner.tau = 0.01;
+    let err = train(config, &opts(&dir, true)).unwrap_err();
+    assert!(err.to_string().contains("configuration differs"), "{err}");
+}
+
+fn tempdir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("egtqc-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
