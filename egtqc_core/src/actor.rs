@@ -28,7 +28,13 @@ fn softplus<T: Float>(x: T) -> T {
 ///
 /// `heads` is `rows × 2A` (means then raw log-stds), `noise` is `rows × A`; writes `actions`
 /// (`rows × A`) and `log_prob` (`rows`).
-pub fn squashed_sample<T: Float>(heads: &[T], noise: &[T], act_dim: usize, actions: &mut [T], log_prob: &mut [T]) {
+pub fn squashed_sample<T: Float>(
+    heads: &[T],
+    noise: &[T],
+    act_dim: usize,
+    actions: &mut [T],
+    log_prob: &mut [T],
+) {
     let half_log_2pi: T = c(0.5 * (2.0 * std::f64::consts::PI).ln());
     let ln2: T = c(std::f64::consts::LN_2);
     let two: T = c(2.0);
@@ -79,7 +85,11 @@ pub fn squashed_sample_backward<T: Float>(
             let g_u = ga[i] * (T::one() - a[i] * a[i]) + glp * two * a[i];
             gh[i] = g_u;
             let inside = raw >= c(LOG_STD_MIN) && raw <= c(LOG_STD_MAX);
-            gh[act_dim + i] = if inside { g_u * std * e[i] - glp } else { T::zero() };
+            gh[act_dim + i] = if inside {
+                g_u * std * e[i] - glp
+            } else {
+                T::zero()
+            };
         }
     }
 }
@@ -115,7 +125,11 @@ impl Actor {
 
     /// An actor around an existing network (whose output must be `2·act_dim`).
     pub fn from_net(net: Ensemble<f32>, act_dim: usize) -> Self {
-        assert_eq!(net.shape().output(), 2 * act_dim, "actor output must be 2·act_dim");
+        assert_eq!(
+            net.shape().output(),
+            2 * act_dim,
+            "actor output must be 2·act_dim"
+        );
         assert_eq!(net.shape().members(), 1, "an actor is a single network");
         Self { net, act_dim }
     }
@@ -187,7 +201,13 @@ impl Actor {
 
     /// Gradients of a loss w.r.t. the actor parameters, given its gradients w.r.t. the sampled
     /// actions and log-probabilities of the last `sample` on `pass`.
-    pub fn backward(&self, pass: &mut ActorPass, grad_actions: &[f32], grad_log_prob: &[f32], grads: &mut [f32]) {
+    pub fn backward(
+        &self,
+        pass: &mut ActorPass,
+        grad_actions: &[f32],
+        grad_log_prob: &[f32],
+        grads: &mut [f32],
+    ) {
         let rows = pass.net.rows();
         let a = self.act_dim;
         squashed_sample_backward(
@@ -199,7 +219,9 @@ impl Actor {
             a,
             &mut pass.head_grad[..rows * 2 * a],
         );
-        pass.net.output_grad_mut().copy_from_slice(&pass.head_grad[..rows * 2 * a]);
+        pass.net
+            .output_grad_mut()
+            .copy_from_slice(&pass.head_grad[..rows * 2 * a]);
         self.net.backward(&mut pass.net, Some(grads), false);
     }
 }
@@ -214,7 +236,8 @@ mod tests {
         let mut a = vec![0.0; rows * a_dim];
         let mut lp = vec![0.0; rows];
         squashed_sample(heads, noise, a_dim, &mut a, &mut lp);
-        a.iter().zip(wa).map(|(x, w)| x * w).sum::<f64>() + lp.iter().zip(wl).map(|(x, w)| x * w).sum::<f64>()
+        a.iter().zip(wa).map(|(x, w)| x * w).sum::<f64>()
+            + lp.iter().zip(wl).map(|(x, w)| x * w).sum::<f64>()
     }
 
     #[test]
@@ -270,7 +293,11 @@ mod tests {
             hp[i] -= 2.0 * h;
             let down = objective(&hp, &noise, a_dim, &wa, &wl);
             let fd = (up - down) / (2.0 * h);
-            assert!((fd - g[i]).abs() < 1e-6 * (1.0 + fd.abs()), "head {i}: fd {fd} vs {}", g[i]);
+            assert!(
+                (fd - g[i]).abs() < 1e-6 * (1.0 + fd.abs()),
+                "head {i}: fd {fd} vs {}",
+                g[i]
+            );
         }
     }
 }

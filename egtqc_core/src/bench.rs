@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::nn::matmul::{matmul, set_threads, View, ViewMut};
+use rayon::prelude::*;
+
+use crate::nn::matmul::{matmul, View, ViewMut};
 use crate::rng::Rng;
 use crate::tqc::{Batch, Learner};
 use crate::LearnerConfig;
@@ -58,7 +60,8 @@ pub fn update_macs(learner: &Learner) -> f64 {
     let critic = learner.critic().shape();
     let fwd = |s: &crate::nn::EnsembleShape| s.forward_macs(b) as f64;
     // Backward with weight gradients: dW for all layers + dX for all but the first.
-    let first = |s: &crate::nn::EnsembleShape| (b * s.members() * s.sizes()[0] * s.sizes()[1]) as f64;
+    let first =
+        |s: &crate::nn::EnsembleShape| (b * s.members() * s.sizes()[0] * s.sizes()[1]) as f64;
     let bwd_weights = |s: &crate::nn::EnsembleShape| fwd(s) + (fwd(s) - first(s));
     let actor_macs = 2.0 * fwd(actor) + bwd_weights(actor);
     let critic_macs = fwd(critic) /* target */ + fwd(critic) + bwd_weights(critic) /* critic step */
@@ -71,36 +74,39 @@ pub fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|kb| kb.parse::<f64>().ok()))
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|kb| kb.parse::<f64>().ok())
+            })
         })
         .map_or(0.0, |kb| kb / 1024.0)
 }
 
-/// Best observed SGEMM rate over square and update-shaped products, in GFLOP/s.
-pub fn sgemm_peak_gflops() -> f64 {
+/// Best observed SGEMM rate, in GFLOP/s, of `threads` independent single-threaded products
+/// running at once (the way the learner uses the cores), over update-sized and larger squares.
+pub fn sgemm_peak_gflops(threads: usize) -> f64 {
     let mut best: f64 = 0.0;
-    for &(m, n, k, reps) in &[(256, 256, 256, 200), (1024, 1024, 1024, 6), (512, 512, 512, 40)] {
-        let a = vec![0.5f32; m * k];
-        let b = vec![0.25f32; k * n];
-        let mut c = vec![0.0f32; m * n];
-        let run = |c: &mut [f32]| {
-            matmul(
-                ViewMut::row_major(c, m, n),
-                View::row_major(&a, m, k),
-                View::row_major(&b, k, n),
-                false,
-            )
+    for &(m, reps) in &[(256, 200), (512, 40), (1024, 6)] {
+        let a = vec![0.5f32; m * m];
+        let b = vec![0.25f32; m * m];
+        let mut outs = vec![vec![0.0f32; m * m]; threads];
+        let run = |c: &mut Vec<f32>| {
+            for _ in 0..reps {
+                matmul(
+                    ViewMut::row_major(c, m, m),
+                    View::row_major(&a, m, m),
+                    View::row_major(&b, m, m),
+                    false,
+                );
+            }
         };
-        run(&mut c);
+        outs.par_iter_mut().for_each(run);
         for _ in 0..3 {
             let t = Instant::now();
-            for _ in 0..reps {
-                run(&mut c);
-            }
+            outs.par_iter_mut().for_each(run);
             let secs = t.elapsed().as_secs_f64();
-            best = best.max(2.0 * (m * n * k * reps) as f64 / secs / 1e9);
+            best = best.max(2.0 * (m * m * m * reps * threads) as f64 / secs / 1e9);
         }
     }
     best
@@ -109,26 +115,37 @@ pub fn sgemm_peak_gflops() -> f64 {
 /// Times `updates` TQC updates (after `warmup`) with `critics` critics on Hopper shapes and
 /// the paper's network sizes, on `threads` threads.
 pub fn bench_update(critics: usize, threads: usize, updates: usize, warmup: usize) -> UpdateBench {
-    set_threads(threads);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .expect("thread pool");
-    // Running inside the pool makes this thread one of its workers, so the row splits of the
-    // matrix products hand half their work to the other worker instead of waking two.
+    // Running inside the pool makes this thread one of its workers, so the shards of an
+    // update are handed to the other worker instead of waking two.
     pool.install(|| bench_update_in_pool(critics, threads, updates, warmup))
 }
 
-fn bench_update_in_pool(critics: usize, threads: usize, updates: usize, warmup: usize) -> UpdateBench {
+fn bench_update_in_pool(
+    critics: usize,
+    threads: usize,
+    updates: usize,
+    warmup: usize,
+) -> UpdateBench {
     let config = LearnerConfig {
         critics,
         ..LearnerConfig::default()
     };
     let mut rng = Rng::seed_from_u64(0);
-    let mut learner = Learner::new(config, HOPPER_OBS, HOPPER_ACT, &mut rng).expect("valid benchmark config");
+    let mut learner = Learner::new(config, HOPPER_OBS, HOPPER_ACT, &mut rng)
+        .expect("valid benchmark config")
+        .with_threads(threads);
     let b = learner.config().batch_size;
     let mut batch = Batch::zeros(b, HOPPER_OBS, HOPPER_ACT);
-    for v in batch.obs.iter_mut().chain(batch.next_obs.iter_mut()).chain(batch.reward.iter_mut()) {
+    for v in batch
+        .obs
+        .iter_mut()
+        .chain(batch.next_obs.iter_mut())
+        .chain(batch.reward.iter_mut())
+    {
         *v = rng.normal() as f32;
     }
     for v in &mut batch.action {
@@ -145,7 +162,7 @@ fn bench_update_in_pool(critics: usize, threads: usize, updates: usize, warmup: 
     let flops = 2.0 * update_macs(&learner);
     let updates_per_s = updates as f64 / secs;
     let update_gflops = flops * updates_per_s / 1e9;
-    let peak = sgemm_peak_gflops();
+    let peak = sgemm_peak_gflops(threads);
     UpdateBench {
         implementation: "egtqc",
         critics,

@@ -56,7 +56,9 @@ pub enum CheckpointError {
         message: String,
     },
     /// A layout this build cannot read.
-    #[error("checkpoint format version {found} is not supported (this build reads {FORMAT_VERSION})")]
+    #[error(
+        "checkpoint format version {found} is not supported (this build reads {FORMAT_VERSION})"
+    )]
     Version {
         /// Version found.
         found: u32,
@@ -183,7 +185,12 @@ type Entry = (String, Dtype, Vec<usize>, Vec<u8>);
 
 fn named_entries(names: &[NamedRange], flat: &[f32], out: &mut Vec<Entry>) {
     for t in names {
-        out.push((t.name.clone(), Dtype::F32, t.shape.clone(), f32_bytes(&flat[t.range.clone()])));
+        out.push((
+            t.name.clone(),
+            Dtype::F32,
+            t.shape.clone(),
+            f32_bytes(&flat[t.range.clone()]),
+        ));
     }
 }
 
@@ -228,16 +235,57 @@ pub fn save(
     let actor_shape = learner.actor().net().shape();
     let cshape = learner.critic().shape();
     let mut entries = Vec::new();
-    named_entries(&actor_tensors(actor_shape, "actor"), &state.actor, &mut entries);
-    named_entries(&critic_tensors(cshape, "critic"), &state.critic, &mut entries);
-    named_entries(&critic_tensors(cshape, "critic_target"), &state.critic_target, &mut entries);
-    for (name, adam) in [("actor", &state.actor_adam), ("critic", &state.critic_adam), ("log_alpha", &state.alpha_adam)] {
-        entries.push((format!("optim.{name}.m"), Dtype::F32, vec![adam.m.len()], f32_bytes(&adam.m)));
-        entries.push((format!("optim.{name}.v"), Dtype::F32, vec![adam.v.len()], f32_bytes(&adam.v)));
+    named_entries(
+        &actor_tensors(actor_shape, "actor"),
+        &state.actor,
+        &mut entries,
+    );
+    named_entries(
+        &critic_tensors(cshape, "critic"),
+        &state.critic,
+        &mut entries,
+    );
+    named_entries(
+        &critic_tensors(cshape, "critic_target"),
+        &state.critic_target,
+        &mut entries,
+    );
+    for (name, adam) in [
+        ("actor", &state.actor_adam),
+        ("critic", &state.critic_adam),
+        ("log_alpha", &state.alpha_adam),
+    ] {
+        entries.push((
+            format!("optim.{name}.m"),
+            Dtype::F32,
+            vec![adam.m.len()],
+            f32_bytes(&adam.m),
+        ));
+        entries.push((
+            format!("optim.{name}.v"),
+            Dtype::F32,
+            vec![adam.v.len()],
+            f32_bytes(&adam.v),
+        ));
     }
-    entries.push(("log_alpha".into(), Dtype::F32, vec![1], f32_bytes(&[state.log_alpha])));
-    entries.push(("gamma".into(), Dtype::F64, vec![1], f64_bytes(&[state.gamma])));
-    entries.push(("velocity".into(), Dtype::F64, vec![1], f64_bytes(&[state.velocity])));
+    entries.push((
+        "log_alpha".into(),
+        Dtype::F32,
+        vec![1],
+        f32_bytes(&[state.log_alpha]),
+    ));
+    entries.push((
+        "gamma".into(),
+        Dtype::F64,
+        vec![1],
+        f64_bytes(&[state.gamma]),
+    ));
+    entries.push((
+        "velocity".into(),
+        Dtype::F64,
+        vec![1],
+        f64_bytes(&[state.velocity]),
+    ));
     let model_path = dir.join(MODEL_FILE);
     let model = serialize(&entries, &model_path)?;
     write_atomic(&model_path, &model)?;
@@ -276,7 +324,11 @@ pub fn save(
         act_dim: learner.act_dim(),
         config: config.clone(),
         updates: state.updates,
-        adam_steps: [state.actor_adam.step, state.critic_adam.step, state.alpha_adam.step],
+        adam_steps: [
+            state.actor_adam.step,
+            state.critic_adam.step,
+            state.alpha_adam.step,
+        ],
         progress,
         replay_len,
         replay_cursor,
@@ -298,10 +350,13 @@ struct Reader<'a> {
 
 impl Reader<'_> {
     fn raw(&self, name: &str, dtype: Dtype, shape: &[usize]) -> Result<&[u8], CheckpointError> {
-        let t = self.tensors.tensor(name).map_err(|_| CheckpointError::MissingTensor {
-            path: self.path.to_path_buf(),
-            name: name.to_string(),
-        })?;
+        let t = self
+            .tensors
+            .tensor(name)
+            .map_err(|_| CheckpointError::MissingTensor {
+                path: self.path.to_path_buf(),
+                name: name.to_string(),
+            })?;
         if t.dtype() != dtype || t.shape() != shape {
             return Err(CheckpointError::Mismatch {
                 path: self.path.to_path_buf(),
@@ -338,7 +393,9 @@ impl Reader<'_> {
 fn read_checked(path: &Path, checksum: &str) -> Result<Vec<u8>, CheckpointError> {
     let bytes = fs::read(path).map_err(io_err(path))?;
     if fnv1a(&bytes) != checksum {
-        return Err(CheckpointError::Checksum { path: path.to_path_buf() });
+        return Err(CheckpointError::Checksum {
+            path: path.to_path_buf(),
+        });
     }
     Ok(bytes)
 }
@@ -394,11 +451,27 @@ pub fn load(dir: &Path) -> Result<Checkpoint, CheckpointError> {
         })
     };
     let state = LearnerState {
-        actor: r.flat(&actor_tensors(&actor_shape, "actor"), actor_shape.param_count())?,
+        actor: r.flat(
+            &actor_tensors(&actor_shape, "actor"),
+            actor_shape.param_count(),
+        )?,
         critic: r.flat(&critic_tensors(&cshape, "critic"), cshape.param_count())?,
-        critic_target: r.flat(&critic_tensors(&cshape, "critic_target"), cshape.param_count())?,
-        actor_adam: adam("actor", lc.actor_lr, actor_shape.param_count(), meta.adam_steps[0])?,
-        critic_adam: adam("critic", lc.critic_lr, cshape.param_count(), meta.adam_steps[1])?,
+        critic_target: r.flat(
+            &critic_tensors(&cshape, "critic_target"),
+            cshape.param_count(),
+        )?,
+        actor_adam: adam(
+            "actor",
+            lc.actor_lr,
+            actor_shape.param_count(),
+            meta.adam_steps[0],
+        )?,
+        critic_adam: adam(
+            "critic",
+            lc.critic_lr,
+            cshape.param_count(),
+            meta.adam_steps[1],
+        )?,
         alpha_adam: adam("log_alpha", lc.alpha_lr, 1, meta.adam_steps[2])?,
         log_alpha: r.f32s("log_alpha", &[1])?[0],
         gamma: r.f64_scalar("gamma")?,
@@ -407,27 +480,37 @@ pub fn load(dir: &Path) -> Result<Checkpoint, CheckpointError> {
     };
     let learner = Learner::from_state(lc.clone(), o, a, state)?;
 
-    let replay = if meta.replay_len > 0 {
-        let path = dir.join(REPLAY_FILE);
-        let bytes = read_checked(&path, &meta.replay_checksum)?;
-        let r = parse_tensors(&path, &bytes)?;
-        let n = meta.replay_len;
-        let obs = r.f32s("obs", &[n, o])?;
-        let action = r.f32s("action", &[n, a])?;
-        let reward = r.f32s("reward", &[n])?;
-        let next_obs = r.f32s("next_obs", &[n, o])?;
-        let terminated = r.f32s("terminated", &[n])?;
-        let cols = [&obs[..], &action[..], &reward[..], &next_obs[..], &terminated[..]];
-        let capacity = meta.config.train.buffer_size.max(n);
-        let buf = ReplayBuffer::from_columns(capacity, o, a, cols, meta.replay_cursor).map_err(|e| {
-            CheckpointError::Tensors {
-                path: path.clone(),
-                message: e.to_string(),
-            }
-        })?;
-        Some(buf)
-    } else {
-        None
-    };
-    Ok(Checkpoint { meta, learner, replay })
+    let replay =
+        if meta.replay_len > 0 {
+            let path = dir.join(REPLAY_FILE);
+            let bytes = read_checked(&path, &meta.replay_checksum)?;
+            let r = parse_tensors(&path, &bytes)?;
+            let n = meta.replay_len;
+            let obs = r.f32s("obs", &[n, o])?;
+            let action = r.f32s("action", &[n, a])?;
+            let reward = r.f32s("reward", &[n])?;
+            let next_obs = r.f32s("next_obs", &[n, o])?;
+            let terminated = r.f32s("terminated", &[n])?;
+            let cols = [
+                &obs[..],
+                &action[..],
+                &reward[..],
+                &next_obs[..],
+                &terminated[..],
+            ];
+            let capacity = meta.config.train.buffer_size.max(n);
+            let buf = ReplayBuffer::from_columns(capacity, o, a, cols, meta.replay_cursor)
+                .map_err(|e| CheckpointError::Tensors {
+                    path: path.clone(),
+                    message: e.to_string(),
+                })?;
+            Some(buf)
+        } else {
+            None
+        };
+    Ok(Checkpoint {
+        meta,
+        learner,
+        replay,
+    })
 }

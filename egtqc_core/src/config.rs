@@ -213,7 +213,13 @@ mod tests {
             drop_per_net: 25,
             ..LearnerConfig::default()
         };
-        assert_eq!(cfg.validate(), Err(ConfigError::DropTooLarge { drop: 25, atoms: 25 }));
+        assert_eq!(
+            cfg.validate(),
+            Err(ConfigError::DropTooLarge {
+                drop: 25,
+                atoms: 25
+            })
+        );
         assert!(LearnerConfig::default().validate().is_ok());
     }
 }

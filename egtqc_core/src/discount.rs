@@ -139,7 +139,9 @@ impl DiscountConfig {
     /// A [`DiscountError`] naming the offending value.
     pub fn validate(&self) -> Result<(), DiscountError> {
         match self {
-            Self::Fixed { gamma } if !(*gamma > 0.0 && *gamma <= 1.0) => Err(DiscountError::BadFixed(*gamma)),
+            Self::Fixed { gamma } if !(*gamma > 0.0 && *gamma <= 1.0) => {
+                Err(DiscountError::BadFixed(*gamma))
+            }
             Self::Fixed { .. } => Ok(()),
             Self::EntropyGuided(c) => c.validate(),
         }
@@ -187,7 +189,11 @@ impl Discount {
     ///
     /// # Errors
     /// Invalid settings, or a γ outside the configured range.
-    pub fn restore(config: DiscountConfig, gamma: f64, velocity: f64) -> Result<Self, DiscountError> {
+    pub fn restore(
+        config: DiscountConfig,
+        gamma: f64,
+        velocity: f64,
+    ) -> Result<Self, DiscountError> {
         let mut d = Self::new(config)?;
         if let DiscountConfig::EntropyGuided(c) = config {
             if !(c.gamma_min..=c.gamma_max).contains(&gamma) || !velocity.is_finite() {
@@ -292,7 +298,10 @@ mod tests {
             gamma_max: 0.97,
             ..EntropyGuidedConfig::dmc()
         };
-        assert!(matches!(bad.validate(), Err(DiscountError::BadRange { .. })));
+        assert!(matches!(
+            bad.validate(),
+            Err(DiscountError::BadRange { .. })
+        ));
         assert!(Discount::new(DiscountConfig::Fixed { gamma: 1.5 }).is_err());
         assert_eq!(EntropyGuidedConfig::dmc().initial_gamma(), 0.98);
     }

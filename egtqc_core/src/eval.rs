@@ -19,7 +19,9 @@ impl EvalResult {
     /// Population standard deviation of the returns.
     pub fn std(&self) -> f64 {
         let m = self.mean();
-        (self.returns.iter().map(|r| (r - m).powi(2)).sum::<f64>() / self.returns.len().max(1) as f64).sqrt()
+        (self.returns.iter().map(|r| (r - m).powi(2)).sum::<f64>()
+            / self.returns.len().max(1) as f64)
+            .sqrt()
     }
 }
 
@@ -33,7 +35,12 @@ pub fn eval_seed(seed: u64, i: usize) -> u64 {
 ///
 /// # Errors
 /// An environment error (which would mean a bug: the policy's actions are finite and sized).
-pub fn evaluate(learner: &mut Learner, env: &mut dyn Env, episodes: usize, seed: u64) -> Result<EvalResult, EnvError> {
+pub fn evaluate(
+    learner: &mut Learner,
+    env: &mut dyn Env,
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalResult, EnvError> {
     let spec = env.spec().clone();
     let mut unit = vec![0.0f32; spec.act_dim()];
     let mut action = vec![0.0f64; spec.act_dim()];

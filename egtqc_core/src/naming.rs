@@ -57,7 +57,13 @@ pub fn critic_tensors(shape: &EnsembleShape, prefix: &str) -> Vec<NamedRange> {
     out
 }
 
-fn push_layer(out: &mut Vec<NamedRange>, shape: &EnsembleShape, layer: usize, member: usize, name: &str) {
+fn push_layer(
+    out: &mut Vec<NamedRange>,
+    shape: &EnsembleShape,
+    layer: usize,
+    member: usize,
+    name: &str,
+) {
     let (fan_in, fan_out) = (shape.sizes()[layer], shape.sizes()[layer + 1]);
     out.push(NamedRange {
         name: format!("{name}.weight"),
@@ -78,12 +84,20 @@ mod tests {
     #[test]
     fn names_cover_each_buffer_exactly_once() {
         for (shape, names) in [
-            (EnsembleShape::new(1, vec![5, 8, 8, 4]), actor_tensors as fn(&EnsembleShape, &str) -> Vec<NamedRange>),
+            (
+                EnsembleShape::new(1, vec![5, 8, 8, 4]),
+                actor_tensors as fn(&EnsembleShape, &str) -> Vec<NamedRange>,
+            ),
             (EnsembleShape::new(3, vec![7, 8, 8, 5]), critic_tensors),
         ] {
             let mut seen = vec![0; shape.param_count()];
             for t in names(&shape, "x") {
-                assert_eq!(t.range.len(), t.shape.iter().product::<usize>(), "{}", t.name);
+                assert_eq!(
+                    t.range.len(),
+                    t.shape.iter().product::<usize>(),
+                    "{}",
+                    t.name
+                );
                 for i in t.range {
                     seen[i] += 1;
                 }
@@ -96,7 +110,14 @@ mod tests {
             .collect();
         assert_eq!(
             names,
-            ["actor.l0.weight", "actor.l0.bias", "actor.mu.weight", "actor.mu.bias", "actor.log_std.weight", "actor.log_std.bias"]
+            [
+                "actor.l0.weight",
+                "actor.l0.bias",
+                "actor.mu.weight",
+                "actor.mu.bias",
+                "actor.log_std.weight",
+                "actor.log_std.bias"
+            ]
         );
     }
 }

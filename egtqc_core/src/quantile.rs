@@ -8,7 +8,13 @@ use num_traits::Float;
 fn pair<T: Float>(delta: T, tau: T, half: T) -> (T, T) {
     let one = T::one();
     // Plain selects rather than `max`/`min` (whose NaN rules block vectorisation).
-    let clipped = if delta > one { one } else if delta < -one { -one } else { delta };
+    let clipped = if delta > one {
+        one
+    } else if delta < -one {
+        -one
+    } else {
+        delta
+    };
     let negative = delta < T::zero();
     let weight = if negative { one - tau } else { tau };
     let c = clipped.abs();
@@ -30,9 +36,21 @@ pub fn quantile_huber_loss<T: Float>(
 ) -> T {
     let width = current.len() / rows;
     let kept = target.len() / rows;
-    assert_eq!(width * rows, current.len(), "current atoms do not tile the rows");
-    assert_eq!(kept * rows, target.len(), "target atoms do not tile the rows");
-    assert_eq!(width % atoms, 0, "row width is not a multiple of the atom count");
+    assert_eq!(
+        width * rows,
+        current.len(),
+        "current atoms do not tile the rows"
+    );
+    assert_eq!(
+        kept * rows,
+        target.len(),
+        "target atoms do not tile the rows"
+    );
+    assert_eq!(
+        width % atoms,
+        0,
+        "row width is not a multiple of the atom count"
+    );
     assert_eq!(grad.len(), current.len(), "gradient buffer size mismatch");
     let scale = T::one() / T::from(rows * width * kept).expect("count fits");
     let half = T::from(0.5).expect("constant");
@@ -52,7 +70,12 @@ pub fn quantile_huber_loss<T: Float>(
         loss_acc.iter_mut().for_each(|l| *l = T::zero());
         g_row.iter_mut().for_each(|g| *g = T::zero());
         for &y in y_row {
-            for (((&z, &tau), l), g) in z_row.iter().zip(&taus).zip(loss_acc.iter_mut()).zip(g_row.iter_mut()) {
+            for (((&z, &tau), l), g) in z_row
+                .iter()
+                .zip(&taus)
+                .zip(loss_acc.iter_mut())
+                .zip(g_row.iter_mut())
+            {
                 let (loss, slope) = pair(y - z, tau, half);
                 *l = *l + loss;
                 *g = *g + slope;
@@ -87,7 +110,9 @@ mod tests {
     fn gradient_matches_central_differences() {
         let mut rng = Rng::seed_from_u64(9);
         let (rows, members, atoms, kept) = (4, 3, 5, 11);
-        let current: Vec<f64> = (0..rows * members * atoms).map(|_| 2.0 * rng.normal()).collect();
+        let current: Vec<f64> = (0..rows * members * atoms)
+            .map(|_| 2.0 * rng.normal())
+            .collect();
         let target: Vec<f64> = (0..rows * kept).map(|_| 2.0 * rng.normal()).collect();
         let mut g = vec![0.0; current.len()];
         quantile_huber_loss(&current, &target, rows, atoms, &mut g);

@@ -98,7 +98,11 @@ impl ReplayBuffer {
 
     /// Bytes of transition storage (the raw `f32` columns).
     pub fn storage_bytes(&self) -> usize {
-        4 * (self.obs.len() + self.action.len() + self.reward.len() + self.next_obs.len() + self.terminated.len())
+        4 * (self.obs.len()
+            + self.action.len()
+            + self.reward.len()
+            + self.next_obs.len()
+            + self.terminated.len())
     }
 
     /// Appends a transition, overwriting the oldest when full.
@@ -142,7 +146,11 @@ impl ReplayBuffer {
         if i >= self.len {
             return None;
         }
-        let slot = if self.len < self.capacity { i } else { (self.next + i) % self.capacity };
+        let slot = if self.len < self.capacity {
+            i
+        } else {
+            (self.next + i) % self.capacity
+        };
         Some(self.slot(slot))
     }
 
@@ -227,7 +235,11 @@ impl ReplayBuffer {
                 return Err(ReplayError::NonFinite { field });
             }
         }
-        let cursor_ok = if n < capacity { next == n } else { next < capacity };
+        let cursor_ok = if n < capacity {
+            next == n
+        } else {
+            next < capacity
+        };
         if !cursor_ok {
             return Err(ReplayError::Length {
                 field: "cursor",
@@ -284,7 +296,8 @@ mod tests {
             push(&mut buf, k as f32);
         }
         let mut batch = Batch::zeros(2000, 2, 1);
-        buf.sample_into(&mut batch, &mut Rng::seed_from_u64(4)).unwrap();
+        buf.sample_into(&mut batch, &mut Rng::seed_from_u64(4))
+            .unwrap();
         let mut counts = [0usize; 10];
         for r in 0..batch.rows {
             let k = batch.reward[r];
@@ -292,9 +305,13 @@ mod tests {
             assert_eq!(batch.next_obs[2 * r], k + 1.0);
             counts[k as usize] += 1;
         }
-        assert!(counts.iter().all(|&c| (150..250).contains(&c)), "{counts:?}");
+        assert!(
+            counts.iter().all(|&c| (150..250).contains(&c)),
+            "{counts:?}"
+        );
         let mut again = Batch::zeros(2000, 2, 1);
-        buf.sample_into(&mut again, &mut Rng::seed_from_u64(4)).unwrap();
+        buf.sample_into(&mut again, &mut Rng::seed_from_u64(4))
+            .unwrap();
         assert_eq!(batch, again);
     }
 
@@ -308,7 +325,10 @@ mod tests {
             next_obs: &[0.0, 0.0],
             terminated: false,
         };
-        assert!(matches!(buf.push(bad), Err(ReplayError::Length { field: "obs", .. })));
+        assert!(matches!(
+            buf.push(bad),
+            Err(ReplayError::Length { field: "obs", .. })
+        ));
         let nan = Transition {
             obs: &[0.0, f32::NAN],
             ..bad
@@ -316,7 +336,10 @@ mod tests {
         assert_eq!(buf.push(nan), Err(ReplayError::NonFinite { field: "obs" }));
         assert!(buf.is_empty());
         let mut batch = Batch::zeros(1, 2, 1);
-        assert_eq!(buf.sample_into(&mut batch, &mut Rng::seed_from_u64(0)), Err(ReplayError::Empty));
+        assert_eq!(
+            buf.sample_into(&mut batch, &mut Rng::seed_from_u64(0)),
+            Err(ReplayError::Empty)
+        );
     }
 
     #[test]

@@ -159,7 +159,12 @@ impl RunConfig {
     pub fn validate(&self) -> Result<(), RunConfigError> {
         self.learner.validate()?;
         let t = &self.train;
-        if t.buffer_size == 0 || t.eval_episodes == 0 || t.threads == 0 || t.log_interval == 0 || t.eval_interval == 0 {
+        if t.buffer_size == 0
+            || t.eval_episodes == 0
+            || t.threads == 0
+            || t.log_interval == 0
+            || t.eval_interval == 0
+        {
             return Err(RunConfigError::Train(
                 "buffer_size, eval_episodes, eval_interval, log_interval and threads must be positive".into(),
             ));
@@ -187,18 +192,24 @@ impl RunConfig {
     pub fn with_algo(mut self, algo: Algo, gamma: Option<f64>) -> Result<Self, RunConfigError> {
         let current = self.learner.discount;
         self.learner.discount = match (algo, current) {
-            (Algo::Tqc, DiscountConfig::Fixed { gamma: g }) => DiscountConfig::Fixed { gamma: gamma.unwrap_or(g) },
+            (Algo::Tqc, DiscountConfig::Fixed { gamma: g }) => DiscountConfig::Fixed {
+                gamma: gamma.unwrap_or(g),
+            },
             (Algo::Tqc, DiscountConfig::EntropyGuided(c)) => DiscountConfig::Fixed {
                 gamma: gamma.unwrap_or(c.gamma_max),
             },
-            (Algo::EgTqc, DiscountConfig::EntropyGuided(c)) => DiscountConfig::EntropyGuided(EntropyGuidedConfig {
-                initial: gamma.or(c.initial),
-                ..c
-            }),
-            (Algo::EgTqc, DiscountConfig::Fixed { .. }) => DiscountConfig::EntropyGuided(EntropyGuidedConfig {
-                initial: gamma,
-                ..EntropyGuidedConfig::dmc()
-            }),
+            (Algo::EgTqc, DiscountConfig::EntropyGuided(c)) => {
+                DiscountConfig::EntropyGuided(EntropyGuidedConfig {
+                    initial: gamma.or(c.initial),
+                    ..c
+                })
+            }
+            (Algo::EgTqc, DiscountConfig::Fixed { .. }) => {
+                DiscountConfig::EntropyGuided(EntropyGuidedConfig {
+                    initial: gamma,
+                    ..EntropyGuidedConfig::dmc()
+                })
+            }
         };
         self.validate()?;
         Ok(self)
@@ -221,12 +232,19 @@ mod tests {
         assert_eq!(tqc.learner.discount, DiscountConfig::Fixed { gamma: 0.98 });
         let back = tqc.with_algo(Algo::EgTqc, None).unwrap();
         assert_eq!(back.algo(), Algo::EgTqc);
-        assert!(cfg.with_algo(Algo::EgTqc, Some(0.5)).is_err(), "initial γ_H outside the range");
+        assert!(
+            cfg.with_algo(Algo::EgTqc, Some(0.5)).is_err(),
+            "initial γ_H outside the range"
+        );
     }
 
     #[test]
     fn unknown_keys_are_reported_with_the_file_name() {
-        let err = RunConfig::parse("[train]\ntask = \"pendulum\"\nsteps = 1\nstpes = 2\n", "x.toml").unwrap_err();
+        let err = RunConfig::parse(
+            "[train]\ntask = \"pendulum\"\nsteps = 1\nstpes = 2\n",
+            "x.toml",
+        )
+        .unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains("x.toml") && msg.contains("stpes"), "{msg}");
     }

@@ -28,15 +28,11 @@ impl Temperature {
         self.log_alpha.exp()
     }
 
-    /// Computes J(α) = mean(log α · (−log π − H_T)) for the batch's log-probabilities, takes one
-    /// Adam step on log α, and returns J(α) evaluated before the step.
-    pub fn update(&mut self, log_prob: &[f32]) -> f64 {
-        let n = log_prob.len() as f64;
-        let drive = log_prob
-            .iter()
-            .map(|&lp| -(lp as f64) - self.target_entropy as f64)
-            .sum::<f64>()
-            / n;
+    /// Computes J(α) = mean(log α · (−log π − H_T)) = log α · (entropy − H_T) from the batch's
+    /// mean `entropy` = mean(−log π), takes one Adam step on log α, and returns J(α) evaluated
+    /// before the step.
+    pub fn update(&mut self, entropy: f64) -> f64 {
+        let drive = entropy - self.target_entropy as f64;
         let j = self.log_alpha as f64 * drive;
         let mut p = [self.log_alpha];
         self.optimizer.update(&mut p, &[drive as f32]);
@@ -53,10 +49,10 @@ mod tests {
     fn alpha_falls_when_entropy_exceeds_the_target() {
         let mut t = Temperature::new(1.0, -2.0, AdamConfig::with_lr(0.01));
         // −log π = 3 > H_T = −2: dJ/dlog α = 5 > 0, so log α decreases.
-        let j = t.update(&[-3.0, -3.0]);
+        let j = t.update(3.0);
         assert_eq!(j, 0.0); // log α was 0
         assert!((t.log_alpha + 0.01).abs() < 1e-6);
-        let j = t.update(&[-3.0]);
+        let j = t.update(3.0);
         assert!((j - (-0.01f64 * 5.0)).abs() < 1e-6);
     }
 }

@@ -16,7 +16,6 @@ use crate::checkpoint::{self, CheckpointError, TrainerProgress};
 use crate::env::{self, EnvError};
 use crate::eval::evaluate;
 use crate::metrics::{EvalRecord, MetricsWriter, Record, TrainRecord};
-use crate::nn::matmul::set_threads;
 use crate::replay::{ReplayBuffer, ReplayError, Transition};
 use crate::rng::Rng;
 use crate::run_config::RunConfig;
@@ -100,7 +99,11 @@ struct Window {
 impl Window {
     fn add(&mut self, s: UpdateStats) {
         self.n += 1;
-        for (acc, v) in self.sum.iter_mut().zip([s.alpha_loss, s.entropy, s.critic_loss, s.actor_loss]) {
+        for (acc, v) in
+            self.sum
+                .iter_mut()
+                .zip([s.alpha_loss, s.entropy, s.critic_loss, s.actor_loss])
+        {
             *acc += v;
         }
         self.last = s;
@@ -127,9 +130,22 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
 /// # Errors
 /// See [`TrainError`].
 pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(config.train.threads)
+        .build()
+        .map_err(|e| {
+            TrainError::Resume(format!(
+                "cannot start {} threads: {e}",
+                config.train.threads
+            ))
+        })?;
+    // Inside the pool this thread is one of its workers, so an update's shards run here and on
+    // the other workers without a hand-off.
+    pool.install(|| train_in_pool(config, opts))
+}
+
+fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
     let tc = config.train.clone();
-    set_threads(tc.threads);
-    let _ = rayon::ThreadPoolBuilder::new().num_threads(tc.threads).build_global();
     let mut env = env::make(&tc.task)?;
     let mut eval_env = env::make(&tc.task)?;
     let spec = env.spec().clone();
@@ -139,11 +155,10 @@ pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, Tra
 
     let (mut learner, mut replay, mut rng, mut step, mut episodes, mut best) = if opts.resume {
         let ckpt = checkpoint::load(&ckpt_dir)?;
-        let progress = ckpt
-            .meta
-            .progress
-            .clone()
-            .ok_or_else(|| TrainError::Resume("the checkpoint has no trainer progress".into()))?;
+        let progress =
+            ckpt.meta.progress.clone().ok_or_else(|| {
+                TrainError::Resume("the checkpoint has no trainer progress".into())
+            })?;
         let mut saved = ckpt.meta.config.clone();
         saved.train.steps = tc.steps;
         if saved != config {
@@ -155,11 +170,27 @@ pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, Tra
             .replay
             .ok_or_else(|| TrainError::Resume("the checkpoint has no replay buffer".into()))?;
         tracing::info!(step = progress.step, "resuming from {}", ckpt_dir.display());
-        (ckpt.learner, replay, progress.rng, progress.step, progress.episodes, progress.best_eval_return)
+        let learner = ckpt.learner.with_threads(tc.threads);
+        (
+            learner,
+            replay,
+            progress.rng,
+            progress.step,
+            progress.episodes,
+            progress.best_eval_return,
+        )
     } else {
         let mut rng = Rng::seed_from_u64(tc.seed);
-        let learner = Learner::new(config.learner.clone(), o, a, &mut rng)?;
-        (learner, ReplayBuffer::new(tc.buffer_size, o, a), rng, 0, 0, None)
+        let learner =
+            Learner::new(config.learner.clone(), o, a, &mut rng)?.with_threads(tc.threads);
+        (
+            learner,
+            ReplayBuffer::new(tc.buffer_size, o, a),
+            rng,
+            0,
+            0,
+            None,
+        )
     };
 
     let metrics_path = opts.out.join("metrics.jsonl");
@@ -170,8 +201,10 @@ pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, Tra
         ProgressBar::hidden()
     };
     bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps ({per_sec}) {msg}")
-            .expect("valid template"),
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps ({per_sec}) {msg}",
+        )
+        .expect("valid template"),
     );
     bar.set_position(step);
 
@@ -252,7 +285,9 @@ pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, Tra
                 steps_per_s: (step - window.start_step) as f64 / elapsed.max(1e-9),
                 wall_s: started.elapsed().as_secs_f64(),
             };
-            metrics.write(&Record::Train(record)).map_err(io(&metrics_path))?;
+            metrics
+                .write(&Record::Train(record))
+                .map_err(io(&metrics_path))?;
             window = Window {
                 started: Some(Instant::now()),
                 start_step: step,
@@ -274,7 +309,9 @@ pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, Tra
                 alpha: learner.temperature().alpha() as f64,
                 wall_s: started.elapsed().as_secs_f64(),
             };
-            metrics.write(&Record::Eval(record)).map_err(io(&metrics_path))?;
+            metrics
+                .write(&Record::Eval(record))
+                .map_err(io(&metrics_path))?;
             tracing::debug!(step, mean_return = last_eval, "evaluation");
         }
         bar.set_position(step);

@@ -66,7 +66,10 @@ fn tensor_names_follow_pytorch_modules() {
     assert_eq!(st.tensor("actor.mu.weight").unwrap().shape(), &[1, 16]);
     assert_eq!(st.tensor("actor.log_std.bias").unwrap().shape(), &[1]);
     assert_eq!(st.tensor("critic.1.l2.weight").unwrap().shape(), &[25, 16]);
-    assert_eq!(st.tensor("critic_target.0.l0.weight").unwrap().shape(), &[16, 4]);
+    assert_eq!(
+        st.tensor("critic_target.0.l0.weight").unwrap().shape(),
+        &[16, 4]
+    );
 }
 
 fn flip_byte(path: &Path, at: usize) {
@@ -110,7 +113,8 @@ fn missing_sidecar_names_the_file() {
 fn sidecar_that_disagrees_with_the_tensors_is_a_mismatch() {
     let (dir, ..) = saved("mismatch");
     let meta_path = dir.join(checkpoint::META_FILE);
-    let mut meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
+    let mut meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
     meta["config"]["learner"]["actor_hidden"] = serde_json::json!([32]);
     std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
     let err = checkpoint::load(&dir).unwrap_err();
@@ -125,6 +129,13 @@ fn future_format_versions_are_refused() {
     let (dir, ..) = saved("version");
     let meta_path = dir.join(checkpoint::META_FILE);
     let text = std::fs::read_to_string(&meta_path).unwrap();
-    std::fs::write(&meta_path, text.replace("\"format_version\": 1", "\"format_version\": 99")).unwrap();
-    assert!(matches!(checkpoint::load(&dir), Err(CheckpointError::Version { found: 99 })));
+    std::fs::write(
+        &meta_path,
+        text.replace("\"format_version\": 1", "\"format_version\": 99"),
+    )
+    .unwrap();
+    assert!(matches!(
+        checkpoint::load(&dir),
+        Err(CheckpointError::Version { found: 99 })
+    ));
 }

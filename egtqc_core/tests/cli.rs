@@ -23,10 +23,24 @@ fn train_then_eval_then_resume() {
     let dir = std::env::temp_dir().join(format!("egtqc-cli-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let out = dir.to_str().unwrap();
-    let o = egtqc(&["train", "--steps", "400", "--seed", "3", "--algo", "tqc", "--gamma", "0.97", "--out", out, "--no-progress"]);
+    let o = egtqc(&[
+        "train",
+        "--steps",
+        "400",
+        "--seed",
+        "3",
+        "--algo",
+        "tqc",
+        "--gamma",
+        "0.97",
+        "--out",
+        out,
+        "--no-progress",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("pendulum tqc seed 3"), "{}", stdout(&o));
-    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["algo"], "tqc");
     assert_eq!(summary["steps"], 400);
     assert_eq!(summary["final_gamma"], 0.97);
@@ -39,19 +53,51 @@ fn train_then_eval_then_resume() {
     assert_eq!(report["returns"].as_array().unwrap().len(), 2);
     assert!(report["mean_return"].as_f64().unwrap().is_finite());
 
-    let o = egtqc(&["train", "--steps", "600", "--seed", "3", "--algo", "tqc", "--gamma", "0.97", "--out", out, "--resume", "--no-progress"]);
+    let o = egtqc(&[
+        "train",
+        "--steps",
+        "600",
+        "--seed",
+        "3",
+        "--algo",
+        "tqc",
+        "--gamma",
+        "0.97",
+        "--out",
+        out,
+        "--resume",
+        "--no-progress",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["steps"], 600);
     assert_eq!(summary["updates"], 500);
 }
 
 #[test]
 fn bench_update_prints_one_json_object() {
-    let o = egtqc(&["bench", "update", "--critics", "2", "--threads", "1", "--updates", "3", "--warmup", "1", "--json"]);
+    let o = egtqc(&[
+        "bench",
+        "update",
+        "--critics",
+        "2",
+        "--threads",
+        "1",
+        "--updates",
+        "3",
+        "--warmup",
+        "1",
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let r: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
-    for key in ["updates_per_s", "peak_rss_mb", "sgemm_peak_gflops", "fraction_of_peak"] {
+    for key in [
+        "updates_per_s",
+        "peak_rss_mb",
+        "sgemm_peak_gflops",
+        "fraction_of_peak",
+    ] {
         assert!(r[key].as_f64().unwrap() > 0.0, "{key} in {r}");
     }
     assert_eq!(r["critics"], 2);
@@ -61,17 +107,41 @@ fn bench_update_prints_one_json_object() {
 
 #[test]
 fn bad_input_gets_a_clear_message_and_a_failure_code() {
-    let o = egtqc(&["train", "--task", "dmc:cartpole-fly", "--steps", "10", "--out", "/tmp/egtqc-never"]);
+    let o = egtqc(&[
+        "train",
+        "--task",
+        "dmc:cartpole-fly",
+        "--steps",
+        "10",
+        "--out",
+        "/tmp/egtqc-never",
+    ]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("unknown task \"dmc:cartpole-fly\""), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("unknown task \"dmc:cartpole-fly\""),
+        "{}",
+        stderr(&o)
+    );
 
     let o = egtqc(&["eval", "/nonexistent/run"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("meta.json"), "{}", stderr(&o));
 
-    let o = egtqc(&["train", "--algo", "eg-tqc", "--gamma", "0.5", "--out", "/tmp/egtqc-never"]);
+    let o = egtqc(&[
+        "train",
+        "--algo",
+        "eg-tqc",
+        "--gamma",
+        "0.5",
+        "--out",
+        "/tmp/egtqc-never",
+    ]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("outside [0.97, 0.99]"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("outside [0.97, 0.99]"),
+        "{}",
+        stderr(&o)
+    );
 
     let o = egtqc(&["env", "list"]);
     assert!(o.status.success());

@@ -23,7 +23,10 @@ struct Fixture<'a>(SafeTensors<'a>);
 
 impl Fixture<'_> {
     fn get(&self, name: &str) -> Vec<f64> {
-        let t = self.0.tensor(name).unwrap_or_else(|e| panic!("fixture lacks {name}: {e}"));
+        let t = self
+            .0
+            .tensor(name)
+            .unwrap_or_else(|e| panic!("fixture lacks {name}: {e}"));
         match t.dtype() {
             Dtype::F32 => t
                 .data()
@@ -53,7 +56,10 @@ impl Fixture<'_> {
         for t in names {
             out[t.range.clone()].copy_from_slice(&self.get_f32(&format!("{prefix}{}", t.name)));
         }
-        assert!(out.iter().all(|x| x.is_finite()), "names did not cover the buffer");
+        assert!(
+            out.iter().all(|x| x.is_finite()),
+            "names did not cover the buffer"
+        );
         out
     }
 }
@@ -61,7 +67,10 @@ impl Fixture<'_> {
 fn assert_close(what: &str, got: &[f64], want: &[f64]) {
     assert_eq!(got.len(), want.len(), "{what}: length");
     let scale = want.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-12);
-    let err = got.iter().zip(want).fold(0.0f64, |m, (g, w)| m.max((g - w).abs()));
+    let err = got
+        .iter()
+        .zip(want)
+        .fold(0.0f64, |m, (g, w)| m.max((g - w).abs()));
     assert!(
         err <= REL_TOL * scale,
         "{what}: max abs error {err:.3e} exceeds {REL_TOL:e} × scale {scale:.3e}"
@@ -82,10 +91,19 @@ fn by_name(names: &[NamedRange], flat: &[f32]) -> HashMap<String, Vec<f64>> {
 #[test]
 fn three_updates_match_pytorch() {
     let fx = Fixture(SafeTensors::deserialize(FIXTURE).expect("fixture parses"));
-    let meta: serde_json::Value = serde_json::from_str(include_str!("fixtures/tqc_golden.json")).unwrap();
+    let meta: serde_json::Value =
+        serde_json::from_str(include_str!("fixtures/tqc_golden.json")).unwrap();
     let c = &meta["config"];
-    let (obs_dim, act_dim) = (c["obs_dim"].as_u64().unwrap() as usize, c["act_dim"].as_u64().unwrap() as usize);
-    let hidden: Vec<usize> = c["hidden"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as usize).collect();
+    let (obs_dim, act_dim) = (
+        c["obs_dim"].as_u64().unwrap() as usize,
+        c["act_dim"].as_u64().unwrap() as usize,
+    );
+    let hidden: Vec<usize> = c["hidden"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap() as usize)
+        .collect();
     let rows = c["batch_size"].as_u64().unwrap() as usize;
     let steps = c["steps"].as_u64().unwrap() as usize;
     let config = LearnerConfig {
@@ -109,7 +127,10 @@ fn three_updates_match_pytorch() {
             eta: c["eta"].as_f64().unwrap(),
         }),
     };
-    assert_eq!(config.kept_atoms(), c["n_target_atoms_kept"].as_u64().unwrap() as usize);
+    assert_eq!(
+        config.kept_atoms(),
+        c["n_target_atoms_kept"].as_u64().unwrap() as usize
+    );
 
     let actor_shape = Actor::shape(obs_dim, act_dim, &hidden);
     let cshape = critic_shape(obs_dim, act_dim, &hidden, config.critics, config.atoms);
@@ -129,7 +150,8 @@ fn three_updates_match_pytorch() {
         velocity: fx.scalar("velocity"),
         updates: 0,
     };
-    let mut learner = Learner::from_state(config, obs_dim, act_dim, state).expect("fixture fits the configuration");
+    let mut learner = Learner::from_state(config, obs_dim, act_dim, state)
+        .expect("fixture fits the configuration");
 
     for t in 0..steps {
         let batch = Batch {
@@ -146,25 +168,57 @@ fn three_updates_match_pytorch() {
             &fx.get_f32(&format!("noise.{t}.next")),
         );
         let o = |k: &str| fx.get(&format!("out.{t}.{k}"));
-        assert_close(&format!("step {t} alpha_loss"), &[stats.alpha_loss], &o("alpha_loss"));
-        assert_close(&format!("step {t} critic_loss"), &[stats.critic_loss], &o("critic_loss"));
-        assert_close(&format!("step {t} actor_loss"), &[stats.actor_loss], &o("actor_loss"));
-        assert_close(&format!("step {t} entropy"), &[stats.entropy], &o("entropy"));
-        assert_close(&format!("step {t} gamma"), &[stats.discount.gamma], &o("gamma"));
-        assert_close(&format!("step {t} velocity"), &[stats.discount.velocity], &o("velocity"));
+        assert_close(
+            &format!("step {t} alpha_loss"),
+            &[stats.alpha_loss],
+            &o("alpha_loss"),
+        );
+        assert_close(
+            &format!("step {t} critic_loss"),
+            &[stats.critic_loss],
+            &o("critic_loss"),
+        );
+        assert_close(
+            &format!("step {t} actor_loss"),
+            &[stats.actor_loss],
+            &o("actor_loss"),
+        );
+        assert_close(
+            &format!("step {t} entropy"),
+            &[stats.entropy],
+            &o("entropy"),
+        );
+        assert_close(
+            &format!("step {t} gamma"),
+            &[stats.discount.gamma],
+            &o("gamma"),
+        );
+        assert_close(
+            &format!("step {t} velocity"),
+            &[stats.discount.velocity],
+            &o("velocity"),
+        );
         assert_close(
             &format!("step {t} log_alpha"),
             &[learner.temperature().log_alpha as f64],
             &o("log_alpha"),
         );
         let samples = learner.last_samples();
-        assert_close(&format!("step {t} log_prob"), &to64(&samples.log_prob[..rows]), &o("log_prob"));
+        assert_close(
+            &format!("step {t} log_prob"),
+            &to64(&samples.log_prob[..rows]),
+            &o("log_prob"),
+        );
         assert_close(
             &format!("step {t} next_log_prob"),
             &to64(&samples.next_log_prob[..rows]),
             &o("next_log_prob"),
         );
-        assert_close(&format!("step {t} action_pi"), &to64(&samples.actions[..rows * act_dim]), &o("action_pi"));
+        assert_close(
+            &format!("step {t} action_pi"),
+            &to64(&samples.actions[..rows * act_dim]),
+            &o("action_pi"),
+        );
         assert_close(
             &format!("step {t} target"),
             &to64(&samples.target[..rows * learner.config().kept_atoms()]),
@@ -174,10 +228,18 @@ fn three_updates_match_pytorch() {
         if t == 0 {
             let (critic_grads, actor_grads) = learner.last_gradients();
             for (name, got) in by_name(&critic_names, critic_grads) {
-                assert_close(&format!("grad {name}"), &got, &fx.get(&format!("grad.0.{name}")));
+                assert_close(
+                    &format!("grad {name}"),
+                    &got,
+                    &fx.get(&format!("grad.0.{name}")),
+                );
             }
             for (name, got) in by_name(&actor_names, actor_grads) {
-                assert_close(&format!("grad {name}"), &got, &fx.get(&format!("grad.0.{name}")));
+                assert_close(
+                    &format!("grad {name}"),
+                    &got,
+                    &fx.get(&format!("grad.0.{name}")),
+                );
             }
         }
     }
@@ -191,7 +253,12 @@ fn three_updates_match_pytorch() {
     for (names, params) in groups {
         for (name, got) in by_name(names, params) {
             let initial = fx.get(&name);
-            let want: Vec<f64> = fx.get(&format!("final.{name}")).iter().zip(&initial).map(|(f, i)| f - i).collect();
+            let want: Vec<f64> = fx
+                .get(&format!("final.{name}"))
+                .iter()
+                .zip(&initial)
+                .map(|(f, i)| f - i)
+                .collect();
             let got: Vec<f64> = got.iter().zip(&initial).map(|(f, i)| f - i).collect();
             assert_close(&format!("final change of {name}"), &got, &want);
         }
@@ -199,13 +266,40 @@ fn three_updates_match_pytorch() {
     // Target critics move by τ·(online − target) ≈ 5e-4 per step, close to the f32 spacing of
     // the weights themselves, so they are compared as values.
     for (name, got) in by_name(&target_names, learner.critic_target().params()) {
-        assert_close(&format!("final {name}"), &got, &fx.get(&format!("final.{name}")));
+        assert_close(
+            &format!("final {name}"),
+            &got,
+            &fx.get(&format!("final.{name}")),
+        );
     }
     let (_, critic_adam) = learner.optimizers();
-    let w = critic_names.iter().find(|t| t.name == "critic.0.l1.weight").unwrap();
-    assert_close("Adam m", &to64(&critic_adam.m[w.range.clone()]), &fx.get("final.adam.critic.0.l1.weight.m"));
-    assert_close("Adam v", &to64(&critic_adam.v[w.range.clone()]), &fx.get("final.adam.critic.0.l1.weight.v"));
-    assert_close("final gamma", &[learner.discount().gamma()], &fx.get("final.gamma"));
-    assert_close("final velocity", &[learner.discount().velocity()], &fx.get("final.velocity"));
-    assert_close("final log_alpha", &[learner.temperature().log_alpha as f64], &fx.get("final.log_alpha"));
+    let w = critic_names
+        .iter()
+        .find(|t| t.name == "critic.0.l1.weight")
+        .unwrap();
+    assert_close(
+        "Adam m",
+        &to64(&critic_adam.m[w.range.clone()]),
+        &fx.get("final.adam.critic.0.l1.weight.m"),
+    );
+    assert_close(
+        "Adam v",
+        &to64(&critic_adam.v[w.range.clone()]),
+        &fx.get("final.adam.critic.0.l1.weight.v"),
+    );
+    assert_close(
+        "final gamma",
+        &[learner.discount().gamma()],
+        &fx.get("final.gamma"),
+    );
+    assert_close(
+        "final velocity",
+        &[learner.discount().velocity()],
+        &fx.get("final.velocity"),
+    );
+    assert_close(
+        "final log_alpha",
+        &[learner.temperature().log_alpha as f64],
+        &fx.get("final.log_alpha"),
+    );
 }

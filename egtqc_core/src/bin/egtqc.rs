@@ -8,13 +8,16 @@ use egtqc_core::bench::bench_update;
 use egtqc_core::checkpoint;
 use egtqc_core::env;
 use egtqc_core::eval::evaluate;
-use egtqc_core::nn::matmul::set_threads;
 use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
 use egtqc_core::trainer::{train, TrainOptions};
 use serde_json::json;
 
 #[derive(Parser)]
-#[command(name = "egtqc", version, about = "EG-TQC: TQC with an entropy-guided discount factor")]
+#[command(
+    name = "egtqc",
+    version,
+    about = "EG-TQC: TQC with an entropy-guided discount factor"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -139,7 +142,8 @@ fn run_train(args: TrainArgs) -> Result<()> {
         progress: !args.no_progress,
     };
     tracing::info!(task = %config.train.task, algo = config.algo().name(), seed = config.train.seed, steps = config.train.steps, "training");
-    let summary = train(config, &opts).with_context(|| format!("training into {}", args.out.display()))?;
+    let summary =
+        train(config, &opts).with_context(|| format!("training into {}", args.out.display()))?;
     println!(
         "{} {} seed {}: {} steps, {} updates in {:.1} s; final eval return {:.2} (best {:.2}), γ_H {:.5}, α {:.4}",
         summary.task,
@@ -164,11 +168,11 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     } else {
         args.checkpoint.join("checkpoint")
     };
-    let ckpt = checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
+    let ckpt =
+        checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
     if args.episodes == 0 {
         bail!("--episodes must be positive");
     }
-    set_threads(1);
     let task = ckpt.meta.config.train.task.clone();
     let mut env = env::make(&task)?;
     let mut learner = ckpt.learner;

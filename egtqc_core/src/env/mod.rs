@@ -60,7 +60,12 @@ impl EnvSpec {
     /// Maps a policy action in [−1, 1] onto the task's bounds (as Gymnasium wrappers and
     /// Stable-Baselines3 do): `low + (a + 1)/2 · (high − low)`.
     pub fn scale_action(&self, unit: &[f32], out: &mut [f64]) {
-        for (((o, &u), &lo), &hi) in out.iter_mut().zip(unit).zip(&self.action_low).zip(&self.action_high) {
+        for (((o, &u), &lo), &hi) in out
+            .iter_mut()
+            .zip(unit)
+            .zip(&self.action_low)
+            .zip(&self.action_high)
+        {
             *o = lo + 0.5 * (u as f64 + 1.0) * (hi - lo);
         }
     }

@@ -89,7 +89,8 @@ impl Env for Pendulum {
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
         let (th, thdot) = (self.theta, self.theta_dot);
         let cost = angle_normalize(th).powi(2) + 0.1 * thdot * thdot + 0.001 * u * u;
-        let new_thdot = (thdot + (3.0 * G / (2.0 * LENGTH) * th.sin() + 3.0 / (MASS * LENGTH * LENGTH) * u) * DT)
+        let new_thdot = (thdot
+            + (3.0 * G / (2.0 * LENGTH) * th.sin() + 3.0 / (MASS * LENGTH * LENGTH) * u) * DT)
             .clamp(-MAX_SPEED, MAX_SPEED);
         self.theta = th + new_thdot * DT;
         self.theta_dot = new_thdot;
@@ -150,7 +151,16 @@ mod tests {
     fn bad_actions_are_errors() {
         let mut env = Pendulum::new();
         env.reset(0);
-        assert!(matches!(env.step(&[0.0, 1.0]), Err(EnvError::ActionDimension { got: 2, expected: 1 })));
-        assert!(matches!(env.step(&[f64::NAN]), Err(EnvError::NonFiniteAction { index: 0, .. })));
+        assert!(matches!(
+            env.step(&[0.0, 1.0]),
+            Err(EnvError::ActionDimension {
+                got: 2,
+                expected: 1
+            })
+        ));
+        assert!(matches!(
+            env.step(&[f64::NAN]),
+            Err(EnvError::NonFiniteAction { index: 0, .. })
+        ));
     }
 }

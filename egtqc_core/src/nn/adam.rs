@@ -80,7 +80,12 @@ impl Adam {
         let bias1 = 1.0 - beta1.powi(t);
         let bias2_sqrt = (1.0 - beta2.powi(t)).sqrt();
         let step_size = lr / bias1;
-        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
+        for (((p, &g), m), v) in params
+            .iter_mut()
+            .zip(grads)
+            .zip(&mut self.m)
+            .zip(&mut self.v)
+        {
             *m = beta1 * *m + (1.0 - beta1) * g;
             *v = beta2 * *v + (1.0 - beta2) * g * g;
             let denom = v.sqrt() / bias2_sqrt + eps;
@@ -91,7 +96,11 @@ impl Adam {
 
 /// `target ← (1−τ)·target + τ·online`, element-wise.
 pub fn polyak_update(target: &mut [f32], online: &[f32], tau: f32) {
-    assert_eq!(target.len(), online.len(), "target and online networks differ in size");
+    assert_eq!(
+        target.len(),
+        online.len(),
+        "target and online networks differ in size"
+    );
     for (t, &o) in target.iter_mut().zip(online) {
         *t = (1.0 - tau) * *t + tau * o;
     }

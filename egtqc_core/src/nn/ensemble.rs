@@ -26,7 +26,10 @@ impl EnsembleShape {
     /// `members` networks with the given layer sizes (at least input and output).
     pub fn new(members: usize, sizes: Vec<usize>) -> Self {
         assert!(members > 0, "an ensemble needs at least one member");
-        assert!(sizes.len() >= 2, "a network needs an input and an output size");
+        assert!(
+            sizes.len() >= 2,
+            "a network needs an input and an output size"
+        );
         assert!(sizes.iter().all(|&s| s > 0), "layer sizes must be positive");
         Self { members, sizes }
     }
@@ -176,7 +179,7 @@ pub struct Ensemble<T> {
     params: Vec<T>,
 }
 
-impl<T: Float + Send + Sync + 'static> Ensemble<T> {
+impl<T: Float + 'static> Ensemble<T> {
     /// PyTorch's default `nn.Linear` initialisation: weights and biases ~ U(±1/√fan_in).
     pub fn init(shape: EnsembleShape, rng: &mut Rng) -> Self {
         let mut params = vec![T::zero(); shape.param_count()];
@@ -193,7 +196,11 @@ impl<T: Float + Send + Sync + 'static> Ensemble<T> {
 
     /// An ensemble with the given parameters. Panics if the count does not match the shape.
     pub fn from_params(shape: EnsembleShape, params: Vec<T>) -> Self {
-        assert_eq!(params.len(), shape.param_count(), "parameter count mismatch");
+        assert_eq!(
+            params.len(),
+            shape.param_count(),
+            "parameter count mismatch"
+        );
         Self { shape, params }
     }
 
@@ -234,7 +241,8 @@ impl<T: Float + Send + Sync + 'static> Ensemble<T> {
                 let prev = &before[l - 1];
                 let prev_width = n * fan_in;
                 for c in 0..n {
-                    let w = View::row_major(&self.params[shape.weight_range(l, c)], fan_out, fan_in);
+                    let w =
+                        View::row_major(&self.params[shape.weight_range(l, c)], fan_out, fan_in);
                     let x = View::new(&prev[c * fan_in..], rows, fan_in, prev_width, 1);
                     let y = ViewMut::new(&mut out[c * fan_out..], rows, fan_out, width, 1);
                     matmul(y, x, w.t(), false);
@@ -260,7 +268,12 @@ impl<T: Float + Send + Sync + 'static> Ensemble<T> {
     /// `weight_grads`, when given, receives d(loss)/d(params) (overwritten, same layout as
     /// `params`); passes that only need the input gradient (the actor's loss through the critics)
     /// skip those products. `input_grad` asks for d(loss)/d(input) in `ws.input_grad()`.
-    pub fn backward(&self, ws: &mut Workspace<T>, mut weight_grads: Option<&mut [T]>, input_grad: bool) {
+    pub fn backward(
+        &self,
+        ws: &mut Workspace<T>,
+        mut weight_grads: Option<&mut [T]>,
+        input_grad: bool,
+    ) {
         let rows = ws.rows;
         let shape = &self.shape;
         let n = shape.members();
@@ -300,9 +313,15 @@ impl<T: Float + Send + Sync + 'static> Ensemble<T> {
             if l == 0 {
                 if input_grad {
                     // Sum over members in one product: dY (rows × N·out) · W_all (N·out × in).
-                    let w = View::row_major(&self.params[shape.stacked_weight_range(0)], width, fan_in);
+                    let w =
+                        View::row_major(&self.params[shape.stacked_weight_range(0)], width, fan_in);
                     let dy = View::row_major(dpre, rows, width);
-                    matmul(ViewMut::row_major(&mut ws.input_grad, rows, fan_in), dy, w, false);
+                    matmul(
+                        ViewMut::row_major(&mut ws.input_grad, rows, fan_in),
+                        dy,
+                        w,
+                        false,
+                    );
                 }
                 continue;
             }
@@ -328,7 +347,13 @@ impl<T: Float + Send + Sync + 'static> Ensemble<T> {
 mod tests {
     use super::*;
 
-    fn loss_and_grads(net: &Ensemble<f64>, ws: &mut Workspace<f64>, x: &[f64], rows: usize, probe: &[f64]) -> f64 {
+    fn loss_and_grads(
+        net: &Ensemble<f64>,
+        ws: &mut Workspace<f64>,
+        x: &[f64],
+        rows: usize,
+        probe: &[f64],
+    ) -> f64 {
         ws.input_mut()[..x.len()].copy_from_slice(x);
         net.forward(ws, rows);
         // A fixed random linear functional of the output makes every output matter.
@@ -369,7 +394,11 @@ mod tests {
                 h = (0..fo)
                     .map(|o| {
                         let z = b[o] + (0..fi).map(|i| w[o * fi + i] * h[i]).sum::<f64>();
-                        if l < 2 { z.max(0.0) } else { z }
+                        if l < 2 {
+                            z.max(0.0)
+                        } else {
+                            z
+                        }
                     })
                     .collect();
             }
@@ -396,7 +425,7 @@ mod tests {
         let input_grad = ws.input_grad().to_vec();
 
         let h = 1e-6;
-        for i in 0..shape.param_count() {
+        for (i, &g) in grads.iter().enumerate() {
             let p = net.params()[i];
             net.params_mut()[i] = p + h;
             let up = loss_and_grads(&net, &mut ws, &x, rows, &probe);
@@ -404,7 +433,10 @@ mod tests {
             let down = loss_and_grads(&net, &mut ws, &x, rows, &probe);
             net.params_mut()[i] = p;
             let fd = (up - down) / (2.0 * h);
-            assert!((fd - grads[i]).abs() <= 1e-6 * (1.0 + fd.abs()), "param {i}: fd {fd} vs {}", grads[i]);
+            assert!(
+                (fd - g).abs() <= 1e-6 * (1.0 + fd.abs()),
+                "param {i}: fd {fd} vs {g}"
+            );
         }
         for i in 0..rows * 4 {
             let mut xp = x.clone();
@@ -413,7 +445,10 @@ mod tests {
             xp[i] -= 2.0 * h;
             let down = loss_and_grads(&net, &mut ws, &xp, rows, &probe);
             let fd = (up - down) / (2.0 * h);
-            assert!((fd - input_grad[i]).abs() <= 1e-6 * (1.0 + fd.abs()), "input {i}");
+            assert!(
+                (fd - input_grad[i]).abs() <= 1e-6 * (1.0 + fd.abs()),
+                "input {i}"
+            );
         }
     }
 }

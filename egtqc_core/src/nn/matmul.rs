@@ -8,24 +8,6 @@
 use gemm::Parallelism;
 use num_traits::Float;
 
-/// How many threads the matrix products may use. One value for the whole process keeps the
-/// hot path free of plumbing; it is set once from the trainer or benchmark configuration.
-static THREADS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(1);
-
-/// Sets the number of threads used by every later matrix product (at least 1).
-pub fn set_threads(threads: usize) {
-    THREADS.store(threads.max(1), std::sync::atomic::Ordering::Relaxed);
-}
-
-/// The number of threads matrix products use.
-pub fn threads() -> usize {
-    THREADS.load(std::sync::atomic::Ordering::Relaxed)
-}
-
-/// Products smaller than this many multiply-adds run on one thread: below it, handing half the
-/// rows to a second thread costs more than it saves.
-const SPLIT_MIN_MACS: usize = 1 << 18;
-
 /// A read-only `rows × cols` matrix inside a slice: element (i, j) is `data[i*rs + j*cs]`.
 #[derive(Debug)]
 pub struct View<'a, T = f32> {
@@ -124,48 +106,31 @@ impl<'a, T> ViewMut<'a, T> {
 }
 
 /// `dst = a · b` (or `dst += a · b` when `accumulate`), for `f32` (training) or `f64` (the
-/// gradient-check path).
+/// gradient-check path), on the calling thread.
 ///
-/// With more than one thread configured, large products are split by output rows and the
-/// halves run concurrently (each on gemm's single-threaded kernel). For the 256-row products of
-/// a TQC update this beats gemm's own threading, which splits too finely at these sizes.
+/// The products of a TQC update are small (256 rows), so the learner parallelises over
+/// minibatch shards instead of inside each product.
 ///
 /// Panics on mismatched shapes; views were already checked against their buffers, and
 /// `dst` cannot alias `a` or `b` because it is borrowed mutably.
-pub fn matmul<T: Float + Send + Sync + 'static>(dst: ViewMut<'_, T>, a: View<'_, T>, b: View<'_, T>, accumulate: bool) {
-    assert_eq!(a.cols, b.rows, "inner dimensions differ");
-    assert_eq!(dst.rows, a.rows, "output rows differ");
-    assert_eq!(dst.cols, b.cols, "output columns differ");
-    matmul_split(dst, a, b, accumulate, threads());
-}
-
-fn matmul_split<T: Float + Send + Sync + 'static>(
+pub fn matmul<T: Float + 'static>(
     dst: ViewMut<'_, T>,
     a: View<'_, T>,
     b: View<'_, T>,
     accumulate: bool,
-    threads: usize,
 ) {
-    let (m, n, k) = (dst.rows, dst.cols, a.cols);
-    // Rows of a row-major-like destination occupy disjoint index ranges, so the buffer splits.
-    if threads > 1 && m >= 16 && m * n * k >= SPLIT_MIN_MACS && dst.rs >= dst.cs * n.max(1) {
-        let top = m / 2;
-        let (hi, lo) = dst.data.split_at_mut(top * dst.rs);
-        let dst_top = ViewMut::new(hi, top, n, dst.rs, dst.cs);
-        let dst_bottom = ViewMut::new(lo, m - top, n, dst.rs, dst.cs);
-        let a_top = View::new(a.data, top, k, a.rs, a.cs);
-        let a_bottom = View::new(&a.data[top * a.rs..], m - top, k, a.rs, a.cs);
-        let left = threads / 2;
-        rayon::join(
-            || matmul_split(dst_top, a_top, b, accumulate, left),
-            || matmul_split(dst_bottom, a_bottom, b, accumulate, threads - left),
-        );
-        return;
-    }
+    assert_eq!(a.cols, b.rows, "inner dimensions differ");
+    assert_eq!(dst.rows, a.rows, "output rows differ");
+    assert_eq!(dst.cols, b.cols, "output columns differ");
     gemm_single(dst, a, b, accumulate);
 }
 
-fn gemm_single<T: Float + 'static>(dst: ViewMut<'_, T>, a: View<'_, T>, b: View<'_, T>, accumulate: bool) {
+fn gemm_single<T: Float + 'static>(
+    dst: ViewMut<'_, T>,
+    a: View<'_, T>,
+    b: View<'_, T>,
+    accumulate: bool,
+) {
     let (m, n, k) = (dst.rows, dst.cols, a.cols);
     if m == 0 || n == 0 {
         return;
@@ -244,19 +209,6 @@ mod tests {
         for (o, w) in out.iter().zip(&want) {
             assert!((o - 2.0 * w).abs() < 1e-5);
         }
-    }
-
-    #[test]
-    fn split_products_equal_single_threaded_ones() {
-        let (m, n, k) = (70, 90, 80);
-        let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.013).sin()).collect();
-        let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.007).cos()).collect();
-        let mut one = vec![0.0; m * n];
-        let mut two = vec![0.0; m * n];
-        let (av, bv) = (View::row_major(&a, m, k), View::row_major(&b, k, n));
-        matmul_split(ViewMut::row_major(&mut one, m, n), av, bv, false, 1);
-        matmul_split(ViewMut::row_major(&mut two, m, n), av, bv, false, 4);
-        assert_eq!(one, two);
     }
 
     #[test]

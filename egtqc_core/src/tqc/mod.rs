@@ -9,19 +9,23 @@
 //! 6. the actor loss α·log π − mean(Z(s, a_π)) uses the *updated* critics;
 //! 7. the target critics are Polyak-averaged.
 //!
-//! All buffers are allocated when the learner is built; an update allocates nothing.
+//! All buffers are allocated when the learner is built; an update allocates nothing. Updates
+//! are data-parallel over minibatch rows ([`Learner::with_threads`]).
 
+mod shard;
+
+use rayon::prelude::*;
 use thiserror::Error;
 
 use crate::actor::{Actor, ActorPass};
 use crate::config::{ConfigError, LearnerConfig};
-use crate::critic::{critic_shape, evaluate, truncated_target};
+use crate::critic::critic_shape;
 use crate::discount::{Discount, DiscountTrace};
 use crate::nn::adam::polyak_update;
-use crate::nn::{Adam, AdamConfig, Ensemble, Workspace};
-use crate::quantile::quantile_huber_loss;
+use crate::nn::{Adam, AdamConfig, Ensemble};
 use crate::rng::Rng;
 use crate::temperature::Temperature;
+use shard::{Nets, Shard};
 
 /// Errors building a learner.
 #[derive(Debug, Error)]
@@ -103,18 +107,31 @@ pub struct UpdateStats {
 /// Preallocated per-update buffers.
 #[derive(Clone, Debug)]
 struct Scratch {
-    pi: ActorPass,
-    next: ActorPass,
+    shards: Vec<Shard>,
+    noise_pi: Vec<f32>,
+    noise_next: Vec<f32>,
     single: ActorPass,
-    critic_ws: Workspace<f32>,
-    target_ws: Workspace<f32>,
     actor_grads: Vec<f32>,
     critic_grads: Vec<f32>,
-    loss_grad: Vec<f32>,
-    target: Vec<f32>,
-    sort_buf: Vec<f32>,
-    grad_actions: Vec<f32>,
-    grad_log_prob: Vec<f32>,
+}
+
+/// Runs `f` on every shard, in parallel on the current rayon pool when there are several.
+fn for_each_shard(shards: &mut [Shard], f: impl Fn(&mut Shard) + Send + Sync) {
+    if let [only] = shards {
+        f(only);
+    } else {
+        shards.par_iter_mut().for_each(f);
+    }
+}
+
+/// `total = Σ parts`, element-wise.
+fn sum_into<'a>(total: &mut [f32], mut parts: impl Iterator<Item = &'a [f32]>) {
+    total.copy_from_slice(parts.next().expect("at least one shard"));
+    for part in parts {
+        for (t, &p) in total.iter_mut().zip(part) {
+            *t += p;
+        }
+    }
 }
 
 /// The complete learner state.
@@ -132,6 +149,7 @@ pub struct Learner {
     discount: Discount,
     updates: u64,
     scratch: Scratch,
+    threads: usize,
 }
 
 impl Learner {
@@ -139,13 +157,24 @@ impl Learner {
     ///
     /// # Errors
     /// Invalid configuration or zero dimensions.
-    pub fn new(config: LearnerConfig, obs_dim: usize, act_dim: usize, rng: &mut Rng) -> Result<Self, LearnerError> {
+    pub fn new(
+        config: LearnerConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        rng: &mut Rng,
+    ) -> Result<Self, LearnerError> {
         config.validate()?;
         if obs_dim == 0 || act_dim == 0 {
             return Err(LearnerError::Dimensions { obs_dim, act_dim });
         }
         let actor = Actor::new(obs_dim, act_dim, &config.actor_hidden, rng);
-        let shape = critic_shape(obs_dim, act_dim, &config.critic_hidden, config.critics, config.atoms);
+        let shape = critic_shape(
+            obs_dim,
+            act_dim,
+            &config.critic_hidden,
+            config.critics,
+            config.atoms,
+        );
         let critic = Ensemble::init(shape, rng);
         Self::from_parts(config, actor, critic.clone(), critic)
     }
@@ -162,9 +191,23 @@ impl Learner {
     ) -> Result<Self, LearnerError> {
         config.validate()?;
         let (obs_dim, act_dim) = (actor.obs_dim(), actor.act_dim());
-        let shape = critic_shape(obs_dim, act_dim, &config.critic_hidden, config.critics, config.atoms);
-        assert_eq!(critic.shape(), &shape, "critic shape does not match the configuration");
-        assert_eq!(critic_target.shape(), &shape, "target shape does not match the configuration");
+        let shape = critic_shape(
+            obs_dim,
+            act_dim,
+            &config.critic_hidden,
+            config.critics,
+            config.atoms,
+        );
+        assert_eq!(
+            critic.shape(),
+            &shape,
+            "critic shape does not match the configuration"
+        );
+        assert_eq!(
+            critic_target.shape(),
+            &shape,
+            "target shape does not match the configuration"
+        );
         assert_eq!(
             actor.net().shape(),
             &Actor::shape(obs_dim, act_dim, &config.actor_hidden),
@@ -172,24 +215,25 @@ impl Learner {
         );
         let b = config.batch_size;
         let scratch = Scratch {
-            pi: actor.pass(b),
-            next: actor.pass(b),
+            shards: Vec::new(),
+            noise_pi: vec![0.0; b * act_dim],
+            noise_next: vec![0.0; b * act_dim],
             single: actor.pass(1),
-            critic_ws: Workspace::new(&shape, b),
-            target_ws: Workspace::new(&shape, b),
             actor_grads: vec![0.0; actor.net().params().len()],
             critic_grads: vec![0.0; critic.params().len()],
-            loss_grad: vec![0.0; b * config.critics * config.atoms],
-            target: vec![0.0; b * config.kept_atoms()],
-            sort_buf: Vec::with_capacity(config.critics * config.atoms),
-            grad_actions: vec![0.0; b * act_dim],
-            grad_log_prob: vec![0.0; b],
         };
         let target_entropy = config.target_entropy.unwrap_or(-(act_dim as f32));
         Ok(Self {
-            actor_opt: Adam::new(AdamConfig::with_lr(config.actor_lr), actor.net().params().len()),
+            actor_opt: Adam::new(
+                AdamConfig::with_lr(config.actor_lr),
+                actor.net().params().len(),
+            ),
             critic_opt: Adam::new(AdamConfig::with_lr(config.critic_lr), critic.params().len()),
-            temperature: Temperature::new(config.initial_alpha, target_entropy, AdamConfig::with_lr(config.alpha_lr)),
+            temperature: Temperature::new(
+                config.initial_alpha,
+                target_entropy,
+                AdamConfig::with_lr(config.alpha_lr),
+            ),
             discount: Discount::new(config.discount).map_err(ConfigError::from)?,
             updates: 0,
             obs_dim,
@@ -199,7 +243,50 @@ impl Learner {
             critic_target,
             config,
             scratch,
-        })
+            threads: 0,
+        }
+        .with_threads(1))
+    }
+
+    /// Splits each minibatch over `threads` shards (data-parallel over rows, each shard at
+    /// least 16 rows). Updates then run on the current rayon pool; call them inside
+    /// `ThreadPool::install` with that many threads.
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.set_threads(threads);
+        self
+    }
+
+    /// See [`Learner::with_threads`]; reallocates the per-shard buffers.
+    pub fn set_threads(&mut self, threads: usize) {
+        let b = self.config.batch_size;
+        let n = threads.clamp(1, (b / 16).max(1));
+        if n == self.threads {
+            return;
+        }
+        let nets = self.nets();
+        let shards = (0..n)
+            .map(|i| {
+                let (start, end) = (i * b / n, (i + 1) * b / n);
+                Shard::new(&nets, start, end - start)
+            })
+            .collect();
+        self.scratch.shards = shards;
+        self.threads = n;
+    }
+
+    /// Shards an update is split into.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    fn nets(&self) -> Nets<'_> {
+        Nets {
+            actor: &self.actor,
+            critic: &self.critic,
+            critic_target: &self.critic_target,
+            atoms: self.config.atoms,
+            kept: self.config.kept_atoms(),
+        }
     }
 
     /// The settings.
@@ -264,24 +351,51 @@ impl Learner {
     /// # Errors
     /// Invalid configuration, parameter counts that do not fit it, a non-finite value, or a
     /// discount outside the configured range.
-    pub fn from_state(config: LearnerConfig, obs_dim: usize, act_dim: usize, state: LearnerState) -> Result<Self, LearnerError> {
+    pub fn from_state(
+        config: LearnerConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        state: LearnerState,
+    ) -> Result<Self, LearnerError> {
         config.validate()?;
         if obs_dim == 0 || act_dim == 0 {
             return Err(LearnerError::Dimensions { obs_dim, act_dim });
         }
         let actor_shape = Actor::shape(obs_dim, act_dim, &config.actor_hidden);
-        let shape = critic_shape(obs_dim, act_dim, &config.critic_hidden, config.critics, config.atoms);
+        let shape = critic_shape(
+            obs_dim,
+            act_dim,
+            &config.critic_hidden,
+            config.critics,
+            config.atoms,
+        );
         let checks = [
             ("actor", state.actor.len(), actor_shape.param_count()),
             ("critic", state.critic.len(), shape.param_count()),
-            ("critic_target", state.critic_target.len(), shape.param_count()),
-            ("actor Adam", state.actor_adam.m.len(), actor_shape.param_count()),
-            ("critic Adam", state.critic_adam.m.len(), shape.param_count()),
+            (
+                "critic_target",
+                state.critic_target.len(),
+                shape.param_count(),
+            ),
+            (
+                "actor Adam",
+                state.actor_adam.m.len(),
+                actor_shape.param_count(),
+            ),
+            (
+                "critic Adam",
+                state.critic_adam.m.len(),
+                shape.param_count(),
+            ),
             ("alpha Adam", state.alpha_adam.m.len(), 1),
         ];
         for (what, got, expected) in checks {
             if got != expected {
-                return Err(LearnerError::StateSize { what, got, expected });
+                return Err(LearnerError::StateSize {
+                    what,
+                    got,
+                    expected,
+                });
             }
         }
         let all_finite = [&state.actor, &state.critic, &state.critic_target]
@@ -294,7 +408,8 @@ impl Learner {
         let actor = Actor::from_net(Ensemble::from_params(actor_shape, state.actor), act_dim);
         let critic = Ensemble::from_params(shape.clone(), state.critic);
         let target = Ensemble::from_params(shape, state.critic_target);
-        let discount = Discount::restore(config.discount, state.gamma, state.velocity).map_err(ConfigError::from)?;
+        let discount = Discount::restore(config.discount, state.gamma, state.velocity)
+            .map_err(ConfigError::from)?;
         let mut learner = Self::from_parts(config, actor, critic, target)?;
         learner.actor_opt = state.actor_adam;
         learner.critic_opt = state.critic_adam;
@@ -308,89 +423,92 @@ impl Learner {
     /// One gradient step on `batch`, drawing the policy noise from `rng`.
     pub fn update(&mut self, batch: &Batch, rng: &mut Rng) -> UpdateStats {
         let n = batch.rows * self.act_dim;
-        rng.fill_normal(&mut self.scratch.pi.noise[..n]);
-        rng.fill_normal(&mut self.scratch.next.noise[..n]);
+        rng.fill_normal(&mut self.scratch.noise_pi[..n]);
+        rng.fill_normal(&mut self.scratch.noise_next[..n]);
         self.update_with_current_noise(batch)
     }
 
     /// One gradient step with caller-supplied policy noise at s (`noise_pi`) and at s′
     /// (`noise_next`), each `rows × act_dim` — the reproducible core of [`Learner::update`].
-    pub fn update_with_noise(&mut self, batch: &Batch, noise_pi: &[f32], noise_next: &[f32]) -> UpdateStats {
+    pub fn update_with_noise(
+        &mut self,
+        batch: &Batch,
+        noise_pi: &[f32],
+        noise_next: &[f32],
+    ) -> UpdateStats {
         let n = batch.rows * self.act_dim;
-        self.scratch.pi.noise[..n].copy_from_slice(&noise_pi[..n]);
-        self.scratch.next.noise[..n].copy_from_slice(&noise_next[..n]);
+        self.scratch.noise_pi[..n].copy_from_slice(&noise_pi[..n]);
+        self.scratch.noise_next[..n].copy_from_slice(&noise_next[..n]);
         self.update_with_current_noise(batch)
     }
 
     fn update_with_current_noise(&mut self, batch: &Batch) -> UpdateStats {
         let rows = batch.rows;
-        assert!(rows > 0 && rows <= self.config.batch_size, "batch of {rows} rows");
-        let (o, a) = (self.obs_dim, self.act_dim);
-        let s = &mut self.scratch;
+        assert_eq!(
+            rows, self.config.batch_size,
+            "batch rows must equal the configured batch size"
+        );
+        let a = self.act_dim;
+        let mut shards = std::mem::take(&mut self.scratch.shards);
+        for shard in &mut shards {
+            shard.take_noise(&self.scratch.noise_pi, &self.scratch.noise_next, a);
+        }
 
-        // 1. Policy at s.
-        self.actor.sample(&mut s.pi, &batch.obs, rows);
-        let log_prob = &s.pi.log_prob[..rows];
-        let entropy = -log_prob.iter().map(|&x| x as f64).sum::<f64>() / rows as f64;
+        // 1. Policy at s, α-corrected target atoms at s′, critics at (s, a) — per shard.
+        let alpha = self.temperature.alpha();
+        {
+            let nets = self.nets();
+            for_each_shard(&mut shards, |sh| sh.forward(&nets, batch, alpha));
+        }
+        let entropy = -shards.iter().map(|sh| sh.log_prob_sum).sum::<f64>() / rows as f64;
 
         // 2–3. Temperature, then the discount from the same J(α).
-        let alpha = self.temperature.alpha();
-        let alpha_loss = self.temperature.update(log_prob);
+        let alpha_loss = self.temperature.update(entropy);
         let discount = self.discount.observe(alpha_loss);
 
-        // 4. Truncated target at s′.
-        self.actor.sample(&mut s.next, &batch.next_obs, rows);
-        evaluate(&self.critic_target, &mut s.target_ws, &batch.next_obs, &s.next.actions, rows, o);
-        let kept = self.config.kept_atoms();
-        truncated_target(
-            s.target_ws.output(),
-            &s.next.log_prob[..rows],
-            &batch.reward[..rows],
-            &batch.terminated[..rows],
-            discount.gamma,
-            alpha,
-            kept,
-            &mut s.sort_buf,
-            &mut s.target[..rows * kept],
+        // 4–5. Bellman targets with the new γ_H, critic gradients, one Adam step.
+        {
+            let nets = self.nets();
+            for_each_shard(&mut shards, |sh| {
+                sh.critic_gradients(&nets, batch, discount.gamma, rows)
+            });
+        }
+        let critic_loss: f64 = shards.iter().map(|sh| sh.critic_loss).sum();
+        sum_into(
+            &mut self.scratch.critic_grads,
+            shards.iter().map(|sh| &sh.critic_grads[..]),
         );
+        self.critic_opt
+            .update(self.critic.params_mut(), &self.scratch.critic_grads);
 
-        // 5. Critic step.
-        evaluate(&self.critic, &mut s.critic_ws, &batch.obs, &batch.action, rows, o);
-        let width = self.config.critics * self.config.atoms;
-        let loss_grad = &mut s.loss_grad[..rows * width];
-        let critic_loss =
-            quantile_huber_loss(s.critic_ws.output(), &s.target[..rows * kept], rows, self.config.atoms, loss_grad);
-        s.critic_ws.output_grad_mut().copy_from_slice(loss_grad);
-        self.critic.backward(&mut s.critic_ws, Some(&mut s.critic_grads), false);
-        self.critic_opt.update(self.critic.params_mut(), &s.critic_grads);
-
-        // 6. Actor step through the updated critics.
-        evaluate(&self.critic, &mut s.critic_ws, &batch.obs, &s.pi.actions, rows, o);
-        let atoms_per_row = width;
-        let mut q_sum = 0.0f64;
-        for v in s.critic_ws.output() {
-            q_sum += *v as f64;
+        // 6. Actor gradients through the updated critics, one Adam step.
+        {
+            let nets = self.nets();
+            for_each_shard(&mut shards, |sh| {
+                sh.actor_gradients(&nets, batch, alpha, rows)
+            });
         }
-        let mean_q = q_sum / (rows * atoms_per_row) as f64;
-        let mean_log_prob = -entropy;
-        let actor_loss = alpha as f64 * mean_log_prob - mean_q;
-        let dq = -1.0 / (rows * atoms_per_row) as f32;
-        s.critic_ws.output_grad_mut().iter_mut().for_each(|g| *g = dq);
-        self.critic.backward(&mut s.critic_ws, None, true);
-        let input_dim = o + a;
-        for (r, ga) in s.grad_actions[..rows * a].chunks_exact_mut(a).enumerate() {
-            ga.copy_from_slice(&s.critic_ws.input_grad()[r * input_dim + o..(r + 1) * input_dim]);
-        }
-        s.grad_log_prob[..rows].iter_mut().for_each(|g| *g = alpha / rows as f32);
-        self.actor.backward(&mut s.pi, &s.grad_actions, &s.grad_log_prob, &mut s.actor_grads);
-        self.actor_opt.update(self.actor.net_mut().params_mut(), &s.actor_grads);
+        let mean_q = shards.iter().map(|sh| sh.q_sum).sum::<f64>()
+            / (rows * self.config.critics * self.config.atoms) as f64;
+        let actor_loss = alpha as f64 * -entropy - mean_q;
+        sum_into(
+            &mut self.scratch.actor_grads,
+            shards.iter().map(|sh| &sh.actor_grads[..]),
+        );
+        self.actor_opt
+            .update(self.actor.net_mut().params_mut(), &self.scratch.actor_grads);
 
         // 7. Targets.
-        polyak_update(self.critic_target.params_mut(), self.critic.params(), self.config.tau);
+        polyak_update(
+            self.critic_target.params_mut(),
+            self.critic.params(),
+            self.config.tau,
+        );
         self.updates += 1;
+        self.scratch.shards = shards;
 
         UpdateStats {
-            critic_loss: critic_loss as f64,
+            critic_loss,
             actor_loss,
             alpha_loss,
             alpha: alpha as f64,
@@ -406,15 +524,18 @@ impl Learner {
     }
 
     /// The last update's sampled policy actions and log-probabilities at s and s′, and the
-    /// target atoms.
-    pub fn last_samples(&self) -> LastSamples<'_> {
-        let rows = self.scratch.pi.log_prob.len();
-        LastSamples {
-            actions: &self.scratch.pi.actions,
-            log_prob: &self.scratch.pi.log_prob[..rows],
-            next_log_prob: &self.scratch.next.log_prob,
-            target: &self.scratch.target,
+    /// Bellman target atoms, gathered from all shards (for tests).
+    pub fn last_samples(&self) -> LastSamples {
+        let mut out = LastSamples::default();
+        for sh in &self.scratch.shards {
+            let r = sh.rows;
+            out.actions
+                .extend_from_slice(&sh.pi.actions[..r * self.act_dim]);
+            out.log_prob.extend_from_slice(&sh.pi.log_prob[..r]);
+            out.next_log_prob.extend_from_slice(&sh.next.log_prob[..r]);
+            out.target.extend_from_slice(&sh.target);
         }
+        out
     }
 
     /// One action for one observation: stochastic (exploration) or `tanh(μ)` (evaluation).
@@ -455,15 +576,82 @@ pub struct LearnerState {
     pub updates: u64,
 }
 
-/// Views of the intermediate values of the last update.
-#[derive(Debug)]
-pub struct LastSamples<'a> {
+/// Intermediate values of the last update.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LastSamples {
     /// a_π at s, `rows × A`.
-    pub actions: &'a [f32],
+    pub actions: Vec<f32>,
     /// log π(a_π|s).
-    pub log_prob: &'a [f32],
+    pub log_prob: Vec<f32>,
     /// log π(a′|s′).
-    pub next_log_prob: &'a [f32],
+    pub next_log_prob: Vec<f32>,
     /// Target atoms, `rows × kept`.
-    pub target: &'a [f32],
+    pub target: Vec<f32>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn batch(rows: usize, o: usize, a: usize, rng: &mut Rng) -> Batch {
+        let mut b = Batch::zeros(rows, o, a);
+        for v in b.obs.iter_mut().chain(&mut b.next_obs).chain(&mut b.reward) {
+            *v = rng.normal() as f32;
+        }
+        for v in &mut b.action {
+            *v = rng.uniform_range(-1.0, 1.0) as f32;
+        }
+        for (i, t) in b.terminated.iter_mut().enumerate() {
+            *t = if i % 5 == 0 { 1.0 } else { 0.0 };
+        }
+        b
+    }
+
+    #[test]
+    fn sharded_updates_agree_with_a_single_shard() {
+        let config = LearnerConfig {
+            actor_hidden: vec![32, 32],
+            critic_hidden: vec![32, 32],
+            batch_size: 64,
+            ..LearnerConfig::default()
+        };
+        let mut rng = Rng::seed_from_u64(3);
+        let one = Learner::new(config, 6, 2, &mut rng).unwrap();
+        let mut four = one.clone().with_threads(4);
+        let mut one = one;
+        assert_eq!((one.threads(), four.threads()), (1, 4));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        for step in 0..3 {
+            let b = batch(64, 6, 2, &mut rng);
+            let (mut r1, mut r4) = (Rng::seed_from_u64(step), Rng::seed_from_u64(step));
+            let s1 = one.update(&b, &mut r1);
+            let s4 = pool.install(|| four.update(&b, &mut r4));
+            for (x, y) in [
+                (s1.critic_loss, s4.critic_loss),
+                (s1.actor_loss, s4.actor_loss),
+                (s1.alpha_loss, s4.alpha_loss),
+                (s1.discount.gamma, s4.discount.gamma),
+            ] {
+                assert!((x - y).abs() <= 1e-5 * (1.0 + x.abs()), "{x} vs {y}");
+            }
+        }
+        let (p1, p4) = (one.export_state(), four.export_state());
+        let max_diff = p1
+            .critic
+            .iter()
+            .zip(&p4.critic)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(max_diff < 1e-5, "critic parameters differ by {max_diff}");
+        let max_diff = p1
+            .actor
+            .iter()
+            .zip(&p4.actor)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(max_diff < 1e-5, "actor parameters differ by {max_diff}");
+    }
 }
