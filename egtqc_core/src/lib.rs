@@ -21,6 +21,7 @@ pub mod env;
 pub mod eval;
 pub mod metrics;
 pub mod naming;
+pub mod plot;
 pub mod replay;
 pub mod run_config;
 pub mod trainer;

@@ -333,18 +333,20 @@ fn run_learning(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
     util::write(&md_path, &md)?;
     println!("wrote {}", util::rel(&md_path));
 
-    let help = util::try_stdout(util::cmd(bin).arg("--help")).unwrap_or_default();
-    if help_lists_subcommand(&help, "plot") {
-        let png = out_dir.join("learning").join("pendulum.png");
-        util::header("bench learning: plot");
-        util::run(
-            util::cmd(bin)
-                .arg("plot")
-                .args(run_dirs.iter().map(|d| util::rel(d)))
-                .args(["--out", &util::rel(&png)]),
-        )?;
-        println!("wrote {}", util::rel(&png));
-    }
+    let svg = out_dir.join("learning").join("pendulum.svg");
+    util::header("bench learning: plot");
+    util::run(
+        util::cmd(bin)
+            .arg("plot")
+            .args(run_dirs.iter().map(|d| util::rel(d)))
+            .args([
+                "--out",
+                &util::rel(&svg),
+                "--title",
+                "Pendulum-v1: EG-TQC vs TQC",
+            ]),
+    )?;
+    println!("wrote {}", util::rel(&svg));
     Ok(())
 }
 
@@ -408,13 +410,6 @@ fn learning_markdown(rows: &[LearningRow], quick: bool) -> String {
         learning_table(rows),
         learning_summary(rows)
     )
-}
-
-/// Whether a clap-style `--help` text lists `name` as a subcommand.
-pub fn help_lists_subcommand(help: &str, name: &str) -> bool {
-    help.lines().any(|line| {
-        line.starts_with(char::is_whitespace) && line.split_whitespace().next() == Some(name)
-    })
 }
 
 #[cfg(test)]
@@ -550,16 +545,5 @@ mod tests {
     fn learning_dirs() {
         let d = learning_run_dir(Path::new("target/bench"), "eg-tqc", 2);
         assert_eq!(d, Path::new("target/bench/learning/eg-tqc-s2"));
-    }
-
-    #[test]
-    fn detects_plot_subcommand() {
-        let help = "EG-TQC learner\n\nUsage: egtqc <COMMAND>\n\nCommands:\n  train  Train an agent\n  bench  Benchmarks\n  plot   Plot learning curves\n  help   Print this message\n\nOptions:\n  -h, --help  Print help\n";
-        assert!(help_lists_subcommand(help, "plot"));
-        assert!(!help_lists_subcommand(help, "eval"));
-        let no_plot =
-            "Commands:\n  train  Train; see plotting docs\n  plotter  x\nplot at column 0\n";
-        assert!(!help_lists_subcommand(no_plot, "plot"));
-        assert!(!help_lists_subcommand("", "plot"));
     }
 }

@@ -156,19 +156,6 @@ pub fn run_stdout(c: &mut Command) -> Result<String> {
     }
 }
 
-/// Runs a command quietly and returns its stdout, or `None` if it could not run or failed.
-pub fn try_stdout(c: &mut Command) -> Option<String> {
-    let out = c
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .output()
-        .ok()?;
-    out.status
-        .success()
-        .then(|| String::from_utf8_lossy(&out.stdout).into_owned())
-}
-
 pub fn read_to_string(path: &Path) -> Result<String> {
     std::fs::read_to_string(path)
         .map_err(|e| Error::new(format!("could not read {}: {e}", path.display())))

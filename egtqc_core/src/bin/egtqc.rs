@@ -35,6 +35,18 @@ enum Command {
     /// Tasks.
     #[command(subcommand)]
     Env(EnvCommand),
+    /// Draw learning curves (mean ± std over runs of each algorithm) and the γ_H trace as SVG.
+    Plot {
+        /// Run directories (each with metrics.jsonl and summary.json).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Output file (.svg).
+        #[arg(long)]
+        out: PathBuf,
+        /// Figure title.
+        #[arg(long, default_value = "EG-TQC vs TQC")]
+        title: String,
+    },
 }
 
 #[derive(Args)]
@@ -238,6 +250,22 @@ fn main() -> Result<()> {
                     r.peak_rss_mb
                 );
             }
+            Ok(())
+        }
+        Command::Plot { runs, out, title } => {
+            if out.extension().and_then(|e| e.to_str()) != Some("svg") {
+                bail!("--out must name an .svg file (got {})", out.display());
+            }
+            let curves = runs
+                .iter()
+                .map(|r| {
+                    egtqc_core::plot::load_run(r)
+                        .with_context(|| format!("reading {}", r.join("metrics.jsonl").display()))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            std::fs::write(&out, egtqc_core::plot::learning_curves_svg(&curves, &title))
+                .with_context(|| format!("writing {}", out.display()))?;
+            println!("wrote {}", out.display());
             Ok(())
         }
         Command::Env(EnvCommand::List) => {

@@ -1,0 +1,313 @@
+//! Learning-curve figures as self-contained SVG: evaluation return (mean ± std over the runs of
+//! each algorithm, like the paper's Figure 3) and the γ_H trace.
+//!
+//! SVG keeps the binary free of font and raster dependencies and opens in any browser.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::metrics::{read_records, Record};
+
+/// One run's curves.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunCurves {
+    /// Legend group (the algorithm).
+    pub label: String,
+    /// (step, mean evaluation return).
+    pub eval: Vec<(f64, f64)>,
+    /// (step, γ_H).
+    pub gamma: Vec<(f64, f64)>,
+}
+
+/// Reads a run directory's `metrics.jsonl` and the algorithm from `summary.json` (falling back
+/// to the directory name).
+///
+/// # Errors
+/// The metrics file cannot be read.
+pub fn load_run(dir: &Path) -> std::io::Result<RunCurves> {
+    let (records, _) = read_records(&dir.join("metrics.jsonl"))?;
+    let label = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
+        .and_then(|v| v["algo"].as_str().map(str::to_string))
+        .unwrap_or_else(|| {
+            dir.file_name()
+                .map_or("run".into(), |n| n.to_string_lossy().into_owned())
+        });
+    let mut curves = RunCurves {
+        label,
+        ..RunCurves::default()
+    };
+    for r in records {
+        match r {
+            Record::Eval(e) => curves.eval.push((e.step as f64, e.mean_return)),
+            Record::Train(t) => curves.gamma.push((t.step as f64, t.gamma)),
+        }
+    }
+    Ok(curves)
+}
+
+/// Mean and standard deviation across runs at the steps all of them share.
+fn mean_std(series: &[&[(f64, f64)]]) -> Vec<(f64, f64, f64)> {
+    let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    for s in series {
+        for &(x, y) in *s {
+            if y.is_finite() {
+                by_step.entry(x as u64).or_default().push(y);
+            }
+        }
+    }
+    by_step
+        .into_iter()
+        .filter(|(_, ys)| ys.len() == series.len())
+        .map(|(x, ys)| {
+            let n = ys.len() as f64;
+            let m = ys.iter().sum::<f64>() / n;
+            let sd = (ys.iter().map(|y| (y - m).powi(2)).sum::<f64>() / n).sqrt();
+            (x as f64, m, sd)
+        })
+        .collect()
+}
+
+const COLORS: [&str; 6] = [
+    "#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b",
+];
+
+struct Panel {
+    x0: f64,
+    y0: f64,
+    w: f64,
+    h: f64,
+    xr: (f64, f64),
+    yr: (f64, f64),
+}
+
+impl Panel {
+    fn px(&self, x: f64) -> f64 {
+        self.x0 + (x - self.xr.0) / (self.xr.1 - self.xr.0).max(1e-12) * self.w
+    }
+    fn py(&self, y: f64) -> f64 {
+        self.y0 + self.h - (y - self.yr.0) / (self.yr.1 - self.yr.0).max(1e-12) * self.h
+    }
+
+    fn frame(&self, svg: &mut String, title: &str, ylabel: &str, y_decimals: usize) {
+        let _ = write!(
+            svg,
+            r#"<rect x="{}" y="{}" width="{}" height="{}" fill="none" stroke="#444"/>"#,
+            self.x0, self.y0, self.w, self.h
+        );
+        let _ = write!(
+            svg,
+            r#"<text x="{}" y="{}" font-size="15" text-anchor="middle">{title}</text>"#,
+            self.x0 + self.w / 2.0,
+            self.y0 - 10.0
+        );
+        let _ = write!(
+            svg,
+            r#"<text x="{}" y="{}" font-size="12" text-anchor="middle" transform="rotate(-90 {} {})">{ylabel}</text>"#,
+            self.x0 - 58.0,
+            self.y0 + self.h / 2.0,
+            self.x0 - 58.0,
+            self.y0 + self.h / 2.0
+        );
+        let _ = write!(
+            svg,
+            r#"<text x="{}" y="{}" font-size="12" text-anchor="middle">environment steps</text>"#,
+            self.x0 + self.w / 2.0,
+            self.y0 + self.h + 36.0
+        );
+        for i in 0..=4 {
+            let f = i as f64 / 4.0;
+            let x = self.xr.0 + f * (self.xr.1 - self.xr.0);
+            let y = self.yr.0 + f * (self.yr.1 - self.yr.0);
+            let _ = write!(
+                svg,
+                r#"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle">{:.0}</text>"#,
+                self.px(x),
+                self.y0 + self.h + 16.0,
+                x
+            );
+            let _ = write!(
+                svg,
+                r#"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="end">{:.*}</text><line x1="{:.1}" x2="{:.1}" y1="{:.1}" y2="{:.1}" stroke="#ddd"/>"#,
+                self.x0 - 6.0,
+                self.py(y) + 4.0,
+                y_decimals,
+                y,
+                self.x0,
+                self.x0 + self.w,
+                self.py(y),
+                self.py(y)
+            );
+        }
+    }
+
+    fn band(&self, svg: &mut String, pts: &[(f64, f64, f64)], color: &str) {
+        if pts.is_empty() {
+            return;
+        }
+        let mut d = String::new();
+        for (i, &(x, m, s)) in pts.iter().enumerate() {
+            let _ = write!(
+                d,
+                "{}{:.1},{:.1} ",
+                if i == 0 { "M" } else { "L" },
+                self.px(x),
+                self.py(m + s)
+            );
+        }
+        for &(x, m, s) in pts.iter().rev() {
+            let _ = write!(d, "L{:.1},{:.1} ", self.px(x), self.py(m - s));
+        }
+        let _ = write!(
+            svg,
+            r#"<path d="{d}Z" fill="{color}" fill-opacity="0.18" stroke="none"/>"#
+        );
+        self.line(
+            svg,
+            &pts.iter().map(|&(x, m, _)| (x, m)).collect::<Vec<_>>(),
+            color,
+            2.0,
+        );
+    }
+
+    fn line(&self, svg: &mut String, pts: &[(f64, f64)], color: &str, width: f64) {
+        let d: String = pts
+            .iter()
+            .enumerate()
+            .map(|(i, &(x, y))| {
+                format!(
+                    "{}{:.1},{:.1} ",
+                    if i == 0 { "M" } else { "L" },
+                    self.px(x),
+                    self.py(y)
+                )
+            })
+            .collect();
+        let _ = write!(
+            svg,
+            r#"<path d="{d}" fill="none" stroke="{color}" stroke-width="{width}"/>"#
+        );
+    }
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+/// Draws the two panels for `runs` (grouped by label) and returns the SVG text.
+pub fn learning_curves_svg(runs: &[RunCurves], title: &str) -> String {
+    let mut groups: BTreeMap<&str, Vec<&RunCurves>> = BTreeMap::new();
+    for r in runs {
+        groups.entry(&r.label).or_default().push(r);
+    }
+    let stats: Vec<(&str, Vec<(f64, f64, f64)>)> = groups
+        .iter()
+        .map(|(label, rs)| {
+            (
+                *label,
+                mean_std(&rs.iter().map(|r| &r.eval[..]).collect::<Vec<_>>()),
+            )
+        })
+        .collect();
+    let all_x = runs
+        .iter()
+        .flat_map(|r| r.eval.iter().chain(&r.gamma).map(|p| p.0));
+    let xr = (0.0, range(all_x).1);
+    let ret = Panel {
+        x0: 80.0,
+        y0: 50.0,
+        w: 420.0,
+        h: 300.0,
+        xr,
+        yr: range(
+            stats
+                .iter()
+                .flat_map(|(_, s)| s.iter().flat_map(|&(_, m, sd)| [m - sd, m + sd])),
+        ),
+    };
+    let gam = Panel {
+        x0: 600.0,
+        y0: 50.0,
+        w: 420.0,
+        h: 300.0,
+        xr,
+        yr: range(runs.iter().flat_map(|r| r.gamma.iter().map(|p| p.1))),
+    };
+    let mut svg = String::new();
+    let _ = write!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="1060" height="440" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"#
+    );
+    let _ = write!(
+        svg,
+        r#"<text x="530" y="22" font-size="17" text-anchor="middle">{title}</text>"#
+    );
+    ret.frame(
+        &mut svg,
+        "evaluation return (mean ± std over seeds)",
+        "return",
+        0,
+    );
+    gam.frame(&mut svg, "discount γ_H", "γ", 4);
+    for (i, ((label, s), rs)) in stats.iter().zip(groups.values()).enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        ret.band(&mut svg, s, color);
+        for r in rs {
+            gam.line(&mut svg, &r.gamma, color, 1.2);
+        }
+        let ly = 395.0 + 18.0 * i as f64;
+        let _ = write!(
+            svg,
+            r#"<rect x="80" y="{}" width="14" height="10" fill="{color}"/><text x="100" y="{}" font-size="12">{label} ({} runs)</text>"#,
+            ly - 9.0,
+            ly,
+            rs.len()
+        );
+    }
+    svg.push_str("</svg>\n");
+    svg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_and_std_use_only_steps_shared_by_all_runs() {
+        let a = [(0.0, 1.0), (10.0, 3.0)];
+        let b = [(0.0, 3.0), (10.0, 3.0), (20.0, 9.0)];
+        let s = mean_std(&[&a, &b]);
+        assert_eq!(s, vec![(0.0, 2.0, 1.0), (10.0, 3.0, 0.0)]);
+    }
+
+    #[test]
+    fn svg_has_one_band_per_algorithm_and_a_legend() {
+        let run = |label: &str, y: f64| RunCurves {
+            label: label.into(),
+            eval: vec![(1000.0, y), (2000.0, y + 10.0)],
+            gamma: vec![(1000.0, 0.98), (2000.0, 0.979)],
+        };
+        let svg = learning_curves_svg(
+            &[
+                run("eg-tqc", -200.0),
+                run("eg-tqc", -180.0),
+                run("tqc", -300.0),
+            ],
+            "t",
+        );
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert_eq!(svg.matches("fill-opacity").count(), 2);
+        assert!(svg.contains("eg-tqc (2 runs)") && svg.contains("tqc (1 runs)"));
+    }
+}
