@@ -180,3 +180,80 @@ fn bench_update_in_pool(
         peak_rss_mb: peak_rss_mb(),
     }
 }
+
+/// Result of `egtqc bench replay`.
+#[derive(Clone, Debug, Serialize)]
+pub struct ReplayBench {
+    /// Transitions stored.
+    pub capacity: usize,
+    /// Observation size.
+    pub obs_dim: usize,
+    /// Action size.
+    pub act_dim: usize,
+    /// Raw bytes of the transitions as f32 (obs, action, reward, next_obs, terminated), MB.
+    pub raw_mb: f64,
+    /// Growth of the resident set while the buffer was built and filled, MB.
+    pub rss_growth_mb: f64,
+    /// `rss_growth_mb / raw_mb` (the bound is 1.1).
+    pub ratio: f64,
+    /// Transitions pushed per second.
+    pub pushes_per_s: f64,
+    /// Batches of 256 sampled per second.
+    pub batches_per_s: f64,
+}
+
+fn rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|kb| kb.parse::<f64>().ok())
+            })
+        })
+        .map_or(0.0, |kb| kb / 1024.0)
+}
+
+/// Fills a replay buffer of `capacity` Hopper-sized transitions and measures its memory and
+/// throughput.
+pub fn bench_replay(capacity: usize) -> ReplayBench {
+    use crate::replay::{ReplayBuffer, Transition};
+    let (o, a) = (HOPPER_OBS, HOPPER_ACT);
+    let obs: Vec<f32> = (0..o).map(|i| i as f32 * 0.1).collect();
+    let action = vec![0.5f32; a];
+    let before = rss_mb();
+    let mut buf = ReplayBuffer::new(capacity, o, a);
+    let t = Instant::now();
+    for k in 0..capacity {
+        buf.push(Transition {
+            obs: &obs,
+            action: &action,
+            reward: k as f32,
+            next_obs: &obs,
+            terminated: false,
+        })
+        .expect("valid transition");
+    }
+    let pushes_per_s = capacity as f64 / t.elapsed().as_secs_f64();
+    let growth = rss_mb() - before;
+    let mut rng = Rng::seed_from_u64(0);
+    let mut batch = Batch::zeros(256, o, a);
+    let t = Instant::now();
+    let batches = 2000;
+    for _ in 0..batches {
+        buf.sample_into(&mut batch, &mut rng)
+            .expect("buffer is full");
+    }
+    let raw_mb = buf.storage_bytes() as f64 / (1024.0 * 1024.0);
+    ReplayBench {
+        capacity,
+        obs_dim: o,
+        act_dim: a,
+        raw_mb,
+        rss_growth_mb: growth,
+        ratio: growth / raw_mb,
+        pushes_per_s,
+        batches_per_s: batches as f64 / t.elapsed().as_secs_f64(),
+    }
+}

@@ -94,18 +94,18 @@ impl Panel {
     fn frame(&self, svg: &mut String, title: &str, ylabel: &str, y_decimals: usize) {
         let _ = write!(
             svg,
-            r#"<rect x="{}" y="{}" width="{}" height="{}" fill="none" stroke="#444"/>"#,
+            r##"<rect x="{}" y="{}" width="{}" height="{}" fill="none" stroke="#444"/>"##,
             self.x0, self.y0, self.w, self.h
         );
         let _ = write!(
             svg,
-            r#"<text x="{}" y="{}" font-size="15" text-anchor="middle">{title}</text>"#,
+            r##"<text x="{}" y="{}" font-size="15" text-anchor="middle">{title}</text>"##,
             self.x0 + self.w / 2.0,
             self.y0 - 10.0
         );
         let _ = write!(
             svg,
-            r#"<text x="{}" y="{}" font-size="12" text-anchor="middle" transform="rotate(-90 {} {})">{ylabel}</text>"#,
+            r##"<text x="{}" y="{}" font-size="12" text-anchor="middle" transform="rotate(-90 {} {})">{ylabel}</text>"##,
             self.x0 - 58.0,
             self.y0 + self.h / 2.0,
             self.x0 - 58.0,
@@ -113,7 +113,7 @@ impl Panel {
         );
         let _ = write!(
             svg,
-            r#"<text x="{}" y="{}" font-size="12" text-anchor="middle">environment steps</text>"#,
+            r##"<text x="{}" y="{}" font-size="12" text-anchor="middle">environment steps</text>"##,
             self.x0 + self.w / 2.0,
             self.y0 + self.h + 36.0
         );
@@ -123,14 +123,14 @@ impl Panel {
             let y = self.yr.0 + f * (self.yr.1 - self.yr.0);
             let _ = write!(
                 svg,
-                r#"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle">{:.0}</text>"#,
+                r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle">{:.0}</text>"##,
                 self.px(x),
                 self.y0 + self.h + 16.0,
                 x
             );
             let _ = write!(
                 svg,
-                r#"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="end">{:.*}</text><line x1="{:.1}" x2="{:.1}" y1="{:.1}" y2="{:.1}" stroke="#ddd"/>"#,
+                r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="end">{:.*}</text><line x1="{:.1}" x2="{:.1}" y1="{:.1}" y2="{:.1}" stroke="#ddd"/>"##,
                 self.x0 - 6.0,
                 self.py(y) + 4.0,
                 y_decimals,
@@ -162,7 +162,7 @@ impl Panel {
         }
         let _ = write!(
             svg,
-            r#"<path d="{d}Z" fill="{color}" fill-opacity="0.18" stroke="none"/>"#
+            r##"<path d="{d}Z" fill="{color}" fill-opacity="0.18" stroke="none"/>"##
         );
         self.line(
             svg,
@@ -187,7 +187,7 @@ impl Panel {
             .collect();
         let _ = write!(
             svg,
-            r#"<path d="{d}" fill="none" stroke="{color}" stroke-width="{width}"/>"#
+            r##"<path d="{d}" fill="none" stroke="{color}" stroke-width="{width}"/>"##
         );
     }
 }
@@ -247,11 +247,11 @@ pub fn learning_curves_svg(runs: &[RunCurves], title: &str) -> String {
     let mut svg = String::new();
     let _ = write!(
         svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="1060" height="440" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"#
+        r##"<svg xmlns="http://www.w3.org/2000/svg" width="1060" height="440" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"##
     );
     let _ = write!(
         svg,
-        r#"<text x="530" y="22" font-size="17" text-anchor="middle">{title}</text>"#
+        r##"<text x="530" y="22" font-size="17" text-anchor="middle">{title}</text>"##
     );
     ret.frame(
         &mut svg,
@@ -269,7 +269,7 @@ pub fn learning_curves_svg(runs: &[RunCurves], title: &str) -> String {
         let ly = 395.0 + 18.0 * i as f64;
         let _ = write!(
             svg,
-            r#"<rect x="80" y="{}" width="14" height="10" fill="{color}"/><text x="100" y="{}" font-size="12">{label} ({} runs)</text>"#,
+            r##"<rect x="80" y="{}" width="14" height="10" fill="{color}"/><text x="100" y="{}" font-size="12">{label} ({} runs)</text>"##,
             ly - 9.0,
             ly,
             rs.len()

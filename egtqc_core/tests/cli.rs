@@ -106,6 +106,19 @@ fn bench_update_prints_one_json_object() {
 }
 
 #[test]
+fn bench_replay_reports_memory_close_to_the_raw_bytes() {
+    let o = egtqc(&["bench", "replay", "--capacity", "200000", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let raw = r["raw_mb"].as_f64().unwrap();
+    assert!(
+        (raw - 200_000.0 * 27.0 * 4.0 / 1048576.0).abs() < 1e-9,
+        "{r}"
+    );
+    assert!(r["rss_growth_mb"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
 fn bad_input_gets_a_clear_message_and_a_failure_code() {
     let o = egtqc(&[
         "train",

@@ -118,6 +118,15 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Replay buffer memory against the raw transition bytes, and push/sample throughput.
+    Replay {
+        /// Transitions (Hopper-sized: obs 11, act 3).
+        #[arg(long, default_value_t = 1_000_000)]
+        capacity: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -266,6 +275,21 @@ fn main() -> Result<()> {
             std::fs::write(&out, egtqc_core::plot::learning_curves_svg(&curves, &title))
                 .with_context(|| format!("writing {}", out.display()))?;
             println!("wrote {}", out.display());
+            Ok(())
+        }
+        Command::Bench(BenchCommand::Replay { capacity, json }) => {
+            if capacity == 0 {
+                bail!("--capacity must be positive");
+            }
+            let r = egtqc_core::bench::bench_replay(capacity);
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!(
+                    "replay of {} transitions: {:.1} MB raw, resident growth {:.1} MB ({:.3}×), {:.2e} pushes/s, {:.0} batches of 256/s",
+                    r.capacity, r.raw_mb, r.rss_growth_mb, r.ratio, r.pushes_per_s, r.batches_per_s
+                );
+            }
             Ok(())
         }
         Command::Env(EnvCommand::List) => {
