@@ -181,6 +181,20 @@ fn run_update(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
         util::rel(&json_path),
         util::rel(&md_path)
     );
+
+    util::header("bench update: replay buffer memory");
+    let capacity = if quick { "100000" } else { "1000000" };
+    let replay =
+        run_json(util::cmd(bin).args(["bench", "replay", "--capacity", capacity, "--json"]))?;
+    println!(
+        "replay of {capacity} transitions: raw {:.1} MB, resident growth {:.1} MB, ratio {:.3} (bound 1.1)",
+        replay.num("raw_mb").unwrap_or(f64::NAN),
+        replay.num("rss_growth_mb").unwrap_or(f64::NAN),
+        replay.num("ratio").unwrap_or(f64::NAN)
+    );
+    let replay_path = out_dir.join("replay.json");
+    util::write(&replay_path, format!("{replay:#}\n"))?;
+    println!("wrote {}", util::rel(&replay_path));
     Ok(())
 }
 
