@@ -48,8 +48,11 @@ pub fn load_run(dir: &Path) -> std::io::Result<RunCurves> {
     Ok(curves)
 }
 
+/// (step, mean, std) points of a band.
+type Band = Vec<(f64, f64, f64)>;
+
 /// Mean and standard deviation across runs at the steps all of them share.
-fn mean_std(series: &[&[(f64, f64)]]) -> Vec<(f64, f64, f64)> {
+fn mean_std(series: &[&[(f64, f64)]]) -> Band {
     let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     for s in series {
         for &(x, y) in *s {
@@ -211,7 +214,7 @@ pub fn learning_curves_svg(runs: &[RunCurves], title: &str) -> String {
     for r in runs {
         groups.entry(&r.label).or_default().push(r);
     }
-    let stats: Vec<(&str, Vec<(f64, f64, f64)>)> = groups
+    let stats: Vec<(&str, Band)> = groups
         .iter()
         .map(|(label, rs)| {
             (
