@@ -43,6 +43,12 @@ pub enum LearnerError {
         /// Values needed.
         expected: usize,
     },
+    /// A network whose layer sizes do not match the configuration.
+    #[error("the {what} network's shape does not match the configuration")]
+    Shape {
+        /// Which network.
+        what: &'static str,
+    },
     /// NaN or infinity in restored parameters.
     #[error("restored parameters contain NaN or infinity")]
     NonFinite,
@@ -198,21 +204,17 @@ impl Learner {
             config.critics,
             config.atoms,
         );
-        assert_eq!(
-            critic.shape(),
-            &shape,
-            "critic shape does not match the configuration"
-        );
-        assert_eq!(
-            critic_target.shape(),
-            &shape,
-            "target shape does not match the configuration"
-        );
-        assert_eq!(
-            actor.net().shape(),
-            &Actor::shape(obs_dim, act_dim, &config.actor_hidden),
-            "actor shape does not match the configuration"
-        );
+        let expected = [
+            ("critic", critic.shape() == &shape),
+            ("critic_target", critic_target.shape() == &shape),
+            (
+                "actor",
+                actor.net().shape() == &Actor::shape(obs_dim, act_dim, &config.actor_hidden),
+            ),
+        ];
+        if let Some((what, _)) = expected.iter().find(|(_, ok)| !ok) {
+            return Err(LearnerError::Shape { what });
+        }
         let b = config.batch_size;
         let scratch = Scratch {
             shards: Vec::new(),
@@ -421,6 +423,9 @@ impl Learner {
     }
 
     /// One gradient step on `batch`, drawing the policy noise from `rng`.
+    ///
+    /// # Panics
+    /// If `batch.rows` differs from the configured batch size (buffers are sized for it).
     pub fn update(&mut self, batch: &Batch, rng: &mut Rng) -> UpdateStats {
         let n = batch.rows * self.act_dim;
         rng.fill_normal(&mut self.scratch.noise_pi[..n]);
