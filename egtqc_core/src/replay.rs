@@ -268,7 +268,7 @@ mod tests {
             action: &[k],
             reward: k,
             next_obs: &[k + 1.0, k + 1.0],
-            terminated: k as u32 % 2 == 0,
+            terminated: (k as u32).is_multiple_of(2),
         })
         .unwrap();
     }

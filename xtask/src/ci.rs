@@ -1,5 +1,7 @@
-//! `cargo xtask test`: the CI gate (formatting, lints, tests). Needs no Python.
+//! `cargo xtask test`: the CI gate (formatting, lints, tests). First runs the default
+//! `cargo xtask provision` (libmujoco and the model assets, which need `python3` with pip).
 
+use crate::provision;
 use crate::util::{self, Error, Result};
 
 pub fn run_cli(args: &[String]) -> Result<()> {
@@ -10,6 +12,8 @@ pub fn run_cli(args: &[String]) -> Result<()> {
 }
 
 pub fn run() -> Result<()> {
+    provision::run(provision::Options::default())?;
+
     util::header("cargo fmt --all -- --check");
     util::run(util::cargo().args(["fmt", "--all", "--", "--check"]))?;
 

@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::json::Json;
+use crate::provision;
 use crate::util::{self, Arg, Args, Error, Result};
 
 pub const PENDULUM_CONFIG: &str = "egtqc_core/configs/pendulum.toml";
@@ -71,6 +72,8 @@ pub fn train_args(opts: &Options) -> Vec<String> {
 }
 
 pub fn run(opts: &Options) -> Result<()> {
+    provision::run(provision::Options::default())?;
+
     util::header("demo: training EG-TQC on Pendulum-v1");
     util::run(
         util::cargo()

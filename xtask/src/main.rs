@@ -20,12 +20,14 @@ const USAGE: &str = "\
 usage: cargo xtask <command> [options]
 
 commands:
-  provision [--bench]          create the ignored cache .cache/; with --bench also the
-                               Python venv .cache/venvs/torch from bench/requirements.txt
-  test                         cargo fmt --check, clippy -D warnings, cargo test (all --release)
+  provision [--bench]          fill the ignored cache .cache/: libmujoco 3.17.0 and the dm_control /
+                               Fetch model assets (from PyPI wheels; needs python3 with pip); with
+                               --bench also the Python venv .cache/venvs/torch
+  test                         provision, then cargo fmt --check, clippy -D warnings, cargo test
+                               (all --release)
   demo [--steps N] [--out DIR] [--seed S]
-                               train EG-TQC on Pendulum-v1 (default --out runs/demo, --seed 0,
-                               steps from egtqc_core/configs/pendulum.toml)
+                               provision, then train EG-TQC on Pendulum-v1 (default --out
+                               runs/demo, --seed 0, steps from egtqc_core/configs/pendulum.toml)
   bench [update|learning|all] [--quick]
                                update throughput vs SB3 TQC and/or the Pendulum learning
                                benchmark (default all); results go to target/bench/

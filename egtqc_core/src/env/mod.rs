@@ -1,5 +1,6 @@
 //! Tasks: the [`Env`] trait the trainer drives, and the registry of named tasks.
 
+pub mod mujoco;
 pub mod pendulum;
 
 use thiserror::Error;
