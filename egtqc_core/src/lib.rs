@@ -19,6 +19,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod env;
 pub mod eval;
+pub mod her;
 pub mod metrics;
 pub mod naming;
 pub mod plot;
