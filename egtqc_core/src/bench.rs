@@ -69,18 +69,28 @@ pub fn update_macs(learner: &Learner) -> f64 {
     actor_macs + critic_macs
 }
 
-/// Peak resident set size of this process in MB (Linux `VmHWM`; 0 where unknown).
-pub fn peak_rss_mb() -> f64 {
+/// A memory field of `/proc/self/status` (`VmHWM`, `VmRSS`, …) in MB; 0 where unknown.
+fn proc_status_mb(field: &str) -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
-                l.split_whitespace()
-                    .nth(1)
-                    .and_then(|kb| kb.parse::<f64>().ok())
-            })
+            s.lines()
+                .find(|l| {
+                    l.strip_prefix(field)
+                        .is_some_and(|rest| rest.starts_with(':'))
+                })
+                .and_then(|l| {
+                    l.split_whitespace()
+                        .nth(1)
+                        .and_then(|kb| kb.parse::<f64>().ok())
+                })
         })
         .map_or(0.0, |kb| kb / 1024.0)
+}
+
+/// Peak resident set size of this process in MB (Linux `VmHWM`; 0 where unknown).
+pub fn peak_rss_mb() -> f64 {
+    proc_status_mb("VmHWM")
 }
 
 /// Best observed SGEMM rate, in GFLOP/s, of `threads` independent single-threaded products
@@ -202,19 +212,6 @@ pub struct ReplayBench {
     pub batches_per_s: f64,
 }
 
-fn rss_mb() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| {
-                l.split_whitespace()
-                    .nth(1)
-                    .and_then(|kb| kb.parse::<f64>().ok())
-            })
-        })
-        .map_or(0.0, |kb| kb / 1024.0)
-}
-
 /// Fills a replay buffer of `capacity` Hopper-sized transitions and measures its memory and
 /// throughput.
 pub fn bench_replay(capacity: usize) -> ReplayBench {
@@ -222,7 +219,7 @@ pub fn bench_replay(capacity: usize) -> ReplayBench {
     let (o, a) = (HOPPER_OBS, HOPPER_ACT);
     let obs: Vec<f32> = (0..o).map(|i| i as f32 * 0.1).collect();
     let action = vec![0.5f32; a];
-    let before = rss_mb();
+    let before = proc_status_mb("VmRSS");
     let mut buf = ReplayBuffer::new(capacity, o, a);
     let t = Instant::now();
     for k in 0..capacity {
@@ -236,7 +233,7 @@ pub fn bench_replay(capacity: usize) -> ReplayBench {
         .expect("valid transition");
     }
     let pushes_per_s = capacity as f64 / t.elapsed().as_secs_f64();
-    let growth = rss_mb() - before;
+    let growth = proc_status_mb("VmRSS") - before;
     let mut rng = Rng::seed_from_u64(0);
     let mut batch = Batch::zeros(256, o, a);
     let t = Instant::now();

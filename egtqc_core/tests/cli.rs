@@ -118,43 +118,36 @@ fn bench_replay_reports_memory_close_to_the_raw_bytes() {
     assert!(r["rss_growth_mb"].as_f64().unwrap() > 0.0);
 }
 
+/// Runs egtqc expecting failure with `message` on stderr.
+fn fails_with(args: &[&str], message: &str) {
+    let o = egtqc(args);
+    assert!(!o.status.success(), "{args:?} succeeded");
+    assert!(stderr(&o).contains(message), "{args:?}: {}", stderr(&o));
+}
+
 #[test]
 fn bad_input_gets_a_clear_message_and_a_failure_code() {
-    let o = egtqc(&[
-        "train",
-        "--task",
-        "dmc:cartpole-fly",
-        "--steps",
-        "10",
-        "--out",
-        "/tmp/egtqc-never",
-    ]);
-    assert!(!o.status.success());
-    assert!(
-        stderr(&o).contains("unknown task \"dmc:cartpole-fly\""),
-        "{}",
-        stderr(&o)
+    let never = "/tmp/egtqc-never";
+    fails_with(
+        &[
+            "train",
+            "--task",
+            "dmc:cartpole-fly",
+            "--steps",
+            "10",
+            "--out",
+            never,
+        ],
+        "unknown task \"dmc:cartpole-fly\"",
     );
-
-    let o = egtqc(&["eval", "/nonexistent/run"]);
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("meta.json"), "{}", stderr(&o));
-
-    let o = egtqc(&[
-        "train",
-        "--algo",
-        "eg-tqc",
-        "--gamma",
-        "0.5",
-        "--out",
-        "/tmp/egtqc-never",
-    ]);
-    assert!(!o.status.success());
-    assert!(
-        stderr(&o).contains("outside [0.97, 0.99]"),
-        "{}",
-        stderr(&o)
+    fails_with(&["eval", "/nonexistent/run"], "meta.json");
+    fails_with(
+        &[
+            "train", "--algo", "eg-tqc", "--gamma", "0.5", "--out", never,
+        ],
+        "outside [0.97, 0.99]",
     );
+    fails_with(&["plot", never, "--out", "x.png"], "must name an .svg file");
 
     let o = egtqc(&["env", "list"]);
     assert!(o.status.success());
