@@ -219,6 +219,9 @@ impl RunConfig {
 /// The shipped Pendulum configuration, embedded so the binary works from anywhere.
 pub const PENDULUM_TOML: &str = include_str!("../configs/pendulum.toml");
 
+/// The shipped DeepMind Control configuration (paper settings).
+pub const DMC_TOML: &str = include_str!("../configs/dmc.toml");
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -235,6 +238,25 @@ mod tests {
         assert!(
             cfg.with_algo(Algo::EgTqc, Some(0.5)).is_err(),
             "initial γ_H outside the range"
+        );
+    }
+
+    #[test]
+    fn shipped_dmc_config_has_the_paper_settings() {
+        let cfg = RunConfig::parse(DMC_TOML, "dmc.toml").unwrap();
+        assert_eq!(cfg.train.buffer_size, 1_000_000);
+        assert_eq!(
+            (
+                cfg.learner.critics,
+                cfg.learner.atoms,
+                cfg.learner.batch_size
+            ),
+            (2, 25, 256)
+        );
+        assert_eq!(cfg.learner.actor_lr, 3e-4);
+        assert_eq!(
+            cfg.learner.discount,
+            DiscountConfig::EntropyGuided(EntropyGuidedConfig::dmc())
         );
     }
 

@@ -47,6 +47,9 @@ pub enum TrainError {
     /// `--resume` without a resumable checkpoint, or with a different configuration.
     #[error("cannot resume: {0}")]
     Resume(String),
+    /// A request this trainer cannot carry out.
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 /// Options that are not part of the run configuration.
@@ -148,6 +151,13 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
     let tc = config.train.clone();
     let mut env = env::make(&tc.task)?;
     let mut eval_env = env::make(&tc.task)?;
+    if env.goals().is_some() {
+        return Err(TrainError::Unsupported(format!(
+            "{} is goal-conditioned: training it needs HER goal relabelling, which the trainer \
+             does not drive yet",
+            tc.task
+        )));
+    }
     let spec = env.spec().clone();
     let (o, a) = (spec.obs_dim, spec.act_dim());
     std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;

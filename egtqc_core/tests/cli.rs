@@ -118,6 +118,60 @@ fn bench_replay_reports_memory_close_to_the_raw_bytes() {
     assert!(r["rss_growth_mb"].as_f64().unwrap() > 0.0);
 }
 
+#[test]
+fn reset_state_and_rollout_replay_a_seeded_episode() {
+    let dir = std::env::temp_dir().join(format!("egtqc-rollout-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for task in ["pendulum", "dmc:hopper-stand", "fetch:reach"] {
+        let o = egtqc(&["env", "reset-state", "--task", task, "--seed", "5"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let state: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+        let act_dim = if task == "pendulum" { 1 } else { 4 };
+        let goal_task = task.starts_with("fetch:");
+        let state_path = dir.join("state.json");
+        std::fs::write(&state_path, stdout(&o)).unwrap();
+        let actions: String = (0..5)
+            .map(|k| format!("{:?}\n", vec![0.1 * k as f64; act_dim]))
+            .collect();
+        let actions_path = dir.join("actions.jsonl");
+        std::fs::write(&actions_path, actions).unwrap();
+        let out = dir.join("rollout.jsonl");
+        let run = |out: &std::path::Path| {
+            let o = egtqc(&[
+                "env",
+                "rollout",
+                "--task",
+                task,
+                "--init-state",
+                state_path.to_str().unwrap(),
+                "--actions",
+                actions_path.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            assert!(o.status.success(), "{task}: {}", stderr(&o));
+            std::fs::read_to_string(out).unwrap()
+        };
+        let first = run(&out);
+        let lines: Vec<serde_json::Value> = first
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(lines.len(), 5, "{task}");
+        assert!(lines
+            .iter()
+            .all(|l| l["reward"].is_number() && l["obs"].is_array()));
+        assert_eq!(lines[0]["desired_goal"].is_array(), goal_task, "{task}");
+        assert_eq!(lines[0]["achieved_goal"].is_array(), goal_task, "{task}");
+        assert_eq!(
+            first,
+            run(&dir.join("again.jsonl")),
+            "{task}: rollouts are deterministic"
+        );
+        assert!(state["qpos"].is_array());
+    }
+}
+
 /// Runs egtqc expecting failure with `message` on stderr.
 fn fails_with(args: &[&str], message: &str) {
     let o = egtqc(args);
@@ -148,6 +202,18 @@ fn bad_input_gets_a_clear_message_and_a_failure_code() {
         "outside [0.97, 0.99]",
     );
     fails_with(&["plot", never, "--out", "x.png"], "must name an .svg file");
+    fails_with(
+        &[
+            "train",
+            "--task",
+            "fetch:reach",
+            "--steps",
+            "10",
+            "--out",
+            never,
+        ],
+        "needs HER goal relabelling",
+    );
 
     let o = egtqc(&["env", "list"]);
     assert!(o.status.success());

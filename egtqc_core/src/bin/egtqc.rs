@@ -133,6 +133,82 @@ enum BenchCommand {
 enum EnvCommand {
     /// List the task names.
     List,
+    /// Print the state JSON ({"qpos", "qvel", ...}) of a seeded reset.
+    ResetState {
+        /// Task name.
+        #[arg(long)]
+        task: String,
+        /// Reset seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Replay actions from a given state; one JSON object per step.
+    Rollout {
+        /// Task name.
+        #[arg(long)]
+        task: String,
+        /// State JSON as printed by `env reset-state`.
+        #[arg(long)]
+        init_state: PathBuf,
+        /// Actions in the task's units, one JSON array per line.
+        #[arg(long)]
+        actions: PathBuf,
+        /// Output file (JSON lines: obs, achieved_goal, desired_goal, reward, terminated, truncated).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn run_rollout(task: &str, init_state: &PathBuf, actions: &PathBuf, out: &PathBuf) -> Result<()> {
+    use std::io::Write as _;
+    let mut env = env::make(task)?;
+    let text = std::fs::read_to_string(init_state)
+        .with_context(|| format!("reading {}", init_state.display()))?;
+    let state: env::SimState = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a state JSON", init_state.display()))?;
+    env.restore(&state)?;
+    let lines = std::fs::read_to_string(actions)
+        .with_context(|| format!("reading {}", actions.display()))?;
+    let mut w = std::io::BufWriter::new(
+        std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?,
+    );
+    let mut steps = 0usize;
+    for (i, line) in lines
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let action: Vec<f64> = serde_json::from_str(line).with_context(|| {
+            format!(
+                "{} line {}: not a JSON array of numbers",
+                actions.display(),
+                i + 1
+            )
+        })?;
+        let step = env
+            .step(&action)
+            .with_context(|| format!("{} line {}", actions.display(), i + 1))?;
+        let (achieved, desired) = match env.goals() {
+            Some((a, d)) => (json!(a), json!(d)),
+            None => (serde_json::Value::Null, serde_json::Value::Null),
+        };
+        let record = json!({
+            "obs": step.obs,
+            "achieved_goal": achieved,
+            "desired_goal": desired,
+            "reward": step.reward,
+            "terminated": step.terminated,
+            "truncated": step.truncated,
+        });
+        writeln!(w, "{record}")?;
+        steps += 1;
+        if step.terminated || step.truncated {
+            break;
+        }
+    }
+    w.flush()?;
+    println!("{steps} steps written to {}", out.display());
+    Ok(())
 }
 
 fn run_train(args: TrainArgs) -> Result<()> {
@@ -298,5 +374,20 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
+        Command::Env(EnvCommand::ResetState { task, seed }) => {
+            let mut env = env::make(&task)?;
+            env.reset(seed);
+            let state = env
+                .snapshot()
+                .with_context(|| format!("task {task} cannot report its state"))?;
+            println!("{}", serde_json::to_string(&state)?);
+            Ok(())
+        }
+        Command::Env(EnvCommand::Rollout {
+            task,
+            init_state,
+            actions,
+            out,
+        }) => run_rollout(&task, &init_state, &actions, &out),
     }
 }

@@ -1,8 +1,14 @@
 //! Tasks: the [`Env`] trait the trainer drives, and the registry of named tasks.
+//!
+//! `pendulum` is Gymnasium's Pendulum-v1; `dmc:*` are DeepMind Control Suite tasks on MuJoCo
+//! 3.17.0 ([`dmc`]); [`fetch`] holds the Gymnasium-Robotics Fetch tasks.
 
+pub mod dmc;
+pub mod fetch;
 pub mod mujoco;
 pub mod pendulum;
 
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Errors of environments.
@@ -27,6 +33,15 @@ pub enum EnvError {
     /// `step` after the episode ended, without `reset`.
     #[error("the episode has ended; call reset first")]
     NeedsReset,
+    /// A state that does not fit the task.
+    #[error("invalid state for this task: {0}")]
+    State(String),
+    /// The task cannot be restored to a given state.
+    #[error("task {0} does not support setting its state")]
+    StateUnsupported(String),
+    /// A MuJoCo model that does not load.
+    #[error("cannot load the task's model: {0}")]
+    Model(String),
     /// No task of that name.
     #[error("unknown task {name:?}; known tasks: {known}")]
     UnknownTask {
@@ -102,6 +117,56 @@ pub struct StepResult {
     pub truncated: bool,
 }
 
+/// A restartable simulator state: what `egtqc env reset-state` prints and
+/// `egtqc env rollout --init-state` reads. Setting it is followed by `mj_forward` (or the
+/// task's equivalent), so the observation is a function of this state alone.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimState {
+    /// Generalised positions (Pendulum: `[θ]`).
+    pub qpos: Vec<f64>,
+    /// Generalised velocities (Pendulum: `[θ̇]`).
+    pub qvel: Vec<f64>,
+    /// Desired goal of goal-conditioned tasks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal: Option<Vec<f64>>,
+    /// Mocap body positions, where the task has mocap bodies.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mocap_pos: Option<Vec<f64>>,
+    /// Mocap body orientations (w, x, y, z per body).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mocap_quat: Option<Vec<f64>>,
+    /// Simulation time.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<f64>,
+}
+
+impl SimState {
+    /// Checks the lengths of `qpos`/`qvel` and that every value is finite.
+    ///
+    /// # Errors
+    /// [`EnvError::State`] naming the problem.
+    pub fn check(&self, nq: usize, nv: usize) -> Result<(), EnvError> {
+        if self.qpos.len() != nq || self.qvel.len() != nv {
+            return Err(EnvError::State(format!(
+                "qpos/qvel have lengths {}/{}, the task needs {nq}/{nv}",
+                self.qpos.len(),
+                self.qvel.len()
+            )));
+        }
+        let extra = [&self.goal, &self.mocap_pos, &self.mocap_quat];
+        let finite = self.qpos.iter().chain(&self.qvel).all(|x| x.is_finite())
+            && extra
+                .iter()
+                .all(|v| v.as_ref().is_none_or(|v| v.iter().all(|x| x.is_finite())))
+            && self.time.is_none_or(f64::is_finite);
+        if !finite {
+            return Err(EnvError::State("non-finite value".into()));
+        }
+        Ok(())
+    }
+}
+
 /// An episodic control task with a continuous, box-bounded action space.
 ///
 /// Episodes end by termination or by truncation at `max_episode_steps`; either way the next
@@ -118,25 +183,63 @@ pub trait Env: Send {
     /// # Errors
     /// Wrong dimension, non-finite components, or a finished episode; the state is unchanged.
     fn step(&mut self, action: &[f64]) -> Result<StepResult, EnvError>;
+
+    /// `(achieved_goal, desired_goal)` of goal-conditioned tasks (Fetch), `None` otherwise.
+    /// Their policy input is the observation together with the desired goal, which the plain
+    /// trainer does not build; goal tasks are trained with HER.
+    fn goals(&self) -> Option<(&[f64], &[f64])> {
+        None
+    }
+
+    /// The current state, where the task can be restored to it.
+    fn snapshot(&self) -> Option<SimState> {
+        None
+    }
+
+    /// Starts an episode from `state` and returns the observation.
+    ///
+    /// # Errors
+    /// A state that does not fit the task, or a task without state support.
+    fn restore(&mut self, state: &SimState) -> Result<Vec<f64>, EnvError> {
+        let _ = state;
+        Err(EnvError::StateUnsupported(self.spec().name.clone()))
+    }
 }
 
-/// Names of the tasks [`make`] knows.
-pub fn task_names() -> &'static [&'static str] {
-    &["pendulum"]
+/// Names of the tasks [`make`] knows: `pendulum`, the DeepMind Control tasks as
+/// `dmc:<domain>-<task>`, and the Fetch tasks as `fetch:<task>`.
+pub fn task_names() -> Vec<String> {
+    std::iter::once("pendulum".to_string())
+        .chain(dmc::TASKS.iter().map(|t| format!("dmc:{t}")))
+        .chain(fetch::TASKS.iter().map(|t| t.to_string()))
+        .collect()
 }
 
 /// Builds a task by registry name.
 ///
 /// # Errors
-/// [`EnvError::UnknownTask`] listing the known names.
+/// [`EnvError::UnknownTask`] listing the known names, or [`EnvError::Model`] when a MuJoCo
+/// task's model cannot be loaded (assets not provisioned, say).
 pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
-    match name {
-        "pendulum" | "Pendulum-v1" => Ok(Box::new(pendulum::Pendulum::new())),
-        _ => Err(EnvError::UnknownTask {
-            name: name.to_string(),
-            known: task_names().join(", "),
-        }),
+    if name == "pendulum" || name == "Pendulum-v1" {
+        return Ok(Box::new(pendulum::Pendulum::new()));
     }
+    if let Some(task) = name.strip_prefix("dmc:") {
+        if dmc::TASKS.contains(&task) {
+            return dmc::make(task);
+        }
+    }
+    if fetch::TASKS.contains(&name) {
+        return match fetch::make(name) {
+            Ok(task) => Ok(Box::new(task)),
+            Err(fetch::FetchError::Env(e)) => Err(e),
+            Err(e) => Err(EnvError::Model(e.to_string())),
+        };
+    }
+    Err(EnvError::UnknownTask {
+        name: name.to_string(),
+        known: task_names().join(", "),
+    })
 }
 
 #[cfg(test)]
@@ -146,7 +249,15 @@ mod tests {
     #[test]
     fn unknown_tasks_list_the_known_ones() {
         let err = make("dmc:walker-fly").err().unwrap();
-        assert!(err.to_string().contains("pendulum"), "{err}");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("pendulum") && msg.contains("dmc:walker-walk"),
+            "{msg}"
+        );
+        assert!(
+            make("walker-walk").is_err(),
+            "DMC names need their dmc: prefix"
+        );
     }
 
     #[test]

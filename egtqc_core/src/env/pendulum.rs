@@ -7,7 +7,7 @@
 
 use std::f64::consts::PI;
 
-use super::{Env, EnvError, EnvSpec, StepResult};
+use super::{Env, EnvError, EnvSpec, SimState, StepResult};
 use crate::rng::Rng;
 
 const MAX_SPEED: f64 = 8.0;
@@ -104,6 +104,19 @@ impl Env for Pendulum {
             truncated,
         })
     }
+
+    fn snapshot(&self) -> Option<SimState> {
+        Some(SimState {
+            qpos: vec![self.theta],
+            qvel: vec![self.theta_dot],
+            ..SimState::default()
+        })
+    }
+
+    fn restore(&mut self, state: &SimState) -> Result<Vec<f64>, EnvError> {
+        state.check(1, 1)?;
+        Ok(self.set_state(state.qpos[0], state.qvel[0]))
+    }
 }
 
 #[cfg(test)]
@@ -145,6 +158,23 @@ mod tests {
         }
         assert_eq!(env.step(&[0.0]), Err(EnvError::NeedsReset));
         assert_eq!(env.reset(3), obs, "same seed, same start");
+    }
+
+    #[test]
+    fn snapshots_restore_the_same_trajectory() {
+        let mut env = Pendulum::new();
+        env.reset(9);
+        env.step(&[0.3]).unwrap();
+        let state = env.snapshot().unwrap();
+        let a = env.step(&[-1.0]).unwrap();
+        let mut other = Pendulum::new();
+        other.restore(&state).unwrap();
+        assert_eq!(other.step(&[-1.0]).unwrap(), a);
+        let bad = SimState {
+            qpos: vec![0.0, 1.0],
+            ..state
+        };
+        assert!(matches!(other.restore(&bad), Err(EnvError::State(_))));
     }
 
     #[test]
