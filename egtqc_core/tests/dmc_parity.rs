@@ -117,10 +117,16 @@ fn check(task: &str) {
             );
         }
     }
+    // The humanoid's fixtures are shorter (67-float observations; kept under 400 KB).
+    let min_reset_steps = if task.starts_with("humanoid") {
+        150
+    } else {
+        200
+    };
     assert!(fx
         .episodes
         .iter()
-        .any(|e| e.start == "reset" && e.steps.len() >= 200));
+        .any(|e| e.start == "reset" && e.steps.len() >= min_reset_steps));
     assert!(fx.episodes.iter().any(|e| e.start == "upright"));
     println!("{task}: max obs error {max_obs:e}, max reward error {max_reward:e}");
 }
@@ -148,6 +154,21 @@ fn walker_walk() {
 #[test]
 fn walker_run() {
     check("walker-run");
+}
+
+#[test]
+fn humanoid_stand() {
+    check("humanoid-stand");
+}
+
+#[test]
+fn humanoid_walk() {
+    check("humanoid-walk");
+}
+
+#[test]
+fn humanoid_run() {
+    check("humanoid-run");
 }
 
 #[test]

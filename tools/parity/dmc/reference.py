@@ -5,7 +5,8 @@ Records, for each task in TASKS, with dm_control==1.0.50 and mujoco==3.17.0:
 - the action bounds (``action_low`` / ``action_high``, from the action spec), the episode
   step limit (``step_limit``) and sub-steps per control step;
 - two episodes (``episodes``): one from dm_control's random reset with ``N_STEPS`` actions,
-  one from the upright pose moving forwards with ``N_UPRIGHT`` actions (see ``episode``);
+  one from the upright pose moving forwards with ``N_UPRIGHT`` actions (see ``episode``;
+  ``N_STEPS_HUMANOID`` and ``N_UPRIGHT_HUMANOID`` for the humanoid);
 - in each, the physics state at its start (``time``, ``qpos``, ``qvel``; also as the raw
   IEEE-754 bit patterns ``qpos_bits`` / ``qvel_bits`` so that the Rust side restores them
   exactly, since serde_json's default float parsing may be one ulp off for 17-digit numbers),
@@ -25,20 +26,30 @@ Regenerate (from the repository root):
     .cache/venvs/parity/bin/pip install mujoco==3.17.0 dm_control==1.0.50
     MUJOCO_GL=disable .cache/venvs/parity/bin/python tools/parity/dmc/reference.py
 
-which writes ``egtqc_core/tests/fixtures/parity/dmc/<task>.json``; then run
+which writes ``egtqc_core/tests/fixtures/parity/dmc/<task>.json`` (task names as arguments
+record only those); then run
 ``cargo test -p egtqc_core --release --test dmc_parity``.
 """
 
 import json
 import os
 import struct
+import sys
 
 import numpy as np
 from dm_control import suite
 
-TASKS = ["hopper-stand", "hopper-hop", "walker-stand", "walker-walk", "walker-run"]
+TASKS = [
+    "hopper-stand", "hopper-hop", "walker-stand", "walker-walk", "walker-run",
+    "humanoid-stand", "humanoid-walk", "humanoid-run",
+]
 N_STEPS = 250
 N_UPRIGHT = 100
+# The humanoid's observations are 67 floats: fewer steps keep its fixtures under 400 KB.
+N_STEPS_HUMANOID = 150
+N_UPRIGHT_HUMANOID = 80
+# The forward velocity component of the upright episodes' initial state, per domain.
+FORWARD_DOF = {"hopper": ("rootx", None), "walker": ("rootx", None), "humanoid": ("root", 0)}
 SEED = 7
 OUT_DIR = os.path.join(
     os.path.dirname(os.path.abspath(__file__)),
@@ -58,15 +69,20 @@ def floats(a):
   return [float(x) for x in np.asarray(a, dtype=np.float64).ravel()]
 
 
-def episode(env, kind, actions):
+def episode(env, domain, kind, actions):
   """Records one episode segment: from the random reset (`kind == "reset"`) or from the
   model's upright pose `qpos0` moving forwards (`kind == "upright"`: the root x velocity set
-  to 1.5, so that the stand, hop and move reward terms are exercised away from 0)."""
+  to 1.5 — `rootx` for hopper and walker, the free joint `root`'s x for the humanoid — so
+  that the stand, hop and move reward terms are exercised away from 0)."""
   ts = env.reset()
   physics = env.physics
   if kind == "upright":
+    joint, index = FORWARD_DOF[domain]
     with physics.reset_context():
-      physics.named.data.qvel["rootx"] = 1.5
+      if index is None:
+        physics.named.data.qvel[joint] = 1.5
+      else:
+        physics.named.data.qvel[joint][index] = 1.5
     ts = ts._replace(observation=env.task.get_observation(physics))
   assert not np.any(physics.data.qacc_warmstart), "warm start is not zero after reset"
   qpos = physics.data.qpos.copy()
@@ -94,15 +110,17 @@ def record(task):
   env = suite.load(domain, name, task_kwargs={"random": SEED})
   spec = env.action_spec()
   rng = np.random.RandomState(SEED + 1000)
-  shape = (N_STEPS, spec.shape[0])
+  n_steps, n_upright = ((N_STEPS_HUMANOID, N_UPRIGHT_HUMANOID) if domain == "humanoid"
+                        else (N_STEPS, N_UPRIGHT))
+  shape = (n_steps, spec.shape[0])
   actions = np.round(rng.uniform(spec.minimum, spec.maximum, size=shape), 4)
-  small = np.round(0.3 * rng.uniform(spec.minimum, spec.maximum, size=(N_UPRIGHT, shape[1])), 4)
-  episodes = [episode(env, "reset", actions), episode(env, "upright", small)]
+  small = np.round(0.3 * rng.uniform(spec.minimum, spec.maximum, size=(n_upright, shape[1])), 4)
+  episodes = [episode(env, domain, "reset", actions), episode(env, domain, "upright", small)]
   # Full episode length with the same actions repeated.
   env.reset()
   length = 0
   while True:
-    t = env.step(actions[length % N_STEPS])
+    t = env.step(actions[length % n_steps])
     length += 1
     if t.last():
       break
@@ -121,7 +139,8 @@ def record(task):
 
 def main():
   os.makedirs(OUT_DIR, exist_ok=True)
-  for task in TASKS:
+  tasks = sys.argv[1:] or TASKS
+  for task in tasks:
     data = record(task)
     path = os.path.join(OUT_DIR, task + ".json")
     with open(path, "w") as f:

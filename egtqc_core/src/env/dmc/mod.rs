@@ -20,6 +20,7 @@
 //! control is not limited), as `mujoco.action_spec`.
 
 pub mod hopper;
+pub mod humanoid;
 pub mod tolerance;
 pub mod walker;
 
@@ -38,6 +39,9 @@ pub const TASKS: &[&str] = &[
     "walker-stand",
     "walker-walk",
     "walker-run",
+    "humanoid-stand",
+    "humanoid-walk",
+    "humanoid-run",
 ];
 
 /// Errors of building a task.
@@ -279,6 +283,9 @@ impl DmcTask {
             "walker-stand" => Box::new(walker::PlanarWalker::new(0.0)),
             "walker-walk" => Box::new(walker::PlanarWalker::new(walker::WALK_SPEED)),
             "walker-run" => Box::new(walker::PlanarWalker::new(walker::RUN_SPEED)),
+            "humanoid-stand" => Box::new(humanoid::Humanoid::new(0.0)),
+            "humanoid-walk" => Box::new(humanoid::Humanoid::new(humanoid::WALK_SPEED)),
+            "humanoid-run" => Box::new(humanoid::Humanoid::new(humanoid::RUN_SPEED)),
             _ => {
                 return Err(EnvError::UnknownTask {
                     name: name.to_string(),
@@ -449,6 +456,9 @@ mod tests {
             ("walker-stand", 24, 6, 10),
             ("walker-walk", 24, 6, 10),
             ("walker-run", 24, 6, 10),
+            ("humanoid-stand", 67, 21, 5),
+            ("humanoid-walk", 67, 21, 5),
+            ("humanoid-run", 67, 21, 5),
         ];
         for (name, obs_dim, act_dim, n_sub) in expected {
             let t = task(name);
