@@ -49,6 +49,9 @@ pub struct EvalRecord {
     pub mean_return: f64,
     /// Standard deviation of the returns.
     pub std_return: f64,
+    /// Fraction of episodes whose last step reached the goal (goal tasks only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub success_rate: Option<f64>,
     /// Episodes evaluated.
     pub episodes: usize,
     /// γ_H at evaluation time.

@@ -113,6 +113,10 @@ pub struct TrainConfig {
     /// Threads for the matrix products.
     #[serde(default = "default_threads")]
     pub threads: usize,
+    /// Goal relabelling for goal-conditioned tasks (default: `future`, k = 4); ignored for
+    /// other tasks.
+    #[serde(default)]
+    pub her: Option<crate::her::HerConfig>,
 }
 
 /// A whole run: `[train]` and `[learner]` tables.
@@ -222,6 +226,9 @@ pub const PENDULUM_TOML: &str = include_str!("../configs/pendulum.toml");
 /// The shipped DeepMind Control configuration (paper settings).
 pub const DMC_TOML: &str = include_str!("../configs/dmc.toml");
 
+/// The shipped Fetch + HER configuration (paper settings).
+pub const FETCH_TOML: &str = include_str!("../configs/fetch.toml");
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -257,6 +264,16 @@ mod tests {
         assert_eq!(
             cfg.learner.discount,
             DiscountConfig::EntropyGuided(EntropyGuidedConfig::dmc())
+        );
+    }
+
+    #[test]
+    fn shipped_fetch_config_uses_her_and_the_fetch_discount_range() {
+        let cfg = RunConfig::parse(FETCH_TOML, "fetch.toml").unwrap();
+        assert_eq!(cfg.train.her, Some(crate::her::HerConfig::default()));
+        assert_eq!(
+            cfg.learner.discount,
+            DiscountConfig::EntropyGuided(EntropyGuidedConfig::fetch())
         );
     }
 

@@ -1,5 +1,8 @@
 //! The training loop: collect with the stochastic policy, learn from replay, evaluate, save.
 //!
+//! Goal-conditioned tasks (Fetch) are trained with hindsight experience replay: the policy
+//! sees the observation followed by the desired goal, and sampled goals are relabelled.
+//!
 //! Random actions fill the buffer for the first `learning_starts` steps; after that every
 //! environment step is followed by `updates_per_step` gradient steps (sb3's `train_freq = 1`).
 //! Checkpoints are taken between episodes, where the whole trainer state is the learner, the
@@ -15,8 +18,8 @@ use thiserror::Error;
 use crate::checkpoint::{self, CheckpointError, TrainerProgress};
 use crate::env::{self, EnvError};
 use crate::eval::evaluate;
+use crate::memory::{Memory, MemoryError, StepGoals};
 use crate::metrics::{EvalRecord, MetricsWriter, Record, TrainRecord};
-use crate::replay::{ReplayBuffer, ReplayError, Transition};
 use crate::rng::Rng;
 use crate::run_config::RunConfig;
 use crate::tqc::{Batch, Learner, LearnerError, UpdateStats};
@@ -34,8 +37,8 @@ pub enum TrainError {
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
     /// A transition the buffer refused (NaN from the environment, for instance).
-    #[error("replay buffer: {0}")]
-    Replay(#[from] ReplayError),
+    #[error(transparent)]
+    Replay(#[from] MemoryError),
     /// Output files.
     #[error("{path}: {source}")]
     Io {
@@ -80,6 +83,9 @@ pub struct TrainSummary {
     pub wall_s: f64,
     /// Mean return of the last evaluation.
     pub final_eval_mean_return: f64,
+    /// Success rate of the last evaluation (goal tasks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_success_rate: Option<f64>,
     /// Best evaluation mean return.
     pub best_eval_mean_return: f64,
     /// γ_H at the end.
@@ -137,7 +143,7 @@ pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, Tra
         .num_threads(config.train.threads)
         .build()
         .map_err(|e| {
-            TrainError::Resume(format!(
+            TrainError::Unsupported(format!(
                 "cannot start {} threads: {e}",
                 config.train.threads
             ))
@@ -151,15 +157,18 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
     let tc = config.train.clone();
     let mut env = env::make(&tc.task)?;
     let mut eval_env = env::make(&tc.task)?;
-    if env.goals().is_some() {
+    let spec = env.spec().clone();
+    let goal_dim = env.as_goal_env().map(|g| g.goal_dim());
+    if goal_dim.is_some() && opts.resume {
         return Err(TrainError::Unsupported(format!(
-            "{} is goal-conditioned: training it needs HER goal relabelling, which the trainer \
-             does not drive yet",
+            "{} is goal-conditioned and its HER buffer is not checkpointed yet, so it cannot be \
+             resumed",
             tc.task
         )));
     }
-    let spec = env.spec().clone();
-    let (o, a) = (spec.obs_dim, spec.act_dim());
+    // The policy of a goal task sees the observation followed by the desired goal.
+    let (env_obs, a) = (spec.obs_dim, spec.act_dim());
+    let o = env_obs + goal_dim.unwrap_or(0);
     std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
     let ckpt_dir = opts.out.join("checkpoint");
 
@@ -176,9 +185,10 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
                 "the configuration differs from the checkpoint's (only --steps may change)".into(),
             ));
         }
-        let replay = ckpt
-            .replay
-            .ok_or_else(|| TrainError::Resume("the checkpoint has no replay buffer".into()))?;
+        let replay = Memory::Plain(
+            ckpt.replay
+                .ok_or_else(|| TrainError::Resume("the checkpoint has no replay buffer".into()))?,
+        );
         tracing::info!(step = progress.step, "resuming from {}", ckpt_dir.display());
         let learner = ckpt.learner.with_threads(tc.threads);
         (
@@ -195,7 +205,13 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
             Learner::new(config.learner.clone(), o, a, &mut rng)?.with_threads(tc.threads);
         (
             learner,
-            ReplayBuffer::new(tc.buffer_size, o, a),
+            Memory::new(
+                tc.buffer_size,
+                env_obs,
+                a,
+                goal_dim,
+                tc.her.unwrap_or_default(),
+            ),
             rng,
             0,
             0,
@@ -224,6 +240,14 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
     let mut obs32 = vec![0.0f32; o];
     let mut unit = vec![0.0f32; a];
     let mut action = vec![0.0f64; a];
+    // Goals of a goal task, as f32: achieved before the step, desired, achieved after it.
+    let mut achieved32: Vec<f32> = Vec::new();
+    let mut desired32: Vec<f32> = Vec::new();
+    let mut next_achieved32: Vec<f32> = Vec::new();
+    let to32 = |v: &[f64], out: &mut Vec<f32>| {
+        out.clear();
+        out.extend(v.iter().map(|&x| x as f32));
+    };
     let mut episode_return = 0.0;
     let mut window = Window {
         started: Some(Instant::now()),
@@ -231,16 +255,25 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
         ..Window::default()
     };
     let mut last_eval = f64::NAN;
+    let mut last_success: Option<f64> = None;
     let mut checkpoint_due = false;
 
     while step < tc.steps {
         let current = match obs.take() {
             Some(v) => v,
-            None => env.reset(rng.next_u64()),
+            None => {
+                let first = env.reset(rng.next_u64());
+                if let Some(g) = env.as_goal_env() {
+                    to32(g.achieved_goal(), &mut achieved32);
+                    to32(g.desired_goal(), &mut desired32);
+                }
+                first
+            }
         };
         for (d, s) in obs32.iter_mut().zip(&current) {
             *d = *s as f32;
         }
+        obs32[env_obs..].copy_from_slice(&desired32[..o - env_obs]);
         if step < tc.learning_starts {
             for u in &mut unit {
                 *u = rng.uniform_range(-1.0, 1.0) as f32;
@@ -251,13 +284,27 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
         spec.scale_action(&unit, &mut action);
         let result = env.step(&action)?;
         let next32: Vec<f32> = result.obs.iter().map(|&x| x as f32).collect();
-        replay.push(Transition {
-            obs: &obs32,
-            action: &unit,
-            reward: result.reward as f32,
-            next_obs: &next32,
-            terminated: result.terminated,
-        })?;
+        let goals = match env.as_goal_env() {
+            Some(g) => {
+                to32(g.achieved_goal(), &mut next_achieved32);
+                Some(StepGoals {
+                    achieved: &achieved32,
+                    desired: &desired32,
+                    next_achieved: &next_achieved32,
+                })
+            }
+            None => None,
+        };
+        replay.push(
+            &obs32[..env_obs],
+            &unit,
+            result.reward as f32,
+            &next32,
+            result.terminated,
+            result.truncated,
+            goals,
+        )?;
+        std::mem::swap(&mut achieved32, &mut next_achieved32);
         episode_return += result.reward;
         step += 1;
         let episode_over = result.terminated || result.truncated;
@@ -269,9 +316,9 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
             obs = Some(result.obs);
         }
 
-        if step > tc.learning_starts {
+        if step > tc.learning_starts && replay.ready() {
             for _ in 0..tc.updates_per_step {
-                replay.sample_into(&mut batch, &mut rng)?;
+                replay.sample_into(&mut batch, env.as_goal_env(), &mut rng)?;
                 window.add(learner.update(&batch, &mut rng));
             }
         }
@@ -309,11 +356,13 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
         if step % tc.eval_interval == 0 || step == tc.steps {
             let result = evaluate(&mut learner, eval_env.as_mut(), tc.eval_episodes, tc.seed)?;
             last_eval = result.mean();
+            last_success = result.success_rate();
             best = Some(best.map_or(last_eval, |b: f64| b.max(last_eval)));
             let record = EvalRecord {
                 step,
                 mean_return: last_eval,
                 std_return: result.std(),
+                success_rate: last_success,
                 episodes: result.returns.len(),
                 gamma: learner.discount().gamma(),
                 alpha: learner.temperature().alpha() as f64,
@@ -341,7 +390,7 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
                 rng: rng.clone(),
                 best_eval_return: best,
             };
-            checkpoint::save(&ckpt_dir, &config, &learner, Some(&replay), Some(progress))?;
+            checkpoint::save(&ckpt_dir, &config, &learner, replay.plain(), Some(progress))?;
             checkpoint_due = false;
         }
     }
@@ -354,7 +403,7 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
         rng,
         best_eval_return: best,
     };
-    checkpoint::save(&ckpt_dir, &config, &learner, Some(&replay), Some(progress))?;
+    checkpoint::save(&ckpt_dir, &config, &learner, replay.plain(), Some(progress))?;
     let summary = TrainSummary {
         task: tc.task.clone(),
         algo: config.algo().name().to_string(),
@@ -363,6 +412,7 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
         updates: learner.updates(),
         wall_s: started.elapsed().as_secs_f64(),
         final_eval_mean_return: last_eval,
+        final_success_rate: last_success,
         best_eval_mean_return: best.unwrap_or(f64::NAN),
         final_gamma: learner.discount().gamma(),
         final_alpha: learner.temperature().alpha() as f64,

@@ -203,16 +203,8 @@ fn bad_input_gets_a_clear_message_and_a_failure_code() {
     );
     fails_with(&["plot", never, "--out", "x.png"], "must name an .svg file");
     fails_with(
-        &[
-            "train",
-            "--task",
-            "fetch:reach",
-            "--steps",
-            "10",
-            "--out",
-            never,
-        ],
-        "needs HER goal relabelling",
+        &["train", "--task", "fetch:reach", "--resume", "--out", never],
+        "HER buffer is not checkpointed yet",
     );
 
     let o = egtqc(&["env", "list"]);

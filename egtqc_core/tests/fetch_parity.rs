@@ -11,8 +11,9 @@
 
 use std::path::PathBuf;
 
-use egtqc_core::env::fetch::{self, FetchTask, GoalEnv};
+use egtqc_core::env::fetch::{self, FetchTask};
 use egtqc_core::env::Env;
+use egtqc_core::env::GoalEnv;
 use serde_json::Value;
 
 const TOL: f64 = 1e-8;

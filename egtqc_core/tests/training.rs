@@ -95,3 +95,28 @@ fn tempdir(name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
+
+/// The bar for goal tasks: EG-TQC + HER on fetch:reach reaches ≥ 0.95 evaluation
+/// success within 20k steps (shipped configuration, seed 0).
+#[test]
+fn eg_tqc_with_her_solves_fetch_reach_within_20k_steps() {
+    let dir = tempdir("fetch-reach");
+    let mut config = RunConfig::parse(egtqc_core::run_config::FETCH_TOML, "fetch.toml").unwrap();
+    config.train.threads = 2;
+    assert_eq!(
+        (config.train.task.as_str(), config.train.steps),
+        ("fetch:reach", 20_000)
+    );
+    let summary = train(config, &opts(&dir, false)).unwrap();
+    let success = summary
+        .final_success_rate
+        .expect("goal tasks report success");
+    assert!(success >= 0.95, "final success rate {success} < 0.95");
+    // The goal-conditioned policy takes observation ‖ goal: 10 + 3 inputs.
+    let ckpt = checkpoint::load(&dir.join("checkpoint")).unwrap();
+    assert_eq!(ckpt.meta.obs_dim, 13);
+    assert!(
+        ckpt.replay.is_none(),
+        "HER buffers are not checkpointed yet"
+    );
+}

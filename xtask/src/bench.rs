@@ -1,8 +1,10 @@
-//! `cargo xtask bench [update|learning|all] [--quick]`.
+//! `cargo xtask bench [update|learning|env|all] [--quick]`.
 //!
 //! * update: gradient-update throughput and peak RSS of `egtqc bench update`
 //!   against the SB3/sb3-contrib TQC reference (`bench/sb3_tqc_update.py`).
 //! * learning: Pendulum-v1 learning curves for EG-TQC and plain TQC, 3 seeds.
+//! * env: environment steps/s of `egtqc bench env` against dm_control / Gymnasium-Robotics
+//!   (`bench/env_step.py`) on the same tasks, in the same run.
 //!
 //! Results are printed as Markdown tables and written under `target/bench/`.
 
@@ -23,11 +25,23 @@ pub const QUICK_STEPS: u64 = 3000;
 /// Pendulum-v1 counts as solved at a final evaluation return of at least this.
 pub const SOLVED_RETURN: f64 = -250.0;
 const SB3_SCRIPT: &str = "bench/sb3_tqc_update.py";
+/// Tasks of the env-step benchmark (plus [`ENV_OPTIONAL_TASK`] where `egtqc env list` has it).
+pub const ENV_TASKS: [&str; 4] = [
+    "dmc:hopper-hop",
+    "dmc:walker-walk",
+    "fetch:reach",
+    "fetch:pick-and-place",
+];
+pub const ENV_OPTIONAL_TASK: &str = "dmc:humanoid-run";
+pub const ENV_STEPS: u64 = 20_000;
+pub const QUICK_ENV_STEPS: u64 = 2_000;
+const ENV_SCRIPT: &str = "bench/env_step.py";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Which {
     Update,
     Learning,
+    Env,
     All,
 }
 
@@ -58,10 +72,11 @@ pub fn parse(args: &[String]) -> Result<Options> {
                 opts.which = match p {
                     "update" => Which::Update,
                     "learning" => Which::Learning,
+                    "env" => Which::Env,
                     "all" => Which::All,
                     other => {
                         return Err(Error::usage(format!(
-                            "bench: unknown benchmark `{other}` (expected update, learning or all)"
+                            "bench: unknown benchmark `{other}` (expected update, learning, env or all)"
                         )))
                     }
                 };
@@ -79,7 +94,10 @@ pub fn run_cli(args: &[String]) -> Result<()> {
 }
 
 pub fn run(opts: Options) -> Result<()> {
-    provision::run(provision::Options { bench: true })?;
+    // The env benchmark needs libmujoco and the assets, not the torch venv.
+    provision::run(provision::Options {
+        bench: opts.which != Which::Env,
+    })?;
 
     util::header("bench: building egtqc (release)");
     util::run(util::cargo().args(["build", "--release", "-p", "egtqc_core", "--bin", "egtqc"]))?;
@@ -92,6 +110,9 @@ pub fn run(opts: Options) -> Result<()> {
     }
     if matches!(opts.which, Which::Learning | Which::All) {
         run_learning(&bin, &out_dir, opts.quick)?;
+    }
+    if matches!(opts.which, Which::Env | Which::All) {
+        run_env(&bin, &out_dir, opts.quick)?;
     }
     Ok(())
 }
@@ -426,6 +447,171 @@ fn learning_markdown(rows: &[LearningRow], quick: bool) -> String {
     )
 }
 
+// ------------------------------------------------------------------- env ---
+
+/// One task's env-step throughput from both implementations.
+#[derive(Debug, Clone)]
+pub struct EnvPair {
+    pub task: String,
+    pub egtqc: Json,
+    pub python: Json,
+}
+
+impl EnvPair {
+    /// egtqc steps/s divided by the Python reference's steps/s.
+    pub fn ratio(&self) -> Option<f64> {
+        let (a, b) = (
+            self.egtqc.num("steps_per_s")?,
+            self.python.num("steps_per_s")?,
+        );
+        (b != 0.0).then(|| a / b)
+    }
+}
+
+/// The Python venv (and its setup commands) that runs the reference of `task`.
+pub fn env_venv(task: &str) -> (&'static str, &'static str) {
+    if task.starts_with("fetch:") {
+        (
+            "parity-fetch",
+            "python3 -m venv .cache/venvs/parity-fetch && \
+             .cache/venvs/parity-fetch/bin/pip install mujoco==3.17.0 gymnasium-robotics==1.4.2 \
+             (the setup of tools/parity/fetch/reference.py)",
+        )
+    } else {
+        (
+            "parity",
+            "python3 -m venv .cache/venvs/parity && \
+             .cache/venvs/parity/bin/pip install mujoco==3.17.0 dm_control==1.0.50 \
+             (the setup of tools/parity/dmc/reference.py)",
+        )
+    }
+}
+
+fn env_python(task: &str) -> Result<PathBuf> {
+    let (venv, setup) = env_venv(task);
+    let python = provision::cache_dir()
+        .join("venvs")
+        .join(venv)
+        .join("bin")
+        .join("python");
+    if !python.is_file() {
+        return Err(Error::new(format!(
+            "bench env: {} is missing (needed for {task}); create it with:\n  {setup}",
+            util::rel(&python)
+        )));
+    }
+    Ok(python)
+}
+
+/// The benchmark's tasks: [`ENV_TASKS`], plus [`ENV_OPTIONAL_TASK`] if `env_list` names it.
+pub fn env_tasks(env_list: &str) -> Vec<String> {
+    let mut tasks: Vec<String> = ENV_TASKS.iter().map(|t| t.to_string()).collect();
+    if env_list.lines().any(|l| l.trim() == ENV_OPTIONAL_TASK) {
+        tasks.push(ENV_OPTIONAL_TASK.to_string());
+    }
+    tasks
+}
+
+fn run_env(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
+    util::header("bench env: egtqc vs dm_control / Gymnasium-Robotics env steps/s");
+    let script = util::root().join(ENV_SCRIPT);
+    if !script.is_file() {
+        return Err(Error::new(format!("{ENV_SCRIPT} does not exist")));
+    }
+    let tasks = env_tasks(&util::run_stdout(util::cmd(bin).args(["env", "list"]))?);
+    // Check every venv before spending time on measurements.
+    let pythons = tasks
+        .iter()
+        .map(|t| env_python(t))
+        .collect::<Result<Vec<_>>>()?;
+    let steps = if quick { QUICK_ENV_STEPS } else { ENV_STEPS }.to_string();
+    let mut pairs = Vec::new();
+    for (task, python) in tasks.iter().zip(&pythons) {
+        util::header(&format!("bench env: {task}"));
+        let egtqc = run_json(
+            util::cmd(bin)
+                .args(["bench", "env", "--task", task, "--steps", &steps])
+                .arg("--json"),
+        )?;
+        let py = run_json(
+            util::cmd(python)
+                .env("MUJOCO_GL", "disable")
+                .arg(ENV_SCRIPT)
+                .args(["--task", task, "--steps", &steps, "--json"]),
+        )?;
+        pairs.push(EnvPair {
+            task: task.clone(),
+            egtqc,
+            python: py,
+        });
+    }
+
+    let md = env_markdown(&pairs, &steps);
+    util::header("bench env: results");
+    print!("{md}");
+    let md_path = out_dir.join("env.md");
+    let json_path = out_dir.join("env.json");
+    util::write(&md_path, &md)?;
+    util::write(&json_path, format!("{:#}\n", env_json(&pairs)))?;
+    println!(
+        "wrote {} and {}",
+        util::rel(&md_path),
+        util::rel(&json_path)
+    );
+    Ok(())
+}
+
+pub fn env_table(pairs: &[EnvPair]) -> String {
+    let headers = [
+        "task",
+        "egtqc steps/s",
+        "python steps/s",
+        "python impl",
+        "ratio egtqc/python",
+    ];
+    let rows: Vec<Vec<String>> = pairs
+        .iter()
+        .map(|p| {
+            vec![
+                p.task.clone(),
+                table::fixed(p.egtqc.num("steps_per_s"), 0),
+                table::fixed(p.python.num("steps_per_s"), 0),
+                p.python.text("impl").unwrap_or_else(|| "n/a".to_string()),
+                table::fixed(p.ratio(), 2),
+            ]
+        })
+        .collect();
+    table::markdown(&headers, &rows)
+}
+
+fn env_markdown(pairs: &[EnvPair], steps: &str) -> String {
+    format!(
+        "# Env-step throughput: egtqc vs dm_control / Gymnasium-Robotics\n\n\
+         {steps} steps per task, uniformly random actions, one thread, reset + step timed. \
+         Ratio = egtqc steps/s ÷ Python steps/s.\n\n{}",
+        env_table(pairs)
+    )
+}
+
+fn env_json(pairs: &[EnvPair]) -> Json {
+    Json::Array(
+        pairs
+            .iter()
+            .map(|p| {
+                Json::Object(vec![
+                    ("task".into(), Json::String(p.task.clone())),
+                    ("egtqc".into(), p.egtqc.clone()),
+                    ("python".into(), p.python.clone()),
+                    (
+                        "ratio_steps_per_s".into(),
+                        p.ratio().map_or(Json::Null, Json::Number),
+                    ),
+                ])
+            })
+            .collect(),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -452,6 +638,7 @@ mod tests {
         let o = parse(&args(&["--quick", "update"])).unwrap();
         assert_eq!((o.which, o.quick), (Which::Update, true));
         assert_eq!(parse(&args(&["learning"])).unwrap().which, Which::Learning);
+        assert_eq!(parse(&args(&["env", "--quick"])).unwrap().which, Which::Env);
         assert!(parse(&args(&["nope"])).is_err());
         assert!(parse(&args(&["update", "learning"])).is_err());
         assert!(parse(&args(&["--fast"])).is_err());
@@ -559,5 +746,69 @@ mod tests {
     fn learning_dirs() {
         let d = learning_run_dir(Path::new("target/bench"), "eg-tqc", 2);
         assert_eq!(d, Path::new("target/bench/learning/eg-tqc-s2"));
+    }
+
+    #[test]
+    fn env_table_formatting() {
+        let pairs = vec![
+            EnvPair {
+                task: "dmc:hopper-hop".into(),
+                egtqc: json::extract_object(
+                    r#"{"impl": "egtqc", "task": "dmc:hopper-hop", "steps": 20000, "steps_per_s": 30000.4, "resets": 20}"#,
+                )
+                .unwrap(),
+                python: json::extract_object(
+                    "warning: noise\n{\"impl\": \"dm_control\", \"steps_per_s\": 6000}",
+                )
+                .unwrap(),
+            },
+            EnvPair {
+                task: "fetch:reach".into(),
+                egtqc: json::extract_object(r#"{"steps_per_s": 5000}"#).unwrap(),
+                python: json::extract_object(r#"{"impl": "gymnasium-robotics", "steps_per_s": 0}"#)
+                    .unwrap(),
+            },
+        ];
+        assert_eq!(pairs[0].ratio(), Some(30000.4 / 6000.0));
+        assert_eq!(pairs[1].ratio(), None);
+        let t = env_table(&pairs);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(lines.len(), 4);
+        assert!(lines[0].starts_with("| task "));
+        assert!(lines[0].contains("| egtqc steps/s | python steps/s | python impl "));
+        assert!(lines[1].starts_with("|---"));
+        let cells = |l: &str| -> Vec<String> {
+            l.split('|')
+                .map(|c| c.trim().to_string())
+                .filter(|c| !c.is_empty())
+                .collect()
+        };
+        assert_eq!(
+            cells(lines[2]),
+            ["dmc:hopper-hop", "30000", "6000", "dm_control", "5.00"]
+        );
+        assert_eq!(
+            cells(lines[3]),
+            ["fetch:reach", "5000", "0", "gymnasium-robotics", "n/a"]
+        );
+        let md = env_markdown(&pairs, "20000");
+        assert!(md.starts_with("# Env-step throughput"));
+        assert!(md.ends_with(&t));
+        let j = env_json(&pairs);
+        assert_eq!(Json::parse(&format!("{j:#}")).unwrap(), j);
+    }
+
+    #[test]
+    fn env_tasks_and_venvs() {
+        assert_eq!(env_tasks("pendulum\ndmc:hopper-hop\n"), ENV_TASKS);
+        let with = env_tasks("dmc:walker-run\ndmc:humanoid-run\nfetch:reach\n");
+        assert_eq!(with.len(), 5);
+        assert_eq!(with[4], "dmc:humanoid-run");
+        assert_eq!(env_venv("fetch:pick-and-place").0, "parity-fetch");
+        assert_eq!(env_venv("dmc:humanoid-run").0, "parity");
+        assert!(env_venv("dmc:walker-walk").1.contains("dm_control==1.0.50"));
+        assert!(env_venv("fetch:reach")
+            .1
+            .contains("gymnasium-robotics==1.4.2"));
     }
 }

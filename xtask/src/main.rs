@@ -28,9 +28,11 @@ commands:
   demo [--steps N] [--out DIR] [--seed S]
                                provision, then train EG-TQC on Pendulum-v1 (default --out
                                runs/demo, --seed 0, steps from egtqc_core/configs/pendulum.toml)
-  bench [update|learning|all] [--quick]
-                               update throughput vs SB3 TQC and/or the Pendulum learning
-                               benchmark (default all); results go to target/bench/
+  bench [update|learning|env|all] [--quick]
+                               update throughput vs SB3 TQC, the Pendulum learning benchmark
+                               and/or env steps/s vs dm_control / Gymnasium-Robotics (env needs
+                               .cache/venvs/parity and parity-fetch; default all); results go
+                               to target/bench/
   help                         print this message
 ";
 

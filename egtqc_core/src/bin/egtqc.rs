@@ -127,6 +127,18 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Environment steps per second with uniformly random actions (reset + step timed).
+    Env {
+        /// Task name (see `egtqc env list`).
+        #[arg(long)]
+        task: String,
+        /// Timed steps.
+        #[arg(long, default_value_t = 20_000)]
+        steps: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -188,8 +200,8 @@ fn run_rollout(task: &str, init_state: &PathBuf, actions: &PathBuf, out: &PathBu
         let step = env
             .step(&action)
             .with_context(|| format!("{} line {}", actions.display(), i + 1))?;
-        let (achieved, desired) = match env.goals() {
-            Some((a, d)) => (json!(a), json!(d)),
+        let (achieved, desired) = match env.as_goal_env() {
+            Some(g) => (json!(g.achieved_goal()), json!(g.desired_goal())),
             None => (serde_json::Value::Null, serde_json::Value::Null),
         };
         let record = json!({
@@ -254,6 +266,9 @@ fn run_train(args: TrainArgs) -> Result<()> {
         summary.final_gamma,
         summary.final_alpha
     );
+    if let Some(rate) = summary.final_success_rate {
+        println!("final evaluation success rate: {rate:.3}");
+    }
     println!("metrics: {}", args.out.join("metrics.jsonl").display());
     println!("checkpoint: {}", args.out.join("checkpoint").display());
     Ok(())
@@ -283,14 +298,19 @@ fn run_eval(args: EvalArgs) -> Result<()> {
                 "episodes": args.episodes,
                 "mean_return": result.mean(),
                 "std_return": result.std(),
+                "success_rate": result.success_rate(),
                 "returns": result.returns,
                 "updates": learner.updates(),
                 "gamma": learner.discount().gamma(),
             })
         );
     } else {
+        let success = result
+            .success_rate()
+            .map(|s| format!(", success rate {s:.3}"))
+            .unwrap_or_default();
         println!(
-            "{task}: mean return {:.2} ± {:.2} over {} episodes ({} updates, γ_H {:.5})",
+            "{task}: mean return {:.2} ± {:.2} over {} episodes{success} ({} updates, γ_H {:.5})",
             result.mean(),
             result.std(),
             args.episodes,
@@ -364,6 +384,21 @@ fn main() -> Result<()> {
                 println!(
                     "replay of {} transitions: {:.1} MB raw, resident growth {:.1} MB ({:.3}×), {:.2e} pushes/s, {:.0} batches of 256/s",
                     r.capacity, r.raw_mb, r.rss_growth_mb, r.ratio, r.pushes_per_s, r.batches_per_s
+                );
+            }
+            Ok(())
+        }
+        Command::Bench(BenchCommand::Env { task, steps, json }) => {
+            if steps == 0 {
+                bail!("--steps must be positive");
+            }
+            let r = egtqc_core::bench_env::bench_env(&task, steps, 0)?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!(
+                    "egtqc {}: {:.0} env steps/s over {} steps ({} resets)",
+                    r.task, r.steps_per_s, r.steps, r.resets
                 );
             }
             Ok(())

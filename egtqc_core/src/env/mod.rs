@@ -184,10 +184,10 @@ pub trait Env: Send {
     /// Wrong dimension, non-finite components, or a finished episode; the state is unchanged.
     fn step(&mut self, action: &[f64]) -> Result<StepResult, EnvError>;
 
-    /// `(achieved_goal, desired_goal)` of goal-conditioned tasks (Fetch), `None` otherwise.
-    /// Their policy input is the observation together with the desired goal, which the plain
-    /// trainer does not build; goal tasks are trained with HER.
-    fn goals(&self) -> Option<(&[f64], &[f64])> {
+    /// The goal-conditioned view of the task (Fetch), `None` for plain tasks. The policy of a
+    /// goal task sees the observation followed by the desired goal, and HER relabels goals
+    /// with [`GoalEnv::compute_reward`].
+    fn as_goal_env(&self) -> Option<&dyn GoalEnv> {
         None
     }
 
@@ -204,6 +204,22 @@ pub trait Env: Send {
         let _ = state;
         Err(EnvError::StateUnsupported(self.spec().name.clone()))
     }
+}
+
+/// A goal-conditioned task in the sense of Gymnasium's `GoalEnv`: the achieved and desired
+/// goals next to the observation, and a reward that can be recomputed for substituted goals
+/// (what hindsight experience replay needs).
+pub trait GoalEnv: Env {
+    /// The goal the current state achieves (after the last `reset`/`step`).
+    fn achieved_goal(&self) -> &[f64];
+    /// The goal of the episode.
+    fn desired_goal(&self) -> &[f64];
+    /// The reward of reaching `achieved` when `desired` is wanted (independent of the state).
+    fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> f64;
+    /// Whether `achieved` counts as reaching `desired` (Gymnasium-Robotics' `is_success`).
+    fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool;
+    /// Size of a goal.
+    fn goal_dim(&self) -> usize;
 }
 
 /// Names of the tasks [`make`] knows: `pendulum`, the DeepMind Control tasks as

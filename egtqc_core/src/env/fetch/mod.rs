@@ -33,7 +33,7 @@ use mujoco_rs::mujoco_c::{_mjtObjBase, mjtBias, mjtEq};
 use thiserror::Error;
 
 use super::mujoco::{load_model, MjData, MjModel, MujocoError};
-use super::{Env, EnvError, EnvSpec, SimState, StepResult};
+use super::{Env, EnvError, EnvSpec, GoalEnv, SimState, StepResult};
 use crate::rng::Rng;
 
 /// Registry names of the Fetch tasks [`make`] builds.
@@ -64,32 +64,6 @@ const ROT_CTRL: [f64; 4] = [1.0, 0.0, 1.0, 0.0];
 
 /// `4 · f64::EPSILON`, the gimbal-lock threshold of `rotations.mat2euler`.
 const EPS4: f64 = f64::EPSILON * 4.0;
-
-/// A goal-conditioned task in the sense of Gymnasium's `GoalEnv` (and what hindsight experience
-/// replay needs): the achieved and desired goals next to the observation, and a reward that can
-/// be recomputed for substituted goals.
-///
-/// Proposed for `egtqc_core/src/env/mod.rs` once a second goal task exists; until then it lives
-/// here and [`FetchTask`] implements it:
-///
-/// ```ignore
-/// pub trait GoalEnv: Env {
-///     fn achieved_goal(&self) -> &[f64];
-///     fn desired_goal(&self) -> &[f64];
-///     fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> f64;
-///     fn goal_dim(&self) -> usize;
-/// }
-/// ```
-pub trait GoalEnv: Env {
-    /// The goal the current state achieves (after the last `reset`/`step`).
-    fn achieved_goal(&self) -> &[f64];
-    /// The goal of the episode.
-    fn desired_goal(&self) -> &[f64];
-    /// The reward of reaching `achieved` when `desired` is wanted (independent of the state).
-    fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> f64;
-    /// Size of a goal.
-    fn goal_dim(&self) -> usize;
-}
 
 /// Errors of building a Fetch task.
 #[derive(Debug, Error)]
@@ -740,8 +714,8 @@ impl FetchTask {
 }
 
 impl Env for FetchTask {
-    fn goals(&self) -> Option<(&[f64], &[f64])> {
-        Some((self.achieved_goal(), self.desired_goal()))
+    fn as_goal_env(&self) -> Option<&dyn GoalEnv> {
+        Some(self)
     }
 
     fn spec(&self) -> &EnvSpec {
@@ -863,6 +837,10 @@ impl GoalEnv for FetchTask {
 
     fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
         compute_reward(achieved, desired)
+    }
+
+    fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
+        is_success(achieved, desired)
     }
 
     fn goal_dim(&self) -> usize {

@@ -1,0 +1,164 @@
+//! Where the trainer stores experience: plain replay for ordinary tasks, hindsight replay for
+//! goal-conditioned ones. One type so the training loop reads the same for both.
+
+use thiserror::Error;
+
+use crate::env::GoalEnv;
+use crate::her::{HerConfig, HerError, HerReplayBuffer, HerStep};
+use crate::replay::{ReplayBuffer, ReplayError, Transition};
+use crate::rng::Rng;
+use crate::tqc::Batch;
+
+/// Errors of storing or sampling experience.
+#[derive(Debug, Error)]
+pub enum MemoryError {
+    /// Plain replay.
+    #[error("replay buffer: {0}")]
+    Replay(#[from] ReplayError),
+    /// Hindsight replay.
+    #[error("HER buffer: {0}")]
+    Her(#[from] HerError),
+}
+
+/// Goals around one step of a goal-conditioned task.
+#[derive(Clone, Copy, Debug)]
+pub struct StepGoals<'a> {
+    /// Goal achieved before the step.
+    pub achieved: &'a [f32],
+    /// The episode's goal.
+    pub desired: &'a [f32],
+    /// Goal achieved after the step.
+    pub next_achieved: &'a [f32],
+}
+
+/// Experience storage of a run.
+#[derive(Debug)]
+pub enum Memory {
+    /// Uniform replay of (s, a, r, s′) (policy input = observation).
+    Plain(ReplayBuffer),
+    /// Goal relabelling (policy input = observation ‖ goal).
+    Her(HerReplayBuffer),
+}
+
+impl Memory {
+    /// Storage for a task: HER when `goal_dim` is given.
+    pub fn new(
+        capacity: usize,
+        obs_dim: usize,
+        act_dim: usize,
+        goal_dim: Option<usize>,
+        her: HerConfig,
+    ) -> Self {
+        match goal_dim {
+            Some(g) => Self::Her(HerReplayBuffer::new(capacity, obs_dim, g, act_dim, her)),
+            None => Self::Plain(ReplayBuffer::new(capacity, obs_dim, act_dim)),
+        }
+    }
+
+    /// Stored transitions.
+    pub fn len(&self) -> usize {
+        match self {
+            Self::Plain(r) => r.len(),
+            Self::Her(h) => h.len(),
+        }
+    }
+
+    /// Whether nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Stores one environment step; `goals` must be given exactly for HER storage.
+    ///
+    /// # Errors
+    /// Invalid values (nothing is stored), or goals missing/present against the storage kind.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        goals: Option<StepGoals<'_>>,
+    ) -> Result<(), MemoryError> {
+        match (self, goals) {
+            (Self::Plain(r), None) => Ok(r.push(Transition {
+                obs,
+                action,
+                reward,
+                next_obs,
+                terminated,
+            })?),
+            (Self::Her(h), Some(g)) => Ok(h.push(HerStep {
+                obs,
+                achieved_goal: g.achieved,
+                desired_goal: g.desired,
+                action,
+                reward,
+                next_obs,
+                next_achieved_goal: g.next_achieved,
+                terminated,
+                truncated,
+            })?),
+            (Self::Plain(_), Some(_)) => Err(ReplayError::Length {
+                field: "goals",
+                got: 1,
+                expected: 0,
+            }
+            .into()),
+            (Self::Her(_), None) => Err(HerError::Length {
+                field: "goals",
+                got: 0,
+                expected: 1,
+            }
+            .into()),
+        }
+    }
+
+    /// Whether a batch can be drawn (HER needs one complete episode).
+    pub fn ready(&self) -> bool {
+        match self {
+            Self::Plain(r) => !r.is_empty(),
+            Self::Her(h) => h.episodes() > 0,
+        }
+    }
+
+    /// Fills `batch`; HER recomputes relabelled rewards with `goal_env`.
+    ///
+    /// # Errors
+    /// Empty storage, or a HER sample without a goal task.
+    pub fn sample_into(
+        &self,
+        batch: &mut Batch,
+        goal_env: Option<&dyn GoalEnv>,
+        rng: &mut Rng,
+    ) -> Result<(), MemoryError> {
+        match self {
+            Self::Plain(r) => Ok(r.sample_into(batch, rng)?),
+            Self::Her(h) => {
+                let g = goal_env.ok_or(HerError::Length {
+                    field: "goal task",
+                    got: 0,
+                    expected: 1,
+                })?;
+                let reward = |achieved: &[f32], desired: &[f32]| {
+                    let a: Vec<f64> = achieved.iter().map(|&x| x as f64).collect();
+                    let d: Vec<f64> = desired.iter().map(|&x| x as f64).collect();
+                    g.compute_reward(&a, &d) as f32
+                };
+                h.sample_into(batch, &reward, rng)?;
+                Ok(())
+            }
+        }
+    }
+
+    /// The plain replay buffer, for checkpoints (HER buffers are not checkpointed yet).
+    pub fn plain(&self) -> Option<&ReplayBuffer> {
+        match self {
+            Self::Plain(r) => Some(r),
+            Self::Her(_) => None,
+        }
+    }
+}
