@@ -94,10 +94,7 @@ pub fn run_cli(args: &[String]) -> Result<()> {
 }
 
 pub fn run(opts: Options) -> Result<()> {
-    // The env benchmark needs libmujoco and the assets, not the torch venv.
-    provision::run(provision::Options {
-        bench: opts.which != Which::Env,
-    })?;
+    provision::run(provision::Options { bench: true })?;
 
     util::header("bench: building egtqc (release)");
     util::run(util::cargo().args(["build", "--release", "-p", "egtqc_core", "--bin", "egtqc"]))?;

@@ -14,7 +14,8 @@
 //! Wheels are fetched with `python3 -m pip download --no-deps --only-binary=:all:` and
 //! unpacked with Python's `zipfile`, so xtask stays std-only. Each package is staged under
 //! `.cache/tmp/` and moved into place, then stamped; a present stamp skips the package.
-//! With `--bench` it also creates the torch venv for `cargo xtask bench`.
+//! With `--bench` it also creates the Python venvs `cargo xtask bench` compares against: torch
+//! + sb3-contrib, and the dm_control / gymnasium-robotics reference environments.
 
 use std::path::{Path, PathBuf};
 
@@ -29,7 +30,7 @@ pub const GYMNASIUM_ROBOTICS_VERSION: &str = "1.4.2";
 
 #[derive(Debug, Default, Clone, Copy)]
 pub struct Options {
-    /// Also provision what `cargo xtask bench` needs (the torch venv).
+    /// Also provision what `cargo xtask bench` needs (the Python venvs).
     pub bench: bool,
 }
 
@@ -76,6 +77,11 @@ pub fn run(opts: Options) -> Result<()> {
         util::header("provision: torch venv for benchmarks");
         let python = ensure_torch_venv()?;
         println!("python: {}", util::rel(&python));
+        for (name, requirements) in PARITY_VENVS {
+            util::header(&format!("provision: reference-environment venv {name}"));
+            let python = ensure_venv(&cache_dir().join("venvs").join(name), requirements)?;
+            println!("python: {}", util::rel(&python));
+        }
     }
     Ok(())
 }
@@ -112,11 +118,6 @@ pub fn torch_python() -> PathBuf {
 
 fn requirements_file() -> PathBuf {
     util::root().join("bench").join("requirements.txt")
-}
-
-/// Stamp holding the requirements content last installed successfully.
-fn requirements_stamp() -> PathBuf {
-    torch_venv_dir().join(".egtqc-requirements")
 }
 
 pub fn ensure_cache_dir() -> Result<PathBuf> {
@@ -581,8 +582,17 @@ fn symlink(target: &str, link: &Path) -> Result<()> {
 
 // ---------------------------------------------------------- torch venv ---
 
-/// Creates `.cache/venvs/torch` if missing and installs `bench/requirements.txt`
-/// into it, skipping pip when the stamp matches the current requirements.
+/// Pinned packages of the reference-environment venvs used by `bench env` and by
+/// `tools/parity/*/reference.py` (which regenerate the parity fixtures).
+pub const PARITY_VENVS: [(&str, &str); 2] = [
+    ("parity", "mujoco==3.17.0\ndm_control==1.0.50\n"),
+    (
+        "parity-fetch",
+        "mujoco==3.17.0\ngymnasium-robotics==1.4.2\n",
+    ),
+];
+
+/// Creates `.cache/venvs/torch` if missing and installs `bench/requirements.txt` into it.
 pub fn ensure_torch_venv() -> Result<PathBuf> {
     let req_path = requirements_file();
     if !req_path.is_file() {
@@ -593,34 +603,35 @@ pub fn ensure_torch_venv() -> Result<PathBuf> {
         )));
     }
     let requirements = util::read_to_string(&req_path)?;
-    ensure_cache_dir()?;
+    ensure_venv(&torch_venv_dir(), &requirements)
+}
 
-    let venv = torch_venv_dir();
-    let python = torch_python();
+/// Creates the venv `dir` if missing and pip-installs `requirements` (requirements-file
+/// text) into it, skipping pip when the stamp in the venv records the same text.
+pub fn ensure_venv(dir: &Path, requirements: &str) -> Result<PathBuf> {
+    ensure_cache_dir()?;
+    let python = dir.join("bin").join("python");
     if !python.exists() {
         util::run(
             util::cmd("python3")
                 .args(["-m", "venv"])
-                .arg(&venv)
+                .arg(dir)
                 .env_remove("VIRTUAL_ENV"),
         )?;
     }
-
-    let stamp = requirements_stamp();
-    let installed = std::fs::read_to_string(&stamp).ok();
-    if installed.as_deref() == Some(requirements.as_str()) {
-        println!(
-            "{} unchanged since the last install; skipping pip",
-            util::rel(&req_path)
-        );
+    let stamp = dir.join(".egtqc-requirements");
+    if std::fs::read_to_string(&stamp).ok().as_deref() == Some(requirements) {
+        println!("{}: requirements unchanged; skipping pip", util::rel(dir));
         return Ok(python);
     }
+    let req_path = dir.join("requirements.txt");
+    util::write(&req_path, requirements)?;
     util::run(
         util::cmd(&python)
             .args(["-m", "pip", "install", "--disable-pip-version-check", "-r"])
             .arg(&req_path),
     )?;
-    util::write(&stamp, &requirements)?;
+    util::write(&stamp, requirements)?;
     Ok(python)
 }
 
