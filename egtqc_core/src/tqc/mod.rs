@@ -644,19 +644,18 @@ mod tests {
             }
         }
         let (p1, p4) = (one.export_state(), four.export_state());
-        let max_diff = p1
-            .critic
-            .iter()
-            .zip(&p4.critic)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
-        assert!(max_diff < 1e-5, "critic parameters differ by {max_diff}");
-        let max_diff = p1
-            .actor
-            .iter()
-            .zip(&p4.actor)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
-        assert!(max_diff < 1e-5, "actor parameters differ by {max_diff}");
+        let max_abs_diff = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max)
+        };
+        for (what, a, b) in [
+            ("critic", &p1.critic, &p4.critic),
+            ("actor", &p1.actor, &p4.actor),
+        ] {
+            let d = max_abs_diff(a, b);
+            assert!(d < 1e-5, "{what} parameters differ by {d}");
+        }
     }
 }
