@@ -22,7 +22,7 @@ use crate::config::{ConfigError, LearnerConfig};
 use crate::critic::critic_shape;
 use crate::discount::{Discount, DiscountTrace};
 use crate::nn::adam::polyak_update;
-use crate::nn::{Adam, AdamConfig, Ensemble};
+use crate::nn::{Adam, AdamConfig, Ensemble, EnsembleShape};
 use crate::rng::Rng;
 use crate::temperature::Temperature;
 use shard::{Nets, Shard};
@@ -140,6 +140,28 @@ fn sum_into<'a>(total: &mut [f32], mut parts: impl Iterator<Item = &'a [f32]>) {
     }
 }
 
+/// Validates `config` and the dimensions, and returns the actor and critic network shapes.
+fn network_shapes(
+    config: &LearnerConfig,
+    obs_dim: usize,
+    act_dim: usize,
+) -> Result<(EnsembleShape, EnsembleShape), LearnerError> {
+    config.validate()?;
+    if obs_dim == 0 || act_dim == 0 {
+        return Err(LearnerError::Dimensions { obs_dim, act_dim });
+    }
+    Ok((
+        Actor::shape(obs_dim, act_dim, &config.actor_hidden),
+        critic_shape(
+            obs_dim,
+            act_dim,
+            &config.critic_hidden,
+            config.critics,
+            config.atoms,
+        ),
+    ))
+}
+
 /// The complete learner state.
 #[derive(Clone, Debug)]
 pub struct Learner {
@@ -169,18 +191,8 @@ impl Learner {
         act_dim: usize,
         rng: &mut Rng,
     ) -> Result<Self, LearnerError> {
-        config.validate()?;
-        if obs_dim == 0 || act_dim == 0 {
-            return Err(LearnerError::Dimensions { obs_dim, act_dim });
-        }
+        let (_, shape) = network_shapes(&config, obs_dim, act_dim)?;
         let actor = Actor::new(obs_dim, act_dim, &config.actor_hidden, rng);
-        let shape = critic_shape(
-            obs_dim,
-            act_dim,
-            &config.critic_hidden,
-            config.critics,
-            config.atoms,
-        );
         let critic = Ensemble::init(shape, rng);
         Self::from_parts(config, actor, critic.clone(), critic)
     }
@@ -195,22 +207,12 @@ impl Learner {
         critic: Ensemble<f32>,
         critic_target: Ensemble<f32>,
     ) -> Result<Self, LearnerError> {
-        config.validate()?;
         let (obs_dim, act_dim) = (actor.obs_dim(), actor.act_dim());
-        let shape = critic_shape(
-            obs_dim,
-            act_dim,
-            &config.critic_hidden,
-            config.critics,
-            config.atoms,
-        );
+        let (actor_shape, shape) = network_shapes(&config, obs_dim, act_dim)?;
         let expected = [
             ("critic", critic.shape() == &shape),
             ("critic_target", critic_target.shape() == &shape),
-            (
-                "actor",
-                actor.net().shape() == &Actor::shape(obs_dim, act_dim, &config.actor_hidden),
-            ),
+            ("actor", actor.net().shape() == &actor_shape),
         ];
         if let Some((what, _)) = expected.iter().find(|(_, ok)| !ok) {
             return Err(LearnerError::Shape { what });
@@ -359,18 +361,7 @@ impl Learner {
         act_dim: usize,
         state: LearnerState,
     ) -> Result<Self, LearnerError> {
-        config.validate()?;
-        if obs_dim == 0 || act_dim == 0 {
-            return Err(LearnerError::Dimensions { obs_dim, act_dim });
-        }
-        let actor_shape = Actor::shape(obs_dim, act_dim, &config.actor_hidden);
-        let shape = critic_shape(
-            obs_dim,
-            act_dim,
-            &config.critic_hidden,
-            config.critics,
-            config.atoms,
-        );
+        let (actor_shape, shape) = network_shapes(&config, obs_dim, act_dim)?;
         let checks = [
             ("actor", state.actor.len(), actor_shape.param_count()),
             ("critic", state.critic.len(), shape.param_count()),
