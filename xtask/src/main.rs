@@ -9,6 +9,7 @@ mod ci;
 mod demo;
 mod json;
 mod provision;
+mod ros;
 mod table;
 mod util;
 
@@ -21,7 +22,8 @@ usage: cargo xtask <command> [options]
 
 commands:
   provision [--bench]          fill the ignored cache .cache/: libmujoco 3.17.0 and the dm_control /
-                               Fetch model assets (from PyPI wheels; needs python3 with pip); with
+                               Fetch model assets (from PyPI wheels; needs python3 with pip), the
+                               rclpy venv .cache/venvs/ros and the egtqc_msgs interfaces; with
                                --bench also the Python venv .cache/venvs/torch
   test                         provision, then cargo fmt --check, clippy -D warnings, cargo test
                                (all --release)

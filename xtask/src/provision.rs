@@ -14,6 +14,9 @@
 //! Wheels are fetched with `python3 -m pip download --no-deps --only-binary=:all:` and
 //! unpacked with Python's `zipfile`, so xtask stays std-only. Each package is staged under
 //! `.cache/tmp/` and moved into place, then stamped; a present stamp skips the package.
+//! - `.cache/venvs/ros` and `.cache/ros/egtqc_msgs`: rclpy and the egtqc_msgs interfaces, for
+//!   the ROS 2 interop tests (see `ros.rs`).
+//!
 //! With `--bench` it also creates the Python venvs `cargo xtask bench` compares against: torch
 //! + sb3-contrib, and the dm_control / gymnasium-robotics reference environments.
 
@@ -72,6 +75,9 @@ pub fn run(opts: Options) -> Result<()> {
         ensure_wheel(&wheel)?;
     }
     println!("assets: {}", util::rel(&assets_dir()));
+
+    util::header("provision: ROS 2 peer (rclpy venv, egtqc_msgs interfaces)");
+    crate::ros::ensure()?;
 
     if opts.bench {
         util::header("provision: torch venv for benchmarks");

@@ -1,0 +1,18 @@
+//! Cross-crate integration tests of egtqc, and the harness they share.
+//!
+//! The ROS 2 tests check the Rust nodes against a *real* ROS 2 peer: rclpy from the ROS 2
+//! Kilted wheels, driven through `tools/ros_peer/peer.py` ([`RosPeer`]), which stands in for
+//! the `ros2` CLI. `cargo xtask provision` creates its venv and builds the egtqc_msgs
+//! interfaces for it; without them every [`RosPeer`] call fails and says so.
+//!
+//! Every participant, Rust or Python, stays on loopback ([`loopback_context`], and
+//! `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` for rclpy) and on a per-test domain
+//! ([`test_domain_id`]), so parallel tests neither leave 127.0.0.0/8 nor hear each other.
+
+mod dds;
+mod env;
+mod peer;
+
+pub use dds::{loopback_context, spawn_spinner, test_domain_id, DdsError};
+pub use env::{workspace_root, PeerEnv};
+pub use peer::{FailedRun, PeerError, PeerProcess, RosPeer};
