@@ -1,7 +1,9 @@
 //! Test-side Rust participants: loopback-only contexts, node spinners, per-test domains.
 
+use std::future::Future;
 use std::net::Ipv4Addr;
 use std::thread::JoinHandle;
+use std::time::Duration;
 
 use ros2_client::{Context, Node};
 use rustdds::DomainParticipantBuilder;
@@ -47,6 +49,24 @@ pub fn spawn_spinner(node: &mut Node) -> Result<JoinHandle<()>, DdsError> {
         .map_err(DdsError::Thread)
 }
 
+/// Runs `future` to completion on this thread, or gives up after `limit` (`None`): the
+/// ros2-client waits (`wait_for_service`, `wait_for_subscription`, ...) never end on their
+/// own when the peer is missing, and a test must fail rather than hang.
+pub fn block_on_timeout<F: Future>(future: F, limit: Duration) -> Option<F::Output> {
+    let (tx, rx) = futures::channel::oneshot::channel::<()>();
+    std::thread::spawn(move || {
+        std::thread::sleep(limit);
+        let _ = tx.send(());
+    });
+    futures::executor::block_on(async {
+        futures::pin_mut!(future);
+        match futures::future::select(future, rx).await {
+            futures::future::Either::Left((value, _)) => Some(value),
+            futures::future::Either::Right(_) => None,
+        }
+    })
+}
+
 /// A ROS domain id in 1..=100 for test number `salt` of this process: derived from the
 /// process id so concurrently running test binaries (and the tests of one binary, each with
 /// its own `salt`) land on different domains.
@@ -61,6 +81,18 @@ pub fn test_domain_id(salt: u16) -> u16 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn block_on_timeout_returns_value_or_gives_up() {
+        assert_eq!(
+            block_on_timeout(async { 7 }, Duration::from_secs(5)),
+            Some(7)
+        );
+        let never = futures::future::pending::<()>();
+        let started = std::time::Instant::now();
+        assert_eq!(block_on_timeout(never, Duration::from_millis(50)), None);
+        assert!(started.elapsed() >= Duration::from_millis(50));
+    }
 
     #[test]
     fn domain_ids_stay_in_range_and_differ_per_salt() {

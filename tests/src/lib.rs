@@ -13,6 +13,6 @@ mod dds;
 mod env;
 mod peer;
 
-pub use dds::{loopback_context, spawn_spinner, test_domain_id, DdsError};
+pub use dds::{block_on_timeout, loopback_context, spawn_spinner, test_domain_id, DdsError};
 pub use env::{workspace_root, PeerEnv};
 pub use peer::{FailedRun, PeerError, PeerProcess, RosPeer};

@@ -10,9 +10,10 @@ use std::time::{Duration, Instant};
 
 use egtqc_msgs::{
     Float64MultiArray, GetActionRequest, GetActionResponse, Header, JointState, LearnerStatus,
-    MultiArrayDimension, MultiArrayLayout, Observation, RosType, Time,
+    MultiArrayDimension, MultiArrayLayout, Observation, RosType, SetBoolRequest, SetBoolResponse,
+    Time,
 };
-use egtqc_tests::{loopback_context, spawn_spinner, test_domain_id, RosPeer};
+use egtqc_tests::{block_on_timeout, loopback_context, spawn_spinner, test_domain_id, RosPeer};
 use ros2_client::{
     qos::{Durability, History, WhenFull},
     Publisher,
@@ -442,6 +443,60 @@ fn rclpy_param_get_set_on_rust_node() {
         node.get_parameter("learning"),
         Some(ParameterValue::Boolean(false))
     );
+}
+
+/// (f) The other direction of (c): a Rust client calls an rclpy `std_srvs/srv/SetBool` server.
+#[test]
+fn rust_client_calls_rclpy_service() {
+    let domain = test_domain_id(6);
+    let peer = peer(domain);
+    let mut node = node(domain, "caller", NodeOptions::new());
+    let client = node
+        .create_client::<SetBoolRequest, SetBoolResponse>(
+            ServiceMapping::Enhanced,
+            &Name::parse("/egtqc_test/arm").unwrap(),
+            &ServiceTypeName::new("std_srvs", "SetBool"),
+            qos(),
+            qos(),
+        )
+        .unwrap();
+    let serve = peer
+        .spawn(&[
+            "serve",
+            "/egtqc_test/arm",
+            "std_srvs/srv/SetBool",
+            r#"{"success": true, "message": "armed"}"#,
+            "--count",
+            "1",
+            "--timeout",
+            "20",
+        ])
+        .unwrap();
+
+    let started = Instant::now();
+    block_on_timeout(client.wait_for_service(&node), DISCOVERY)
+        .expect("the rclpy service did not appear");
+    eprintln!("client: service matched after {:?}", started.elapsed());
+    let id = client.send_request(SetBoolRequest { data: true }).unwrap();
+    let deadline = Instant::now() + DISCOVERY;
+    let response = loop {
+        assert!(Instant::now() < deadline, "no response from rclpy");
+        match client.receive_response().unwrap() {
+            Some((rid, resp)) if rid == id => break resp,
+            Some(_) | None => std::thread::sleep(Duration::from_millis(5)),
+        }
+    };
+    assert_eq!(
+        response,
+        SetBoolResponse {
+            success: true,
+            message: "armed".into()
+        }
+    );
+    let lines = serve.wait(Duration::from_secs(20)).unwrap();
+    let requests: Vec<&Value> = lines.iter().filter(|l| l["kind"] == "request").collect();
+    assert_eq!(requests.len(), 1, "{lines:?}");
+    assert_eq!(requests[0]["data"], json!({"data": true}));
 }
 
 /// A missing venv is an error that says how to fix it, never a silent pass.
