@@ -5,11 +5,14 @@
 
 pub mod dmc;
 pub mod fetch;
+pub mod joints;
 pub mod mujoco;
 pub mod pendulum;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
+
+pub use joints::JointReadout;
 
 /// Errors of environments.
 #[derive(Debug, Error, PartialEq)]
@@ -190,6 +193,13 @@ pub trait Env: Send {
     fn as_goal_env(&self) -> Option<&dyn GoalEnv> {
         None
     }
+
+    /// Seconds of simulated time per step: the control period a real-time bridge paces at.
+    fn control_timestep(&self) -> f64;
+
+    /// The scalar joints' positions, velocities and efforts, as a robot driver would publish
+    /// them.
+    fn joint_states(&self) -> JointReadout;
 
     /// The current state, where the task can be restored to it.
     fn snapshot(&self) -> Option<SimState> {

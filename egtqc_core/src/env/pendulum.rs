@@ -7,7 +7,7 @@
 
 use std::f64::consts::PI;
 
-use super::{Env, EnvError, EnvSpec, SimState, StepResult};
+use super::{Env, EnvError, EnvSpec, JointReadout, SimState, StepResult};
 use crate::rng::Rng;
 
 const MAX_SPEED: f64 = 8.0;
@@ -25,6 +25,7 @@ pub struct Pendulum {
     theta_dot: f64,
     steps: usize,
     done: bool,
+    torque: f64,
 }
 
 impl Default for Pendulum {
@@ -52,6 +53,7 @@ impl Pendulum {
             theta_dot: 0.0,
             steps: 0,
             done: true,
+            torque: 0.0,
         }
     }
 
@@ -61,6 +63,7 @@ impl Pendulum {
         self.theta_dot = theta_dot;
         self.steps = 0;
         self.done = false;
+        self.torque = 0.0;
         self.observation()
     }
 
@@ -72,6 +75,19 @@ impl Pendulum {
 impl Env for Pendulum {
     fn spec(&self) -> &EnvSpec {
         &self.spec
+    }
+
+    fn control_timestep(&self) -> f64 {
+        DT
+    }
+
+    fn joint_states(&self) -> JointReadout {
+        JointReadout {
+            name: vec!["pendulum".into()],
+            position: vec![self.theta],
+            velocity: vec![self.theta_dot],
+            effort: vec![self.torque],
+        }
     }
 
     fn reset(&mut self, seed: u64) -> Vec<f64> {
@@ -94,6 +110,7 @@ impl Env for Pendulum {
             .clamp(-MAX_SPEED, MAX_SPEED);
         self.theta = th + new_thdot * DT;
         self.theta_dot = new_thdot;
+        self.torque = u;
         self.steps += 1;
         let truncated = self.steps >= self.spec.max_episode_steps;
         self.done = truncated;

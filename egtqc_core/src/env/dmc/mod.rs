@@ -29,7 +29,8 @@ use mujoco_rs::prelude::{MjData, MjModel, MjtJoint, MjtObjBase};
 use thiserror::Error;
 
 use super::mujoco::{load_model, MujocoError};
-use super::{Env, EnvError, EnvSpec, SimState, StepResult};
+use super::joints::read_joints;
+use super::{Env, EnvError, EnvSpec, JointReadout, SimState, StepResult};
 use crate::rng::Rng;
 
 /// The task names [`make`] knows.
@@ -384,6 +385,15 @@ impl DmcTask {
 impl Env for DmcTask {
     fn spec(&self) -> &EnvSpec {
         &self.spec
+    }
+
+    fn control_timestep(&self) -> f64 {
+        self.physics.timestep() * self.n_sub_steps as f64
+    }
+
+    fn joint_states(&self) -> JointReadout {
+        let d = self.physics.data();
+        read_joints(d.model(), d.qpos(), d.qvel(), d.qfrc_actuator())
     }
 
     fn reset(&mut self, seed: u64) -> Vec<f64> {

@@ -33,7 +33,8 @@ use mujoco_rs::mujoco_c::{_mjtObjBase, mjtBias, mjtEq};
 use thiserror::Error;
 
 use super::mujoco::{load_model, MjData, MjModel, MujocoError};
-use super::{Env, EnvError, EnvSpec, GoalEnv, SimState, StepResult};
+use super::joints::read_joints;
+use super::{Env, EnvError, EnvSpec, GoalEnv, JointReadout, SimState, StepResult};
 use crate::rng::Rng;
 
 /// Registry names of the Fetch tasks [`make`] builds.
@@ -716,6 +717,15 @@ impl FetchTask {
 impl Env for FetchTask {
     fn as_goal_env(&self) -> Option<&dyn GoalEnv> {
         Some(self)
+    }
+
+    fn control_timestep(&self) -> f64 {
+        self.dt
+    }
+
+    fn joint_states(&self) -> JointReadout {
+        let d = &self.data;
+        read_joints(d.model(), d.qpos(), d.qvel(), d.qfrc_actuator())
     }
 
     fn spec(&self) -> &EnvSpec {
