@@ -1,0 +1,31 @@
+//! `egtqc-launch FILE [name:=value ...]`: the same as `egtqc launch`, without the learner.
+
+use clap::Parser;
+
+#[derive(Parser)]
+#[command(
+    name = "egtqc-launch",
+    version,
+    about = "Run a ROS 2 launch YAML file without ROS"
+)]
+struct Cli {
+    #[command(flatten)]
+    launch: egtqc_launch::cli::LaunchArgs,
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match egtqc_launch::cli::run(&cli.launch) {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(2);
+        }
+    }
+}

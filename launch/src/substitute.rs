@@ -1,0 +1,212 @@
+//! Launch substitutions: `$(var NAME)`, `$(env NAME [DEFAULT])`, `$(optenv NAME [DEFAULT])`
+//! and `$(dirname)`, nestable (`$(env X $(var y))`), as in ROS 2 launch.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// Why a substitution failed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SubstError {
+    #[error("`$(var {0})`: no launch argument or `let` named `{0}`")]
+    UnknownVar(String),
+    #[error("`$(env {0})`: environment variable `{0}` is not set (give a default: `$(env {0} DEFAULT)`)")]
+    UnsetEnv(String),
+    #[error(
+        "`$({0} ...)` is not supported by egtqc launch (supported: var, env, optenv, dirname)"
+    )]
+    Unsupported(String),
+    #[error("`$({0})`: {1}")]
+    BadArity(String, &'static str),
+    #[error("unterminated `$(`")]
+    Unterminated,
+}
+
+/// Where environment values come from: the process, or a fixed map (tests).
+#[derive(Debug, Clone, Default)]
+pub enum EnvSource {
+    #[default]
+    Process,
+    Map(BTreeMap<String, String>),
+}
+
+impl EnvSource {
+    fn get(&self, name: &str) -> Option<String> {
+        match self {
+            EnvSource::Process => std::env::var(name).ok(),
+            EnvSource::Map(map) => map.get(name).cloned(),
+        }
+    }
+}
+
+/// What substitutions see: launch configurations, the environment, the current file's folder.
+#[derive(Debug, Clone, Default)]
+pub struct Context {
+    pub vars: BTreeMap<String, String>,
+    pub env: EnvSource,
+    pub dirname: PathBuf,
+}
+
+impl Context {
+    /// True when `text` has something to substitute; such values are typed after
+    /// substitution rather than by their YAML spelling.
+    pub fn has_substitution(text: &str) -> bool {
+        text.contains("$(")
+    }
+
+    /// Replaces every `$(...)` in `text`.
+    pub fn substitute(&self, text: &str) -> Result<String, SubstError> {
+        let chars: Vec<char> = text.chars().collect();
+        let mut pos = 0;
+        let mut out = String::new();
+        while pos < chars.len() {
+            if chars[pos] == '$' && chars.get(pos + 1) == Some(&'(') {
+                let (value, next) = self.expand(&chars, pos + 2)?;
+                out.push_str(&value);
+                pos = next;
+            } else {
+                out.push(chars[pos]);
+                pos += 1;
+            }
+        }
+        Ok(out)
+    }
+
+    /// Expands the substitution whose body starts at `start`; returns its value and the
+    /// position after its `)`.
+    fn expand(&self, chars: &[char], start: usize) -> Result<(String, usize), SubstError> {
+        let mut words: Vec<String> = Vec::new();
+        let mut word = String::new();
+        let mut in_word = false;
+        let mut pos = start;
+        loop {
+            let Some(&c) = chars.get(pos) else {
+                return Err(SubstError::Unterminated);
+            };
+            match c {
+                ')' => {
+                    if in_word {
+                        words.push(word);
+                    }
+                    return Ok((self.evaluate(&words)?, pos + 1));
+                }
+                '$' if chars.get(pos + 1) == Some(&'(') => {
+                    let (value, next) = self.expand(chars, pos + 2)?;
+                    word.push_str(&value);
+                    in_word = true;
+                    pos = next;
+                }
+                '\'' | '"' => {
+                    // A quoted word, so that a default may be empty or hold spaces.
+                    in_word = true;
+                    pos += 1;
+                    while let Some(&q) = chars.get(pos) {
+                        pos += 1;
+                        if q == c {
+                            break;
+                        }
+                        word.push(q);
+                    }
+                }
+                c if c.is_whitespace() => {
+                    if in_word {
+                        words.push(std::mem::take(&mut word));
+                        in_word = false;
+                    }
+                    pos += 1;
+                }
+                c => {
+                    word.push(c);
+                    in_word = true;
+                    pos += 1;
+                }
+            }
+        }
+    }
+
+    fn evaluate(&self, words: &[String]) -> Result<String, SubstError> {
+        let Some((kind, rest)) = words.split_first() else {
+            return Err(SubstError::BadArity(String::new(), "empty substitution"));
+        };
+        match (kind.as_str(), rest) {
+            ("var", [name]) => self
+                .vars
+                .get(name)
+                .cloned()
+                .ok_or_else(|| SubstError::UnknownVar(name.clone())),
+            ("var", _) => Err(SubstError::BadArity(kind.clone(), "takes one name")),
+            ("env", [name]) => self
+                .env
+                .get(name)
+                .ok_or_else(|| SubstError::UnsetEnv(name.clone())),
+            ("env" | "optenv", [name, default @ ..]) => {
+                Ok(self.env.get(name).unwrap_or_else(|| default.join(" ")))
+            }
+            ("env" | "optenv", _) => Err(SubstError::BadArity(
+                kind.clone(),
+                "takes a name and an optional default",
+            )),
+            ("dirname", []) => Ok(self.dirname.display().to_string()),
+            ("dirname", _) => Err(SubstError::BadArity(kind.clone(), "takes no argument")),
+            (other, _) => Err(SubstError::Unsupported(other.to_string())),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ctx() -> Context {
+        Context {
+            vars: [("task", "fetch:reach"), ("empty", ""), ("name", "HOME")]
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect(),
+            env: EnvSource::Map(
+                [("HOME".to_string(), "/home/u".to_string())]
+                    .into_iter()
+                    .collect(),
+            ),
+            dirname: PathBuf::from("/cfg"),
+        }
+    }
+
+    #[test]
+    fn substitutes() {
+        let c = ctx();
+        assert_eq!(c.substitute("plain").unwrap(), "plain");
+        assert_eq!(
+            c.substitute("--task $(var task)").unwrap(),
+            "--task fetch:reach"
+        );
+        assert_eq!(c.substitute("[$(var empty)]").unwrap(), "[]");
+        assert_eq!(c.substitute("$(env HOME)/x").unwrap(), "/home/u/x");
+        assert_eq!(c.substitute("$(env NOPE /tmp)").unwrap(), "/tmp");
+        assert_eq!(c.substitute("$(env NOPE 'a b')").unwrap(), "a b");
+        assert_eq!(c.substitute("$(optenv NOPE)").unwrap(), "");
+        assert_eq!(c.substitute("$(env $(var name))").unwrap(), "/home/u");
+        assert_eq!(c.substitute("$(dirname)/p.yaml").unwrap(), "/cfg/p.yaml");
+    }
+
+    #[test]
+    fn errors() {
+        let c = ctx();
+        assert_eq!(
+            c.substitute("$(var nope)"),
+            Err(SubstError::UnknownVar("nope".into()))
+        );
+        assert_eq!(
+            c.substitute("$(env NOPE)"),
+            Err(SubstError::UnsetEnv("NOPE".into()))
+        );
+        assert!(matches!(
+            c.substitute("$(find-pkg-share x)"),
+            Err(SubstError::Unsupported(_))
+        ));
+        assert_eq!(c.substitute("$(var task"), Err(SubstError::Unterminated));
+        assert!(matches!(
+            c.substitute("$(var a b)"),
+            Err(SubstError::BadArity(..))
+        ));
+    }
+}
