@@ -13,7 +13,7 @@ fn main() {
         Some(dir) if !dir.is_empty() => PathBuf::from(dir),
         _ => Path::new(env!("CARGO_MANIFEST_DIR"))
             .parent()
-            .expect("egtqc_core lives one level below the workspace root")
+            .expect("the crates using this build script live one level below the workspace root")
             .join(".cache/mujoco/3.17.0/lib"),
     };
     let target_os = std::env::var("CARGO_CFG_TARGET_OS").unwrap_or_default();

@@ -117,6 +117,15 @@ impl Memory {
         }
     }
 
+    /// Drops the steps of the episode in progress (HER only: relabelling needs whole
+    /// episodes, so one with a gap, e.g. lost messages, must not be sampled). Plain replay
+    /// keeps its transitions: each stands alone.
+    pub fn abandon_episode(&mut self) {
+        if let Self::Her(h) = self {
+            h.abandon_episode();
+        }
+    }
+
     /// Whether a batch can be drawn (HER needs one complete episode).
     pub fn ready(&self) -> bool {
         match self {

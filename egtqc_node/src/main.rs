@@ -1,0 +1,100 @@
+//! `egtqc_node`: serves an EG-TQC checkpoint on ROS 2 (node `egtqc_policy`) and keeps learning.
+//!
+//! ```text
+//! egtqc_node --checkpoint runs/demo/checkpoint [--task fetch:reach] [--record DIR]
+//!            [--duration S] [--network loopback|all|IP,...]
+//!            [--ros-args -p learning:=true -p deterministic:=false -p updates_per_step:=1]
+//! ```
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use egtqc_launch::ros_args::RosArgs;
+use egtqc_node::node::{load, parameters, run, PolicyOptions};
+use egtqc_ros::{domain_id_from_env, node_setup, topics, Network};
+
+/// ROS 2 node serving an EG-TQC policy that keeps learning online.
+#[derive(Parser, Debug)]
+#[command(name = "egtqc_node", version)]
+struct Cli {
+    /// Checkpoint folder (from `egtqc train`: RUN/checkpoint).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Task the checkpoint must have been trained on (default: the checkpoint's).
+    #[arg(long)]
+    task: Option<String>,
+    /// Record the session to an MCAP rosbag in this folder (empty: do not record).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Exit cleanly after this many seconds (0: run until stopped).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// DDS interfaces: `loopback` (default), `all`, or comma-separated addresses.
+    #[arg(long, default_value = "loopback")]
+    network: String,
+    /// Seed of action sampling and of the learner's minibatches.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Threads of the learner's matrix products.
+    #[arg(long, default_value_t = 1)]
+    learner_threads: usize,
+    /// Serve new actor weights every this many updates.
+    #[arg(long, default_value_t = 50)]
+    sync_interval: u64,
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,rustdds=warn,ros2_client=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match real_main() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("egtqc_node: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn real_main() -> Result<()> {
+    let argv: Vec<String> = std::env::args().skip(1).collect();
+    let (program, ros) = RosArgs::from_argv(&argv).context("parsing --ros-args")?;
+    let cli = Cli::parse_from(std::iter::once("egtqc_node".to_string()).chain(program));
+    // Launch files always pass `--duration`; 0 there means "until stopped".
+    let duration = match cli.duration {
+        Some(s) if !(s.is_finite() && s >= 0.0) => anyhow::bail!("--duration must be ≥ 0 seconds"),
+        Some(0.0) => None,
+        s => s.map(Duration::from_secs_f64),
+    };
+    // Likewise `--record ''` means "do not record".
+    let record = cli.record.filter(|p| !p.as_os_str().is_empty());
+    let network: Network = cli.network.parse()?;
+    let loaded = load(&cli.checkpoint, cli.task.as_deref())?;
+    let params = parameters(
+        &cli.checkpoint.display().to_string(),
+        &loaded.spec.action_low,
+        &loaded.spec.action_high,
+    );
+    let setup = node_setup(topics::POLICY_NODE, &ros, params)?;
+    let opts = PolicyOptions {
+        task: cli.task,
+        checkpoint: cli.checkpoint,
+        domain_id: domain_id_from_env()?,
+        network,
+        duration,
+        record,
+        seed: cli.seed,
+        learner_threads: cli.learner_threads.max(1),
+        sync_interval: cli.sync_interval.max(1),
+    };
+    let summary = run(&opts, loaded, setup)?;
+    println!("{}", summary.to_json());
+    Ok(())
+}

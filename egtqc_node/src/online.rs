@@ -1,0 +1,360 @@
+//! The learner thread: stores transitions, runs EG-TQC updates at a configurable
+//! update-to-data ratio, and hands the serving side new actor/critic snapshots.
+//!
+//! The serving loop never waits on it: transitions go through a bounded channel with
+//! `try_send` (a full channel drops the transition and counts it), and snapshots are picked
+//! up with `try_lock`. When updates fall behind the data, the backlog is capped rather than
+//! allowed to grow without bound.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use egtqc_core::checkpoint;
+use egtqc_core::env::Env;
+use egtqc_core::memory::{Memory, StepGoals};
+use egtqc_core::rng::Rng;
+use egtqc_core::run_config::RunConfig;
+use egtqc_core::{Batch, Learner};
+
+use crate::policy::Snapshot;
+use crate::transitions::{Event, Transition};
+
+/// Numbers for `/egtqc_policy/status`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LearnerStats {
+    pub gamma_h: f64,
+    pub gamma_velocity: f64,
+    pub j_alpha: f64,
+    pub alpha: f64,
+    pub entropy: f64,
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub updates: u64,
+    pub buffer_size: u64,
+    pub policy_version: u64,
+    pub transitions: u64,
+    pub dropped_transitions: u64,
+    pub skipped_updates: u64,
+    pub gaps: u64,
+}
+
+/// State shared between the learner thread and the node.
+#[derive(Debug)]
+pub struct Shared {
+    /// Whether updates run (transitions are stored either way).
+    pub learning: AtomicBool,
+    /// Updates per stored transition.
+    pub updates_per_step: AtomicU64,
+    stats: Mutex<LearnerStats>,
+    snapshot: Mutex<Option<Snapshot>>,
+    dropped: AtomicU64,
+}
+
+impl Shared {
+    /// A copy of the current numbers.
+    pub fn stats(&self) -> LearnerStats {
+        let mut s = self.stats.lock().map(|s| s.clone()).unwrap_or_default();
+        s.dropped_transitions = self.dropped.load(Ordering::Relaxed);
+        s
+    }
+}
+
+/// How the learner thread runs.
+#[derive(Clone, Debug)]
+pub struct OnlineOptions {
+    /// Publish a snapshot every this many updates.
+    pub sync_interval: u64,
+    /// Threads for the matrix products.
+    pub threads: usize,
+    /// Capacity of the transition channel.
+    pub channel: usize,
+    pub seed: u64,
+    /// Version number of the weights the learner starts from.
+    pub initial_version: u64,
+    /// Whether learning starts switched on.
+    pub learning: bool,
+    /// Initial updates per stored transition.
+    pub updates_per_step: u64,
+}
+
+enum Command {
+    Event(Box<Event>),
+    Save {
+        dir: PathBuf,
+        reply: mpsc::Sender<Result<PathBuf, String>>,
+    },
+}
+
+/// Handle of the running learner thread.
+pub struct OnlineLearner {
+    tx: Option<SyncSender<Command>>,
+    shared: Arc<Shared>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl OnlineLearner {
+    /// Starts the thread. `goal_env` supplies HER's reward function for goal tasks.
+    ///
+    /// # Errors
+    /// The thread cannot be spawned.
+    pub fn spawn(
+        learner: Learner,
+        memory: Memory,
+        config: RunConfig,
+        goal_env: Option<Box<dyn Env>>,
+        opts: OnlineOptions,
+    ) -> std::io::Result<Self> {
+        let (initial_version, learning, updates_per_step) =
+            (opts.initial_version, opts.learning, opts.updates_per_step);
+        let shared = Arc::new(Shared {
+            learning: AtomicBool::new(learning),
+            updates_per_step: AtomicU64::new(updates_per_step),
+            stats: Mutex::new(LearnerStats::default()),
+            snapshot: Mutex::new(None),
+            dropped: AtomicU64::new(0),
+        });
+        let (tx, rx) = mpsc::sync_channel(opts.channel.max(1));
+        let thread_shared = Arc::clone(&shared);
+        let handle = std::thread::Builder::new()
+            .name("learner".into())
+            .spawn(move || {
+                let threads = opts.threads.max(1);
+                let worker = Worker {
+                    learner: learner.with_threads(threads),
+                    memory,
+                    config,
+                    goal_env,
+                    shared: thread_shared,
+                    version: initial_version,
+                    rng: Rng::seed_from_u64(opts.seed),
+                    opts,
+                };
+                match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+                    Ok(pool) => pool.install(|| worker.run(rx)),
+                    Err(e) => tracing::error!("learner thread pool: {e}; learning disabled"),
+                }
+            })?;
+        let learner = Self {
+            tx: Some(tx),
+            shared,
+            handle: Some(handle),
+        };
+        learner.publish_initial(initial_version);
+        Ok(learner)
+    }
+
+    fn publish_initial(&self, version: u64) {
+        if let Ok(mut s) = self.shared.stats.lock() {
+            s.policy_version = version;
+        }
+    }
+
+    /// The shared switches and numbers.
+    pub fn shared(&self) -> &Arc<Shared> {
+        &self.shared
+    }
+
+    /// Hands over a stream event; never blocks. Returns false when it was dropped.
+    pub fn offer(&self, event: Event) -> bool {
+        let Some(tx) = &self.tx else { return false };
+        match tx.try_send(Command::Event(Box::new(event))) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// Asks for a resumable checkpoint in `dir`; the answer comes on the returned channel.
+    pub fn request_save(&self, dir: &Path) -> Receiver<Result<PathBuf, String>> {
+        let (reply, rx) = mpsc::channel();
+        let command = Command::Save {
+            dir: dir.to_path_buf(),
+            reply: reply.clone(),
+        };
+        let sent = self
+            .tx
+            .as_ref()
+            .is_some_and(|tx| tx.try_send(command).is_ok());
+        if !sent {
+            let _ = reply.send(Err("the learner is busy or stopped; try again".into()));
+        }
+        rx
+    }
+
+    /// The newest snapshot not yet taken, if the lock is free right now.
+    pub fn take_snapshot(&self) -> Option<Snapshot> {
+        self.shared
+            .snapshot
+            .try_lock()
+            .ok()
+            .and_then(|mut s| s.take())
+    }
+
+    /// Stops the thread after it has processed what is queued.
+    pub fn stop(mut self) {
+        self.shutdown();
+    }
+
+    fn shutdown(&mut self) {
+        self.tx = None;
+        if let Some(h) = self.handle.take() {
+            if h.join().is_err() {
+                tracing::error!("the learner thread panicked");
+            }
+        }
+    }
+}
+
+impl Drop for OnlineLearner {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+/// Most updates owed at once: beyond this the learner cannot keep up, and piling up work
+/// would only make the policy lag further behind the data.
+const MAX_BACKLOG: u64 = 64;
+
+struct Worker {
+    learner: Learner,
+    memory: Memory,
+    config: RunConfig,
+    goal_env: Option<Box<dyn Env>>,
+    shared: Arc<Shared>,
+    version: u64,
+    rng: Rng,
+    opts: OnlineOptions,
+}
+
+impl Worker {
+    fn run(mut self, rx: Receiver<Command>) {
+        let lc = &self.config.learner;
+        let mut batch = Batch::zeros(
+            lc.batch_size,
+            self.learner.obs_dim(),
+            self.learner.act_dim(),
+        );
+        let mut owed: u64 = 0;
+        let mut stats = LearnerStats {
+            policy_version: self.version,
+            gamma_h: self.learner.discount().gamma(),
+            gamma_velocity: self.learner.discount().velocity(),
+            alpha: f64::from(self.learner.temperature().alpha()),
+            ..LearnerStats::default()
+        };
+        let mut since_sync = 0u64;
+        loop {
+            let idle = owed == 0 || !self.can_update();
+            let command = if idle {
+                match rx.recv_timeout(Duration::from_millis(50)) {
+                    Ok(c) => Some(c),
+                    Err(RecvTimeoutError::Timeout) => None,
+                    Err(RecvTimeoutError::Disconnected) => break,
+                }
+            } else {
+                rx.try_recv().ok()
+            };
+            match command.map(|c| match c {
+                Command::Event(e) => Ok(*e),
+                Command::Save { dir, reply } => Err((dir, reply)),
+            }) {
+                Some(Ok(Event::Transition(t))) => match self.store(&t) {
+                    Ok(()) => {
+                        stats.transitions += 1;
+                        if self.shared.learning.load(Ordering::Relaxed) {
+                            let per = self.shared.updates_per_step.load(Ordering::Relaxed);
+                            let want = owed + per;
+                            stats.skipped_updates += want.saturating_sub(MAX_BACKLOG);
+                            owed = want.min(MAX_BACKLOG);
+                        }
+                    }
+                    Err(e) => tracing::warn!("transition not stored: {e}"),
+                },
+                Some(Ok(Event::Gap)) => {
+                    stats.gaps += 1;
+                    self.memory.abandon_episode();
+                }
+                Some(Ok(Event::Start)) => {}
+                Some(Err((dir, reply))) => {
+                    let result = checkpoint::save(
+                        &dir,
+                        &self.config,
+                        &self.learner,
+                        self.memory.plain(),
+                        None,
+                    )
+                    .map(|()| dir.clone())
+                    .map_err(|e| e.to_string());
+                    let _ = reply.send(result);
+                }
+                None => {}
+            }
+            if !self.shared.learning.load(Ordering::Relaxed) {
+                owed = 0;
+            }
+            if owed > 0 && self.can_update() {
+                let goal = self.goal_env.as_deref().and_then(|e| e.as_goal_env());
+                if let Err(e) = self.memory.sample_into(&mut batch, goal, &mut self.rng) {
+                    tracing::warn!("cannot sample a batch: {e}");
+                    owed = 0;
+                    continue;
+                }
+                let u = self.learner.update(&batch, &mut self.rng);
+                owed -= 1;
+                since_sync += 1;
+                stats.gamma_h = u.discount.gamma;
+                stats.gamma_velocity = u.discount.velocity;
+                stats.j_alpha = u.alpha_loss;
+                stats.alpha = u.alpha;
+                stats.entropy = u.entropy;
+                stats.critic_loss = u.critic_loss;
+                stats.actor_loss = u.actor_loss;
+                if since_sync >= self.opts.sync_interval.max(1) {
+                    since_sync = 0;
+                    self.version += 1;
+                    if let Ok(mut slot) = self.shared.snapshot.lock() {
+                        *slot = Some(Snapshot::of(&self.learner, self.version));
+                    }
+                }
+            }
+            stats.updates = self.learner.updates();
+            stats.buffer_size = self.memory.len() as u64;
+            stats.policy_version = self.version;
+            if let Ok(mut s) = self.shared.stats.lock() {
+                *s = stats.clone();
+            }
+        }
+    }
+
+    fn can_update(&self) -> bool {
+        self.shared.learning.load(Ordering::Relaxed)
+            && self.memory.ready()
+            && self.memory.len() >= self.config.learner.batch_size
+    }
+
+    fn store(&mut self, t: &Transition) -> Result<(), egtqc_core::memory::MemoryError> {
+        let goals = t
+            .goals
+            .as_ref()
+            .map(|[achieved, desired, next_achieved]| StepGoals {
+                achieved,
+                desired,
+                next_achieved,
+            });
+        self.memory.push(
+            &t.obs,
+            &t.action,
+            t.reward,
+            &t.next_obs,
+            t.terminated,
+            t.truncated,
+            goals,
+        )
+    }
+}

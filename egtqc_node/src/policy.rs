@@ -1,0 +1,316 @@
+//! The serving side of the policy: a copy of actor and critic that answers requests while the
+//! learner trains its own, swapped in whole when the learner publishes a new version.
+
+use egtqc_core::actor::{Actor, ActorPass};
+use egtqc_core::critic;
+use egtqc_core::env::EnvSpec;
+use egtqc_core::nn::{Ensemble, Workspace};
+use egtqc_core::rng::Rng;
+use egtqc_core::Learner;
+use thiserror::Error;
+
+/// A request the policy cannot answer.
+#[derive(Debug, Error, PartialEq)]
+pub enum PolicyError {
+    #[error("observation has {got} values, the policy expects {expected}")]
+    ObservationLength { got: usize, expected: usize },
+    #[error("desired_goal has {got} values, the task's goals have {expected}")]
+    GoalLength { got: usize, expected: usize },
+    #[error("{field}[{index}] is not finite ({value})")]
+    NonFinite {
+        field: &'static str,
+        index: usize,
+        value: f64,
+    },
+}
+
+/// Actor and critic weights of one policy version.
+#[derive(Clone, Debug)]
+pub struct Snapshot {
+    pub actor: Actor,
+    pub critic: Ensemble<f32>,
+    pub version: u64,
+}
+
+impl Snapshot {
+    /// Copies the learner's current networks.
+    pub fn of(learner: &Learner, version: u64) -> Self {
+        Self {
+            actor: learner.actor().clone(),
+            critic: learner.critic().clone(),
+            version,
+        }
+    }
+}
+
+/// The answer to one observation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decision {
+    /// In the task's units (what goes on the command topic).
+    pub action: Vec<f64>,
+    /// In [−1, 1] (what the learner stores).
+    pub unit_action: Vec<f32>,
+    /// Kept (truncated) atoms of Z(s, a), sorted ascending.
+    pub atoms: Vec<f64>,
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub version: u64,
+}
+
+/// The policy as served.
+pub struct Policy {
+    snapshot: Snapshot,
+    spec: EnvSpec,
+    goal_dim: usize,
+    kept_atoms_per_row: usize,
+    pass: ActorPass,
+    critic_ws: Workspace<f32>,
+    input: Vec<f32>,
+    unit: Vec<f32>,
+    sort_buf: Vec<f32>,
+}
+
+impl Policy {
+    /// `goal_dim` is 0 for plain tasks; `kept_atoms` is N·(M − d) of the learner config.
+    pub fn new(snapshot: Snapshot, spec: EnvSpec, goal_dim: usize, kept_atoms: usize) -> Self {
+        let pass = snapshot.actor.pass(1);
+        let critic_ws = Workspace::new(snapshot.critic.shape(), 1);
+        let input = vec![0.0; spec.obs_dim + goal_dim];
+        let unit = vec![0.0; spec.act_dim()];
+        Self {
+            snapshot,
+            spec,
+            goal_dim,
+            kept_atoms_per_row: kept_atoms,
+            pass,
+            critic_ws,
+            input,
+            unit,
+            sort_buf: Vec::new(),
+        }
+    }
+
+    /// The task facts the policy was built for.
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// Goal size (0: not a goal task).
+    pub fn goal_dim(&self) -> usize {
+        self.goal_dim
+    }
+
+    /// Version of the weights in use.
+    pub fn version(&self) -> u64 {
+        self.snapshot.version
+    }
+
+    /// Replaces the weights (same shapes: the learner only ever sends its own).
+    pub fn swap(&mut self, snapshot: Snapshot) {
+        self.snapshot = snapshot;
+    }
+
+    /// Checks lengths and finiteness.
+    ///
+    /// # Errors
+    /// The first problem found.
+    pub fn check(&self, observation: &[f64], desired_goal: &[f64]) -> Result<(), PolicyError> {
+        if observation.len() != self.spec.obs_dim {
+            return Err(PolicyError::ObservationLength {
+                got: observation.len(),
+                expected: self.spec.obs_dim,
+            });
+        }
+        if desired_goal.len() != self.goal_dim {
+            return Err(PolicyError::GoalLength {
+                got: desired_goal.len(),
+                expected: self.goal_dim,
+            });
+        }
+        for (field, values) in [("observation", observation), ("desired_goal", desired_goal)] {
+            if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(PolicyError::NonFinite {
+                    field,
+                    index,
+                    value,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The action for one observation (the mean action when `deterministic`, else a
+    /// sample), clipped to `[low, high]` when limits are given, with the critic's truncated
+    /// return distribution for it.
+    ///
+    /// # Errors
+    /// [`PolicyError`] for a malformed observation or goal.
+    pub fn decide(
+        &mut self,
+        observation: &[f64],
+        desired_goal: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+    ) -> Result<Decision, PolicyError> {
+        self.check(observation, desired_goal)?;
+        for (d, s) in self
+            .input
+            .iter_mut()
+            .zip(observation.iter().chain(desired_goal))
+        {
+            *d = *s as f32;
+        }
+        let actor = &self.snapshot.actor;
+        if deterministic {
+            actor.act_deterministic(&mut self.pass, &self.input, &mut self.unit);
+        } else {
+            rng.fill_normal(&mut self.pass.noise);
+            actor.sample(&mut self.pass, &self.input, 1);
+            self.unit
+                .copy_from_slice(&self.pass.actions[..self.spec.act_dim()]);
+        }
+        let mut action = vec![0.0; self.spec.act_dim()];
+        self.spec.scale_action(&self.unit, &mut action);
+
+        let obs_dim = self.input.len();
+        critic::evaluate(
+            &self.snapshot.critic,
+            &mut self.critic_ws,
+            &self.input,
+            &self.unit,
+            1,
+            obs_dim,
+        );
+        self.sort_buf.clear();
+        self.sort_buf.extend_from_slice(self.critic_ws.output());
+        self.sort_buf.sort_unstable_by(f32::total_cmp);
+        let kept = self.kept_atoms_per_row.min(self.sort_buf.len());
+        let atoms: Vec<f64> = self.sort_buf[..kept].iter().map(|&z| z as f64).collect();
+        let mean = atoms.iter().sum::<f64>() / kept.max(1) as f64;
+        let var = atoms.iter().map(|z| (z - mean).powi(2)).sum::<f64>() / kept.max(1) as f64;
+        Ok(Decision {
+            action,
+            unit_action: self.unit.clone(),
+            atoms,
+            return_mean: mean,
+            return_std: var.sqrt(),
+            version: self.snapshot.version,
+        })
+    }
+}
+
+/// Maps an action in the task's units back to [−1, 1] (the inverse of
+/// [`EnvSpec::scale_action`]), clamped: what the learner stores for an applied command.
+pub fn unscale_action(spec: &EnvSpec, action: &[f64], out: &mut [f32]) {
+    for (((o, &a), &lo), &hi) in out
+        .iter_mut()
+        .zip(action)
+        .zip(&spec.action_low)
+        .zip(&spec.action_high)
+    {
+        let u = if hi > lo {
+            2.0 * (a - lo) / (hi - lo) - 1.0
+        } else {
+            0.0
+        };
+        *o = u.clamp(-1.0, 1.0) as f32;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use egtqc_core::LearnerConfig;
+
+    fn policy(goal_dim: usize) -> (Policy, Learner) {
+        let spec = EnvSpec {
+            name: "t".into(),
+            obs_dim: 3,
+            action_low: vec![-2.0],
+            action_high: vec![2.0],
+            max_episode_steps: 10,
+        };
+        let config = LearnerConfig {
+            actor_hidden: vec![16, 16],
+            critic_hidden: vec![16, 16],
+            critics: 2,
+            atoms: 5,
+            drop_per_net: 1,
+            ..LearnerConfig::default()
+        };
+        let mut rng = Rng::seed_from_u64(3);
+        let learner = Learner::new(config.clone(), 3 + goal_dim, 1, &mut rng).unwrap();
+        (
+            Policy::new(
+                Snapshot::of(&learner, 1),
+                spec,
+                goal_dim,
+                config.kept_atoms(),
+            ),
+            learner,
+        )
+    }
+
+    #[test]
+    fn deterministic_decisions_match_the_learner_and_report_kept_atoms() {
+        let (mut p, mut learner) = policy(0);
+        let mut rng = Rng::seed_from_u64(0);
+        let d = p.decide(&[0.1, -0.2, 0.3], &[], true, &mut rng).unwrap();
+        let mut unit = [0.0f32];
+        learner.act(&[0.1, -0.2, 0.3], true, &mut rng, &mut unit);
+        assert_eq!(d.unit_action, unit);
+        assert!((d.action[0] - 2.0 * unit[0] as f64).abs() < 1e-6);
+        assert_eq!(d.atoms.len(), 2 * (5 - 1));
+        assert!(d.atoms.windows(2).all(|w| w[0] <= w[1]));
+        let mean = d.atoms.iter().sum::<f64>() / d.atoms.len() as f64;
+        assert!((d.return_mean - mean).abs() < 1e-12);
+        assert!(d.return_std >= 0.0);
+    }
+
+    #[test]
+    fn malformed_requests_are_errors() {
+        let (mut p, _) = policy(2);
+        let mut rng = Rng::seed_from_u64(0);
+        assert_eq!(
+            p.decide(&[0.0; 2], &[0.0; 2], true, &mut rng).unwrap_err(),
+            PolicyError::ObservationLength {
+                got: 2,
+                expected: 3
+            }
+        );
+        assert_eq!(
+            p.decide(&[0.0; 3], &[], true, &mut rng).unwrap_err(),
+            PolicyError::GoalLength {
+                got: 0,
+                expected: 2
+            }
+        );
+        assert!(matches!(
+            p.decide(&[0.0, f64::NAN, 0.0], &[0.0; 2], false, &mut rng),
+            Err(PolicyError::NonFinite {
+                field: "observation",
+                index: 1,
+                ..
+            })
+        ));
+        assert!(p.decide(&[0.0; 3], &[0.5, 0.5], false, &mut rng).is_ok());
+    }
+
+    #[test]
+    fn unscale_inverts_scale() {
+        let spec = EnvSpec {
+            name: "t".into(),
+            obs_dim: 1,
+            action_low: vec![-2.0, 0.0],
+            action_high: vec![2.0, 10.0],
+            max_episode_steps: 1,
+        };
+        let mut task = [0.0; 2];
+        spec.scale_action(&[0.25, -0.5], &mut task);
+        let mut back = [0.0f32; 2];
+        unscale_action(&spec, &task, &mut back);
+        assert!((back[0] - 0.25).abs() < 1e-6 && (back[1] + 0.5).abs() < 1e-6);
+        unscale_action(&spec, &[5.0, -3.0], &mut back);
+        assert_eq!(back, [1.0, -1.0]);
+    }
+}

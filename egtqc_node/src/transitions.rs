@@ -1,0 +1,248 @@
+//! From the observation stream to replay transitions.
+//!
+//! The bridge stamps every observation with its episode and step and the action that was
+//! actually applied to produce it, so a transition is (previous observation, this
+//! `applied_action`, this reward, this observation). Using the applied action rather than the
+//! one this node sent keeps the data honest when the bridge clipped a command, held an old
+//! one, or its watchdog substituted zeros. A gap in the step counter (a lost message) breaks
+//! the episode: nothing is stored across it, and goal episodes in progress are abandoned.
+
+use egtqc_core::env::EnvSpec;
+use egtqc_msgs::Observation;
+use thiserror::Error;
+
+use crate::policy::unscale_action;
+
+/// An observation message that does not fit the task.
+#[derive(Debug, Error, PartialEq)]
+pub enum ObservationError {
+    #[error("{field} has {got} values, the task needs {expected}")]
+    Length {
+        field: &'static str,
+        got: usize,
+        expected: usize,
+    },
+    #[error("{field}[{index}] is not finite")]
+    NonFinite { field: &'static str, index: usize },
+    #[error("reward is not finite")]
+    Reward,
+}
+
+/// One transition, in learner units (f32; actions in [−1, 1]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transition {
+    pub obs: Vec<f32>,
+    pub action: Vec<f32>,
+    pub reward: f32,
+    pub next_obs: Vec<f32>,
+    pub terminated: bool,
+    pub truncated: bool,
+    /// Goal tasks: achieved goal before, desired goal, achieved goal after.
+    pub goals: Option<[Vec<f32>; 3]>,
+}
+
+/// What one observation meant for the replay buffer.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// A complete transition.
+    Transition(Transition),
+    /// The stream skipped steps: the episode in progress is broken.
+    Gap,
+    /// Nothing to store (the first observation of an episode).
+    Start,
+}
+
+/// Pairs consecutive observations of an episode.
+pub struct TransitionBuilder {
+    spec: EnvSpec,
+    goal_dim: usize,
+    prev: Option<Observation>,
+    unit: Vec<f32>,
+}
+
+fn to32(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&x| x as f32).collect()
+}
+
+impl TransitionBuilder {
+    pub fn new(spec: EnvSpec, goal_dim: usize) -> Self {
+        let unit = vec![0.0; spec.act_dim()];
+        Self {
+            spec,
+            goal_dim,
+            prev: None,
+            unit,
+        }
+    }
+
+    /// Checks an observation against the task.
+    ///
+    /// # Errors
+    /// Wrong lengths or non-finite values.
+    pub fn check(&self, msg: &Observation) -> Result<(), ObservationError> {
+        let a = self.spec.act_dim();
+        let fields: [(&'static str, &[f64], &[usize]); 4] = [
+            ("observation", &msg.observation, &[self.spec.obs_dim]),
+            ("achieved_goal", &msg.achieved_goal, &[self.goal_dim]),
+            ("desired_goal", &msg.desired_goal, &[self.goal_dim]),
+            ("applied_action", &msg.applied_action, &[0, a]),
+        ];
+        for (field, values, allowed) in fields {
+            if !allowed.contains(&values.len()) {
+                return Err(ObservationError::Length {
+                    field,
+                    got: values.len(),
+                    expected: allowed[allowed.len() - 1],
+                });
+            }
+            if let Some(index) = values.iter().position(|v| !v.is_finite()) {
+                return Err(ObservationError::NonFinite { field, index });
+            }
+        }
+        if !msg.reward.is_finite() {
+            return Err(ObservationError::Reward);
+        }
+        Ok(())
+    }
+
+    /// Feeds the next observation.
+    ///
+    /// # Errors
+    /// A malformed observation; the builder then forgets the episode in progress.
+    pub fn observe(&mut self, msg: &Observation) -> Result<Event, ObservationError> {
+        if let Err(e) = self.check(msg) {
+            self.prev = None;
+            return Err(e);
+        }
+        let ended = msg.terminated || msg.truncated;
+        let event = match self.prev.take() {
+            Some(prev)
+                if prev.episode == msg.episode
+                    && msg.step == prev.step + 1
+                    && !msg.applied_action.is_empty() =>
+            {
+                unscale_action(&self.spec, &msg.applied_action, &mut self.unit);
+                Event::Transition(Transition {
+                    obs: to32(&prev.observation),
+                    action: self.unit.clone(),
+                    reward: msg.reward as f32,
+                    next_obs: to32(&msg.observation),
+                    terminated: msg.terminated,
+                    truncated: msg.truncated,
+                    goals: (self.goal_dim > 0).then(|| {
+                        [
+                            to32(&prev.achieved_goal),
+                            to32(&prev.desired_goal),
+                            to32(&msg.achieved_goal),
+                        ]
+                    }),
+                })
+            }
+            Some(_) if msg.step != 0 => Event::Gap,
+            _ if msg.step == 0 => Event::Start,
+            _ => Event::Gap,
+        };
+        if !ended {
+            self.prev = Some(msg.clone());
+        }
+        Ok(event)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> EnvSpec {
+        EnvSpec {
+            name: "t".into(),
+            obs_dim: 2,
+            action_low: vec![-2.0],
+            action_high: vec![2.0],
+            max_episode_steps: 3,
+        }
+    }
+
+    fn obs(episode: u32, step: u32, x: f64, action: &[f64], truncated: bool) -> Observation {
+        Observation {
+            observation: vec![x, -x],
+            applied_action: action.to_vec(),
+            reward: -x,
+            truncated,
+            episode,
+            step,
+            ..Observation::default()
+        }
+    }
+
+    #[test]
+    fn consecutive_steps_pair_up_and_episodes_do_not_cross() {
+        let mut b = TransitionBuilder::new(spec(), 0);
+        assert_eq!(
+            b.observe(&obs(0, 0, 0.0, &[], false)).unwrap(),
+            Event::Start
+        );
+        let Event::Transition(t) = b.observe(&obs(0, 1, 1.0, &[1.0], false)).unwrap() else {
+            panic!()
+        };
+        assert_eq!(
+            (t.obs.as_slice(), t.next_obs.as_slice()),
+            (&[0.0, 0.0][..], &[1.0, -1.0][..])
+        );
+        assert_eq!((t.action[0], t.reward), (0.5, -1.0));
+        let Event::Transition(t) = b.observe(&obs(0, 2, 2.0, &[-2.0], true)).unwrap() else {
+            panic!()
+        };
+        assert!(t.truncated && t.action[0] == -1.0);
+        // The next episode starts fresh, even though its step would follow the old one's.
+        assert_eq!(
+            b.observe(&obs(1, 0, 5.0, &[], false)).unwrap(),
+            Event::Start
+        );
+    }
+
+    #[test]
+    fn lost_messages_break_the_episode() {
+        let mut b = TransitionBuilder::new(spec(), 0);
+        b.observe(&obs(0, 0, 0.0, &[], false)).unwrap();
+        assert_eq!(
+            b.observe(&obs(0, 2, 2.0, &[1.0], false)).unwrap(),
+            Event::Gap
+        );
+        assert!(matches!(
+            b.observe(&obs(0, 3, 3.0, &[1.0], false)).unwrap(),
+            Event::Transition(_)
+        ));
+        // Joining mid-episode: no previous observation.
+        let mut late = TransitionBuilder::new(spec(), 0);
+        assert_eq!(
+            late.observe(&obs(4, 7, 0.0, &[0.0], false)).unwrap(),
+            Event::Gap
+        );
+    }
+
+    #[test]
+    fn malformed_observations_are_refused() {
+        let mut b = TransitionBuilder::new(spec(), 0);
+        let mut m = obs(0, 0, 0.0, &[], false);
+        m.observation.push(1.0);
+        assert!(matches!(
+            b.observe(&m),
+            Err(ObservationError::Length {
+                field: "observation",
+                ..
+            })
+        ));
+        let mut m = obs(0, 1, 0.0, &[f64::NAN], false);
+        assert!(matches!(
+            b.observe(&m),
+            Err(ObservationError::NonFinite {
+                field: "applied_action",
+                ..
+            })
+        ));
+        m.applied_action = vec![0.0];
+        m.reward = f64::INFINITY;
+        assert_eq!(b.observe(&m), Err(ObservationError::Reward));
+    }
+}

@@ -1,0 +1,291 @@
+//! A node with ROS naming rules and typed entities for [`egtqc_msgs`] types.
+//!
+//! ros2-client takes names as (namespace, base) pairs and has no remapping; users of a ROS
+//! node expect `~/name` to be private, relative names to follow `__ns`, and `-r from:=to` to
+//! work, so resolution lives here.
+
+use std::thread::JoinHandle;
+
+use egtqc_msgs::{RosService, RosType};
+use ros2_client::{
+    Context, Message, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
+    Server, ServiceMapping, ServiceTypeName, Subscription,
+};
+
+use crate::params::ParamSpec;
+use crate::RosError;
+
+/// What a node is called and how it is configured, after command-line overrides.
+#[derive(Debug, Clone)]
+pub struct NodeSetup {
+    /// Base name (`__node` remap applied).
+    pub name: String,
+    /// Namespace, `/` for the root (`__ns` remap applied).
+    pub namespace: String,
+    /// Name remaps `from:=to` as given (resolved against this node when applied).
+    pub remaps: Vec<(String, String)>,
+    /// Declared parameters with their (possibly overridden) initial values.
+    pub params: Vec<ParamSpec>,
+}
+
+/// A ros2-client node plus the naming rules and its spinner thread.
+pub struct RosNode {
+    node: Node,
+    name: NodeName,
+    remaps: Vec<(String, String)>,
+    spinner: Option<JoinHandle<()>>,
+}
+
+impl RosNode {
+    /// Creates the node with its parameters declared and served (`ros2 param` works once
+    /// [`RosNode::start_spinner`] ran).
+    ///
+    /// # Errors
+    /// A bad node name or namespace, or DDS refusing the node's entities.
+    pub fn create(context: &Context, setup: NodeSetup) -> Result<Self, RosError> {
+        let name = NodeName::new(&setup.namespace, &setup.name).map_err(|e| RosError::Name {
+            name: format!("{}/{}", setup.namespace, setup.name),
+            reason: e.to_string(),
+        })?;
+        let mut options = NodeOptions::new()
+            .enable_rosout(true)
+            .start_parameter_services(true);
+        for p in &setup.params {
+            options = options.declare_parameter(p.name, p.value.clone());
+        }
+        let specs = setup.params.clone();
+        options = options.parameter_validator(Box::new(move |name, value| {
+            match specs.iter().find(|p| p.name == name) {
+                Some(spec) => spec.validate(value),
+                None => Err(format!("parameter `{name}` is not declared")),
+            }
+        }));
+        let node = context
+            .new_node(name.clone(), options)
+            .map_err(|e| RosError::Node {
+                name: name.fully_qualified_name(),
+                message: format!("{e:?}"),
+            })?;
+        let mut remaps = Vec::new();
+        for (from, to) in setup.remaps {
+            if from.starts_with("__") {
+                continue; // __node/__ns are already in `setup`
+            }
+            let from = resolve_name(&name, &from)?;
+            let to = resolve_name(&name, &to)?;
+            remaps.push((from, to));
+        }
+        Ok(Self {
+            node,
+            name,
+            remaps,
+            spinner: None,
+        })
+    }
+
+    /// The fully qualified node name, e.g. `/egtqc_policy`.
+    pub fn fully_qualified_name(&self) -> String {
+        self.name.fully_qualified_name()
+    }
+
+    /// The ros2-client node (parameters, graph queries).
+    pub fn node(&self) -> &Node {
+        &self.node
+    }
+
+    /// Resolves `name` (`~/private`, `relative`, `/absolute`) against this node and applies
+    /// the remaps.
+    ///
+    /// # Errors
+    /// [`RosError::Name`] for a name ROS would reject.
+    pub fn resolve(&self, name: &str) -> Result<String, RosError> {
+        let full = resolve_name(&self.name, name)?;
+        Ok(self
+            .remaps
+            .iter()
+            .find(|(from, _)| *from == full)
+            .map(|(_, to)| to.clone())
+            .unwrap_or(full))
+    }
+
+    fn ros_name(&self, name: &str) -> Result<Name, RosError> {
+        let full = self.resolve(name)?;
+        Name::parse(&full).map_err(|e| RosError::Name {
+            name: full.clone(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// A publisher of `T` on `name`.
+    ///
+    /// # Errors
+    /// Name or DDS errors.
+    pub fn publisher<T: RosType + Message>(
+        &mut self,
+        name: &str,
+        qos: QosProfile,
+    ) -> Result<Publisher<T>, RosError> {
+        let topic_name = self.ros_name(name)?;
+        let topic = self
+            .node
+            .create_topic(&topic_name, message_type::<T>()?, &qos)
+            .map_err(|source| create_error(name, source))?;
+        self.node
+            .create_publisher(&topic, Some(qos))
+            .map_err(|source| create_error(name, source))
+    }
+
+    /// A subscription to `T` on `name`.
+    ///
+    /// # Errors
+    /// Name or DDS errors.
+    pub fn subscription<T: RosType + Message>(
+        &mut self,
+        name: &str,
+        qos: QosProfile,
+    ) -> Result<Subscription<T>, RosError> {
+        let topic_name = self.ros_name(name)?;
+        let topic = self
+            .node
+            .create_topic(&topic_name, message_type::<T>()?, &qos)
+            .map_err(|source| create_error(name, source))?;
+        self.node
+            .create_subscription(&topic, Some(qos))
+            .map_err(|source| create_error(name, source))
+    }
+
+    /// A server of service `S` on `name` (the "Enhanced" mapping rmw_fastrtps and rclpy use).
+    ///
+    /// # Errors
+    /// Name or DDS errors.
+    pub fn server<S>(
+        &mut self,
+        name: &str,
+        qos: QosProfile,
+    ) -> Result<Server<S::Request, S::Response>, RosError>
+    where
+        S: RosService,
+        S::Request: Message,
+        S::Response: Message,
+    {
+        let service_name = self.ros_name(name)?;
+        let (pkg, ty) = egtqc_msgs::split_type_name(S::TYPE_NAME)
+            .ok_or_else(|| RosError::TypeName(S::TYPE_NAME.to_string()))?;
+        self.node
+            .create_server::<S::Request, S::Response>(
+                ServiceMapping::Enhanced,
+                &service_name,
+                &ServiceTypeName::new(pkg, ty),
+                qos.clone(),
+                qos,
+            )
+            .map_err(|source| create_error(name, source))
+    }
+
+    /// Starts the thread that serves parameters and keeps the graph information current.
+    /// Call once, after creating the node's entities.
+    ///
+    /// # Errors
+    /// [`RosError::Create`] when a spinner already runs.
+    pub fn start_spinner(&mut self) -> Result<(), RosError> {
+        let spinner = self
+            .node
+            .spinner()
+            .map_err(|source| create_error("spinner", source))?;
+        let name = self.fully_qualified_name();
+        let handle = std::thread::Builder::new()
+            .name("ros-spinner".into())
+            .spawn(move || {
+                if let Err(e) = futures::executor::block_on(spinner.spin()) {
+                    tracing::error!("spinner of {name} stopped: {e:?}");
+                }
+            })?;
+        self.spinner = Some(handle);
+        Ok(())
+    }
+}
+
+impl Drop for RosNode {
+    fn drop(&mut self) {
+        self.node.stop_spinner();
+        if let Some(handle) = self.spinner.take() {
+            let _ = handle.join();
+        }
+    }
+}
+
+fn create_error(what: &str, source: ros2_client::CreateError) -> RosError {
+    RosError::Create {
+        what: what.to_string(),
+        source,
+    }
+}
+
+fn message_type<T: RosType>() -> Result<MessageTypeName, RosError> {
+    let (pkg, ty) = egtqc_msgs::split_type_name(T::TYPE_NAME)
+        .ok_or_else(|| RosError::TypeName(T::TYPE_NAME.to_string()))?;
+    Ok(MessageTypeName::new(pkg, ty))
+}
+
+/// ROS name resolution: `~/x` → `<ns>/<node>/x`, `x` → `<ns>/x`, `/x` stays.
+fn resolve_name(node: &NodeName, name: &str) -> Result<String, RosError> {
+    let bad = |reason: &str| RosError::Name {
+        name: name.to_string(),
+        reason: reason.to_string(),
+    };
+    let ns = node.namespace().trim_end_matches('/');
+    let full = if let Some(private) = name.strip_prefix("~/") {
+        format!("{ns}/{}/{private}", node.base_name())
+    } else if name.starts_with('/') {
+        name.to_string()
+    } else if name == "~" {
+        format!("{ns}/{}", node.base_name())
+    } else {
+        format!("{ns}/{name}")
+    };
+    if full.len() < 2 || full.ends_with('/') || full.contains("//") {
+        return Err(bad("empty name component"));
+    }
+    let ok = full[1..].split('/').all(|token| {
+        token.starts_with(|c: char| c.is_ascii_alphabetic() || c == '_')
+            && token.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+            && !token.contains("__")
+    });
+    if !ok {
+        return Err(bad(
+            "tokens must be letters, digits and single underscores, not starting with a digit",
+        ));
+    }
+    Ok(full)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_resolve_like_rcl() {
+        let root = NodeName::new("/", "egtqc_policy").unwrap();
+        assert_eq!(
+            resolve_name(&root, "~/get_action").unwrap(),
+            "/egtqc_policy/get_action"
+        );
+        assert_eq!(
+            resolve_name(&root, "joint_states").unwrap(),
+            "/joint_states"
+        );
+        assert_eq!(resolve_name(&root, "/clock").unwrap(), "/clock");
+        let ns = NodeName::new("/robot1", "sim_bridge").unwrap();
+        assert_eq!(
+            resolve_name(&ns, "~/reset").unwrap(),
+            "/robot1/sim_bridge/reset"
+        );
+        assert_eq!(
+            resolve_name(&ns, "joint_states").unwrap(),
+            "/robot1/joint_states"
+        );
+        assert!(resolve_name(&root, "bad name").is_err());
+        assert!(resolve_name(&root, "/a//b").is_err());
+        assert!(resolve_name(&root, "9lives").is_err());
+    }
+}

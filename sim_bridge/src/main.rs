@@ -1,0 +1,85 @@
+//! `sim_bridge`: runs an egtqc task as a ROS 2 hardware stand-in.
+//!
+//! ```text
+//! sim_bridge --task fetch:reach [--fast] [--seed N] [--record DIR] [--duration S]
+//!            [--network loopback|all|IP,...] [--ros-args -p realtime:=false ...]
+//! ```
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use egtqc_launch::ros_args::RosArgs;
+use egtqc_ros::{domain_id_from_env, node_setup, topics, Network};
+use sim_bridge::node::{parameters, run, BridgeOptions};
+
+/// ROS 2 node that runs a MuJoCo task and stands in for the robot.
+#[derive(Parser, Debug)]
+#[command(name = "sim_bridge", version)]
+struct Cli {
+    /// Task to simulate (`egtqc env list`).
+    #[arg(long, default_value = "fetch:reach")]
+    task: String,
+    /// Start in lockstep mode (step on each new command) instead of real time; same as
+    /// `-p realtime:=false`.
+    #[arg(long)]
+    fast: bool,
+    /// Seed of the first episode's reset (episode k uses seed + k).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Record the session to an MCAP rosbag in this folder (empty: do not record).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Exit cleanly after this many seconds (0: run until stopped).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// DDS interfaces: `loopback` (default), `all`, or comma-separated addresses.
+    #[arg(long, default_value = "loopback")]
+    network: String,
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,rustdds=warn,ros2_client=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match real_main() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("sim_bridge: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn real_main() -> Result<()> {
+    let argv: Vec<String> = std::env::args().skip(1).collect();
+    let (program, ros) = RosArgs::from_argv(&argv).context("parsing --ros-args")?;
+    let cli = Cli::parse_from(std::iter::once("sim_bridge".to_string()).chain(program));
+    // Launch files always pass `--duration`; 0 there means "until stopped".
+    let duration = match cli.duration {
+        Some(s) if !(s.is_finite() && s >= 0.0) => anyhow::bail!("--duration must be ≥ 0 seconds"),
+        Some(0.0) => None,
+        s => s.map(Duration::from_secs_f64),
+    };
+    // Likewise `--record ''` means "do not record".
+    let record = cli.record.filter(|p| !p.as_os_str().is_empty());
+    let network: Network = cli.network.parse()?;
+    let setup = node_setup(topics::SIM_BRIDGE_NODE, &ros, parameters(!cli.fast))?;
+    let opts = BridgeOptions {
+        task: cli.task,
+        seed: cli.seed,
+        domain_id: domain_id_from_env()?,
+        network,
+        duration,
+        record,
+    };
+    let summary = run(&opts, setup)?;
+    println!("{}", summary.to_json());
+    Ok(())
+}
