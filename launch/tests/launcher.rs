@@ -285,7 +285,7 @@ fn missing_executable_is_a_clear_error() {
         s.launch_file("launch:\n  - node: {pkg: p, exec: no-such-node-egtqc, name: ghost}\n");
     let (child, rx) = start(&[file.to_str().unwrap()]);
     let (code, lines, stderr) = finish(child, rx, Vec::new(), Duration::from_secs(10));
-    assert_eq!(code, 2);
+    assert_eq!(code, 1);
     assert!(lines.is_empty(), "{lines:#?}");
     assert!(
         stderr.contains("node `ghost`: executable `no-such-node-egtqc` not found (searched ")
@@ -320,13 +320,13 @@ fn bad_arguments_are_clear_errors() {
     for (args, want) in cases {
         let (child, rx) = start(args);
         let (code, _, stderr) = finish(child, rx, Vec::new(), Duration::from_secs(10));
-        assert_eq!(code, 2, "{args:?}");
+        assert_eq!(code, 1, "{args:?}");
         assert!(stderr.contains(want), "{args:?}: {stderr}");
     }
     std::fs::write(&file, "launch:\n  - arg: {name: task\n").unwrap();
     let (child, rx) = start(&[f]);
     let (code, _, stderr) = finish(child, rx, Vec::new(), Duration::from_secs(10));
-    assert_eq!(code, 2);
+    assert_eq!(code, 1);
     assert!(
         stderr.contains(&format!("{f}:3:")) && stderr.contains("invalid YAML"),
         "{stderr}"

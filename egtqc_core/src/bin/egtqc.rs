@@ -35,6 +35,8 @@ enum Command {
     /// Tasks.
     #[command(subcommand)]
     Env(EnvCommand),
+    /// Run a ROS 2 launch YAML file (launch_configs/) without a ROS install.
+    Launch(egtqc_launch::cli::LaunchArgs),
     /// Draw learning curves (mean ± std over runs of each algorithm) and the γ_H trace as SVG.
     Plot {
         /// Run directories (each with metrics.jsonl and summary.json).
@@ -331,6 +333,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Train(args) => run_train(args),
         Command::Eval(args) => run_eval(args),
+        Command::Launch(args) => std::process::exit(egtqc_launch::cli::run(&args)?),
         Command::Bench(BenchCommand::Update {
             critics,
             threads,
