@@ -64,8 +64,15 @@ mod tests {
         assert_eq!(
             joints.name,
             [
-                "rootz", "rootx", "rooty", "right_hip", "right_knee", "right_ankle", "left_hip",
-                "left_knee", "left_ankle"
+                "rootz",
+                "rootx",
+                "rooty",
+                "right_hip",
+                "right_knee",
+                "right_ankle",
+                "left_hip",
+                "left_knee",
+                "left_ankle"
             ]
         );
         assert_eq!(joints.position[3], 0.25);

@@ -28,8 +28,8 @@ use mujoco_rs::mujoco_c::{mjtDisableBit, mjtIntegrator};
 use mujoco_rs::prelude::{MjData, MjModel, MjtJoint, MjtObjBase};
 use thiserror::Error;
 
-use super::mujoco::{load_model, MujocoError};
 use super::joints::read_joints;
+use super::mujoco::{load_model, MujocoError};
 use super::{Env, EnvError, EnvSpec, JointReadout, SimState, StepResult};
 use crate::rng::Rng;
 

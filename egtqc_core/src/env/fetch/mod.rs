@@ -32,8 +32,8 @@ use std::sync::Arc;
 use mujoco_rs::mujoco_c::{_mjtObjBase, mjtBias, mjtEq};
 use thiserror::Error;
 
-use super::mujoco::{load_model, MjData, MjModel, MujocoError};
 use super::joints::read_joints;
+use super::mujoco::{load_model, MjData, MjModel, MujocoError};
 use super::{Env, EnvError, EnvSpec, GoalEnv, JointReadout, SimState, StepResult};
 use crate::rng::Rng;
 
