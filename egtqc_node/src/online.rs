@@ -52,6 +52,8 @@ pub struct Shared {
     stats: Mutex<LearnerStats>,
     snapshot: Mutex<Option<Snapshot>>,
     dropped: AtomicU64,
+    /// Set when the node shuts down: queued work is abandoned.
+    stopping: AtomicBool,
 }
 
 impl Shared {
@@ -116,6 +118,7 @@ impl OnlineLearner {
             stats: Mutex::new(LearnerStats::default()),
             snapshot: Mutex::new(None),
             dropped: AtomicU64::new(0),
+            stopping: AtomicBool::new(false),
         });
         let (tx, rx) = mpsc::sync_channel(opts.channel.max(1));
         let thread_shared = Arc::clone(&shared);
@@ -196,12 +199,13 @@ impl OnlineLearner {
             .and_then(|mut s| s.take())
     }
 
-    /// Stops the thread after it has processed what is queued.
+    /// Stops the thread; queued transitions and owed updates are abandoned.
     pub fn stop(mut self) {
         self.shutdown();
     }
 
     fn shutdown(&mut self) {
+        self.shared.stopping.store(true, Ordering::Relaxed);
         self.tx = None;
         if let Some(h) = self.handle.take() {
             if h.join().is_err() {
@@ -250,8 +254,13 @@ impl Worker {
         };
         let mut since_sync = 0u64;
         loop {
+            if self.shared.stopping.load(Ordering::Relaxed) {
+                break;
+            }
+            // Store everything that has arrived before the next update: storing is cheap,
+            // and a transition left in the channel may be dropped when it fills up.
             let idle = owed == 0 || !self.can_update();
-            let command = if idle {
+            let mut next = if idle {
                 match rx.recv_timeout(Duration::from_millis(50)) {
                     Ok(c) => Some(c),
                     Err(RecvTimeoutError::Timeout) => None,
@@ -260,40 +269,9 @@ impl Worker {
             } else {
                 rx.try_recv().ok()
             };
-            match command.map(|c| match c {
-                Command::Event(e) => Ok(*e),
-                Command::Save { dir, reply } => Err((dir, reply)),
-            }) {
-                Some(Ok(Event::Transition(t))) => match self.store(&t) {
-                    Ok(()) => {
-                        stats.transitions += 1;
-                        if self.shared.learning.load(Ordering::Relaxed) {
-                            let per = self.shared.updates_per_step.load(Ordering::Relaxed);
-                            let want = owed + per;
-                            stats.skipped_updates += want.saturating_sub(MAX_BACKLOG);
-                            owed = want.min(MAX_BACKLOG);
-                        }
-                    }
-                    Err(e) => tracing::warn!("transition not stored: {e}"),
-                },
-                Some(Ok(Event::Gap)) => {
-                    stats.gaps += 1;
-                    self.memory.abandon_episode();
-                }
-                Some(Ok(Event::Start)) => {}
-                Some(Err((dir, reply))) => {
-                    let result = checkpoint::save(
-                        &dir,
-                        &self.config,
-                        &self.learner,
-                        self.memory.plain(),
-                        None,
-                    )
-                    .map(|()| dir.clone())
-                    .map_err(|e| e.to_string());
-                    let _ = reply.send(result);
-                }
-                None => {}
+            while let Some(command) = next.take() {
+                self.handle(command, &mut owed, &mut stats);
+                next = rx.try_recv().ok();
             }
             if !self.shared.learning.load(Ordering::Relaxed) {
                 owed = 0;
@@ -328,6 +306,37 @@ impl Worker {
             stats.policy_version = self.version;
             if let Ok(mut s) = self.shared.stats.lock() {
                 *s = stats.clone();
+            }
+        }
+    }
+
+    fn handle(&mut self, command: Command, owed: &mut u64, stats: &mut LearnerStats) {
+        match command {
+            Command::Event(event) => match *event {
+                Event::Transition(t) => match self.store(&t) {
+                    Ok(()) => {
+                        stats.transitions += 1;
+                        if self.shared.learning.load(Ordering::Relaxed) {
+                            let per = self.shared.updates_per_step.load(Ordering::Relaxed);
+                            let want = *owed + per;
+                            stats.skipped_updates += want.saturating_sub(MAX_BACKLOG);
+                            *owed = want.min(MAX_BACKLOG);
+                        }
+                    }
+                    Err(e) => tracing::warn!("transition not stored: {e}"),
+                },
+                Event::Gap => {
+                    stats.gaps += 1;
+                    self.memory.abandon_episode();
+                }
+                Event::Start => {}
+            },
+            Command::Save { dir, reply } => {
+                let result =
+                    checkpoint::save(&dir, &self.config, &self.learner, self.memory.plain(), None)
+                        .map(|()| dir.clone())
+                        .map_err(|e| e.to_string());
+                let _ = reply.send(result);
             }
         }
     }

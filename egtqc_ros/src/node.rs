@@ -4,6 +4,8 @@
 //! node expect `~/name` to be private, relative names to follow `__ns`, and `-r from:=to` to
 //! work, so resolution lives here.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 
 use egtqc_msgs::{RosService, RosType};
@@ -33,6 +35,7 @@ pub struct RosNode {
     node: Node,
     name: NodeName,
     remaps: Vec<(String, String)>,
+    /// The spinner thread ends when the node is dropped (ros2-client signals it then).
     spinner: Option<JoinHandle<()>>,
 }
 
@@ -53,9 +56,14 @@ impl RosNode {
         for p in &setup.params {
             options = options.declare_parameter(p.name, p.value.clone());
         }
+        // ros2-client runs the validator on the declared values too; those were checked
+        // when the overrides were applied, and read-only ones must pass there.
         let specs = setup.params.clone();
+        let created = Arc::new(AtomicBool::new(false));
+        let created_in_validator = Arc::clone(&created);
         options = options.parameter_validator(Box::new(move |name, value| {
             match specs.iter().find(|p| p.name == name) {
+                Some(_) if !created_in_validator.load(Ordering::Acquire) => Ok(()),
                 Some(spec) => spec.validate(value),
                 None => Err(format!("parameter `{name}` is not declared")),
             }
@@ -66,6 +74,7 @@ impl RosNode {
                 name: name.fully_qualified_name(),
                 message: format!("{e:?}"),
             })?;
+        created.store(true, Ordering::Release);
         let mut remaps = Vec::new();
         for (from, to) in setup.remaps {
             if from.starts_with("__") {
@@ -205,14 +214,6 @@ impl RosNode {
     }
 }
 
-impl Drop for RosNode {
-    fn drop(&mut self) {
-        self.node.stop_spinner();
-        if let Some(handle) = self.spinner.take() {
-            let _ = handle.join();
-        }
-    }
-}
 
 fn create_error(what: &str, source: ros2_client::CreateError) -> RosError {
     RosError::Create {

@@ -3,7 +3,7 @@
 //! Pacing: in real time (default) a tick runs every control period of the task, and late
 //! ticks are measured ([`LoopTiming`]). With `realtime` off the bridge runs in lockstep: it
 //! steps as soon as a new command arrives (or the watchdog timeout passes), so a policy node
-//! drives it as fast as both can go; with no command publisher at all it free-runs.
+//! drives it as fast as both can go; until the first command arrives it free-runs.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -201,9 +201,10 @@ pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary> {
         let due = if realtime {
             now >= next_tick
         } else {
+            // Free-run until a controller shows up, then wait for its commands.
             bridge.has_fresh_command()
                 || now.duration_since(last_step) >= timeout
-                || commands.get_publisher_count(n) == 0
+                || bridge.counters().commands_accepted == 0
         };
         if due {
             if realtime {
