@@ -15,6 +15,7 @@ pub mod tqc;
 
 pub use config::LearnerConfig;
 pub use tqc::{Batch, Learner, LearnerState, UpdateStats};
+pub mod bag;
 pub mod bench;
 pub mod bench_env;
 pub mod checkpoint;
