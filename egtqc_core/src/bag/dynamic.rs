@@ -95,6 +95,9 @@ impl MsgSchema {
     /// [`BagError::Schema`] for a line that is not a field; [`BagError::Decode`] when a field
     /// names a type the text does not define.
     pub fn parse(type_name: &str, text: &str) -> Result<Self> {
+        if let Some(event) = service_event_schema(type_name, text) {
+            return Self::parse(type_name, &event);
+        }
         let mut types = HashMap::new();
         let mut current = type_name.to_string();
         let mut body = String::new();
@@ -169,7 +172,7 @@ impl MsgSchema {
     ///
     /// # Errors
     /// [`BagError::Encapsulation`] for a bad header, [`BagError::Decode`] for a body that ends
-    /// early or holds invalid lengths.
+    /// early, holds invalid lengths, or has bytes left over (beyond padding).
     pub fn decode(&self, payload: &[u8]) -> Result<Value> {
         let (order, body) = cdr::split(payload)?;
         let mut cur = Cursor {
@@ -177,8 +180,18 @@ impl MsgSchema {
             pos: 0,
             order,
         };
-        self.decode_struct(&self.root, &mut cur)
-            .map_err(|message| self.error(message))
+        let value = self
+            .decode_struct(&self.root, &mut cur)
+            .map_err(|message| self.error(message))?;
+        // Writers pad the body to 4 bytes at most; more left over means the schema does not
+        // describe these bytes.
+        if cur.remaining() > 3 {
+            return Err(self.error(format!(
+                "{} bytes left after the last field",
+                cur.remaining()
+            )));
+        }
+        Ok(value)
     }
 
     fn decode_struct(&self, name: &str, cur: &mut Cursor) -> std::result::Result<Value, String> {
@@ -187,8 +200,12 @@ impl MsgSchema {
             .get(name)
             .ok_or_else(|| format!("no type `{name}`"))?;
         if fields.is_empty() {
-            cur.bytes(1, 1)?;
-            return Ok(Value::Struct(Vec::new()));
+            // rosidl's placeholder member, under the name rosidl gives it.
+            let byte = cur.bytes(1, 1)?[0];
+            return Ok(Value::Struct(vec![(
+                "structure_needs_at_least_one_member".into(),
+                Value::UInt(u64::from(byte)),
+            )]));
         }
         let mut out = Vec::with_capacity(fields.len());
         for f in fields {
@@ -256,6 +273,39 @@ impl MsgSchema {
             nested => self.decode_struct(&key(nested), cur)?,
         })
     }
+}
+
+/// `service_msgs/msg/ServiceEventInfo` (constants dropped), which event types embed.
+const SERVICE_EVENT_INFO: &str =
+    "uint8 event_type\nbuiltin_interfaces/Time stamp\nchar[16] client_gid\nint64 sequence_number\n";
+
+/// rosbag2 Jazzy stores the `.srv` text (request `---` response) as the schema of a service
+/// event topic (`pkg/srv/Name_Event`) instead of the event type itself; this rebuilds the
+/// event's real definition around the two halves, as rosidl generates it.
+fn service_event_schema(type_name: &str, text: &str) -> Option<String> {
+    let service = type_name.strip_suffix("_Event")?;
+    if !service.contains("/srv/") || text.contains("\nMSG: ") {
+        return None;
+    }
+    let mut lines = text.lines();
+    let request: Vec<&str> = lines.by_ref().take_while(|l| l.trim() != "---").collect();
+    let response: Vec<&str> = lines.collect();
+    if request.len() == text.lines().count() {
+        return None; // no separator: a real event definition
+    }
+    let short = service.rsplit('/').next()?;
+    let pkg = service.split('/').next()?;
+    let sep = "=".repeat(80);
+    Some(format!(
+        "service_msgs/ServiceEventInfo info\n{short}_Request[<=1] request\n\
+         {short}_Response[<=1] response\n\
+         {sep}\nMSG: service_msgs/ServiceEventInfo\n{SERVICE_EVENT_INFO}\
+         {sep}\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n\
+         {sep}\nMSG: {pkg}/{short}_Request\n{}\n\
+         {sep}\nMSG: {pkg}/{short}_Response\n{}\n",
+        request.join("\n"),
+        response.join("\n")
+    ))
 }
 
 struct Cursor<'a> {
@@ -340,7 +390,13 @@ mod tests {
         payload.extend(1.5f64.to_le_bytes());
         payload.extend((-2.0f64).to_le_bytes());
         let v = schema.decode(&payload).unwrap();
-        assert_eq!(v.get("e"), Some(&Value::Struct(vec![])));
+        assert_eq!(
+            v.get("e"),
+            Some(&Value::Struct(vec![(
+                "structure_needs_at_least_one_member".into(),
+                Value::UInt(0)
+            )]))
+        );
         assert_eq!(
             v.get("xs"),
             Some(&Value::Array(vec![Value::Float(1.5), Value::Float(-2.0)]))
