@@ -210,8 +210,9 @@ pub(crate) fn scan(buf: &[u8]) -> Scan {
                 }),
                 _ => s.records_lost += 1,
             },
-            // The data section ends here; the summary after it is what failed to load.
-            op::DATA_END | op::FOOTER => break,
+            // Past the data end lies the summary, whose repeated schemas and channels are
+            // read above; only the footer ends the scan.
+            op::FOOTER => break,
             _ => {}
         }
         if opcode != op::MESSAGE_INDEX && opcode != op::CHUNK {
