@@ -73,6 +73,10 @@ pub fn run(opts: Options) -> Result<()> {
     }
     println!("assets: {}", util::rel(&assets_dir()));
 
+    util::header("provision: bag-reader venv (rosbags, mcap-ros2-support)");
+    let python = ensure_bag_venv()?;
+    println!("python: {}", util::rel(&python));
+
     if opts.bench {
         util::header("provision: torch venv for benchmarks");
         let python = ensure_torch_venv()?;
@@ -604,6 +608,17 @@ pub fn ensure_torch_venv() -> Result<PathBuf> {
     }
     let requirements = util::read_to_string(&req_path)?;
     ensure_venv(&torch_venv_dir(), &requirements)
+}
+
+/// Creates `.cache/venvs/bag` with `tools/bag_check/requirements.txt`: the Python bag readers
+/// `egtqc_core/tests/bag_python.rs` checks our bags against.
+pub fn ensure_bag_venv() -> Result<PathBuf> {
+    let req_path = util::root()
+        .join("tools")
+        .join("bag_check")
+        .join("requirements.txt");
+    let requirements = util::read_to_string(&req_path)?;
+    ensure_venv(&cache_dir().join("venvs").join("bag"), &requirements)
 }
 
 /// Creates the venv `dir` if missing and pip-installs `requirements` (requirements-file

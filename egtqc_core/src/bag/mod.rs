@@ -4,7 +4,9 @@
 //! or damage took the summary — with typed ([`BagMessage::decode`]) and schema-driven
 //! ([`dynamic`]) decoding.
 
+pub mod bench;
 pub mod cdr;
+pub mod cli;
 pub mod dynamic;
 pub mod error;
 pub mod info;

@@ -228,7 +228,9 @@ impl Drop for Recorder {
 }
 
 fn run(mut writer: BagWriter, rx: Receiver<Command>, shared: Arc<Shared>) -> Result<WriteSummary> {
-    let poll = Duration::from_millis(100);
+    // The thread polls instead of blocking in `recv`: a blocked receiver makes every
+    // `try_send` pay a futex wake-up (a syscall, microseconds) on the control loop's thread.
+    let poll = Duration::from_millis(2);
     let fail = |e: BagError| {
         if let Ok(mut f) = shared.failure.lock() {
             *f = Some(e.to_string());
@@ -236,7 +238,7 @@ fn run(mut writer: BagWriter, rx: Receiver<Command>, shared: Arc<Shared>) -> Res
         e
     };
     loop {
-        match rx.recv_timeout(poll) {
+        match rx.try_recv() {
             Ok(Command::Message {
                 topic,
                 time_ns,
@@ -254,8 +256,11 @@ fn run(mut writer: BagWriter, rx: Receiver<Command>, shared: Arc<Shared>) -> Res
                 // A bad topic is the caller's error, not the recorder's.
                 let _ = reply.send(writer.add_topic_raw(&name, type_name, &schema, &qos));
             }
-            Err(mpsc::RecvTimeoutError::Timeout) => writer.flush_if_due().map_err(fail)?,
-            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+            Err(mpsc::TryRecvError::Empty) => {
+                writer.flush_if_due().map_err(fail)?;
+                std::thread::sleep(poll);
+            }
+            Err(mpsc::TryRecvError::Disconnected) => break,
         }
     }
     writer.finish().map_err(fail)

@@ -35,6 +35,9 @@ enum Command {
     /// Tasks.
     #[command(subcommand)]
     Env(EnvCommand),
+    /// MCAP rosbags (rosbag2 folders or single .mcap files).
+    #[command(subcommand)]
+    Bag(BagCommand),
     /// Draw learning curves (mean ± std over runs of each algorithm) and the γ_H trace as SVG.
     Plot {
         /// Run directories (each with metrics.jsonl and summary.json).
@@ -127,6 +130,18 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Bag write throughput (JointState, 10 joints) and Recorder::record caller cost.
+    Bag {
+        /// Messages per write path.
+        #[arg(long, default_value_t = 200_000)]
+        messages: u64,
+        /// Messages recorded at 1 kHz for the paced caller-cost measurement.
+        #[arg(long, default_value_t = 2_000)]
+        paced: u64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Environment steps per second with uniformly random actions (reset + step timed).
     Env {
         /// Task name (see `egtqc env list`).
@@ -138,6 +153,29 @@ enum BenchCommand {
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum BagCommand {
+    /// Topics, types, counts, duration, size and compression of a bag.
+    Info {
+        /// Bag folder or .mcap file.
+        bag: PathBuf,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Decode messages with their schemas and print them as JSON lines.
+    Echo {
+        /// Bag folder or .mcap file.
+        bag: PathBuf,
+        /// Only these topics (repeatable).
+        #[arg(long)]
+        topic: Vec<String>,
+        /// At most this many messages.
+        #[arg(long)]
+        limit: Option<usize>,
     },
 }
 
@@ -321,6 +359,28 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_bag(cmd: BagCommand) -> Result<()> {
+    use egtqc_core::bag::cli;
+    match cmd {
+        BagCommand::Info { bag, json } => {
+            let text =
+                cli::info(&bag, json).with_context(|| format!("reading {}", bag.display()))?;
+            print!("{text}");
+        }
+        BagCommand::Echo { bag, topic, limit } => {
+            let stdout = std::io::stdout();
+            let mut out = std::io::BufWriter::new(stdout.lock());
+            let warnings = cli::echo(&bag, &topic, limit, &mut out)
+                .with_context(|| format!("reading {}", bag.display()))?;
+            std::io::Write::flush(&mut out)?;
+            for w in warnings {
+                tracing::warn!("{}: {w}", bag.display());
+            }
+        }
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -330,6 +390,24 @@ fn main() -> Result<()> {
         .init();
     match Cli::parse().command {
         Command::Train(args) => run_train(args),
+        Command::Bag(cmd) => run_bag(cmd),
+        Command::Bench(BenchCommand::Bag {
+            messages,
+            paced,
+            json,
+        }) => {
+            if messages == 0 {
+                bail!("--messages must be positive");
+            }
+            let r = egtqc_core::bag::bench::bench_bag(messages, paced, &std::env::temp_dir())
+                .context("bag benchmark")?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                print!("{}", r.table());
+            }
+            Ok(())
+        }
         Command::Eval(args) => run_eval(args),
         Command::Bench(BenchCommand::Update {
             critics,
