@@ -12,6 +12,7 @@ use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
+use egtqc_core::bag::{QosSummary, Recorder, RecorderOptions, TopicId};
 use egtqc_core::checkpoint;
 use egtqc_core::memory::Memory;
 use egtqc_core::rng::Rng;
@@ -90,6 +91,7 @@ pub struct RunSummary {
     pub rejected_requests: u64,
     pub watchdog_events: u64,
     pub policy_version: u64,
+    pub recorded_messages: u64,
     pub stats: LearnerStats,
 }
 
@@ -100,7 +102,7 @@ impl RunSummary {
             "{{\"node\":\"egtqc_policy\",\"observations\":{},\"rejected_observations\":{},\
              \"commands\":{},\"requests\":{},\"rejected_requests\":{},\"watchdog_events\":{},\
              \"policy_version\":{},\"updates\":{},\"buffer_size\":{},\"transitions\":{},\
-             \"dropped_transitions\":{},\"gamma_h\":{},\"alpha\":{}}}",
+             \"dropped_transitions\":{},\"recorded_messages\":{},\"gamma_h\":{},\"alpha\":{}}}",
             self.observations,
             self.rejected_observations,
             self.commands,
@@ -112,6 +114,7 @@ impl RunSummary {
             s.buffer_size,
             s.transitions,
             s.dropped_transitions,
+            self.recorded_messages,
             s.gamma_h,
             s.alpha
         )
@@ -170,9 +173,6 @@ struct Pending {
 /// # Errors
 /// Checkpoint, task or DDS setup failures.
 pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<RunSummary> {
-    if opts.record.is_some() {
-        bail!("--record is not available in this build of egtqc_node yet");
-    }
     let stop = Stop::install(opts.duration)?;
     let Loaded {
         checkpoint: ckpt,
@@ -230,6 +230,11 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
     let mut get_action = node.server::<GetAction>(topics::GET_ACTION, default_profile())?;
     let mut save = node.server::<Trigger>(topics::SAVE_CHECKPOINT, default_profile())?;
     node.start_spinner()?;
+    let recording = match &opts.record {
+        Some(dir) => Some(Recording::create(&dir.join(topics::POLICY_NODE))?),
+        None => None,
+    };
+    let mut record_warn = Throttle::new(Duration::from_secs(1));
 
     let mut poll = Poll::new()?;
     const OBS: Token = Token(0);
@@ -265,7 +270,12 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
     let zero = vec![0.0; spec.act_dim()];
 
     while !stop.should_stop() {
-        poll.poll(&mut events, Some(Duration::from_millis(10)))?;
+        match poll.poll(&mut events, Some(Duration::from_millis(10))) {
+            // A signal (the SIGTERM that stops us) interrupts the wait: not an error.
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e).context("waiting for DDS events"),
+            Ok(()) => {}
+        }
         let now = Instant::now();
         let n = node.node();
         let deterministic = params::get_bool(n, "deterministic", false);
@@ -319,11 +329,11 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
             }
             match policy.decide(&msg.observation, &msg.desired_goal, deterministic, &mut rng) {
                 Ok(d) => {
-                    let action = clip(d.action, &limits);
-                    if commands
-                        .publish(Float64MultiArray::from_vec(action))
-                        .is_ok()
-                    {
+                    let command = Float64MultiArray::from_vec(clip(d.action, &limits));
+                    if let Some(rec) = &recording {
+                        rec.record(rec.commands, &command, &mut record_warn);
+                    }
+                    if commands.publish(command).is_ok() {
                         summary.commands += 1;
                     }
                 }
@@ -436,6 +446,9 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
                 policy_version: policy.version(),
                 learning: learner.shared().learning.load(Ordering::Relaxed),
             };
+            if let Some(rec) = &recording {
+                rec.record(rec.status, &status, &mut record_warn);
+            }
             let _ = status_pub.publish(status);
         }
         if now >= next_diagnostics {
@@ -476,6 +489,9 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
                 &task,
                 values,
             )]);
+            if let Some(rec) = &recording {
+                rec.record(rec.diagnostics, &array, &mut record_warn);
+            }
             let _ = diagnostics_pub.publish(array);
         }
     }
@@ -483,7 +499,49 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
     summary.policy_version = policy.version();
     summary.stats = learner.shared().stats();
     learner.stop();
+    if let Some(rec) = recording {
+        let stats = rec.recorder.finish().context("finishing the bag")?;
+        summary.recorded_messages = stats.bag.message_count;
+        tracing::info!(
+            "recorded {} messages into {}",
+            stats.bag.message_count,
+            stats.bag.folder.display()
+        );
+    }
     Ok(summary)
+}
+
+/// The node's own bag: the commands it sent, its learner status and diagnostics (the
+/// observations are in the bridge's bag).
+struct Recording {
+    recorder: Recorder,
+    commands: TopicId,
+    status: TopicId,
+    diagnostics: TopicId,
+}
+
+impl Recording {
+    fn create(dir: &std::path::Path) -> Result<Self> {
+        let recorder = Recorder::create(dir, RecorderOptions::default())
+            .with_context(|| format!("creating the bag {}", dir.display()))?;
+        let q = QosSummary::default;
+        Ok(Self {
+            commands: recorder.add_topic::<Float64MultiArray>(topics::COMMANDS, q())?,
+            status: recorder
+                .add_topic::<LearnerStatus>(&format!("/{}/status", topics::POLICY_NODE), q())?,
+            diagnostics: recorder
+                .add_topic::<egtqc_msgs::DiagnosticArray>(topics::DIAGNOSTICS, q())?,
+            recorder,
+        })
+    }
+
+    fn record<T: egtqc_msgs::RosType>(&self, topic: TopicId, msg: &T, throttle: &mut Throttle) {
+        if let Err(e) = self.recorder.record(topic, Time::now().as_nanos(), msg) {
+            if let Some(n) = throttle.allow(Instant::now()) {
+                tracing::error!("recording failed ({n} more suppressed): {e}");
+            }
+        }
+    }
 }
 
 /// Where `save_checkpoint` writes by default: next to the served checkpoint, never over it.

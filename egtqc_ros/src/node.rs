@@ -214,7 +214,6 @@ impl RosNode {
     }
 }
 
-
 fn create_error(what: &str, source: ros2_client::CreateError) -> RosError {
     RosError::Create {
         what: what.to_string(),

@@ -43,8 +43,9 @@ struct Cli {
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=warn".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+                "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=warn".into()
+            }),
         )
         .with_writer(std::io::stderr)
         .init();

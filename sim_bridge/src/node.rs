@@ -5,10 +5,11 @@
 //! steps as soon as a new command arrives (or the watchdog timeout passes), so a policy node
 //! drives it as fast as both can go; until the first command arrives it free-runs.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, Result};
+use egtqc_core::bag::{QosSummary, Recorder, RecorderOptions, TopicId};
 use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
     Clock, DiagnosticLevel, Float64MultiArray, JointState, KeyValue, Observation, TriggerResponse,
@@ -54,6 +55,8 @@ pub struct RunSummary {
     pub watchdog_steps: u64,
     pub malformed: u64,
     pub publish_failures: u64,
+    pub recorded_messages: u64,
+    pub recording_dropped: u64,
     pub timing: TimingSummary,
 }
 
@@ -63,7 +66,7 @@ impl RunSummary {
         format!(
             "{{\"node\":\"sim_bridge\",\"steps\":{},\"episodes\":{},\"commands_accepted\":{},\
              \"commands_rejected\":{},\"watchdog_steps\":{},\"malformed\":{},\
-             \"publish_failures\":{},\"ticks\":{},\"late_p50_us\":{:.1},\"late_p99_us\":{:.1},\
+             \"publish_failures\":{},\"recorded_messages\":{},\"recording_dropped\":{},\"ticks\":{},\"late_p50_us\":{:.1},\"late_p99_us\":{:.1},\
              \"late_max_us\":{:.1},\"overruns\":{}}}",
             self.steps,
             self.episodes,
@@ -72,6 +75,8 @@ impl RunSummary {
             self.watchdog_steps,
             self.malformed,
             self.publish_failures,
+            self.recorded_messages,
+            self.recording_dropped,
             self.timing.ticks,
             self.timing.p50_us,
             self.timing.p99_us,
@@ -81,30 +86,91 @@ impl RunSummary {
     }
 }
 
+/// The session bag: what the bridge published and the commands it accepted.
+struct Recording {
+    recorder: Recorder,
+    observation: TopicId,
+    joint_states: TopicId,
+    clock: TopicId,
+    commands: TopicId,
+    diagnostics: TopicId,
+}
+
+impl Recording {
+    fn create(dir: &Path) -> Result<Self> {
+        let recorder = Recorder::create(dir, RecorderOptions::default())
+            .with_context(|| format!("creating the bag {}", dir.display()))?;
+        let q = QosSummary::default;
+        Ok(Self {
+            observation: recorder.add_topic::<Observation>(topics::OBSERVATION, q())?,
+            joint_states: recorder.add_topic::<JointState>(topics::JOINT_STATES, q())?,
+            clock: recorder.add_topic::<Clock>(topics::CLOCK, q())?,
+            commands: recorder.add_topic::<Float64MultiArray>(topics::COMMANDS, q())?,
+            diagnostics: recorder
+                .add_topic::<egtqc_msgs::DiagnosticArray>(topics::DIAGNOSTICS, q())?,
+            recorder,
+        })
+    }
+
+    /// Records without blocking; failures (a dead recorder) are logged, rate-limited.
+    fn record<T: egtqc_msgs::RosType>(&self, topic: TopicId, msg: &T, throttle: &mut Throttle) {
+        if let Err(e) = self.recorder.record(topic, now_ns(), msg) {
+            if let Some(n) = throttle.allow(Instant::now()) {
+                tracing::error!("recording failed ({n} more suppressed): {e}");
+            }
+        }
+    }
+}
+
+/// Wall-clock nanoseconds, the log time rosbag2 uses.
+fn now_ns() -> u64 {
+    egtqc_msgs::Time::now().as_nanos()
+}
+
 struct Outputs {
     joint_states: Publisher<JointState>,
     observation: Publisher<Observation>,
     clock: Publisher<Clock>,
+    recording: Option<Recording>,
     failures: u64,
     throttle: Throttle,
+    record_throttle: Throttle,
 }
 
 impl Outputs {
     fn publish_step(&mut self, bridge: &Bridge, observations: Vec<Observation>) {
+        let joints = bridge.joint_state();
+        let clock = bridge.clock();
+        if let Some(rec) = &self.recording {
+            for obs in &observations {
+                rec.record(rec.observation, obs, &mut self.record_throttle);
+            }
+            rec.record(rec.joint_states, &joints, &mut self.record_throttle);
+            rec.record(rec.clock, &clock, &mut self.record_throttle);
+        }
         for obs in observations {
             let r = self.observation.publish(obs).map_err(|e| format!("{e:?}"));
             self.check(r, topics::OBSERVATION);
         }
         let r = self
             .joint_states
-            .publish(bridge.joint_state())
+            .publish(joints)
             .map_err(|e| format!("{e:?}"));
         self.check(r, topics::JOINT_STATES);
-        let r = self
-            .clock
-            .publish(bridge.clock())
-            .map_err(|e| format!("{e:?}"));
+        let r = self.clock.publish(clock).map_err(|e| format!("{e:?}"));
         self.check(r, topics::CLOCK);
+    }
+
+    fn record_command(&mut self, msg: &Float64MultiArray) {
+        if let Some(rec) = &self.recording {
+            rec.record(rec.commands, msg, &mut self.record_throttle);
+        }
+    }
+
+    fn record_diagnostics(&mut self, msg: &egtqc_msgs::DiagnosticArray) {
+        if let Some(rec) = &self.recording {
+            rec.record(rec.diagnostics, msg, &mut self.record_throttle);
+        }
     }
 
     fn check(&mut self, result: Result<(), String>, topic: &str) {
@@ -126,9 +192,6 @@ pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary> {
     let mut bridge = Bridge::new(env, opts.seed);
     let period = Duration::from_secs_f64(bridge.env().control_timestep());
     let stop = Stop::install(opts.duration)?;
-    if opts.record.is_some() {
-        anyhow::bail!("--record is not available in this build of sim_bridge yet");
-    }
 
     let context = open_context(opts.domain_id, &opts.network)?;
     let mut node = RosNode::create(&context, setup)?;
@@ -136,8 +199,13 @@ pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary> {
         joint_states: node.publisher(topics::JOINT_STATES, control_loop_profile())?,
         observation: node.publisher(topics::OBSERVATION, control_loop_profile())?,
         clock: node.publisher(topics::CLOCK, control_loop_profile())?,
+        recording: match &opts.record {
+            Some(dir) => Some(Recording::create(&dir.join(topics::SIM_BRIDGE_NODE))?),
+            None => None,
+        },
         failures: 0,
         throttle: Throttle::new(Duration::from_secs(1)),
+        record_throttle: Throttle::new(Duration::from_secs(1)),
     };
     let diagnostics_pub =
         node.publisher::<egtqc_msgs::DiagnosticArray>(topics::DIAGNOSTICS, default_profile())?;
@@ -165,6 +233,7 @@ pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary> {
         loop {
             match commands.take() {
                 Ok(Some((msg, _))) => {
+                    out.record_command(&msg);
                     if let Err(e) = bridge.offer_command(&msg.data, now) {
                         if let Some(n) = bad_command_log.allow(now) {
                             tracing::warn!("rejected command ({n} more suppressed): {e}");
@@ -230,6 +299,7 @@ pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary> {
         if now >= next_diagnostics {
             next_diagnostics = now + Duration::from_secs(1);
             let array = diagnostics_message(&bridge, &opts.task, &timing, out.failures, realtime);
+            out.record_diagnostics(&array);
             if let Err(e) = diagnostics_pub.publish(array) {
                 tracing::debug!("diagnostics not published: {e:?}");
             }
@@ -245,8 +315,27 @@ pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary> {
         std::thread::sleep(wait);
     }
 
+    let recorded = match out.recording.take() {
+        Some(rec) => {
+            let stats = rec.recorder.finish().context("finishing the bag")?;
+            tracing::info!(
+                "recorded {} messages into {} ({} dropped)",
+                stats.bag.message_count,
+                opts.record
+                    .as_deref()
+                    .unwrap_or(Path::new(""))
+                    .join(topics::SIM_BRIDGE_NODE)
+                    .display(),
+                stats.dropped
+            );
+            Some(stats)
+        }
+        None => None,
+    };
     let c = bridge.counters();
     Ok(RunSummary {
+        recorded_messages: recorded.as_ref().map_or(0, |s| s.bag.message_count),
+        recording_dropped: recorded.as_ref().map_or(0, |s| s.dropped),
         steps: c.steps,
         episodes: c.episodes,
         commands_accepted: c.commands_accepted,

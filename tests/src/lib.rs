@@ -11,6 +11,7 @@
 
 mod dds;
 mod env;
+pub mod nodes;
 mod peer;
 
 pub use dds::{block_on_timeout, loopback_context, spawn_spinner, test_domain_id, DdsError};

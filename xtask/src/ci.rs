@@ -28,6 +28,11 @@ pub fn run() -> Result<()> {
         "warnings",
     ]))?;
 
+    // The cross-crate tests (tests/) run the node binaries as a user would; cargo only
+    // builds a package's binaries for its own tests, so build them all first.
+    util::header("cargo build --workspace --release --bins");
+    util::run(util::cargo().args(["build", "--workspace", "--release", "--bins"]))?;
+
     util::header("cargo test --workspace --release");
     util::run(util::cargo().args(["test", "--workspace", "--release"]))?;
 

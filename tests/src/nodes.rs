@@ -1,0 +1,173 @@
+//! Running the workspace's own binaries (`sim_bridge`, `egtqc_node`, `egtqc`) as child
+//! processes, the way a user or a launch file does.
+//!
+//! Integration tests of this crate cannot name another package's binaries through cargo,
+//! so they are looked up in the target folder next to the test executable; `cargo xtask
+//! test` builds them first (`cargo build --release --workspace --bins`).
+
+use std::fs::File;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// A workspace binary `name` from the same profile as the running test.
+///
+/// # Panics
+/// When it has not been built, with the command that builds it.
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test> → target/<profile>/<name>
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>");
+    let path = dir.join(name);
+    assert!(
+        path.is_file(),
+        "{} is missing: build the binaries first (`cargo build --release --workspace --bins`, which \
+         `cargo xtask test` does)",
+        path.display()
+    );
+    path
+}
+
+/// A node process with its stdout (the summary JSON) and stderr (logs) captured in files.
+pub struct NodeProcess {
+    name: String,
+    child: Option<Child>,
+    stdout: PathBuf,
+    stderr: PathBuf,
+}
+
+/// How a node process ended.
+#[derive(Debug)]
+pub struct NodeExit {
+    pub status: ExitStatus,
+    /// The last stdout line as JSON (the nodes print their run summary there).
+    pub summary: Option<Value>,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+impl NodeProcess {
+    /// Starts `binary(name) args` on ROS domain `domain_id`, logs in `log_dir`.
+    ///
+    /// # Panics
+    /// When it cannot be started.
+    pub fn spawn(name: &str, args: &[&str], domain_id: u16, log_dir: &Path) -> Self {
+        std::fs::create_dir_all(log_dir).expect("log dir");
+        let stdout = log_dir.join(format!("{name}.stdout"));
+        let stderr = log_dir.join(format!("{name}.stderr"));
+        let child = Command::new(binary(name))
+            .args(args)
+            .env("ROS_DOMAIN_ID", domain_id.to_string())
+            .env("ROS_DISTRO", "kilted")
+            .env_remove("RUST_LOG")
+            .stdin(Stdio::null())
+            .stdout(File::create(&stdout).expect("stdout file"))
+            .stderr(File::create(&stderr).expect("stderr file"))
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Self {
+            name: name.to_string(),
+            child: Some(child),
+            stdout,
+            stderr,
+        }
+    }
+
+    /// Whether it is still running.
+    pub fn running(&mut self) -> bool {
+        self.child
+            .as_mut()
+            .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+    }
+
+    /// The stderr so far (for failure messages).
+    pub fn logs(&self) -> String {
+        read(&self.stderr)
+    }
+
+    /// Sends SIGTERM (what launchers send) and waits up to `limit` for a clean exit.
+    pub fn terminate(self, limit: Duration) -> NodeExit {
+        if let Some(child) = &self.child {
+            let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+            let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        }
+        self.wait(limit)
+    }
+
+    /// Waits up to `limit` for it to exit by itself (`--duration`), killing it after.
+    pub fn wait(mut self, limit: Duration) -> NodeExit {
+        let mut child = self.child.take().expect("not yet waited");
+        let started = Instant::now();
+        let status = loop {
+            if let Ok(Some(status)) = child.try_wait() {
+                break status;
+            }
+            if started.elapsed() > limit {
+                let _ = child.kill();
+                let status = child.wait().expect("wait after kill");
+                panic!(
+                    "{} did not exit within {limit:?} (killed: {status})\nstderr:\n{}",
+                    self.name,
+                    read(&self.stderr)
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        let stdout = read(&self.stdout);
+        let summary = stdout
+            .lines()
+            .rev()
+            .find_map(|l| serde_json::from_str(l).ok());
+        NodeExit {
+            status,
+            summary,
+            stdout,
+            stderr: read(&self.stderr),
+        }
+    }
+}
+
+impl Drop for NodeProcess {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+fn read(path: &Path) -> String {
+    let mut s = String::new();
+    if let Ok(mut f) = File::open(path) {
+        let _ = f.read_to_string(&mut s);
+    }
+    s
+}
+
+/// Trains a small Pendulum checkpoint with `egtqc train` into `dir/checkpoint` (a few
+/// seconds): enough for the nodes to load and serve; not a good policy.
+///
+/// # Panics
+/// When training fails.
+pub fn tiny_checkpoint(dir: &Path) -> PathBuf {
+    let out = Command::new(binary("egtqc"))
+        .args([
+            "train", "--task", "pendulum", "--steps", "300", "--seed", "1", "--out",
+        ])
+        .arg(dir)
+        .arg("--no-progress")
+        .output()
+        .expect("run egtqc train");
+    assert!(
+        out.status.success(),
+        "egtqc train failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    dir.join("checkpoint")
+}
