@@ -314,6 +314,34 @@ def cmd_call(peer, args):
     )
 
 
+def cmd_bench_call(peer, args):
+    """Round-trip latency of a service, as an rclpy client sees it: N sequential calls after
+    `--warmup` untimed ones, each spun until its future is done (no sleep between)."""
+    srv = import_type(args.type)
+    request = from_dict(srv.Request, json.loads(args.json))
+    client = peer.node.create_client(srv, args.service, qos_profile=qos())
+    if not peer.spin_until(client.service_is_ready, args.timeout):
+        fail(f"service {args.service} not available within {args.timeout} s")
+    samples = []
+    for i in range(args.warmup + args.count):
+        t0 = time.perf_counter()
+        future = client.call_async(request)
+        deadline = t0 + args.timeout
+        while not future.done():
+            if time.perf_counter() > deadline:
+                fail(f"call {i} did not answer within {args.timeout} s")
+            peer.rclpy.spin_once(peer.node, timeout_sec=0.001)
+        if i >= args.warmup:
+            samples.append(time.perf_counter() - t0)
+    samples.sort()
+
+    def pick(q):
+        return samples[min(len(samples) - 1, round((len(samples) - 1) * q))] * 1e3
+
+    emit({"kind": "latency", "calls": len(samples), "p50_ms": pick(0.5), "p99_ms": pick(0.99),
+          "max_ms": samples[-1] * 1e3, "mean_ms": sum(samples) / len(samples) * 1e3})
+
+
 def cmd_serve(peer, args):
     srv = import_type(args.type)
     response_data = json.loads(args.json)
@@ -471,6 +499,15 @@ def parser():
     c.add_argument("json", nargs="?", default="{}")
     c.add_argument("--timeout", type=float, default=10.0)
     c.set_defaults(run=cmd_call)
+
+    b = sub.add_parser("bench-call", help="time N sequential calls of a service")
+    b.add_argument("service")
+    b.add_argument("type")
+    b.add_argument("json", nargs="?", default="{}")
+    b.add_argument("--count", type=int, default=500)
+    b.add_argument("--warmup", type=int, default=20)
+    b.add_argument("--timeout", type=float, default=20.0)
+    b.set_defaults(run=cmd_bench_call)
 
     s = sub.add_parser("serve", help="answer N requests with a fixed response")
     s.add_argument("service")

@@ -5,6 +5,9 @@
 //! * learning: Pendulum-v1 learning curves for EG-TQC and plain TQC, 3 seeds.
 //! * env: environment steps/s of `egtqc bench env` against dm_control / Gymnasium-Robotics
 //!   (`bench/env_step.py`) on the same tasks, in the same run.
+//! * ros: `get_action` round trips from Rust and rclpy, in-process inference, and the
+//!   bridge's control-loop lateness with and without recording (`ros_bench`).
+//! * bag: MCAP write throughput and the recorder's cost on the caller (`egtqc bench bag`).
 //!
 //! Results are printed as Markdown tables and written under `target/bench/`.
 
@@ -42,6 +45,8 @@ pub enum Which {
     Update,
     Learning,
     Env,
+    Ros,
+    Bag,
     All,
 }
 
@@ -73,10 +78,12 @@ pub fn parse(args: &[String]) -> Result<Options> {
                     "update" => Which::Update,
                     "learning" => Which::Learning,
                     "env" => Which::Env,
+                    "ros" => Which::Ros,
+                    "bag" => Which::Bag,
                     "all" => Which::All,
                     other => {
                         return Err(Error::usage(format!(
-                            "bench: unknown benchmark `{other}` (expected update, learning, env or all)"
+                            "bench: unknown benchmark `{other}` (expected update, learning, env, ros, bag or all)"
                         )))
                     }
                 };
@@ -110,6 +117,26 @@ pub fn run(opts: Options) -> Result<()> {
     }
     if matches!(opts.which, Which::Env | Which::All) {
         run_env(&bin, &out_dir, opts.quick)?;
+    }
+    if matches!(opts.which, Which::Ros | Which::All) {
+        util::header("bench ros: get_action latency, inference, control-loop timing");
+        util::run(util::cargo().args(["build", "--release", "--workspace", "--bins"]))?;
+        let mut c =
+            std::process::Command::new(util::target_dir().join("release").join("ros_bench"));
+        c.arg("--out").arg(out_dir.join("ros"));
+        if opts.quick {
+            c.arg("--quick");
+        }
+        util::run(&mut c)?;
+    }
+    if matches!(opts.which, Which::Bag | Which::All) {
+        util::header("bench bag: MCAP writing (JointState, 10 joints)");
+        let mut c = std::process::Command::new(&bin);
+        c.args(["bench", "bag"]);
+        if opts.quick {
+            c.args(["--messages", "20000"]);
+        }
+        util::run(&mut c)?;
     }
     Ok(())
 }
