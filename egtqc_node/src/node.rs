@@ -78,6 +78,7 @@ pub fn parameters(checkpoint: &str, action_low: &[f64], action_high: &[f64]) -> 
             ParameterValue::DoubleArray(action_high.to_vec()),
         ),
         ParamSpec::new("save_directory", ParameterValue::String(String::new())),
+        ParamSpec::new("save_on_exit", ParameterValue::Boolean(true)),
     ]
 }
 
@@ -92,6 +93,7 @@ pub struct RunSummary {
     pub watchdog_events: u64,
     pub policy_version: u64,
     pub recorded_messages: u64,
+    pub saved_checkpoint: Option<PathBuf>,
     pub stats: LearnerStats,
 }
 
@@ -102,7 +104,7 @@ impl RunSummary {
             "{{\"node\":\"egtqc_policy\",\"observations\":{},\"rejected_observations\":{},\
              \"commands\":{},\"requests\":{},\"rejected_requests\":{},\"watchdog_events\":{},\
              \"policy_version\":{},\"updates\":{},\"buffer_size\":{},\"transitions\":{},\
-             \"dropped_transitions\":{},\"recorded_messages\":{},\"gamma_h\":{},\"alpha\":{}}}",
+             \"dropped_transitions\":{},\"recorded_messages\":{},\"saved_checkpoint\":{},\"gamma_h\":{},\"alpha\":{}}}",
             self.observations,
             self.rejected_observations,
             self.commands,
@@ -115,6 +117,10 @@ impl RunSummary {
             s.transitions,
             s.dropped_transitions,
             self.recorded_messages,
+            match &self.saved_checkpoint {
+                Some(p) => format!("{:?}", p.display().to_string()),
+                None => "null".to_string(),
+            },
             s.gamma_h,
             s.alpha
         )
@@ -498,6 +504,25 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
 
     summary.policy_version = policy.version();
     summary.stats = learner.shared().stats();
+    // What was learned online is worth keeping: save it on a clean shutdown.
+    let n = node.node();
+    if params::get_bool(n, "save_on_exit", true) && summary.stats.updates > 0 {
+        let dir = match params::get_string(n, "save_directory", "") {
+            d if d.is_empty() => default_save_dir(&opts.checkpoint),
+            d => PathBuf::from(d),
+        };
+        match learner
+            .request_save(&dir)
+            .recv_timeout(Duration::from_secs(120))
+        {
+            Ok(Ok(dir)) => {
+                tracing::info!("saved the online checkpoint to {}", dir.display());
+                summary.saved_checkpoint = Some(dir);
+            }
+            Ok(Err(e)) => tracing::error!("could not save the online checkpoint: {e}"),
+            Err(_) => tracing::error!("the learner did not save the online checkpoint in time"),
+        }
+    }
     learner.stop();
     if let Some(rec) = recording {
         let stats = rec.recorder.finish().context("finishing the bag")?;

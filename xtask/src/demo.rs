@@ -1,115 +1,60 @@
-//! `cargo xtask demo`: trains EG-TQC on Pendulum-v1 and says where the outputs are.
+//! `cargo xtask demo`: provisions what is missing, builds everything, and runs `egtqc demo`:
+//! train EG-TQC on the embedded default (fetch:reach), serve it on ROS 2 with sim_bridge
+//! standing in for the robot while it keeps learning, record the session, evaluate the bag.
+//! Flags are passed through (`--task`, `--train-steps`, `--online-seconds`, `--reuse`,
+//! `--out`, `--seed`).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::json::Json;
 use crate::provision;
-use crate::util::{self, Arg, Args, Error, Result};
+use crate::util::{self, Error, Result};
 
 pub const PENDULUM_CONFIG: &str = "egtqc_core/configs/pendulum.toml";
 
-#[derive(Debug, Clone, PartialEq)]
-pub struct Options {
-    /// `None`: the config's step count.
-    pub steps: Option<u64>,
-    pub out: PathBuf,
-    pub seed: u64,
-}
+/// Flags `egtqc demo` takes (checked here so a typo fails before the build).
+const FLAGS: [&str; 7] = [
+    "--task",
+    "--train-steps",
+    "--online-seconds",
+    "--reuse",
+    "--out",
+    "--seed",
+    "--launch-file",
+];
 
-impl Default for Options {
-    fn default() -> Self {
-        Options {
-            steps: None,
-            out: PathBuf::from("runs/demo"),
-            seed: 0,
-        }
-    }
-}
-
-pub fn parse(args: &[String]) -> Result<Options> {
-    let mut opts = Options::default();
-    let mut it = Args::new(args);
-    while let Some(arg) = it.next_arg() {
-        match arg {
-            Arg::Flag("steps", v) => {
-                opts.steps = Some(util::parse_u64("steps", it.value("steps", v)?)?)
-            }
-            Arg::Flag("out", v) => opts.out = PathBuf::from(it.value("out", v)?),
-            Arg::Flag("seed", v) => opts.seed = util::parse_u64("seed", it.value("seed", v)?)?,
-            Arg::Flag(name, _) => {
-                return Err(Error::usage(format!("demo: unknown option --{name}")))
-            }
-            Arg::Positional(p) => {
-                return Err(Error::usage(format!("demo: unexpected argument `{p}`")))
+pub fn parse(args: &[String]) -> Result<Vec<String>> {
+    for a in args {
+        if a.starts_with("--") {
+            let name = a.split('=').next().unwrap_or(a);
+            if !FLAGS.contains(&name) && name != "--help" {
+                return Err(Error::usage(format!(
+                    "demo: unknown option {name} (known: {})",
+                    FLAGS.join(", ")
+                )));
             }
         }
     }
-    Ok(opts)
+    Ok(args.to_vec())
 }
 
 pub fn run_cli(args: &[String]) -> Result<()> {
     run(&parse(args)?)
 }
 
-/// The `egtqc train` arguments for the demo (after `--`).
-pub fn train_args(opts: &Options) -> Vec<String> {
-    let mut args: Vec<String> = [
-        "train",
-        "--config",
-        PENDULUM_CONFIG,
-        "--algo",
-        "eg-tqc",
-        "--out",
-    ]
-    .map(String::from)
-    .to_vec();
-    args.push(opts.out.display().to_string());
-    args.extend(["--seed".to_string(), opts.seed.to_string()]);
-    if let Some(steps) = opts.steps {
-        args.extend(["--steps".to_string(), steps.to_string()]);
-    }
-    args
-}
-
-pub fn run(opts: &Options) -> Result<()> {
+pub fn run(args: &[String]) -> Result<()> {
     provision::run(provision::Options::default())?;
-
-    util::header("demo: training EG-TQC on Pendulum-v1");
-    util::run(
-        util::cargo()
-            .args([
-                "run",
-                "--release",
-                "-p",
-                "egtqc_core",
-                "--bin",
-                "egtqc",
-                "--",
-            ])
-            .args(train_args(opts)),
-    )?;
-
-    // Relative --out paths are relative to the workspace root (where cargo ran).
-    let out = util::root().join(&opts.out);
-    let summary = read_summary(&out)?;
-    util::header("demo: outputs");
-    let show = |p: &Path| util::rel(p);
-    println!("metrics:    {}", show(&out.join("metrics.jsonl")));
-    println!("summary:    {}", show(&out.join("summary.json")));
-    println!("checkpoint: {}/", show(&out.join("checkpoint")));
-    let field = |k: &str| summary.text(k).unwrap_or_else(|| "?".to_string());
-    println!(
-        "run:        algo {}, seed {}, {} steps, {} s wall",
-        field("algo"),
-        field("seed"),
-        field("steps"),
-        field("wall_s")
-    );
-    match summary.num("final_eval_mean_return") {
-        Some(r) => println!("final evaluation mean return: {r:.1}"),
-        None => println!("final evaluation mean return: n/a (missing in summary.json)"),
+    util::header("demo: building the workspace (release)");
+    util::run(util::cargo().args(["build", "--release", "--workspace", "--bins"]))?;
+    util::header("demo: egtqc demo");
+    let bin = util::target_dir().join("release").join("egtqc");
+    let mut c = std::process::Command::new(bin);
+    c.arg("demo").args(args).current_dir(util::root());
+    // A demo domain, unless the user picked one: keeps it apart from ROS 2 systems on 0.
+    if std::env::var_os("ROS_DOMAIN_ID").is_none() {
+        c.env("ROS_DOMAIN_ID", "42");
     }
-    Ok(())
+    util::run(&mut c)
 }
 
 /// Reads and parses `<dir>/summary.json`.
@@ -128,30 +73,15 @@ mod tests {
     }
 
     #[test]
-    fn defaults() {
-        let o = parse(&[]).unwrap();
-        assert_eq!(o, Options::default());
-        assert_eq!(
-            train_args(&o).join(" "),
-            "train --config egtqc_core/configs/pendulum.toml --algo eg-tqc --out runs/demo --seed 0"
-        );
+    fn passes_known_flags_through() {
+        assert!(parse(&[]).unwrap().is_empty());
+        let a = args(&["--task", "pendulum", "--online-seconds=20", "--reuse"]);
+        assert_eq!(parse(&a).unwrap(), a);
     }
 
     #[test]
-    fn options() {
-        let o = parse(&args(&["--steps", "500", "--out=runs/x", "--seed", "3"])).unwrap();
-        assert_eq!(o.steps, Some(500));
-        assert_eq!(o.seed, 3);
-        assert!(train_args(&o)
-            .join(" ")
-            .ends_with("--out runs/x --seed 3 --steps 500"));
-    }
-
-    #[test]
-    fn bad_options() {
-        assert!(parse(&args(&["--steps"])).is_err());
-        assert!(parse(&args(&["--steps", "-1"])).is_err());
-        assert!(parse(&args(&["--bogus"])).is_err());
-        assert!(parse(&args(&["extra"])).is_err());
+    fn refuses_unknown_flags() {
+        let e = format!("{:?}", parse(&args(&["--steps", "5"])).unwrap_err());
+        assert!(e.contains("--steps") && e.contains("--train-steps"), "{e}");
     }
 }

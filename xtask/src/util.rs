@@ -209,17 +209,6 @@ impl<'a> Args<'a> {
             None => Arg::Positional(a.as_str()),
         })
     }
-
-    /// The value of `--name`: the inline `=value` or the next argument.
-    pub fn value(&mut self, name: &str, inline: Option<&'a str>) -> Result<&'a str> {
-        if let Some(v) = inline {
-            return Ok(v);
-        }
-        match self.args.next() {
-            Some(v) => Ok(v.as_str()),
-            None => Err(Error::usage(format!("--{name} needs a value"))),
-        }
-    }
 }
 
 pub fn no_value(name: &str, inline: Option<&str>) -> Result<()> {
@@ -227,12 +216,4 @@ pub fn no_value(name: &str, inline: Option<&str>) -> Result<()> {
         Some(_) => Err(Error::usage(format!("--{name} takes no value"))),
         None => Ok(()),
     }
-}
-
-pub fn parse_u64(name: &str, v: &str) -> Result<u64> {
-    v.parse().map_err(|_| {
-        Error::usage(format!(
-            "--{name} expects a non-negative integer, got `{v}`"
-        ))
-    })
 }

@@ -12,6 +12,9 @@ use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
 use egtqc_core::trainer::{train, TrainOptions};
 use serde_json::json;
 
+#[path = "egtqc/demo.rs"]
+mod demo;
+
 #[derive(Parser)]
 #[command(
     name = "egtqc",
@@ -35,6 +38,9 @@ enum Command {
     /// Tasks.
     #[command(subcommand)]
     Env(EnvCommand),
+    /// The whole system end to end: train, serve on ROS 2 while learning online and
+    /// recording, evaluate the recorded session.
+    Demo(demo::DemoArgs),
     /// Run a ROS 2 launch YAML file (launch_configs/) without a ROS install.
     Launch(egtqc_launch::cli::LaunchArgs),
     /// MCAP rosbags (rosbag2 folders or single .mcap files).
@@ -411,6 +417,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Eval(args) => run_eval(args),
+        Command::Demo(args) => demo::run(args),
         Command::Launch(args) => std::process::exit(egtqc_launch::cli::run(&args)?),
         Command::Bench(BenchCommand::Update {
             critics,
