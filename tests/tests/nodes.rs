@@ -352,6 +352,8 @@ fn policy_node_serves_actions_and_parameters() {
     assert!(exit.status.success(), "{exit:?}");
     let summary = exit.summary.expect("summary line");
     assert_eq!(summary["rejected_requests"], json!(1), "{summary}");
+    // No simulator was running: the watchdog noticed and commanded zeros.
+    assert!(summary["watchdog_events"].as_u64().unwrap() >= 1, "{summary}");
 }
 
 #[test]
