@@ -353,7 +353,10 @@ fn policy_node_serves_actions_and_parameters() {
     let summary = exit.summary.expect("summary line");
     assert_eq!(summary["rejected_requests"], json!(1), "{summary}");
     // No simulator was running: the watchdog noticed and commanded zeros.
-    assert!(summary["watchdog_events"].as_u64().unwrap() >= 1, "{summary}");
+    assert!(
+        summary["watchdog_events"].as_u64().unwrap() >= 1,
+        "{summary}"
+    );
 }
 
 #[test]
