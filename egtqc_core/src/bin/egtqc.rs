@@ -179,6 +179,18 @@ enum BagCommand {
         #[arg(long)]
         limit: Option<usize>,
     },
+    /// Record ROS 2 topics over DDS (runs `egtqc-bag-dds record`; `record --help` for more).
+    #[command(disable_help_flag = true)]
+    Record {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
+    /// Play a bag onto ROS 2 over DDS (runs `egtqc-bag-dds play`; `play --help` for more).
+    #[command(disable_help_flag = true)]
+    Play {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -361,9 +373,42 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+/// Runs `egtqc-bag-dds SUBCOMMAND ARGS...` from egtqc's own folder, like a git/cargo
+/// external subcommand: the DDS half of `egtqc bag` lives in its own crate because
+/// egtqc_core must not depend on DDS.
+fn forward_to_bag_dds(subcommand: &str, args: Vec<std::ffi::OsString>) -> Result<()> {
+    let name = format!("egtqc-bag-dds{}", std::env::consts::EXE_SUFFIX);
+    let exe = std::env::current_exe().context("locating the egtqc executable")?;
+    let sibling = exe.parent().map(|d| d.join(&name)).unwrap_or_default();
+    if !sibling.is_file() {
+        bail!(
+            "`egtqc bag {subcommand}` runs `{name}`, which is not next to egtqc (looked for {}); \
+             build it with `cargo build --release -p egtqc_bag_dds`",
+            sibling.display()
+        );
+    }
+    let mut command = std::process::Command::new(&sibling);
+    command.arg(subcommand).args(args);
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::CommandExt;
+        let e = command.exec(); // returns only on failure
+        Err(e).with_context(|| format!("running {}", sibling.display()))
+    }
+    #[cfg(not(unix))]
+    {
+        let status = command
+            .status()
+            .with_context(|| format!("running {}", sibling.display()))?;
+        std::process::exit(status.code().unwrap_or(1));
+    }
+}
+
 fn run_bag(cmd: BagCommand) -> Result<()> {
     use egtqc_core::bag::cli;
     match cmd {
+        BagCommand::Record { args } => return forward_to_bag_dds("record", args),
+        BagCommand::Play { args } => return forward_to_bag_dds("play", args),
         BagCommand::Info { bag, json } => {
             let text =
                 cli::info(&bag, json).with_context(|| format!("reading {}", bag.display()))?;
