@@ -77,7 +77,9 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-                "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=warn".into()
+                "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=warn,\
+                 ros2_client::distributions=error"
+                    .into()
             }),
         )
         .with_writer(std::io::stderr)

@@ -29,6 +29,11 @@ const DISCOVERY_PERIOD: Duration = Duration::from_secs(1);
 /// Sleep between polls when no reader had data; bounds the added latency, not the rate.
 const IDLE_SLEEP: Duration = Duration::from_millis(2);
 
+/// History depth of the recorder's readers. Depth is local buffering on the reader side
+/// (it does not affect matching), and keep-last 10 overflowed between two polls at a few
+/// kHz; the bag still stores the profile with the ROS default depth.
+const READER_DEPTH: u32 = 1000;
+
 /// What to record, and where.
 #[derive(Debug, Clone)]
 pub struct RecordOptions {
@@ -170,7 +175,11 @@ impl Recorder<'_> {
                     String::new()
                 }
             };
-            let qos = profile.to_dds();
+            let qos = Profile {
+                depth: READER_DEPTH,
+                ..profile
+            }
+            .to_dds();
             let dds_topic = self
                 .participant
                 .create_topic(dds_name.clone(), dds_type.clone(), &qos, TopicKind::NoKey)

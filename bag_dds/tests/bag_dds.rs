@@ -29,7 +29,10 @@ fn bag_dds(domain: u16, args: &[&str]) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_egtqc-bag-dds"));
     cmd.args(args)
         .env("ROS_DOMAIN_ID", domain.to_string())
-        .env("RUST_LOG", "info,rustdds=error,ros2_client=warn")
+        .env(
+            "RUST_LOG",
+            "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=warn",
+        )
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
@@ -276,6 +279,141 @@ fn play_republishes_in_order_at_the_recorded_pace() {
     assert!(
         gaps.iter().all(|g| *g > 0.4 * expected_gap),
         "messages bunched: gaps {gaps:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn signal(child: &Child, name: &str) {
+    let sent = Command::new("kill")
+        .args([&format!("-{name}"), &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+}
+
+/// `record --all` keeps polling discovery: a topic whose publisher starts seconds after
+/// the recorder is recorded too, and a type egtqc_msgs does not ship (std_msgs/String) is
+/// kept byte for byte with an empty schema. SIGINT finishes the bag.
+#[test]
+fn record_all_picks_up_late_topics_of_unshipped_types() {
+    let domain = test_domain_id(3);
+    let peer = peer(domain);
+    let dir = scratch("late");
+    std::fs::create_dir_all(&dir).unwrap();
+    let bag = dir.join("all");
+    let recorder = bag_dds(
+        domain,
+        &[
+            "record",
+            "--all",
+            "-o",
+            bag.to_str().unwrap(),
+            "--duration",
+            "120",
+        ],
+    )
+    .spawn()
+    .unwrap();
+    // Several discovery polls go by without the topic.
+    std::thread::sleep(Duration::from_millis(2500));
+    peer.publish(
+        "/bagtest/late",
+        "std_msgs/msg/String",
+        &serde_json::json!({"data": "hello bag"}),
+        10.0,
+        3,
+        DISCOVERY,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    signal(&recorder, "INT");
+    let (status, out) = wait(recorder, Duration::from_secs(20));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(status.success(), "record failed: {status}\n{stderr}");
+
+    let reader = BagReader::open(&bag).unwrap();
+    assert!(reader.metadata().is_some());
+    let late = reader.topic("/bagtest/late").expect("late topic recorded");
+    assert_eq!(late.type_name, "std_msgs/msg/String");
+    assert_eq!(late.schema_text, "", "unshipped type gets an empty schema");
+    assert!(stderr.contains("empty schema"), "{stderr}");
+    let payloads: Vec<Vec<u8>> = reader
+        .messages(&["/bagtest/late"])
+        .map(|m| m.data)
+        .collect();
+    assert_eq!(payloads.len(), 3, "{stderr}");
+    for p in payloads {
+        // CDR_LE header, then the string: u32 length with the NUL, bytes, NUL.
+        assert_eq!(&p[..2], &[0, 1]);
+        assert_eq!(u32::from_le_bytes(p[4..8].try_into().unwrap()), 10);
+        assert_eq!(&p[8..18], b"hello bag\0");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// No peer needed: `--duration` ends an empty recording cleanly (a complete, empty bag),
+/// `play --loop` runs passes until SIGINT, and an unknown `--topics` name is refused with
+/// the topics the bag has.
+#[test]
+fn duration_loop_and_topic_selection() {
+    let domain = test_domain_id(4);
+    let dir = scratch("cli");
+    std::fs::create_dir_all(&dir).unwrap();
+
+    let empty = dir.join("empty");
+    let started = Instant::now();
+    let rec = bag_dds(
+        domain,
+        &[
+            "record",
+            "-o",
+            empty.to_str().unwrap(),
+            "--duration",
+            "1",
+            "/nobody",
+        ],
+    )
+    .spawn()
+    .unwrap();
+    let (status, out) = wait(rec, Duration::from_secs(20));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(status.success(), "{stderr}");
+    assert!(started.elapsed() >= Duration::from_secs(1));
+    let reader = BagReader::open(&empty).unwrap();
+    assert!(reader.metadata().is_some());
+    assert_eq!(reader.message_count(), 0);
+    assert!(
+        stderr.contains("/nobody"),
+        "missing topic is reported: {stderr}"
+    );
+
+    let bag = dir.join("short");
+    write_bag(&bag, "/bagloop/command", 3, Duration::from_millis(100));
+    let player = bag_dds(domain, &["play", bag.to_str().unwrap(), "--loop"])
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(&player, "INT");
+    let (status, out) = wait(player, Duration::from_secs(20));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let passes: u64 = stdout
+        .split(", ")
+        .find_map(|part| part.strip_suffix(" passes)\n"))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no pass count in {stdout:?}"));
+    assert!(passes >= 3, "{stdout}");
+
+    let refused = bag_dds(
+        domain,
+        &["play", bag.to_str().unwrap(), "--topics", "/elsewhere"],
+    )
+    .output()
+    .unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success());
+    assert!(
+        stderr.contains("/elsewhere") && stderr.contains("/bagloop/command"),
+        "{stderr}"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
