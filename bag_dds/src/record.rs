@@ -15,6 +15,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use egtqc_core::bag::{BagWriter, TopicId, WriteSummary, WriterOptions};
 use egtqc_ros::Stop;
+use rustdds::discovery::DiscoveredWriterData;
 use rustdds::no_key::SimpleDataReader;
 use rustdds::{DomainParticipant, QosPolicies, Subscriber, TopicKind};
 
@@ -50,6 +51,11 @@ pub struct RecordOptions {
 struct Recorded {
     reader: SimpleDataReader<RawCdr, RawReaderAdapter>,
     id: TopicId,
+    dds_type: String,
+    /// What the reader requested (its depth aside).
+    profile: Profile,
+    /// Whether a writer the reader cannot hear was already reported.
+    warned: bool,
 }
 
 /// The recorder's state between discovery polls.
@@ -142,7 +148,11 @@ impl Recorder<'_> {
             let Some(name) = names::ros_topic(topic.topic_name()) else {
                 continue;
             };
-            if self.recorded.contains_key(&name) || self.refused.contains(&name) {
+            if let Some(recorded) = self.recorded.get_mut(&name) {
+                recorded.check_writers(&name, topic.type_name(), &writers, topic.topic_name());
+                continue;
+            }
+            if self.refused.contains(&name) {
                 continue;
             }
             if !self.options.all && !self.wanted.contains(&name) {
@@ -201,7 +211,16 @@ impl Recorder<'_> {
                 transient_local = profile.transient_local,
                 "subscribed"
             );
-            self.recorded.insert(name, Recorded { reader, id });
+            self.recorded.insert(
+                name,
+                Recorded {
+                    reader,
+                    id,
+                    dds_type: dds_type.clone(),
+                    profile,
+                    warned: false,
+                },
+            );
         }
         Ok(())
     }
@@ -231,6 +250,47 @@ impl Recorder<'_> {
 }
 
 /// Wall-clock receive time, rosbag2's log time.
+impl Recorded {
+    /// Reports (once) writers that appeared after the subscription and that its reader
+    /// cannot hear: another type, or weaker QoS (best effort, volatile). DDS would silently
+    /// not match them; the bag would then lack their messages without any sign.
+    fn check_writers(
+        &mut self,
+        name: &str,
+        dds_type: &str,
+        writers: &[DiscoveredWriterData],
+        dds_name: &str,
+    ) {
+        if self.warned {
+            return;
+        }
+        let now = Profile::for_writers(
+            writers
+                .iter()
+                .filter(|w| w.publication_topic_data.topic_name == dds_name),
+        );
+        let weaker = (self.profile.reliable && !now.reliable)
+            || (self.profile.transient_local && !now.transient_local);
+        if dds_type != self.dds_type {
+            tracing::warn!(
+                "{name}: a writer of type `{dds_type}` appeared; recording only `{}`",
+                self.dds_type
+            );
+            self.warned = true;
+        } else if weaker {
+            tracing::warn!(
+                "{name}: a writer offers weaker QoS (reliable: {}, transient local: {}) than \
+                 the recorder subscribed with ({}, {}); its messages are not recorded",
+                now.reliable,
+                now.transient_local,
+                self.profile.reliable,
+                self.profile.transient_local
+            );
+            self.warned = true;
+        }
+    }
+}
+
 fn now_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
