@@ -154,12 +154,39 @@ fn record_captures_what_rclpy_publishes() {
         .messages(&["/bagtest/observation"])
         .map(|m| m.decode().unwrap())
         .collect();
-    assert_eq!(observations, vec![obs; 3], "{stderr}");
+    assert_eq!(observations, vec![obs.clone(); 3], "{stderr}");
     // Schema-driven decoding (what `egtqc bag echo` uses) reads the recorded bytes too.
     let schema = reader.schema(obs_topic).unwrap();
     let first = reader.messages(&["/bagtest/observation"]).next().unwrap();
     let json = schema.decode(&first.data).unwrap().to_json();
     assert_eq!(json["episode"], serde_json::json!(42), "{json}");
+
+    // The Fast DDS payloads play back as they came: rclpy decodes the replayed Observation.
+    let echo = peer
+        .start_echo("/bagtest/observation", Observation::TYPE_NAME, 3, DISCOVERY)
+        .unwrap();
+    let player = bag_dds(
+        domain,
+        &[
+            "play",
+            bag.to_str().unwrap(),
+            "--topics",
+            "/bagtest/observation",
+            "--wait-for-subscribers",
+            "1",
+            "--wait-timeout",
+            "20",
+        ],
+    )
+    .spawn()
+    .unwrap();
+    let (status, out) = wait(player, Duration::from_secs(60));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(status.success(), "play failed: {status}\n{stderr}");
+    let echoed = RosPeer::messages(echo, DISCOVERY + Duration::from_secs(15))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let expected = serde_json::to_value(&obs).unwrap();
+    assert_eq!(echoed, vec![expected; 3], "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
