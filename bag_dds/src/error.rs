@@ -21,7 +21,7 @@ pub enum BagDdsError {
     },
     #[error("topic `{topic}` has type `{type_name}`, which is not a ROS type name pkg/msg/Name")]
     TypeName { topic: String, type_name: String },
-    #[error("--rate must be a positive number, not {0}")]
+    #[error("--rate must be between 0.001 and 1e6, not {0}")]
     Rate(f64),
     #[error("nothing to record: name topics or pass --all")]
     NoTopics,

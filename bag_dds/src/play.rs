@@ -21,6 +21,10 @@ use crate::names;
 use crate::qos::Profile;
 use crate::raw::{RawBeWriterAdapter, RawCdr, RawLeWriterAdapter};
 
+/// The slowest and fastest `--rate`.
+pub const MIN_RATE: f64 = 1e-3;
+pub const MAX_RATE: f64 = 1e6;
+
 /// Longest wait for subscribers to acknowledge the last messages of reliable topics.
 const ACK_WAIT: Duration = Duration::from_secs(2);
 
@@ -75,7 +79,8 @@ pub fn play(
     options: &PlayOptions,
     stop: &Stop,
 ) -> Result<PlayReport, BagDdsError> {
-    if !(options.rate.is_finite() && options.rate > 0.0) {
+    // Bounded so that every scaled offset stays a valid Duration/Instant.
+    if !(MIN_RATE..=MAX_RATE).contains(&options.rate) {
         return Err(BagDdsError::Rate(options.rate));
     }
     let reader = BagReader::open(&options.bag)?;

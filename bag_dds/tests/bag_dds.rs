@@ -430,6 +430,15 @@ fn duration_loop_and_topic_selection() {
         .unwrap_or_else(|| panic!("no pass count in {stdout:?}"));
     assert!(passes >= 3, "{stdout}");
 
+    for rate in ["0", "1e9", "NaN"] {
+        let bad = bag_dds(domain, &["play", bag.to_str().unwrap(), "--rate", rate])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&bad.stderr);
+        assert!(!bad.status.success());
+        assert!(stderr.contains("--rate must be"), "{stderr}");
+    }
+
     let refused = bag_dds(
         domain,
         &["play", bag.to_str().unwrap(), "--topics", "/elsewhere"],
