@@ -26,6 +26,7 @@ pub mod memory;
 pub mod metrics;
 pub mod naming;
 pub mod plot;
+pub mod raster;
 pub mod replay;
 pub mod run_config;
 pub mod trainer;

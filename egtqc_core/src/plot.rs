@@ -95,6 +95,18 @@ impl Panel {
     }
 
     fn frame(&self, svg: &mut String, title: &str, ylabel: &str, y_decimals: usize) {
+        self.frame_with(svg, title, "environment steps", ylabel, 0, y_decimals);
+    }
+
+    fn frame_with(
+        &self,
+        svg: &mut String,
+        title: &str,
+        xlabel: &str,
+        ylabel: &str,
+        x_decimals: usize,
+        y_decimals: usize,
+    ) {
         let _ = write!(
             svg,
             r##"<rect x="{}" y="{}" width="{}" height="{}" fill="none" stroke="#444"/>"##,
@@ -116,7 +128,7 @@ impl Panel {
         );
         let _ = write!(
             svg,
-            r##"<text x="{}" y="{}" font-size="12" text-anchor="middle">environment steps</text>"##,
+            r##"<text x="{}" y="{}" font-size="12" text-anchor="middle">{xlabel}</text>"##,
             self.x0 + self.w / 2.0,
             self.y0 + self.h + 36.0
         );
@@ -126,9 +138,10 @@ impl Panel {
             let y = self.yr.0 + f * (self.yr.1 - self.yr.0);
             let _ = write!(
                 svg,
-                r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle">{:.0}</text>"##,
+                r##"<text x="{:.1}" y="{:.1}" font-size="11" text-anchor="middle">{:.*}</text>"##,
                 self.px(x),
                 self.y0 + self.h + 16.0,
+                x_decimals,
                 x
             );
             let _ = write!(
@@ -193,6 +206,149 @@ impl Panel {
             r##"<path d="{d}" fill="none" stroke="{color}" stroke-width="{width}"/>"##
         );
     }
+
+    fn points(&self, svg: &mut String, pts: &[(f64, f64)], color: &str) {
+        for &(x, y) in pts.iter().filter(|p| p.0.is_finite() && p.1.is_finite()) {
+            let _ = write!(
+                svg,
+                r##"<circle cx="{:.1}" cy="{:.1}" r="2.5" fill="{color}" fill-opacity="0.7"/>"##,
+                self.px(x),
+                self.py(y)
+            );
+        }
+    }
+}
+
+/// How a [`Series`] is drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mark {
+    /// A polyline through the points in order.
+    Line,
+    /// One dot per point (scatter).
+    Points,
+    /// Both.
+    LinePoints,
+}
+
+/// One labelled set of (x, y) points.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    /// Legend text.
+    pub label: String,
+    /// Points (non-finite ones are skipped).
+    pub points: Vec<(f64, f64)>,
+    /// Style.
+    pub mark: Mark,
+}
+
+/// One panel of a [`figure_svg`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct XyPanel {
+    /// Panel title.
+    pub title: String,
+    /// Axis labels.
+    pub xlabel: String,
+    /// Axis labels.
+    pub ylabel: String,
+    /// Drawn in order, coloured from one palette.
+    pub series: Vec<Series>,
+    /// Draw the y = x line (predicted-vs-actual plots), with equal axis ranges.
+    pub diagonal: bool,
+}
+
+/// Tick decimals that keep a span's ticks distinct.
+fn decimals(r: (f64, f64)) -> usize {
+    let span = (r.1 - r.0).abs();
+    if span >= 20.0 {
+        0
+    } else if span >= 2.0 {
+        1
+    } else if span >= 0.02 {
+        3
+    } else {
+        5
+    }
+}
+
+/// Escapes text for an SVG text node.
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// Panels side by side (420×300 each) with a title and one legend per panel: the generic
+/// figure behind `bag eval`'s plots.
+pub fn figure_svg(title: &str, panels: &[XyPanel]) -> String {
+    let n = panels.len().max(1);
+    let legend_rows = panels.iter().map(|p| p.series.len()).max().unwrap_or(0);
+    let width = 520 * n + 40;
+    let height = 400 + 18 * legend_rows;
+    let mut svg = String::new();
+    let _ = write!(
+        svg,
+        r##"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"##
+    );
+    let _ = write!(
+        svg,
+        r##"<text x="{}" y="22" font-size="17" text-anchor="middle">{}</text>"##,
+        width / 2,
+        esc(title)
+    );
+    for (i, p) in panels.iter().enumerate() {
+        let pts = || p.series.iter().flat_map(|s| s.points.iter());
+        let (mut xr, mut yr) = (range(pts().map(|q| q.0)), range(pts().map(|q| q.1)));
+        if p.diagonal {
+            let both = (xr.0.min(yr.0), xr.1.max(yr.1));
+            (xr, yr) = (both, both);
+        }
+        let panel = Panel {
+            x0: 80.0 + 520.0 * i as f64,
+            y0: 50.0,
+            w: 420.0,
+            h: 300.0,
+            xr,
+            yr,
+        };
+        panel.frame_with(
+            &mut svg,
+            &esc(&p.title),
+            &esc(&p.xlabel),
+            &esc(&p.ylabel),
+            decimals(xr),
+            decimals(yr),
+        );
+        if p.diagonal {
+            panel.line(&mut svg, &[(xr.0, xr.0), (xr.1, xr.1)], "#888", 1.0);
+        }
+        for (j, s) in p.series.iter().enumerate() {
+            let color = COLORS[j % COLORS.len()];
+            let finite: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|q| q.0.is_finite() && q.1.is_finite())
+                .collect();
+            if matches!(s.mark, Mark::Line | Mark::LinePoints) && finite.len() > 1 {
+                panel.line(&mut svg, &finite, color, 1.6);
+            }
+            if matches!(s.mark, Mark::Points | Mark::LinePoints) {
+                panel.points(&mut svg, &finite, color);
+            }
+            let ly = 395.0 + 18.0 * j as f64;
+            let _ = write!(
+                svg,
+                r##"<rect x="{}" y="{}" width="14" height="10" fill="{color}"/><text x="{}" y="{}" font-size="12">{}</text>"##,
+                panel.x0,
+                ly - 9.0,
+                panel.x0 + 20.0,
+                ly,
+                esc(&s.label)
+            );
+        }
+    }
+    svg.push_str("</svg>\n");
+    svg
 }
 
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -292,6 +448,42 @@ mod tests {
         let b = [(0.0, 3.0), (10.0, 3.0), (20.0, 9.0)];
         let s = mean_std(&[&a, &b]);
         assert_eq!(s, vec![(0.0, 2.0, 1.0), (10.0, 3.0, 0.0)]);
+    }
+
+    #[test]
+    fn figure_draws_every_series_and_escapes_labels() {
+        let svg = figure_svg(
+            "a & b",
+            &[
+                XyPanel {
+                    title: "returns".into(),
+                    xlabel: "episode".into(),
+                    ylabel: "return".into(),
+                    series: vec![Series {
+                        label: "<ep>".into(),
+                        points: vec![(0.0, 1.0), (1.0, f64::NAN), (2.0, 3.0)],
+                        mark: Mark::LinePoints,
+                    }],
+                    diagonal: false,
+                },
+                XyPanel {
+                    title: "calibration".into(),
+                    xlabel: "actual".into(),
+                    ylabel: "predicted".into(),
+                    series: vec![Series {
+                        label: "Z".into(),
+                        points: vec![(0.0, 0.5), (1.0, 1.5)],
+                        mark: Mark::Points,
+                    }],
+                    diagonal: true,
+                },
+            ],
+        );
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert!(svg.contains("a &amp; b") && svg.contains("&lt;ep&gt;"));
+        // 2 finite dots in the first panel, 2 in the second; NaN skipped.
+        assert_eq!(svg.matches("<circle").count(), 4);
+        assert!(svg.contains(r#"width="1080""#));
     }
 
     #[test]

@@ -5,6 +5,9 @@
 //!
 //! Random actions fill the buffer for the first `learning_starts` steps; after that every
 //! environment step is followed by `updates_per_step` gradient steps (sb3's `train_freq = 1`).
+//! Recorded sessions (`train --from-bag`) prefill the buffer before the first step; with at
+//! least one batch of them the random phase is skipped, and `offline` runs drop the
+//! environment steps altogether (each loop step is then `updates_per_step` updates).
 //! Checkpoints are taken between episodes, where the whole trainer state is the learner, the
 //! replay buffer, the counters and one RNG — so `--resume` continues bit for bit.
 
@@ -15,6 +18,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::bag::episodes::{check_shape, unscale_action, Episode, SessionError, TaskShape};
 use crate::checkpoint::{self, CheckpointError, TrainerProgress};
 use crate::env::{self, EnvError};
 use crate::eval::evaluate;
@@ -53,6 +57,18 @@ pub enum TrainError {
     /// A request this trainer cannot carry out.
     #[error("{0}")]
     Unsupported(String),
+    /// Recorded transitions that do not fit the task.
+    #[error("recorded transitions: {0}")]
+    Prefill(#[from] SessionError),
+}
+
+/// Recorded experience to start from (`train --from-bag`).
+#[derive(Clone, Debug, Default)]
+pub struct Prefill {
+    /// Runs of consecutive recorded steps ([`crate::bag::episodes::split_episodes`]).
+    pub episodes: Vec<Episode>,
+    /// Learn from the recording only: no environment steps except evaluation.
+    pub offline: bool,
 }
 
 /// Options that are not part of the run configuration.
@@ -90,6 +106,9 @@ pub struct TrainSummary {
     pub best_eval_mean_return: f64,
     /// γ_H at the end.
     pub final_gamma: f64,
+    /// Transitions loaded from recordings before training (`--from-bag`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prefilled: Option<u64>,
     /// α at the end.
     pub final_alpha: f64,
 }
@@ -139,6 +158,19 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
 /// # Errors
 /// See [`TrainError`].
 pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
+    train_with(config, opts, None)
+}
+
+/// [`train`], starting from recorded transitions (see the module docs).
+///
+/// # Errors
+/// See [`TrainError`]; [`TrainError::Prefill`] when the recording does not fit the task, and
+/// [`TrainError::Unsupported`] for a prefill with `resume`, or `offline` without transitions.
+pub fn train_with(
+    config: RunConfig,
+    opts: &TrainOptions,
+    prefill: Option<&Prefill>,
+) -> Result<TrainSummary, TrainError> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(config.train.threads)
         .build()
@@ -150,10 +182,74 @@ pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, Tra
         })?;
     // Inside the pool this thread is one of its workers, so an update's shards run here and on
     // the other workers without a hand-off.
-    pool.install(|| train_in_pool(config, opts))
+    pool.install(|| train_in_pool(config, opts, prefill))
 }
 
-fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
+/// Pushes the recorded transitions into `memory`: (obs_t, applied_action_{t+1} mapped back
+/// to [−1, 1], reward_{t+1}, obs_{t+1}, flags_{t+1}); goal tasks with their goals, and a run
+/// that was cut before its end is abandoned (HER samples whole episodes only). Returns the
+/// transitions stored.
+fn push_recorded(
+    memory: &mut Memory,
+    episodes: &[Episode],
+    spec: &env::EnvSpec,
+    goal_dim: Option<usize>,
+) -> Result<u64, TrainError> {
+    check_shape(
+        episodes,
+        &TaskShape {
+            task: spec.name.clone(),
+            obs_dim: spec.obs_dim,
+            act_dim: spec.act_dim(),
+            goal_dim,
+        },
+    )?;
+    let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+    let mut unit = vec![0.0f32; spec.act_dim()];
+    let mut stored = 0u64;
+    for e in episodes.iter().filter(|e| !e.is_empty()) {
+        for w in e.steps.windows(2) {
+            let (s, n) = (&w[0].msg, &w[1].msg);
+            unscale_action(
+                &n.applied_action,
+                &spec.action_low,
+                &spec.action_high,
+                &mut unit,
+            );
+            let (obs, next) = (f32s(&s.observation), f32s(&n.observation));
+            let (achieved, desired, next_achieved) = (
+                f32s(&s.achieved_goal),
+                f32s(&s.desired_goal),
+                f32s(&n.achieved_goal),
+            );
+            let goals = goal_dim.map(|_| StepGoals {
+                achieved: &achieved,
+                desired: &desired,
+                next_achieved: &next_achieved,
+            });
+            memory.push(
+                &obs,
+                &unit,
+                n.reward as f32,
+                &next,
+                n.terminated,
+                n.truncated,
+                goals,
+            )?;
+            stored += 1;
+        }
+        if !e.is_done() {
+            memory.abandon_episode();
+        }
+    }
+    Ok(stored)
+}
+
+fn train_in_pool(
+    config: RunConfig,
+    opts: &TrainOptions,
+    prefill: Option<&Prefill>,
+) -> Result<TrainSummary, TrainError> {
     let tc = config.train.clone();
     let mut env = env::make(&tc.task)?;
     let mut eval_env = env::make(&tc.task)?;
@@ -167,6 +263,13 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
         )));
     }
     // The policy of a goal task sees the observation followed by the desired goal.
+    if prefill.is_some() && opts.resume {
+        return Err(TrainError::Unsupported(
+            "recorded transitions cannot be added to a resumed run (its buffer is restored from \
+             the checkpoint)"
+                .into(),
+        ));
+    }
     let (env_obs, a) = (spec.obs_dim, spec.act_dim());
     let o = env_obs + goal_dim.unwrap_or(0);
     std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
@@ -219,6 +322,29 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
         )
     };
 
+    let prefilled = match prefill {
+        Some(p) => {
+            let n = push_recorded(&mut replay, &p.episodes, &spec, goal_dim)?;
+            tracing::info!(transitions = n, "replay buffer prefilled from recordings");
+            Some(n)
+        }
+        None => None,
+    };
+    let offline = prefill.is_some_and(|p| p.offline);
+    if offline && !replay.ready() {
+        return Err(TrainError::Unsupported(
+            "--offline needs recorded transitions to learn from (and, for goal tasks, one \
+             complete episode)"
+                .into(),
+        ));
+    }
+    // With a batch of recorded transitions, random exploration steps are not needed.
+    let learning_starts = if prefilled.is_some_and(|n| n >= config.learner.batch_size as u64) {
+        0
+    } else {
+        tc.learning_starts
+    };
+
     let metrics_path = opts.out.join("metrics.jsonl");
     let mut metrics = MetricsWriter::open(&metrics_path, opts.resume).map_err(io(&metrics_path))?;
     let bar = if opts.progress {
@@ -259,64 +385,68 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
     let mut checkpoint_due = false;
 
     while step < tc.steps {
-        let current = match obs.take() {
-            Some(v) => v,
-            None => {
-                let first = env.reset(rng.next_u64());
-                if let Some(g) = env.as_goal_env() {
-                    to32(g.achieved_goal(), &mut achieved32);
-                    to32(g.desired_goal(), &mut desired32);
+        if offline {
+            step += 1;
+        } else {
+            let current = match obs.take() {
+                Some(v) => v,
+                None => {
+                    let first = env.reset(rng.next_u64());
+                    if let Some(g) = env.as_goal_env() {
+                        to32(g.achieved_goal(), &mut achieved32);
+                        to32(g.desired_goal(), &mut desired32);
+                    }
+                    first
                 }
-                first
+            };
+            for (d, s) in obs32.iter_mut().zip(&current) {
+                *d = *s as f32;
             }
-        };
-        for (d, s) in obs32.iter_mut().zip(&current) {
-            *d = *s as f32;
-        }
-        obs32[env_obs..].copy_from_slice(&desired32[..o - env_obs]);
-        if step < tc.learning_starts {
-            for u in &mut unit {
-                *u = rng.uniform_range(-1.0, 1.0) as f32;
+            obs32[env_obs..].copy_from_slice(&desired32[..o - env_obs]);
+            if step < learning_starts {
+                for u in &mut unit {
+                    *u = rng.uniform_range(-1.0, 1.0) as f32;
+                }
+            } else {
+                learner.act(&obs32, false, &mut rng, &mut unit);
             }
-        } else {
-            learner.act(&obs32, false, &mut rng, &mut unit);
-        }
-        spec.scale_action(&unit, &mut action);
-        let result = env.step(&action)?;
-        let next32: Vec<f32> = result.obs.iter().map(|&x| x as f32).collect();
-        let goals = match env.as_goal_env() {
-            Some(g) => {
-                to32(g.achieved_goal(), &mut next_achieved32);
-                Some(StepGoals {
-                    achieved: &achieved32,
-                    desired: &desired32,
-                    next_achieved: &next_achieved32,
-                })
+            spec.scale_action(&unit, &mut action);
+            let result = env.step(&action)?;
+            let next32: Vec<f32> = result.obs.iter().map(|&x| x as f32).collect();
+            let goals = match env.as_goal_env() {
+                Some(g) => {
+                    to32(g.achieved_goal(), &mut next_achieved32);
+                    Some(StepGoals {
+                        achieved: &achieved32,
+                        desired: &desired32,
+                        next_achieved: &next_achieved32,
+                    })
+                }
+                None => None,
+            };
+            replay.push(
+                &obs32[..env_obs],
+                &unit,
+                result.reward as f32,
+                &next32,
+                result.terminated,
+                result.truncated,
+                goals,
+            )?;
+            std::mem::swap(&mut achieved32, &mut next_achieved32);
+            episode_return += result.reward;
+            step += 1;
+            let episode_over = result.terminated || result.truncated;
+            if episode_over {
+                episodes += 1;
+                window.returns.push(episode_return);
+                episode_return = 0.0;
+            } else {
+                obs = Some(result.obs);
             }
-            None => None,
-        };
-        replay.push(
-            &obs32[..env_obs],
-            &unit,
-            result.reward as f32,
-            &next32,
-            result.terminated,
-            result.truncated,
-            goals,
-        )?;
-        std::mem::swap(&mut achieved32, &mut next_achieved32);
-        episode_return += result.reward;
-        step += 1;
-        let episode_over = result.terminated || result.truncated;
-        if episode_over {
-            episodes += 1;
-            window.returns.push(episode_return);
-            episode_return = 0.0;
-        } else {
-            obs = Some(result.obs);
         }
 
-        if step > tc.learning_starts && replay.ready() {
+        if step > learning_starts && replay.ready() {
             for _ in 0..tc.updates_per_step {
                 replay.sample_into(&mut batch, env.as_goal_env(), &mut rng)?;
                 window.add(learner.update(&batch, &mut rng));
@@ -416,6 +546,7 @@ fn train_in_pool(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary,
         best_eval_mean_return: best.unwrap_or(f64::NAN),
         final_gamma: learner.discount().gamma(),
         final_alpha: learner.temperature().alpha() as f64,
+        prefilled,
     };
     let summary_path = opts.out.join("summary.json");
     let json = serde_json::to_string_pretty(&summary).expect("summary serialises");

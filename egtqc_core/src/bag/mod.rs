@@ -8,12 +8,15 @@ pub mod bench;
 pub mod cdr;
 pub mod cli;
 pub mod dynamic;
+pub mod episodes;
 pub mod error;
+pub mod eval;
 pub mod info;
 pub mod metadata;
 pub mod qos;
 pub mod reader;
 pub mod recorder;
+pub mod report;
 mod scan;
 pub mod writer;
 

@@ -9,7 +9,7 @@ use egtqc_core::checkpoint;
 use egtqc_core::env;
 use egtqc_core::eval::evaluate;
 use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
-use egtqc_core::trainer::{train, TrainOptions};
+use egtqc_core::trainer::{train_with, Prefill, TrainOptions};
 use serde_json::json;
 
 #[derive(Parser)]
@@ -45,7 +45,7 @@ enum Command {
         /// Run directories (each with metrics.jsonl and summary.json).
         #[arg(required = true)]
         runs: Vec<PathBuf>,
-        /// Output file (.svg).
+        /// Output file (.svg, or .png rendered from the SVG).
         #[arg(long)]
         out: PathBuf,
         /// Figure title.
@@ -86,6 +86,14 @@ struct TrainArgs {
     /// Do not draw the progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// Prefill the replay buffer with the transitions of recorded sessions (bag folders, or
+    /// folders of per-node bag folders); updates start at once when they fill a batch.
+    #[arg(long, num_args = 1..)]
+    from_bag: Vec<PathBuf>,
+    /// With --from-bag: learn from the recordings only (the task is stepped for evaluation
+    /// only; each of --steps is one round of updates).
+    #[arg(long, requires = "from_bag")]
+    offline: bool,
 }
 
 #[derive(Args)]
@@ -178,6 +186,28 @@ enum BagCommand {
         /// At most this many messages.
         #[arg(long)]
         limit: Option<usize>,
+    },
+    /// Per-episode returns and success, action statistics, γ_H/α traces and (with --policy)
+    /// action divergence and critic calibration of a recorded session; writes report.md and
+    /// SVG/PNG figures.
+    Eval {
+        /// Bag folder, .mcap file, or folder of bag folders (one per node).
+        bag: PathBuf,
+        /// Checkpoint (a run's `checkpoint/` or the run directory).
+        #[arg(long)]
+        policy: Option<PathBuf>,
+        /// Task name, when no checkpoint gives it (is_success, size checks).
+        #[arg(long)]
+        task: Option<String>,
+        /// Output folder; default BAG/report (BAG-report for an .mcap file).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Discount of the actual returns (default: the checkpoint's γ_H).
+        #[arg(long)]
+        gamma: Option<f64>,
+        /// Print one JSON summary object.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -285,14 +315,38 @@ fn run_train(args: TrainArgs) -> Result<()> {
         config = config.with_algo(algo, args.gamma)?;
     }
     config.validate()?;
+    let prefill = if args.from_bag.is_empty() {
+        None
+    } else {
+        let mut episodes = Vec::new();
+        for bag in &args.from_bag {
+            let session = egtqc_core::bag::episodes::load_session(bag)
+                .with_context(|| format!("reading {}", bag.display()))?;
+            for (b, w) in &session.warnings {
+                tracing::warn!("{}: {w}", b.display());
+            }
+            episodes.extend(egtqc_core::bag::episodes::split_episodes(&session.steps));
+        }
+        Some(Prefill {
+            episodes,
+            offline: args.offline,
+        })
+    };
     let opts = TrainOptions {
         out: args.out.clone(),
         resume: args.resume,
         progress: !args.no_progress,
     };
     tracing::info!(task = %config.train.task, algo = config.algo().name(), seed = config.train.seed, steps = config.train.steps, "training");
-    let summary =
-        train(config, &opts).with_context(|| format!("training into {}", args.out.display()))?;
+    let summary = train_with(config, &opts, prefill.as_ref())
+        .with_context(|| format!("training into {}", args.out.display()))?;
+    if let Some(n) = summary.prefilled {
+        println!(
+            "loaded {n} recorded transitions from {} session(s){}",
+            args.from_bag.len(),
+            if args.offline { " (offline)" } else { "" }
+        );
+    }
     println!(
         "{} {} seed {}: {} steps, {} updates in {:.1} s; final eval return {:.2} (best {:.2}), γ_H {:.5}, α {:.4}",
         summary.task,
@@ -379,6 +433,82 @@ fn run_bag(cmd: BagCommand) -> Result<()> {
                 tracing::warn!("{}: {w}", bag.display());
             }
         }
+        BagCommand::Eval {
+            bag,
+            policy,
+            task,
+            out,
+            gamma,
+            json,
+        } => run_bag_eval(bag, policy, task, out, gamma, json)?,
+    }
+    Ok(())
+}
+
+fn run_bag_eval(
+    bag: PathBuf,
+    policy: Option<PathBuf>,
+    task: Option<String>,
+    out: Option<PathBuf>,
+    gamma: Option<f64>,
+    json: bool,
+) -> Result<()> {
+    use egtqc_core::bag::{eval, report};
+    if let Some(g) = gamma {
+        if !(g > 0.0 && g <= 1.0) {
+            bail!("--gamma must be in (0, 1] (got {g})");
+        }
+    }
+    let opts = eval::EvalOptions {
+        policy,
+        task,
+        gamma,
+    };
+    let r =
+        eval::evaluate_bag(&bag, &opts).with_context(|| format!("evaluating {}", bag.display()))?;
+    for w in &r.warnings {
+        tracing::warn!("{w}");
+    }
+    let out = out.unwrap_or_else(|| {
+        if bag.is_dir() {
+            bag.join("report")
+        } else {
+            let mut name = bag.file_stem().unwrap_or_default().to_os_string();
+            name.push("-report");
+            bag.with_file_name(name)
+        }
+    });
+    let files = report::write_report(&r, &out)
+        .with_context(|| format!("writing the report into {}", out.display()))?;
+    if json {
+        let mut v = serde_json::to_value(&r)?;
+        v["report"] = json!(out.join("report.md").display().to_string());
+        println!("{v}");
+    } else {
+        let s = &r.summary;
+        println!(
+            "{}: {} episodes ({} complete), {} transitions, mean return {:.3} ± {:.3}{}",
+            bag.display(),
+            s.episodes,
+            s.complete_episodes,
+            s.transitions,
+            s.mean_return,
+            s.std_return,
+            s.success_rate
+                .map(|x| format!(", success rate {x:.3}"))
+                .unwrap_or_default()
+        );
+        if let Some(p) = &r.policy {
+            println!(
+                "policy: mean action divergence {:.4}; critic vs actual return: correlation {:.3}, mean error {:.3}",
+                p.divergence.overall, p.calibration.correlation, p.calibration.mean_error
+            );
+        }
+        println!(
+            "report: {} ({} files)",
+            out.join("report.md").display(),
+            files.len()
+        );
     }
     Ok(())
 }
@@ -439,9 +569,14 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Plot { runs, out, title } => {
-            if out.extension().and_then(|e| e.to_str()) != Some("svg") {
-                bail!("--out must name an .svg file (got {})", out.display());
-            }
+            let png = match out.extension().and_then(|e| e.to_str()) {
+                Some("svg") => false,
+                Some("png") => true,
+                _ => bail!(
+                    "--out must name an .svg or .png file (got {})",
+                    out.display()
+                ),
+            };
             let curves = runs
                 .iter()
                 .map(|r| {
@@ -449,8 +584,13 @@ fn main() -> Result<()> {
                         .with_context(|| format!("reading {}", r.join("metrics.jsonl").display()))
                 })
                 .collect::<Result<Vec<_>>>()?;
-            std::fs::write(&out, egtqc_core::plot::learning_curves_svg(&curves, &title))
-                .with_context(|| format!("writing {}", out.display()))?;
+            let svg = egtqc_core::plot::learning_curves_svg(&curves, &title);
+            if png {
+                egtqc_core::raster::write_png(&svg, &out)
+                    .with_context(|| format!("rendering {}", out.display()))?;
+            } else {
+                std::fs::write(&out, svg).with_context(|| format!("writing {}", out.display()))?;
+            }
             println!("wrote {}", out.display());
             Ok(())
         }
