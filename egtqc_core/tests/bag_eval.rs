@@ -510,3 +510,135 @@ fn malformed_sessions_give_clear_errors() {
     }
     let _ = std::fs::remove_dir_all(tmp("y"));
 }
+
+/// Fetch reach rollouts with random actions, recorded with their goals.
+fn fetch_rollout(episode: u32, seed: u64) -> (Vec<Observation>, bool) {
+    let mut task = env::make("fetch:reach").unwrap();
+    let spec = task.spec().clone();
+    let mut rng = Rng::seed_from_u64(seed);
+    let obs = task.reset(seed);
+    let goals = |t: &dyn env::Env| {
+        let g = t.as_goal_env().unwrap();
+        (g.achieved_goal().to_vec(), g.desired_goal().to_vec())
+    };
+    let (achieved, desired) = goals(task.as_ref());
+    let mut msgs = vec![Observation {
+        header: Header::new(Time::from_nanos(u64::from(episode * 100)), "sim"),
+        observation: obs,
+        achieved_goal: achieved,
+        desired_goal: desired,
+        episode,
+        ..Observation::default()
+    }];
+    for t in 1.. {
+        let unit: Vec<f32> = (0..spec.act_dim())
+            .map(|_| rng.uniform_range(-1.0, 1.0) as f32)
+            .collect();
+        let mut a = vec![0.0; spec.act_dim()];
+        spec.scale_action(&unit, &mut a);
+        let r = task.step(&a).unwrap();
+        let (achieved, desired) = goals(task.as_ref());
+        msgs.push(Observation {
+            header: Header::new(Time::from_nanos(u64::from(episode * 100 + t)), "sim"),
+            observation: r.obs,
+            achieved_goal: achieved,
+            desired_goal: desired,
+            applied_action: a,
+            reward: r.reward,
+            terminated: r.terminated,
+            truncated: r.truncated,
+            episode,
+            step: t,
+        });
+        if r.terminated || r.truncated {
+            break;
+        }
+    }
+    let last = msgs.last().unwrap();
+    let success = task
+        .as_goal_env()
+        .unwrap()
+        .is_success(&last.achieved_goal, &last.desired_goal);
+    (msgs, success)
+}
+
+#[test]
+fn goal_task_success_and_her_prefill() {
+    let (a, sa) = fetch_rollout(0, 1);
+    let (mut b, _) = fetch_rollout(1, 2);
+    // Episode 1 ends on its goal, so both outcomes occur.
+    let last = b.last_mut().unwrap();
+    last.achieved_goal = last.desired_goal.clone();
+    last.reward = 0.0;
+    let sb = true;
+    let n = a.len() + b.len() - 2;
+    let bag = tmp("fetch");
+    let rec = |msgs: Vec<Observation>| Recorded {
+        msgs,
+        rewards: Vec::new(),
+        actions: Vec::new(),
+    };
+    write_bag(&bag, &[&rec(a.clone()), &rec(b.clone())], &[]);
+    let v = json_of(&ok(&egtqc(&[
+        "bag",
+        "eval",
+        s(&bag),
+        "--task",
+        "fetch:reach",
+        "--json",
+    ])));
+    assert_eq!(v["episodes"][0]["success"], sa);
+    assert_eq!(v["episodes"][1]["success"], sb);
+    assert!(v["success_rule"].as_str().unwrap().contains("is_success"));
+    // Without the task: Fetch's 0 reward at the last step.
+    let v = json_of(&ok(&egtqc(&["bag", "eval", s(&bag), "--json"])));
+    assert_eq!(v["summary"]["complete_episodes"], 2);
+    for (row, msgs) in v["episodes"].as_array().unwrap().iter().zip([&a, &b]) {
+        assert_eq!(row["success"], msgs.last().unwrap().reward == 0.0);
+    }
+    assert!(v["success_rule"].as_str().unwrap().contains("reward == 0"));
+
+    // HER storage from the recording, offline.
+    let run = tmp("fetch-run");
+    let out = ok(&egtqc(&[
+        "train",
+        "--task",
+        "fetch:reach",
+        "--from-bag",
+        s(&bag),
+        "--offline",
+        "--steps",
+        "20",
+        "--threads",
+        "1",
+        "--out",
+        s(&run),
+        "--no-progress",
+    ]));
+    assert!(
+        out.contains(&format!("loaded {n} recorded transitions")),
+        "{out}"
+    );
+    // Pendulum-sized observations are refused for Fetch.
+    let pend = tmp("fetch-wrong");
+    write_bag(&pend, &[&rollout(0, 1, swing)], &[]);
+    let err = failure(&egtqc(&[
+        "train",
+        "--task",
+        "fetch:reach",
+        "--from-bag",
+        s(&pend),
+        "--steps",
+        "5",
+        "--out",
+        s(&run),
+        "--no-progress",
+    ]));
+    assert!(
+        err.contains("observation has 3 values, the task `fetch:reach` expects"),
+        "{err}"
+    );
+    for d in [bag, run, pend] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

@@ -201,7 +201,10 @@ fn bad_input_gets_a_clear_message_and_a_failure_code() {
         ],
         "outside [0.97, 0.99]",
     );
-    fails_with(&["plot", never, "--out", "x.png"], "must name an .svg file");
+    fails_with(
+        &["plot", never, "--out", "x.pdf"],
+        "must name an .svg or .png file",
+    );
     fails_with(
         &["train", "--task", "fetch:reach", "--resume", "--out", never],
         "HER buffer is not checkpointed yet",
