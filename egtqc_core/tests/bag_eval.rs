@@ -264,6 +264,21 @@ fn eval_reports_the_recorded_numbers_markdown_and_pngs() {
     assert_eq!(u["episodes"], v["episodes"]);
     assert_eq!(u["status_summary"], v["status_summary"]);
     assert!(out2.join("report.md").is_file());
+    // A second recorder that also caught the observations does not double them.
+    write_bag(&rec.join("recorder_all"), &[&a, &b], &statuses);
+    let d = json_of(&ok(&egtqc(&[
+        "bag",
+        "eval",
+        s(&rec),
+        "--gamma",
+        "0.9",
+        "--json",
+        "--out",
+        s(&out2),
+    ])));
+    assert_eq!(d["bags"].as_array().unwrap().len(), 3);
+    assert_eq!(d["episodes"], v["episodes"]);
+    assert_eq!(d["summary"]["status_messages"], 5);
     // The report folder written inside REC is not taken for a bag on the next run.
     ok(&egtqc(&["bag", "eval", s(&rec)]));
     ok(&egtqc(&["bag", "eval", s(&rec)]));

@@ -249,6 +249,14 @@ pub fn load_session(path: &Path) -> Result<Session, SessionError> {
     }
     session.steps.sort_by_key(|s| s.log_time);
     session.status.sort_by_key(|s| s.0);
+    // Two bags of one session may both have recorded a topic (a node's own recorder and a
+    // system-wide one): the same message twice would double its transition.
+    session.steps.dedup_by(|a, b| {
+        a.log_time == b.log_time && a.msg.episode == b.msg.episode && a.msg.step == b.msg.step
+    });
+    session
+        .status
+        .dedup_by(|a, b| a.0 == b.0 && a.1.updates == b.1.updates);
     Ok(session)
 }
 
