@@ -5,7 +5,9 @@
 //!   `nn.Linear` layout and names (so `safetensors.torch.load_file` gives a state dict), the
 //!   flat Adam moments `optim.{actor,critic,log_alpha}.{m,v}`, `log_alpha` (F32), and
 //!   `gamma`, `velocity` (F64, see [`crate::discount`]).
-//! - `replay.safetensors` (optional): the replay buffer's slots, with its cursor in the sidecar.
+//! - `replay.safetensors` (optional): the replay buffer's slots, with its cursor in the sidecar;
+//!   for goal tasks the hindsight buffer's live rows (`her.*`), with its bookkeeping in the
+//!   sidecar, so goal-task runs resume and online learning continues on the trained data.
 //! - `meta.json`: format version, dimensions, the run configuration, counters, RNG state and
 //!   an FNV-1a checksum of each tensor file. It is written last (after the tensor files are
 //!   renamed into place), so a crash mid-save never leaves a sidecar describing a partial model.
@@ -20,6 +22,8 @@ use thiserror::Error;
 
 use crate::actor::Actor;
 use crate::critic::critic_shape;
+use crate::her::{HerReplayBuffer, HerSnapshot};
+use crate::memory::Memory;
 use crate::naming::{actor_tensors, critic_tensors, NamedRange};
 use crate::nn::{Adam, AdamConfig};
 use crate::replay::ReplayBuffer;
@@ -143,6 +147,23 @@ pub struct CheckpointMeta {
     pub model_checksum: String,
     /// FNV-1a 64 of `replay.safetensors`, hex (empty without replay).
     pub replay_checksum: String,
+    /// Bookkeeping of a saved hindsight buffer (goal tasks); its rows are in
+    /// `replay.safetensors`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub her: Option<HerMeta>,
+}
+
+/// The scalar state of a saved [`HerReplayBuffer`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HerMeta {
+    /// Observation size without the goal.
+    pub obs_dim: usize,
+    pub goal_dim: usize,
+    pub head: usize,
+    pub n_complete: usize,
+    pub n_episodes: usize,
+    pub cur_len: usize,
+    pub cur_id: u64,
 }
 
 /// A loaded checkpoint.
@@ -154,6 +175,19 @@ pub struct Checkpoint {
     pub learner: Learner,
     /// The replay buffer, when it was saved.
     pub replay: Option<ReplayBuffer>,
+    /// The hindsight buffer of a goal task, when it was saved.
+    pub her: Option<HerReplayBuffer>,
+}
+
+impl Checkpoint {
+    /// The saved experience as the trainer's storage, if any was saved.
+    pub fn take_memory(&mut self) -> Option<Memory> {
+        match (self.replay.take(), self.her.take()) {
+            (Some(r), _) => Some(Memory::Plain(r)),
+            (None, Some(h)) => Some(Memory::Her(h)),
+            (None, None) => None,
+        }
+    }
 }
 
 fn fnv1a(bytes: &[u8]) -> String {
@@ -219,7 +253,8 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     fs::rename(&tmp, path).map_err(io_err(path))
 }
 
-/// Saves `learner` (and optionally the replay buffer and trainer progress) into `dir`.
+/// Saves `learner` (and optionally its experience, plain or hindsight, and the trainer's
+/// progress) into `dir`.
 ///
 /// # Errors
 /// File system errors.
@@ -227,7 +262,7 @@ pub fn save(
     dir: &Path,
     config: &RunConfig,
     learner: &Learner,
-    replay: Option<&ReplayBuffer>,
+    memory: Option<&Memory>,
     progress: Option<TrainerProgress>,
 ) -> Result<(), CheckpointError> {
     fs::create_dir_all(dir).map_err(io_err(dir))?;
@@ -291,9 +326,102 @@ pub fn save(
     write_atomic(&model_path, &model)?;
 
     let (mut replay_len, mut replay_cursor, mut replay_checksum) = (0, 0, String::new());
+    let mut her_meta = None;
     let replay_path = dir.join(REPLAY_FILE);
-    match replay.filter(|r| !r.is_empty()) {
-        Some(buf) => {
+    match memory.filter(|m| !m.is_empty() || matches!(m, Memory::Her(h) if h.in_progress_len() > 0))
+    {
+        Some(Memory::Her(her)) => {
+            let snap = her.snapshot();
+            let (o, g, a) = her.dims();
+            let n = snap.rows();
+            let f64s = |v: &[u64]| -> Vec<u8> {
+                v.iter().flat_map(|&x| (x as f64).to_le_bytes()).collect()
+            };
+            let u32s = |v: &[u32]| -> Vec<u8> {
+                v.iter().flat_map(|&x| (x as f64).to_le_bytes()).collect()
+            };
+            let entries: Vec<Entry> = vec![
+                (
+                    "her.obs".into(),
+                    Dtype::F32,
+                    vec![n, o],
+                    f32_bytes(&snap.obs),
+                ),
+                (
+                    "her.achieved_goal".into(),
+                    Dtype::F32,
+                    vec![n, g],
+                    f32_bytes(&snap.achieved_goal),
+                ),
+                (
+                    "her.desired_goal".into(),
+                    Dtype::F32,
+                    vec![n, g],
+                    f32_bytes(&snap.desired_goal),
+                ),
+                (
+                    "her.action".into(),
+                    Dtype::F32,
+                    vec![n, a],
+                    f32_bytes(&snap.action),
+                ),
+                (
+                    "her.reward".into(),
+                    Dtype::F32,
+                    vec![n],
+                    f32_bytes(&snap.reward),
+                ),
+                (
+                    "her.next_obs".into(),
+                    Dtype::F32,
+                    vec![n, o],
+                    f32_bytes(&snap.next_obs),
+                ),
+                (
+                    "her.next_achieved_goal".into(),
+                    Dtype::F32,
+                    vec![n, g],
+                    f32_bytes(&snap.next_achieved_goal),
+                ),
+                (
+                    "her.terminated".into(),
+                    Dtype::F32,
+                    vec![n],
+                    f32_bytes(&snap.terminated),
+                ),
+                (
+                    "her.episode_id".into(),
+                    Dtype::F64,
+                    vec![n],
+                    f64s(&snap.ep_id),
+                ),
+                (
+                    "her.episode_step".into(),
+                    Dtype::F64,
+                    vec![n],
+                    u32s(&snap.ep_t),
+                ),
+                (
+                    "her.episode_length".into(),
+                    Dtype::F64,
+                    vec![n],
+                    u32s(&snap.ep_len),
+                ),
+            ];
+            let bytes = serialize(&entries, &replay_path)?;
+            write_atomic(&replay_path, &bytes)?;
+            replay_checksum = fnv1a(&bytes);
+            her_meta = Some(HerMeta {
+                obs_dim: o,
+                goal_dim: g,
+                head: snap.head,
+                n_complete: snap.n_complete,
+                n_episodes: snap.n_episodes,
+                cur_len: snap.cur_len,
+                cur_id: snap.cur_id,
+            });
+        }
+        Some(Memory::Plain(buf)) => {
             let (o, a) = buf.dims();
             let n = buf.len();
             let (cols, next) = buf.columns();
@@ -334,6 +462,7 @@ pub fn save(
         replay_cursor,
         model_checksum: fnv1a(&model),
         replay_checksum,
+        her: her_meta,
     };
     let meta_path = dir.join(META_FILE);
     let json = serde_json::to_vec_pretty(&meta).map_err(|e| CheckpointError::Meta {
@@ -346,6 +475,59 @@ pub fn save(
 struct Reader<'a> {
     path: &'a Path,
     tensors: SafeTensors<'a>,
+}
+
+fn load_her(
+    dir: &Path,
+    meta: &CheckpointMeta,
+    h: &HerMeta,
+) -> Result<HerReplayBuffer, CheckpointError> {
+    let path = dir.join(REPLAY_FILE);
+    let bytes = read_checked(&path, &meta.replay_checksum)?;
+    let r = parse_tensors(&path, &bytes)?;
+    let n = h.n_complete + h.cur_len;
+    let (o, g, a) = (h.obs_dim, h.goal_dim, meta.act_dim);
+    let index = |name: &str| -> Result<Vec<f64>, CheckpointError> {
+        Ok(r.raw(name, Dtype::F64, &[n])?
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+            .collect())
+    };
+    let snap = HerSnapshot {
+        head: h.head,
+        n_complete: h.n_complete,
+        n_episodes: h.n_episodes,
+        cur_len: h.cur_len,
+        cur_id: h.cur_id,
+        obs: r.f32s("her.obs", &[n, o])?,
+        achieved_goal: r.f32s("her.achieved_goal", &[n, g])?,
+        desired_goal: r.f32s("her.desired_goal", &[n, g])?,
+        action: r.f32s("her.action", &[n, a])?,
+        reward: r.f32s("her.reward", &[n])?,
+        next_obs: r.f32s("her.next_obs", &[n, o])?,
+        next_achieved_goal: r.f32s("her.next_achieved_goal", &[n, g])?,
+        terminated: r.f32s("her.terminated", &[n])?,
+        ep_id: index("her.episode_id")?
+            .into_iter()
+            .map(|x| x as u64)
+            .collect(),
+        ep_t: index("her.episode_step")?
+            .into_iter()
+            .map(|x| x as u32)
+            .collect(),
+        ep_len: index("her.episode_length")?
+            .into_iter()
+            .map(|x| x as u32)
+            .collect(),
+    };
+    let capacity = meta.config.train.buffer_size.max(n);
+    let config = meta.config.train.her.unwrap_or_default();
+    HerReplayBuffer::from_snapshot(capacity, o, g, a, config, &snap).map_err(|e| {
+        CheckpointError::Tensors {
+            path,
+            message: e.to_string(),
+        }
+    })
 }
 
 impl Reader<'_> {
@@ -508,9 +690,14 @@ pub fn load(dir: &Path) -> Result<Checkpoint, CheckpointError> {
         } else {
             None
         };
+    let her = match &meta.her {
+        Some(h) => Some(load_her(dir, &meta, h)?),
+        None => None,
+    };
     Ok(Checkpoint {
         meta,
         learner,
         replay,
+        her,
     })
 }

@@ -75,6 +75,9 @@ pub enum HerError {
     /// Sampling before any episode is complete.
     #[error("no complete episode to sample from")]
     Empty,
+    /// A snapshot whose bookkeeping does not describe a valid buffer.
+    #[error("invalid HER snapshot: {0}")]
+    Snapshot(String),
     /// The in-progress episode already fills the whole ring.
     #[error("episode would exceed the buffer capacity of {capacity} steps")]
     EpisodeTooLong {
@@ -151,6 +154,37 @@ pub struct HerStep<'a> {
     /// Whether the episode was cut off (time limit); the episode ends on
     /// `terminated || truncated`.
     pub truncated: bool,
+}
+
+/// The live part of a [`HerReplayBuffer`]: its bookkeeping and the rows of its stored steps in
+/// ring order from `head` (complete episodes first, then the episode in progress). What a
+/// checkpoint stores; [`HerReplayBuffer::from_snapshot`] puts every row back into the same
+/// slot, so a resumed run samples exactly what the uninterrupted one would have.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HerSnapshot {
+    pub head: usize,
+    pub n_complete: usize,
+    pub n_episodes: usize,
+    pub cur_len: usize,
+    pub cur_id: u64,
+    pub obs: Vec<f32>,
+    pub achieved_goal: Vec<f32>,
+    pub desired_goal: Vec<f32>,
+    pub action: Vec<f32>,
+    pub reward: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    pub next_achieved_goal: Vec<f32>,
+    pub terminated: Vec<f32>,
+    pub ep_id: Vec<u64>,
+    pub ep_t: Vec<u32>,
+    pub ep_len: Vec<u32>,
+}
+
+impl HerSnapshot {
+    /// Rows stored (complete-episode steps plus in-progress steps).
+    pub fn rows(&self) -> usize {
+        self.n_complete + self.cur_len
+    }
 }
 
 /// A ring buffer of goal-conditioned steps that relabels goals within whole episodes.
@@ -279,6 +313,115 @@ impl HerReplayBuffer {
             + self.next_achieved_goal.len()
             + self.terminated.len();
         4 * floats + 8 * self.ep_id.len() + 4 * (self.ep_t.len() + self.ep_len.len())
+    }
+
+    /// The live rows and bookkeeping, for checkpoints.
+    pub fn snapshot(&self) -> HerSnapshot {
+        let (o, g, a) = (self.obs_dim, self.goal_dim, self.act_dim);
+        let rows = self.n_complete + self.cur_len;
+        let slots: Vec<usize> = (0..rows).map(|k| (self.head + k) % self.capacity).collect();
+        let gather = |col: &[f32], w: usize| -> Vec<f32> {
+            slots
+                .iter()
+                .flat_map(|&i| col[i * w..(i + 1) * w].iter().copied())
+                .collect()
+        };
+        HerSnapshot {
+            head: self.head,
+            n_complete: self.n_complete,
+            n_episodes: self.n_episodes,
+            cur_len: self.cur_len,
+            cur_id: self.cur_id,
+            obs: gather(&self.obs, o),
+            achieved_goal: gather(&self.achieved_goal, g),
+            desired_goal: gather(&self.desired_goal, g),
+            action: gather(&self.action, a),
+            reward: gather(&self.reward, 1),
+            next_obs: gather(&self.next_obs, o),
+            next_achieved_goal: gather(&self.next_achieved_goal, g),
+            terminated: gather(&self.terminated, 1),
+            ep_id: slots.iter().map(|&i| self.ep_id[i]).collect(),
+            ep_t: slots.iter().map(|&i| self.ep_t[i]).collect(),
+            ep_len: slots.iter().map(|&i| self.ep_len[i]).collect(),
+        }
+    }
+
+    /// Rebuilds a buffer from [`HerReplayBuffer::snapshot`].
+    ///
+    /// # Errors
+    /// [`HerError::Snapshot`] when the bookkeeping does not fit the capacity or the columns,
+    /// [`HerError::NonFinite`] for NaN or infinite values.
+    pub fn from_snapshot(
+        capacity: usize,
+        obs_dim: usize,
+        goal_dim: usize,
+        act_dim: usize,
+        config: HerConfig,
+        snap: &HerSnapshot,
+    ) -> Result<Self, HerError> {
+        let rows = snap.rows();
+        let bad = |m: String| Err(HerError::Snapshot(m));
+        if capacity == 0 || rows > capacity || (rows > 0 && snap.head >= capacity) {
+            return bad(format!(
+                "{rows} rows from slot {} do not fit {capacity} slots",
+                snap.head
+            ));
+        }
+        let (o, g, a) = (obs_dim, goal_dim, act_dim);
+        let columns: [(&'static str, &[f32], usize); 8] = [
+            ("obs", &snap.obs, o),
+            ("achieved_goal", &snap.achieved_goal, g),
+            ("desired_goal", &snap.desired_goal, g),
+            ("action", &snap.action, a),
+            ("reward", &snap.reward, 1),
+            ("next_obs", &snap.next_obs, o),
+            ("next_achieved_goal", &snap.next_achieved_goal, g),
+            ("terminated", &snap.terminated, 1),
+        ];
+        for (field, col, w) in columns {
+            if col.len() != rows * w {
+                return Err(HerError::Length {
+                    field,
+                    got: col.len(),
+                    expected: rows * w,
+                });
+            }
+            if col.iter().any(|x| !x.is_finite()) {
+                return Err(HerError::NonFinite { field });
+            }
+        }
+        if snap.ep_id.len() != rows || snap.ep_t.len() != rows || snap.ep_len.len() != rows {
+            return bad("episode bookkeeping columns do not have one entry per row".into());
+        }
+        let complete_lengths_ok = snap.ep_len[..snap.n_complete].iter().all(|&l| l > 0)
+            && snap.ep_len[snap.n_complete..].iter().all(|&l| l == 0);
+        if !complete_lengths_ok || (snap.n_episodes == 0) != (snap.n_complete == 0) {
+            return bad("episode lengths do not match the complete/in-progress split".into());
+        }
+        let mut buf = Self::new(capacity, o, g, a, config);
+        for k in 0..rows {
+            let i = (snap.head + k) % capacity;
+            let put = |dst: &mut [f32], src: &[f32], w: usize| {
+                dst[i * w..(i + 1) * w].copy_from_slice(&src[k * w..(k + 1) * w]);
+            };
+            put(&mut buf.obs, &snap.obs, o);
+            put(&mut buf.achieved_goal, &snap.achieved_goal, g);
+            put(&mut buf.desired_goal, &snap.desired_goal, g);
+            put(&mut buf.action, &snap.action, a);
+            put(&mut buf.reward, &snap.reward, 1);
+            put(&mut buf.next_obs, &snap.next_obs, o);
+            put(&mut buf.next_achieved_goal, &snap.next_achieved_goal, g);
+            put(&mut buf.terminated, &snap.terminated, 1);
+            buf.ep_id[i] = snap.ep_id[k];
+            buf.ep_t[i] = snap.ep_t[k];
+            buf.ep_len[i] = snap.ep_len[k];
+        }
+        buf.head = if rows == 0 { 0 } else { snap.head };
+        buf.n_complete = snap.n_complete;
+        buf.n_episodes = snap.n_episodes;
+        buf.cur_len = snap.cur_len;
+        buf.cur_id = snap.cur_id;
+        Ok(buf)
     }
 
     /// Drops the in-progress episode's steps (for instance after an environment reset that

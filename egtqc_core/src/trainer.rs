@@ -255,13 +255,6 @@ fn train_in_pool(
     let mut eval_env = env::make(&tc.task)?;
     let spec = env.spec().clone();
     let goal_dim = env.as_goal_env().map(|g| g.goal_dim());
-    if goal_dim.is_some() && opts.resume {
-        return Err(TrainError::Unsupported(format!(
-            "{} is goal-conditioned and its HER buffer is not checkpointed yet, so it cannot be \
-             resumed",
-            tc.task
-        )));
-    }
     // The policy of a goal task sees the observation followed by the desired goal.
     if prefill.is_some() && opts.resume {
         return Err(TrainError::Unsupported(
@@ -276,7 +269,7 @@ fn train_in_pool(
     let ckpt_dir = opts.out.join("checkpoint");
 
     let (mut learner, mut replay, mut rng, mut step, mut episodes, mut best) = if opts.resume {
-        let ckpt = checkpoint::load(&ckpt_dir)?;
+        let mut ckpt = checkpoint::load(&ckpt_dir)?;
         let progress =
             ckpt.meta.progress.clone().ok_or_else(|| {
                 TrainError::Resume("the checkpoint has no trainer progress".into())
@@ -288,10 +281,21 @@ fn train_in_pool(
                 "the configuration differs from the checkpoint's (only --steps may change)".into(),
             ));
         }
-        let replay = Memory::Plain(
-            ckpt.replay
-                .ok_or_else(|| TrainError::Resume("the checkpoint has no replay buffer".into()))?,
-        );
+        let replay = match ckpt.take_memory() {
+            Some(m @ Memory::Her(_)) if goal_dim.is_some() => m,
+            Some(m @ Memory::Plain(_)) if goal_dim.is_none() => m,
+            Some(_) => {
+                return Err(TrainError::Resume(
+                    "the checkpoint's replay buffer is of the other kind (plain vs hindsight)"
+                        .into(),
+                ))
+            }
+            None => {
+                return Err(TrainError::Resume(
+                    "the checkpoint has no replay buffer".into(),
+                ))
+            }
+        };
         tracing::info!(step = progress.step, "resuming from {}", ckpt_dir.display());
         let learner = ckpt.learner.with_threads(tc.threads);
         (
@@ -520,7 +524,7 @@ fn train_in_pool(
                 rng: rng.clone(),
                 best_eval_return: best,
             };
-            checkpoint::save(&ckpt_dir, &config, &learner, replay.plain(), Some(progress))?;
+            checkpoint::save(&ckpt_dir, &config, &learner, Some(&replay), Some(progress))?;
             checkpoint_due = false;
         }
     }
@@ -533,7 +537,7 @@ fn train_in_pool(
         rng,
         best_eval_return: best,
     };
-    checkpoint::save(&ckpt_dir, &config, &learner, replay.plain(), Some(progress))?;
+    checkpoint::save(&ckpt_dir, &config, &learner, Some(&replay), Some(progress))?;
     let summary = TrainSummary {
         task: tc.task.clone(),
         algo: config.algo().name().to_string(),

@@ -3,6 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use egtqc_core::checkpoint::{self, CheckpointError};
+use egtqc_core::her::{HerConfig, HerReplayBuffer, HerStep};
+use egtqc_core::memory::Memory;
 use egtqc_core::replay::{ReplayBuffer, Transition};
 use egtqc_core::rng::Rng;
 use egtqc_core::run_config::{RunConfig, PENDULUM_TOML};
@@ -42,7 +44,8 @@ fn saved(name: &str) -> (PathBuf, RunConfig, Learner, ReplayBuffer) {
     }
     let dir = std::env::temp_dir().join(format!("egtqc-ckpt-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    checkpoint::save(&dir, &config, &learner, Some(&replay), None).unwrap();
+    let memory = Memory::Plain(replay.clone());
+    checkpoint::save(&dir, &config, &learner, Some(&memory), None).unwrap();
     (dir, config, learner, replay)
 }
 
@@ -138,4 +141,64 @@ fn future_format_versions_are_refused() {
         checkpoint::load(&dir),
         Err(CheckpointError::Version { found: 99 })
     ));
+}
+
+/// A goal task's hindsight buffer survives a checkpoint exactly: same live rows in the same
+/// slots (the ring has wrapped and evicted whole episodes), same bookkeeping, an episode in
+/// progress included, so sampling after a resume is what it would have been.
+#[test]
+fn hindsight_buffers_round_trip_exactly() {
+    let mut config = small_config();
+    config.train.buffer_size = 23;
+    let mut rng = Rng::seed_from_u64(5);
+    let (o, g, a) = (2, 3, 1);
+    let learner = Learner::new(config.learner.clone(), o + g, a, &mut rng).unwrap();
+    let mut her = HerReplayBuffer::new(23, o, g, a, HerConfig::default());
+    for k in 0..61u32 {
+        let x = k as f32 * 0.01;
+        her.push(HerStep {
+            obs: &[x, -x],
+            achieved_goal: &[x, 0.0, 1.0],
+            desired_goal: &[0.5, 0.5, x],
+            action: &[x.cos()],
+            reward: -1.0,
+            next_obs: &[x + 0.01, -x],
+            next_achieved_goal: &[x + 0.01, 0.0, 1.0],
+            terminated: false,
+            truncated: k % 5 == 4,
+        })
+        .unwrap();
+    }
+    assert!(
+        her.in_progress_len() > 0,
+        "the test wants an episode in progress"
+    );
+    let dir = std::env::temp_dir().join(format!("egtqc-ckpt-her-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    checkpoint::save(
+        &dir,
+        &config,
+        &learner,
+        Some(&Memory::Her(her.clone())),
+        None,
+    )
+    .unwrap();
+    let mut ckpt = checkpoint::load(&dir).unwrap();
+    assert!(ckpt.replay.is_none());
+    let back = ckpt.her.take().expect("hindsight buffer restored");
+    // Evicted slots are not saved (they are never read again); every live one is.
+    assert_eq!(back.snapshot(), her.snapshot());
+    assert_eq!(
+        (back.len(), back.episodes(), back.in_progress_len()),
+        (her.len(), her.episodes(), her.in_progress_len())
+    );
+    // Same draws from the same seed.
+    let reward = |ach: &[f32], des: &[f32]| if ach[0] == des[0] { 0.0 } else { -1.0 };
+    let (mut b1, mut b2) = (Batch::zeros(8, o + g, a), Batch::zeros(8, o + g, a));
+    her.sample_into(&mut b1, &reward, &mut Rng::seed_from_u64(9))
+        .unwrap();
+    back.sample_into(&mut b2, &reward, &mut Rng::seed_from_u64(9))
+        .unwrap();
+    assert_eq!(b1, b2);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -115,8 +115,8 @@ fn eg_tqc_with_her_solves_fetch_reach_within_20k_steps() {
     // The goal-conditioned policy takes observation ‖ goal: 10 + 3 inputs.
     let ckpt = checkpoint::load(&dir.join("checkpoint")).unwrap();
     assert_eq!(ckpt.meta.obs_dim, 13);
-    assert!(
-        ckpt.replay.is_none(),
-        "HER buffers are not checkpointed yet"
-    );
+    let her = ckpt
+        .her
+        .expect("goal tasks checkpoint their hindsight buffer");
+    assert_eq!(her.len(), 20_000, "every step of the 400 complete episodes");
 }

@@ -193,9 +193,12 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
         goal_dim,
         config.learner.kept_atoms(),
     );
-    let memory = match ckpt.replay {
-        Some(replay) if goal_dim == 0 => Memory::Plain(replay),
-        _ => Memory::new(
+    // Continue on the experience the checkpoint was trained with (plain or hindsight): a
+    // fresh, tiny buffer with updates on every step overfits and undoes the training.
+    let mut ckpt = ckpt;
+    let memory = match ckpt.take_memory() {
+        Some(m) => m,
+        None => Memory::new(
             config.train.buffer_size,
             spec.obs_dim,
             spec.act_dim(),
@@ -203,6 +206,10 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
             config.train.her.unwrap_or_default(),
         ),
     };
+    tracing::info!(
+        "online learning starts with {} stored transitions",
+        memory.len()
+    );
     let goal_env = if goal_dim > 0 {
         Some(egtqc_core::env::make(&task)?)
     } else {

@@ -333,7 +333,7 @@ impl Worker {
             },
             Command::Save { dir, reply } => {
                 let result =
-                    checkpoint::save(&dir, &self.config, &self.learner, self.memory.plain(), None)
+                    checkpoint::save(&dir, &self.config, &self.learner, Some(&self.memory), None)
                         .map(|()| dir.clone())
                         .map_err(|e| e.to_string());
                 let _ = reply.send(result);
