@@ -1,0 +1,80 @@
+//! The README's first command in a shortened mode: `egtqc demo` on Pendulum with a small
+//! training budget and a short online phase, end to end (train → both nodes over DDS with
+//! online learning and recording → bag evaluation), then the artifacts are checked.
+
+use std::process::Command;
+
+use egtqc_core::bag::BagReader;
+use egtqc_core::checkpoint;
+use egtqc_msgs::Observation;
+use egtqc_tests::nodes::binary;
+use egtqc_tests::test_domain_id;
+
+#[test]
+fn shortened_demo_produces_a_loadable_checkpoint_bags_and_a_report() {
+    let out = std::env::temp_dir().join(format!("egtqc-demo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let run = Command::new(binary("egtqc"))
+        .args([
+            "demo",
+            "--task",
+            "pendulum",
+            "--train-steps",
+            "400",
+            "--online-seconds",
+            "10",
+            "--out",
+        ])
+        .arg(&out)
+        .env("ROS_DOMAIN_ID", test_domain_id(21).to_string())
+        .output()
+        .expect("run egtqc demo");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        run.status.success(),
+        "demo failed\nstdout:\n{stdout}\nstderr:\n{stderr}"
+    );
+
+    // The trained and the online checkpoints load.
+    let trained = checkpoint::load(&out.join("train/checkpoint")).unwrap();
+    assert_eq!(trained.meta.config.train.task, "pendulum");
+    let online = checkpoint::load(&out.join("train/checkpoint-online")).unwrap();
+    assert!(
+        online.meta.updates > trained.meta.updates,
+        "the node learned online"
+    );
+
+    // The bridge's bag reads back: observations of whole episodes from the 10 s session
+    // (20 Hz control → about 200 steps).
+    let bag = BagReader::open(out.join("session/sim_bridge")).unwrap();
+    let observations: Vec<Observation> = bag
+        .messages(&["/sim_bridge/observation"])
+        .map(|m| m.decode::<Observation>().unwrap())
+        .collect();
+    assert!(
+        observations.len() > 100,
+        "{} observations",
+        observations.len()
+    );
+    assert!(observations.iter().any(|o| !o.applied_action.is_empty()));
+    assert!(out.join("session/egtqc_policy/metadata.yaml").is_file());
+
+    // The report has the per-episode table and its figures.
+    let report = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    assert!(report.contains("## Episodes"), "{report}");
+    let rows = report
+        .lines()
+        .filter(|l| l.starts_with("| 0 |") || l.starts_with("| 1 |"))
+        .count();
+    assert!(rows >= 1, "no per-episode rows:\n{report}");
+    for png in ["returns.png", "learner.png"] {
+        let bytes = std::fs::read(out.join("report").join(png)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{png}");
+    }
+    assert!(
+        stdout.contains("report:") && stdout.contains("checkpoint (after online):"),
+        "{stdout}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
