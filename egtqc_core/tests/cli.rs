@@ -181,7 +181,9 @@ fn fails_with(args: &[&str], message: &str) {
 
 #[test]
 fn bad_input_gets_a_clear_message_and_a_failure_code() {
-    let never = "/tmp/egtqc-never";
+    // A folder that never holds a checkpoint (unique per run: other runs may share /tmp).
+    let never_dir = std::env::temp_dir().join(format!("egtqc-never-{}", std::process::id()));
+    let never = never_dir.to_string_lossy().into_owned();
     fails_with(
         &[
             "train",
@@ -190,24 +192,33 @@ fn bad_input_gets_a_clear_message_and_a_failure_code() {
             "--steps",
             "10",
             "--out",
-            never,
+            &never,
         ],
         "unknown task \"dmc:cartpole-fly\"",
     );
     fails_with(&["eval", "/nonexistent/run"], "meta.json");
     fails_with(
         &[
-            "train", "--algo", "eg-tqc", "--gamma", "0.5", "--out", never,
+            "train", "--algo", "eg-tqc", "--gamma", "0.5", "--out", &never,
         ],
         "outside [0.97, 0.99]",
     );
     fails_with(
-        &["plot", never, "--out", "x.pdf"],
+        &["plot", &never, "--out", "x.pdf"],
         "must name an .svg or .png file",
     );
+    // Resuming needs a checkpoint to resume from (goal tasks included: their hindsight
+    // buffer is checkpointed).
     fails_with(
-        &["train", "--task", "fetch:reach", "--resume", "--out", never],
-        "HER buffer is not checkpointed yet",
+        &[
+            "train",
+            "--task",
+            "fetch:reach",
+            "--resume",
+            "--out",
+            &never,
+        ],
+        "meta.json",
     );
 
     let o = egtqc(&["env", "list"]);
