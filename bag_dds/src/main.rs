@@ -74,23 +74,8 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-                "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=warn,\
-                 ros2_client::distributions=error"
-                    .into()
-            }),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    match real_main() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("egtqc bag: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    egtqc_ros::cli::init_logging();
+    egtqc_ros::cli::exit_with("egtqc bag", real_main)
 }
 
 fn seconds(flag: &str, s: f64) -> Result<Duration> {

@@ -199,24 +199,6 @@ impl Policy {
     }
 }
 
-/// Maps an action in the task's units back to [−1, 1] (the inverse of
-/// [`EnvSpec::scale_action`]), clamped: what the learner stores for an applied command.
-pub fn unscale_action(spec: &EnvSpec, action: &[f64], out: &mut [f32]) {
-    for (((o, &a), &lo), &hi) in out
-        .iter_mut()
-        .zip(action)
-        .zip(&spec.action_low)
-        .zip(&spec.action_high)
-    {
-        let u = if hi > lo {
-            2.0 * (a - lo) / (hi - lo) - 1.0
-        } else {
-            0.0
-        };
-        *o = u.clamp(-1.0, 1.0) as f32;
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -294,23 +276,5 @@ mod tests {
             })
         ));
         assert!(p.decide(&[0.0; 3], &[0.5, 0.5], false, &mut rng).is_ok());
-    }
-
-    #[test]
-    fn unscale_inverts_scale() {
-        let spec = EnvSpec {
-            name: "t".into(),
-            obs_dim: 1,
-            action_low: vec![-2.0, 0.0],
-            action_high: vec![2.0, 10.0],
-            max_episode_steps: 1,
-        };
-        let mut task = [0.0; 2];
-        spec.scale_action(&[0.25, -0.5], &mut task);
-        let mut back = [0.0f32; 2];
-        unscale_action(&spec, &task, &mut back);
-        assert!((back[0] - 0.25).abs() < 1e-6 && (back[1] + 0.5).abs() < 1e-6);
-        unscale_action(&spec, &[5.0, -3.0], &mut back);
-        assert_eq!(back, [1.0, -1.0]);
     }
 }

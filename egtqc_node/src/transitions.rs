@@ -11,8 +11,6 @@ use egtqc_core::env::EnvSpec;
 use egtqc_msgs::Observation;
 use thiserror::Error;
 
-use crate::policy::unscale_action;
-
 /// An observation message that does not fit the task.
 #[derive(Debug, Error, PartialEq)]
 pub enum ObservationError {
@@ -121,7 +119,8 @@ impl TransitionBuilder {
                     && msg.step == prev.step + 1
                     && !msg.applied_action.is_empty() =>
             {
-                unscale_action(&self.spec, &msg.applied_action, &mut self.unit);
+                self.spec
+                    .unscale_action(&msg.applied_action, &mut self.unit);
                 Event::Transition(Transition {
                     obs: to32(&prev.observation),
                     action: self.unit.clone(),

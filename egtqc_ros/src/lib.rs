@@ -9,6 +9,7 @@
 //! - [`diagnostics`]: `diagnostic_msgs/DiagnosticArray` building;
 //! - [`stop`]: SIGINT/SIGTERM and `--duration` as one stop condition.
 
+pub mod cli;
 pub mod context;
 pub mod diagnostics;
 pub mod node;
@@ -48,6 +49,8 @@ pub enum RosError {
     },
     #[error("cannot create node `{name}`: {message}")]
     Node { name: String, message: String },
+    #[error("{0}")]
+    Argument(String),
     #[error("bad parameter: {0}")]
     Param(String),
     #[error("cannot install the signal handler: {0}")]

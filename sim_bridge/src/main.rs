@@ -7,7 +7,6 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -41,35 +40,16 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-                "info,rustdds=error,rustdds::network::udp_listener=off,ros2_client=warn".into()
-            }),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    match real_main() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("sim_bridge: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    egtqc_ros::cli::init_logging();
+    egtqc_ros::cli::exit_with("sim_bridge", real_main)
 }
 
 fn real_main() -> Result<()> {
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let (program, ros) = RosArgs::from_argv(&argv).context("parsing --ros-args")?;
     let cli = Cli::parse_from(std::iter::once("sim_bridge".to_string()).chain(program));
-    // Launch files always pass `--duration`; 0 there means "until stopped".
-    let duration = match cli.duration {
-        Some(s) if !(s.is_finite() && s >= 0.0) => anyhow::bail!("--duration must be ≥ 0 seconds"),
-        Some(0.0) => None,
-        s => s.map(Duration::from_secs_f64),
-    };
-    // Likewise `--record ''` means "do not record".
-    let record = cli.record.filter(|p| !p.as_os_str().is_empty());
+    let duration = egtqc_ros::cli::duration_arg(cli.duration)?;
+    let record = egtqc_ros::cli::record_arg(cli.record);
     let network: Network = cli.network.parse()?;
     let setup = node_setup(topics::SIM_BRIDGE_NODE, &ros, parameters(!cli.fast))?;
     let opts = BridgeOptions {

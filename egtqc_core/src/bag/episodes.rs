@@ -356,18 +356,7 @@ pub fn check_shape(episodes: &[Episode], shape: &TaskShape) -> Result<(), Sessio
     Ok(())
 }
 
-/// Inverts [`crate::env::EnvSpec::scale_action`]: `u = 2·(a − low)/(high − low) − 1`,
-/// clamped to [−1, 1] (a driver may clip or overshoot); a zero-width bound maps to 0.
-pub fn unscale_action(action: &[f64], low: &[f64], high: &[f64], out: &mut [f32]) {
-    for (((o, &a), &lo), &hi) in out.iter_mut().zip(action).zip(low).zip(high) {
-        let width = hi - lo;
-        *o = if width > 0.0 {
-            (2.0 * (a - lo) / width - 1.0).clamp(-1.0, 1.0) as f32
-        } else {
-            0.0
-        };
-    }
-}
+pub use crate::env::unscale_action;
 
 #[cfg(test)]
 mod tests {

@@ -89,6 +89,12 @@ impl EnvSpec {
         }
     }
 
+    /// The inverse of [`EnvSpec::scale_action`], clamped to [−1, 1]: what a learner stores
+    /// for an action that was applied in task units (a recorded or bridged command).
+    pub fn unscale_action(&self, action: &[f64], out: &mut [f32]) {
+        unscale_action(action, &self.action_low, &self.action_high, out);
+    }
+
     /// Checks an action's length and finiteness.
     ///
     /// # Errors
@@ -104,6 +110,18 @@ impl EnvSpec {
             return Err(EnvError::NonFiniteAction { index, value });
         }
         Ok(())
+    }
+}
+
+/// [`EnvSpec::unscale_action`] for bounds given apart from a spec; a zero-width bound maps to 0.
+pub fn unscale_action(action: &[f64], low: &[f64], high: &[f64], out: &mut [f32]) {
+    for (((o, &a), &lo), &hi) in out.iter_mut().zip(action).zip(low).zip(high) {
+        let width = hi - lo;
+        *o = if width > 0.0 {
+            (2.0 * (a - lo) / width - 1.0).clamp(-1.0, 1.0) as f32
+        } else {
+            0.0
+        };
     }
 }
 
@@ -300,5 +318,10 @@ mod tests {
         assert_eq!(out, [2.0, 0.0]);
         spec.scale_action(&[0.0, 0.5], &mut out);
         assert_eq!(out, [0.0, 7.5]);
+        let mut back = [0.0f32; 2];
+        spec.unscale_action(&out, &mut back);
+        assert_eq!(back, [0.0, 0.5]);
+        spec.unscale_action(&[5.0, -3.0], &mut back);
+        assert_eq!(back, [1.0, -1.0], "clamped");
     }
 }
