@@ -354,6 +354,13 @@ fn dry_run_prints_resolved_command_lines() {
     ]);
     let (code, lines, stderr) = finish(child, rx, Vec::new(), Duration::from_secs(10));
     assert_eq!(code, 0, "{stderr}");
+    // The executables resolve next to the launcher when they are built (as under `cargo xtask
+    // test`), else a dry run prints their bare names: compare without the folder.
+    let exe_dir = std::path::Path::new(LAUNCHER)
+        .parent()
+        .map(|d| format!("{}/", d.display()))
+        .unwrap_or_default();
+    let lines: Vec<String> = lines.iter().map(|l| l.replacen(&exe_dir, "", 1)).collect();
     assert_eq!(
         lines,
         [
