@@ -125,6 +125,14 @@ impl RosNode {
         })
     }
 
+    /// The DDS topic of `T` on the resolved, remapped `name`.
+    fn topic<T: RosType>(&self, name: &str, qos: &QosProfile) -> Result<rustdds::Topic, RosError> {
+        let topic_name = self.ros_name(name)?;
+        self.node
+            .create_topic(&topic_name, message_type::<T>()?, qos)
+            .map_err(|source| create_error(name, source))
+    }
+
     /// A publisher of `T` on `name`.
     ///
     /// # Errors
@@ -134,11 +142,7 @@ impl RosNode {
         name: &str,
         qos: QosProfile,
     ) -> Result<Publisher<T>, RosError> {
-        let topic_name = self.ros_name(name)?;
-        let topic = self
-            .node
-            .create_topic(&topic_name, message_type::<T>()?, &qos)
-            .map_err(|source| create_error(name, source))?;
+        let topic = self.topic::<T>(name, &qos)?;
         self.node
             .create_publisher(&topic, Some(qos))
             .map_err(|source| create_error(name, source))
@@ -153,11 +157,7 @@ impl RosNode {
         name: &str,
         qos: QosProfile,
     ) -> Result<Subscription<T>, RosError> {
-        let topic_name = self.ros_name(name)?;
-        let topic = self
-            .node
-            .create_topic(&topic_name, message_type::<T>()?, &qos)
-            .map_err(|source| create_error(name, source))?;
+        let topic = self.topic::<T>(name, &qos)?;
         self.node
             .create_subscription(&topic, Some(qos))
             .map_err(|source| create_error(name, source))
