@@ -8,7 +8,7 @@ bounds; the episode is reset on `time_step.last()` (dm_control) or on terminated
 (Gymnasium). Only reset and step are timed (`time.perf_counter`), not drawing actions.
 
     MUJOCO_GL=disable .cache/venvs/parity/bin/python bench/env_step.py --task dmc:hopper-hop --json
-    .cache/venvs/parity-fetch/bin/python bench/env_step.py --task fetch:reach --json
+    .cache/venvs/parity/bin/python bench/env_step.py --task fetch:reach --json
 
 `--json` prints exactly one JSON object on stdout:
     {"impl": "dm_control"|"gymnasium-robotics", "task": ..., "steps": ..., "steps_per_s": ...}

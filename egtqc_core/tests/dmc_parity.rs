@@ -1,11 +1,13 @@
 //! Parity of the DeepMind Control Suite ports with dm_control 1.0.50 on MuJoCo 3.17.0.
 //!
-//! The fixtures `tests/fixtures/parity/dmc/<task>.json` come from
-//! `tools/parity/dmc/reference.py` (see its docstring to regenerate): the physics state right
-//! after dm_control's `reset`, then a seeded sequence of actions with, per step, the flattened
-//! observation, the reward and whether the episode ended. Here each task is started from the
-//! recorded state, the actions are replayed, and every observation and reward must agree to
-//! 1e-8 (absolute, or relative to the magnitude above 1).
+//! `tools/parity/dmc/reference.py` runs dm_control in the reference venv (see
+//! [`reference`]) and records, per task, the physics state right after dm_control's `reset`,
+//! then a seeded sequence of actions with, per step, the flattened observation, the reward and
+//! whether the episode ended. Here each task is started from the recorded state, the actions
+//! are replayed, and every observation and reward must agree to 1e-8 (absolute, or relative
+//! to the magnitude above 1).
+
+mod reference;
 
 use egtqc_core::env::dmc::{DmcTask, TASKS};
 use egtqc_core::env::Env;
@@ -21,7 +23,7 @@ struct Step {
 }
 
 #[derive(Deserialize)]
-struct Fixture {
+struct Recording {
     task: String,
     n_sub_steps: usize,
     episode_length: usize,
@@ -43,13 +45,9 @@ struct Episode {
     steps: Vec<Step>,
 }
 
-fn fixture(task: &str) -> Fixture {
-    let path = format!(
-        "{}/tests/fixtures/parity/dmc/{task}.json",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
+fn recorded(task: &str) -> Recording {
+    let text = reference::read("dmc", task);
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("dm_control reference of {task}: {e}"))
 }
 
 fn err(got: f64, want: f64) -> f64 {
@@ -72,7 +70,7 @@ fn compare(what: &str, got: &[f64], want: &[f64]) -> f64 {
 }
 
 fn check(task: &str) {
-    let fx = fixture(task);
+    let fx = recorded(task);
     assert_eq!(fx.task, task);
     let mut env = DmcTask::new(task).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(env.n_sub_steps(), fx.n_sub_steps, "{task}: n_sub_steps");
@@ -117,16 +115,10 @@ fn check(task: &str) {
             );
         }
     }
-    // The humanoid's fixtures are shorter (67-float observations; kept under 400 KB).
-    let min_reset_steps = if task.starts_with("humanoid") {
-        150
-    } else {
-        200
-    };
     assert!(fx
         .episodes
         .iter()
-        .any(|e| e.start == "reset" && e.steps.len() >= min_reset_steps));
+        .any(|e| e.start == "reset" && e.steps.len() >= 200));
     assert!(fx.episodes.iter().any(|e| e.start == "upright"));
     println!("{task}: max obs error {max_obs:e}, max reward error {max_reward:e}");
 }
@@ -171,10 +163,11 @@ fn humanoid_run() {
     check("humanoid-run");
 }
 
+/// The reference script records the same task list the Rust registry has.
 #[test]
-fn every_task_has_a_fixture() {
+fn every_task_has_a_reference() {
     for task in TASKS {
-        let fx = fixture(task);
+        let fx = recorded(task);
         assert_eq!(fx.task, *task);
     }
 }

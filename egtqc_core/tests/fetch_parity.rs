@@ -1,15 +1,15 @@
 //! Parity of the Fetch tasks with Gymnasium-Robotics 1.4.2 (`FetchReach-v4`, ...) on
-//! MuJoCo 3.17.0: the fixtures of `tools/parity/fetch/reference.py` hold the state right after
-//! a Python `reset`, 50 actions and every step's observation, goals, reward and flags. Each test
+//! MuJoCo 3.17.0: `tools/parity/fetch/reference.py`, run in the reference venv (see
+//! [`reference`]), records the state right after a Python `reset`, 50 actions and every step's
+//! observation, goals, reward and flags. Each test
 //! puts the Rust task in that state, replays the actions and compares everything to 1e-8.
 //! The setup constants (`_env_setup`: initial qpos/qvel/time, gripper position, table height)
 //! are compared as well, since the Rust `reset` starts from them.
 //!
-//! Regenerate the fixtures with `.cache/venvs/parity-fetch/bin/python
-//! tools/parity/fetch/reference.py`. With `FETCH_PARITY_TRACE=1` the comparisons print every
-//! error (and where in the vector it is largest) instead of stopping at the first failure.
+//! With `FETCH_PARITY_TRACE=1` the comparisons print every error (and where in the vector it
+//! is largest) instead of stopping at the first failure.
 
-use std::path::PathBuf;
+mod reference;
 
 use egtqc_core::env::fetch::{self, FetchTask};
 use egtqc_core::env::Env;
@@ -19,7 +19,7 @@ use serde_json::Value;
 const TOL: f64 = 1e-8;
 
 /// Episodes known to leave the 1e-8 band, `(task, kind, first step off)`: from that step on
-/// only finiteness and the episode flags are checked, and the fixture must show Python itself
+/// only finiteness and the episode flags are checked, and the recording must show Python itself
 /// ill-conditioned there (`horizon` ≤ that step: one-ulp perturbations of the reset state move
 /// Python's own trajectory by more than 1e-8). The Python wheel's libmujoco and the one Rust
 /// links are different builds of 3.17.0 that differ by ~1e-16; in the scripted FetchSlide
@@ -27,12 +27,10 @@ const TOL: f64 = 1e-8;
 /// to ~5e-3 (object angular velocity) within the step.
 const KNOWN_DIVERGENCE: &[(&str, &str, usize)] = &[("slide", "scripted", 2)];
 
-fn fixture(task: &str) -> Value {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/parity/fetch")
-        .join(format!("{task}.json"));
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap()
+fn recorded(task: &str) -> Value {
+    let text = reference::read("fetch", task);
+    serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("Gymnasium-Robotics reference of {task}: {e}"))
 }
 
 fn floats(v: &Value) -> Vec<f64> {
@@ -78,7 +76,7 @@ fn make(task: &str) -> FetchTask {
 
 /// `_env_setup` of the Rust task against Python's.
 fn setup_matches(task: &str) -> f64 {
-    let fx = fixture(task);
+    let fx = recorded(task);
     let env = make(task);
     let s = &fx["setup"];
     let mut worst = 0.0f64;
@@ -115,9 +113,9 @@ fn setup_matches(task: &str) -> f64 {
     worst
 }
 
-/// Replays each of the fixture's episodes (on one task) from its post-reset state.
+/// Replays each of the recorded episodes (on one task) from its post-reset state.
 fn replay_matches(task: &str) -> f64 {
-    let fx = fixture(task);
+    let fx = recorded(task);
     let mut env = make(task);
     let mut worst = 0.0f64;
     for ep in fx["episodes"].as_array().unwrap() {
@@ -244,7 +242,7 @@ fn replay_episode(env: &mut FetchTask, task: &str, ep: &Value, off: Option<usize
 /// The Rust `reset` reproduces Python's post-reset state up to the seeded draws: the same qpos
 /// except the object's x, y, the same velocities, time and mocap pose.
 fn reset_matches_except_draws(task: &str) {
-    let fx = fixture(task);
+    let fx = recorded(task);
     let mut env = make(task);
     env.reset(5);
     let r = &fx["episodes"][0]["reset"];
@@ -295,3 +293,12 @@ parity!(reach, "reach");
 parity!(push, "push");
 parity!(pick_and_place, "pick-and-place");
 parity!(slide, "slide");
+
+/// The reference script records every Fetch task of the Rust registry.
+#[test]
+fn every_task_has_a_reference() {
+    for name in fetch::TASKS {
+        let task = name.strip_prefix("fetch:").unwrap();
+        assert_eq!(recorded(task)["task"], task);
+    }
+}

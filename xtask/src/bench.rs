@@ -492,35 +492,12 @@ impl EnvPair {
     }
 }
 
-/// The Python venv (and its setup commands) that runs the reference of `task`.
-pub fn env_venv(task: &str) -> (&'static str, &'static str) {
-    if task.starts_with("fetch:") {
-        (
-            "parity-fetch",
-            "python3 -m venv .cache/venvs/parity-fetch && \
-             .cache/venvs/parity-fetch/bin/pip install mujoco==3.17.0 gymnasium-robotics==1.4.2 \
-             (the setup of tools/parity/fetch/reference.py)",
-        )
-    } else {
-        (
-            "parity",
-            "python3 -m venv .cache/venvs/parity && \
-             .cache/venvs/parity/bin/pip install mujoco==3.17.0 dm_control==1.0.50 \
-             (the setup of tools/parity/dmc/reference.py)",
-        )
-    }
-}
-
-fn env_python(task: &str) -> Result<PathBuf> {
-    let (venv, setup) = env_venv(task);
-    let python = provision::cache_dir()
-        .join("venvs")
-        .join(venv)
-        .join("bin")
-        .join("python");
+/// The interpreter of the reference-environment venv (dm_control and Gymnasium-Robotics).
+fn env_python() -> Result<PathBuf> {
+    let python = provision::parity_venv_dir().join("bin").join("python");
     if !python.is_file() {
         return Err(Error::new(format!(
-            "bench env: {} is missing (needed for {task}); create it with:\n  {setup}",
+            "bench env: {} is missing; run `cargo xtask provision`",
             util::rel(&python)
         )));
     }
@@ -543,14 +520,11 @@ fn run_env(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
         return Err(Error::new(format!("{ENV_SCRIPT} does not exist")));
     }
     let tasks = env_tasks(&util::run_stdout(util::cmd(bin).args(["env", "list"]))?);
-    // Check every venv before spending time on measurements.
-    let pythons = tasks
-        .iter()
-        .map(|t| env_python(t))
-        .collect::<Result<Vec<_>>>()?;
+    // Check the venv before spending time on measurements.
+    let python = env_python()?;
     let steps = if quick { QUICK_ENV_STEPS } else { ENV_STEPS }.to_string();
     let mut pairs = Vec::new();
-    for (task, python) in tasks.iter().zip(&pythons) {
+    for task in &tasks {
         util::header(&format!("bench env: {task}"));
         let egtqc = run_json(
             util::cmd(bin)
@@ -558,7 +532,7 @@ fn run_env(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
                 .arg("--json"),
         )?;
         let py = run_json(
-            util::cmd(python)
+            util::cmd(&python)
                 .env("MUJOCO_GL", "disable")
                 .arg(ENV_SCRIPT)
                 .args(["--task", task, "--steps", &steps, "--json"]),
@@ -823,16 +797,10 @@ mod tests {
     }
 
     #[test]
-    fn env_tasks_and_venvs() {
+    fn env_tasks_add_the_optional_one() {
         assert_eq!(env_tasks("pendulum\ndmc:hopper-hop\n"), ENV_TASKS);
         let with = env_tasks("dmc:walker-run\ndmc:humanoid-run\nfetch:reach\n");
         assert_eq!(with.len(), 5);
         assert_eq!(with[4], "dmc:humanoid-run");
-        assert_eq!(env_venv("fetch:pick-and-place").0, "parity-fetch");
-        assert_eq!(env_venv("dmc:humanoid-run").0, "parity");
-        assert!(env_venv("dmc:walker-walk").1.contains("dm_control==1.0.50"));
-        assert!(env_venv("fetch:reach")
-            .1
-            .contains("gymnasium-robotics==1.4.2"));
     }
 }

@@ -21,20 +21,22 @@ const USAGE: &str = "\
 usage: cargo xtask <command> [options]
 
 commands:
-  provision [--bench]          fill the ignored cache .cache/: libmujoco 3.17.0 and the dm_control /
-                               Fetch model assets (from PyPI wheels; needs python3 with pip), the
-                               rclpy venv .cache/venvs/ros and the egtqc_msgs interfaces; with
-                               --bench also the Python venv .cache/venvs/torch
-  test                         provision, then cargo fmt --check, clippy -D warnings, cargo test
-                               (all --release)
-  demo [--steps N] [--out DIR] [--seed S]
-                               provision, then train EG-TQC on Pendulum-v1 (default --out
-                               runs/demo, --seed 0, steps from egtqc_core/configs/pendulum.toml)
-  bench [update|learning|env|all] [--quick]
-                               update throughput vs SB3 TQC, the Pendulum learning benchmark
-                               and/or env steps/s vs dm_control / Gymnasium-Robotics (env needs
-                               .cache/venvs/parity and parity-fetch; default all); results go
-                               to target/bench/
+  provision [--bench]          fill the ignored cache .cache/ (needs python3 with pip): libmujoco
+                               3.17.0 and the dm_control / Fetch model assets from PyPI wheels,
+                               the rclpy venv and egtqc_msgs interfaces, the bag-reader venv and
+                               the reference-environment venv (dm_control, gymnasium-robotics);
+                               with --bench also the torch + sb3-contrib venv
+  test                         provision, then cargo fmt --check, clippy -D warnings, build the
+                               binaries and cargo test (all --release)
+  demo [--task T] [--train-steps N] [--online-seconds S] [--reuse] [--out DIR] [--seed S]
+       [--launch-file F]       provision, build, then `egtqc demo`: train EG-TQC (default
+                               fetch:reach), serve it on ROS 2 with sim_bridge while it keeps
+                               learning, record the session and evaluate the bag
+  bench [update|learning|env|ros|bag|all] [--quick]
+                               update throughput vs SB3 TQC, the Pendulum learning benchmark,
+                               env steps/s vs dm_control / Gymnasium-Robotics, ROS 2 latency and
+                               bag writing (default all; update and learning need
+                               `provision --bench`); results go to target/bench/
   help                         print this message
 ";
 

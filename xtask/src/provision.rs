@@ -16,9 +16,12 @@
 //! `.cache/tmp/` and moved into place, then stamped; a present stamp skips the package.
 //! - `.cache/venvs/ros` and `.cache/ros/egtqc_msgs`: rclpy and the egtqc_msgs interfaces, for
 //!   the ROS 2 interop tests (see `ros.rs`).
+//! - `.cache/venvs/bag`: the Python bag readers the MCAP tests check our bags with.
+//! - `.cache/venvs/parity`: dm_control and Gymnasium-Robotics on MuJoCo 3.17.0
+//!   (`tools/parity/requirements.txt`), the reference environments the parity tests run.
 //!
-//! With `--bench` it also creates the Python venvs `cargo xtask bench` compares against: torch
-//! + sb3-contrib, and the dm_control / gymnasium-robotics reference environments.
+//! With `--bench` it also creates the torch + sb3-contrib venv `cargo xtask bench` compares
+//! against.
 
 use std::path::{Path, PathBuf};
 
@@ -83,15 +86,14 @@ pub fn run(opts: Options) -> Result<()> {
     let python = ensure_bag_venv()?;
     println!("python: {}", util::rel(&python));
 
+    util::header("provision: reference-environment venv (dm_control, gymnasium-robotics)");
+    let python = ensure_parity_venv()?;
+    println!("python: {}", util::rel(&python));
+
     if opts.bench {
         util::header("provision: torch venv for benchmarks");
         let python = ensure_torch_venv()?;
         println!("python: {}", util::rel(&python));
-        for (name, requirements) in PARITY_VENVS {
-            util::header(&format!("provision: reference-environment venv {name}"));
-            let python = ensure_venv(&cache_dir().join("venvs").join(name), requirements)?;
-            println!("python: {}", util::rel(&python));
-        }
     }
     Ok(())
 }
@@ -592,15 +594,22 @@ fn symlink(target: &str, link: &Path) -> Result<()> {
 
 // ---------------------------------------------------------- torch venv ---
 
-/// Pinned packages of the reference-environment venvs used by `bench env` and by
-/// `tools/parity/*/reference.py` (which regenerate the parity fixtures).
-pub const PARITY_VENVS: [(&str, &str); 2] = [
-    ("parity", "mujoco==3.17.0\ndm_control==1.0.50\n"),
-    (
-        "parity-fetch",
-        "mujoco==3.17.0\ngymnasium-robotics==1.4.2\n",
-    ),
-];
+/// `<root>/.cache/venvs/parity`: the reference environments of the parity tests and of
+/// `bench env`.
+pub fn parity_venv_dir() -> PathBuf {
+    cache_dir().join("venvs").join("parity")
+}
+
+/// Creates [`parity_venv_dir`] with `tools/parity/requirements.txt` (dm_control 1.0.50 and
+/// gymnasium-robotics 1.4.2 on mujoco 3.17.0, all dependencies pinned).
+pub fn ensure_parity_venv() -> Result<PathBuf> {
+    let req_path = util::root()
+        .join("tools")
+        .join("parity")
+        .join("requirements.txt");
+    let requirements = util::read_to_string(&req_path)?;
+    ensure_venv(&parity_venv_dir(), &requirements)
+}
 
 /// Creates `.cache/venvs/torch` if missing and installs `bench/requirements.txt` into it.
 pub fn ensure_torch_venv() -> Result<PathBuf> {

@@ -5,8 +5,7 @@ Records, for each task in TASKS, with dm_control==1.0.50 and mujoco==3.17.0:
 - the action bounds (``action_low`` / ``action_high``, from the action spec), the episode
   step limit (``step_limit``) and sub-steps per control step;
 - two episodes (``episodes``): one from dm_control's random reset with ``N_STEPS`` actions,
-  one from the upright pose moving forwards with ``N_UPRIGHT`` actions (see ``episode``;
-  ``N_STEPS_HUMANOID`` and ``N_UPRIGHT_HUMANOID`` for the humanoid);
+  one from the upright pose moving forwards with ``N_UPRIGHT`` actions (see ``episode``);
 - in each, the physics state at its start (``time``, ``qpos``, ``qvel``; also as the raw
   IEEE-754 bit patterns ``qpos_bits`` / ``qvel_bits`` so that the Rust side restores them
   exactly, since serde_json's default float parsing may be one ulp off for 17-digit numbers),
@@ -20,21 +19,19 @@ Records, for each task in TASKS, with dm_control==1.0.50 and mujoco==3.17.0:
 
 Floats are written with ``repr`` (Python's ``json`` does that): nothing is rounded.
 
-Regenerate (from the repository root):
+``egtqc_core/tests/dmc_parity.rs`` runs this script (in ``.cache/venvs/parity``, which
+``cargo xtask provision`` creates from ``tools/parity/requirements.txt``) before comparing. By
+hand, from the repository root:
 
-    python3 -m venv .cache/venvs/parity
-    .cache/venvs/parity/bin/pip install mujoco==3.17.0 dm_control==1.0.50
-    MUJOCO_GL=disable .cache/venvs/parity/bin/python tools/parity/dmc/reference.py
+    MUJOCO_GL=disable .cache/venvs/parity/bin/python tools/parity/dmc/reference.py --out DIR
 
-which writes ``egtqc_core/tests/fixtures/parity/dmc/<task>.json`` (task names as arguments
-record only those); then run
-``cargo test -p egtqc_core --release --test dmc_parity``.
+writes ``DIR/<task>.json`` for every task (task names as arguments record only those).
 """
 
+import argparse
 import json
 import os
 import struct
-import sys
 
 import numpy as np
 from dm_control import suite
@@ -45,16 +42,9 @@ TASKS = [
 ]
 N_STEPS = 250
 N_UPRIGHT = 100
-# The humanoid's observations are 67 floats: fewer steps keep its fixtures under 400 KB.
-N_STEPS_HUMANOID = 150
-N_UPRIGHT_HUMANOID = 80
 # The forward velocity component of the upright episodes' initial state, per domain.
 FORWARD_DOF = {"hopper": ("rootx", None), "walker": ("rootx", None), "humanoid": ("root", 0)}
 SEED = 7
-OUT_DIR = os.path.join(
-    os.path.dirname(os.path.abspath(__file__)),
-    "..", "..", "..", "egtqc_core", "tests", "fixtures", "parity", "dmc",
-)
 
 
 def bits(a):
@@ -110,8 +100,7 @@ def record(task):
   env = suite.load(domain, name, task_kwargs={"random": SEED})
   spec = env.action_spec()
   rng = np.random.RandomState(SEED + 1000)
-  n_steps, n_upright = ((N_STEPS_HUMANOID, N_UPRIGHT_HUMANOID) if domain == "humanoid"
-                        else (N_STEPS, N_UPRIGHT))
+  n_steps, n_upright = N_STEPS, N_UPRIGHT
   shape = (n_steps, spec.shape[0])
   actions = np.round(rng.uniform(spec.minimum, spec.maximum, size=shape), 4)
   small = np.round(0.3 * rng.uniform(spec.minimum, spec.maximum, size=(n_upright, shape[1])), 4)
@@ -138,11 +127,17 @@ def record(task):
 
 
 def main():
-  os.makedirs(OUT_DIR, exist_ok=True)
-  tasks = sys.argv[1:] or TASKS
-  for task in tasks:
+  parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  parser.add_argument("--out", required=True, help="directory for the <task>.json files")
+  parser.add_argument("tasks", nargs="*", help="default: all of " + ", ".join(TASKS))
+  args = parser.parse_args()
+  unknown = [t for t in args.tasks if t not in TASKS]
+  if unknown:
+    parser.error(f"unknown task(s) {unknown}; known: {TASKS}")
+  os.makedirs(args.out, exist_ok=True)
+  for task in args.tasks or TASKS:
     data = record(task)
-    path = os.path.join(OUT_DIR, task + ".json")
+    path = os.path.join(args.out, task + ".json")
     with open(path, "w") as f:
       json.dump(data, f, separators=(",", ":"))
     rewards = [s['reward'] for e in data['episodes'] for s in e['steps']]

@@ -1,7 +1,7 @@
 """Reference trajectories of the Gymnasium-Robotics 1.4.2 Fetch v4 tasks (MuJoCo 3.17.0).
 
-Writes `egtqc_core/tests/fixtures/parity/fetch/<task>.json`, replayed by
-`egtqc_core/tests/fetch_parity.rs`. Per task: the constants that `_env_setup` extracts
+Writes `<out>/<task>.json`; `egtqc_core/tests/fetch_parity.rs` runs it and replays what it
+records. Per task: the constants that `_env_setup` extracts
 (initial qpos/qvel/time, initial_gripper_xpos, height_offset) and two episodes on the same env
 (seeded uniform random actions; a seeded noisy scripted reach/grasp/move controller that
 touches, grasps, pushes or slides the object). Per episode: the simulator state right after
@@ -9,10 +9,8 @@ touches, grasps, pushes or slides the object). Per episode: the simulator state 
 and per step observation, achieved_goal, desired_goal, reward, terminated, truncated,
 is_success. Floats are written with Python's repr (round-trip exact).
 
-Setup:
-    python3 -m venv .cache/venvs/parity-fetch
-    .cache/venvs/parity-fetch/bin/pip install mujoco==3.17.0 gymnasium-robotics==1.4.2
-    .cache/venvs/parity-fetch/bin/python tools/parity/fetch/reference.py
+By hand, in the venv `cargo xtask provision` creates from `tools/parity/requirements.txt`:
+    .cache/venvs/parity/bin/python tools/parity/fetch/reference.py --out DIR [TASK ...]
 
 Workaround for mujoco 3.17: the bindings' `mjtJoint` members are now enum objects whose
 `__eq__` does not accept the `numpy.int32` in `model.jnt_type`, so
@@ -23,9 +21,9 @@ works.) We hand `mujoco_utils` a proxy of the `mujoco` module whose `mjtJoint` h
 ints; everything else is delegated unchanged, so the simulation is untouched.
 """
 
+import argparse
 import json
 import os
-import sys
 
 import mujoco
 import numpy as np
@@ -194,14 +192,18 @@ def record(task, env_id, seed):
 
 
 def main():
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-    dest = os.path.join(root, "egtqc_core", "tests", "fixtures", "parity", "fetch")
-    os.makedirs(dest, exist_ok=True)
-    wanted = sys.argv[1:] or list(TASKS)
-    for task in wanted:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", required=True, help="directory for the <task>.json files")
+    parser.add_argument("tasks", nargs="*", help="default: all of " + ", ".join(list(TASKS)))
+    args = parser.parse_args()
+    unknown = [t for t in args.tasks if t not in list(TASKS)]
+    if unknown:
+        parser.error(f"unknown task(s) {unknown}; known: {list(TASKS)}")
+    os.makedirs(args.out, exist_ok=True)
+    for task in args.tasks or list(TASKS):
         env_id, seed = TASKS[task]
         data = record(task, env_id, seed)
-        path = os.path.join(dest, f"{task}.json")
+        path = os.path.join(args.out, f"{task}.json")
         with open(path, "w") as f:
             json.dump(data, f)
             f.write("\n")
