@@ -1,11 +1,15 @@
-//! Environment-step throughput behind `egtqc bench env`: uniformly random actions inside the
-//! task's bounds, resetting at episode end, timing only `reset` and `step`.
+//! Environment-step throughput behind `egtqc bench env` (one task, uniformly random actions
+//! inside the bounds, resetting at episode end, timing only `reset` and `step`) and
+//! `egtqc bench collect` (the trainer's collection with parallel copies, wall clock).
 
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
+use crate::collector::{CollectError, Collector};
 use crate::env::{self, EnvError};
+use crate::her::HerConfig;
+use crate::memory::Memory;
 use crate::rng::Rng;
 
 /// Result of `egtqc bench env`.
@@ -68,6 +72,64 @@ pub fn bench_env(task: &str, steps: usize, seed: u64) -> Result<EnvBench, EnvErr
             f64::INFINITY
         },
         resets,
+    })
+}
+
+/// Result of `egtqc bench collect`: what the trainer's [`Collector`] gathers per second.
+#[derive(Clone, Debug, Serialize)]
+pub struct CollectBench {
+    /// Registry name of the task.
+    pub task: String,
+    /// Copies stepped in parallel.
+    pub envs: usize,
+    /// Environment steps gathered (over all copies).
+    pub steps: usize,
+    /// Environment steps per second, wall clock: acting (random), stepping, storing.
+    pub steps_per_s: f64,
+}
+
+/// Gathers `steps` environment steps of `task` with `envs` parallel copies and uniformly
+/// random actions into a replay buffer, as the trainer's collection does (without learning).
+///
+/// # Errors
+/// The task cannot be built, or a step fails.
+pub fn bench_collect(
+    task: &str,
+    envs: usize,
+    steps: usize,
+    seed: u64,
+) -> Result<CollectBench, CollectError> {
+    let mut c = Collector::new(task, envs)?;
+    let mut memory = Memory::new(
+        steps.max(1),
+        c.spec().obs_dim,
+        c.spec().act_dim(),
+        c.goal_dim(),
+        HerConfig::default(),
+    );
+    let mut rng = Rng::seed_from_u64(seed);
+    let random = |_: usize, _: &[f32], unit: &mut [f32], rng: &mut Rng| {
+        for u in unit {
+            *u = rng.uniform_range(-1.0, 1.0) as f32;
+        }
+    };
+    let t = Instant::now();
+    let mut done = 0;
+    while done < steps {
+        let k = envs.min(steps - done);
+        c.step(k, &mut rng, random, &mut memory)?;
+        done += k;
+    }
+    let secs = t.elapsed().as_secs_f64();
+    Ok(CollectBench {
+        task: task.to_string(),
+        envs,
+        steps,
+        steps_per_s: if secs > 0.0 {
+            steps as f64 / secs
+        } else {
+            f64::INFINITY
+        },
     })
 }
 

@@ -19,6 +19,7 @@ pub mod bag;
 pub mod bench;
 pub mod bench_env;
 pub mod checkpoint;
+pub mod collector;
 pub mod env;
 pub mod eval;
 pub mod her;

@@ -163,7 +163,7 @@ impl Memory {
         }
     }
 
-    /// The plain replay buffer, for checkpoints (HER buffers are not checkpointed yet).
+    /// The plain replay buffer, when that is the storage kind.
     pub fn plain(&self) -> Option<&ReplayBuffer> {
         match self {
             Self::Plain(r) => Some(r),

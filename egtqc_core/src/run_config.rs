@@ -77,6 +77,10 @@ fn default_threads() -> usize {
     2
 }
 
+fn default_envs() -> usize {
+    1
+}
+
 /// Settings of the training loop.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -113,6 +117,10 @@ pub struct TrainConfig {
     /// Threads for the matrix products.
     #[serde(default = "default_threads")]
     pub threads: usize,
+    /// Copies of the task stepped in parallel, each on its own thread; every collection
+    /// round adds one step per copy and `envs × updates_per_step` gradient steps.
+    #[serde(default = "default_envs")]
+    pub envs: usize,
     /// Goal relabelling for goal-conditioned tasks (default: `future`, k = 4); ignored for
     /// other tasks.
     #[serde(default)]
@@ -166,11 +174,14 @@ impl RunConfig {
         if t.buffer_size == 0
             || t.eval_episodes == 0
             || t.threads == 0
+            || t.envs == 0
             || t.log_interval == 0
             || t.eval_interval == 0
         {
             return Err(RunConfigError::Train(
-                "buffer_size, eval_episodes, eval_interval, log_interval and threads must be positive".into(),
+                "buffer_size, eval_episodes, eval_interval, log_interval, threads and envs must \
+                 be positive"
+                    .into(),
             ));
         }
         Ok(())

@@ -5,11 +5,15 @@
 //!
 //! Random actions fill the buffer for the first `learning_starts` steps; after that every
 //! environment step is followed by `updates_per_step` gradient steps (sb3's `train_freq = 1`).
+//! With `envs` copies of the task ([`Collector`]) a round steps every copy once, then runs the
+//! gradient steps of all the new environment steps.
 //! Recorded sessions (`train --from-bag`) prefill the buffer before the first step; with at
 //! least one batch of them the random phase is skipped, and `offline` runs drop the
 //! environment steps altogether (each loop step is then `updates_per_step` updates).
-//! Checkpoints are taken between episodes, where the whole trainer state is the learner, the
-//! replay buffer, the counters and one RNG — so `--resume` continues bit for bit.
+//! Checkpoints are taken between episodes (of every copy), where the whole trainer state is
+//! the learner, the replay buffer, the counters and one RNG — so `--resume` continues bit for
+//! bit. (With several copies and tasks that terminate early, the copies may rarely be between
+//! episodes together; the checkpoint then waits for that.)
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -20,6 +24,7 @@ use thiserror::Error;
 
 use crate::bag::episodes::{check_shape, unscale_action, Episode, SessionError, TaskShape};
 use crate::checkpoint::{self, CheckpointError, TrainerProgress};
+use crate::collector::{CollectError, Collector};
 use crate::env::{self, EnvError};
 use crate::eval::evaluate;
 use crate::memory::{Memory, MemoryError, StepGoals};
@@ -60,6 +65,20 @@ pub enum TrainError {
     /// Recorded transitions that do not fit the task.
     #[error("recorded transitions: {0}")]
     Prefill(#[from] SessionError),
+}
+
+impl From<CollectError> for TrainError {
+    fn from(e: CollectError) -> Self {
+        match e {
+            CollectError::Env(e) => Self::Env(e),
+            CollectError::Memory(e) => Self::Replay(e),
+        }
+    }
+}
+
+/// Whether a multiple of `interval` lies in `(before, after]`.
+fn crossed(before: u64, after: u64, interval: u64) -> bool {
+    after / interval != before / interval
 }
 
 /// Recorded experience to start from (`train --from-bag`).
@@ -251,11 +270,10 @@ fn train_in_pool(
     prefill: Option<&Prefill>,
 ) -> Result<TrainSummary, TrainError> {
     let tc = config.train.clone();
-    let mut env = env::make(&tc.task)?;
+    let mut collector = Collector::new(&tc.task, tc.envs)?;
     let mut eval_env = env::make(&tc.task)?;
-    let spec = env.spec().clone();
-    let goal_dim = env.as_goal_env().map(|g| g.goal_dim());
-    // The policy of a goal task sees the observation followed by the desired goal.
+    let spec = collector.spec().clone();
+    let goal_dim = collector.goal_dim();
     if prefill.is_some() && opts.resume {
         return Err(TrainError::Unsupported(
             "recorded transitions cannot be added to a resumed run (its buffer is restored from \
@@ -264,6 +282,7 @@ fn train_in_pool(
         ));
     }
     let (env_obs, a) = (spec.obs_dim, spec.act_dim());
+    // The policy of a goal task sees the observation followed by the desired goal.
     let o = env_obs + goal_dim.unwrap_or(0);
     std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
     let ckpt_dir = opts.out.join("checkpoint");
@@ -296,6 +315,9 @@ fn train_in_pool(
                 ))
             }
         };
+        // A final checkpoint can fall inside an episode; the resumed run starts new ones.
+        let mut replay = replay;
+        replay.abandon_episode();
         tracing::info!(step = progress.step, "resuming from {}", ckpt_dir.display());
         let learner = ckpt.learner.with_threads(tc.threads);
         (
@@ -366,19 +388,6 @@ fn train_in_pool(
 
     let started = Instant::now();
     let mut batch = Batch::zeros(config.learner.batch_size, o, a);
-    let mut obs: Option<Vec<f64>> = None;
-    let mut obs32 = vec![0.0f32; o];
-    let mut unit = vec![0.0f32; a];
-    let mut action = vec![0.0f64; a];
-    // Goals of a goal task, as f32: achieved before the step, desired, achieved after it.
-    let mut achieved32: Vec<f32> = Vec::new();
-    let mut desired32: Vec<f32> = Vec::new();
-    let mut next_achieved32: Vec<f32> = Vec::new();
-    let to32 = |v: &[f64], out: &mut Vec<f32>| {
-        out.clear();
-        out.extend(v.iter().map(|&x| x as f32));
-    };
-    let mut episode_return = 0.0;
     let mut window = Window {
         started: Some(Instant::now()),
         start_step: step,
@@ -389,75 +398,40 @@ fn train_in_pool(
     let mut checkpoint_due = false;
 
     while step < tc.steps {
+        let before = step;
         if offline {
             step += 1;
         } else {
-            let current = match obs.take() {
-                Some(v) => v,
-                None => {
-                    let first = env.reset(rng.next_u64());
-                    if let Some(g) = env.as_goal_env() {
-                        to32(g.achieved_goal(), &mut achieved32);
-                        to32(g.desired_goal(), &mut desired32);
+            let k = collector.len().min((tc.steps - step) as usize);
+            let finished = collector.step(
+                k,
+                &mut rng,
+                |i, input, unit, rng| {
+                    if before + (i as u64) < learning_starts {
+                        for u in unit.iter_mut() {
+                            *u = rng.uniform_range(-1.0, 1.0) as f32;
+                        }
+                    } else {
+                        learner.act(input, false, rng, unit);
                     }
-                    first
-                }
-            };
-            for (d, s) in obs32.iter_mut().zip(&current) {
-                *d = *s as f32;
-            }
-            obs32[env_obs..].copy_from_slice(&desired32[..o - env_obs]);
-            if step < learning_starts {
-                for u in &mut unit {
-                    *u = rng.uniform_range(-1.0, 1.0) as f32;
-                }
-            } else {
-                learner.act(&obs32, false, &mut rng, &mut unit);
-            }
-            spec.scale_action(&unit, &mut action);
-            let result = env.step(&action)?;
-            let next32: Vec<f32> = result.obs.iter().map(|&x| x as f32).collect();
-            let goals = match env.as_goal_env() {
-                Some(g) => {
-                    to32(g.achieved_goal(), &mut next_achieved32);
-                    Some(StepGoals {
-                        achieved: &achieved32,
-                        desired: &desired32,
-                        next_achieved: &next_achieved32,
-                    })
-                }
-                None => None,
-            };
-            replay.push(
-                &obs32[..env_obs],
-                &unit,
-                result.reward as f32,
-                &next32,
-                result.terminated,
-                result.truncated,
-                goals,
+                },
+                &mut replay,
             )?;
-            std::mem::swap(&mut achieved32, &mut next_achieved32);
-            episode_return += result.reward;
-            step += 1;
-            let episode_over = result.terminated || result.truncated;
-            if episode_over {
-                episodes += 1;
-                window.returns.push(episode_return);
-                episode_return = 0.0;
-            } else {
-                obs = Some(result.obs);
-            }
+            step += k as u64;
+            episodes += finished.len() as u64;
+            window.returns.extend(finished);
         }
 
-        if step > learning_starts && replay.ready() {
-            for _ in 0..tc.updates_per_step {
-                replay.sample_into(&mut batch, env.as_goal_env(), &mut rng)?;
+        // The gradient steps of the new environment steps past `learning_starts`.
+        let fresh = step.saturating_sub(before.max(learning_starts));
+        if fresh > 0 && replay.ready() {
+            for _ in 0..fresh as usize * tc.updates_per_step {
+                replay.sample_into(&mut batch, collector.goal_env(), &mut rng)?;
                 window.add(learner.update(&batch, &mut rng));
             }
         }
 
-        if step % tc.log_interval == 0 {
+        if crossed(before, step, tc.log_interval) {
             let elapsed = window.started.map_or(0.0, |t| t.elapsed().as_secs_f64());
             let record = TrainRecord {
                 step,
@@ -487,7 +461,7 @@ fn train_in_pool(
             };
         }
 
-        if step % tc.eval_interval == 0 || step == tc.steps {
+        if crossed(before, step, tc.eval_interval) || step == tc.steps {
             let result = evaluate(&mut learner, eval_env.as_mut(), tc.eval_episodes, tc.seed)?;
             last_eval = result.mean();
             last_success = result.success_rate();
@@ -514,10 +488,10 @@ fn train_in_pool(
             learner.temperature().alpha()
         ));
 
-        if tc.checkpoint_interval > 0 && step % tc.checkpoint_interval == 0 {
+        if tc.checkpoint_interval > 0 && crossed(before, step, tc.checkpoint_interval) {
             checkpoint_due = true;
         }
-        if checkpoint_due && obs.is_none() && step < tc.steps {
+        if checkpoint_due && collector.between_episodes() && step < tc.steps {
             let progress = TrainerProgress {
                 step,
                 episodes,

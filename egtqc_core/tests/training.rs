@@ -44,26 +44,44 @@ fn eg_tqc_learns_pendulum_within_15k_steps() {
 
 #[test]
 fn resumed_training_continues_bit_for_bit() {
+    resume_matches_straight_run(1, 1_000, 600);
+}
+
+/// Three copies of the task on their own threads: the checkpoint waits until all are between
+/// episodes (Pendulum's 200-step episodes end together at multiples of 600 steps), and the run
+/// is still reproducible step for step, whatever the threads' timing.
+#[test]
+fn resumed_training_with_parallel_envs_continues_bit_for_bit() {
+    resume_matches_straight_run(3, 1_300, 600);
+}
+
+/// Trains `steps` steps with `envs` copies straight through, and again stopped at `split`
+/// and resumed; both must end with identical learners and buffers.
+fn resume_matches_straight_run(envs: usize, steps: u64, split_at: u64) {
     let mut config = pendulum().with_algo(Algo::EgTqc, None).unwrap();
+    config.train.envs = envs;
     config.learner.actor_hidden = vec![32, 32];
     config.learner.critic_hidden = vec![32, 32];
     config.learner.batch_size = 32;
     config.train.threads = 1;
-    config.train.steps = 1_000;
+    config.train.steps = steps;
     config.train.eval_interval = 500;
     config.train.eval_episodes = 2;
     config.train.checkpoint_interval = 400;
     config.train.buffer_size = 700; // the ring wraps before the end
 
-    let straight = tempdir("straight");
-    train(config.clone(), &opts(&straight, false)).unwrap();
+    let straight = tempdir(&format!("straight-{envs}"));
+    let summary = train(config.clone(), &opts(&straight, false)).unwrap();
+    assert_eq!(summary.steps, steps);
+    // One gradient step per environment step after the 100 random ones.
+    assert_eq!(summary.updates, steps - 100);
 
-    let split = tempdir("split");
+    let split = tempdir(&format!("split-{envs}"));
     let mut first = config.clone();
-    first.train.steps = 600;
+    first.train.steps = split_at;
     train(first, &opts(&split, false)).unwrap();
     let halfway = checkpoint::load_meta(&split.join("checkpoint")).unwrap();
-    assert_eq!(halfway.progress.unwrap().step, 600);
+    assert_eq!(halfway.progress.unwrap().step, split_at);
     train(config, &opts(&split, true)).unwrap();
 
     let a = std::fs::read(straight.join("checkpoint/model.safetensors")).unwrap();

@@ -196,7 +196,7 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
     // Continue on the experience the checkpoint was trained with (plain or hindsight): a
     // fresh, tiny buffer with updates on every step overfits and undoes the training.
     let mut ckpt = ckpt;
-    let memory = match ckpt.take_memory() {
+    let mut memory = match ckpt.take_memory() {
         Some(m) => m,
         None => Memory::new(
             config.train.buffer_size,
@@ -206,6 +206,9 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
             config.train.her.unwrap_or_default(),
         ),
     };
+    // A checkpoint saved inside an episode holds its first steps; what the node sees next
+    // belongs to other episodes, and relabelling must not join the two.
+    memory.abandon_episode();
     tracing::info!(
         "online learning starts with {} stored transitions",
         memory.len()

@@ -83,6 +83,10 @@ struct TrainArgs {
     /// Threads for the matrix products.
     #[arg(long)]
     threads: Option<usize>,
+    /// Copies of the task stepped in parallel (one thread each); every round adds one step
+    /// per copy and envs × updates_per_step gradient steps.
+    #[arg(long)]
+    envs: Option<usize>,
     /// Run directory.
     #[arg(long)]
     out: PathBuf,
@@ -167,6 +171,22 @@ enum BenchCommand {
         #[arg(long, default_value_t = 20_000)]
         steps: usize,
         /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Steps per second of the trainer's collection with 1, 2, ... parallel copies of a task
+    /// (random actions, stored in a replay buffer; wall clock).
+    Collect {
+        /// Task name (see `egtqc env list`).
+        #[arg(long)]
+        task: String,
+        /// Numbers of copies to measure, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+        envs: Vec<usize>,
+        /// Environment steps per measurement (over all copies).
+        #[arg(long, default_value_t = 20_000)]
+        steps: usize,
+        /// Print one JSON array.
         #[arg(long)]
         json: bool,
     },
@@ -327,6 +347,9 @@ fn run_train(args: TrainArgs) -> Result<()> {
     }
     if let Some(threads) = args.threads {
         config.train.threads = threads;
+    }
+    if let Some(envs) = args.envs {
+        config.train.envs = envs;
     }
     if args.algo.is_some() || args.gamma.is_some() {
         let algo = args.algo.unwrap_or(config.algo());
@@ -673,6 +696,31 @@ fn main() -> Result<()> {
                     "egtqc {}: {:.0} env steps/s over {} steps ({} resets)",
                     r.task, r.steps_per_s, r.steps, r.resets
                 );
+            }
+            Ok(())
+        }
+        Command::Bench(BenchCommand::Collect {
+            task,
+            envs,
+            steps,
+            json,
+        }) => {
+            if steps == 0 || envs.contains(&0) {
+                bail!("--steps and every --envs value must be positive");
+            }
+            let mut results = Vec::new();
+            for n in envs {
+                let r = egtqc_core::bench_env::bench_collect(&task, n, steps, 0)?;
+                if !json {
+                    println!(
+                        "egtqc {} collection, {n} env(s): {:.0} env steps/s over {} steps",
+                        r.task, r.steps_per_s, r.steps
+                    );
+                }
+                results.push(r);
+            }
+            if json {
+                println!("{}", serde_json::to_string(&results)?);
             }
             Ok(())
         }

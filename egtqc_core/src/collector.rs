@@ -1,0 +1,429 @@
+//! Experience collection from one or several copies of a task.
+//!
+//! With several environments every copy has its own `MjData`, and the copies step on their own
+//! threads while the learner waits: MuJoCo stepping is the only per-step cost that grows with
+//! the number of copies. Everything random is drawn on the calling thread in copy order
+//! (reset seeds, then actions), and the steps are stored in copy order, so a run does not
+//! depend on thread timing; with one environment the order of draws is that of a plain loop
+//! (reset, act, step, store).
+//!
+//! Hindsight relabelling needs each episode's steps contiguous in the buffer, and interleaved
+//! copies would break that, so the steps of goal tasks wait in their copy until the episode
+//! ends and then go to the buffer together. (The buffer samples complete episodes only, so
+//! nothing becomes visible later than it would otherwise.) Plain tasks store each step at once.
+
+use rayon::prelude::*;
+
+use crate::env::{self, Env, EnvError, EnvSpec, GoalEnv, StepResult};
+use crate::her::HerError;
+use crate::memory::{Memory, MemoryError, StepGoals};
+use crate::rng::Rng;
+
+/// What a call to [`Collector::step`] can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum CollectError {
+    /// An environment refused a step.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// The buffer refused a step (a non-finite observation, say).
+    #[error(transparent)]
+    Memory(#[from] MemoryError),
+}
+
+/// The steps of a goal task's episode in progress, column by column.
+#[derive(Default)]
+struct PendingEpisode {
+    obs: Vec<f32>,
+    achieved: Vec<f32>,
+    desired: Vec<f32>,
+    action: Vec<f32>,
+    reward: Vec<f32>,
+    next_obs: Vec<f32>,
+    next_achieved: Vec<f32>,
+    ends: Vec<(bool, bool)>,
+}
+
+impl PendingEpisode {
+    fn clear(&mut self) {
+        for col in [
+            &mut self.obs,
+            &mut self.achieved,
+            &mut self.desired,
+            &mut self.action,
+            &mut self.reward,
+            &mut self.next_obs,
+            &mut self.next_achieved,
+        ] {
+            col.clear();
+        }
+        self.ends.clear();
+    }
+
+    /// Pushes the episode into `memory` step by step, then forgets it.
+    ///
+    /// # Errors
+    /// A step the buffer refuses (an episode longer than its capacity, say); the steps already
+    /// pushed are abandoned, so relabelling never sees part of an episode.
+    fn flush(
+        &mut self,
+        memory: &mut Memory,
+        obs_dim: usize,
+        act_dim: usize,
+        goal_dim: usize,
+    ) -> Result<(), MemoryError> {
+        let result = (0..self.ends.len()).try_for_each(|t| {
+            let (o, a, g) = (t * obs_dim, t * act_dim, t * goal_dim);
+            let (terminated, truncated) = self.ends[t];
+            memory.push(
+                &self.obs[o..o + obs_dim],
+                &self.action[a..a + act_dim],
+                self.reward[t],
+                &self.next_obs[o..o + obs_dim],
+                terminated,
+                truncated,
+                Some(StepGoals {
+                    achieved: &self.achieved[g..g + goal_dim],
+                    desired: &self.desired[g..g + goal_dim],
+                    next_achieved: &self.next_achieved[g..g + goal_dim],
+                }),
+            )
+        });
+        self.clear();
+        if result.is_err() {
+            memory.abandon_episode();
+        }
+        result
+    }
+}
+
+/// One copy of the task and its episode in progress.
+struct Slot {
+    env: Box<dyn Env>,
+    /// The observation to act on; `None` between episodes.
+    obs: Option<Vec<f64>>,
+    /// What the policy sees: the observation, then the desired goal for goal tasks.
+    input: Vec<f32>,
+    /// The action in [−1, 1] (what the buffer stores) and in the task's units.
+    unit: Vec<f32>,
+    action: Vec<f64>,
+    /// Goals of a goal task, as f32: achieved before the step and desired.
+    achieved: Vec<f32>,
+    desired: Vec<f32>,
+    episode_return: f64,
+    outcome: Option<Result<StepResult, EnvError>>,
+    pending: PendingEpisode,
+}
+
+fn to_f32(v: &[f64], out: &mut Vec<f32>) {
+    out.clear();
+    out.extend(v.iter().map(|&x| x as f32));
+}
+
+/// Several copies of one task stepped in lockstep, feeding one replay buffer.
+pub struct Collector {
+    slots: Vec<Slot>,
+    spec: EnvSpec,
+    goal_dim: Option<usize>,
+    /// Threads that step the copies; `None` with a single copy.
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl Collector {
+    /// `n` copies of the registry task `task`.
+    ///
+    /// # Errors
+    /// The task cannot be built ([`env::make`]), or `n` is 0 or its threads cannot start
+    /// ([`EnvError::State`]).
+    pub fn new(task: &str, n: usize) -> Result<Self, EnvError> {
+        if n == 0 {
+            return Err(EnvError::State("at least one environment is needed".into()));
+        }
+        let envs = (0..n)
+            .map(|_| env::make(task))
+            .collect::<Result<Vec<_>, _>>()?;
+        let spec = envs[0].spec().clone();
+        let goal_dim = envs[0].as_goal_env().map(|g| g.goal_dim());
+        let input_dim = spec.obs_dim + goal_dim.unwrap_or(0);
+        let pool = if n > 1 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .thread_name(|i| format!("env-{i}"))
+                .build()
+                .map_err(|e| EnvError::State(format!("cannot start {n} env threads: {e}")))?;
+            Some(pool)
+        } else {
+            None
+        };
+        let slots = envs
+            .into_iter()
+            .map(|env| Slot {
+                env,
+                obs: None,
+                input: vec![0.0; input_dim],
+                unit: vec![0.0; spec.act_dim()],
+                action: vec![0.0; spec.act_dim()],
+                achieved: Vec::new(),
+                desired: Vec::new(),
+                episode_return: 0.0,
+                outcome: None,
+                pending: PendingEpisode::default(),
+            })
+            .collect();
+        Ok(Self {
+            slots,
+            spec,
+            goal_dim,
+            pool,
+        })
+    }
+
+    /// Number of copies.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Always false: there is at least one copy.
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    /// The task's facts.
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// Goal size of a goal task.
+    pub fn goal_dim(&self) -> Option<usize> {
+        self.goal_dim
+    }
+
+    /// The goal view of the first copy, for relabelled rewards (they do not depend on the state).
+    pub fn goal_env(&self) -> Option<&dyn GoalEnv> {
+        self.slots[0].env.as_goal_env()
+    }
+
+    /// Whether no copy is inside an episode: where a checkpoint holds the whole state.
+    pub fn between_episodes(&self) -> bool {
+        self.slots.iter().all(|s| s.obs.is_none())
+    }
+
+    /// Steps the first `k` copies once each and stores their steps in `memory`.
+    ///
+    /// For each copy in order, a copy between episodes is reset with a seed from `rng`, then
+    /// `choose(i, input, unit, rng)` writes the action in [−1, 1] for copy `i` from the policy
+    /// input. Then the copies step (in parallel with several), and the steps are stored in
+    /// copy order. Returns the returns of the episodes that ended.
+    ///
+    /// # Errors
+    /// The first refused step or transition, in copy order; the copies after it are not
+    /// stored, and a copy whose step failed starts a new episode next time.
+    pub fn step(
+        &mut self,
+        k: usize,
+        rng: &mut Rng,
+        mut choose: impl FnMut(usize, &[f32], &mut [f32], &mut Rng),
+        memory: &mut Memory,
+    ) -> Result<Vec<f64>, CollectError> {
+        let k = k.min(self.slots.len());
+        let obs_dim = self.spec.obs_dim;
+        for (i, slot) in self.slots[..k].iter_mut().enumerate() {
+            let current = match slot.obs.take() {
+                Some(v) => v,
+                None => {
+                    let first = slot.env.reset(rng.next_u64());
+                    if let Some(g) = slot.env.as_goal_env() {
+                        to_f32(g.achieved_goal(), &mut slot.achieved);
+                        to_f32(g.desired_goal(), &mut slot.desired);
+                    }
+                    slot.episode_return = 0.0;
+                    slot.pending.clear();
+                    first
+                }
+            };
+            for (d, s) in slot.input.iter_mut().zip(&current) {
+                *d = *s as f32;
+            }
+            slot.input[obs_dim..].copy_from_slice(&slot.desired);
+            choose(i, &slot.input, &mut slot.unit, rng);
+            self.spec.scale_action(&slot.unit, &mut slot.action);
+        }
+
+        let step_one = |slot: &mut Slot| slot.outcome = Some(slot.env.step(&slot.action));
+        match &self.pool {
+            Some(pool) => pool.install(|| self.slots[..k].par_iter_mut().for_each(step_one)),
+            None => self.slots[..k].iter_mut().for_each(step_one),
+        }
+
+        let mut finished = Vec::new();
+        let act_dim = self.spec.act_dim();
+        for slot in &mut self.slots[..k] {
+            let result = slot.outcome.take().expect("stepped above")?;
+            let next: Vec<f32> = result.obs.iter().map(|&x| x as f32).collect();
+            let over = result.terminated || result.truncated;
+            match (slot.env.as_goal_env(), self.goal_dim) {
+                (Some(g), Some(goal_dim)) => {
+                    let next_achieved: Vec<f32> =
+                        g.achieved_goal().iter().map(|&x| x as f32).collect();
+                    // The buffer would refuse these only at the episode's end; refuse them now.
+                    let reward = [result.reward as f32];
+                    for (field, col) in [
+                        ("obs", &slot.input[..obs_dim]),
+                        ("action", &slot.unit[..]),
+                        ("reward", &reward[..]),
+                        ("next_obs", &next[..]),
+                        ("next_achieved_goal", &next_achieved[..]),
+                    ] {
+                        if col.iter().any(|x| !x.is_finite()) {
+                            return Err(MemoryError::from(HerError::NonFinite { field }).into());
+                        }
+                    }
+                    let p = &mut slot.pending;
+                    p.next_achieved.extend_from_slice(&next_achieved);
+                    p.obs.extend_from_slice(&slot.input[..obs_dim]);
+                    p.achieved.extend_from_slice(&slot.achieved);
+                    p.desired.extend_from_slice(&slot.desired);
+                    p.action.extend_from_slice(&slot.unit);
+                    p.reward.push(result.reward as f32);
+                    p.next_obs.extend_from_slice(&next);
+                    p.ends.push((result.terminated, result.truncated));
+                    slot.achieved.copy_from_slice(&next_achieved);
+                    if over {
+                        p.flush(memory, obs_dim, act_dim, goal_dim)?;
+                    }
+                }
+                _ => memory.push(
+                    &slot.input[..obs_dim],
+                    &slot.unit,
+                    result.reward as f32,
+                    &next,
+                    result.terminated,
+                    result.truncated,
+                    None,
+                )?,
+            }
+            slot.episode_return += result.reward;
+            if over {
+                finished.push(slot.episode_return);
+            } else {
+                slot.obs = Some(result.obs);
+            }
+        }
+        Ok(finished)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::her::HerConfig;
+
+    fn random(_: usize, _: &[f32], unit: &mut [f32], rng: &mut Rng) {
+        for u in unit {
+            *u = rng.uniform_range(-1.0, 1.0) as f32;
+        }
+    }
+
+    fn memory_for(c: &Collector, capacity: usize) -> Memory {
+        Memory::new(
+            capacity,
+            c.spec().obs_dim,
+            c.spec().act_dim(),
+            c.goal_dim(),
+            HerConfig::default(),
+        )
+    }
+
+    /// Runs `rounds` rounds of `n` pendulum copies from seed 3; the buffer's rows.
+    fn pendulum_rows(n: usize, rounds: usize) -> (Vec<f64>, Vec<f32>) {
+        let mut c = Collector::new("pendulum", n).unwrap();
+        let mut memory = memory_for(&c, 10_000);
+        let mut rng = Rng::seed_from_u64(3);
+        let mut returns = Vec::new();
+        for _ in 0..rounds {
+            returns.extend(c.step(n, &mut rng, random, &mut memory).unwrap());
+        }
+        let (columns, _) = memory.plain().unwrap().columns();
+        (returns, columns.concat())
+    }
+
+    #[test]
+    fn copies_step_in_lockstep_and_store_every_step() {
+        // Pendulum episodes are 200 steps: after 250 rounds three episodes have ended.
+        let (returns, rows) = pendulum_rows(3, 250);
+        assert_eq!(returns.len(), 3);
+        // obs (3) + action (1) + reward (1) + next_obs (3) + terminated (1) per step.
+        assert_eq!(rows.len(), 750 * 9, "all 750 steps stored");
+        assert!(returns.iter().all(|r| r.is_finite() && *r < 0.0));
+        // The copies were reset with different seeds, so their episodes differ.
+        assert_ne!(returns[0], returns[1]);
+    }
+
+    #[test]
+    fn parallel_collection_does_not_depend_on_thread_timing() {
+        assert_eq!(pendulum_rows(4, 120), pendulum_rows(4, 120));
+    }
+
+    #[test]
+    fn goal_episodes_stay_contiguous_across_copies() {
+        let mut c = Collector::new("fetch:reach", 3).unwrap();
+        let mut memory = memory_for(&c, 10_000);
+        let mut rng = Rng::seed_from_u64(1);
+        // Fetch episodes are 50 steps: two complete episodes per copy, then 10 steps pending.
+        for _ in 0..110 {
+            c.step(3, &mut rng, random, &mut memory).unwrap();
+        }
+        let Memory::Her(her) = &memory else {
+            panic!("goal tasks store hindsight buffers")
+        };
+        assert_eq!((her.episodes(), her.len()), (6, 300));
+        assert_eq!(her.in_progress_len(), 0, "pending steps wait in their copy");
+        let snap = her.snapshot();
+        for (e, rows) in snap.ep_t.chunks(50).enumerate() {
+            let t: Vec<u32> = rows.to_vec();
+            assert_eq!(
+                t,
+                (0..50).collect::<Vec<u32>>(),
+                "episode {e} is contiguous"
+            );
+            let ids = &snap.ep_id[e * 50..(e + 1) * 50];
+            assert!(ids.iter().all(|&id| id == ids[0]));
+            let goals = &snap.desired_goal[e * 150..(e + 1) * 150];
+            assert!(
+                goals.chunks(3).all(|g| g == &goals[..3]),
+                "episode {e} keeps one goal"
+            );
+        }
+        assert!(!c.between_episodes());
+    }
+
+    #[test]
+    fn a_refused_step_stores_nothing_and_the_copy_starts_over() {
+        let mut c = Collector::new("fetch:reach", 2).unwrap();
+        let mut memory = memory_for(&c, 1_000);
+        let mut rng = Rng::seed_from_u64(2);
+        for _ in 0..20 {
+            c.step(2, &mut rng, random, &mut memory).unwrap();
+        }
+        let nan = |i: usize, _: &[f32], unit: &mut [f32], _: &mut Rng| {
+            unit.fill(if i == 1 { f32::NAN } else { 0.0 });
+        };
+        let err = c.step(2, &mut rng, nan, &mut memory).unwrap_err();
+        assert!(matches!(err, CollectError::Env(_)), "{err}");
+        assert_eq!(memory.len(), 0);
+        // The first copy's step was stored and its episode goes on; the second starts over.
+        // 50 more rounds complete one episode each.
+        assert!(!c.between_episodes());
+        for _ in 0..50 {
+            c.step(2, &mut rng, random, &mut memory).unwrap();
+        }
+        assert_eq!(memory.len(), 100);
+    }
+
+    #[test]
+    fn zero_copies_are_refused() {
+        assert!(matches!(
+            Collector::new("pendulum", 0),
+            Err(EnvError::State(_))
+        ));
+    }
+}
