@@ -39,6 +39,8 @@ pub const ENV_OPTIONAL_TASK: &str = "dmc:humanoid-run";
 pub const ENV_STEPS: u64 = 20_000;
 pub const QUICK_ENV_STEPS: u64 = 2_000;
 const ENV_SCRIPT: &str = "bench/env_step.py";
+/// Copies of the task in the parallel-collection measurement of `bench env`.
+pub const COLLECT_ENVS: [usize; 3] = [1, 2, 4];
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Which {
@@ -544,13 +546,50 @@ fn run_env(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
         });
     }
 
-    let md = env_markdown(&pairs, &steps);
+    let mut collect = Vec::new();
+    for task in &tasks {
+        util::header(&format!("bench env: {task}, parallel collection"));
+        let runs = COLLECT_ENVS
+            .iter()
+            .map(|n| {
+                run_json(util::cmd(bin).args([
+                    "bench",
+                    "collect",
+                    "--task",
+                    task,
+                    "--envs",
+                    &n.to_string(),
+                    "--steps",
+                    &steps,
+                    "--json",
+                ]))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        collect.push(CollectRow {
+            task: task.clone(),
+            runs,
+        });
+    }
+
+    let md = format!(
+        "{}
+{}",
+        env_markdown(&pairs, &steps),
+        collect_markdown(&collect)
+    );
     util::header("bench env: results");
     print!("{md}");
     let md_path = out_dir.join("env.md");
     let json_path = out_dir.join("env.json");
     util::write(&md_path, &md)?;
-    util::write(&json_path, format!("{:#}\n", env_json(&pairs)))?;
+    let json = Json::Object(vec![
+        ("python_comparison".into(), env_json(&pairs)),
+        (
+            "collection".into(),
+            Json::Array(collect.iter().flat_map(|c| c.runs.clone()).collect()),
+        ),
+    ]);
+    util::write(&json_path, format!("{json:#}\n"))?;
     println!(
         "wrote {} and {}",
         util::rel(&md_path),
@@ -588,6 +627,49 @@ fn env_markdown(pairs: &[EnvPair], steps: &str) -> String {
          {steps} steps per task, uniformly random actions, one thread, reset + step timed. \
          Ratio = egtqc steps/s ÷ Python steps/s.\n\n{}",
         env_table(pairs)
+    )
+}
+
+/// One task's collection throughput for each of [`COLLECT_ENVS`].
+#[derive(Debug, Clone)]
+pub struct CollectRow {
+    pub task: String,
+    pub runs: Vec<Json>,
+}
+
+pub fn collect_table(rows: &[CollectRow]) -> String {
+    let mut headers = vec!["task".to_string()];
+    headers.extend(COLLECT_ENVS.iter().map(|n| format!("{n} env(s) steps/s")));
+    headers.extend(
+        COLLECT_ENVS[1..]
+            .iter()
+            .map(|n| format!("speed-up {n} vs 1")),
+    );
+    let cells: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            let rate = |i: usize| r.runs.get(i).and_then(|j| j.num("steps_per_s"));
+            let mut row = vec![r.task.clone()];
+            row.extend((0..COLLECT_ENVS.len()).map(|i| table::fixed(rate(i), 0)));
+            row.extend((1..COLLECT_ENVS.len()).map(|i| {
+                let ratio = rate(i).zip(rate(0)).map(|(a, b)| a / b);
+                table::fixed(ratio, 2)
+            }));
+            row
+        })
+        .collect();
+    let headers: Vec<&str> = headers.iter().map(String::as_str).collect();
+    table::markdown(&headers, &cells)
+}
+
+fn collect_markdown(rows: &[CollectRow]) -> String {
+    format!(
+        "## Parallel collection (`egtqc bench collect`)\n\n\
+         The trainer's collector with 1, 2 and 4 copies of the task on their own threads: \
+         random actions, steps stored in a replay buffer, wall clock, no learning. This \
+         machine has {} CPU(s).\n\n{}",
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        collect_table(rows)
     )
 }
 
@@ -794,6 +876,39 @@ mod tests {
         assert!(md.ends_with(&t));
         let j = env_json(&pairs);
         assert_eq!(Json::parse(&format!("{j:#}")).unwrap(), j);
+    }
+
+    #[test]
+    fn collect_table_shows_speed_ups() {
+        let runs = ["1000", "1800", "2000"]
+            .iter()
+            .map(|r| json::extract_object(&format!("{{\"steps_per_s\": {r}}}")).unwrap())
+            .collect();
+        let t = collect_table(&[CollectRow {
+            task: "dmc:walker-walk".into(),
+            runs,
+        }]);
+        let row: Vec<&str> = t
+            .lines()
+            .nth(2)
+            .unwrap()
+            .split('|')
+            .map(str::trim)
+            .collect();
+        assert_eq!(
+            row,
+            [
+                "",
+                "dmc:walker-walk",
+                "1000",
+                "1800",
+                "2000",
+                "1.80",
+                "2.00",
+                ""
+            ],
+            "{t}"
+        );
     }
 
     #[test]

@@ -186,7 +186,7 @@ enum BenchCommand {
         /// Environment steps per measurement (over all copies).
         #[arg(long, default_value_t = 20_000)]
         steps: usize,
-        /// Print one JSON array.
+        /// Print one JSON object per measurement, a line each.
         #[arg(long)]
         json: bool,
     },
@@ -708,19 +708,16 @@ fn main() -> Result<()> {
             if steps == 0 || envs.contains(&0) {
                 bail!("--steps and every --envs value must be positive");
             }
-            let mut results = Vec::new();
             for n in envs {
                 let r = egtqc_core::bench_env::bench_collect(&task, n, steps, 0)?;
-                if !json {
+                if json {
+                    println!("{}", serde_json::to_string(&r)?);
+                } else {
                     println!(
                         "egtqc {} collection, {n} env(s): {:.0} env steps/s over {} steps",
                         r.task, r.steps_per_s, r.steps
                     );
                 }
-                results.push(r);
-            }
-            if json {
-                println!("{}", serde_json::to_string(&results)?);
             }
             Ok(())
         }
