@@ -110,6 +110,8 @@ struct Slot {
     achieved: Vec<f32>,
     desired: Vec<f32>,
     episode_return: f64,
+    /// Seed of the reset this round needs, drawn before the resets run.
+    reset_seed: Option<u64>,
     outcome: Option<Result<StepResult, EnvError>>,
     pending: PendingEpisode,
 }
@@ -165,6 +167,7 @@ impl Collector {
                 achieved: Vec::new(),
                 desired: Vec::new(),
                 episode_return: 0.0,
+                reset_seed: None,
                 outcome: None,
                 pending: PendingEpisode::default(),
             })
@@ -207,12 +210,22 @@ impl Collector {
         self.slots.iter().all(|s| s.obs.is_none())
     }
 
+    /// Runs `f` on each of the first `k` copies: on the copies' threads when there are
+    /// several and `parallel`, else here.
+    fn each(&mut self, k: usize, parallel: bool, f: impl Fn(&mut Slot) + Send + Sync) {
+        match &self.pool {
+            Some(pool) if parallel => pool.install(|| self.slots[..k].par_iter_mut().for_each(f)),
+            _ => self.slots[..k].iter_mut().for_each(f),
+        }
+    }
+
     /// Steps the first `k` copies once each and stores their steps in `memory`.
     ///
-    /// For each copy in order, a copy between episodes is reset with a seed from `rng`, then
-    /// `choose(i, input, unit, rng)` writes the action in [−1, 1] for copy `i` from the policy
-    /// input. Then the copies step (in parallel with several), and the steps are stored in
-    /// copy order. Returns the returns of the episodes that ended.
+    /// The copies between episodes get reset seeds from `rng` (in copy order) and are reset;
+    /// then, for each copy in order, `choose(i, input, unit, rng)` writes the action in
+    /// [−1, 1] for copy `i` from the policy input. Then the copies step, and the steps are
+    /// stored in copy order. Resets and steps run on the copies' threads when there are
+    /// several. Returns the returns of the episodes that ended.
     ///
     /// # Errors
     /// The first refused step or transition, in copy order; the copies after it are not
@@ -226,20 +239,32 @@ impl Collector {
     ) -> Result<Vec<f64>, CollectError> {
         let k = k.min(self.slots.len());
         let obs_dim = self.spec.obs_dim;
-        for (i, slot) in self.slots[..k].iter_mut().enumerate() {
-            let current = match slot.obs.take() {
-                Some(v) => v,
-                None => {
-                    let first = slot.env.reset(rng.next_u64());
-                    if let Some(g) = slot.env.as_goal_env() {
-                        to_f32(g.achieved_goal(), &mut slot.achieved);
-                        to_f32(g.desired_goal(), &mut slot.desired);
-                    }
-                    slot.episode_return = 0.0;
-                    slot.pending.clear();
-                    first
+        // Resets (Fetch's settles the gripper for 10 sub-steps) run in parallel too; their
+        // seeds are drawn first, in copy order.
+        let mut resets = 0;
+        for slot in &mut self.slots[..k] {
+            if slot.obs.is_none() {
+                slot.reset_seed = Some(rng.next_u64());
+                resets += 1;
+            }
+        }
+        let reset_one = |slot: &mut Slot| {
+            if let Some(seed) = slot.reset_seed.take() {
+                slot.obs = Some(slot.env.reset(seed));
+                if let Some(g) = slot.env.as_goal_env() {
+                    to_f32(g.achieved_goal(), &mut slot.achieved);
+                    to_f32(g.desired_goal(), &mut slot.desired);
                 }
-            };
+                slot.episode_return = 0.0;
+                slot.pending.clear();
+            }
+        };
+        if resets > 0 {
+            self.each(k, resets > 1, reset_one);
+        }
+
+        for (i, slot) in self.slots[..k].iter_mut().enumerate() {
+            let current = slot.obs.take().expect("reset above");
             for (d, s) in slot.input.iter_mut().zip(&current) {
                 *d = *s as f32;
             }
@@ -248,11 +273,9 @@ impl Collector {
             self.spec.scale_action(&slot.unit, &mut slot.action);
         }
 
-        let step_one = |slot: &mut Slot| slot.outcome = Some(slot.env.step(&slot.action));
-        match &self.pool {
-            Some(pool) => pool.install(|| self.slots[..k].par_iter_mut().for_each(step_one)),
-            None => self.slots[..k].iter_mut().for_each(step_one),
-        }
+        self.each(k, true, |slot: &mut Slot| {
+            slot.outcome = Some(slot.env.step(&slot.action));
+        });
 
         let mut finished = Vec::new();
         let act_dim = self.spec.act_dim();
