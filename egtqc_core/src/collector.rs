@@ -277,61 +277,74 @@ impl Collector {
             slot.outcome = Some(slot.env.step(&slot.action));
         });
 
+        let dims = (obs_dim, self.spec.act_dim(), self.goal_dim);
         let mut finished = Vec::new();
-        let act_dim = self.spec.act_dim();
         for slot in &mut self.slots[..k] {
             let result = slot.outcome.take().expect("stepped above")?;
-            let next: Vec<f32> = result.obs.iter().map(|&x| x as f32).collect();
-            let over = result.terminated || result.truncated;
-            match (slot.env.as_goal_env(), self.goal_dim) {
-                (Some(g), Some(goal_dim)) => {
-                    let next_achieved: Vec<f32> =
-                        g.achieved_goal().iter().map(|&x| x as f32).collect();
-                    // The buffer would refuse these only at the episode's end; refuse them now.
-                    let reward = [result.reward as f32];
-                    for (field, col) in [
-                        ("obs", &slot.input[..obs_dim]),
-                        ("action", &slot.unit[..]),
-                        ("reward", &reward[..]),
-                        ("next_obs", &next[..]),
-                        ("next_achieved_goal", &next_achieved[..]),
-                    ] {
-                        if col.iter().any(|x| !x.is_finite()) {
-                            return Err(MemoryError::from(HerError::NonFinite { field }).into());
-                        }
-                    }
-                    let p = &mut slot.pending;
-                    p.next_achieved.extend_from_slice(&next_achieved);
-                    p.obs.extend_from_slice(&slot.input[..obs_dim]);
-                    p.achieved.extend_from_slice(&slot.achieved);
-                    p.desired.extend_from_slice(&slot.desired);
-                    p.action.extend_from_slice(&slot.unit);
-                    p.reward.push(result.reward as f32);
-                    p.next_obs.extend_from_slice(&next);
-                    p.ends.push((result.terminated, result.truncated));
-                    slot.achieved.copy_from_slice(&next_achieved);
-                    if over {
-                        p.flush(memory, obs_dim, act_dim, goal_dim)?;
-                    }
-                }
-                _ => memory.push(
-                    &slot.input[..obs_dim],
-                    &slot.unit,
-                    result.reward as f32,
-                    &next,
-                    result.terminated,
-                    result.truncated,
-                    None,
-                )?,
-            }
-            slot.episode_return += result.reward;
-            if over {
-                finished.push(slot.episode_return);
-            } else {
-                slot.obs = Some(result.obs);
-            }
+            finished.extend(slot.record(result, memory, dims)?);
         }
         Ok(finished)
+    }
+}
+
+impl Slot {
+    /// Stores the step just taken (goal tasks: into the pending episode, flushed at its end)
+    /// and advances the episode; returns its return if it ended.
+    fn record(
+        &mut self,
+        result: StepResult,
+        memory: &mut Memory,
+        (obs_dim, act_dim, goal_dim): (usize, usize, Option<usize>),
+    ) -> Result<Option<f64>, CollectError> {
+        let next: Vec<f32> = result.obs.iter().map(|&x| x as f32).collect();
+        let over = result.terminated || result.truncated;
+        match (self.env.as_goal_env(), goal_dim) {
+            (Some(g), Some(goal_dim)) => {
+                let next_achieved: Vec<f32> = g.achieved_goal().iter().map(|&x| x as f32).collect();
+                // The buffer would refuse these only at the episode's end; refuse them now.
+                let reward = [result.reward as f32];
+                for (field, col) in [
+                    ("obs", &self.input[..obs_dim]),
+                    ("action", &self.unit[..]),
+                    ("reward", &reward[..]),
+                    ("next_obs", &next[..]),
+                    ("next_achieved_goal", &next_achieved[..]),
+                ] {
+                    if col.iter().any(|x| !x.is_finite()) {
+                        return Err(MemoryError::from(HerError::NonFinite { field }).into());
+                    }
+                }
+                let p = &mut self.pending;
+                p.obs.extend_from_slice(&self.input[..obs_dim]);
+                p.achieved.extend_from_slice(&self.achieved);
+                p.desired.extend_from_slice(&self.desired);
+                p.action.extend_from_slice(&self.unit);
+                p.reward.push(reward[0]);
+                p.next_obs.extend_from_slice(&next);
+                p.next_achieved.extend_from_slice(&next_achieved);
+                p.ends.push((result.terminated, result.truncated));
+                self.achieved.copy_from_slice(&next_achieved);
+                if over {
+                    p.flush(memory, obs_dim, act_dim, goal_dim)?;
+                }
+            }
+            _ => memory.push(
+                &self.input[..obs_dim],
+                &self.unit,
+                result.reward as f32,
+                &next,
+                result.terminated,
+                result.truncated,
+                None,
+            )?,
+        }
+        self.episode_return += result.reward;
+        if over {
+            Ok(Some(self.episode_return))
+        } else {
+            self.obs = Some(result.obs);
+            Ok(None)
+        }
     }
 }
 
