@@ -264,6 +264,65 @@ fn push_recorded(
     Ok(stored)
 }
 
+/// The trainer state a run starts from: fresh, or restored from its checkpoint.
+struct Start {
+    learner: Learner,
+    replay: Memory,
+    rng: Rng,
+    step: u64,
+    episodes: u64,
+    best: Option<f64>,
+}
+
+impl Start {
+    /// The state of `ckpt_dir`, which must have been written by a run with `config` (up to
+    /// `steps`) on a task with `goal_dim`.
+    fn resume(
+        config: &RunConfig,
+        ckpt_dir: &Path,
+        goal_dim: Option<usize>,
+    ) -> Result<Self, TrainError> {
+        let mut ckpt = checkpoint::load(ckpt_dir)?;
+        let progress =
+            ckpt.meta.progress.clone().ok_or_else(|| {
+                TrainError::Resume("the checkpoint has no trainer progress".into())
+            })?;
+        let mut saved = ckpt.meta.config.clone();
+        saved.train.steps = config.train.steps;
+        if saved != *config {
+            return Err(TrainError::Resume(
+                "the configuration differs from the checkpoint's (only --steps may change)".into(),
+            ));
+        }
+        let mut replay = match ckpt.take_memory() {
+            Some(m @ Memory::Her(_)) if goal_dim.is_some() => m,
+            Some(m @ Memory::Plain(_)) if goal_dim.is_none() => m,
+            Some(_) => {
+                return Err(TrainError::Resume(
+                    "the checkpoint's replay buffer is of the other kind (plain vs hindsight)"
+                        .into(),
+                ))
+            }
+            None => {
+                return Err(TrainError::Resume(
+                    "the checkpoint has no replay buffer".into(),
+                ))
+            }
+        };
+        // A final checkpoint can fall inside an episode; the resumed run starts new ones.
+        replay.abandon_episode();
+        tracing::info!(step = progress.step, "resuming from {}", ckpt_dir.display());
+        Ok(Self {
+            learner: ckpt.learner.with_threads(config.train.threads),
+            replay,
+            rng: progress.rng,
+            step: progress.step,
+            episodes: progress.episodes,
+            best: progress.best_eval_return,
+        })
+    }
+}
+
 fn train_in_pool(
     config: RunConfig,
     opts: &TrainOptions,
@@ -287,54 +346,20 @@ fn train_in_pool(
     std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
     let ckpt_dir = opts.out.join("checkpoint");
 
-    let (mut learner, mut replay, mut rng, mut step, mut episodes, mut best) = if opts.resume {
-        let mut ckpt = checkpoint::load(&ckpt_dir)?;
-        let progress =
-            ckpt.meta.progress.clone().ok_or_else(|| {
-                TrainError::Resume("the checkpoint has no trainer progress".into())
-            })?;
-        let mut saved = ckpt.meta.config.clone();
-        saved.train.steps = tc.steps;
-        if saved != config {
-            return Err(TrainError::Resume(
-                "the configuration differs from the checkpoint's (only --steps may change)".into(),
-            ));
-        }
-        let replay = match ckpt.take_memory() {
-            Some(m @ Memory::Her(_)) if goal_dim.is_some() => m,
-            Some(m @ Memory::Plain(_)) if goal_dim.is_none() => m,
-            Some(_) => {
-                return Err(TrainError::Resume(
-                    "the checkpoint's replay buffer is of the other kind (plain vs hindsight)"
-                        .into(),
-                ))
-            }
-            None => {
-                return Err(TrainError::Resume(
-                    "the checkpoint has no replay buffer".into(),
-                ))
-            }
-        };
-        // A final checkpoint can fall inside an episode; the resumed run starts new ones.
-        let mut replay = replay;
-        replay.abandon_episode();
-        tracing::info!(step = progress.step, "resuming from {}", ckpt_dir.display());
-        let learner = ckpt.learner.with_threads(tc.threads);
-        (
-            learner,
-            replay,
-            progress.rng,
-            progress.step,
-            progress.episodes,
-            progress.best_eval_return,
-        )
+    let Start {
+        mut learner,
+        mut replay,
+        mut rng,
+        mut step,
+        mut episodes,
+        mut best,
+    } = if opts.resume {
+        Start::resume(&config, &ckpt_dir, goal_dim)?
     } else {
         let mut rng = Rng::seed_from_u64(tc.seed);
-        let learner =
-            Learner::new(config.learner.clone(), o, a, &mut rng)?.with_threads(tc.threads);
-        (
-            learner,
-            Memory::new(
+        Start {
+            learner: Learner::new(config.learner.clone(), o, a, &mut rng)?.with_threads(tc.threads),
+            replay: Memory::new(
                 tc.buffer_size,
                 env_obs,
                 a,
@@ -342,10 +367,10 @@ fn train_in_pool(
                 tc.her.unwrap_or_default(),
             ),
             rng,
-            0,
-            0,
-            None,
-        )
+            step: 0,
+            episodes: 0,
+            best: None,
+        }
     };
 
     let prefilled = match prefill {
