@@ -13,7 +13,8 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use egtqc_launch::ros_args::RosArgs;
 use egtqc_node::node::{load, parameters, run, PolicyOptions};
-use egtqc_ros::{domain_id_from_env, node_setup, topics, Network};
+use egtqc_ros::cli::SessionArgs;
+use egtqc_ros::{node_setup, topics};
 
 /// ROS 2 node serving an EG-TQC policy that keeps learning online.
 #[derive(Parser, Debug)]
@@ -25,15 +26,8 @@ struct Cli {
     /// Task the checkpoint must have been trained on (default: the checkpoint's).
     #[arg(long)]
     task: Option<String>,
-    /// Record the session to an MCAP rosbag in this folder (empty: do not record).
-    #[arg(long)]
-    record: Option<PathBuf>,
-    /// Exit cleanly after this many seconds (0: run until stopped).
-    #[arg(long)]
-    duration: Option<f64>,
-    /// DDS interfaces: `loopback` (default), `all`, or comma-separated addresses.
-    #[arg(long, default_value = "loopback")]
-    network: String,
+    #[command(flatten)]
+    session: SessionArgs,
     /// Seed of action sampling and of the learner's minibatches.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -54,9 +48,7 @@ fn real_main() -> Result<()> {
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let (program, ros) = RosArgs::from_argv(&argv).context("parsing --ros-args")?;
     let cli = Cli::parse_from(std::iter::once("egtqc_node".to_string()).chain(program));
-    let duration = egtqc_ros::cli::duration_arg(cli.duration)?;
-    let record = egtqc_ros::cli::record_arg(cli.record);
-    let network: Network = cli.network.parse()?;
+    let session = cli.session.resolve()?;
     let loaded = load(&cli.checkpoint, cli.task.as_deref())?;
     let params = parameters(
         &cli.checkpoint.display().to_string(),
@@ -67,10 +59,10 @@ fn real_main() -> Result<()> {
     let opts = PolicyOptions {
         task: cli.task,
         checkpoint: cli.checkpoint,
-        domain_id: domain_id_from_env()?,
-        network,
-        duration,
-        record,
+        domain_id: session.domain_id,
+        network: session.network,
+        duration: session.duration,
+        record: session.record,
         seed: cli.seed,
         learner_threads: cli.learner_threads.max(1),
         sync_interval: cli.sync_interval.max(1),

@@ -5,13 +5,13 @@
 //!            [--network loopback|all|IP,...] [--ros-args -p realtime:=false ...]
 //! ```
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use egtqc_launch::ros_args::RosArgs;
-use egtqc_ros::{domain_id_from_env, node_setup, topics, Network};
+use egtqc_ros::cli::SessionArgs;
+use egtqc_ros::{node_setup, topics};
 use sim_bridge::node::{parameters, run, BridgeOptions};
 
 /// ROS 2 node that runs a MuJoCo task and stands in for the robot.
@@ -28,15 +28,8 @@ struct Cli {
     /// Seed of the first episode's reset (episode k uses seed + k).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Record the session to an MCAP rosbag in this folder (empty: do not record).
-    #[arg(long)]
-    record: Option<PathBuf>,
-    /// Exit cleanly after this many seconds (0: run until stopped).
-    #[arg(long)]
-    duration: Option<f64>,
-    /// DDS interfaces: `loopback` (default), `all`, or comma-separated addresses.
-    #[arg(long, default_value = "loopback")]
-    network: String,
+    #[command(flatten)]
+    session: SessionArgs,
 }
 
 fn main() -> ExitCode {
@@ -48,17 +41,15 @@ fn real_main() -> Result<()> {
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let (program, ros) = RosArgs::from_argv(&argv).context("parsing --ros-args")?;
     let cli = Cli::parse_from(std::iter::once("sim_bridge".to_string()).chain(program));
-    let duration = egtqc_ros::cli::duration_arg(cli.duration)?;
-    let record = egtqc_ros::cli::record_arg(cli.record);
-    let network: Network = cli.network.parse()?;
+    let session = cli.session.resolve()?;
     let setup = node_setup(topics::SIM_BRIDGE_NODE, &ros, parameters(!cli.fast))?;
     let opts = BridgeOptions {
         task: cli.task,
         seed: cli.seed,
-        domain_id: domain_id_from_env()?,
-        network,
-        duration,
-        record,
+        domain_id: session.domain_id,
+        network: session.network,
+        duration: session.duration,
+        record: session.record,
     };
     let summary = run(&opts, setup)?;
     println!("{}", summary.to_json());

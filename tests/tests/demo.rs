@@ -7,7 +7,7 @@ use std::process::Command;
 use egtqc_core::bag::BagReader;
 use egtqc_core::checkpoint;
 use egtqc_msgs::Observation;
-use egtqc_tests::nodes::binary;
+use egtqc_tests::nodes::{binary, tiny_checkpoint};
 use egtqc_tests::test_domain_id;
 
 #[test]
@@ -77,4 +77,47 @@ fn shortened_demo_produces_a_loadable_checkpoint_bags_and_a_report() {
         "{stdout}"
     );
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `egtqc launch launch_configs/system.launch.yaml` with nothing but the checkpoint: the
+/// defaults (`record:=''`, `duration:=0`) must reach both nodes as "no recording" and "run
+/// until stopped" (here `duration:=4` stops them; a recording default would write bags).
+#[test]
+fn system_launch_file_runs_with_its_defaults() {
+    let dir = std::env::temp_dir().join(format!("egtqc-launch-defaults-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let checkpoint = tiny_checkpoint(&dir.join("train"));
+    let launch_file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../launch_configs/system.launch.yaml");
+    let run = Command::new(binary("egtqc"))
+        .arg("launch")
+        .arg(&launch_file)
+        .arg(format!("checkpoint:={}", checkpoint.display()))
+        .args(["task:=pendulum", "duration:=4"])
+        .current_dir(&dir)
+        .env("ROS_DOMAIN_ID", test_domain_id(22).to_string())
+        .output()
+        .expect("run egtqc launch");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        run.status.success(),
+        "launch failed\nstdout:\n{stdout}\nstderr:\n{stderr}"
+    );
+    // Each node prints its JSON summary on a clean exit, behind the launcher's prefix.
+    for node in ["[sim_bridge]", "[egtqc_policy]"] {
+        assert!(
+            stdout
+                .lines()
+                .any(|l| l.starts_with(node) && l.contains('{')),
+            "no summary from {node}:\n{stdout}"
+        );
+    }
+    let entries: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert_eq!(entries, ["train"], "nothing recorded by default");
+    let _ = std::fs::remove_dir_all(&dir);
 }
