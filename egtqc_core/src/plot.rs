@@ -12,7 +12,7 @@ use crate::metrics::{read_records, Record};
 /// One run's curves.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RunCurves {
-    /// Legend group (the algorithm).
+    /// Legend group (the algorithm; for TQC with its fixed γ).
     pub label: String,
     /// (step, mean evaluation return).
     pub eval: Vec<(f64, f64)>,
@@ -20,8 +20,18 @@ pub struct RunCurves {
     pub gamma: Vec<(f64, f64)>,
 }
 
-/// Reads a run directory's `metrics.jsonl` and the algorithm from `summary.json` (falling back
-/// to the directory name).
+/// The legend group of a run from its `summary.json`: the algorithm, and for TQC its fixed γ
+/// (runs with different fixed discounts are different curves, as in the paper's Figure 3).
+fn run_label(summary: &serde_json::Value) -> Option<String> {
+    let algo = summary["algo"].as_str()?;
+    match (algo, summary["final_gamma"].as_f64()) {
+        ("tqc", Some(gamma)) => Some(format!("tqc γ={gamma}")),
+        _ => Some(algo.to_string()),
+    }
+}
+
+/// Reads a run directory's `metrics.jsonl` and its legend group from `summary.json` (falling
+/// back to the directory name).
 ///
 /// # Errors
 /// The metrics file cannot be read.
@@ -30,7 +40,7 @@ pub fn load_run(dir: &Path) -> std::io::Result<RunCurves> {
     let label = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
-        .and_then(|v| v["algo"].as_str().map(str::to_string))
+        .and_then(|v| run_label(&v))
         .unwrap_or_else(|| {
             dir.file_name()
                 .map_or("run".into(), |n| n.to_string_lossy().into_owned())
@@ -46,6 +56,16 @@ pub fn load_run(dir: &Path) -> std::io::Result<RunCurves> {
         }
     }
     Ok(curves)
+}
+
+impl RunCurves {
+    /// Drops the points after environment step `step` (to compare runs of different lengths
+    /// over their common part).
+    pub fn until(mut self, step: f64) -> Self {
+        self.eval.retain(|&(x, _)| x <= step);
+        self.gamma.retain(|&(x, _)| x <= step);
+        self
+    }
 }
 
 /// (step, mean, std) points of a band.
@@ -448,6 +468,27 @@ mod tests {
         let b = [(0.0, 3.0), (10.0, 3.0), (20.0, 9.0)];
         let s = mean_std(&[&a, &b]);
         assert_eq!(s, vec![(0.0, 2.0, 1.0), (10.0, 3.0, 0.0)]);
+    }
+
+    #[test]
+    fn tqc_runs_are_grouped_by_their_fixed_gamma() {
+        let tqc = serde_json::json!({"algo": "tqc", "final_gamma": 0.97});
+        let eg = serde_json::json!({"algo": "eg-tqc", "final_gamma": 0.9712});
+        assert_eq!(run_label(&tqc).as_deref(), Some("tqc γ=0.97"));
+        assert_eq!(run_label(&eg).as_deref(), Some("eg-tqc"));
+        assert_eq!(run_label(&serde_json::json!({})), None);
+    }
+
+    #[test]
+    fn until_keeps_the_common_part() {
+        let run = RunCurves {
+            label: "x".into(),
+            eval: vec![(1.0, 1.0), (2.0, 2.0), (3.0, 3.0)],
+            gamma: vec![(1.0, 0.98), (3.0, 0.97)],
+        }
+        .until(2.0);
+        assert_eq!(run.eval, [(1.0, 1.0), (2.0, 2.0)]);
+        assert_eq!(run.gamma, [(1.0, 0.98)]);
     }
 
     #[test]

@@ -57,6 +57,9 @@ enum Command {
         /// Figure title.
         #[arg(long, default_value = "EG-TQC vs TQC")]
         title: String,
+        /// Draw only up to this environment step.
+        #[arg(long)]
+        until: Option<u64>,
     },
 }
 
@@ -643,7 +646,12 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
-        Command::Plot { runs, out, title } => {
+        Command::Plot {
+            runs,
+            out,
+            title,
+            until,
+        } => {
             let png = match out.extension().and_then(|e| e.to_str()) {
                 Some("svg") => false,
                 Some("png") => true,
@@ -656,6 +664,10 @@ fn main() -> Result<()> {
                 .iter()
                 .map(|r| {
                     egtqc_core::plot::load_run(r)
+                        .map(|c| match until {
+                            Some(step) => c.until(step as f64),
+                            None => c,
+                        })
                         .with_context(|| format!("reading {}", r.join("metrics.jsonl").display()))
                 })
                 .collect::<Result<Vec<_>>>()?;
