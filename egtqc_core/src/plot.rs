@@ -402,7 +402,9 @@ pub fn learning_curves_svg(runs: &[RunCurves], title: &str) -> String {
     let all_x = runs
         .iter()
         .flat_map(|r| r.eval.iter().chain(&r.gamma).map(|p| p.0));
-    let xr = (0.0, range(all_x).1);
+    // From 0 to the last step, unpadded, so that the ticks fall on round step counts.
+    let last = all_x.filter(|x| x.is_finite()).fold(0.0, f64::max);
+    let xr = (0.0, if last > 0.0 { last } else { 1.0 });
     let ret = Panel {
         x0: 80.0,
         y0: 50.0,
@@ -423,10 +425,12 @@ pub fn learning_curves_svg(runs: &[RunCurves], title: &str) -> String {
         xr,
         yr: range(runs.iter().flat_map(|r| r.gamma.iter().map(|p| p.1))),
     };
+    // The legend starts under the panels, one line per group.
+    let height = 440.0_f64.max(395.0 + 18.0 * groups.len() as f64);
     let mut svg = String::new();
     let _ = write!(
         svg,
-        r##"<svg xmlns="http://www.w3.org/2000/svg" width="1060" height="440" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"##
+        r##"<svg xmlns="http://www.w3.org/2000/svg" width="1060" height="{height}" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"##
     );
     let _ = write!(
         svg,
@@ -477,6 +481,23 @@ mod tests {
         assert_eq!(run_label(&tqc).as_deref(), Some("tqc γ=0.97"));
         assert_eq!(run_label(&eg).as_deref(), Some("eg-tqc"));
         assert_eq!(run_label(&serde_json::json!({})), None);
+    }
+
+    #[test]
+    fn the_figure_grows_to_hold_every_legend_entry() {
+        let runs: Vec<RunCurves> = (0..5)
+            .map(|i| RunCurves {
+                label: format!("algo {i}"),
+                eval: vec![(0.0, 1.0), (100.0, 2.0)],
+                gamma: vec![(0.0, 0.98)],
+            })
+            .collect();
+        let svg = learning_curves_svg(&runs, "t");
+        // The last entry's baseline is at 395 + 18 * 4 = 467, with a line of margin below.
+        assert!(svg.contains(r#"height="485""#), "{}", &svg[..200]);
+        assert!(svg.contains("algo 4 (1 runs)"));
+        // Ticks on round steps: 0, 25, 50, 75, 100.
+        assert!(svg.contains(">25</text>") && svg.contains(">100</text>"));
     }
 
     #[test]
