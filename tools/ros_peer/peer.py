@@ -547,11 +547,17 @@ def main():
     try:
         args.run(peer, args)
     except SystemExit:
+        peer.close()
         raise
     except Exception as e:
-        fail(f"{type(e).__name__}: {e}")
-    finally:
         peer.close()
+        fail(f"{type(e).__name__}: {e}")
+    # Done, and everything is printed. Leave without tearing rclpy down: Fast DDS can crash
+    # (SIGSEGV) when a subscription is destroyed while samples are still arriving, which
+    # happened once in CI after `echo` had printed every message. The OS frees it all.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":
