@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::collector::{CollectError, Collector};
+use crate::collector::{uniform_action, CollectError, Collector};
 use crate::env::{self, EnvError};
 use crate::her::HerConfig;
 use crate::memory::Memory;
@@ -108,16 +108,11 @@ pub fn bench_collect(
         HerConfig::default(),
     );
     let mut rng = Rng::seed_from_u64(seed);
-    let random = |_: usize, _: &[f32], unit: &mut [f32], rng: &mut Rng| {
-        for u in unit {
-            *u = rng.uniform_range(-1.0, 1.0) as f32;
-        }
-    };
     let t = Instant::now();
     let mut done = 0;
     while done < steps {
         let k = envs.min(steps - done);
-        c.step(k, &mut rng, random, &mut memory)?;
+        c.step(k, &mut rng, uniform_action, &mut memory)?;
         done += k;
     }
     let secs = t.elapsed().as_secs_f64();

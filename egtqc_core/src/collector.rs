@@ -116,6 +116,14 @@ struct Slot {
     pending: PendingEpisode,
 }
 
+/// A uniformly random action in [−1, 1] (the warm-up policy), in the shape
+/// [`Collector::step`]'s `choose` takes.
+pub fn uniform_action(_copy: usize, _input: &[f32], unit: &mut [f32], rng: &mut Rng) {
+    for u in unit {
+        *u = rng.uniform_range(-1.0, 1.0) as f32;
+    }
+}
+
 fn to_f32(v: &[f64], out: &mut Vec<f32>) {
     out.clear();
     out.extend(v.iter().map(|&x| x as f32));
@@ -353,12 +361,6 @@ mod tests {
     use super::*;
     use crate::her::HerConfig;
 
-    fn random(_: usize, _: &[f32], unit: &mut [f32], rng: &mut Rng) {
-        for u in unit {
-            *u = rng.uniform_range(-1.0, 1.0) as f32;
-        }
-    }
-
     fn memory_for(c: &Collector, capacity: usize) -> Memory {
         Memory::new(
             capacity,
@@ -376,7 +378,7 @@ mod tests {
         let mut rng = Rng::seed_from_u64(3);
         let mut returns = Vec::new();
         for _ in 0..rounds {
-            returns.extend(c.step(n, &mut rng, random, &mut memory).unwrap());
+            returns.extend(c.step(n, &mut rng, uniform_action, &mut memory).unwrap());
         }
         let (columns, _) = memory.plain().unwrap().columns();
         (returns, columns.concat())
@@ -406,7 +408,7 @@ mod tests {
         let mut rng = Rng::seed_from_u64(1);
         // Fetch episodes are 50 steps: two complete episodes per copy, then 10 steps pending.
         for _ in 0..110 {
-            c.step(3, &mut rng, random, &mut memory).unwrap();
+            c.step(3, &mut rng, uniform_action, &mut memory).unwrap();
         }
         let Memory::Her(her) = &memory else {
             panic!("goal tasks store hindsight buffers")
@@ -438,7 +440,7 @@ mod tests {
         let mut memory = memory_for(&c, 1_000);
         let mut rng = Rng::seed_from_u64(2);
         for _ in 0..20 {
-            c.step(2, &mut rng, random, &mut memory).unwrap();
+            c.step(2, &mut rng, uniform_action, &mut memory).unwrap();
         }
         let nan = |i: usize, _: &[f32], unit: &mut [f32], _: &mut Rng| {
             unit.fill(if i == 1 { f32::NAN } else { 0.0 });
@@ -450,7 +452,7 @@ mod tests {
         // 50 more rounds complete one episode each.
         assert!(!c.between_episodes());
         for _ in 0..50 {
-            c.step(2, &mut rng, random, &mut memory).unwrap();
+            c.step(2, &mut rng, uniform_action, &mut memory).unwrap();
         }
         assert_eq!(memory.len(), 100);
     }

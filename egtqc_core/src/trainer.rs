@@ -24,7 +24,7 @@ use thiserror::Error;
 
 use crate::bag::episodes::{check_shape, unscale_action, Episode, SessionError, TaskShape};
 use crate::checkpoint::{self, CheckpointError, TrainerProgress};
-use crate::collector::{CollectError, Collector};
+use crate::collector::{uniform_action, CollectError, Collector};
 use crate::env::{self, EnvError};
 use crate::eval::evaluate;
 use crate::memory::{Memory, MemoryError, StepGoals};
@@ -433,9 +433,7 @@ fn train_in_pool(
                 &mut rng,
                 |i, input, unit, rng| {
                     if before + (i as u64) < learning_starts {
-                        for u in unit.iter_mut() {
-                            *u = rng.uniform_range(-1.0, 1.0) as f32;
-                        }
+                        uniform_action(i, input, unit, rng);
                     } else {
                         learner.act(input, false, rng, unit);
                     }
