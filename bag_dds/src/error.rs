@@ -6,7 +6,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum BagDdsError {
     #[error(transparent)]
-    Bag(#[from] egtqc_core::bag::BagError),
+    Bag(#[from] egtqc_bag::BagError),
     #[error("cannot create the DDS {what} for `{topic}`: {message}")]
     Create {
         what: &'static str,

@@ -14,8 +14,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use egtqc_bag::WriterOptions;
 use egtqc_bag_dds::{play, record, PlayOptions, RecordOptions};
-use egtqc_core::bag::WriterOptions;
 use egtqc_ros::{domain_id_from_env, open_context, Network, Stop};
 
 /// Record ROS 2 topics into an MCAP rosbag, or play one back, over DDS.

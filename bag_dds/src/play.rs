@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use egtqc_core::bag::{BagReader, TopicInfo};
+use egtqc_bag::{BagReader, TopicInfo};
 use egtqc_ros::Stop;
 use rustdds::no_key::DataWriter;
 use rustdds::{DomainParticipant, Publisher, QosPolicies, Timestamp, TopicKind};

@@ -7,7 +7,7 @@
 //! every writer offers it, so latched messages get recorded), and stores that profile in the
 //! bag; the player republishes with the stored profile, as `ros2 bag play` does.
 
-use egtqc_core::bag::QosSummary;
+use egtqc_bag::QosSummary;
 use rustdds::discovery::DiscoveredWriterData;
 use rustdds::policy::{Durability, History, Reliability};
 use rustdds::{QosPolicies, QosPolicyBuilder};

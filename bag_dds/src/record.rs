@@ -13,7 +13,7 @@ use std::collections::{BTreeSet, HashMap};
 use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use egtqc_core::bag::{BagWriter, TopicId, WriteSummary, WriterOptions};
+use egtqc_bag::{BagWriter, TopicId, WriteSummary, WriterOptions};
 use egtqc_ros::Stop;
 use rustdds::discovery::DiscoveredWriterData;
 use rustdds::no_key::SimpleDataReader;

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use egtqc_core::bag::{BagReader, BagWriter, QosSummary, WriterOptions};
+use egtqc_bag::{BagReader, BagWriter, QosSummary, WriterOptions};
 use egtqc_msgs::{Float64MultiArray, Header, Observation, RosType, Time};
 use egtqc_tests::{loopback_context, spawn_spinner, test_domain_id, RosPeer};
 use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions};

@@ -14,7 +14,7 @@
 
 use rayon::prelude::*;
 
-use crate::env::{self, Env, EnvError, EnvSpec, GoalEnv, StepResult};
+use crate::env::{Env, EnvError, EnvSpec, GoalEnv, StepResult, TaskRegistry};
 use crate::her::HerError;
 use crate::memory::{Memory, MemoryError, StepGoals};
 use crate::rng::Rng;
@@ -139,17 +139,17 @@ pub struct Collector {
 }
 
 impl Collector {
-    /// `n` copies of the registry task `task`.
+    /// `n` copies of the task `task`, built by `tasks`.
     ///
     /// # Errors
-    /// The task cannot be built ([`env::make`]), or `n` is 0 or its threads cannot start
-    /// ([`EnvError::State`]).
-    pub fn new(task: &str, n: usize) -> Result<Self, EnvError> {
+    /// The task cannot be built ([`TaskRegistry::make`]), or `n` is 0 or its threads cannot
+    /// start ([`EnvError::State`]).
+    pub fn new(tasks: &dyn TaskRegistry, task: &str, n: usize) -> Result<Self, EnvError> {
         if n == 0 {
             return Err(EnvError::State("at least one environment is needed".into()));
         }
         let envs = (0..n)
-            .map(|_| env::make(task))
+            .map(|_| tasks.make(task))
             .collect::<Result<Vec<_>, _>>()?;
         let spec = envs[0].spec().clone();
         let goal_dim = envs[0].as_goal_env().map(|g| g.goal_dim());
@@ -359,6 +359,7 @@ impl Slot {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::BuiltinTasks;
     use crate::her::HerConfig;
 
     fn memory_for(c: &Collector, capacity: usize) -> Memory {
@@ -373,7 +374,7 @@ mod tests {
 
     /// Runs `rounds` rounds of `n` pendulum copies from seed 3; the buffer's rows.
     fn pendulum_rows(n: usize, rounds: usize) -> (Vec<f64>, Vec<f32>) {
-        let mut c = Collector::new("pendulum", n).unwrap();
+        let mut c = Collector::new(&BuiltinTasks, "pendulum", n).unwrap();
         let mut memory = memory_for(&c, 10_000);
         let mut rng = Rng::seed_from_u64(3);
         let mut returns = Vec::new();
@@ -402,65 +403,9 @@ mod tests {
     }
 
     #[test]
-    fn goal_episodes_stay_contiguous_across_copies() {
-        let mut c = Collector::new("fetch:reach", 3).unwrap();
-        let mut memory = memory_for(&c, 10_000);
-        let mut rng = Rng::seed_from_u64(1);
-        // Fetch episodes are 50 steps: two complete episodes per copy, then 10 steps pending.
-        for _ in 0..110 {
-            c.step(3, &mut rng, uniform_action, &mut memory).unwrap();
-        }
-        let Memory::Her(her) = &memory else {
-            panic!("goal tasks store hindsight buffers")
-        };
-        assert_eq!((her.episodes(), her.len()), (6, 300));
-        assert_eq!(her.in_progress_len(), 0, "pending steps wait in their copy");
-        let snap = her.snapshot();
-        for (e, rows) in snap.ep_t.chunks(50).enumerate() {
-            let t: Vec<u32> = rows.to_vec();
-            assert_eq!(
-                t,
-                (0..50).collect::<Vec<u32>>(),
-                "episode {e} is contiguous"
-            );
-            let ids = &snap.ep_id[e * 50..(e + 1) * 50];
-            assert!(ids.iter().all(|&id| id == ids[0]));
-            let goals = &snap.desired_goal[e * 150..(e + 1) * 150];
-            assert!(
-                goals.chunks(3).all(|g| g == &goals[..3]),
-                "episode {e} keeps one goal"
-            );
-        }
-        assert!(!c.between_episodes());
-    }
-
-    #[test]
-    fn a_refused_step_stores_nothing_and_the_copy_starts_over() {
-        let mut c = Collector::new("fetch:reach", 2).unwrap();
-        let mut memory = memory_for(&c, 1_000);
-        let mut rng = Rng::seed_from_u64(2);
-        for _ in 0..20 {
-            c.step(2, &mut rng, uniform_action, &mut memory).unwrap();
-        }
-        let nan = |i: usize, _: &[f32], unit: &mut [f32], _: &mut Rng| {
-            unit.fill(if i == 1 { f32::NAN } else { 0.0 });
-        };
-        let err = c.step(2, &mut rng, nan, &mut memory).unwrap_err();
-        assert!(matches!(err, CollectError::Env(_)), "{err}");
-        assert_eq!(memory.len(), 0);
-        // The first copy's step was stored and its episode goes on; the second starts over.
-        // 50 more rounds complete one episode each.
-        assert!(!c.between_episodes());
-        for _ in 0..50 {
-            c.step(2, &mut rng, uniform_action, &mut memory).unwrap();
-        }
-        assert_eq!(memory.len(), 100);
-    }
-
-    #[test]
     fn zero_copies_are_refused() {
         assert!(matches!(
-            Collector::new("pendulum", 0),
+            Collector::new(&BuiltinTasks, "pendulum", 0),
             Err(EnvError::State(_))
         ));
     }

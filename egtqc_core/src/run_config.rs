@@ -36,7 +36,7 @@ pub enum RunConfigError {
 }
 
 /// Which learner a run uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Algo {
     /// TQC with the entropy-guided discount.
@@ -46,12 +46,26 @@ pub enum Algo {
 }
 
 impl Algo {
-    /// The CLI spelling.
+    /// Every algorithm, in the order a help text lists them.
+    pub const ALL: [Algo; 2] = [Algo::EgTqc, Algo::Tqc];
+
+    /// The CLI and run-file spelling.
     pub fn name(self) -> &'static str {
         match self {
             Self::EgTqc => "eg-tqc",
             Self::Tqc => "tqc",
         }
+    }
+}
+
+impl std::str::FromStr for Algo {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| format!("unknown algorithm {s:?}; expected eg-tqc or tqc"))
     }
 }
 
@@ -239,6 +253,60 @@ pub const DMC_TOML: &str = include_str!("../configs/dmc.toml");
 
 /// The shipped Fetch + HER configuration (paper settings).
 pub const FETCH_TOML: &str = include_str!("../configs/fetch.toml");
+
+/// A run file shipped with egtqc, embedded in the binary.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ShippedRunFile {
+    /// Its name (`pendulum`, `dmc`, `fetch`), as the CLI and the sweep grid spell it.
+    pub name: &'static str,
+    /// Its TOML text.
+    pub text: &'static str,
+}
+
+impl ShippedRunFile {
+    /// Every shipped run file.
+    pub const ALL: [ShippedRunFile; 3] = [
+        ShippedRunFile {
+            name: "pendulum",
+            text: PENDULUM_TOML,
+        },
+        ShippedRunFile {
+            name: "dmc",
+            text: DMC_TOML,
+        },
+        ShippedRunFile {
+            name: "fetch",
+            text: FETCH_TOML,
+        },
+    ];
+
+    /// The run file of a task's family: `fetch.toml` for `fetch:*`, `dmc.toml` for `dmc:*`,
+    /// `pendulum.toml` otherwise.
+    pub fn for_task(task: &str) -> Self {
+        let name = match task.split_once(':') {
+            Some(("fetch", _)) => "fetch",
+            Some(("dmc", _)) => "dmc",
+            _ => "pendulum",
+        };
+        Self::by_name(name).expect("every family has a shipped run file")
+    }
+
+    /// The shipped run file called `name` (with or without `.toml`).
+    pub fn by_name(name: &str) -> Option<Self> {
+        let name = name.strip_suffix(".toml").unwrap_or(name);
+        Self::ALL.into_iter().find(|f| f.name == name)
+    }
+
+    /// Parses it, with `task` as the run's task.
+    ///
+    /// # Errors
+    /// Never for the shipped text unless `task` makes it inconsistent (see [`RunConfig::parse`]).
+    pub fn config_for(self, task: &str) -> Result<RunConfig, RunConfigError> {
+        let mut config = RunConfig::parse(self.text, &format!("{}.toml", self.name))?;
+        config.train.task = task.to_string();
+        Ok(config)
+    }
+}
 
 #[cfg(test)]
 mod tests {

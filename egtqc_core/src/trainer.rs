@@ -7,9 +7,12 @@
 //! environment step is followed by `updates_per_step` gradient steps (sb3's `train_freq = 1`).
 //! With `envs` copies of the task ([`Collector`]) a round steps every copy once, then runs the
 //! gradient steps of all the new environment steps.
-//! Recorded sessions (`train --from-bag`) prefill the buffer before the first step; with at
-//! least one batch of them the random phase is skipped, and `offline` runs drop the
-//! environment steps altogether (each loop step is then `updates_per_step` updates).
+//! A [`TransitionSource`] (recorded sessions, `train --from-bag`) prefills the buffer before the
+//! first step; with at least one batch of them the random phase is skipped, and `offline` runs
+//! drop the environment steps altogether (each loop step is then `updates_per_step` updates).
+//! Tasks come from a [`TaskRegistry`], and whoever watches the run (a progress bar, a sweep's
+//! status) does so through a [`TrainCallback`]: the learner knows neither simulators, bags nor
+//! terminals, and callbacks only observe, so a run's numbers never depend on who watches.
 //! Checkpoints are taken between episodes (of every copy), where the whole trainer state is
 //! the learner, the replay buffer, the counters and one RNG — so `--resume` continues bit for
 //! bit. (With several copies and tasks that terminate early, the copies may rarely be between
@@ -18,20 +21,21 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::bag::episodes::{check_shape, unscale_action, Episode, SessionError, TaskShape};
 use crate::checkpoint::{self, CheckpointError, TrainerProgress};
 use crate::collector::{uniform_action, CollectError, Collector};
-use crate::env::{self, EnvError};
+use crate::env::{Env, EnvError, EnvSpec, TaskRegistry};
 use crate::eval::evaluate;
-use crate::memory::{Memory, MemoryError, StepGoals};
+use crate::memory::{Memory, MemoryError};
 use crate::metrics::{EvalRecord, MetricsWriter, Record, TrainRecord};
 use crate::rng::Rng;
-use crate::run_config::RunConfig;
+use crate::run_config::{RunConfig, TrainConfig};
 use crate::tqc::{Batch, Learner, LearnerError, UpdateStats};
+
+/// An error of a [`TransitionSource`], boxed so the learner does not know the source's types.
+pub type SourceError = Box<dyn std::error::Error + Send + Sync>;
 
 /// Why training stopped early.
 #[derive(Debug, Error)]
@@ -64,7 +68,7 @@ pub enum TrainError {
     Unsupported(String),
     /// Recorded transitions that do not fit the task.
     #[error("recorded transitions: {0}")]
-    Prefill(#[from] SessionError),
+    Prefill(SourceError),
 }
 
 impl From<CollectError> for TrainError {
@@ -81,11 +85,27 @@ fn crossed(before: u64, after: u64, interval: u64) -> bool {
     after / interval != before / interval
 }
 
+/// Experience recorded elsewhere (a bag of a robot session, say) that a run starts from.
+pub trait TransitionSource: Sync {
+    /// Checks that the transitions fit the task and pushes them into `memory`, actions mapped
+    /// to [−1, 1] through `spec`'s bounds, goal tasks (`goal_dim`) with their goals; returns
+    /// how many were stored.
+    ///
+    /// # Errors
+    /// Transitions that do not fit the task, or that the buffer refuses.
+    fn fill(
+        &self,
+        memory: &mut Memory,
+        spec: &EnvSpec,
+        goal_dim: Option<usize>,
+    ) -> Result<u64, SourceError>;
+}
+
 /// Recorded experience to start from (`train --from-bag`).
-#[derive(Clone, Debug, Default)]
-pub struct Prefill {
-    /// Runs of consecutive recorded steps ([`crate::bag::episodes::split_episodes`]).
-    pub episodes: Vec<Episode>,
+#[derive(Clone, Copy)]
+pub struct Prefill<'a> {
+    /// Where the transitions come from.
+    pub source: &'a dyn TransitionSource,
     /// Learn from the recording only: no environment steps except evaluation.
     pub offline: bool,
 }
@@ -97,9 +117,41 @@ pub struct TrainOptions {
     pub out: PathBuf,
     /// Continue from `out/checkpoint`.
     pub resume: bool,
-    /// Draw a progress bar on stderr.
-    pub progress: bool,
 }
+
+/// Where a run stands after one round of collection and updates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RoundInfo {
+    /// Environment steps so far.
+    pub step: u64,
+    /// Steps the run will take.
+    pub total: u64,
+    /// Mean return of the last evaluation (NaN before the first).
+    pub last_eval: f64,
+    /// γ_H now.
+    pub gamma: f64,
+    /// α now.
+    pub alpha: f64,
+}
+
+/// Hooks into the training loop, in the manner of stable-baselines3's callbacks: progress
+/// bars, status files and live plots attach here instead of inside the loop. Callbacks only
+/// observe; every method has an empty default.
+pub trait TrainCallback: Send {
+    /// Before the first round: the step the run starts at (non-zero when resumed) and its end.
+    fn on_start(&mut self, _start_step: u64, _total_steps: u64) {}
+    /// After each round of collection and updates.
+    fn on_round(&mut self, _round: &RoundInfo) {}
+    /// After each evaluation.
+    fn on_eval(&mut self, _eval: &EvalRecord) {}
+    /// After a checkpoint was written to `dir` at `step`.
+    fn on_checkpoint(&mut self, _step: u64, _dir: &Path) {}
+    /// When the run has ended and `summary.json` is written.
+    fn on_end(&mut self, _summary: &TrainSummary) {}
+}
+
+/// The callback that watches nothing.
+impl TrainCallback for () {}
 
 /// What `summary.json` holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -144,6 +196,15 @@ struct Window {
 }
 
 impl Window {
+    fn starting_at(step: u64, last: UpdateStats) -> Self {
+        Self {
+            started: Some(Instant::now()),
+            start_step: step,
+            last,
+            ..Self::default()
+        }
+    }
+
     fn add(&mut self, s: UpdateStats) {
         self.n += 1;
         for (acc, v) in
@@ -172,12 +233,17 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
     }
 }
 
-/// Trains according to `config`, writing into `opts.out`.
+/// Trains according to `config` on a task of `tasks`, writing into `opts.out`.
 ///
 /// # Errors
 /// See [`TrainError`].
-pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
-    train_with(config, opts, None)
+pub fn train(
+    config: RunConfig,
+    opts: &TrainOptions,
+    tasks: &dyn TaskRegistry,
+    callback: &mut dyn TrainCallback,
+) -> Result<TrainSummary, TrainError> {
+    train_with(config, opts, tasks, None, callback)
 }
 
 /// [`train`], starting from recorded transitions (see the module docs).
@@ -188,7 +254,9 @@ pub fn train(config: RunConfig, opts: &TrainOptions) -> Result<TrainSummary, Tra
 pub fn train_with(
     config: RunConfig,
     opts: &TrainOptions,
-    prefill: Option<&Prefill>,
+    tasks: &dyn TaskRegistry,
+    prefill: Option<Prefill<'_>>,
+    callback: &mut dyn TrainCallback,
 ) -> Result<TrainSummary, TrainError> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(config.train.threads)
@@ -201,67 +269,10 @@ pub fn train_with(
         })?;
     // Inside the pool this thread is one of its workers, so an update's shards run here and on
     // the other workers without a hand-off.
-    pool.install(|| train_in_pool(config, opts, prefill))
-}
-
-/// Pushes the recorded transitions into `memory`: (obs_t, applied_action_{t+1} mapped back
-/// to [−1, 1], reward_{t+1}, obs_{t+1}, flags_{t+1}); goal tasks with their goals, and a run
-/// that was cut before its end is abandoned (HER samples whole episodes only). Returns the
-/// transitions stored.
-fn push_recorded(
-    memory: &mut Memory,
-    episodes: &[Episode],
-    spec: &env::EnvSpec,
-    goal_dim: Option<usize>,
-) -> Result<u64, TrainError> {
-    check_shape(
-        episodes,
-        &TaskShape {
-            task: spec.name.clone(),
-            obs_dim: spec.obs_dim,
-            act_dim: spec.act_dim(),
-            goal_dim,
-        },
-    )?;
-    let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-    let mut unit = vec![0.0f32; spec.act_dim()];
-    let mut stored = 0u64;
-    for e in episodes.iter().filter(|e| !e.is_empty()) {
-        for w in e.steps.windows(2) {
-            let (s, n) = (&w[0].msg, &w[1].msg);
-            unscale_action(
-                &n.applied_action,
-                &spec.action_low,
-                &spec.action_high,
-                &mut unit,
-            );
-            let (obs, next) = (f32s(&s.observation), f32s(&n.observation));
-            let (achieved, desired, next_achieved) = (
-                f32s(&s.achieved_goal),
-                f32s(&s.desired_goal),
-                f32s(&n.achieved_goal),
-            );
-            let goals = goal_dim.map(|_| StepGoals {
-                achieved: &achieved,
-                desired: &desired,
-                next_achieved: &next_achieved,
-            });
-            memory.push(
-                &obs,
-                &unit,
-                n.reward as f32,
-                &next,
-                n.terminated,
-                n.truncated,
-                goals,
-            )?;
-            stored += 1;
-        }
-        if !e.is_done() {
-            memory.abandon_episode();
-        }
-    }
-    Ok(stored)
+    pool.install(|| {
+        let mut run = Run::open(config, opts, tasks, prefill)?;
+        run.run(callback)
+    })
 }
 
 /// The trainer state a run starts from: fresh, or restored from its checkpoint.
@@ -275,6 +286,34 @@ struct Start {
 }
 
 impl Start {
+    /// A fresh run of `config` with `obs_dim`/`act_dim`-sized transitions on a task with
+    /// `goal_dim`.
+    fn fresh(
+        config: &RunConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        goal_dim: Option<usize>,
+    ) -> Result<Self, TrainError> {
+        let tc = &config.train;
+        let mut rng = Rng::seed_from_u64(tc.seed);
+        let input = obs_dim + goal_dim.unwrap_or(0);
+        Ok(Self {
+            learner: Learner::new(config.learner.clone(), input, act_dim, &mut rng)?
+                .with_threads(tc.threads),
+            replay: Memory::new(
+                tc.buffer_size,
+                obs_dim,
+                act_dim,
+                goal_dim,
+                tc.her.unwrap_or_default(),
+            ),
+            rng,
+            step: 0,
+            episodes: 0,
+            best: None,
+        })
+    }
+
     /// The state of `ckpt_dir`, which must have been written by a run with `config` (up to
     /// `steps`) on a task with `goal_dim`.
     fn resume(
@@ -323,234 +362,287 @@ impl Start {
     }
 }
 
-fn train_in_pool(
+/// One training run in progress: its tasks, its state and its outputs.
+struct Run {
     config: RunConfig,
-    opts: &TrainOptions,
-    prefill: Option<&Prefill>,
-) -> Result<TrainSummary, TrainError> {
-    let tc = config.train.clone();
-    let mut collector = Collector::new(&tc.task, tc.envs)?;
-    let mut eval_env = env::make(&tc.task)?;
-    let spec = collector.spec().clone();
-    let goal_dim = collector.goal_dim();
-    if prefill.is_some() && opts.resume {
-        return Err(TrainError::Unsupported(
-            "recorded transitions cannot be added to a resumed run (its buffer is restored from \
-             the checkpoint)"
-                .into(),
-        ));
-    }
-    let (env_obs, a) = (spec.obs_dim, spec.act_dim());
-    // The policy of a goal task sees the observation followed by the desired goal.
-    let o = env_obs + goal_dim.unwrap_or(0);
-    std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
-    let ckpt_dir = opts.out.join("checkpoint");
+    tc: TrainConfig,
+    out: PathBuf,
+    collector: Collector,
+    eval_env: Box<dyn Env>,
+    learner: Learner,
+    replay: Memory,
+    rng: Rng,
+    step: u64,
+    episodes: u64,
+    best: Option<f64>,
+    prefilled: Option<u64>,
+    offline: bool,
+    learning_starts: u64,
+    metrics: MetricsWriter,
+    batch: Batch,
+    window: Window,
+    started: Instant,
+    last_eval: f64,
+    last_success: Option<f64>,
+    checkpoint_due: bool,
+}
 
-    let Start {
-        mut learner,
-        mut replay,
-        mut rng,
-        mut step,
-        mut episodes,
-        mut best,
-    } = if opts.resume {
-        Start::resume(&config, &ckpt_dir, goal_dim)?
-    } else {
-        let mut rng = Rng::seed_from_u64(tc.seed);
-        Start {
-            learner: Learner::new(config.learner.clone(), o, a, &mut rng)?.with_threads(tc.threads),
-            replay: Memory::new(
-                tc.buffer_size,
-                env_obs,
-                a,
-                goal_dim,
-                tc.her.unwrap_or_default(),
-            ),
-            rng,
-            step: 0,
-            episodes: 0,
-            best: None,
+impl Run {
+    /// Builds the tasks, restores or creates the state, and prefills the buffer.
+    fn open(
+        config: RunConfig,
+        opts: &TrainOptions,
+        tasks: &dyn TaskRegistry,
+        prefill: Option<Prefill<'_>>,
+    ) -> Result<Self, TrainError> {
+        let tc = config.train.clone();
+        let collector = Collector::new(tasks, &tc.task, tc.envs)?;
+        let eval_env = tasks.make(&tc.task)?;
+        let spec = collector.spec().clone();
+        let goal_dim = collector.goal_dim();
+        if prefill.is_some() && opts.resume {
+            return Err(TrainError::Unsupported(
+                "recorded transitions cannot be added to a resumed run (its buffer is restored \
+                 from the checkpoint)"
+                    .into(),
+            ));
         }
-    };
-
-    let prefilled = match prefill {
-        Some(p) => {
-            let n = push_recorded(&mut replay, &p.episodes, &spec, goal_dim)?;
-            tracing::info!(transitions = n, "replay buffer prefilled from recordings");
-            Some(n)
-        }
-        None => None,
-    };
-    let offline = prefill.is_some_and(|p| p.offline);
-    if offline && !replay.ready() {
-        return Err(TrainError::Unsupported(
-            "--offline needs recorded transitions to learn from (and, for goal tasks, one \
-             complete episode)"
-                .into(),
-        ));
-    }
-    // With a batch of recorded transitions, random exploration steps are not needed.
-    let learning_starts = if prefilled.is_some_and(|n| n >= config.learner.batch_size as u64) {
-        0
-    } else {
-        tc.learning_starts
-    };
-
-    let metrics_path = opts.out.join("metrics.jsonl");
-    let mut metrics = MetricsWriter::open(&metrics_path, opts.resume).map_err(io(&metrics_path))?;
-    let bar = if opts.progress {
-        ProgressBar::new(tc.steps)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps ({per_sec}) {msg}",
-        )
-        .expect("valid template"),
-    );
-    bar.set_position(step);
-
-    let started = Instant::now();
-    let mut batch = Batch::zeros(config.learner.batch_size, o, a);
-    let mut window = Window {
-        started: Some(Instant::now()),
-        start_step: step,
-        ..Window::default()
-    };
-    let mut last_eval = f64::NAN;
-    let mut last_success: Option<f64> = None;
-    let mut checkpoint_due = false;
-
-    while step < tc.steps {
-        let before = step;
-        if offline {
-            step += 1;
+        std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
+        let start = if opts.resume {
+            Start::resume(&config, &opts.out.join("checkpoint"), goal_dim)?
         } else {
-            let k = collector.len().min((tc.steps - step) as usize);
-            let finished = collector.step(
-                k,
-                &mut rng,
-                |i, input, unit, rng| {
-                    if before + (i as u64) < learning_starts {
-                        uniform_action(i, input, unit, rng);
-                    } else {
-                        learner.act(input, false, rng, unit);
-                    }
-                },
-                &mut replay,
-            )?;
-            step += k as u64;
-            episodes += finished.len() as u64;
-            window.returns.extend(finished);
+            Start::fresh(&config, spec.obs_dim, spec.act_dim(), goal_dim)?
+        };
+        let mut replay = start.replay;
+        let prefilled = match prefill {
+            Some(p) => {
+                let n = p
+                    .source
+                    .fill(&mut replay, &spec, goal_dim)
+                    .map_err(TrainError::Prefill)?;
+                tracing::info!(transitions = n, "replay buffer prefilled from recordings");
+                Some(n)
+            }
+            None => None,
+        };
+        let offline = prefill.is_some_and(|p| p.offline);
+        if offline && !replay.ready() {
+            return Err(TrainError::Unsupported(
+                "--offline needs recorded transitions to learn from (and, for goal tasks, one \
+                 complete episode)"
+                    .into(),
+            ));
         }
+        // With a batch of recorded transitions, random exploration steps are not needed.
+        let learning_starts = if prefilled.is_some_and(|n| n >= config.learner.batch_size as u64) {
+            0
+        } else {
+            tc.learning_starts
+        };
+        let metrics_path = opts.out.join("metrics.jsonl");
+        let metrics = MetricsWriter::open(&metrics_path, opts.resume).map_err(io(&metrics_path))?;
+        let input = spec.obs_dim + goal_dim.unwrap_or(0);
+        Ok(Self {
+            batch: Batch::zeros(config.learner.batch_size, input, spec.act_dim()),
+            window: Window::starting_at(start.step, UpdateStats::default()),
+            config,
+            tc,
+            out: opts.out.clone(),
+            collector,
+            eval_env,
+            learner: start.learner,
+            replay,
+            rng: start.rng,
+            step: start.step,
+            episodes: start.episodes,
+            best: start.best,
+            prefilled,
+            offline,
+            learning_starts,
+            metrics,
+            started: Instant::now(),
+            last_eval: f64::NAN,
+            last_success: None,
+            checkpoint_due: false,
+        })
+    }
 
-        // The gradient steps of the new environment steps past `learning_starts`.
-        let fresh = step.saturating_sub(before.max(learning_starts));
-        if fresh > 0 && replay.ready() {
-            for _ in 0..fresh as usize * tc.updates_per_step {
-                replay.sample_into(&mut batch, collector.goal_env(), &mut rng)?;
-                window.add(learner.update(&batch, &mut rng));
+    /// Rounds until `steps`, then the final checkpoint and summary.
+    fn run(&mut self, callback: &mut dyn TrainCallback) -> Result<TrainSummary, TrainError> {
+        callback.on_start(self.step, self.tc.steps);
+        while self.step < self.tc.steps {
+            let before = self.step;
+            self.collect()?;
+            self.learn(before)?;
+            if crossed(before, self.step, self.tc.log_interval) {
+                self.log()?;
+            }
+            if crossed(before, self.step, self.tc.eval_interval) || self.step == self.tc.steps {
+                callback.on_eval(&self.evaluate()?);
+            }
+            callback.on_round(&RoundInfo {
+                step: self.step,
+                total: self.tc.steps,
+                last_eval: self.last_eval,
+                gamma: self.learner.discount().gamma(),
+                alpha: self.learner.temperature().alpha() as f64,
+            });
+            if self.tc.checkpoint_interval > 0
+                && crossed(before, self.step, self.tc.checkpoint_interval)
+            {
+                self.checkpoint_due = true;
+            }
+            if self.checkpoint_due && self.collector.between_episodes() && self.step < self.tc.steps
+            {
+                self.save_checkpoint()?;
+                callback.on_checkpoint(self.step, &self.out.join("checkpoint"));
+                self.checkpoint_due = false;
             }
         }
+        // The final checkpoint; if it falls mid-episode a resumed run starts a fresh episode.
+        self.save_checkpoint()?;
+        let summary = self.summary();
+        let summary_path = self.out.join("summary.json");
+        let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
+        std::fs::write(&summary_path, json).map_err(io(&summary_path))?;
+        callback.on_end(&summary);
+        Ok(summary)
+    }
 
-        if crossed(before, step, tc.log_interval) {
-            let elapsed = window.started.map_or(0.0, |t| t.elapsed().as_secs_f64());
-            let record = TrainRecord {
-                step,
-                updates: learner.updates(),
-                episodes,
-                episode_return: (!window.returns.is_empty())
-                    .then(|| window.returns.iter().sum::<f64>() / window.returns.len() as f64),
-                gamma: learner.discount().gamma(),
-                velocity: learner.discount().velocity(),
-                j_alpha: window.mean(0),
-                alpha: learner.temperature().alpha() as f64,
-                entropy: window.mean(1),
-                critic_loss: window.mean(2),
-                actor_loss: window.mean(3),
-                buffer: replay.len(),
-                steps_per_s: (step - window.start_step) as f64 / elapsed.max(1e-9),
-                wall_s: started.elapsed().as_secs_f64(),
-            };
-            metrics
-                .write(&Record::Train(record))
-                .map_err(io(&metrics_path))?;
-            window = Window {
-                started: Some(Instant::now()),
-                start_step: step,
-                last: window.last,
-                ..Window::default()
-            };
+    /// One environment step of every copy (or, offline, one loop step without any).
+    fn collect(&mut self) -> Result<(), TrainError> {
+        if self.offline {
+            self.step += 1;
+            return Ok(());
         }
+        let before = self.step;
+        let k = self.collector.len().min((self.tc.steps - before) as usize);
+        let (learner, learning_starts) = (&mut self.learner, self.learning_starts);
+        let finished = self.collector.step(
+            k,
+            &mut self.rng,
+            |i, input, unit, rng| {
+                if before + (i as u64) < learning_starts {
+                    uniform_action(i, input, unit, rng);
+                } else {
+                    learner.act(input, false, rng, unit);
+                }
+            },
+            &mut self.replay,
+        )?;
+        self.step += k as u64;
+        self.episodes += finished.len() as u64;
+        self.window.returns.extend(finished);
+        Ok(())
+    }
 
-        if crossed(before, step, tc.eval_interval) || step == tc.steps {
-            let result = evaluate(&mut learner, eval_env.as_mut(), tc.eval_episodes, tc.seed)?;
-            last_eval = result.mean();
-            last_success = result.success_rate();
-            best = Some(best.map_or(last_eval, |b: f64| b.max(last_eval)));
-            let record = EvalRecord {
-                step,
-                mean_return: last_eval,
-                std_return: result.std(),
-                success_rate: last_success,
-                episodes: result.returns.len(),
-                gamma: learner.discount().gamma(),
-                alpha: learner.temperature().alpha() as f64,
-                wall_s: started.elapsed().as_secs_f64(),
-            };
-            metrics
-                .write(&Record::Eval(record))
-                .map_err(io(&metrics_path))?;
-            tracing::debug!(step, mean_return = last_eval, "evaluation");
+    /// The gradient steps of the new environment steps past `learning_starts`.
+    fn learn(&mut self, before: u64) -> Result<(), TrainError> {
+        let fresh = self.step.saturating_sub(before.max(self.learning_starts));
+        if fresh > 0 && self.replay.ready() {
+            for _ in 0..fresh as usize * self.tc.updates_per_step {
+                self.replay.sample_into(
+                    &mut self.batch,
+                    self.collector.goal_env(),
+                    &mut self.rng,
+                )?;
+                self.window
+                    .add(self.learner.update(&self.batch, &mut self.rng));
+            }
         }
-        bar.set_position(step);
-        bar.set_message(format!(
-            "eval {last_eval:.1}  γ_H {:.5}  α {:.3}",
-            learner.discount().gamma(),
-            learner.temperature().alpha()
-        ));
+        Ok(())
+    }
 
-        if tc.checkpoint_interval > 0 && crossed(before, step, tc.checkpoint_interval) {
-            checkpoint_due = true;
-        }
-        if checkpoint_due && collector.between_episodes() && step < tc.steps {
-            let progress = TrainerProgress {
-                step,
-                episodes,
-                rng: rng.clone(),
-                best_eval_return: best,
-            };
-            checkpoint::save(&ckpt_dir, &config, &learner, Some(&replay), Some(progress))?;
-            checkpoint_due = false;
+    /// Writes the logging window's means and starts a new window.
+    fn log(&mut self) -> Result<(), TrainError> {
+        let w = &self.window;
+        let elapsed = w.started.map_or(0.0, |t| t.elapsed().as_secs_f64());
+        let record = TrainRecord {
+            step: self.step,
+            updates: self.learner.updates(),
+            episodes: self.episodes,
+            episode_return: (!w.returns.is_empty())
+                .then(|| w.returns.iter().sum::<f64>() / w.returns.len() as f64),
+            gamma: self.learner.discount().gamma(),
+            velocity: self.learner.discount().velocity(),
+            j_alpha: w.mean(0),
+            alpha: self.learner.temperature().alpha() as f64,
+            entropy: w.mean(1),
+            critic_loss: w.mean(2),
+            actor_loss: w.mean(3),
+            buffer: self.replay.len(),
+            steps_per_s: (self.step - w.start_step) as f64 / elapsed.max(1e-9),
+            wall_s: self.started.elapsed().as_secs_f64(),
+        };
+        self.write(&Record::Train(record))?;
+        self.window = Window::starting_at(self.step, self.window.last);
+        Ok(())
+    }
+
+    /// Evaluates the deterministic policy and records the result.
+    fn evaluate(&mut self) -> Result<EvalRecord, TrainError> {
+        let tc = &self.tc;
+        let result = evaluate(
+            &mut self.learner,
+            self.eval_env.as_mut(),
+            tc.eval_episodes,
+            tc.seed,
+        )?;
+        self.last_eval = result.mean();
+        self.last_success = result.success_rate();
+        let last = self.last_eval;
+        self.best = Some(self.best.map_or(last, |b: f64| b.max(last)));
+        let record = EvalRecord {
+            step: self.step,
+            mean_return: self.last_eval,
+            std_return: result.std(),
+            success_rate: self.last_success,
+            episodes: result.returns.len(),
+            gamma: self.learner.discount().gamma(),
+            alpha: self.learner.temperature().alpha() as f64,
+            wall_s: self.started.elapsed().as_secs_f64(),
+        };
+        self.write(&Record::Eval(record.clone()))?;
+        tracing::debug!(step = self.step, mean_return = last, "evaluation");
+        Ok(record)
+    }
+
+    fn write(&mut self, record: &Record) -> Result<(), TrainError> {
+        let path = self.out.join("metrics.jsonl");
+        self.metrics.write(record).map_err(io(&path))
+    }
+
+    fn save_checkpoint(&self) -> Result<(), TrainError> {
+        let progress = TrainerProgress {
+            step: self.step,
+            episodes: self.episodes,
+            rng: self.rng.clone(),
+            best_eval_return: self.best,
+        };
+        checkpoint::save(
+            &self.out.join("checkpoint"),
+            &self.config,
+            &self.learner,
+            Some(&self.replay),
+            Some(progress),
+        )?;
+        Ok(())
+    }
+
+    fn summary(&self) -> TrainSummary {
+        TrainSummary {
+            task: self.tc.task.clone(),
+            algo: self.config.algo().name().to_string(),
+            seed: self.tc.seed,
+            steps: self.step,
+            updates: self.learner.updates(),
+            wall_s: self.started.elapsed().as_secs_f64(),
+            final_eval_mean_return: self.last_eval,
+            final_success_rate: self.last_success,
+            best_eval_mean_return: self.best.unwrap_or(f64::NAN),
+            final_gamma: self.learner.discount().gamma(),
+            final_alpha: self.learner.temperature().alpha() as f64,
+            prefilled: self.prefilled,
         }
     }
-    bar.finish_and_clear();
-
-    // The final checkpoint; if it falls mid-episode a resumed run starts a fresh episode.
-    let progress = TrainerProgress {
-        step,
-        episodes,
-        rng,
-        best_eval_return: best,
-    };
-    checkpoint::save(&ckpt_dir, &config, &learner, Some(&replay), Some(progress))?;
-    let summary = TrainSummary {
-        task: tc.task.clone(),
-        algo: config.algo().name().to_string(),
-        seed: tc.seed,
-        steps: step,
-        updates: learner.updates(),
-        wall_s: started.elapsed().as_secs_f64(),
-        final_eval_mean_return: last_eval,
-        final_success_rate: last_success,
-        best_eval_mean_return: best.unwrap_or(f64::NAN),
-        final_gamma: learner.discount().gamma(),
-        final_alpha: learner.temperature().alpha() as f64,
-        prefilled,
-    };
-    let summary_path = opts.out.join("summary.json");
-    let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
-    std::fs::write(&summary_path, json).map_err(io(&summary_path))?;
-    Ok(summary)
 }

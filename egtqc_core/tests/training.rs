@@ -5,6 +5,7 @@ use std::path::Path;
 use egtqc_core::checkpoint;
 use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
 use egtqc_core::trainer::{train, TrainOptions};
+use egtqc_tasks::Registry;
 
 fn pendulum() -> RunConfig {
     RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap()
@@ -14,7 +15,6 @@ fn opts(out: &Path, resume: bool) -> TrainOptions {
     TrainOptions {
         out: out.to_path_buf(),
         resume,
-        progress: false,
     }
 }
 
@@ -26,7 +26,7 @@ fn eg_tqc_learns_pendulum_within_15k_steps() {
     let mut config = pendulum();
     config.train.threads = 2;
     assert_eq!(config.train.steps, 15_000);
-    let summary = train(config, &opts(&dir, false)).unwrap();
+    let summary = train(config, &opts(&dir, false), &Registry, &mut ()).unwrap();
     assert_eq!(summary.steps, 15_000);
     assert_eq!(summary.updates, 15_000 - 100);
     assert!(
@@ -71,7 +71,7 @@ fn resume_matches_straight_run(envs: usize, steps: u64, split_at: u64) {
     config.train.buffer_size = 700; // the ring wraps before the end
 
     let straight = tempdir(&format!("straight-{envs}"));
-    let summary = train(config.clone(), &opts(&straight, false)).unwrap();
+    let summary = train(config.clone(), &opts(&straight, false), &Registry, &mut ()).unwrap();
     assert_eq!(summary.steps, steps);
     // One gradient step per environment step after the 100 random ones.
     assert_eq!(summary.updates, steps - 100);
@@ -79,10 +79,10 @@ fn resume_matches_straight_run(envs: usize, steps: u64, split_at: u64) {
     let split = tempdir(&format!("split-{envs}"));
     let mut first = config.clone();
     first.train.steps = split_at;
-    train(first, &opts(&split, false)).unwrap();
+    train(first, &opts(&split, false), &Registry, &mut ()).unwrap();
     let halfway = checkpoint::load_meta(&split.join("checkpoint")).unwrap();
     assert_eq!(halfway.progress.unwrap().step, split_at);
-    train(config, &opts(&split, true)).unwrap();
+    train(config, &opts(&split, true), &Registry, &mut ()).unwrap();
 
     let a = std::fs::read(straight.join("checkpoint/model.safetensors")).unwrap();
     let b = std::fs::read(split.join("checkpoint/model.safetensors")).unwrap();
@@ -101,9 +101,9 @@ fn resume_refuses_a_changed_configuration() {
     config.train.steps = 250;
     config.train.eval_episodes = 1;
     let dir = tempdir("changed");
-    train(config.clone(), &opts(&dir, false)).unwrap();
+    train(config.clone(), &opts(&dir, false), &Registry, &mut ()).unwrap();
     config.learner.tau = 0.01;
-    let err = train(config, &opts(&dir, true)).unwrap_err();
+    let err = train(config, &opts(&dir, true), &Registry, &mut ()).unwrap_err();
     assert!(err.to_string().contains("configuration differs"), "{err}");
 }
 
@@ -125,7 +125,7 @@ fn eg_tqc_with_her_solves_fetch_reach_within_20k_steps() {
         (config.train.task.as_str(), config.train.steps),
         ("fetch:reach", 20_000)
     );
-    let summary = train(config, &opts(&dir, false)).unwrap();
+    let summary = train(config, &opts(&dir, false), &Registry, &mut ()).unwrap();
     let success = summary
         .final_success_rate
         .expect("goal tasks report success");

@@ -12,7 +12,7 @@ use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context as _, Result};
-use egtqc_core::bag::{QosSummary, Recorder, RecorderOptions, TopicId};
+use egtqc_bag::{QosSummary, Recorder, RecorderOptions, TopicId};
 use egtqc_core::checkpoint;
 use egtqc_core::memory::Memory;
 use egtqc_core::rng::Rng;
@@ -148,7 +148,7 @@ pub fn load(checkpoint_dir: &std::path::Path, expected_task: Option<&str>) -> Re
             bail!("--task {t} but the checkpoint was trained on {task}");
         }
     }
-    let env = egtqc_core::env::make(&task).with_context(|| format!("task {task}"))?;
+    let env = egtqc_tasks::make(&task).with_context(|| format!("task {task}"))?;
     let spec = env.spec().clone();
     let goal_dim = env.as_goal_env().map_or(0, |g| g.goal_dim());
     if ckpt.meta.obs_dim != spec.obs_dim + goal_dim || ckpt.meta.act_dim != spec.act_dim() {
@@ -214,7 +214,7 @@ pub fn run(opts: &PolicyOptions, loaded: Loaded, setup: NodeSetup) -> Result<Run
         memory.len()
     );
     let goal_env = if goal_dim > 0 {
-        Some(egtqc_core::env::make(&task)?)
+        Some(egtqc_tasks::make(&task)?)
     } else {
         None
     };

@@ -235,7 +235,7 @@ impl Bridge {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use egtqc_core::env::make;
+    use egtqc_tasks::make;
 
     fn bridge(task: &str) -> Bridge {
         Bridge::new(make(task).unwrap(), 7)

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, Result};
-use egtqc_core::bag::{QosSummary, Recorder, RecorderOptions, TopicId};
+use egtqc_bag::{QosSummary, Recorder, RecorderOptions, TopicId};
 use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
     Clock, DiagnosticLevel, Float64MultiArray, JointState, KeyValue, Observation, TriggerResponse,
@@ -188,7 +188,7 @@ impl Outputs {
 /// # Errors
 /// The task or the DDS entities cannot be created.
 pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary> {
-    let env = egtqc_core::env::make(&opts.task).with_context(|| format!("task {}", opts.task))?;
+    let env = egtqc_tasks::make(&opts.task).with_context(|| format!("task {}", opts.task))?;
     let mut bridge = Bridge::new(env, opts.seed);
     let period = Duration::from_secs_f64(bridge.env().control_timestep());
     let stop = Stop::install(opts.duration)?;

@@ -4,7 +4,7 @@
 
 use std::process::Command;
 
-use egtqc_core::bag::BagReader;
+use egtqc_bag::BagReader;
 use egtqc_core::checkpoint;
 use egtqc_msgs::Observation;
 use egtqc_tests::nodes::{binary, tiny_checkpoint};

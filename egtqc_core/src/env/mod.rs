@@ -1,18 +1,14 @@
-//! Tasks: the [`Env`] trait the trainer drives, and the registry of named tasks.
+//! Tasks as the learner sees them: the [`Env`] and [`GoalEnv`] traits the trainer drives, the
+//! [`TaskRegistry`] that builds tasks by name, and Gymnasium's Pendulum-v1 ([`pendulum`]).
 //!
-//! `pendulum` is Gymnasium's Pendulum-v1; `dmc:*` are DeepMind Control Suite tasks on MuJoCo
-//! 3.17.0 ([`dmc`]); [`fetch`] holds the Gymnasium-Robotics Fetch tasks.
+//! The MuJoCo tasks (`dmc:*`, `fetch:*`) live in the `egtqc_tasks` crate, the only one that
+//! links MuJoCo; it implements [`TaskRegistry`] for every task. This crate knows only
+//! [`BuiltinTasks`] (Pendulum), so the learner builds and tests without libmujoco.
 
-pub mod dmc;
-pub mod fetch;
-pub mod joints;
-pub mod mujoco;
 pub mod pendulum;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
-
-pub use joints::JointReadout;
 
 /// Errors of environments.
 #[derive(Debug, Error, PartialEq)]
@@ -53,6 +49,19 @@ pub enum EnvError {
         /// Comma-separated known names.
         known: String,
     },
+}
+
+/// Names and per-joint position, velocity and effort, in model joint order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JointReadout {
+    /// Joint names (MJCF `name`, or `joint<i>` for unnamed joints).
+    pub name: Vec<String>,
+    /// Positions (rad or m).
+    pub position: Vec<f64>,
+    /// Velocities.
+    pub velocity: Vec<f64>,
+    /// Actuator forces or torques on the joint.
+    pub effort: Vec<f64>,
 }
 
 /// Static facts about a task.
@@ -250,40 +259,39 @@ pub trait GoalEnv: Env {
     fn goal_dim(&self) -> usize;
 }
 
-/// Names of the tasks [`make`] knows: `pendulum`, the DeepMind Control tasks as
-/// `dmc:<domain>-<task>`, and the Fetch tasks as `fetch:<task>`.
-pub fn task_names() -> Vec<String> {
-    std::iter::once("pendulum".to_string())
-        .chain(dmc::TASKS.iter().map(|t| format!("dmc:{t}")))
-        .chain(fetch::TASKS.iter().map(|t| t.to_string()))
-        .collect()
+/// Builds tasks by registry name. The trainer, the collector and evaluation take one, so
+/// the learner does not depend on any simulator: `egtqc_tasks::Registry` knows every task,
+/// [`BuiltinTasks`] only Pendulum.
+pub trait TaskRegistry: Sync {
+    /// Builds a fresh copy of the task `name`.
+    ///
+    /// # Errors
+    /// [`EnvError::UnknownTask`] listing the known names, or [`EnvError::Model`] when the
+    /// task's model cannot be loaded.
+    fn make(&self, name: &str) -> Result<Box<dyn Env>, EnvError>;
+
+    /// The names [`TaskRegistry::make`] accepts.
+    fn names(&self) -> Vec<String>;
 }
 
-/// Builds a task by registry name.
-///
-/// # Errors
-/// [`EnvError::UnknownTask`] listing the known names, or [`EnvError::Model`] when a MuJoCo
-/// task's model cannot be loaded (assets not provisioned, say).
-pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
-    if name == "pendulum" || name == "Pendulum-v1" {
-        return Ok(Box::new(pendulum::Pendulum::new()));
-    }
-    if let Some(task) = name.strip_prefix("dmc:") {
-        if dmc::TASKS.contains(&task) {
-            return dmc::make(task);
+/// The tasks that need no simulator library: `pendulum` (also spelled `Pendulum-v1`).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct BuiltinTasks;
+
+impl TaskRegistry for BuiltinTasks {
+    fn make(&self, name: &str) -> Result<Box<dyn Env>, EnvError> {
+        if name == "pendulum" || name == "Pendulum-v1" {
+            return Ok(Box::new(pendulum::Pendulum::new()));
         }
+        Err(EnvError::UnknownTask {
+            name: name.to_string(),
+            known: self.names().join(", "),
+        })
     }
-    if fetch::TASKS.contains(&name) {
-        return match fetch::make(name) {
-            Ok(task) => Ok(Box::new(task)),
-            Err(fetch::FetchError::Env(e)) => Err(e),
-            Err(e) => Err(EnvError::Model(e.to_string())),
-        };
+
+    fn names(&self) -> Vec<String> {
+        vec!["pendulum".to_string()]
     }
-    Err(EnvError::UnknownTask {
-        name: name.to_string(),
-        known: task_names().join(", "),
-    })
 }
 
 #[cfg(test)]
@@ -291,17 +299,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn unknown_tasks_list_the_known_ones() {
-        let err = make("dmc:walker-fly").err().unwrap();
-        let msg = err.to_string();
-        assert!(
-            msg.contains("pendulum") && msg.contains("dmc:walker-walk"),
-            "{msg}"
-        );
-        assert!(
-            make("walker-walk").is_err(),
-            "DMC names need their dmc: prefix"
-        );
+    fn builtin_tasks_know_pendulum_only() {
+        assert_eq!(BuiltinTasks.make("Pendulum-v1").unwrap().spec().obs_dim, 3);
+        let msg = BuiltinTasks
+            .make("dmc:walker-walk")
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(msg.contains("known tasks: pendulum"), "{msg}");
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! they multiply are strided sub-views (a member's columns of a shared activation buffer, a
 //! transposed weight block). Checking each view against its slice once here keeps all the
 //! `unsafe` of the project in this file.
+#![allow(unsafe_code)] // see the SAFETY comments on each block
 
 use gemm::Parallelism;
 use num_traits::Float;

@@ -1,0 +1,636 @@
+//! `egtqc bag eval`: what a recorded session says about the run — per-episode returns and
+//! success, the applied actions, the learner's γ_H/α trace — and, given a checkpoint, how its
+//! deterministic policy and its critic relate to the recorded behaviour.
+//!
+//! The critic's prediction is the mean of the truncated atom pool of Z(s, a_recorded) (the
+//! smallest `kept_atoms` of the N·M atoms, the quantity TQC bootstraps on). It estimates the
+//! *soft* return under the checkpoint's own policy and γ, so against the recorded discounted
+//! return it measures calibration, not a bug: off-policy data and the entropy bonus bias it,
+//! and on truncated episodes the recording stops before the value it predicts does.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::episodes::{
+    check_shape, load_session, split_episodes, unscale_action, Episode, SessionError, TaskShape,
+};
+use egtqc_core::checkpoint::{self, CheckpointError};
+use egtqc_core::critic;
+use egtqc_core::env::{Env, EnvError};
+use egtqc_core::nn::Workspace;
+use egtqc_core::rng::Rng;
+use egtqc_core::tqc::Learner;
+
+/// Why an evaluation failed.
+#[derive(Debug, Error)]
+pub enum EvalError {
+    /// Reading the session.
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    /// The task named by `--task` or the checkpoint.
+    #[error("task: {0}")]
+    Env(#[from] EnvError),
+    /// The checkpoint.
+    #[error("checkpoint {path}: {source}")]
+    Checkpoint {
+        /// Checkpoint directory.
+        path: PathBuf,
+        /// Cause.
+        #[source]
+        source: CheckpointError,
+    },
+    /// Inputs that do not fit together (checkpoint vs task vs bag).
+    #[error("{0}")]
+    Mismatch(String),
+}
+
+/// What to evaluate against.
+#[derive(Clone, Debug, Default)]
+pub struct EvalOptions {
+    /// A checkpoint directory (or the run directory holding `checkpoint/`).
+    pub policy: Option<PathBuf>,
+    /// The task, when no checkpoint names it (success rule, size checks).
+    pub task: Option<String>,
+    /// Discount of the actual returns; default the checkpoint's γ_H.
+    pub gamma: Option<f64>,
+}
+
+/// One recorded episode (a maximal run of consecutive steps).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EpisodeRow {
+    /// Simulator episode counter.
+    pub episode: u32,
+    /// Step index of the first recorded observation (0 unless the recording started late).
+    pub first_step: u32,
+    /// Transitions recorded.
+    pub length: usize,
+    /// Sum of rewards.
+    #[serde(rename = "return")]
+    pub ret: f64,
+    /// Discounted return from the first step, where a γ is known.
+    pub discounted_return: Option<f64>,
+    /// Success at the last step (goal tasks).
+    pub success: Option<bool>,
+    /// `terminated`, `truncated` or `cut` (the recording stopped or lost a message).
+    pub end: &'static str,
+}
+
+/// Per-dimension statistics of the recorded applied actions (task units).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DimStats {
+    /// Action dimension.
+    pub dim: usize,
+    /// Samples.
+    pub count: usize,
+    /// Mean.
+    pub mean: f64,
+    /// Population standard deviation.
+    pub std: f64,
+    /// Minimum.
+    pub min: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+/// One LearnerStatus sample.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StatusPoint {
+    /// Seconds since the first recorded message of the session.
+    pub t_s: f64,
+    /// γ_H.
+    pub gamma_h: f64,
+    /// α.
+    pub alpha: f64,
+    /// Policy entropy estimate.
+    pub entropy: f64,
+    /// Gradient updates.
+    pub updates: u64,
+}
+
+/// Summary of the status trace.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StatusSummary {
+    /// Messages.
+    pub count: usize,
+    /// First and last γ_H.
+    pub gamma_first: f64,
+    /// Last γ_H.
+    pub gamma_last: f64,
+    /// Last α.
+    pub alpha_last: f64,
+    /// Last update count.
+    pub updates_last: u64,
+}
+
+/// Mean |a_policy − a_recorded| in task units.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Divergence {
+    /// Transitions compared.
+    pub samples: usize,
+    /// Per action dimension.
+    pub per_dim: Vec<f64>,
+    /// Over all dimensions.
+    pub overall: f64,
+    /// Largest single difference.
+    pub max: f64,
+}
+
+/// Critic prediction against the recorded discounted return.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Calibration {
+    /// The discount of the actual returns.
+    pub gamma: f64,
+    /// Transitions compared.
+    pub samples: usize,
+    /// Mean predicted return.
+    pub mean_predicted: f64,
+    /// Mean actual discounted return.
+    pub mean_actual: f64,
+    /// Mean of (predicted − actual).
+    pub mean_error: f64,
+    /// Mean |predicted − actual|.
+    pub mean_abs_error: f64,
+    /// Pearson correlation (NaN when either side is constant).
+    pub correlation: f64,
+    /// (actual, predicted) per transition, for the plot.
+    #[serde(skip)]
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The checkpoint part of a report.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PolicyReport {
+    /// Checkpoint directory.
+    pub checkpoint: String,
+    /// Its gradient updates.
+    pub updates: u64,
+    /// Its γ_H.
+    pub gamma_h: f64,
+    /// Action divergence.
+    pub divergence: Divergence,
+    /// Value calibration.
+    pub calibration: Calibration,
+}
+
+/// Whole-session numbers.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// Observation messages.
+    pub observations: usize,
+    /// Recorded episodes (runs).
+    pub episodes: usize,
+    /// Of which recorded whole (step 0 to the end).
+    pub complete_episodes: usize,
+    /// Transitions.
+    pub transitions: usize,
+    /// Mean return of the complete episodes (all episodes if none is complete).
+    pub mean_return: f64,
+    /// Population std of the same.
+    pub std_return: f64,
+    /// Mean length of the same.
+    pub mean_length: f64,
+    /// Success rate (goal tasks).
+    pub success_rate: Option<f64>,
+    /// LearnerStatus messages.
+    pub status_messages: usize,
+}
+
+/// Everything `bag eval` reports.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EvalReport {
+    /// The session path.
+    pub bag: String,
+    /// The bags read.
+    pub bags: Vec<String>,
+    /// The task, where known.
+    pub task: Option<String>,
+    /// How success was decided.
+    pub success_rule: String,
+    /// γ used for discounted returns, where known.
+    pub gamma: Option<f64>,
+    /// Whole-session numbers.
+    pub summary: Summary,
+    /// Per recorded episode.
+    pub episodes: Vec<EpisodeRow>,
+    /// Per action dimension.
+    pub actions: Vec<DimStats>,
+    /// The status trace summary.
+    pub status_summary: Option<StatusSummary>,
+    /// The status trace.
+    #[serde(skip)]
+    pub status: Vec<StatusPoint>,
+    /// With `--policy`.
+    pub policy: Option<PolicyReport>,
+    /// Reader warnings (damaged chunks, missing metadata).
+    pub warnings: Vec<String>,
+}
+
+/// A checkpoint argument: the checkpoint folder itself or a run folder with `checkpoint/`.
+pub fn checkpoint_dir(path: &Path) -> PathBuf {
+    if path.join(checkpoint::META_FILE).exists() {
+        path.to_path_buf()
+    } else {
+        path.join("checkpoint")
+    }
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (
+        m,
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
+    )
+}
+
+/// Pearson correlation of paired samples; NaN when fewer than two or a side is constant.
+pub fn correlation(pairs: &[(f64, f64)]) -> f64 {
+    if pairs.len() < 2 {
+        return f64::NAN;
+    }
+    let n = pairs.len() as f64;
+    let (mx, my) = pairs
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x / n, b + y / n));
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for &(x, y) in pairs {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx).powi(2);
+        syy += (y - my).powi(2);
+    }
+    if sxx <= 0.0 || syy <= 0.0 {
+        f64::NAN
+    } else {
+        sxy / (sxx * syy).sqrt()
+    }
+}
+
+/// Per-dimension statistics of every applied action after a run's first step.
+///
+/// # Errors
+/// [`EvalError::Mismatch`] when the action length changes within the session.
+fn action_stats(episodes: &[Episode]) -> Result<Vec<DimStats>, EvalError> {
+    let mut dims: Option<usize> = None;
+    let mut cols: Vec<Vec<f64>> = Vec::new();
+    for e in episodes {
+        for s in e.steps.iter().skip(1) {
+            let a = &s.msg.applied_action;
+            match dims {
+                None => {
+                    dims = Some(a.len());
+                    cols = vec![Vec::new(); a.len()];
+                }
+                Some(d) if d != a.len() => {
+                    return Err(EvalError::Mismatch(format!(
+                        "episode {} step {}: applied_action has {} values, earlier steps had {d}",
+                        s.msg.episode,
+                        s.msg.step,
+                        a.len()
+                    )))
+                }
+                Some(_) => {}
+            }
+            for (c, &v) in cols.iter_mut().zip(a) {
+                c.push(v);
+            }
+        }
+    }
+    Ok(cols
+        .iter()
+        .enumerate()
+        .map(|(dim, c)| {
+            let (mean, std) = mean_std(c);
+            DimStats {
+                dim,
+                count: c.len(),
+                mean,
+                std,
+                min: c.iter().copied().fold(f64::INFINITY, f64::min),
+                max: c.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            }
+        })
+        .collect())
+}
+
+/// The checkpoint's actor and critic on every recorded transition.
+fn policy_report(
+    learner: &mut Learner,
+    env: &dyn Env,
+    episodes: &[Episode],
+    gamma: f64,
+    checkpoint: &Path,
+) -> PolicyReport {
+    let spec = env.spec();
+    let goal = env.as_goal_env().is_some();
+    let (o, a) = (learner.obs_dim(), learner.act_dim());
+    let mut rng = Rng::seed_from_u64(0); // deterministic actions draw nothing
+    let mut input = vec![0.0f32; o];
+    let mut unit = vec![0.0f32; a];
+    let mut act = vec![0.0f64; a];
+    let mut diff_sum = vec![0.0f64; a];
+    let mut max_diff = 0.0f64;
+    // Critic inputs, evaluated in chunks.
+    let mut obs_rows: Vec<f32> = Vec::new();
+    let mut act_rows: Vec<f32> = Vec::new();
+    let mut actual: Vec<f64> = Vec::new();
+    for e in episodes {
+        let g = e.returns_to_go(gamma);
+        for (w, &g_t) in e.steps.windows(2).zip(&g) {
+            let (s, next) = (&w[0].msg, &w[1].msg);
+            for (d, &v) in input.iter_mut().zip(&s.observation) {
+                *d = v as f32;
+            }
+            if goal {
+                for (d, &v) in input[s.observation.len()..].iter_mut().zip(&s.desired_goal) {
+                    *d = v as f32;
+                }
+            }
+            learner.act(&input, true, &mut rng, &mut unit);
+            spec.scale_action(&unit, &mut act);
+            for ((acc, &p), &r) in diff_sum.iter_mut().zip(&act).zip(&next.applied_action) {
+                let d = (p - r).abs();
+                *acc += d;
+                max_diff = max_diff.max(d);
+            }
+            obs_rows.extend_from_slice(&input);
+            let mut rec = vec![0.0f32; a];
+            unscale_action(
+                &next.applied_action,
+                &spec.action_low,
+                &spec.action_high,
+                &mut rec,
+            );
+            act_rows.extend_from_slice(&rec);
+            actual.push(g_t);
+        }
+    }
+    let samples = actual.len();
+    let per_dim: Vec<f64> = diff_sum.iter().map(|s| s / samples.max(1) as f64).collect();
+    let overall = per_dim.iter().sum::<f64>() / per_dim.len().max(1) as f64;
+
+    let kept = learner.config().kept_atoms();
+    let net = learner.critic();
+    const CHUNK: usize = 256;
+    let mut ws = Workspace::new(net.shape(), CHUNK);
+    let mut predicted = Vec::with_capacity(samples);
+    let mut pool: Vec<f32> = Vec::new();
+    for start in (0..samples).step_by(CHUNK) {
+        let rows = CHUNK.min(samples - start);
+        critic::evaluate(
+            net,
+            &mut ws,
+            &obs_rows[start * o..(start + rows) * o],
+            &act_rows[start * a..(start + rows) * a],
+            rows,
+            o,
+        );
+        let out = ws.output();
+        let width = out.len() / rows;
+        for r in 0..rows {
+            pool.clear();
+            pool.extend_from_slice(&out[r * width..(r + 1) * width]);
+            pool.sort_unstable_by(f32::total_cmp);
+            let k = kept.min(pool.len()).max(1);
+            predicted.push(pool[..k].iter().map(|&z| f64::from(z)).sum::<f64>() / k as f64);
+        }
+    }
+    let points: Vec<(f64, f64)> = actual.iter().copied().zip(predicted).collect();
+    let n = samples.max(1) as f64;
+    let calibration = Calibration {
+        gamma,
+        samples,
+        mean_predicted: points.iter().map(|p| p.1).sum::<f64>() / n,
+        mean_actual: points.iter().map(|p| p.0).sum::<f64>() / n,
+        mean_error: points.iter().map(|p| p.1 - p.0).sum::<f64>() / n,
+        mean_abs_error: points.iter().map(|p| (p.1 - p.0).abs()).sum::<f64>() / n,
+        correlation: correlation(&points),
+        points,
+    };
+    PolicyReport {
+        checkpoint: checkpoint.display().to_string(),
+        updates: learner.updates(),
+        gamma_h: learner.discount().gamma(),
+        divergence: Divergence {
+            samples,
+            per_dim,
+            overall,
+            max: max_diff,
+        },
+        calibration,
+    }
+}
+
+/// Evaluates the session at `bag` (see the module docs).
+///
+/// # Errors
+/// See [`EvalError`]: an unreadable session, a task that cannot be built when a checkpoint
+/// needs it, a checkpoint that does not fit the task, or recorded sizes that do not fit it.
+pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalError> {
+    let session = load_session(bag)?;
+    let episodes = split_episodes(&session.steps);
+
+    let ckpt = match &opts.policy {
+        Some(p) => {
+            let dir = checkpoint_dir(p);
+            let c = checkpoint::load(&dir).map_err(|source| EvalError::Checkpoint {
+                path: dir.clone(),
+                source,
+            })?;
+            Some((dir, c))
+        }
+        None => None,
+    };
+    let task = opts
+        .task
+        .clone()
+        .or_else(|| ckpt.as_ref().map(|(_, c)| c.meta.config.train.task.clone()));
+    let env = match &task {
+        Some(t) => match egtqc_tasks::make(t) {
+            Ok(e) => Some(e),
+            Err(e) if ckpt.is_some() => return Err(e.into()),
+            Err(e) => {
+                tracing::warn!("cannot build task {t} ({e}); success falls back to reward == 0");
+                None
+            }
+        },
+        None => None,
+    };
+    if let Some(env) = &env {
+        let spec = env.spec();
+        let shape = TaskShape {
+            task: spec.name.clone(),
+            obs_dim: spec.obs_dim,
+            act_dim: spec.act_dim(),
+            goal_dim: env.as_goal_env().map(|g| g.goal_dim()),
+        };
+        check_shape(&episodes, &shape)?;
+    }
+    let gamma = opts
+        .gamma
+        .or_else(|| ckpt.as_ref().map(|(_, c)| c.learner.discount().gamma()));
+
+    let goal_env = env.as_ref().and_then(|e| e.as_goal_env());
+    let has_goals = session.steps.iter().any(|s| !s.msg.desired_goal.is_empty());
+    let success_rule = if goal_env.is_some() {
+        "the task's is_success on the last step's achieved/desired goal".to_string()
+    } else if has_goals {
+        "reward == 0 at the last step (Fetch's −1/0 rewards; pass --task for is_success)"
+            .to_string()
+    } else {
+        "none (not a goal task)".to_string()
+    };
+    let rows: Vec<EpisodeRow> = episodes
+        .iter()
+        .map(|e| {
+            let last = &e.steps[e.steps.len() - 1].msg;
+            let success = if let Some(g) = goal_env {
+                Some(g.is_success(&last.achieved_goal, &last.desired_goal))
+            } else if has_goals && !e.is_empty() {
+                Some(last.reward == 0.0)
+            } else {
+                None
+            };
+            EpisodeRow {
+                episode: e.episode,
+                first_step: e.steps[0].msg.step,
+                length: e.len(),
+                ret: e.undiscounted_return(),
+                discounted_return: gamma
+                    .map(|g| e.returns_to_go(g).first().copied().unwrap_or(0.0)),
+                success,
+                end: if last.terminated {
+                    "terminated"
+                } else if last.truncated {
+                    "truncated"
+                } else {
+                    "cut"
+                },
+            }
+        })
+        .collect();
+
+    let complete: Vec<&EpisodeRow> = episodes
+        .iter()
+        .zip(&rows)
+        .filter(|(e, _)| e.is_complete())
+        .map(|(_, r)| r)
+        .collect();
+    let basis: Vec<&EpisodeRow> = if complete.is_empty() {
+        rows.iter().collect()
+    } else {
+        complete.clone()
+    };
+    let (mean_return, std_return) = mean_std(&basis.iter().map(|r| r.ret).collect::<Vec<_>>());
+    let successes: Vec<bool> = basis.iter().filter_map(|r| r.success).collect();
+    let summary = Summary {
+        observations: session.steps.len(),
+        episodes: rows.len(),
+        complete_episodes: complete.len(),
+        transitions: episodes.iter().map(Episode::len).sum(),
+        mean_return,
+        std_return,
+        mean_length: basis.iter().map(|r| r.length as f64).sum::<f64>() / basis.len().max(1) as f64,
+        success_rate: (!successes.is_empty())
+            .then(|| successes.iter().filter(|&&s| s).count() as f64 / successes.len() as f64),
+        status_messages: session.status.len(),
+    };
+
+    let t0 = session
+        .steps
+        .first()
+        .map(|s| s.log_time)
+        .into_iter()
+        .chain(session.status.first().map(|s| s.0))
+        .min()
+        .unwrap_or(0);
+    let status: Vec<StatusPoint> = session
+        .status
+        .iter()
+        .map(|(t, s)| StatusPoint {
+            t_s: t.saturating_sub(t0) as f64 * 1e-9,
+            gamma_h: s.gamma_h,
+            alpha: s.alpha,
+            entropy: s.entropy,
+            updates: s.updates,
+        })
+        .collect();
+    let status_summary = match (status.first(), status.last()) {
+        (Some(f), Some(l)) => Some(StatusSummary {
+            count: status.len(),
+            gamma_first: f.gamma_h,
+            gamma_last: l.gamma_h,
+            alpha_last: l.alpha,
+            updates_last: l.updates,
+        }),
+        _ => None,
+    };
+
+    let policy = match (ckpt, &env) {
+        (Some((dir, c)), Some(env)) => {
+            let mut learner = c.learner;
+            let spec = env.spec();
+            let expected = spec.obs_dim + env.as_goal_env().map_or(0, |g| g.goal_dim());
+            if learner.obs_dim() != expected || learner.act_dim() != spec.act_dim() {
+                return Err(EvalError::Mismatch(format!(
+                    "checkpoint {} takes {} inputs and {} actions, task {} has {expected} and {}",
+                    dir.display(),
+                    learner.obs_dim(),
+                    learner.act_dim(),
+                    spec.name,
+                    spec.act_dim()
+                )));
+            }
+            let g = gamma.unwrap_or_else(|| learner.discount().gamma());
+            Some(policy_report(
+                &mut learner,
+                env.as_ref(),
+                &episodes,
+                g,
+                &dir,
+            ))
+        }
+        _ => None,
+    };
+
+    Ok(EvalReport {
+        bag: bag.display().to_string(),
+        bags: session
+            .bags
+            .iter()
+            .map(|b| b.display().to_string())
+            .collect(),
+        task,
+        success_rule,
+        gamma,
+        summary,
+        episodes: rows,
+        actions: action_stats(&episodes)?,
+        status_summary,
+        status,
+        policy,
+        warnings: session
+            .warnings
+            .iter()
+            .map(|(b, w)| format!("{}: {w}", b.display()))
+            .collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn correlation_of_lines_and_constants() {
+        let up: Vec<(f64, f64)> = (0..5).map(|i| (i as f64, 2.0 * i as f64 + 1.0)).collect();
+        assert!((correlation(&up) - 1.0).abs() < 1e-12);
+        let down: Vec<(f64, f64)> = (0..5).map(|i| (i as f64, -(i as f64))).collect();
+        assert!((correlation(&down) + 1.0).abs() < 1e-12);
+        assert!(correlation(&[(0.0, 1.0), (1.0, 1.0)]).is_nan());
+    }
+}

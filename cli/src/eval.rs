@@ -1,0 +1,77 @@
+//! `egtqc eval`: the deterministic policy of a checkpoint on its task.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use egtqc_core::checkpoint;
+use egtqc_core::eval::evaluate;
+use serde_json::json;
+
+use crate::train::positive_usize;
+
+/// Arguments of `egtqc eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Checkpoint directory (a run's `checkpoint/`, or the run directory itself).
+    checkpoint: PathBuf,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 10, value_parser = positive_usize)]
+    episodes: usize,
+    /// Evaluation seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// A run directory's `checkpoint/`, or `path` itself when it is a checkpoint.
+pub fn checkpoint_dir(path: &std::path::Path) -> PathBuf {
+    if path.join(checkpoint::META_FILE).exists() {
+        path.to_path_buf()
+    } else {
+        path.join("checkpoint")
+    }
+}
+
+/// Runs `egtqc eval`.
+pub fn run(args: EvalArgs) -> Result<()> {
+    let dir = checkpoint_dir(&args.checkpoint);
+    let ckpt =
+        checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
+    let task = ckpt.meta.config.train.task.clone();
+    let mut env = egtqc_tasks::make(&task)?;
+    let mut learner = ckpt.learner;
+    let result = evaluate(&mut learner, env.as_mut(), args.episodes, args.seed)?;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "task": task,
+                "checkpoint": dir.display().to_string(),
+                "episodes": args.episodes,
+                "mean_return": result.mean(),
+                "std_return": result.std(),
+                "success_rate": result.success_rate(),
+                "returns": result.returns,
+                "updates": learner.updates(),
+                "gamma": learner.discount().gamma(),
+            })
+        );
+    } else {
+        let success = result
+            .success_rate()
+            .map(|s| format!(", success rate {s:.3}"))
+            .unwrap_or_default();
+        println!(
+            "{task}: mean return {:.2} ± {:.2} over {} episodes{success} ({} updates, γ_H {:.5})",
+            result.mean(),
+            result.std(),
+            args.episodes,
+            learner.updates(),
+            learner.discount().gamma()
+        );
+    }
+    Ok(())
+}

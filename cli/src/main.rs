@@ -1,0 +1,69 @@
+//! `egtqc`: train, evaluate, analyse, benchmark and demonstrate EG-TQC policies.
+//!
+//! One module per subcommand; this file only parses and dispatches.
+
+mod bag;
+mod bench;
+mod demo;
+mod env;
+mod eval;
+mod plot;
+mod progress;
+mod train;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "egtqc",
+    version,
+    about = "EG-TQC: TQC with an entropy-guided discount factor"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train a policy and write metrics, evaluations and checkpoints into --out.
+    Train(train::TrainArgs),
+    /// Evaluate a checkpoint with its deterministic policy.
+    Eval(eval::EvalArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+    /// Tasks.
+    #[command(subcommand)]
+    Env(env::EnvCommand),
+    /// The whole system end to end: train, serve on ROS 2 while learning online and
+    /// recording, evaluate the recorded session.
+    Demo(demo::DemoArgs),
+    /// Run a ROS 2 launch YAML file (launch_configs/) without a ROS install.
+    Launch(egtqc_launch::cli::LaunchArgs),
+    /// MCAP rosbags (rosbag2 folders or single .mcap files).
+    #[command(subcommand)]
+    Bag(bag::BagCommand),
+    /// Draw learning curves (mean ± std over runs of each algorithm) and the γ_H trace.
+    Plot(plot::PlotArgs),
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match Cli::parse().command {
+        Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Bench(cmd) => bench::run(cmd),
+        Command::Env(cmd) => env::run(cmd),
+        Command::Demo(args) => demo::run(args),
+        Command::Launch(args) => std::process::exit(egtqc_launch::cli::run(&args)?),
+        Command::Bag(cmd) => bag::run(cmd),
+        Command::Plot(args) => plot::run(args),
+    }
+}
