@@ -3,7 +3,7 @@
 
 use thiserror::Error;
 
-use crate::env::GoalEnv;
+use crate::env::GoalReward;
 use crate::her::{HerConfig, HerError, HerReplayBuffer, HerStep};
 use crate::replay::{ReplayBuffer, ReplayError, Transition};
 use crate::rng::Rng;
@@ -134,20 +134,21 @@ impl Memory {
         }
     }
 
-    /// Fills `batch`; HER recomputes relabelled rewards with `goal_env`.
+    /// Fills `batch`; HER recomputes relabelled rewards with `goal_reward` (the task, or the
+    /// goal rule of its checkpoint).
     ///
     /// # Errors
     /// Empty storage, or a HER sample without a goal task.
     pub fn sample_into(
         &self,
         batch: &mut Batch,
-        goal_env: Option<&dyn GoalEnv>,
+        goal_reward: Option<&dyn GoalReward>,
         rng: &mut Rng,
     ) -> Result<(), MemoryError> {
         match self {
             Self::Plain(r) => Ok(r.sample_into(batch, rng)?),
             Self::Her(h) => {
-                let g = goal_env.ok_or(HerError::Length {
+                let g = goal_reward.ok_or(HerError::Length {
                     field: "goal task",
                     got: 0,
                     expected: 1,

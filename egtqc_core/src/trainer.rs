@@ -26,7 +26,7 @@ use thiserror::Error;
 
 use crate::checkpoint::{self, CheckpointError, TrainerProgress};
 use crate::collector::{uniform_action, CollectError, Collector};
-use crate::env::{Env, EnvError, EnvSpec, TaskRegistry};
+use crate::env::{Env, EnvError, EnvSpec, GoalReward, TaskRegistry};
 use crate::eval::evaluate;
 use crate::memory::{Memory, MemoryError};
 use crate::metrics::{EvalRecord, MetricsWriter, Record, TrainRecord};
@@ -543,7 +543,7 @@ impl Run {
             for _ in 0..fresh as usize * self.tc.updates_per_step {
                 self.replay.sample_into(
                     &mut self.batch,
-                    self.collector.goal_env(),
+                    self.collector.goal_env().map(|g| g as &dyn GoalReward),
                     &mut self.rng,
                 )?;
                 self.window

@@ -277,7 +277,11 @@ impl Worker {
                 owed = 0;
             }
             if owed > 0 && self.can_update() {
-                let goal = self.goal_env.as_deref().and_then(|e| e.as_goal_env());
+                let goal = self
+                    .goal_env
+                    .as_deref()
+                    .and_then(|e| e.as_goal_env())
+                    .map(|g| g as &dyn egtqc_core::env::GoalReward);
                 if let Err(e) = self.memory.sample_into(&mut batch, goal, &mut self.rng) {
                     tracing::warn!("cannot sample a batch: {e}");
                     owed = 0;

@@ -12,7 +12,7 @@
 mod reference;
 
 use egtqc_core::env::Env;
-use egtqc_core::env::GoalEnv;
+use egtqc_core::env::GoalReward;
 use egtqc_tasks::fetch::{self, FetchTask};
 use serde_json::Value;
 

@@ -106,7 +106,7 @@ pub fn run(opts: Options) -> Result<()> {
     provision::run(provision::Options { bench: true })?;
 
     util::header("bench: building egtqc (release)");
-    util::run(util::cargo().args(["build", "--release", "-p", "egtqc_core", "--bin", "egtqc"]))?;
+    util::run(util::cargo().args(["build", "--release", "-p", "egtqc_cli", "--bin", "egtqc"]))?;
     let bin = util::target_dir().join("release").join("egtqc");
     let out_dir = util::target_dir().join("bench");
     util::create_dir_all(&out_dir)?;

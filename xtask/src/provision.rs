@@ -626,7 +626,7 @@ pub fn ensure_torch_venv() -> Result<PathBuf> {
 }
 
 /// Creates `.cache/venvs/bag` with `tools/bag_check/requirements.txt`: the Python bag readers
-/// `egtqc_core/tests/bag_python.rs` checks our bags against.
+/// `bag/tests/bag_python.rs` checks our bags against.
 pub fn ensure_bag_venv() -> Result<PathBuf> {
     let req_path = util::root()
         .join("tools")

@@ -134,6 +134,179 @@ pub fn unscale_action(action: &[f64], low: &[f64], high: &[f64], out: &mut [f32]
     }
 }
 
+/// How a goal task scores a goal: the reward hindsight relabelling recomputes and the success
+/// test, as data, so a policy node can relabel and judge goals without the simulator.
+///
+/// `Sparse` is Gymnasium-Robotics' Fetch rule: −1 while ‖achieved − desired‖ > threshold,
+/// else 0; `Dense` is −‖achieved − desired‖. Success is ‖achieved − desired‖ < threshold.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GoalRule {
+    /// Size of a goal.
+    pub goal_dim: usize,
+    /// Success radius (`distance_threshold`).
+    pub distance_threshold: f64,
+    /// `sparse` or `dense`.
+    pub reward: GoalRewardKind,
+}
+
+/// The two reward types of Gymnasium-Robotics' goal tasks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalRewardKind {
+    /// −1 outside the success radius, 0 inside.
+    Sparse,
+    /// Minus the distance.
+    Dense,
+}
+
+impl GoalRule {
+    /// Euclidean distance between two goals.
+    pub fn distance(achieved: &[f64], desired: &[f64]) -> f64 {
+        achieved
+            .iter()
+            .zip(desired)
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    /// Whether `achieved` reaches `desired`.
+    pub fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
+        Self::distance(achieved, desired) < self.distance_threshold
+    }
+}
+
+impl GoalReward for GoalRule {
+    fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
+        let d = Self::distance(achieved, desired);
+        match self.reward {
+            GoalRewardKind::Sparse if d > self.distance_threshold => -1.0,
+            GoalRewardKind::Sparse => 0.0,
+            GoalRewardKind::Dense => -d,
+        }
+    }
+}
+
+/// The reward of reaching `achieved` when `desired` is wanted, independent of any state: what
+/// hindsight replay relabels with. A live [`GoalEnv`] provides it, and so does a
+/// [`GoalRule`] read from a checkpoint.
+pub trait GoalReward: Sync {
+    /// The reward of reaching `achieved` when `desired` is wanted.
+    fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> f64;
+}
+
+/// What a policy needs to know of its task, stored in every checkpoint: sizes, action
+/// scaling, the control period, and for goal tasks the goal rule. With it a checkpoint runs,
+/// keeps learning and is evaluated without the simulator that trained it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskInterface {
+    /// Registry name of the task.
+    pub name: String,
+    /// Flat observation size (without the goal).
+    pub obs_dim: usize,
+    /// Lower action bounds; `null` in JSON for −∞ (a control without limits).
+    #[serde(with = "bounds")]
+    pub action_low: Vec<f64>,
+    /// Upper action bounds; `null` in JSON for +∞.
+    #[serde(with = "bounds")]
+    pub action_high: Vec<f64>,
+    /// Steps after which an episode is truncated.
+    pub max_episode_steps: usize,
+    /// Seconds of simulated time per step.
+    pub control_timestep: f64,
+    /// The goal rule of a goal task; absent for plain tasks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal: Option<GoalRule>,
+}
+
+impl TaskInterface {
+    /// The interface of a live task.
+    pub fn of(env: &dyn Env) -> Self {
+        let spec = env.spec();
+        Self {
+            name: spec.name.clone(),
+            obs_dim: spec.obs_dim,
+            action_low: spec.action_low.clone(),
+            action_high: spec.action_high.clone(),
+            max_episode_steps: spec.max_episode_steps,
+            control_timestep: env.control_timestep(),
+            goal: env.as_goal_env().map(|g| g.goal_rule()),
+        }
+    }
+
+    /// The task's static facts.
+    pub fn spec(&self) -> EnvSpec {
+        EnvSpec {
+            name: self.name.clone(),
+            obs_dim: self.obs_dim,
+            action_low: self.action_low.clone(),
+            action_high: self.action_high.clone(),
+            max_episode_steps: self.max_episode_steps,
+        }
+    }
+
+    /// Action size.
+    pub fn act_dim(&self) -> usize {
+        self.action_low.len()
+    }
+
+    /// Goal size (`None` for plain tasks).
+    pub fn goal_dim(&self) -> Option<usize> {
+        self.goal.map(|g| g.goal_dim)
+    }
+
+    /// What the policy sees: the observation followed by the desired goal.
+    pub fn policy_input_dim(&self) -> usize {
+        self.obs_dim + self.goal_dim().unwrap_or(0)
+    }
+}
+
+/// Serde of action bounds: JSON has no infinities, so an unlimited control's bound is the
+/// string `"inf"` or `"-inf"`; finite bounds are plain numbers.
+mod bounds {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Bound {
+        Finite(f64),
+        Infinite(String),
+    }
+
+    pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeSeq;
+        let mut seq = s.serialize_seq(Some(v.len()))?;
+        for &x in v {
+            if x.is_finite() {
+                seq.serialize_element(&x)?;
+            } else if x > 0.0 {
+                seq.serialize_element("inf")?;
+            } else if x < 0.0 {
+                seq.serialize_element("-inf")?;
+            } else {
+                return Err(serde::ser::Error::custom("an action bound is NaN"));
+            }
+        }
+        seq.end()
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        Vec::<Bound>::deserialize(d)?
+            .into_iter()
+            .map(|b| match b {
+                Bound::Finite(x) => Ok(x),
+                Bound::Infinite(s) if s == "inf" => Ok(f64::INFINITY),
+                Bound::Infinite(s) if s == "-inf" => Ok(f64::NEG_INFINITY),
+                Bound::Infinite(s) => Err(serde::de::Error::custom(format!(
+                    "action bound {s:?} is neither a number, \"inf\" nor \"-inf\""
+                ))),
+            })
+            .collect()
+    }
+}
+
 /// The result of one step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepResult {
@@ -246,17 +419,22 @@ pub trait Env: Send {
 /// A goal-conditioned task in the sense of Gymnasium's `GoalEnv`: the achieved and desired
 /// goals next to the observation, and a reward that can be recomputed for substituted goals
 /// (what hindsight experience replay needs).
-pub trait GoalEnv: Env {
+pub trait GoalEnv: Env + GoalReward {
     /// The goal the current state achieves (after the last `reset`/`step`).
     fn achieved_goal(&self) -> &[f64];
     /// The goal of the episode.
     fn desired_goal(&self) -> &[f64];
-    /// The reward of reaching `achieved` when `desired` is wanted (independent of the state).
-    fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> f64;
+    /// The task's goal rule; [`GoalReward::compute_reward`] and [`GoalEnv::is_success`] must
+    /// agree with it bit for bit (a checkpoint stores it for use without the task).
+    fn goal_rule(&self) -> GoalRule;
     /// Whether `achieved` counts as reaching `desired` (Gymnasium-Robotics' `is_success`).
-    fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool;
+    fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
+        self.goal_rule().is_success(achieved, desired)
+    }
     /// Size of a goal.
-    fn goal_dim(&self) -> usize;
+    fn goal_dim(&self) -> usize {
+        self.goal_rule().goal_dim
+    }
 }
 
 /// Builds tasks by registry name. The trainer, the collector and evaluation take one, so
@@ -297,6 +475,48 @@ impl TaskRegistry for BuiltinTasks {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn task_interfaces_round_trip_through_json_with_unlimited_bounds() {
+        let interface = TaskInterface {
+            name: "t".into(),
+            obs_dim: 2,
+            action_low: vec![f64::NEG_INFINITY, -1.5],
+            action_high: vec![f64::INFINITY, 0.25],
+            max_episode_steps: 10,
+            control_timestep: 0.02,
+            goal: Some(GoalRule {
+                goal_dim: 3,
+                distance_threshold: 0.05,
+                reward: GoalRewardKind::Sparse,
+            }),
+        };
+        let json = serde_json::to_string(&interface).unwrap();
+        assert!(json.contains(r#"["-inf",-1.5]"#), "{json}");
+        let back: TaskInterface = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, interface);
+        let bad = json.replace("\"-inf\"", "\"minus\"");
+        assert!(serde_json::from_str::<TaskInterface>(&bad).is_err());
+    }
+
+    #[test]
+    fn the_sparse_goal_rule_is_fetchs() {
+        let rule = GoalRule {
+            goal_dim: 3,
+            distance_threshold: 0.05,
+            reward: GoalRewardKind::Sparse,
+        };
+        assert_eq!(
+            rule.compute_reward(&[0.0, 0.0, 0.0], &[0.03, 0.0, 0.04]),
+            0.0
+        );
+        assert_eq!(
+            rule.compute_reward(&[0.0, 0.0, 0.0], &[0.03, 0.0, 0.0401]),
+            -1.0
+        );
+        assert!(rule.is_success(&[0.0; 3], &[0.0, 0.049, 0.0]));
+        assert!(!rule.is_success(&[0.0; 3], &[0.0, 0.05, 0.0]));
+    }
 
     #[test]
     fn builtin_tasks_know_pendulum_only() {

@@ -12,7 +12,7 @@ use std::ops::Range;
 
 use num_traits::Float;
 
-use super::matmul::{matmul, View, ViewMut};
+use super::matmul::{matmul, Element, View, ViewMut};
 use crate::rng::Rng;
 
 /// Layer sizes of every member: `sizes = [input, hidden.., output]`.
@@ -179,7 +179,7 @@ pub struct Ensemble<T> {
     params: Vec<T>,
 }
 
-impl<T: Float + 'static> Ensemble<T> {
+impl<T: Element> Ensemble<T> {
     /// PyTorch's default `nn.Linear` initialisation: weights and biases ~ U(±1/√fan_in).
     pub fn init(shape: EnsembleShape, rng: &mut Rng) -> Self {
         let mut params = vec![T::zero(); shape.param_count()];

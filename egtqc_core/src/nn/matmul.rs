@@ -1,4 +1,4 @@
-//! Bounds-checked strided matrix views and one safe entry point to the `gemm` crate.
+//! Bounds-checked strided matrix views and one safe entry point to the `gemm` kernels.
 //!
 //! The networks keep every layer of every ensemble member inside flat buffers, so the matrices
 //! they multiply are strided sub-views (a member's columns of a shared activation buffer, a
@@ -6,8 +6,87 @@
 //! `unsafe` of the project in this file.
 #![allow(unsafe_code)] // see the SAFETY comments on each block
 
-use gemm::Parallelism;
+use gemm_common::Parallelism;
 use num_traits::Float;
+
+/// The element types with a GEMM kernel: f32 (the learner) and f64 (gradient checks).
+///
+/// The kernels come from `gemm-f32` / `gemm-f64` directly rather than through the `gemm`
+/// façade, which would also compile the f16 and complex kernels nobody here uses (a large
+/// share of the release build). The façade's only work before dispatching, for non-negative
+/// strides, is the transpose in [`gemm_single`], so the products are bit-identical.
+pub trait Element: Float + 'static {
+    /// `dst := dst·read_dst + lhs·rhs` (alpha = beta = 1), strides in elements.
+    ///
+    /// # Safety
+    /// The pointers and strides must describe matrices inside live allocations, and `dst`
+    /// must not overlap `lhs` or `rhs`.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn kernel(
+        m: usize,
+        n: usize,
+        k: usize,
+        dst: *mut Self,
+        dst_cs: isize,
+        dst_rs: isize,
+        read_dst: bool,
+        lhs: *const Self,
+        lhs_cs: isize,
+        lhs_rs: isize,
+        rhs: *const Self,
+        rhs_cs: isize,
+        rhs_rs: isize,
+    );
+}
+
+macro_rules! element {
+    ($t:ident, $krate:ident) => {
+        impl Element for $t {
+            unsafe fn kernel(
+                m: usize,
+                n: usize,
+                k: usize,
+                dst: *mut Self,
+                dst_cs: isize,
+                dst_rs: isize,
+                read_dst: bool,
+                lhs: *const Self,
+                lhs_cs: isize,
+                lhs_rs: isize,
+                rhs: *const Self,
+                rhs_cs: isize,
+                rhs_rs: isize,
+            ) {
+                // SAFETY: forwarded from the caller's contract.
+                unsafe {
+                    $krate::gemm::$t::get_gemm_fn()(
+                        m,
+                        n,
+                        k,
+                        dst,
+                        dst_cs,
+                        dst_rs,
+                        read_dst,
+                        lhs,
+                        lhs_cs,
+                        lhs_rs,
+                        rhs,
+                        rhs_cs,
+                        rhs_rs,
+                        1.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        Parallelism::None,
+                    )
+                }
+            }
+        }
+    };
+}
+element!(f32, gemm_f32);
+element!(f64, gemm_f64);
 
 /// A read-only `rows × cols` matrix inside a slice: element (i, j) is `data[i*rs + j*cs]`.
 #[derive(Debug)]
@@ -114,24 +193,14 @@ impl<'a, T> ViewMut<'a, T> {
 ///
 /// Panics on mismatched shapes; views were already checked against their buffers, and
 /// `dst` cannot alias `a` or `b` because it is borrowed mutably.
-pub fn matmul<T: Float + 'static>(
-    dst: ViewMut<'_, T>,
-    a: View<'_, T>,
-    b: View<'_, T>,
-    accumulate: bool,
-) {
+pub fn matmul<T: Element>(dst: ViewMut<'_, T>, a: View<'_, T>, b: View<'_, T>, accumulate: bool) {
     assert_eq!(a.cols, b.rows, "inner dimensions differ");
     assert_eq!(dst.rows, a.rows, "output rows differ");
     assert_eq!(dst.cols, b.cols, "output columns differ");
     gemm_single(dst, a, b, accumulate);
 }
 
-fn gemm_single<T: Float + 'static>(
-    dst: ViewMut<'_, T>,
-    a: View<'_, T>,
-    b: View<'_, T>,
-    accumulate: bool,
-) {
+fn gemm_single<T: Element>(dst: ViewMut<'_, T>, a: View<'_, T>, b: View<'_, T>, accumulate: bool) {
     let (m, n, k) = (dst.rows, dst.cols, a.cols);
     if m == 0 || n == 0 {
         return;
@@ -146,29 +215,31 @@ fn gemm_single<T: Float + 'static>(
         }
         return;
     }
+    // The microkernels prefer a column-major destination: compute the transposed product
+    // (dstᵀ = bᵀ·aᵀ) when dst is row-major, as the `gemm` façade does.
+    let (m, n, d_cs, d_rs, l, l_cs, l_rs, r, r_cs, r_rs) = if dst.cs < dst.rs {
+        (n, m, dst.rs, dst.cs, b.data, b.rs, b.cs, a.data, a.rs, a.cs)
+    } else {
+        (m, n, dst.cs, dst.rs, a.data, a.cs, a.rs, b.data, b.cs, b.rs)
+    };
     // SAFETY: every view was checked to lie inside its slice (check_extent), shapes agree
-    // (asserted by `matmul`), and `dst` is a unique borrow so it does not overlap `a` or `b`.
+    // (asserted by `matmul`), strides are non-negative, and `dst` is a unique borrow so it
+    // does not overlap `a` or `b`.
     unsafe {
-        gemm::gemm(
+        T::kernel(
             m,
             n,
             k,
             dst.data.as_mut_ptr(),
-            dst.cs as isize,
-            dst.rs as isize,
+            d_cs as isize,
+            d_rs as isize,
             accumulate,
-            a.data.as_ptr(),
-            a.cs as isize,
-            a.rs as isize,
-            b.data.as_ptr(),
-            b.cs as isize,
-            b.rs as isize,
-            T::one(),
-            T::one(),
-            false,
-            false,
-            false,
-            Parallelism::None,
+            l.as_ptr(),
+            l_cs as isize,
+            l_rs as isize,
+            r.as_ptr(),
+            r_cs as isize,
+            r_rs as isize,
         );
     }
 }

@@ -24,7 +24,7 @@
 //!   25 for the object tasks); [`FetchTask::achieved_goal`] and [`FetchTask::desired_goal`] give
 //!   the other two. The reward is sparse: −1 when `‖achieved − desired‖ > 0.05`, else 0.
 //!
-//! Parity with the Python reference is checked by `egtqc_core/tests/fetch_parity.rs` against
+//! Parity with the Python reference is checked by `tasks/tests/fetch_parity.rs` against
 //! fixtures written by `tools/parity/fetch/reference.py`.
 #![allow(unsafe_code)] // see the SAFETY comments on each block
 
@@ -35,7 +35,10 @@ use thiserror::Error;
 
 use crate::joints::read_joints;
 use crate::mujoco::{load_model, MjData, MjModel, MujocoError};
-use egtqc_core::env::{Env, EnvError, EnvSpec, GoalEnv, JointReadout, SimState, StepResult};
+use egtqc_core::env::{
+    Env, EnvError, EnvSpec, GoalEnv, GoalReward, GoalRewardKind, GoalRule, JointReadout, SimState,
+    StepResult,
+};
 use egtqc_core::rng::Rng;
 
 /// Registry names of the Fetch tasks [`make`] builds.
@@ -60,6 +63,13 @@ pub const N_SUBSTEPS: usize = 20;
 
 /// Success radius of all four tasks (`distance_threshold`).
 pub const DISTANCE_THRESHOLD: f64 = 0.05;
+
+/// The goal rule of all four tasks: sparse rewards, [`DISTANCE_THRESHOLD`].
+pub const GOAL_RULE: GoalRule = GoalRule {
+    goal_dim: GOAL_DIM,
+    distance_threshold: DISTANCE_THRESHOLD,
+    reward: GoalRewardKind::Sparse,
+};
 
 /// Fixed end-effector rotation, added to the mocap quaternion every step.
 const ROT_CTRL: [f64; 4] = [1.0, 0.0, 1.0, 0.0];
@@ -837,6 +847,12 @@ impl Env for FetchTask {
     }
 }
 
+impl GoalReward for FetchTask {
+    fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
+        compute_reward(achieved, desired)
+    }
+}
+
 impl GoalEnv for FetchTask {
     fn achieved_goal(&self) -> &[f64] {
         &self.achieved
@@ -846,16 +862,12 @@ impl GoalEnv for FetchTask {
         &self.goal
     }
 
-    fn compute_reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
-        compute_reward(achieved, desired)
+    fn goal_rule(&self) -> GoalRule {
+        GOAL_RULE
     }
 
     fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
         is_success(achieved, desired)
-    }
-
-    fn goal_dim(&self) -> usize {
-        GOAL_DIM
     }
 }
 

@@ -19,7 +19,7 @@ Records, for each task in TASKS, with dm_control==1.0.50 and mujoco==3.17.0:
 
 Floats are written with ``repr`` (Python's ``json`` does that): nothing is rounded.
 
-``egtqc_core/tests/dmc_parity.rs`` runs this script (in ``.cache/venvs/parity``, which
+``tasks/tests/dmc_parity.rs`` runs this script (in ``.cache/venvs/parity``, which
 ``cargo xtask provision`` creates from ``tools/parity/requirements.txt``) before comparing. By
 hand, from the repository root:
 

@@ -1,5 +1,5 @@
 """Writes dm_control 1.0.50 `rewards.tolerance` values for the unit tests of
-`egtqc_core/src/env/dmc/tolerance.rs`, as `egtqc_core/tests/fixtures/parity/dmc/tolerance.json`:
+`tasks/src/dmc/tolerance.rs`, as `tasks/tests/fixtures/parity/dmc/tolerance.json`:
 a list of `[x, lower, upper, margin, sigmoid, value_at_margin, expected]` (infinite bounds
 written as the strings "inf" / "-inf"; floats as `repr`).
 
@@ -16,7 +16,7 @@ from dm_control.utils import rewards
 SIGMOIDS = ["gaussian", "hyperbolic", "long_tail", "reciprocal", "cosine", "linear",
             "quadratic", "tanh_squared"]
 INF = float("inf")
-OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "egtqc_core",
+OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "tasks",
                    "tests", "fixtures", "parity", "dmc", "tolerance.json")
 
 

@@ -1,6 +1,6 @@
 """Reference trajectories of the Gymnasium-Robotics 1.4.2 Fetch v4 tasks (MuJoCo 3.17.0).
 
-Writes `<out>/<task>.json`; `egtqc_core/tests/fetch_parity.rs` runs it and replays what it
+Writes `<out>/<task>.json`; `tasks/tests/fetch_parity.rs` runs it and replays what it
 records. Per task: the constants that `_env_setup` extracts
 (initial qpos/qvel/time, initial_gripper_xpos, height_offset) and two episodes on the same env
 (seeded uniform random actions; a seeded noisy scripted reach/grasp/move controller that
