@@ -14,14 +14,16 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::episodes::{
-    check_shape, load_session, split_episodes, unscale_action, Episode, SessionError, TaskShape,
+    check_shape, load_session, split_episodes, unscale_action, Episode, Session, SessionError,
+    TaskShape,
 };
-use egtqc_core::checkpoint::{self, CheckpointError};
+use egtqc_core::checkpoint::{self, Checkpoint, CheckpointError};
 use egtqc_core::critic;
-use egtqc_core::env::{Env, EnvError};
+use egtqc_core::env::{EnvError, GoalRule, TaskInterface};
 use egtqc_core::nn::Workspace;
 use egtqc_core::rng::Rng;
 use egtqc_core::tqc::Learner;
+use egtqc_msgs::LearnerStatus;
 
 /// Why an evaluation failed.
 #[derive(Debug, Error)]
@@ -64,6 +66,11 @@ pub struct EpisodeRow {
     pub episode: u32,
     /// Step index of the first recorded observation (0 unless the recording started late).
     pub first_step: u32,
+    /// When its first observation was logged, seconds since the session's first message.
+    pub start_s: f64,
+    /// The learner's gradient updates at that time (its last status before), where the
+    /// session recorded LearnerStatus.
+    pub updates_at_start: Option<u64>,
     /// Transitions recorded.
     pub length: usize,
     /// Sum of rewards.
@@ -109,12 +116,15 @@ pub struct StatusPoint {
     pub updates: u64,
 }
 
-/// Summary of the status trace.
+/// Summary of the status trace (the statuses from the learner's first update on).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct StatusSummary {
-    /// Messages.
+    /// Messages in the trace.
     pub count: usize,
-    /// First and last γ_H.
+    /// Messages published before the learner's first update (`updates` = 0: γ_H and α not
+    /// yet set), left out of the trace.
+    pub before_first_update: usize,
+    /// First γ_H.
     pub gamma_first: f64,
     /// Last γ_H.
     pub gamma_last: f64,
@@ -216,9 +226,9 @@ pub struct EvalReport {
     pub episodes: Vec<EpisodeRow>,
     /// Per action dimension.
     pub actions: Vec<DimStats>,
-    /// The status trace summary.
+    /// The status trace summary (none when no status follows a first update).
     pub status_summary: Option<StatusSummary>,
-    /// The status trace.
+    /// The status trace, from the learner's first update on.
     #[serde(skip)]
     pub status: Vec<StatusPoint>,
     /// With `--policy`.
@@ -317,27 +327,36 @@ fn action_stats(episodes: &[Episode]) -> Result<Vec<DimStats>, EvalError> {
         .collect())
 }
 
-/// The checkpoint's actor and critic on every recorded transition.
-fn policy_report(
+/// What the actor pass leaves for the critic: one row per recorded transition.
+struct CriticInputs {
+    /// Observations (with the goal for goal tasks), `obs_dim` per row.
+    obs: Vec<f32>,
+    /// Recorded actions in the actor's [-1, 1] units, `act_dim` per row.
+    act: Vec<f32>,
+    /// Recorded discounted return from each transition's observation.
+    actual: Vec<f64>,
+}
+
+/// The deterministic actor on every recorded transition against the recorded action, and
+/// the critic's inputs for the same transitions.
+fn actor_pass(
     learner: &mut Learner,
-    env: &dyn Env,
+    task: &TaskInterface,
     episodes: &[Episode],
     gamma: f64,
-    checkpoint: &Path,
-) -> PolicyReport {
-    let spec = env.spec();
-    let goal = env.as_goal_env().is_some();
+) -> (Divergence, CriticInputs) {
+    let spec = task.spec();
+    let goal = task.goal.is_some();
     let (o, a) = (learner.obs_dim(), learner.act_dim());
     let mut rng = Rng::seed_from_u64(0); // deterministic actions draw nothing
-    let mut input = vec![0.0f32; o];
-    let mut unit = vec![0.0f32; a];
-    let mut act = vec![0.0f64; a];
-    let mut diff_sum = vec![0.0f64; a];
+    let (mut input, mut unit) = (vec![0.0f32; o], vec![0.0f32; a]);
+    let (mut act, mut diff_sum) = (vec![0.0f64; a], vec![0.0f64; a]);
     let mut max_diff = 0.0f64;
-    // Critic inputs, evaluated in chunks.
-    let mut obs_rows: Vec<f32> = Vec::new();
-    let mut act_rows: Vec<f32> = Vec::new();
-    let mut actual: Vec<f64> = Vec::new();
+    let mut rows = CriticInputs {
+        obs: Vec::new(),
+        act: Vec::new(),
+        actual: Vec::new(),
+    };
     for e in episodes {
         let g = e.returns_to_go(gamma);
         for (w, &g_t) in e.steps.windows(2).zip(&g) {
@@ -357,7 +376,7 @@ fn policy_report(
                 *acc += d;
                 max_diff = max_diff.max(d);
             }
-            obs_rows.extend_from_slice(&input);
+            rows.obs.extend_from_slice(&input);
             let mut rec = vec![0.0f32; a];
             unscale_action(
                 &next.applied_action,
@@ -365,14 +384,26 @@ fn policy_report(
                 &spec.action_high,
                 &mut rec,
             );
-            act_rows.extend_from_slice(&rec);
-            actual.push(g_t);
+            rows.act.extend_from_slice(&rec);
+            rows.actual.push(g_t);
         }
     }
-    let samples = actual.len();
+    let samples = rows.actual.len();
     let per_dim: Vec<f64> = diff_sum.iter().map(|s| s / samples.max(1) as f64).collect();
     let overall = per_dim.iter().sum::<f64>() / per_dim.len().max(1) as f64;
+    let divergence = Divergence {
+        samples,
+        per_dim,
+        overall,
+        max: max_diff,
+    };
+    (divergence, rows)
+}
 
+/// The critic's prediction per row: the mean of the truncated atom pool of Z(s, a).
+fn critic_predictions(learner: &Learner, rows: &CriticInputs) -> Vec<f64> {
+    let (o, a) = (learner.obs_dim(), learner.act_dim());
+    let samples = rows.actual.len();
     let kept = learner.config().kept_atoms();
     let net = learner.critic();
     const CHUNK: usize = 256;
@@ -380,18 +411,18 @@ fn policy_report(
     let mut predicted = Vec::with_capacity(samples);
     let mut pool: Vec<f32> = Vec::new();
     for start in (0..samples).step_by(CHUNK) {
-        let rows = CHUNK.min(samples - start);
+        let n = CHUNK.min(samples - start);
         critic::evaluate(
             net,
             &mut ws,
-            &obs_rows[start * o..(start + rows) * o],
-            &act_rows[start * a..(start + rows) * a],
-            rows,
+            &rows.obs[start * o..(start + n) * o],
+            &rows.act[start * a..(start + n) * a],
+            n,
             o,
         );
         let out = ws.output();
-        let width = out.len() / rows;
-        for r in 0..rows {
+        let width = out.len() / n;
+        for r in 0..n {
             pool.clear();
             pool.extend_from_slice(&out[r * width..(r + 1) * width]);
             pool.sort_unstable_by(f32::total_cmp);
@@ -399,9 +430,15 @@ fn policy_report(
             predicted.push(pool[..k].iter().map(|&z| f64::from(z)).sum::<f64>() / k as f64);
         }
     }
+    predicted
+}
+
+/// Predicted against actual returns.
+fn calibration(gamma: f64, actual: &[f64], predicted: Vec<f64>) -> Calibration {
     let points: Vec<(f64, f64)> = actual.iter().copied().zip(predicted).collect();
+    let samples = actual.len();
     let n = samples.max(1) as f64;
-    let calibration = Calibration {
+    Calibration {
         gamma,
         samples,
         mean_predicted: points.iter().map(|p| p.1).sum::<f64>() / n,
@@ -410,99 +447,185 @@ fn policy_report(
         mean_abs_error: points.iter().map(|p| (p.1 - p.0).abs()).sum::<f64>() / n,
         correlation: correlation(&points),
         points,
-    };
+    }
+}
+
+/// The checkpoint's actor and critic on every recorded transition.
+fn policy_report(
+    learner: &mut Learner,
+    task: &TaskInterface,
+    episodes: &[Episode],
+    gamma: f64,
+    checkpoint: &Path,
+) -> PolicyReport {
+    let (divergence, rows) = actor_pass(learner, task, episodes, gamma);
+    let predicted = critic_predictions(learner, &rows);
     PolicyReport {
         checkpoint: checkpoint.display().to_string(),
         updates: learner.updates(),
         gamma_h: learner.discount().gamma(),
-        divergence: Divergence {
-            samples,
-            per_dim,
-            overall,
-            max: max_diff,
-        },
-        calibration,
+        divergence,
+        calibration: calibration(gamma, &rows.actual, predicted),
     }
 }
 
-/// Evaluates the session at `bag` (see the module docs).
+/// [`policy_report`] after checking that the checkpoint's sizes fit the task.
 ///
 /// # Errors
-/// See [`EvalError`]: an unreadable session, a task that cannot be built when a checkpoint
-/// needs it, a checkpoint that does not fit the task, or recorded sizes that do not fit it.
-pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalError> {
-    let session = load_session(bag)?;
-    let episodes = split_episodes(&session.steps);
-
-    let ckpt = match &opts.policy {
-        Some(p) => {
-            let dir = checkpoint_dir(p);
-            let c = checkpoint::load(&dir).map_err(|source| EvalError::Checkpoint {
-                path: dir.clone(),
-                source,
-            })?;
-            Some((dir, c))
-        }
-        None => None,
-    };
-    let task = opts
-        .task
-        .clone()
-        .or_else(|| ckpt.as_ref().map(|(_, c)| c.meta.config.train.task.clone()));
-    let env = match &task {
-        Some(t) => match egtqc_tasks::make(t) {
-            Ok(e) => Some(e),
-            Err(e) if ckpt.is_some() => return Err(e.into()),
-            Err(e) => {
-                tracing::warn!("cannot build task {t} ({e}); success falls back to reward == 0");
-                None
-            }
-        },
-        None => None,
-    };
-    if let Some(env) = &env {
-        let spec = env.spec();
-        let shape = TaskShape {
-            task: spec.name.clone(),
-            obs_dim: spec.obs_dim,
-            act_dim: spec.act_dim(),
-            goal_dim: env.as_goal_env().map(|g| g.goal_dim()),
-        };
-        check_shape(&episodes, &shape)?;
+/// [`EvalError::Mismatch`] when they do not.
+fn checked_policy_report(
+    mut learner: Learner,
+    task: &TaskInterface,
+    episodes: &[Episode],
+    gamma: Option<f64>,
+    dir: &Path,
+) -> Result<PolicyReport, EvalError> {
+    let spec = task.spec();
+    let expected = task.policy_input_dim();
+    if learner.obs_dim() != expected || learner.act_dim() != spec.act_dim() {
+        return Err(EvalError::Mismatch(format!(
+            "checkpoint {} takes {} inputs and {} actions, task {} has {expected} and {}",
+            dir.display(),
+            learner.obs_dim(),
+            learner.act_dim(),
+            spec.name,
+            spec.act_dim()
+        )));
     }
-    let gamma = opts
-        .gamma
-        .or_else(|| ckpt.as_ref().map(|(_, c)| c.learner.discount().gamma()));
+    let g = gamma.unwrap_or_else(|| learner.discount().gamma());
+    Ok(policy_report(&mut learner, task, episodes, g, dir))
+}
 
-    let goal_env = env.as_ref().and_then(|e| e.as_goal_env());
-    let has_goals = session.steps.iter().any(|s| !s.msg.desired_goal.is_empty());
-    let success_rule = if goal_env.is_some() {
-        "the task's is_success on the last step's achieved/desired goal".to_string()
-    } else if has_goals {
-        "reward == 0 at the last step (Fetch's −1/0 rewards; pass --task for is_success)"
-            .to_string()
-    } else {
-        "none (not a goal task)".to_string()
+/// The checkpoint named by `--policy`, with its directory.
+///
+/// # Errors
+/// [`EvalError::Checkpoint`] when it does not load.
+fn load_checkpoint(policy: Option<&Path>) -> Result<Option<(PathBuf, Checkpoint)>, EvalError> {
+    let Some(p) = policy else {
+        return Ok(None);
     };
-    let rows: Vec<EpisodeRow> = episodes
+    let dir = checkpoint_dir(p);
+    let c = checkpoint::load(&dir).map_err(|source| EvalError::Checkpoint {
+        path: dir.clone(),
+        source,
+    })?;
+    Ok(Some((dir, c)))
+}
+
+/// The interface of the task to judge success and sizes by: the checkpoint's own when it
+/// records one for that task (no simulator needed), else the live task's. Without a
+/// checkpoint a task that cannot be built is only a warning (success then falls back to the
+/// reward).
+///
+/// # Errors
+/// [`EvalError::Env`] when a checkpoint needs the task and it cannot be built.
+fn task_interface(
+    task: Option<&str>,
+    ckpt: Option<&Checkpoint>,
+) -> Result<Option<TaskInterface>, EvalError> {
+    let Some(t) = task else {
+        return Ok(None);
+    };
+    let recorded = ckpt
+        .filter(|c| c.meta.config.train.task == t)
+        .and_then(Checkpoint::task_interface);
+    if let Some(interface) = recorded {
+        return Ok(Some(interface.clone()));
+    }
+    match egtqc_tasks::make(t) {
+        Ok(e) => Ok(Some(TaskInterface::of(e.as_ref()))),
+        Err(e) if ckpt.is_some() => Err(e.into()),
+        Err(e) => {
+            tracing::warn!("cannot build task {t} ({e}); success falls back to reward == 0");
+            Ok(None)
+        }
+    }
+}
+
+/// The recorded sizes against the task's.
+///
+/// # Errors
+/// [`EvalError::Session`] for the first vector of the wrong size.
+fn check_task_shape(task: &TaskInterface, episodes: &[Episode]) -> Result<(), EvalError> {
+    let shape = TaskShape {
+        task: task.name.clone(),
+        obs_dim: task.obs_dim,
+        act_dim: task.act_dim(),
+        goal_dim: task.goal_dim(),
+    };
+    Ok(check_shape(episodes, &shape)?)
+}
+
+/// How an episode's success is decided.
+enum SuccessRule {
+    /// The task's `is_success` on the last step's goals.
+    Task(GoalRule),
+    /// Goals were recorded but the task is unknown: Fetch's 0 reward at the last step.
+    ZeroReward,
+    /// Not a goal task.
+    None,
+}
+
+impl SuccessRule {
+    fn describe(&self) -> String {
+        match self {
+            Self::Task(_) => "the task's is_success on the last step's achieved/desired goal",
+            Self::ZeroReward => {
+                "reward == 0 at the last step (Fetch's −1/0 rewards; pass --task for is_success)"
+            }
+            Self::None => "none (not a goal task)",
+        }
+        .to_string()
+    }
+
+    fn of(&self, e: &Episode) -> Option<bool> {
+        let last = &e.steps[e.steps.len() - 1].msg;
+        match self {
+            Self::Task(g) => Some(g.is_success(&last.achieved_goal, &last.desired_goal)),
+            Self::ZeroReward if !e.is_empty() => Some(last.reward == 0.0),
+            _ => None,
+        }
+    }
+}
+
+/// The log time every `t_s` and `start_s` counts from: the session's first message.
+fn session_start(session: &Session) -> u64 {
+    session
+        .steps
+        .first()
+        .map(|s| s.log_time)
+        .into_iter()
+        .chain(session.status.first().map(|s| s.0))
+        .min()
+        .unwrap_or(0)
+}
+
+/// One row per recorded episode.
+fn episode_rows(
+    episodes: &[Episode],
+    status: &[(u64, LearnerStatus)],
+    success: &SuccessRule,
+    gamma: Option<f64>,
+    t0: u64,
+) -> Vec<EpisodeRow> {
+    episodes
         .iter()
         .map(|e| {
             let last = &e.steps[e.steps.len() - 1].msg;
-            let success = if let Some(g) = goal_env {
-                Some(g.is_success(&last.achieved_goal, &last.desired_goal))
-            } else if has_goals && !e.is_empty() {
-                Some(last.reward == 0.0)
-            } else {
-                None
-            };
+            let start = e.steps[0].log_time;
+            // The last status logged at or before the episode's first observation.
+            let before = status.partition_point(|(t, _)| *t <= start);
             EpisodeRow {
                 episode: e.episode,
                 first_step: e.steps[0].msg.step,
+                start_s: start.saturating_sub(t0) as f64 * 1e-9,
+                updates_at_start: (!status.is_empty())
+                    .then(|| before.checked_sub(1).map_or(0, |i| status[i].1.updates)),
                 length: e.len(),
                 ret: e.undiscounted_return(),
                 discounted_return: gamma
                     .map(|g| e.returns_to_go(g).first().copied().unwrap_or(0.0)),
-                success,
+                success: success.of(e),
                 end: if last.terminated {
                     "terminated"
                 } else if last.truncated {
@@ -512,11 +635,14 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
                 },
             }
         })
-        .collect();
+        .collect()
+}
 
+/// Whole-session numbers: means over the complete episodes (all of them if none is).
+fn summarize(session: &Session, episodes: &[Episode], rows: &[EpisodeRow]) -> Summary {
     let complete: Vec<&EpisodeRow> = episodes
         .iter()
-        .zip(&rows)
+        .zip(rows)
         .filter(|(e, _)| e.is_complete())
         .map(|(_, r)| r)
         .collect();
@@ -527,7 +653,7 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
     };
     let (mean_return, std_return) = mean_std(&basis.iter().map(|r| r.ret).collect::<Vec<_>>());
     let successes: Vec<bool> = basis.iter().filter_map(|r| r.success).collect();
-    let summary = Summary {
+    Summary {
         observations: session.steps.len(),
         episodes: rows.len(),
         complete_episodes: complete.len(),
@@ -538,19 +664,19 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
         success_rate: (!successes.is_empty())
             .then(|| successes.iter().filter(|&&s| s).count() as f64 / successes.len() as f64),
         status_messages: session.status.len(),
-    };
+    }
+}
 
-    let t0 = session
-        .steps
-        .first()
-        .map(|s| s.log_time)
-        .into_iter()
-        .chain(session.status.first().map(|s| s.0))
-        .min()
-        .unwrap_or(0);
-    let status: Vec<StatusPoint> = session
-        .status
+/// The learner's trace from its first update on, and its summary. A status published before
+/// the first update (`updates` = 0) holds no learned γ_H or α yet (both read 0), so it is left
+/// out, only counted.
+pub fn status_trace(
+    status: &[(u64, LearnerStatus)],
+    t0: u64,
+) -> (Vec<StatusPoint>, Option<StatusSummary>) {
+    let trace: Vec<StatusPoint> = status
         .iter()
+        .filter(|(_, s)| s.updates > 0)
         .map(|(t, s)| StatusPoint {
             t_s: t.saturating_sub(t0) as f64 * 1e-9,
             gamma_h: s.gamma_h,
@@ -559,9 +685,10 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
             updates: s.updates,
         })
         .collect();
-    let status_summary = match (status.first(), status.last()) {
+    let summary = match (trace.first(), trace.last()) {
         (Some(f), Some(l)) => Some(StatusSummary {
-            count: status.len(),
+            count: trace.len(),
+            before_first_update: status.len() - trace.len(),
             gamma_first: f.gamma_h,
             gamma_last: l.gamma_h,
             alpha_last: l.alpha,
@@ -569,34 +696,46 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
         }),
         _ => None,
     };
+    (trace, summary)
+}
 
-    let policy = match (ckpt, &env) {
-        (Some((dir, c)), Some(env)) => {
-            let mut learner = c.learner;
-            let spec = env.spec();
-            let expected = spec.obs_dim + env.as_goal_env().map_or(0, |g| g.goal_dim());
-            if learner.obs_dim() != expected || learner.act_dim() != spec.act_dim() {
-                return Err(EvalError::Mismatch(format!(
-                    "checkpoint {} takes {} inputs and {} actions, task {} has {expected} and {}",
-                    dir.display(),
-                    learner.obs_dim(),
-                    learner.act_dim(),
-                    spec.name,
-                    spec.act_dim()
-                )));
-            }
-            let g = gamma.unwrap_or_else(|| learner.discount().gamma());
-            Some(policy_report(
-                &mut learner,
-                env.as_ref(),
-                &episodes,
-                g,
-                &dir,
-            ))
+/// Evaluates the session at `bag` (see the module docs).
+///
+/// # Errors
+/// See [`EvalError`]: an unreadable session, a task that cannot be built when a checkpoint
+/// needs it, a checkpoint that does not fit the task, or recorded sizes that do not fit it.
+pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalError> {
+    let session = load_session(bag)?;
+    let episodes = split_episodes(&session.steps);
+    let ckpt = load_checkpoint(opts.policy.as_deref())?;
+    let task = opts
+        .task
+        .clone()
+        .or_else(|| ckpt.as_ref().map(|(_, c)| c.meta.config.train.task.clone()));
+    let interface = task_interface(task.as_deref(), ckpt.as_ref().map(|(_, c)| c))?;
+    if let Some(interface) = &interface {
+        check_task_shape(interface, &episodes)?;
+    }
+    let gamma = opts
+        .gamma
+        .or_else(|| ckpt.as_ref().map(|(_, c)| c.learner.discount().gamma()));
+    let success = match interface.as_ref().and_then(|i| i.goal) {
+        Some(g) => SuccessRule::Task(g),
+        None if session.steps.iter().any(|s| !s.msg.desired_goal.is_empty()) => {
+            SuccessRule::ZeroReward
         }
+        None => SuccessRule::None,
+    };
+    let t0 = session_start(&session);
+    let rows = episode_rows(&episodes, &session.status, &success, gamma, t0);
+    let summary = summarize(&session, &episodes, &rows);
+    let (status, status_summary) = status_trace(&session.status, t0);
+    let policy = match (ckpt, &interface) {
+        (Some((dir, c)), Some(interface)) => Some(checked_policy_report(
+            c.learner, interface, &episodes, gamma, &dir,
+        )?),
         _ => None,
     };
-
     Ok(EvalReport {
         bag: bag.display().to_string(),
         bags: session
@@ -605,7 +744,7 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
             .map(|b| b.display().to_string())
             .collect(),
         task,
-        success_rule,
+        success_rule: success.describe(),
         gamma,
         summary,
         episodes: rows,
@@ -632,5 +771,35 @@ mod tests {
         let down: Vec<(f64, f64)> = (0..5).map(|i| (i as f64, -(i as f64))).collect();
         assert!((correlation(&down) + 1.0).abs() < 1e-12);
         assert!(correlation(&[(0.0, 1.0), (1.0, 1.0)]).is_nan());
+    }
+
+    #[test]
+    fn the_status_trace_starts_at_the_first_update() {
+        let st = |t: u64, updates: u64, gamma_h: f64| {
+            (
+                t,
+                LearnerStatus {
+                    gamma_h,
+                    alpha: gamma_h / 10.0,
+                    updates,
+                    ..LearnerStatus::default()
+                },
+            )
+        };
+        let status = [
+            st(1_500_000_000, 0, 0.0),
+            st(2_000_000_000, 0, 0.0),
+            st(2_500_000_000, 40, 0.99),
+            st(3_000_000_000, 90, 0.985),
+        ];
+        let (trace, summary) = status_trace(&status, 1_000_000_000);
+        assert_eq!(trace.len(), 2);
+        assert_eq!((trace[0].t_s, trace[0].updates), (1.5, 40));
+        let summary = summary.unwrap();
+        assert_eq!((summary.count, summary.before_first_update), (2, 2));
+        assert_eq!((summary.gamma_first, summary.gamma_last), (0.99, 0.985));
+        assert_eq!(summary.updates_last, 90);
+        // Before any update there is no trace at all.
+        assert_eq!(status_trace(&status[..2], 0), (Vec::new(), None));
     }
 }

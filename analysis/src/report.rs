@@ -5,9 +5,8 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::eval::EvalReport;
-use crate::plot::{figure_svg, Mark, Series, XyPanel};
-use crate::raster::{self, RasterError};
+use crate::eval::{EpisodeRow, EvalReport};
+use crate::plot::{Figure, Mark, PlotError, Series, XyPanel};
 
 /// Why the report could not be written.
 #[derive(Debug, Error)]
@@ -23,7 +22,7 @@ pub enum ReportError {
     },
     /// A figure.
     #[error(transparent)]
-    Raster(#[from] RasterError),
+    Figure(#[from] PlotError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
@@ -77,7 +76,7 @@ pub fn markdown(r: &EvalReport) -> String {
         ("success rate", opt_num(s.success_rate)),
         ("success rule", r.success_rule.clone()),
         ("γ of discounted returns", opt_num(r.gamma)),
-        ("LearnerStatus messages", s.status_messages.to_string()),
+        ("LearnerStatus messages", status_count(r)),
     ];
     for (k, v) in rows {
         let _ = writeln!(md, "| {k} | {v} |");
@@ -92,23 +91,7 @@ pub fn markdown(r: &EvalReport) -> String {
             st.updates_last
         );
     }
-    let _ = writeln!(
-        md,
-        "\n## Episodes\n\n| episode | first step | length | return | discounted return | success | end |\n|---|---|---|---|---|---|---|"
-    );
-    for e in &r.episodes {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {} | {} | {} | {} |",
-            e.episode,
-            e.first_step,
-            e.length,
-            num(e.ret),
-            opt_num(e.discounted_return),
-            e.success.map_or("–", |b| if b { "yes" } else { "no" }),
-            e.end
-        );
-    }
+    episode_table(&mut md, &r.episodes);
     let _ = writeln!(
         md,
         "\n## Applied actions (task units)\n\n| dim | count | mean | std | min | max |\n|---|---|---|---|---|---|"
@@ -165,6 +148,53 @@ pub fn markdown(r: &EvalReport) -> String {
     md
 }
 
+/// "12", or "12 (3 before the learner's first update)" when the trace leaves some out.
+fn status_count(r: &EvalReport) -> String {
+    let n = r.summary.status_messages;
+    let before = match &r.status_summary {
+        Some(st) => st.before_first_update,
+        None => n,
+    };
+    match before {
+        0 => n.to_string(),
+        b if b == n => format!("{n} (all before the learner's first update)"),
+        b => format!("{n} ({b} before the learner's first update)"),
+    }
+}
+
+/// The episodes table: when each began in the session (and after how many learner updates,
+/// where the session has the learner's status), its length, returns, success and end.
+fn episode_table(md: &mut String, rows: &[EpisodeRow]) {
+    let updates = rows.iter().any(|e| e.updates_at_start.is_some());
+    let _ = writeln!(
+        md,
+        "\n## Episodes\n\n| episode | start (s) |{} length | return | discounted return | success | end |\n|---|---|{}---|---|---|---|---|",
+        if updates { " learner updates at start |" } else { "" },
+        if updates { "---|" } else { "" }
+    );
+    for e in rows {
+        // A run recorded from mid-episode says from which step.
+        let episode = match e.first_step {
+            0 => e.episode.to_string(),
+            s => format!("{} (from step {s})", e.episode),
+        };
+        let at_start = match (updates, e.updates_at_start) {
+            (false, _) => String::new(),
+            (true, u) => format!(" {} |", u.map_or("–".into(), |u| u.to_string())),
+        };
+        let _ = writeln!(
+            md,
+            "| {episode} | {:.2} |{at_start} {} | {} | {} | {} | {} |",
+            e.start_s,
+            e.length,
+            num(e.ret),
+            opt_num(e.discounted_return),
+            e.success.map_or("–", |b| if b { "yes" } else { "no" }),
+            e.end
+        );
+    }
+}
+
 fn figure_list(r: &EvalReport) -> Vec<(&'static str, &'static str)> {
     let mut v = vec![("returns", "episode returns")];
     if !r.status.is_empty() {
@@ -176,21 +206,9 @@ fn figure_list(r: &EvalReport) -> Vec<(&'static str, &'static str)> {
     v
 }
 
-/// The figures of a report as (file stem, SVG).
-pub fn figures(r: &EvalReport) -> Vec<(&'static str, String)> {
-    let mut out = Vec::new();
-    let returns = r
-        .episodes
-        .iter()
-        .enumerate()
-        .map(|(i, e)| (i as f64, e.ret))
-        .collect();
-    let lengths = r
-        .episodes
-        .iter()
-        .enumerate()
-        .map(|(i, e)| (i as f64, e.length as f64))
-        .collect();
+/// The figures of a report as (file stem, figure). The learner's figure starts at its first
+/// update (see [`crate::eval::status_trace`]).
+pub fn figures(r: &EvalReport) -> Vec<(&'static str, Figure)> {
     let panel = |title: &str, xl: &str, yl: &str, series, diagonal| XyPanel {
         title: title.into(),
         xlabel: xl.into(),
@@ -203,64 +221,72 @@ pub fn figures(r: &EvalReport) -> Vec<(&'static str, String)> {
         points,
         mark,
     };
-    out.push((
+    let per_episode = |f: fn(&EpisodeRow) -> f64| {
+        let pts = r.episodes.iter().enumerate();
+        pts.map(|(i, e)| (i as f64, f(e))).collect::<Vec<_>>()
+    };
+    let mut out = vec![(
         "returns",
-        figure_svg(
-            &format!("episodes of {}", r.bag),
-            &[
+        Figure {
+            title: format!("episodes of {}", r.bag),
+            panels: vec![
                 panel(
                     "episode return",
                     "recorded episode",
                     "return",
-                    vec![series("return", returns, Mark::LinePoints)],
+                    vec![series("return", per_episode(|e| e.ret), Mark::LinePoints)],
                     false,
                 ),
                 panel(
                     "episode length",
                     "recorded episode",
                     "transitions",
-                    vec![series("length", lengths, Mark::LinePoints)],
+                    vec![series(
+                        "length",
+                        per_episode(|e| e.length as f64),
+                        Mark::LinePoints,
+                    )],
                     false,
                 ),
             ],
-        ),
-    ));
+        },
+    )];
     if !r.status.is_empty() {
         let pts = |f: fn(&crate::eval::StatusPoint) -> f64| {
             r.status.iter().map(|s| (s.t_s, f(s))).collect::<Vec<_>>()
         };
         out.push((
             "learner",
-            figure_svg(
-                "learner status",
-                &[
+            Figure {
+                title: "learner status (from its first update)".into(),
+                panels: vec![
                     panel(
                         "discount γ_H",
-                        "time (s)",
+                        "time in the session (s)",
                         "γ_H",
                         vec![series("γ_H", pts(|s| s.gamma_h), Mark::Line)],
                         false,
                     ),
                     panel(
                         "temperature α",
-                        "time (s)",
+                        "time in the session (s)",
                         "α",
                         vec![series("α", pts(|s| s.alpha), Mark::Line)],
                         false,
                     ),
                 ],
-            ),
+            },
         ));
     }
     if let Some(p) = &r.policy {
         out.push((
             "value",
-            figure_svg(
-                &format!(
+            Figure {
+                title: format!(
                     "critic calibration (correlation {})",
                     num(p.calibration.correlation)
                 ),
-                &[panel(
+                panels: vec![panel(
                     "predicted vs actual discounted return",
                     "actual return",
                     "predicted return",
@@ -271,7 +297,7 @@ pub fn figures(r: &EvalReport) -> Vec<(&'static str, String)> {
                     )],
                     true,
                 )],
-            ),
+            },
         ));
     }
     out
@@ -286,10 +312,174 @@ pub fn write_report(r: &EvalReport, dir: &Path) -> Result<Vec<PathBuf>, ReportEr
     let md_path = dir.join("report.md");
     std::fs::write(&md_path, markdown(r)).map_err(io(&md_path))?;
     let mut written = vec![md_path];
-    for (stem, svg) in figures(r) {
-        raster::write_svg_and_png(&svg, dir, stem)?;
+    for (stem, figure) in figures(r) {
+        figure.write_svg_and_png(dir, stem)?;
         written.push(dir.join(format!("{stem}.svg")));
         written.push(dir.join(format!("{stem}.png")));
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::{
+        Calibration, DimStats, Divergence, PolicyReport, StatusPoint, StatusSummary, Summary,
+    };
+
+    fn row(episode: u32, first_step: u32, start_s: f64, ret: f64) -> EpisodeRow {
+        EpisodeRow {
+            episode,
+            first_step,
+            start_s,
+            updates_at_start: Some(u64::from(episode) * 200),
+            length: 150,
+            ret,
+            discounted_return: Some(ret / 10.0),
+            success: None,
+            end: "truncated",
+        }
+    }
+
+    /// A session of 8 episodes and 6 statuses, the first before the learner's first update.
+    fn report() -> EvalReport {
+        let status: Vec<StatusPoint> = (1..6u32)
+            .map(|i| StatusPoint {
+                t_s: 0.5 * f64::from(i),
+                gamma_h: 0.99 - 0.001 * f64::from(i),
+                alpha: 0.5 / f64::from(i + 1),
+                entropy: 0.0,
+                updates: 100 * u64::from(i),
+            })
+            .collect();
+        let points: Vec<(f64, f64)> = (0..40)
+            .map(|i| (-f64::from(i) * 3.0, -f64::from(i) * 2.7 - 5.0))
+            .collect();
+        EvalReport {
+            bag: "/rec/session".into(),
+            bags: vec!["/rec/session".into()],
+            task: Some("pendulum".into()),
+            success_rule: "none (not a goal task)".into(),
+            gamma: Some(0.9),
+            summary: Summary {
+                observations: 1208,
+                episodes: 8,
+                complete_episodes: 7,
+                transitions: 1200,
+                mean_return: -800.0,
+                std_return: 120.0,
+                mean_length: 150.0,
+                success_rate: None,
+                status_messages: 6,
+            },
+            episodes: (0..8)
+                .map(|i| {
+                    row(
+                        i,
+                        u32::from(i == 0) * 12,
+                        7.5 * f64::from(i),
+                        -1200.0 + 90.0 * f64::from(i),
+                    )
+                })
+                .collect(),
+            actions: vec![DimStats {
+                dim: 0,
+                count: 1200,
+                mean: 0.1,
+                std: 1.2,
+                min: -2.0,
+                max: 2.0,
+            }],
+            status_summary: Some(StatusSummary {
+                count: 5,
+                before_first_update: 1,
+                gamma_first: 0.989,
+                gamma_last: 0.985,
+                alpha_last: 0.5 / 6.0,
+                updates_last: 500,
+            }),
+            status,
+            policy: Some(PolicyReport {
+                checkpoint: "/runs/a/checkpoint".into(),
+                updates: 500,
+                gamma_h: 0.985,
+                divergence: Divergence {
+                    samples: 40,
+                    per_dim: vec![0.3],
+                    overall: 0.3,
+                    max: 1.1,
+                },
+                calibration: Calibration {
+                    gamma: 0.9,
+                    samples: 40,
+                    mean_predicted: -57.7,
+                    mean_actual: -58.5,
+                    mean_error: 0.8,
+                    mean_abs_error: 4.0,
+                    correlation: 0.99,
+                    points,
+                },
+            }),
+            warnings: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn tables_start_at_the_first_update_and_every_column_means_something() {
+        let md = markdown(&report());
+        assert!(
+            md.contains("| LearnerStatus messages | 6 (1 before the learner's first update) |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| γ_H first → last | 0.9890 → 0.9850 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| episode | start (s) | learner updates at start | length |"),
+            "{md}"
+        );
+        assert!(md.contains("| 0 (from step 12) | 0.00 | 0 | 150 |"), "{md}");
+        assert!(md.contains("| 3 | 22.50 | 600 | 150 |"), "{md}");
+        // Without a status trace the updates column goes.
+        let mut r = report();
+        for e in &mut r.episodes {
+            e.updates_at_start = None;
+        }
+        assert!(markdown(&r).contains("| episode | start (s) | length |"));
+    }
+
+    #[test]
+    fn report_writes_markdown_and_every_figure() {
+        let dir = tempfile::tempdir().unwrap();
+        let files = write_report(&report(), dir.path()).unwrap();
+        let names: Vec<String> = files
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "report.md",
+                "returns.svg",
+                "returns.png",
+                "learner.svg",
+                "learner.png",
+                "value.svg",
+                "value.png"
+            ]
+        );
+        let learner = std::fs::read_to_string(dir.path().join("learner.svg")).unwrap();
+        assert!(learner.contains("learner status (from its first update)"));
+        // The γ_H axis spans the trace (0.985..0.989), not 0..0.99.
+        let ticks = crate::plot::tests::tick_labels(&learner);
+        assert!(
+            ticks.iter().any(|t| t == "0.986") && !ticks.iter().any(|t| t == "0.2"),
+            "{ticks:?}"
+        );
+        let (w, h, _) =
+            crate::plot::tests::decode(&std::fs::read(dir.path().join("value.png")).unwrap());
+        let svg = std::fs::read_to_string(dir.path().join("value.svg")).unwrap();
+        assert!(svg.contains(&format!("width=\"{w}\" height=\"{h}\"")));
+    }
 }

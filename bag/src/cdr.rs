@@ -14,7 +14,9 @@ pub const CDR_LE_HEADER: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 /// Byte order of a payload, from its encapsulation header.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Endianness {
+    /// `00 01`: little-endian (what ROS 2 writes).
     Little,
+    /// `00 00`: big-endian.
     Big,
 }
 

@@ -14,12 +14,19 @@ use std::collections::HashMap;
 /// A decoded value.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Value {
+    /// `bool`.
     Bool(bool),
+    /// Signed integers (`int8` … `int64`).
     Int(i64),
+    /// Unsigned integers (`uint8` … `uint64`, `byte`, `char`).
     UInt(u64),
+    /// `float32` / `float64`.
     Float(f64),
+    /// `string` / `wstring`.
     String(String),
+    /// Fixed arrays and sequences.
     Array(Vec<Value>),
+    /// A nested message: its fields in schema order.
     Struct(Vec<(String, Value)>),
 }
 
@@ -32,6 +39,7 @@ impl Value {
         }
     }
 
+    /// A number as `f64` (integers converted, possibly rounding beyond 2^53).
     pub fn as_f64(&self) -> Option<f64> {
         match *self {
             Self::Float(x) => Some(x),

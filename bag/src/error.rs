@@ -8,42 +8,81 @@ use std::path::PathBuf;
 /// Why a bag operation failed.
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {
+    /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {
+        /// The file (or `stdout`).
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
+    /// [`crate::BagWriter::create`] on a folder that holds files.
     #[error("bag folder {0} already exists and is not empty")]
     AlreadyExists(PathBuf),
+    /// The bag folder has no `.mcap` file.
     #[error("{0} holds no .mcap file")]
     NoMcapFile(PathBuf),
+    /// The file is empty or does not start with the MCAP magic.
     #[error("{path} is not an MCAP file: {reason}")]
-    NotMcap { path: PathBuf, reason: String },
+    NotMcap {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The mcap crate failed (writing, mostly: reading reports damage as warnings).
     #[error("MCAP: {0}")]
     Mcap(#[from] mcap::McapError),
+    /// A type's `ros2msg` definition is not shipped or does not parse.
     #[error("schema of `{type_name}`: {source}")]
     Schema {
+        /// `pkg/msg/Name`.
         type_name: String,
+        /// Why.
         #[source]
         source: egtqc_msgs::SchemaError,
     },
+    /// A topic name added twice to one writer.
     #[error("topic `{0}` was already added")]
     DuplicateTopic(String),
+    /// A [`crate::TopicId`] this writer did not hand out.
     #[error("unknown topic id {0}")]
     UnknownTopic(u16),
+    /// A message did not serialise.
     #[error("CDR encoding of `{type_name}`: {message}")]
-    Encode { type_name: String, message: String },
+    Encode {
+        /// `pkg/msg/Name`.
+        type_name: String,
+        /// The encoder's message.
+        message: String,
+    },
+    /// A payload did not match its type.
     #[error("CDR decoding of `{type_name}`: {message}")]
-    Decode { type_name: String, message: String },
+    Decode {
+        /// `pkg/msg/Name`.
+        type_name: String,
+        /// The decoder's message.
+        message: String,
+    },
+    /// A payload without a plain-CDR encapsulation header.
     #[error("payload is not CDR: {0}")]
     Encapsulation(String),
+    /// [`crate::BagMessage::decode`] into a type other than the topic's.
     #[error("message of type `{actual}` decoded as `{requested}`")]
-    TypeMismatch { requested: String, actual: String },
+    TypeMismatch {
+        /// The type asked for.
+        requested: String,
+        /// The topic's type.
+        actual: String,
+    },
+    /// metadata.yaml is malformed or lacks required keys.
     #[error("metadata.yaml: {0}")]
     Metadata(String),
+    /// The recorder's writer thread failed; the message says why.
     #[error("the recorder's writer thread stopped: {0}")]
     RecorderStopped(String),
+    /// A write after [`crate::BagWriter::finish`].
     #[error("the bag was already finished")]
     Finished,
 }
@@ -63,30 +102,49 @@ impl BagError {
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum BagWarning {
     /// The folder has no metadata.yaml (a recorder that never finished, or a copied .mcap).
-    MissingMetadata { folder: PathBuf },
+    MissingMetadata {
+        /// The bag folder.
+        folder: PathBuf,
+    },
     /// metadata.yaml exists but does not parse; the .mcap alone was used.
-    BadMetadata { reason: String },
+    BadMetadata {
+        /// The parse error.
+        reason: String,
+    },
     /// The summary or footer is missing or unusable, so the file was scanned linearly.
-    SummaryUnavailable { reason: String },
+    SummaryUnavailable {
+        /// Why the summary was not used.
+        reason: String,
+    },
     /// A chunk whose bytes are damaged (CRC mismatch, bad compression); its messages are lost.
     ChunkLost {
+        /// File offset of the chunk record.
         offset: u64,
         /// Messages the chunk's index said it held, when that index survived.
         messages: Option<u64>,
+        /// The decoding error.
         reason: String,
     },
     /// Bytes the linear scan could not parse (a torn record at a crash, or damage that broke a
     /// record length) and skipped until the next intact chunk or the end of the file.
     BytesSkipped {
+        /// File offset of the first byte skipped.
         offset: u64,
+        /// Bytes skipped.
         length: u64,
+        /// What was found there.
         reason: String,
     },
     /// The linear scan's tally of what it lost.
     Recovered {
+        /// Intact chunks read.
         chunks_read: u64,
+        /// Damaged chunks skipped.
         chunks_lost: u64,
+        /// Records lost: in lost chunks (by their surviving indexes), unparsable, or of a
+        /// channel whose definition was lost.
         records_lost: u64,
+        /// Unparsable bytes skipped.
         bytes_skipped: u64,
     },
 }
@@ -138,4 +196,5 @@ impl std::fmt::Display for BagWarning {
     }
 }
 
+/// The bag layer's result type.
 pub type Result<T, E = BagError> = std::result::Result<T, E>;

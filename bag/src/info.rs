@@ -7,26 +7,42 @@ use std::fmt;
 /// What `bag info` shows.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BagInfo {
+    /// The path given (folder or `.mcap`).
     pub path: String,
+    /// The `.mcap` read.
     pub mcap_file: String,
+    /// Its size in bytes.
     pub size_bytes: u64,
+    /// The storage format (always `mcap`).
     pub storage: &'static str,
+    /// The MCAP header's profile (`ros2`).
     pub profile: String,
+    /// The library that wrote the file.
     pub library: String,
+    /// Whether the summary was usable (false: recovered by the linear scan).
     pub indexed: bool,
+    /// Whether a readable metadata.yaml was found.
     pub metadata_yaml: bool,
+    /// Messages in the bag.
     pub message_count: u64,
+    /// Log time of the first message.
     pub start_ns: u64,
+    /// Log time of the last message.
     pub end_ns: u64,
+    /// From the first to the last message, in seconds.
     pub duration_s: f64,
+    /// Chunks in the file.
     pub chunk_count: u64,
     /// Chunk compressions (`zstd`, `lz4`, `none`).
     pub compression: Vec<String>,
+    /// Every topic.
     pub topics: Vec<TopicInfo>,
+    /// What opening the bag worked around.
     pub warnings: Vec<BagWarning>,
 }
 
 impl BagInfo {
+    /// The summary of an opened bag; `path` is the path the user gave.
     pub fn from_reader(reader: &BagReader, path: &str) -> Self {
         let (start_ns, end_ns) = reader.time_range();
         let (profile, library) = reader.profile();

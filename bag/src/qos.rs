@@ -9,14 +9,23 @@ pub const INFINITE: (i64, u32) = (9_223_372_036, 854_775_807);
 /// liveliness 1 automatic).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct QosSummary {
+    /// 1 keep-last, 2 keep-all (3 "unknown" in some recorded bags).
     pub history: u8,
+    /// Queue depth for keep-last.
     pub depth: u32,
+    /// 1 reliable, 2 best-effort.
     pub reliability: u8,
+    /// 1 transient-local, 2 volatile.
     pub durability: u8,
+    /// `(sec, nsec)`; [`INFINITE`] for none.
     pub deadline: (i64, u32),
+    /// `(sec, nsec)`; [`INFINITE`] for none.
     pub lifespan: (i64, u32),
+    /// 1 automatic, 3 manual by topic.
     pub liveliness: u8,
+    /// `(sec, nsec)`; [`INFINITE`] for none.
     pub liveliness_lease_duration: (i64, u32),
+    /// Whether the topic name skips ROS namespace conventions.
     pub avoid_ros_namespace_conventions: bool,
 }
 
@@ -90,7 +99,8 @@ mod tests {
             ..QosSummary::default()
         };
         assert_eq!(qos.to_yaml(), fixture);
-        let parsed: serde_yaml::Value = serde_yaml::from_str(&qos.to_yaml()).unwrap();
-        assert_eq!(parsed[0]["depth"].as_u64(), Some(0));
+        let parsed = yaml_rust2::YamlLoader::load_from_str(&qos.to_yaml()).unwrap();
+        assert_eq!(parsed[0][0]["depth"].as_i64(), Some(0));
+        assert_eq!(parsed[0][0]["deadline"]["nsec"].as_i64(), Some(854_775_807));
     }
 }

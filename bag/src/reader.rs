@@ -1,44 +1,60 @@
 //! [`BagReader`]: opens a bag folder or a single `.mcap`, indexes it through the MCAP summary
 //! and, when the summary is missing or damaged, through the linear recovery scan
-//! ([`super::scan`]), so a crashed or corrupted recording still yields every intact chunk.
+//! (`scan.rs`), so a crashed or corrupted recording still yields every intact chunk.
 //!
-//! The file is read into memory whole: bags here are training logs of at most a few hundred
-//! MB, and one buffer keeps both paths (indexed and scanned) simple.
+//! The file is memory-mapped (`mapped.rs`), never read whole. Opening a bag with a
+//! summary reads only the summary; the recovery scan walks the file once to check its chunks
+//! but copies no message out. [`BagReader::messages`] then decodes one chunk at a time while
+//! it iterates, merging chunks whose time ranges overlap, and hands each chunk's pages back
+//! once decoded: memory stays bounded by the chunks open at once, not by the bag's size.
 
 use super::cdr;
 use super::dynamic::{MsgSchema, Value};
 use super::error::{BagError, BagWarning, Result};
+use super::mapped::MappedFile;
 use super::metadata::BagMetadata;
 use super::scan::{self, RawMessage, MAGIC};
 use egtqc_msgs::RosType;
-use std::collections::{BTreeSet, HashMap};
+use mcap::records::{op, Record};
+use std::cmp::{Ordering, Reverse};
+use std::collections::{BTreeSet, BinaryHeap, HashMap, VecDeque};
+use std::ops::Range;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 /// One topic (MCAP channel) of a bag.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TopicInfo {
+    /// The MCAP channel id.
     pub channel_id: u16,
+    /// The topic name (`/ns/topic`).
     pub name: String,
     /// `pkg/msg/Name` (the schema name).
     pub type_name: String,
+    /// The schema encoding (`ros2msg` for rosbag2 bags).
     pub schema_encoding: String,
     /// The schema data as text (`ros2msg` for rosbag2 bags).
     #[serde(skip)]
     pub schema_text: String,
+    /// The message encoding (`cdr`).
     pub message_encoding: String,
     /// `offered_qos_profiles` from the channel metadata (or metadata.yaml).
     #[serde(skip)]
     pub qos: String,
+    /// Messages of this topic, from the summary statistics or counted by the scan.
     pub message_count: u64,
 }
 
 /// One message, with its topic.
 #[derive(Debug, Clone)]
 pub struct BagMessage {
+    /// The topic it was recorded on.
     pub topic: Arc<TopicInfo>,
+    /// Log time (ns since the epoch), the order [`BagReader::messages`] yields in.
     pub log_time: u64,
+    /// Publish time (ns since the epoch).
     pub publish_time: u64,
+    /// The per-channel sequence number the writer gave it.
     pub sequence: u32,
     /// Encapsulation header + CDR body.
     pub data: Vec<u8>,
@@ -60,46 +76,263 @@ impl BagMessage {
     }
 }
 
-/// Messages in log-time order, plus what was lost while reading them.
-#[derive(Debug)]
+/// A piece of the file [`Messages`] decodes at once: a chunk, or a message record outside
+/// any chunk.
+struct Unit {
+    /// File offset of the record (ties between equal log times go in file order).
+    offset: u64,
+    /// The record's body in the file.
+    body: Range<usize>,
+    chunk: bool,
+    /// The earliest log time in it (from the chunk index, or found by the scan).
+    start: u64,
+    /// The channels it has messages of, when known (`None`: any).
+    channels: Option<Vec<u16>>,
+    /// Its entry in the summary's chunk indexes (indexed bags).
+    index: Option<usize>,
+    /// Whether it decodes: set by the scan, or by the first reader that decodes it.
+    status: OnceLock<std::result::Result<(), String>>,
+}
+
+/// The mapped file and its units, shared by the reader and every [`Messages`].
+#[derive(Default)]
+struct Body {
+    file: MappedFile,
+    /// Sorted by `(start, offset)`.
+    units: Vec<Unit>,
+    /// The summary of an indexed bag (for the message counts of a lost chunk).
+    summary: Option<mcap::Summary>,
+}
+
+impl Body {
+    fn lost(&self, unit: &Unit, reason: &str) -> BagWarning {
+        let bytes = self.file.bytes();
+        let messages = unit
+            .index
+            .zip(self.summary.as_ref())
+            .and_then(|(i, summary)| {
+                let index = summary.chunk_indexes.get(i)?;
+                let indexes = summary.read_message_indexes(bytes, index).ok()?;
+                Some(indexes.values().map(|v| v.len() as u64).sum())
+            });
+        BagWarning::ChunkLost {
+            offset: unit.offset,
+            messages,
+            reason: reason.to_string(),
+        }
+    }
+
+    /// Decodes `unit`, keeping the messages `keep` accepts, in log-time order (stable).
+    fn decode(
+        &self,
+        unit: &Unit,
+        keep: impl Fn(u16) -> bool,
+    ) -> std::result::Result<Vec<RawMessage>, String> {
+        let body = self
+            .file
+            .bytes()
+            .get(unit.body.clone())
+            .ok_or("the record lies past the end of the file")?;
+        let mut out = Vec::new();
+        let mut take = |record: Record<'_>| {
+            if let Record::Message { header, data } = record {
+                if keep(header.channel_id) {
+                    out.push(RawMessage {
+                        channel: header.channel_id,
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data: data.into_owned(),
+                    });
+                }
+            }
+        };
+        if unit.chunk {
+            let result = scan::walk_chunk(body, &mut take);
+            self.file.release(unit.body.clone());
+            result?;
+        } else {
+            take(mcap::parse_record(op::MESSAGE, body).map_err(|e| e.to_string())?);
+        }
+        out.sort_by_key(|m| m.log_time);
+        Ok(out)
+    }
+
+    /// Whether `unit` decodes, checked once per reader.
+    fn status<'u>(&self, unit: &'u Unit) -> &'u std::result::Result<(), String> {
+        unit.status
+            .get_or_init(|| self.decode(unit, |_| false).map(drop))
+    }
+}
+
+/// Messages of one loaded unit, ordered in the merge by their next message.
+struct Loaded {
+    /// `(log time of the front message, unit offset)`.
+    key: (u64, u64),
+    messages: VecDeque<RawMessage>,
+}
+
+impl PartialEq for Loaded {
+    fn eq(&self, other: &Self) -> bool {
+        self.key == other.key
+    }
+}
+impl Eq for Loaded {}
+impl PartialOrd for Loaded {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Loaded {
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.key.cmp(&other.key)
+    }
+}
+
+/// Messages in log-time order (equal times in file order), decoded chunk by chunk while
+/// iterating, plus what was lost while reading them.
 pub struct Messages {
-    inner: std::vec::IntoIter<BagMessage>,
-    warnings: Vec<BagWarning>,
+    body: Arc<Body>,
+    /// The topics asked for, by channel id.
+    topics: HashMap<u16, Arc<TopicInfo>>,
+    /// Indexes into `body.units` of the units to read, in `(start, offset)` order.
+    order: Vec<usize>,
+    /// The first unit of `order` not yet loaded.
+    next_unit: usize,
+    heap: BinaryHeap<Reverse<Loaded>>,
+    /// Messages loaded and not yet yielded.
+    pending: usize,
+    /// Chunks lost so far.
+    found: Vec<BagWarning>,
+    /// Every chunk lost, once [`Messages::warnings`] checked the units not yet loaded.
+    checked: OnceLock<Vec<BagWarning>>,
+}
+
+impl std::fmt::Debug for Messages {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Messages")
+            .field("topics", &self.topics.len())
+            .field("units_left", &(self.order.len() - self.next_unit))
+            .field("pending", &self.pending)
+            .field("warnings", &self.found)
+            .finish_non_exhaustive()
+    }
 }
 
 impl Messages {
-    /// Chunks that failed while reading (the indexed path finds damage only when it reads).
+    /// Chunks that failed while reading: the indexed path finds damage only when it decodes a
+    /// chunk. Complete at any time: called before the iteration has loaded every chunk, it
+    /// first checks the chunks still to come (decompressing each once more, unless a reader
+    /// of the same [`BagReader`] already did), so the iteration loses exactly the chunks
+    /// listed. Called after the iteration it costs nothing.
     pub fn warnings(&self) -> &[BagWarning] {
-        &self.warnings
+        if let Some(all) = self.checked.get() {
+            return all;
+        }
+        if self.next_unit >= self.order.len() {
+            return &self.found;
+        }
+        self.checked.get_or_init(|| {
+            let mut all = self.found.clone();
+            for &u in &self.order[self.next_unit..] {
+                let unit = &self.body.units[u];
+                if let Err(reason) = self.body.status(unit) {
+                    all.push(self.body.lost(unit, reason));
+                }
+            }
+            all
+        })
+    }
+
+    fn warn(&mut self, warning: BagWarning) {
+        match self.checked.get_mut() {
+            Some(all) => all.push(warning),
+            None => self.found.push(warning),
+        }
+    }
+
+    /// Decodes the unit `u` into the merge.
+    fn load(&mut self, u: usize) {
+        let body = self.body.clone();
+        let unit = &body.units[u];
+        if let Some(Err(reason)) = unit.status.get() {
+            // Known to be lost: `checked` lists it already, `found` not yet.
+            if self.checked.get().is_none() {
+                let warning = body.lost(unit, reason);
+                self.found.push(warning);
+            }
+            return;
+        }
+        let topics = &self.topics;
+        match body.decode(unit, |id| topics.contains_key(&id)) {
+            Ok(messages) => {
+                let _ = unit.status.set(Ok(()));
+                if let Some(first) = messages.first() {
+                    self.pending += messages.len();
+                    self.heap.push(Reverse(Loaded {
+                        key: (first.log_time, unit.offset),
+                        messages: messages.into(),
+                    }));
+                }
+            }
+            Err(reason) => {
+                let warning = body.lost(unit, &reason);
+                let _ = unit.status.set(Err(reason));
+                self.warn(warning);
+            }
+        }
     }
 }
 
 impl Iterator for Messages {
     type Item = BagMessage;
+
     fn next(&mut self) -> Option<BagMessage> {
-        self.inner.next()
+        loop {
+            // Load every unit that may hold a message before the earliest one loaded: units
+            // not yet loaded start no earlier than the next one in `order`.
+            while let Some(&u) = self.order.get(self.next_unit) {
+                let start = self.body.units[u].start;
+                if matches!(self.heap.peek(), Some(Reverse(top)) if top.key.0 < start) {
+                    break;
+                }
+                self.next_unit += 1;
+                self.load(u);
+            }
+            let Reverse(mut top) = self.heap.pop()?;
+            let m = top.messages.pop_front()?;
+            self.pending -= 1;
+            if let Some(front) = top.messages.front() {
+                top.key.0 = front.log_time;
+                self.heap.push(Reverse(top));
+            }
+            if let Some(topic) = self.topics.get(&m.channel) {
+                return Some(BagMessage {
+                    topic: topic.clone(),
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                    sequence: m.sequence,
+                    data: m.data,
+                });
+            }
+        }
     }
+
     fn size_hint(&self) -> (usize, Option<usize>) {
-        self.inner.size_hint()
+        let done = self.next_unit >= self.order.len();
+        (self.pending, done.then_some(self.pending))
     }
-}
-
-impl ExactSizeIterator for Messages {}
-
-enum Source {
-    Indexed(Box<mcap::Summary>),
-    Scanned(Vec<RawMessage>),
 }
 
 /// A readable bag (see the module docs).
 pub struct BagReader {
     folder: Option<PathBuf>,
     mcap_path: PathBuf,
-    bytes: Vec<u8>,
+    body: Arc<Body>,
+    indexed: bool,
     metadata: Option<BagMetadata>,
     warnings: Vec<BagWarning>,
     topics: Vec<Arc<TopicInfo>>,
-    source: Source,
     compression: BTreeSet<String>,
     chunk_count: u64,
     message_count: u64,
@@ -152,6 +385,35 @@ fn find_mcap(folder: &Path, metadata: Option<&BagMetadata>) -> Result<PathBuf> {
         .ok_or_else(|| BagError::NoMcapFile(folder.to_path_buf()))
 }
 
+/// `TopicInfo` of a channel, with its schema resolved.
+fn topic_info(
+    channel_id: u16,
+    topic: &str,
+    message_encoding: &str,
+    schema: Option<(&str, &str, &[u8])>,
+    qos: String,
+    message_count: u64,
+) -> Arc<TopicInfo> {
+    let (type_name, schema_encoding, schema_text) = match schema {
+        Some((name, encoding, data)) => (
+            name.to_string(),
+            encoding.to_string(),
+            String::from_utf8_lossy(data).into_owned(),
+        ),
+        None => Default::default(),
+    };
+    Arc::new(TopicInfo {
+        channel_id,
+        name: topic.to_string(),
+        type_name,
+        schema_encoding,
+        schema_text,
+        message_encoding: message_encoding.to_string(),
+        qos,
+        message_count,
+    })
+}
+
 impl BagReader {
     /// Opens a bag folder (with or without metadata.yaml) or a single `.mcap` file.
     ///
@@ -171,7 +433,8 @@ impl BagReader {
             let metadata = parent.and_then(|p| read_metadata(p, &mut Vec::new()));
             (parent.map(Path::to_path_buf), metadata, path.to_path_buf())
         };
-        let bytes = std::fs::read(&mcap_path).map_err(|e| BagError::io(&mcap_path, e))?;
+        let file = MappedFile::open(&mcap_path).map_err(|e| BagError::io(&mcap_path, e))?;
+        let bytes = file.bytes();
         if !bytes.starts_with(MAGIC) {
             let reason = if bytes.is_empty() {
                 "the file is empty".to_string()
@@ -183,47 +446,40 @@ impl BagReader {
                 reason,
             });
         }
+        let (profile, library) = read_header(bytes);
         let mut reader = Self {
             folder,
             mcap_path,
-            bytes,
+            body: Arc::default(),
+            indexed: false,
             metadata,
             warnings,
             topics: Vec::new(),
-            source: Source::Scanned(Vec::new()),
             compression: BTreeSet::new(),
             chunk_count: 0,
             message_count: 0,
             start_ns: 0,
             end_ns: 0,
-            profile: String::new(),
-            library: String::new(),
+            profile,
+            library,
         };
-        reader.read_header();
-        match mcap::Summary::read(&reader.bytes) {
-            Ok(Some(summary)) if usable(&summary, reader.bytes.len()) => {
-                reader.index_summary(summary)
+        let len = bytes.len();
+        let body = match mcap::Summary::read(bytes) {
+            Ok(Some(summary)) if usable(&summary, len) => reader.index_summary(file, summary),
+            Ok(Some(_)) => {
+                reader.index_scan(file, "the summary has no chunk index for its messages")
             }
-            Ok(Some(_)) => reader.index_scan("the summary has no chunk index for its messages"),
-            Ok(None) => reader.index_scan("the file has no summary section"),
-            Err(e) => reader.index_scan(&e.to_string()),
-        }
+            Ok(None) => reader.index_scan(file, "the file has no summary section"),
+            Err(e) => {
+                let reason = e.to_string();
+                reader.index_scan(file, &reason)
+            }
+        };
+        reader.body = Arc::new(body);
         Ok(reader)
     }
 
-    fn read_header(&mut self) {
-        let Some(rest) = self.bytes.get(MAGIC.len()..) else {
-            return;
-        };
-        if let Some(Ok(mcap::records::Record::Header(h))) =
-            mcap::read::LinearReader::sans_magic(rest).next()
-        {
-            self.profile = h.profile;
-            self.library = h.library;
-        }
-    }
-
-    fn index_summary(&mut self, summary: mcap::Summary) {
+    fn index_summary(&mut self, file: MappedFile, summary: mcap::Summary) -> Body {
         let counts = summary
             .stats
             .as_ref()
@@ -234,28 +490,19 @@ impl BagReader {
         self.topics = channels
             .iter()
             .map(|c| {
-                let (type_name, schema_encoding, schema_text) = match &c.schema {
-                    Some(s) => (
-                        s.name.clone(),
-                        s.encoding.clone(),
-                        String::from_utf8_lossy(&s.data).into_owned(),
-                    ),
-                    None => Default::default(),
-                };
-                Arc::new(TopicInfo {
-                    channel_id: c.id,
-                    name: c.topic.clone(),
-                    type_name,
-                    schema_encoding,
-                    schema_text,
-                    message_encoding: c.message_encoding.clone(),
-                    qos: c
-                        .metadata
+                topic_info(
+                    c.id,
+                    &c.topic,
+                    &c.message_encoding,
+                    c.schema
+                        .as_ref()
+                        .map(|s| (s.name.as_str(), s.encoding.as_str(), &s.data[..])),
+                    c.metadata
                         .get("offered_qos_profiles")
                         .cloned()
                         .unwrap_or_default(),
-                    message_count: counts.get(&c.id).copied().unwrap_or(0),
-                })
+                    counts.get(&c.id).copied().unwrap_or(0),
+                )
             })
             .collect();
         if let Some(stats) = &summary.stats {
@@ -269,17 +516,47 @@ impl BagReader {
             .iter()
             .map(|c| c.compression.clone())
             .collect();
-        self.source = Source::Indexed(Box::new(summary));
+        // `usable` checked that every chunk lies inside the file.
+        let mut units: Vec<Unit> = summary
+            .chunk_indexes
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let start = c.chunk_start_offset as usize;
+                Unit {
+                    offset: c.chunk_start_offset,
+                    body: start + 9..start + c.chunk_length as usize,
+                    chunk: true,
+                    start: c.message_start_time,
+                    channels: (!c.message_index_offsets.is_empty())
+                        .then(|| c.message_index_offsets.keys().copied().collect()),
+                    index: Some(i),
+                    status: OnceLock::new(),
+                }
+            })
+            .collect();
+        units.sort_by_key(|u| (u.start, u.offset));
+        self.indexed = true;
+        Body {
+            file,
+            units,
+            summary: Some(summary),
+        }
     }
 
-    fn index_scan(&mut self, reason: &str) {
+    fn index_scan(&mut self, file: MappedFile, reason: &str) -> Body {
         self.warnings.push(BagWarning::SummaryUnavailable {
             reason: reason.to_string(),
         });
-        let mut s = scan::scan(&self.bytes);
+        let mut s = scan::scan(file.bytes(), &|range| file.release(range));
         let mut counts: HashMap<u16, u64> = HashMap::new();
-        for m in &s.messages {
-            *counts.entry(m.channel).or_default() += 1;
+        let (mut start, mut end) = (u64::MAX, 0);
+        for unit in &s.units {
+            for (id, span) in &unit.channels {
+                *counts.entry(*id).or_default() += span.count;
+                start = start.min(span.start);
+                end = end.max(span.end);
+            }
         }
         let mut ids: Vec<u16> = s.channels.keys().copied().collect();
         ids.sort_unstable();
@@ -297,34 +574,49 @@ impl BagReader {
             .filter_map(|id| {
                 let c = s.channels.get(id)?;
                 let schema = s.schemas.get(&c.schema);
-                Some(Arc::new(TopicInfo {
-                    channel_id: *id,
-                    name: c.topic.clone(),
-                    type_name: schema.map(|s| s.name.clone()).unwrap_or_default(),
-                    schema_encoding: schema.map(|s| s.encoding.clone()).unwrap_or_default(),
-                    schema_text: schema
-                        .map(|s| String::from_utf8_lossy(&s.data).into_owned())
-                        .unwrap_or_default(),
-                    message_encoding: c.message_encoding.clone(),
-                    qos: c
-                        .metadata
+                Some(topic_info(
+                    *id,
+                    &c.topic,
+                    &c.message_encoding,
+                    schema.map(|s| (s.name.as_str(), s.encoding.as_str(), &s.data[..])),
+                    c.metadata
                         .get("offered_qos_profiles")
                         .cloned()
                         .or_else(|| meta_qos(&c.topic))
                         .unwrap_or_default(),
-                    message_count: counts.get(id).copied().unwrap_or(0),
-                }))
+                    counts.get(id).copied().unwrap_or(0),
+                ))
             })
             .collect();
-        // Stable: equal log times keep their file order.
-        s.messages.sort_by_key(|m| m.log_time);
-        self.message_count = s.messages.len() as u64;
-        self.start_ns = s.messages.first().map_or(0, |m| m.log_time);
-        self.end_ns = s.messages.last().map_or(0, |m| m.log_time);
+        self.message_count = counts.values().sum();
+        (self.start_ns, self.end_ns) = if self.message_count == 0 {
+            (0, 0)
+        } else {
+            (start, end)
+        };
         self.chunk_count = s.chunks_read;
         self.compression = std::mem::take(&mut s.compression);
         self.warnings.append(&mut s.warnings);
-        self.source = Source::Scanned(s.messages);
+        let mut units: Vec<Unit> = s
+            .units
+            .into_iter()
+            .map(|u| Unit {
+                offset: u.offset as u64,
+                body: u.body,
+                chunk: u.chunk,
+                start: u.channels.values().map(|s| s.start).min().unwrap_or(0),
+                channels: Some(u.channels.keys().copied().collect()),
+                index: None,
+                // The scan decoded it already.
+                status: OnceLock::from(Ok(())),
+            })
+            .collect();
+        units.sort_by_key(|u| (u.start, u.offset));
+        Body {
+            file,
+            units,
+            summary: None,
+        }
     }
 
     /// The bag folder, when there is one.
@@ -332,15 +624,17 @@ impl BagReader {
         self.folder.as_deref()
     }
 
+    /// The `.mcap` file read.
     pub fn mcap_path(&self) -> &Path {
         &self.mcap_path
     }
 
     /// Size of the `.mcap` in bytes.
     pub fn file_bytes(&self) -> u64 {
-        self.bytes.len() as u64
+        self.body.file.bytes().len() as u64
     }
 
+    /// The parsed metadata.yaml, when the bag folder has a readable one.
     pub fn metadata(&self) -> Option<&BagMetadata> {
         self.metadata.as_ref()
     }
@@ -352,17 +646,20 @@ impl BagReader {
 
     /// Whether the summary was usable (false: the linear scan recovered the data).
     pub fn is_indexed(&self) -> bool {
-        matches!(self.source, Source::Indexed(_))
+        self.indexed
     }
 
+    /// Every topic, by channel id.
     pub fn topics(&self) -> &[Arc<TopicInfo>] {
         &self.topics
     }
 
+    /// The topic named `name`.
     pub fn topic(&self, name: &str) -> Option<&Arc<TopicInfo>> {
         self.topics.iter().find(|t| t.name == name)
     }
 
+    /// Messages in the bag (from the summary statistics, or counted by the scan).
     pub fn message_count(&self) -> u64 {
         self.message_count
     }
@@ -377,6 +674,7 @@ impl BagReader {
         &self.compression
     }
 
+    /// Chunks in the summary, or intact chunks the scan found.
     pub fn chunk_count(&self) -> u64 {
         self.chunk_count
     }
@@ -394,89 +692,45 @@ impl BagReader {
         MsgSchema::parse(&topic.type_name, &topic.schema_text)
     }
 
-    /// Every message, in log-time order; `topics` (if not empty) keeps only those topics.
-    /// Damaged chunks found while reading are skipped and listed in [`Messages::warnings`].
+    /// Every message, in log-time order (equal times in file order); `topics` (if not empty)
+    /// keeps only those topics. Chunks are decoded one at a time as the iterator reaches
+    /// them; damaged ones are skipped and listed in [`Messages::warnings`].
     pub fn messages(&self, topics: &[&str]) -> Messages {
-        let wanted: Option<HashMap<u16, Arc<TopicInfo>>> = (!topics.is_empty()).then(|| {
-            self.topics
-                .iter()
-                .filter(|t| topics.contains(&t.name.as_str()))
-                .map(|t| (t.channel_id, t.clone()))
-                .collect()
-        });
-        let by_id: HashMap<u16, Arc<TopicInfo>> = self
+        let wanted: HashMap<u16, Arc<TopicInfo>> = self
             .topics
             .iter()
+            .filter(|t| topics.is_empty() || topics.contains(&t.name.as_str()))
             .map(|t| (t.channel_id, t.clone()))
             .collect();
-        let lookup = |id: u16| match &wanted {
-            Some(w) => w.get(&id).cloned(),
-            None => by_id.get(&id).cloned(),
+        let order = if wanted.is_empty() {
+            Vec::new()
+        } else {
+            (0..self.body.units.len())
+                .filter(|&u| {
+                    self.body.units[u]
+                        .channels
+                        .as_ref()
+                        .is_none_or(|ids| ids.iter().any(|id| wanted.contains_key(id)))
+                })
+                .collect()
         };
-        let mut out = Vec::new();
-        let mut warnings = Vec::new();
-        match &self.source {
-            Source::Scanned(raw) => {
-                for m in raw {
-                    if let Some(topic) = lookup(m.channel) {
-                        out.push(BagMessage {
-                            topic,
-                            log_time: m.log_time,
-                            publish_time: m.publish_time,
-                            sequence: m.sequence,
-                            data: m.data.clone(),
-                        });
-                    }
-                }
-            }
-            Source::Indexed(summary) => {
-                let mut chunks: Vec<_> = summary.chunk_indexes.iter().collect();
-                chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
-                for index in chunks {
-                    let relevant = match &wanted {
-                        Some(w) if !index.message_index_offsets.is_empty() => index
-                            .message_index_offsets
-                            .keys()
-                            .any(|id| w.contains_key(id)),
-                        _ => true,
-                    };
-                    if !relevant {
-                        continue;
-                    }
-                    match read_indexed_chunk(summary, &self.bytes, index) {
-                        Ok(messages) => {
-                            for m in messages {
-                                if let Some(topic) = lookup(m.channel) {
-                                    out.push(BagMessage {
-                                        topic,
-                                        log_time: m.log_time,
-                                        publish_time: m.publish_time,
-                                        sequence: m.sequence,
-                                        data: m.data,
-                                    });
-                                }
-                            }
-                        }
-                        Err(reason) => warnings.push(BagWarning::ChunkLost {
-                            offset: index.chunk_start_offset,
-                            messages: summary
-                                .read_message_indexes(&self.bytes, index)
-                                .ok()
-                                .map(|m| m.values().map(|v| v.len() as u64).sum()),
-                            reason,
-                        }),
-                    }
-                }
-                out.sort_by_key(|m| m.log_time);
-            }
-        }
         Messages {
-            inner: out.into_iter(),
-            warnings,
+            body: self.body.clone(),
+            topics: wanted,
+            order,
+            next_unit: 0,
+            heap: BinaryHeap::new(),
+            pending: 0,
+            found: Vec::new(),
+            checked: OnceLock::new(),
         }
     }
 
     /// Decodes every message of `topics` (all if empty) through its schema.
+    ///
+    /// # Errors
+    /// [`BagError::Schema`] when a topic's schema does not parse, [`BagError::Decode`] when a
+    /// message does not match it.
     pub fn decode_all(&self, topics: &[&str]) -> Result<Vec<(Arc<TopicInfo>, u64, Value)>> {
         let mut schemas: HashMap<u16, MsgSchema> = HashMap::new();
         let mut out = Vec::new();
@@ -492,35 +746,26 @@ impl BagReader {
     }
 }
 
+/// The MCAP header's profile and library (empty when the header does not parse).
+fn read_header(bytes: &[u8]) -> (String, String) {
+    let Some(rest) = bytes.get(MAGIC.len()..) else {
+        return Default::default();
+    };
+    match mcap::read::LinearReader::sans_magic(rest).next() {
+        Some(Ok(Record::Header(h))) => (h.profile, h.library),
+        _ => Default::default(),
+    }
+}
+
 /// A summary whose chunk indexes point inside the file and cover its messages.
 fn usable(summary: &mcap::Summary, len: usize) -> bool {
-    let in_file = summary
-        .chunk_indexes
-        .iter()
-        .all(|c| c.chunk_start_offset.saturating_add(c.chunk_length) <= len as u64);
+    let in_file = summary.chunk_indexes.iter().all(|c| {
+        c.chunk_length >= 9
+            && c.chunk_start_offset
+                .checked_add(c.chunk_length)
+                .is_some_and(|end| end <= len as u64)
+    });
     let covered = !summary.chunk_indexes.is_empty()
         || summary.stats.as_ref().is_none_or(|s| s.message_count == 0);
     in_file && covered
-}
-
-fn read_indexed_chunk(
-    summary: &mcap::Summary,
-    bytes: &[u8],
-    index: &mcap::records::ChunkIndex,
-) -> std::result::Result<Vec<RawMessage>, String> {
-    let stream = summary
-        .stream_chunk(bytes, index)
-        .map_err(|e| e.to_string())?;
-    let mut out = Vec::new();
-    for m in stream {
-        let m = m.map_err(|e| e.to_string())?;
-        out.push(RawMessage {
-            channel: m.channel.id,
-            sequence: m.sequence,
-            log_time: m.log_time,
-            publish_time: m.publish_time,
-            data: m.data.into_owned(),
-        });
-    }
-    Ok(out)
 }

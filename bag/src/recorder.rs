@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 pub struct RecorderOptions {
     /// Messages that may wait for the writer thread before `record` starts dropping.
     pub queue_capacity: usize,
+    /// How the bag is chunked and compressed.
     pub writer: WriterOptions,
 }
 
@@ -36,6 +37,7 @@ impl Default for RecorderOptions {
 /// What a finished recording holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordStats {
+    /// The finished bag.
     pub bag: WriteSummary,
     /// Messages `record` dropped because the queue was full.
     pub dropped: u64,

@@ -4,11 +4,16 @@
 //! MCAP records are `opcode u8, length u64 LE, body`; a broken length desynchronises the scan,
 //! so it then looks byte by byte for the next position that parses as an intact chunk (its
 //! CRC makes a false match practically impossible) and reports the bytes it skipped.
+//!
+//! The scan copies no message out: it checks each chunk, notes where it lies and what it
+//! holds ([`ScannedUnit`]), and [`super::BagReader::messages`] decodes the chunks again, one
+//! at a time, while iterating. Memory stays bounded by one chunk whatever the file's size.
 
 use super::error::BagWarning;
 use mcap::read::ChunkReader;
 use mcap::records::{op, Record};
-use std::collections::{BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::ops::Range;
 
 pub(crate) const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
@@ -34,7 +39,44 @@ pub(crate) struct RawChannel {
     pub schema: u16,
     pub topic: String,
     pub message_encoding: String,
-    pub metadata: std::collections::BTreeMap<String, String>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// How many messages of one channel a unit holds, and their log-time range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct ChannelSpan {
+    pub count: u64,
+    pub start: u64,
+    pub end: u64,
+}
+
+impl ChannelSpan {
+    fn new(log_time: u64) -> Self {
+        Self {
+            count: 1,
+            start: log_time,
+            end: log_time,
+        }
+    }
+
+    fn add(&mut self, log_time: u64) {
+        self.count += 1;
+        self.start = self.start.min(log_time);
+        self.end = self.end.max(log_time);
+    }
+}
+
+/// An intact chunk, or a message record outside any chunk, as the scan found it.
+#[derive(Debug, Clone)]
+pub(crate) struct ScannedUnit {
+    /// File offset of the record (its opcode).
+    pub offset: usize,
+    /// The record's body in the file.
+    pub body: Range<usize>,
+    /// A chunk (`true`) or a lone message record.
+    pub chunk: bool,
+    /// Its messages by channel (only channels the file defines, once the scan is done).
+    pub channels: BTreeMap<u16, ChannelSpan>,
 }
 
 /// What the scan recovered, and what it could not.
@@ -42,7 +84,8 @@ pub(crate) struct RawChannel {
 pub(crate) struct Scan {
     pub schemas: HashMap<u16, RawSchema>,
     pub channels: HashMap<u16, RawChannel>,
-    pub messages: Vec<RawMessage>,
+    /// Every unit with messages of a known channel, in file order.
+    pub units: Vec<ScannedUnit>,
     pub compression: BTreeSet<String>,
     pub chunks_read: u64,
     pub chunks_lost: u64,
@@ -51,56 +94,81 @@ pub(crate) struct Scan {
     pub warnings: Vec<BagWarning>,
 }
 
-/// Records of one chunk, or why it is unreadable.
-type ChunkRecords = (
-    Vec<RawMessage>,
-    Vec<(u16, RawSchema)>,
-    Vec<(u16, RawChannel)>,
-);
-
-fn read_chunk(body: &[u8]) -> Result<(String, ChunkRecords), String> {
+/// Decompresses the chunk whose record body is `body`, checking its CRC, and hands each
+/// record inside to `visit`; returns the chunk's compression. An error means the chunk is
+/// unusable as a whole: records `visit` saw before it may be damaged too.
+pub(crate) fn walk_chunk<'a>(
+    body: &'a [u8],
+    mut visit: impl FnMut(Record<'a>),
+) -> Result<String, String> {
     let (header, data) = match mcap::parse_record(op::CHUNK, body) {
         Ok(Record::Chunk { header, data }) => (header, data),
         Ok(_) => return Err("not a chunk".into()),
         Err(e) => return Err(e.to_string()),
     };
     let compression = header.compression.clone();
-    let reader = ChunkReader::new(header, &data).map_err(|e| e.to_string())?;
-    let mut out: ChunkRecords = Default::default();
+    // A chunk record borrows its data from `body` (the mcap crate never copies it here).
+    let data: &'a [u8] = match data {
+        std::borrow::Cow::Borrowed(d) => d,
+        std::borrow::Cow::Owned(_) => return Err("chunk data was copied".into()),
+    };
+    let reader = ChunkReader::new(header, data).map_err(|e| e.to_string())?;
     for record in reader {
-        match record.map_err(|e| e.to_string())? {
-            Record::Message { header, data } => out.0.push(RawMessage {
-                channel: header.channel_id,
-                sequence: header.sequence,
-                log_time: header.log_time,
-                publish_time: header.publish_time,
-                data: data.into_owned(),
-            }),
-            Record::Schema { header, data } => out.1.push((
-                header.id,
-                RawSchema {
-                    name: header.name,
-                    encoding: header.encoding,
-                    data: data.into_owned(),
-                },
-            )),
-            Record::Channel(c) => out.2.push((
-                c.id,
-                RawChannel {
-                    schema: c.schema_id,
-                    topic: c.topic,
-                    message_encoding: c.message_encoding,
-                    metadata: c.metadata,
-                },
-            )),
-            _ => {}
-        }
+        visit(record.map_err(|e| e.to_string())?);
     }
-    Ok((compression, out))
+    Ok(compression)
+}
+
+fn raw_schema(header: mcap::records::SchemaHeader, data: &[u8]) -> (u16, RawSchema) {
+    (
+        header.id,
+        RawSchema {
+            name: header.name,
+            encoding: header.encoding,
+            data: data.to_vec(),
+        },
+    )
+}
+
+fn raw_channel(c: mcap::records::Channel) -> (u16, RawChannel) {
+    (
+        c.id,
+        RawChannel {
+            schema: c.schema_id,
+            topic: c.topic,
+            message_encoding: c.message_encoding,
+            metadata: c.metadata,
+        },
+    )
+}
+
+/// What one intact chunk defines and holds.
+#[derive(Default)]
+struct ChunkContents {
+    compression: String,
+    schemas: Vec<(u16, RawSchema)>,
+    channels: Vec<(u16, RawChannel)>,
+    spans: BTreeMap<u16, ChannelSpan>,
+}
+
+fn read_chunk(body: &[u8]) -> Result<ChunkContents, String> {
+    let mut out = ChunkContents::default();
+    out.compression = walk_chunk(body, |record| match record {
+        Record::Message { header, .. } => {
+            out.spans
+                .entry(header.channel_id)
+                .and_modify(|s| s.add(header.log_time))
+                .or_insert_with(|| ChannelSpan::new(header.log_time));
+        }
+        Record::Schema { header, data } => out.schemas.push(raw_schema(header, &data)),
+        Record::Channel(c) => out.channels.push(raw_channel(c)),
+        _ => {}
+    })?;
+    Ok(out)
 }
 
 /// `(opcode, body range)` of the record at `pos`, if its length fits in `buf`.
-fn record_at(buf: &[u8], pos: usize) -> Option<(u8, std::ops::Range<usize>)> {
+fn record_at(buf: &[u8], pos: usize) -> Option<(u8, Range<usize>)> {
     let header = buf.get(pos..pos.checked_add(9)?)?;
     let opcode = header[0];
     let len = u64::from_le_bytes(header[1..9].try_into().ok()?);
@@ -118,7 +186,9 @@ fn resync(buf: &[u8], from: usize) -> Option<usize> {
 }
 
 /// Scans `buf` (a whole file starting with the MCAP magic) to its data end or footer.
-pub(crate) fn scan(buf: &[u8]) -> Scan {
+/// `release` is called with each byte range the scan is done with (see
+/// [`super::mapped::MappedFile::release`]).
+pub(crate) fn scan(buf: &[u8], release: &dyn Fn(Range<usize>)) -> Scan {
     let mut s = Scan::default();
     let mut pos = MAGIC.len();
     // Index into `warnings` of the last lost chunk, whose message indexes follow it.
@@ -142,20 +212,29 @@ pub(crate) fn scan(buf: &[u8]) -> Scan {
                 length,
                 reason: reason.into(),
             });
+            release(pos..next);
             lost_chunk = None;
             pos = next;
             continue;
         };
         let next = body.end;
+        let range = body.clone();
         let body = &buf[body];
         match opcode {
             op::CHUNK => match read_chunk(body) {
-                Ok((compression, (messages, schemas, channels))) => {
+                Ok(chunk) => {
                     s.chunks_read += 1;
-                    s.compression.insert(compression);
-                    s.schemas.extend(schemas);
-                    s.channels.extend(channels);
-                    s.messages.extend(messages);
+                    s.compression.insert(chunk.compression);
+                    s.schemas.extend(chunk.schemas);
+                    s.channels.extend(chunk.channels);
+                    if !chunk.spans.is_empty() {
+                        s.units.push(ScannedUnit {
+                            offset: pos,
+                            body: range,
+                            chunk: true,
+                            channels: chunk.spans,
+                        });
+                    }
                     lost_chunk = None;
                 }
                 Err(reason) => {
@@ -181,32 +260,21 @@ pub(crate) fn scan(buf: &[u8]) -> Scan {
             }
             op::SCHEMA | op::CHANNEL | op::MESSAGE => match mcap::parse_record(opcode, body) {
                 Ok(Record::Schema { header, data }) => {
-                    s.schemas.insert(
-                        header.id,
-                        RawSchema {
-                            name: header.name,
-                            encoding: header.encoding,
-                            data: data.into_owned(),
-                        },
-                    );
+                    let (id, schema) = raw_schema(header, &data);
+                    s.schemas.insert(id, schema);
                 }
                 Ok(Record::Channel(c)) => {
-                    s.channels.insert(
-                        c.id,
-                        RawChannel {
-                            schema: c.schema_id,
-                            topic: c.topic,
-                            message_encoding: c.message_encoding,
-                            metadata: c.metadata,
-                        },
-                    );
+                    let (id, channel) = raw_channel(c);
+                    s.channels.insert(id, channel);
                 }
-                Ok(Record::Message { header, data }) => s.messages.push(RawMessage {
-                    channel: header.channel_id,
-                    sequence: header.sequence,
-                    log_time: header.log_time,
-                    publish_time: header.publish_time,
-                    data: data.into_owned(),
+                Ok(Record::Message { header, .. }) => s.units.push(ScannedUnit {
+                    offset: pos,
+                    body: range,
+                    chunk: false,
+                    channels: BTreeMap::from([(
+                        header.channel_id,
+                        ChannelSpan::new(header.log_time),
+                    )]),
                 }),
                 _ => s.records_lost += 1,
             },
@@ -215,16 +283,28 @@ pub(crate) fn scan(buf: &[u8]) -> Scan {
             op::FOOTER => break,
             _ => {}
         }
+        if opcode == op::CHUNK {
+            release(pos..next);
+        }
         if opcode != op::MESSAGE_INDEX && opcode != op::CHUNK {
             lost_chunk = None;
         }
         pos = next;
     }
     // Messages whose channel definition was in a lost chunk cannot be interpreted.
-    let before = s.messages.len();
     let channels = &s.channels;
-    s.messages.retain(|m| channels.contains_key(&m.channel));
-    s.records_lost += (before - s.messages.len()) as u64;
+    let mut unknown = 0;
+    for unit in &mut s.units {
+        unit.channels.retain(|id, span| {
+            let known = channels.contains_key(id);
+            if !known {
+                unknown += span.count;
+            }
+            known
+        });
+    }
+    s.units.retain(|u| !u.channels.is_empty());
+    s.records_lost += unknown;
     s.warnings.push(BagWarning::Recovered {
         chunks_read: s.chunks_read,
         chunks_lost: s.chunks_lost,

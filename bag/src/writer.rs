@@ -70,14 +70,21 @@ struct Topic {
 /// What a finished bag holds.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct WriteSummary {
+    /// The bag folder.
     pub folder: PathBuf,
+    /// Its `.mcap` file.
     pub mcap_path: PathBuf,
+    /// Messages written.
     pub message_count: u64,
     /// `(topic, messages)` in the order the topics were added.
     pub topics: Vec<(String, u64)>,
+    /// Chunks in the file.
     pub chunks: u64,
+    /// Size of the `.mcap` in bytes.
     pub file_bytes: u64,
+    /// Log time of the first message (0 when none).
     pub start_ns: u64,
+    /// Log time of the last message (0 when none).
     pub end_ns: u64,
 }
 

@@ -133,7 +133,32 @@ fn flipped_bytes_lose_only_their_chunk() {
     std::fs::write(&mcap, &bad).unwrap();
     let r = BagReader::open(&dir).unwrap();
     let lost_while_reading: Vec<_> = r.messages(&[]).warnings().to_vec();
+    assert!(!lost_while_reading.is_empty());
     let n = check_messages(&r);
+    // Messages decode chunk by chunk, yet `warnings()` is the whole list whenever asked:
+    // before iterating (it checks the chunks ahead), half-way, or after; on a fresh reader or
+    // on `r`, which knows every chunk's fate by now. (An iterator outlives its reader.)
+    let fresh = || BagReader::open(&dir).unwrap();
+    for known in [false, true] {
+        let reader = || {
+            if known {
+                r.messages(&[])
+            } else {
+                fresh().messages(&[])
+            }
+        };
+        let early = reader();
+        assert_eq!(early.warnings(), &lost_while_reading[..]);
+        assert_eq!(early.count() as u64, n);
+        let mut after = reader();
+        assert_eq!(after.by_ref().count() as u64, n);
+        assert_eq!(after.warnings(), &lost_while_reading[..]);
+        let mut halfway = reader();
+        let first = halfway.by_ref().take(1000).count();
+        assert_eq!(halfway.warnings(), &lost_while_reading[..]);
+        assert_eq!((first + halfway.by_ref().count()) as u64, n);
+        assert_eq!(halfway.warnings(), &lost_while_reading[..]);
+    }
     let lost: u64 = lost_while_reading
         .iter()
         .chain(r.warnings())
@@ -151,6 +176,8 @@ fn flipped_bytes_lose_only_their_chunk() {
     );
 
     // Damage the footer's magic as well: the linear scan still finds the same chunks.
+    // (Readers map the file: close them before rewriting it.)
+    drop(r);
     let len = bad.len();
     bad[len - 8..].fill(0);
     std::fs::write(&mcap, &bad).unwrap();
@@ -161,6 +188,7 @@ fn flipped_bytes_lose_only_their_chunk() {
     assert_eq!(check_messages(&r) + records_lost, 2000);
 
     // A record length destroyed: the scan resynchronises on the next intact chunk.
+    drop(r);
     let mut bad = full.clone();
     let chunk_offsets = record_offsets(&full, 0x06);
     let third = chunk_offsets[3];

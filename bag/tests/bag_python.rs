@@ -126,3 +126,86 @@ fn rosbags_and_mcap_ros2_read_our_bags() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Our metadata.yaml as another YAML implementation reads it: ruamel.yaml (what rosbags
+/// uses), on values that need quoting or escaping.
+#[test]
+fn ruamel_reads_our_metadata_yaml() {
+    use egtqc_bag::metadata::{TopicMetadata, TopicWithCount};
+    use egtqc_bag::BagMetadata;
+    let python = python();
+    let strings = [
+        "/plain_topic",
+        "",
+        "true",
+        "yes",
+        "Null",
+        "8",
+        "1e5",
+        "2024-01-01",
+        "a: b # c",
+        "- x",
+        "quote \" backslash \\",
+        "tab\t nl\n cr\r",
+        "bell \u{7} esc \u{1b} del \u{7f} nel \u{85}",
+        "ls \u{2028} ps \u{2029} bom \u{feff}",
+        "ünïcödé ✓",
+    ];
+    let meta = BagMetadata {
+        version: 8,
+        storage_identifier: "mcap".into(),
+        message_count: u64::MAX,
+        topics_with_message_count: strings
+            .iter()
+            .map(|s| TopicWithCount {
+                topic_metadata: TopicMetadata {
+                    name: (*s).into(),
+                    type_name: "std_msgs/msg/String".into(),
+                    serialization_format: "cdr".into(),
+                    offered_qos_profiles: (*s).into(),
+                    type_description_hash: String::new(),
+                },
+                message_count: 1,
+            })
+            .collect(),
+        custom_data: Some(
+            strings
+                .iter()
+                .map(|s| (format!("k{s}"), (*s).into()))
+                .collect(),
+        ),
+        ros_distro: "kilted".into(),
+        ..Default::default()
+    };
+    let dir = std::env::temp_dir().join(format!("egtqc-bag-yaml-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("metadata.yaml");
+    std::fs::write(&path, meta.to_yaml()).unwrap();
+    let script = "import json, sys\nfrom ruamel.yaml import YAML\n\
+                  with open(sys.argv[1], encoding='utf-8') as f:\n    \
+                  print(json.dumps(YAML(typ='safe').load(f), default=str))\n";
+    let out = std::process::Command::new(&python)
+        .args(["-c", script])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "ruamel failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        meta.to_yaml()
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let info = &v["rosbag2_bagfile_information"];
+    assert_eq!(info["version"], 8);
+    assert_eq!(info["message_count"], u64::MAX);
+    assert_eq!(info["compression_format"], "");
+    assert_eq!(info["ros_distro"], "kilted");
+    for (i, s) in strings.iter().enumerate() {
+        let t = &info["topics_with_message_count"][i]["topic_metadata"];
+        assert_eq!(t["name"], *s, "{i}");
+        assert_eq!(t["offered_qos_profiles"], *s, "{i}");
+        assert_eq!(info["custom_data"][format!("k{s}")], *s, "{i}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -235,6 +235,88 @@ fn topic_filter_and_time_order_across_chunks() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The merge of chunks while streaming gives exactly a stable sort by log time of the
+/// messages in file order (ties in file order), with stragglers far in the past and many
+/// equal times across chunk boundaries; on the indexed path and the recovery scan alike.
+#[test]
+fn streamed_order_is_a_stable_sort_of_the_file() {
+    let dir = tmp("order");
+    let options = WriterOptions {
+        chunk_size: 1024,
+        ..Default::default()
+    };
+    let mut w = BagWriter::create(&dir, options).unwrap();
+    let a = w.add_topic::<Clock>("/a", QosSummary::default()).unwrap();
+    let b = w.add_topic::<Clock>("/b", QosSummary::default()).unwrap();
+    let mut written = Vec::new();
+    let mut seqs = [0u32; 2];
+    let mut x = 0x2545_f491_4f6c_dd1du64;
+    for i in 0..3000u64 {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let t = if x.is_multiple_of(40) {
+            x % 5_000
+        } else {
+            10_000 + i / 4 * 10 + (x >> 32) % 30
+        };
+        let k = (x >> 8) as usize & 1;
+        let clock = Clock {
+            clock: Time::from_nanos(i),
+        };
+        w.write([a, b][k], t, &clock).unwrap();
+        written.push((t, ["/a", "/b"][k].to_string(), seqs[k], i));
+        seqs[k] += 1;
+    }
+    let s = w.finish().unwrap();
+    assert!(s.chunks > 20, "{} chunks", s.chunks);
+    let mut expected = written.clone();
+    expected.sort_by_key(|m| m.0);
+    let read = |r: &BagReader, topics: &[&str]| -> Vec<(u64, String, u32, u64)> {
+        r.messages(topics)
+            .map(|m| {
+                let c: Clock = m.decode().unwrap();
+                (
+                    m.log_time,
+                    m.topic.name.clone(),
+                    m.sequence,
+                    c.clock.as_nanos(),
+                )
+            })
+            .collect()
+    };
+    let only_b: Vec<_> = expected.iter().filter(|m| m.1 == "/b").cloned().collect();
+    let r = BagReader::open(&dir).unwrap();
+    assert!(r.is_indexed());
+    assert_eq!(read(&r, &[]), expected);
+    assert_eq!(read(&r, &["/b"]), only_b);
+    assert_eq!(r.time_range(), (expected[0].0, expected[2999].0));
+    drop(r);
+    // The same file without its summary.
+    let cut = dir.join("cut.mcap");
+    let bytes = std::fs::read(&s.mcap_path).unwrap();
+    std::fs::write(&cut, &bytes[..bytes.len() - 40]).unwrap();
+    let r = BagReader::open(&cut).unwrap();
+    assert!(!r.is_indexed());
+    assert_eq!(r.message_count(), 3000);
+    assert_eq!(r.time_range(), (expected[0].0, expected[2999].0));
+    assert_eq!(read(&r, &[]), expected);
+    assert_eq!(read(&r, &["/b"]), only_b);
+    assert_eq!(
+        r.topic("/a").unwrap().message_count,
+        3000 - only_b.len() as u64
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn readers_and_iterators_are_send_and_sync() {
+    fn send_sync<T: Send + Sync + 'static>() {}
+    send_sync::<BagReader>();
+    send_sync::<egtqc_bag::Messages>();
+    send_sync::<egtqc_bag::BagMessage>();
+}
+
 #[test]
 fn recorder_records_from_the_caller_and_counts_drops() {
     let dir = tmp("recorder");
@@ -295,20 +377,9 @@ fn recorder_records_from_the_caller_and_counts_drops() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// `shared/` lies beside the repository (`../shared` from the root); `EGTQC_SHARED` points
-/// elsewhere, e.g. from a git worktree.
+/// The real rosbag2 bags shipped with the tests (see `tests/fixtures/rosbag2/README.md`).
 fn fixtures() -> PathBuf {
-    let shared = std::env::var_os("EGTQC_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared"));
-    let dir = shared.join("fixtures/rosbag2");
-    assert!(
-        dir.is_dir(),
-        "{} is missing: the rosbag2 fixtures live in shared/ beside the repository \
-         (set EGTQC_SHARED to its path)",
-        dir.display()
-    );
-    dir
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/rosbag2")
 }
 
 #[test]

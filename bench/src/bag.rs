@@ -12,30 +12,43 @@ use std::time::Instant;
 /// One write path's numbers.
 #[derive(Debug, Clone, Serialize)]
 pub struct PathBench {
+    /// Messages offered.
     pub messages: u64,
+    /// Messages the path dropped (a full recorder queue).
     pub dropped: u64,
+    /// Wall time of the whole write, finishing the file included.
     pub seconds: f64,
+    /// Messages per second.
     pub messages_per_s: f64,
     /// Serialised payload megabytes (10⁶ B) per second.
     pub payload_mb_per_s: f64,
+    /// Size of the bag file, MB.
     pub file_mb: f64,
 }
 
 /// Result of `egtqc bench bag`.
 #[derive(Debug, Clone, Serialize)]
 pub struct BagBench {
+    /// Joints per JointState message.
     pub joints: usize,
+    /// CDR bytes per message.
     pub payload_bytes: usize,
+    /// `BagWriter` on the caller's thread.
     pub writer: PathBench,
+    /// `Recorder` (background writer thread).
     pub recorder: PathBench,
-    /// `Recorder::record` on the caller's thread (serialise + try_send), nanoseconds.
+    /// `Recorder::record` on the caller's thread (serialise + try_send), median nanoseconds.
     pub record_p50_ns: f64,
+    /// Its 99th percentile.
     pub record_p99_ns: f64,
+    /// Its maximum.
     pub record_max_ns: f64,
     /// Caller-side cost when the messages arrive at a 1 kHz control rate instead of a tight
-    /// loop (the queue then never fills).
+    /// loop (the queue then never fills), median nanoseconds.
     pub paced_record_p50_ns: f64,
+    /// Its 99th percentile.
     pub paced_record_p99_ns: f64,
+    /// Messages dropped at the paced rate.
     pub paced_dropped: u64,
 }
 

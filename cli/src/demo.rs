@@ -1,13 +1,22 @@
-//! `egtqc demo`: the whole system on one task, end to end.
+//! `egtqc demo`: the whole system on one task, end to end, in three timed phases:
 //!
-//! 1. trains an EG-TQC policy (or reuses the checkpoint of an earlier demo);
-//! 2. launches `launch_configs/system.launch.yaml`: sim_bridge runs the task in real time,
-//!    egtqc_node drives it with the policy and keeps learning, both record the session;
-//! 3. evaluates the recorded session against the trained policy (`egtqc bag eval`);
-//! 4. says where the checkpoint, the online checkpoint, the bags and the report are.
+//! 1. `train`: trains an EG-TQC policy (or reuses the checkpoint of an earlier demo);
+//! 2. `serve+record`: launches `launch_configs/system.launch.yaml`: sim_bridge runs the task
+//!    in real time, egtqc_node drives it with the policy and keeps learning, both record the
+//!    session;
+//! 3. `evaluate`: evaluates the recorded session against the trained policy
+//!    (`egtqc bag eval`);
+//!
+//! then says where the checkpoint, the online checkpoint, the bags and the report are, and
+//! prints how long each phase took. Each phase starts with a header `=== demo N/M NAME: what`
+//! and ends with `=== demo N/M NAME: done in DURATION` (on stderr); `OUT/timings.json` holds
+//! the phases' seconds (rewritten after each phase). `cargo xtask demo` runs its own phases
+//! (`provision`, `build`) first and passes their times in with the hidden
+//! `--prior-phase NAME=SECONDS`, so the numbering, the table and timings.json cover them too.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -38,6 +47,137 @@ pub struct DemoArgs {
     /// Launch file to run (default: the repository's launch_configs/system.launch.yaml).
     #[arg(long)]
     launch_file: Option<PathBuf>,
+    /// A phase that ran before this command, as NAME=SECONDS (`cargo xtask demo` passes its
+    /// provision and build times); numbered, tabulated and saved with the demo's own.
+    #[arg(long = "prior-phase", hide = true, value_parser = parse_phase)]
+    prior_phase: Vec<PhaseTime>,
+}
+
+/// How long one phase took.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhaseTime {
+    name: String,
+    seconds: f64,
+}
+
+/// Parses `NAME=SECONDS`.
+fn parse_phase(text: &str) -> std::result::Result<PhaseTime, String> {
+    let (name, seconds) = text
+        .split_once('=')
+        .ok_or_else(|| format!("`{text}` is not NAME=SECONDS"))?;
+    let seconds: f64 = seconds
+        .parse()
+        .map_err(|e| format!("`{seconds}` in `{text}` is not a number of seconds: {e}"))?;
+    if name.is_empty() || !(seconds.is_finite() && seconds >= 0.0) {
+        return Err(format!("`{text}` is not NAME=SECONDS with SECONDS >= 0"));
+    }
+    Ok(PhaseTime {
+        name: name.to_string(),
+        seconds,
+    })
+}
+
+/// The phases `egtqc demo` runs itself, in order.
+const OWN_PHASES: [&str; 3] = ["train", "serve+record", "evaluate"];
+
+/// `12.3 s` below a minute, else `4 min 05 s`.
+fn format_duration(seconds: f64) -> String {
+    if seconds < 59.95 {
+        format!("{seconds:.1} s")
+    } else {
+        let whole = seconds.round() as u64;
+        format!("{} min {:02} s", whole / 60, whole % 60)
+    }
+}
+
+/// The numbered phases of the demo: prints their headers, times them, and keeps
+/// `OUT/timings.json` up to date.
+struct Phases {
+    done: Vec<PhaseTime>,
+    count: usize,
+    file: PathBuf,
+}
+
+impl Phases {
+    fn new(prior: Vec<PhaseTime>, file: PathBuf) -> Self {
+        let count = prior.len() + OWN_PHASES.len();
+        Phases {
+            done: prior,
+            count,
+            file,
+        }
+    }
+
+    /// Runs the next phase, `name`, described by `what`.
+    fn run<T>(&mut self, name: &str, what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        let n = self.done.len() + 1;
+        eprintln!("\n=== demo {n}/{} {name}: {what}", self.count);
+        let start = Instant::now();
+        let value = f()?;
+        let seconds = start.elapsed().as_secs_f64();
+        eprintln!(
+            "=== demo {n}/{} {name}: done in {}",
+            self.count,
+            format_duration(seconds)
+        );
+        self.done.push(PhaseTime {
+            name: name.to_string(),
+            seconds,
+        });
+        self.write()?;
+        Ok(value)
+    }
+
+    fn total_seconds(&self) -> f64 {
+        self.done.iter().map(|p| p.seconds).sum()
+    }
+
+    /// `{"phases": [{"number", "name", "seconds"}...], "total_seconds", "complete"}`.
+    fn write(&self) -> Result<()> {
+        let phases: Vec<_> = self
+            .done
+            .iter()
+            .enumerate()
+            .map(
+                |(i, p)| serde_json::json!({"number": i + 1, "name": p.name, "seconds": p.seconds}),
+            )
+            .collect();
+        let json = serde_json::json!({
+            "phases": phases,
+            "total_seconds": self.total_seconds(),
+            "complete": self.done.len() == self.count,
+        });
+        let text = serde_json::to_string_pretty(&json)? + "\n";
+        std::fs::write(&self.file, text).with_context(|| format!("writing {}", self.file.display()))
+    }
+
+    /// The table of phase durations and their total.
+    fn table(&self) -> String {
+        let mut s = String::from("=== demo: time per phase\n");
+        let width = self
+            .done
+            .iter()
+            .map(|p| p.name.len())
+            .max()
+            .unwrap_or(0)
+            .max(5);
+        for (i, p) in self.done.iter().enumerate() {
+            s += &format!(
+                "  {}/{}  {:<width$}  {:>12}\n",
+                i + 1,
+                self.count,
+                p.name,
+                format_duration(p.seconds)
+            );
+        }
+        let pad = " ".repeat(self.count.to_string().len() * 2 + 1);
+        s += &format!(
+            "  {pad}  {:<width$}  {:>12}\n",
+            "total",
+            format_duration(self.total_seconds())
+        );
+        s
+    }
 }
 
 fn config_for(task: &str) -> Result<RunConfig> {
@@ -56,10 +196,6 @@ fn default_launch_file() -> PathBuf {
         .join("launch_configs/system.launch.yaml")
 }
 
-fn step(n: u32, text: &str) {
-    eprintln!("\n=== demo {n}/4: {text}");
-}
-
 pub fn run(args: DemoArgs) -> Result<()> {
     if !(args.online_seconds.is_finite() && args.online_seconds > 0.0) {
         bail!("--online-seconds must be > 0");
@@ -75,18 +211,18 @@ pub fn run(args: DemoArgs) -> Result<()> {
             launch_file.display()
         );
     }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let timings = args.out.join("timings.json");
+    let _ = std::fs::remove_file(&timings); // an earlier run's
+    let mut phases = Phases::new(args.prior_phase.clone(), timings.clone());
 
     if args.reuse && checkpoint.join("meta.json").is_file() {
-        step(1, &format!("reusing {}", checkpoint.display()));
-        let meta = egtqc_core::checkpoint::load_meta(&checkpoint)?;
-        if meta.config.train.task != args.task {
-            bail!(
-                "{} was trained on {}, not {}; drop --reuse",
-                checkpoint.display(),
-                meta.config.train.task,
-                args.task
-            );
-        }
+        phases.run(
+            "train",
+            &format!("reusing {}", checkpoint.display()),
+            || check_reusable(&checkpoint, &args.task),
+        )?;
     } else {
         let mut config = config_for(&args.task)?;
         if let Some(steps) = args.train_steps {
@@ -95,47 +231,85 @@ pub fn run(args: DemoArgs) -> Result<()> {
         config.train.seed = args.seed;
         config.train.threads = 2;
         config.validate()?;
-        step(
-            1,
-            &format!(
-                "training EG-TQC on {} for {} steps",
-                args.task, config.train.steps
-            ),
+        let what = format!(
+            "training EG-TQC on {} for {} steps",
+            args.task, config.train.steps
         );
-        let opts = TrainOptions {
-            out: train_dir.clone(),
-            resume: false,
-        };
-        let mut bar = crate::progress::ProgressBarCallback::new(true);
-        let s = train(config, &opts, &egtqc_tasks::Registry, &mut bar)
-            .with_context(|| format!("training into {}", train_dir.display()))?;
-        match s.final_success_rate {
-            Some(rate) => eprintln!(
-                "trained: final evaluation success rate {rate:.2}, γ_H {:.4}",
-                s.final_gamma
-            ),
-            None => eprintln!(
-                "trained: final evaluation return {:.1}, γ_H {:.4}",
-                s.final_eval_mean_return, s.final_gamma
-            ),
-        }
+        phases.run("train", &what, || train_policy(config, &train_dir))?;
     }
 
-    step(
-        2,
-        &format!(
-            "sim_bridge + egtqc_node on ROS 2 for {} s (learning online, recording)",
-            args.online_seconds
-        ),
+    let what = format!(
+        "sim_bridge + egtqc_node on ROS 2 for {} s (learning online, recording)",
+        args.online_seconds
     );
+    phases.run("serve+record", &what, || {
+        serve_and_record(&args, &launch_file, &checkpoint, &session)
+    })?;
+
+    phases.run(
+        "evaluate",
+        "evaluating the recorded session against the trained policy",
+        || evaluate(&session, &checkpoint, &report),
+    )?;
+
+    eprintln!("\n=== demo: outputs");
+    print_outputs(&checkpoint, &train_dir, &session, &report);
+    println!("timings:                   {}", timings.display());
+    println!();
+    print!("{}", phases.table());
+    Ok(())
+}
+
+/// Checks that the checkpoint `--reuse` would take was trained on `task`.
+fn check_reusable(checkpoint: &Path, task: &str) -> Result<()> {
+    let meta = egtqc_core::checkpoint::load_meta(checkpoint)?;
+    if meta.config.train.task != task {
+        bail!(
+            "{} was trained on {}, not {}; drop --reuse",
+            checkpoint.display(),
+            meta.config.train.task,
+            task
+        );
+    }
+    Ok(())
+}
+
+fn train_policy(config: RunConfig, train_dir: &Path) -> Result<()> {
+    let opts = TrainOptions {
+        out: train_dir.to_path_buf(),
+        resume: false,
+    };
+    let mut bar = crate::progress::ProgressBarCallback::new(true);
+    let s = train(config, &opts, &egtqc_tasks::Registry, &mut bar)
+        .with_context(|| format!("training into {}", train_dir.display()))?;
+    match s.final_success_rate {
+        Some(rate) => eprintln!(
+            "trained: final evaluation success rate {rate:.2}, γ_H {:.4}",
+            s.final_gamma
+        ),
+        None => eprintln!(
+            "trained: final evaluation return {:.1}, γ_H {:.4}",
+            s.final_eval_mean_return, s.final_gamma
+        ),
+    }
+    Ok(())
+}
+
+/// Runs both nodes through the launch file for `--online-seconds`, recording into `session`.
+fn serve_and_record(
+    args: &DemoArgs,
+    launch_file: &Path,
+    checkpoint: &Path,
+    session: &Path,
+) -> Result<()> {
     if session.exists() {
         eprintln!("removing the previous demo session {}", session.display());
-        std::fs::remove_dir_all(&session)
+        std::fs::remove_dir_all(session)
             .with_context(|| format!("removing {}", session.display()))?;
     }
-    std::fs::create_dir_all(&session)?;
+    std::fs::create_dir_all(session)?;
     let launch = egtqc_launch::cli::LaunchArgs {
-        file: launch_file,
+        file: launch_file.to_path_buf(),
         overrides: vec![
             format!("checkpoint:={}", checkpoint.display()),
             format!("task:={}", args.task),
@@ -150,26 +324,28 @@ pub fn run(args: DemoArgs) -> Result<()> {
     if code != 0 {
         bail!("the launched nodes exited with code {code}");
     }
+    Ok(())
+}
 
-    step(
-        3,
-        "evaluating the recorded session against the trained policy",
-    );
+/// `egtqc bag eval SESSION --policy CHECKPOINT --out REPORT`.
+fn evaluate(session: &Path, checkpoint: &Path, report: &Path) -> Result<()> {
     let exe = std::env::current_exe().context("locating the egtqc binary")?;
     let status = Command::new(exe)
         .args(["bag", "eval"])
-        .arg(&session)
+        .arg(session)
         .arg("--policy")
-        .arg(&checkpoint)
+        .arg(checkpoint)
         .arg("--out")
-        .arg(&report)
+        .arg(report)
         .status()
         .context("running egtqc bag eval")?;
     if !status.success() {
         bail!("egtqc bag eval failed ({status})");
     }
+    Ok(())
+}
 
-    step(4, "outputs");
+fn print_outputs(checkpoint: &Path, train_dir: &Path, session: &Path, report: &Path) {
     let online = checkpoint.with_file_name("checkpoint-online");
     println!("checkpoint (trained):      {}", checkpoint.display());
     println!("checkpoint (after online): {}", online.display());
@@ -185,7 +361,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         "report:                    {}",
         report.join("report.md").display()
     );
-    let mut plots: Vec<_> = std::fs::read_dir(&report)
+    let mut plots: Vec<_> = std::fs::read_dir(report)
         .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
         .unwrap_or_default();
     plots.retain(|p| p.extension().is_some_and(|e| e == "png"));
@@ -193,5 +369,64 @@ pub fn run(args: DemoArgs) -> Result<()> {
     for p in plots {
         println!("plot:                      {}", p.display());
     }
-    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prior_phases_parse() {
+        let p = parse_phase("build=12.5").unwrap();
+        assert_eq!(p.name, "build");
+        assert_eq!(p.seconds, 12.5);
+        for bad in ["build", "=3", "build=x", "build=-1", "build=inf"] {
+            assert!(parse_phase(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn durations_read_well() {
+        assert_eq!(format_duration(4.24), "4.2 s");
+        assert_eq!(format_duration(59.9), "59.9 s");
+        assert_eq!(format_duration(59.96), "1 min 00 s");
+        assert_eq!(format_duration(926.0), "15 min 26 s");
+    }
+
+    #[test]
+    fn table_numbers_every_phase_and_totals() {
+        let dir = std::env::temp_dir().join(format!("egtqc-demo-phases-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("timings.json");
+        let prior = vec![
+            parse_phase("provision=30").unwrap(),
+            parse_phase("build=90").unwrap(),
+        ];
+        let mut phases = Phases::new(prior, file.clone());
+        for name in OWN_PHASES {
+            phases.run(name, "test", || Ok(())).unwrap();
+        }
+        let table = phases.table();
+        assert!(table.contains("1/5  provision"), "{table}");
+        assert!(table.contains("5/5  evaluate"), "{table}");
+        assert!(
+            table.contains("total") && table.contains("2 min 00 s"),
+            "{table}"
+        );
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+        let names: Vec<_> = json["phases"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["name"].as_str().unwrap().to_string())
+            .collect();
+        assert_eq!(
+            names,
+            ["provision", "build", "train", "serve+record", "evaluate"]
+        );
+        assert_eq!(json["complete"], true);
+        assert!(json["total_seconds"].as_f64().unwrap() >= 120.0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -4,11 +4,14 @@
 
 mod bag;
 mod bench;
+mod checkpoint;
 mod demo;
 mod env;
 mod eval;
 mod plot;
 mod progress;
+mod report;
+mod sweep;
 mod train;
 
 use anyhow::Result;
@@ -31,6 +34,9 @@ enum Command {
     Train(train::TrainArgs),
     /// Evaluate a checkpoint with its deterministic policy.
     Eval(eval::EvalArgs),
+    /// Checkpoints: what one holds, and upgrading old ones.
+    #[command(subcommand)]
+    Checkpoint(checkpoint::CheckpointCommand),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -47,6 +53,10 @@ enum Command {
     Bag(bag::BagCommand),
     /// Draw learning curves (mean ± std over runs of each algorithm) and the γ_H trace.
     Plot(plot::PlotArgs),
+    /// Train every run of a grid (tasks × variants × seeds) on a local pool, resumably.
+    Sweep(sweep::SweepArgs),
+    /// Aggregate runs: IQM, probability of improvement, performance profiles (rliable).
+    Report(report::ReportArgs),
 }
 
 fn main() -> Result<()> {
@@ -59,11 +69,14 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Checkpoint(cmd) => checkpoint::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),
         Command::Env(cmd) => env::run(cmd),
         Command::Demo(args) => demo::run(args),
         Command::Launch(args) => std::process::exit(egtqc_launch::cli::run(&args)?),
         Command::Bag(cmd) => bag::run(cmd),
         Command::Plot(args) => plot::run(args),
+        Command::Sweep(args) => sweep::run(args),
+        Command::Report(args) => report::run(args),
     }
 }

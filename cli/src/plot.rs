@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use egtqc_analysis::{plot, raster};
+use egtqc_analysis::plot;
 
 /// Arguments of `egtqc plot`.
 #[derive(Args)]
@@ -12,7 +12,7 @@ pub struct PlotArgs {
     /// Run directories (each with metrics.jsonl and summary.json).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
-    /// Output file (.svg, or .png rendered from the SVG).
+    /// Output file: .svg, or .png (same figure, text drawn with the embedded font).
     #[arg(long)]
     out: PathBuf,
     /// Figure title.
@@ -26,14 +26,13 @@ pub struct PlotArgs {
 /// Runs `egtqc plot`.
 pub fn run(args: PlotArgs) -> Result<()> {
     let out = &args.out;
-    let png = match out.extension().and_then(|e| e.to_str()) {
-        Some("svg") => false,
-        Some("png") => true,
+    match out.extension().and_then(|e| e.to_str()) {
+        Some("svg" | "png") => {}
         _ => bail!(
             "--out must name an .svg or .png file (got {})",
             out.display()
         ),
-    };
+    }
     let curves = args
         .runs
         .iter()
@@ -46,12 +45,8 @@ pub fn run(args: PlotArgs) -> Result<()> {
                 .with_context(|| format!("reading {}", r.join("metrics.jsonl").display()))
         })
         .collect::<Result<Vec<_>>>()?;
-    let svg = plot::learning_curves_svg(&curves, &args.title);
-    if png {
-        raster::write_png(&svg, out).with_context(|| format!("rendering {}", out.display()))?;
-    } else {
-        std::fs::write(out, svg).with_context(|| format!("writing {}", out.display()))?;
-    }
+    plot::write_learning_curves(&curves, &args.title, out)
+        .with_context(|| format!("drawing {}", out.display()))?;
     println!("wrote {}", out.display());
     Ok(())
 }

@@ -235,8 +235,12 @@ fn eval_reports_the_recorded_numbers_markdown_and_pngs() {
     // Default output folder: BAG/report.
     let out = dir.join("report");
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    assert!(md.contains(&format!("| 0 | 0 | {STEPS} |")), "{md}");
-    assert!(md.contains(&format!("| 1 | 0 | {STEPS} |")), "{md}");
+    // Episode, start in the session (s), learner updates at that time (the status before).
+    assert!(md.contains(&format!("| 0 | 0.00 | 0 | {STEPS} |")), "{md}");
+    assert!(
+        md.contains(&format!("| 1 | 50.00 | 400 | {STEPS} |")),
+        "{md}"
+    );
     assert!(md.contains("## Applied actions") && md.contains("| transitions | 300 |"));
     for stem in ["returns", "learner"] {
         check_png(
@@ -462,11 +466,13 @@ fn train_from_bag_loads_the_transitions_then_trains() {
     .unwrap();
     assert_eq!(meta["replay_len"], 2 * STEPS);
 
-    // The run's learning curves render to PNG too.
+    // The run's learning curves render to PNG too, at the SVG's size.
     let fig = run.join("curves.png");
     ok(&egtqc(&["plot", s(&run), "--out", s(&fig)]));
-    let pix = tiny_skia::Pixmap::decode_png(&std::fs::read(&fig).unwrap()).unwrap();
-    assert_eq!((pix.width(), pix.height()), (1060, 440));
+    let svg = run.join("curves.svg");
+    ok(&egtqc(&["plot", s(&run), "--out", s(&svg)]));
+    check_png(&fig, &svg);
+    assert_eq!(svg_size(&svg).0, 1060);
     for d in [rec, run, off] {
         std::fs::remove_dir_all(d).unwrap();
     }

@@ -225,3 +225,95 @@ fn bad_input_gets_a_clear_message_and_a_failure_code() {
     assert!(o.status.success());
     assert!(stdout(&o).lines().any(|l| l == "pendulum"));
 }
+
+/// A checkpoint saved before checkpoints recorded their task (here: a fresh one with `task`
+/// removed from meta.json) gets its interface from `checkpoint upgrade`; `checkpoint info`
+/// shows it; a second upgrade leaves it alone.
+#[test]
+fn checkpoint_upgrade_records_the_interface_and_info_shows_it() {
+    let dir = std::env::temp_dir().join(format!("egtqc-cli-upgrade-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("small.toml");
+    std::fs::write(
+        &config,
+        "[train]\ntask = \"pendulum\"\nsteps = 150\neval_episodes = 1\n\n\
+         [learner]\nactor_hidden = [16]\ncritic_hidden = [16, 16]\nbatch_size = 16\n",
+    )
+    .unwrap();
+    let run = dir.join("run");
+    let (run_s, config_s) = (run.to_str().unwrap(), config.to_str().unwrap());
+    let o = egtqc(&[
+        "train",
+        "--config",
+        config_s,
+        "--out",
+        run_s,
+        "--no-progress",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let info = |args: &[&str]| {
+        let o = egtqc(args);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        stdout(&o)
+    };
+    let json = |path: &str| -> serde_json::Value {
+        serde_json::from_str(info(&["checkpoint", "info", path, "--json"]).trim()).unwrap()
+    };
+    let fresh = json(run_s);
+    assert_eq!(fresh["task"], "pendulum");
+    assert_eq!(fresh["interface"]["name"], "pendulum");
+    assert_eq!(fresh["interface"]["action_high"], serde_json::json!([2.0]));
+    assert_eq!(
+        (fresh["obs_dim"].as_u64(), fresh["act_dim"].as_u64()),
+        (Some(3), Some(1))
+    );
+    assert_eq!(fresh["updates"], 50);
+    assert!(fresh["gamma_h"].as_f64().unwrap() > 0.9);
+    assert_eq!(fresh["replay"]["kind"], "plain");
+    assert_eq!(fresh["replay"]["rows"], 150);
+    let o = egtqc(&["checkpoint", "upgrade", run_s]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("already records"), "{}", stdout(&o));
+
+    // Make it an old checkpoint: no `task` in the sidecar.
+    let ckpt = run.join("checkpoint");
+    let meta_path = ckpt.join("meta.json");
+    let mut meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
+    let recorded = meta.as_object_mut().unwrap().remove("task").unwrap();
+    std::fs::write(&meta_path, serde_json::to_vec_pretty(&meta).unwrap()).unwrap();
+    let model = std::fs::read(ckpt.join("model.safetensors")).unwrap();
+    let ckpt_s = ckpt.to_str().unwrap();
+    assert!(json(ckpt_s)["interface"].is_null());
+    assert!(
+        info(&["checkpoint", "info", ckpt_s]).contains("no interface recorded"),
+        "the text form says what is missing"
+    );
+
+    let out = info(&["checkpoint", "upgrade", ckpt_s]);
+    assert!(out.contains("recorded the interface of pendulum"), "{out}");
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
+    assert_eq!(
+        meta["task"], recorded,
+        "the interface the trainer would have recorded"
+    );
+    assert_eq!(
+        std::fs::read(ckpt.join("model.safetensors")).unwrap(),
+        model
+    );
+    let text = info(&["checkpoint", "info", run_s]);
+    assert!(
+        text.contains("task: pendulum (observation 3, action 1"),
+        "{text}"
+    );
+    assert!(text.contains("replay: plain, 150 transitions"), "{text}");
+    // The upgraded checkpoint still evaluates.
+    let o = egtqc(&["eval", run_s, "--episodes", "1", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    fails_with(&["checkpoint", "info", "/nonexistent/run"], "meta.json");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -6,11 +6,15 @@
 //!   flat Adam moments `optim.{actor,critic,log_alpha}.{m,v}`, `log_alpha` (F32), and
 //!   `gamma`, `velocity` (F64, see [`crate::discount`]).
 //! - `replay.safetensors` (optional): the replay buffer's slots, with its cursor in the sidecar;
-//!   for goal tasks the hindsight buffer's live rows (`her.*`), with its bookkeeping in the
-//!   sidecar, so goal-task runs resume and online learning continues on the trained data.
-//! - `meta.json`: format version, dimensions, the run configuration, counters, RNG state and
-//!   an FNV-1a checksum of each tensor file. It is written last (after the tensor files are
-//!   renamed into place), so a crash mid-save never leaves a sidecar describing a partial model.
+//!   for goal tasks the hindsight buffer's live rows (`her.*`), with its
+//!   bookkeeping in the sidecar, so goal-task runs resume and online learning continues on the
+//!   trained data. Episode ids are U64, steps and lengths U32; checkpoints written before
+//!   that stored them as F64 and still load.
+//! - `meta.json`: format version, dimensions, the task's [`TaskInterface`] (absent in
+//!   checkpoints saved before it was recorded; `egtqc checkpoint upgrade` adds it), the run
+//!   configuration, counters, RNG state and an FNV-1a checksum of each tensor file. It is
+//!   written last (after the tensor files are renamed into place), so a crash mid-save never
+//!   leaves a sidecar describing a partial model.
 
 use std::collections::HashMap;
 use std::fs;
@@ -22,6 +26,7 @@ use thiserror::Error;
 
 use crate::actor::Actor;
 use crate::critic::critic_shape;
+use crate::env::TaskInterface;
 use crate::her::{HerReplayBuffer, HerSnapshot};
 use crate::memory::Memory;
 use crate::naming::{actor_tensors, critic_tensors, NamedRange};
@@ -107,6 +112,22 @@ pub enum CheckpointError {
     /// Invalid configuration inside the sidecar.
     #[error("checkpoint configuration is invalid: {0}")]
     Config(#[from] crate::run_config::RunConfigError),
+    /// The task interface does not fit the networks (or the hindsight buffer) it is saved
+    /// with.
+    #[error(
+        "the interface of task {task} does not fit the checkpoint: {what} is {interface} in \
+         the interface, {checkpoint} in the checkpoint"
+    )]
+    Interface {
+        /// The interface's task name.
+        task: String,
+        /// The size that differs, e.g. `policy input (observation + goal)`.
+        what: &'static str,
+        /// That size according to the interface.
+        interface: usize,
+        /// That size according to the networks or the buffer.
+        checkpoint: usize,
+    },
 }
 
 /// Where the trainer stood when it saved, for exact resumption.
@@ -131,6 +152,10 @@ pub struct CheckpointMeta {
     pub obs_dim: usize,
     /// Action size.
     pub act_dim: usize,
+    /// What the policy needs to know of its task (sizes, action bounds, control period, goal
+    /// rule); absent in checkpoints saved before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task: Option<TaskInterface>,
     /// The run's configuration (learner shapes come from here).
     pub config: RunConfig,
     /// Gradient steps taken.
@@ -158,11 +183,17 @@ pub struct CheckpointMeta {
 pub struct HerMeta {
     /// Observation size without the goal.
     pub obs_dim: usize,
+    /// Goal size.
     pub goal_dim: usize,
+    /// Ring slot of the oldest stored step.
     pub head: usize,
+    /// Steps of complete episodes.
     pub n_complete: usize,
+    /// Complete episodes stored.
     pub n_episodes: usize,
+    /// Steps of the episode in progress.
     pub cur_len: usize,
+    /// Id of the episode in progress.
     pub cur_id: u64,
 }
 
@@ -179,7 +210,72 @@ pub struct Checkpoint {
     pub her: Option<HerReplayBuffer>,
 }
 
+impl CheckpointMeta {
+    /// The task interface the checkpoint was saved with, if it records one.
+    pub fn task_interface(&self) -> Option<&TaskInterface> {
+        self.task.as_ref()
+    }
+
+    /// Checks that `task` fits this checkpoint: its observation plus goal is the networks'
+    /// input, its action size theirs, and a saved hindsight buffer has its observation and
+    /// goal sizes.
+    ///
+    /// # Errors
+    /// [`CheckpointError::Interface`] naming the first size that differs.
+    pub fn check_interface(&self, task: &TaskInterface) -> Result<(), CheckpointError> {
+        let her = self.her.as_ref();
+        check_interface(
+            task,
+            self.obs_dim,
+            self.act_dim,
+            her.map(|h| (h.obs_dim, h.goal_dim)),
+        )
+    }
+}
+
+/// The checks of [`CheckpointMeta::check_interface`], for a learner with `input` inputs and
+/// `act_dim` actions and, for a hindsight buffer, its `(obs_dim, goal_dim)`.
+fn check_interface(
+    task: &TaskInterface,
+    input: usize,
+    act_dim: usize,
+    her: Option<(usize, usize)>,
+) -> Result<(), CheckpointError> {
+    let goal = task.goal_dim().unwrap_or(0);
+    let mut sizes = vec![
+        (
+            "policy input (observation + goal)",
+            task.policy_input_dim(),
+            input,
+        ),
+        ("the action size", task.act_dim(), act_dim),
+        (
+            "the number of upper action bounds",
+            task.action_high.len(),
+            act_dim,
+        ),
+    ];
+    if let Some((o, g)) = her {
+        sizes.push(("the hindsight buffer's observation size", task.obs_dim, o));
+        sizes.push(("the hindsight buffer's goal size", goal, g));
+    }
+    match sizes.into_iter().find(|(_, i, c)| i != c) {
+        Some((what, interface, checkpoint)) => Err(CheckpointError::Interface {
+            task: task.name.clone(),
+            what,
+            interface,
+            checkpoint,
+        }),
+        None => Ok(()),
+    }
+}
+
 impl Checkpoint {
+    /// The task interface the checkpoint was saved with, if it records one.
+    pub fn task_interface(&self) -> Option<&TaskInterface> {
+        self.meta.task_interface()
+    }
+
     /// The saved experience as the trainer's storage, if any was saved.
     pub fn take_memory(&mut self) -> Option<Memory> {
         match (self.replay.take(), self.her.take()) {
@@ -211,6 +307,14 @@ fn f32_bytes(v: &[f32]) -> Vec<u8> {
 }
 
 fn f64_bytes(v: &[f64]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn u64_bytes(v: &[u64]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn u32_bytes(v: &[u32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
@@ -253,20 +357,73 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     fs::rename(&tmp, path).map_err(io_err(path))
 }
 
-/// Saves `learner` (and optionally its experience, plain or hindsight, and the trainer's
-/// progress) into `dir`.
-///
-/// # Errors
-/// File system errors.
-pub fn save(
-    dir: &Path,
-    config: &RunConfig,
-    learner: &Learner,
-    memory: Option<&Memory>,
-    progress: Option<TrainerProgress>,
-) -> Result<(), CheckpointError> {
-    fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let state = learner.export_state();
+/// Serializes `entries` into `path` (atomically); returns the file's checksum.
+fn write_tensors(entries: &[Entry], path: &Path) -> Result<String, CheckpointError> {
+    let bytes = serialize(entries, path)?;
+    write_atomic(path, &bytes)?;
+    Ok(fnv1a(&bytes))
+}
+
+/// How many values a row of a hindsight column holds.
+#[derive(Clone, Copy, Debug)]
+enum Width {
+    Obs,
+    Goal,
+    Action,
+    One,
+}
+
+impl Width {
+    /// The column's tensor shape for `rows` rows of a buffer with `(obs, goal, action)` sizes.
+    fn shape(self, rows: usize, (o, g, a): (usize, usize, usize)) -> Vec<usize> {
+        match self {
+            Width::Obs => vec![rows, o],
+            Width::Goal => vec![rows, g],
+            Width::Action => vec![rows, a],
+            Width::One => vec![rows],
+        }
+    }
+}
+
+/// One column of a [`HerSnapshot`], by element type.
+enum Column<'a> {
+    F32(&'a mut Vec<f32>),
+    U64(&'a mut Vec<u64>),
+    U32(&'a mut Vec<u32>),
+}
+
+/// A hindsight column: tensor name, row width, and the snapshot field it holds.
+type HerColumn = (&'static str, Width, fn(&mut HerSnapshot) -> Column<'_>);
+
+/// The tensors of a saved hindsight buffer, in file order. Saving and loading both walk this
+/// table; each tensor has its field's element type (F32, U64 episode ids, U32 steps and
+/// lengths).
+const HER_COLUMNS: [HerColumn; 11] = [
+    ("her.obs", Width::Obs, |s| Column::F32(&mut s.obs)),
+    ("her.achieved_goal", Width::Goal, |s| {
+        Column::F32(&mut s.achieved_goal)
+    }),
+    ("her.desired_goal", Width::Goal, |s| {
+        Column::F32(&mut s.desired_goal)
+    }),
+    ("her.action", Width::Action, |s| Column::F32(&mut s.action)),
+    ("her.reward", Width::One, |s| Column::F32(&mut s.reward)),
+    ("her.next_obs", Width::Obs, |s| Column::F32(&mut s.next_obs)),
+    ("her.next_achieved_goal", Width::Goal, |s| {
+        Column::F32(&mut s.next_achieved_goal)
+    }),
+    ("her.terminated", Width::One, |s| {
+        Column::F32(&mut s.terminated)
+    }),
+    ("her.episode_id", Width::One, |s| Column::U64(&mut s.ep_id)),
+    ("her.episode_step", Width::One, |s| Column::U32(&mut s.ep_t)),
+    ("her.episode_length", Width::One, |s| {
+        Column::U32(&mut s.ep_len)
+    }),
+];
+
+/// The learner's tensors: networks, Adam moments, log α, γ_H and its velocity.
+fn model_entries(learner: &Learner, state: &LearnerState) -> Vec<Entry> {
     let actor_shape = learner.actor().net().shape();
     let cshape = learner.critic().shape();
     let mut entries = Vec::new();
@@ -280,176 +437,144 @@ pub fn save(
         &state.critic,
         &mut entries,
     );
-    named_entries(
-        &critic_tensors(cshape, "critic_target"),
-        &state.critic_target,
-        &mut entries,
-    );
+    let target = critic_tensors(cshape, "critic_target");
+    named_entries(&target, &state.critic_target, &mut entries);
     for (name, adam) in [
         ("actor", &state.actor_adam),
         ("critic", &state.critic_adam),
         ("log_alpha", &state.alpha_adam),
     ] {
-        entries.push((
-            format!("optim.{name}.m"),
-            Dtype::F32,
-            vec![adam.m.len()],
-            f32_bytes(&adam.m),
-        ));
-        entries.push((
-            format!("optim.{name}.v"),
-            Dtype::F32,
-            vec![adam.v.len()],
-            f32_bytes(&adam.v),
-        ));
+        for (moment, v) in [("m", &adam.m), ("v", &adam.v)] {
+            let name = format!("optim.{name}.{moment}");
+            entries.push((name, Dtype::F32, vec![v.len()], f32_bytes(v)));
+        }
     }
-    entries.push((
-        "log_alpha".into(),
-        Dtype::F32,
-        vec![1],
-        f32_bytes(&[state.log_alpha]),
-    ));
-    entries.push((
-        "gamma".into(),
-        Dtype::F64,
-        vec![1],
-        f64_bytes(&[state.gamma]),
-    ));
-    entries.push((
-        "velocity".into(),
-        Dtype::F64,
-        vec![1],
-        f64_bytes(&[state.velocity]),
-    ));
-    let model_path = dir.join(MODEL_FILE);
-    let model = serialize(&entries, &model_path)?;
-    write_atomic(&model_path, &model)?;
+    let log_alpha = f32_bytes(&[state.log_alpha]);
+    entries.push(("log_alpha".into(), Dtype::F32, vec![1], log_alpha));
+    for (name, x) in [("gamma", state.gamma), ("velocity", state.velocity)] {
+        entries.push((name.into(), Dtype::F64, vec![1], f64_bytes(&[x])));
+    }
+    entries
+}
 
-    let (mut replay_len, mut replay_cursor, mut replay_checksum) = (0, 0, String::new());
-    let mut her_meta = None;
-    let replay_path = dir.join(REPLAY_FILE);
-    match memory.filter(|m| !m.is_empty() || matches!(m, Memory::Her(h) if h.in_progress_len() > 0))
-    {
+/// The live rows of a hindsight buffer as tensors ([`HER_COLUMNS`]), and its bookkeeping.
+fn her_entries(her: &HerReplayBuffer) -> (Vec<Entry>, HerMeta) {
+    let mut snap = her.snapshot();
+    let (rows, dims) = (snap.rows(), her.dims());
+    let entries = HER_COLUMNS
+        .iter()
+        .map(|&(name, width, field)| {
+            let (dtype, bytes) = match field(&mut snap) {
+                Column::F32(v) => (Dtype::F32, f32_bytes(v)),
+                Column::U64(v) => (Dtype::U64, u64_bytes(v)),
+                Column::U32(v) => (Dtype::U32, u32_bytes(v)),
+            };
+            (name.to_string(), dtype, width.shape(rows, dims), bytes)
+        })
+        .collect();
+    let meta = HerMeta {
+        obs_dim: dims.0,
+        goal_dim: dims.1,
+        head: snap.head,
+        n_complete: snap.n_complete,
+        n_episodes: snap.n_episodes,
+        cur_len: snap.cur_len,
+        cur_id: snap.cur_id,
+    };
+    (entries, meta)
+}
+
+/// A plain replay buffer's slots as tensors.
+fn plain_entries(buf: &ReplayBuffer) -> Vec<Entry> {
+    let ((o, a), n) = (buf.dims(), buf.len());
+    let (cols, _) = buf.columns();
+    let names = ["obs", "action", "reward", "next_obs", "terminated"];
+    let shapes = [vec![n, o], vec![n, a], vec![n], vec![n, o], vec![n]];
+    names
+        .iter()
+        .zip(shapes)
+        .zip(cols)
+        .map(|((name, shape), col)| (name.to_string(), Dtype::F32, shape, f32_bytes(col)))
+        .collect()
+}
+
+/// What the sidecar records of a saved replay file.
+#[derive(Default)]
+struct ReplayRecord {
+    len: usize,
+    cursor: usize,
+    checksum: String,
+    her: Option<HerMeta>,
+}
+
+/// Writes the replay file of `memory` (or removes a stale one when there is nothing to keep).
+fn write_replay(dir: &Path, memory: Option<&Memory>) -> Result<ReplayRecord, CheckpointError> {
+    let path = dir.join(REPLAY_FILE);
+    let keep =
+        |m: &&Memory| !m.is_empty() || matches!(m, Memory::Her(h) if h.in_progress_len() > 0);
+    match memory.filter(keep) {
         Some(Memory::Her(her)) => {
-            let snap = her.snapshot();
-            let (o, g, a) = her.dims();
-            let n = snap.rows();
-            let f64s = |v: &[u64]| -> Vec<u8> {
-                v.iter().flat_map(|&x| (x as f64).to_le_bytes()).collect()
-            };
-            let u32s = |v: &[u32]| -> Vec<u8> {
-                v.iter().flat_map(|&x| (x as f64).to_le_bytes()).collect()
-            };
-            let entries: Vec<Entry> = vec![
-                (
-                    "her.obs".into(),
-                    Dtype::F32,
-                    vec![n, o],
-                    f32_bytes(&snap.obs),
-                ),
-                (
-                    "her.achieved_goal".into(),
-                    Dtype::F32,
-                    vec![n, g],
-                    f32_bytes(&snap.achieved_goal),
-                ),
-                (
-                    "her.desired_goal".into(),
-                    Dtype::F32,
-                    vec![n, g],
-                    f32_bytes(&snap.desired_goal),
-                ),
-                (
-                    "her.action".into(),
-                    Dtype::F32,
-                    vec![n, a],
-                    f32_bytes(&snap.action),
-                ),
-                (
-                    "her.reward".into(),
-                    Dtype::F32,
-                    vec![n],
-                    f32_bytes(&snap.reward),
-                ),
-                (
-                    "her.next_obs".into(),
-                    Dtype::F32,
-                    vec![n, o],
-                    f32_bytes(&snap.next_obs),
-                ),
-                (
-                    "her.next_achieved_goal".into(),
-                    Dtype::F32,
-                    vec![n, g],
-                    f32_bytes(&snap.next_achieved_goal),
-                ),
-                (
-                    "her.terminated".into(),
-                    Dtype::F32,
-                    vec![n],
-                    f32_bytes(&snap.terminated),
-                ),
-                (
-                    "her.episode_id".into(),
-                    Dtype::F64,
-                    vec![n],
-                    f64s(&snap.ep_id),
-                ),
-                (
-                    "her.episode_step".into(),
-                    Dtype::F64,
-                    vec![n],
-                    u32s(&snap.ep_t),
-                ),
-                (
-                    "her.episode_length".into(),
-                    Dtype::F64,
-                    vec![n],
-                    u32s(&snap.ep_len),
-                ),
-            ];
-            let bytes = serialize(&entries, &replay_path)?;
-            write_atomic(&replay_path, &bytes)?;
-            replay_checksum = fnv1a(&bytes);
-            her_meta = Some(HerMeta {
-                obs_dim: o,
-                goal_dim: g,
-                head: snap.head,
-                n_complete: snap.n_complete,
-                n_episodes: snap.n_episodes,
-                cur_len: snap.cur_len,
-                cur_id: snap.cur_id,
-            });
+            let (entries, meta) = her_entries(her);
+            let checksum = write_tensors(&entries, &path)?;
+            Ok(ReplayRecord {
+                checksum,
+                her: Some(meta),
+                ..ReplayRecord::default()
+            })
         }
-        Some(Memory::Plain(buf)) => {
-            let (o, a) = buf.dims();
-            let n = buf.len();
-            let (cols, next) = buf.columns();
-            let names = ["obs", "action", "reward", "next_obs", "terminated"];
-            let shapes = [vec![n, o], vec![n, a], vec![n], vec![n, o], vec![n]];
-            let entries: Vec<Entry> = names
-                .iter()
-                .zip(shapes)
-                .zip(cols)
-                .map(|((name, shape), col)| (name.to_string(), Dtype::F32, shape, f32_bytes(col)))
-                .collect();
-            let bytes = serialize(&entries, &replay_path)?;
-            write_atomic(&replay_path, &bytes)?;
-            replay_len = n;
-            replay_cursor = next;
-            replay_checksum = fnv1a(&bytes);
-        }
+        Some(Memory::Plain(buf)) => Ok(ReplayRecord {
+            len: buf.len(),
+            cursor: buf.columns().1,
+            checksum: write_tensors(&plain_entries(buf), &path)?,
+            her: None,
+        }),
         None => {
-            if replay_path.exists() {
-                fs::remove_file(&replay_path).map_err(io_err(&replay_path))?;
+            if path.exists() {
+                fs::remove_file(&path).map_err(io_err(&path))?;
             }
+            Ok(ReplayRecord::default())
         }
     }
+}
 
+/// Writes `meta` as the sidecar of `dir`, atomically.
+fn write_meta(dir: &Path, meta: &CheckpointMeta) -> Result<(), CheckpointError> {
+    let path = dir.join(META_FILE);
+    let json = serde_json::to_vec_pretty(meta).map_err(|e| CheckpointError::Meta {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    write_atomic(&path, &json)
+}
+
+/// Saves `learner` (and optionally its experience, plain or hindsight, and the trainer's
+/// progress) into `dir`, with the interface of the task it acts on.
+///
+/// # Errors
+/// [`CheckpointError::Interface`] when `task` does not fit the learner or the hindsight
+/// buffer (nothing is written then); file system errors.
+pub fn save(
+    dir: &Path,
+    config: &RunConfig,
+    task: &TaskInterface,
+    learner: &Learner,
+    memory: Option<&Memory>,
+    progress: Option<TrainerProgress>,
+) -> Result<(), CheckpointError> {
+    let her_dims = match memory {
+        Some(Memory::Her(h)) => Some((h.dims().0, h.dims().1)),
+        _ => None,
+    };
+    check_interface(task, learner.obs_dim(), learner.act_dim(), her_dims)?;
+    fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let state = learner.export_state();
+    let model_checksum = write_tensors(&model_entries(learner, &state), &dir.join(MODEL_FILE))?;
+    let replay = write_replay(dir, memory)?;
     let meta = CheckpointMeta {
         format_version: FORMAT_VERSION,
         obs_dim: learner.obs_dim(),
         act_dim: learner.act_dim(),
+        task: Some(task.clone()),
         config: config.clone(),
         updates: state.updates,
         adam_steps: [
@@ -458,23 +583,68 @@ pub fn save(
             state.alpha_adam.step,
         ],
         progress,
-        replay_len,
-        replay_cursor,
-        model_checksum: fnv1a(&model),
-        replay_checksum,
-        her: her_meta,
+        replay_len: replay.len,
+        replay_cursor: replay.cursor,
+        model_checksum,
+        replay_checksum: replay.checksum,
+        her: replay.her,
     };
-    let meta_path = dir.join(META_FILE);
-    let json = serde_json::to_vec_pretty(&meta).map_err(|e| CheckpointError::Meta {
-        path: meta_path.clone(),
-        message: e.to_string(),
-    })?;
-    write_atomic(&meta_path, &json)
+    write_meta(dir, &meta)
+}
+
+/// Records `task` in the sidecar of the checkpoint in `dir`, one saved before checkpoints
+/// carried their task's interface. Only `meta.json` is rewritten (atomically); the tensor
+/// files and their checksums are untouched. Returns the sidecar as it now is, and whether it
+/// was changed: a checkpoint that already records an interface is left alone.
+///
+/// # Errors
+/// An unreadable sidecar (see [`load_meta`]), [`CheckpointError::Interface`] when `task`
+/// does not fit the checkpoint, file system errors.
+pub fn record_task_interface(
+    dir: &Path,
+    task: &TaskInterface,
+) -> Result<(CheckpointMeta, bool), CheckpointError> {
+    let mut meta = load_meta(dir)?;
+    if meta.task.is_some() {
+        return Ok((meta, false));
+    }
+    meta.check_interface(task)?;
+    meta.task = Some(task.clone());
+    write_meta(dir, &meta)?;
+    Ok((meta, true))
 }
 
 struct Reader<'a> {
     path: &'a Path,
     tensors: SafeTensors<'a>,
+}
+
+/// Decodes an episode-bookkeeping column: `dtype` now, F64 in checkpoints written before.
+fn index_column<T: TryFrom<u64>>(
+    r: &Reader<'_>,
+    name: &str,
+    dtype: Dtype,
+    rows: usize,
+    from_le: fn(&[u8]) -> u64,
+) -> Result<Vec<T>, CheckpointError> {
+    let (found, data) = r.raw_of(name, &[dtype, Dtype::F64], &[rows])?;
+    let bad = || CheckpointError::Tensors {
+        path: r.path.to_path_buf(),
+        message: format!("tensor {name} holds a value that is not a {dtype:?} integer"),
+    };
+    let width = data.len() / rows.max(1);
+    data.chunks_exact(width.max(1))
+        .map(|b| {
+            let x = if found == Dtype::F64 {
+                let f = f64::from_le_bytes(b.try_into().expect("8 bytes"));
+                let exact = f >= 0.0 && f.fract() == 0.0 && f < u64::MAX as f64;
+                exact.then_some(f as u64).ok_or_else(bad)?
+            } else {
+                from_le(b)
+            };
+            T::try_from(x).map_err(|_| bad())
+        })
+        .collect()
 }
 
 fn load_her(
@@ -486,42 +656,27 @@ fn load_her(
     let bytes = read_checked(&path, &meta.replay_checksum)?;
     let r = parse_tensors(&path, &bytes)?;
     let n = h.n_complete + h.cur_len;
-    let (o, g, a) = (h.obs_dim, h.goal_dim, meta.act_dim);
-    let index = |name: &str| -> Result<Vec<f64>, CheckpointError> {
-        Ok(r.raw(name, Dtype::F64, &[n])?
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
-            .collect())
-    };
-    let snap = HerSnapshot {
+    let dims = (h.obs_dim, h.goal_dim, meta.act_dim);
+    let mut snap = HerSnapshot {
         head: h.head,
         n_complete: h.n_complete,
         n_episodes: h.n_episodes,
         cur_len: h.cur_len,
         cur_id: h.cur_id,
-        obs: r.f32s("her.obs", &[n, o])?,
-        achieved_goal: r.f32s("her.achieved_goal", &[n, g])?,
-        desired_goal: r.f32s("her.desired_goal", &[n, g])?,
-        action: r.f32s("her.action", &[n, a])?,
-        reward: r.f32s("her.reward", &[n])?,
-        next_obs: r.f32s("her.next_obs", &[n, o])?,
-        next_achieved_goal: r.f32s("her.next_achieved_goal", &[n, g])?,
-        terminated: r.f32s("her.terminated", &[n])?,
-        ep_id: index("her.episode_id")?
-            .into_iter()
-            .map(|x| x as u64)
-            .collect(),
-        ep_t: index("her.episode_step")?
-            .into_iter()
-            .map(|x| x as u32)
-            .collect(),
-        ep_len: index("her.episode_length")?
-            .into_iter()
-            .map(|x| x as u32)
-            .collect(),
+        ..HerSnapshot::default()
     };
+    let u64_le = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8 bytes"));
+    let u32_le = |b: &[u8]| u32::from_le_bytes(b.try_into().expect("4 bytes")).into();
+    for &(name, width, field) in &HER_COLUMNS {
+        match field(&mut snap) {
+            Column::F32(v) => *v = r.f32s(name, &width.shape(n, dims))?,
+            Column::U64(v) => *v = index_column(&r, name, Dtype::U64, n, u64_le)?,
+            Column::U32(v) => *v = index_column(&r, name, Dtype::U32, n, u32_le)?,
+        }
+    }
     let capacity = meta.config.train.buffer_size.max(n);
     let config = meta.config.train.her.unwrap_or_default();
+    let (o, g, a) = dims;
     HerReplayBuffer::from_snapshot(capacity, o, g, a, config, &snap).map_err(|e| {
         CheckpointError::Tensors {
             path,
@@ -532,6 +687,16 @@ fn load_her(
 
 impl Reader<'_> {
     fn raw(&self, name: &str, dtype: Dtype, shape: &[usize]) -> Result<&[u8], CheckpointError> {
+        Ok(self.raw_of(name, &[dtype], shape)?.1)
+    }
+
+    /// A tensor of `shape` stored as any of `dtypes`, with the one it has.
+    fn raw_of(
+        &self,
+        name: &str,
+        dtypes: &[Dtype],
+        shape: &[usize],
+    ) -> Result<(Dtype, &[u8]), CheckpointError> {
         let t = self
             .tensors
             .tensor(name)
@@ -539,15 +704,16 @@ impl Reader<'_> {
                 path: self.path.to_path_buf(),
                 name: name.to_string(),
             })?;
-        if t.dtype() != dtype || t.shape() != shape {
+        if !dtypes.contains(&t.dtype()) || t.shape() != shape {
+            let names: Vec<String> = dtypes.iter().map(|d| format!("{d:?}")).collect();
             return Err(CheckpointError::Mismatch {
                 path: self.path.to_path_buf(),
                 name: name.to_string(),
                 found: format!("{:?} {:?}", t.dtype(), t.shape()),
-                expected: format!("{dtype:?} {shape:?}"),
+                expected: format!("{} {shape:?}", names.join(" or ")),
             });
         }
-        Ok(t.data())
+        Ok((t.dtype(), t.data()))
     }
 
     fn f32s(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, CheckpointError> {
@@ -593,7 +759,9 @@ fn parse_tensors<'a>(path: &'a Path, bytes: &'a [u8]) -> Result<Reader<'a>, Chec
 /// Reads only the sidecar of a checkpoint directory.
 ///
 /// # Errors
-/// Missing or invalid `meta.json`, or an unsupported version.
+/// Missing or invalid `meta.json`, an unsupported version, an invalid configuration, or a
+/// recorded task interface that does not fit the recorded sizes
+/// ([`CheckpointError::Interface`]).
 pub fn load_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
     let meta_path = dir.join(META_FILE);
     let text = fs::read_to_string(&meta_path).map_err(io_err(&meta_path))?;
@@ -607,14 +775,19 @@ pub fn load_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
         });
     }
     meta.config.validate()?;
+    if let Some(task) = &meta.task {
+        meta.check_interface(task)?;
+    }
     Ok(meta)
 }
 
 /// Loads a checkpoint directory written by [`save`].
 ///
 /// # Errors
-/// Missing files, checksum mismatches, unparsable tensors, or tensors that do not match the
-/// recorded configuration — each named in the error.
+/// Missing files, checksum mismatches, unparsable tensors, tensors that do not match the
+/// recorded configuration, or a task interface that does not fit the networks — each named
+/// in the error. Checkpoints without a task interface (saved before it was recorded) load,
+/// with [`CheckpointMeta::task`] `None`.
 pub fn load(dir: &Path) -> Result<Checkpoint, CheckpointError> {
     let meta = load_meta(dir)?;
     let (o, a) = (meta.obs_dim, meta.act_dim);

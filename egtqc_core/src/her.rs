@@ -160,23 +160,39 @@ pub struct HerStep<'a> {
 /// ring order from `head` (complete episodes first, then the episode in progress). What a
 /// checkpoint stores; [`HerReplayBuffer::from_snapshot`] puts every row back into the same
 /// slot, so a resumed run samples exactly what the uninterrupted one would have.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct HerSnapshot {
+    /// Ring slot of the oldest stored step.
     pub head: usize,
+    /// Steps of complete episodes.
     pub n_complete: usize,
+    /// Complete episodes stored.
     pub n_episodes: usize,
+    /// Steps of the episode in progress.
     pub cur_len: usize,
+    /// Id of the episode in progress.
     pub cur_id: u64,
+    /// o_t per row (without the goal).
     pub obs: Vec<f32>,
+    /// Goal achieved at o_t per row.
     pub achieved_goal: Vec<f32>,
+    /// The episode's desired goal per row.
     pub desired_goal: Vec<f32>,
+    /// Action per row, in [−1, 1].
     pub action: Vec<f32>,
+    /// Stored reward per row.
     pub reward: Vec<f32>,
+    /// o_{t+1} per row.
     pub next_obs: Vec<f32>,
+    /// Goal achieved at o_{t+1} per row.
     pub next_achieved_goal: Vec<f32>,
+    /// 1.0 where the step terminated the episode.
     pub terminated: Vec<f32>,
+    /// Episode id per row.
     pub ep_id: Vec<u64>,
+    /// Step index within its episode per row.
     pub ep_t: Vec<u32>,
+    /// Length of the row's episode, as the buffer tracks it.
     pub ep_len: Vec<u32>,
 }
 

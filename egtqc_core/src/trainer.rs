@@ -26,7 +26,7 @@ use thiserror::Error;
 
 use crate::checkpoint::{self, CheckpointError, TrainerProgress};
 use crate::collector::{uniform_action, CollectError, Collector};
-use crate::env::{Env, EnvError, EnvSpec, GoalReward, TaskRegistry};
+use crate::env::{Env, EnvError, EnvSpec, GoalReward, TaskInterface, TaskRegistry};
 use crate::eval::evaluate;
 use crate::memory::{Memory, MemoryError};
 use crate::metrics::{EvalRecord, MetricsWriter, Record, TrainRecord};
@@ -369,6 +369,8 @@ struct Run {
     out: PathBuf,
     collector: Collector,
     eval_env: Box<dyn Env>,
+    /// The task's interface, recorded in every checkpoint.
+    task: TaskInterface,
     learner: Learner,
     replay: Memory,
     rng: Rng,
@@ -449,6 +451,7 @@ impl Run {
             tc,
             out: opts.out.clone(),
             collector,
+            task: TaskInterface::of(eval_env.as_ref()),
             eval_env,
             learner: start.learner,
             replay,
@@ -622,6 +625,7 @@ impl Run {
         checkpoint::save(
             &self.out.join("checkpoint"),
             &self.config,
+            &self.task,
             &self.learner,
             Some(&self.replay),
             Some(progress),

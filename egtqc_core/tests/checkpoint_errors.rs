@@ -3,6 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use egtqc_core::checkpoint::{self, CheckpointError};
+use egtqc_core::env::pendulum::Pendulum;
+use egtqc_core::env::{GoalRewardKind, GoalRule, TaskInterface};
 use egtqc_core::her::{HerConfig, HerReplayBuffer, HerStep};
 use egtqc_core::memory::Memory;
 use egtqc_core::replay::{ReplayBuffer, Transition};
@@ -17,6 +19,11 @@ fn small_config() -> RunConfig {
     c.learner.batch_size = 16;
     c.train.buffer_size = 64;
     c
+}
+
+/// Pendulum's interface: 3 observations, 1 action.
+fn pendulum() -> TaskInterface {
+    TaskInterface::of(&Pendulum::new())
 }
 
 /// A learner that has taken a few updates (so moments, α and γ_H are non-trivial), saved.
@@ -45,7 +52,7 @@ fn saved(name: &str) -> (PathBuf, RunConfig, Learner, ReplayBuffer) {
     let dir = std::env::temp_dir().join(format!("egtqc-ckpt-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let memory = Memory::Plain(replay.clone());
-    checkpoint::save(&dir, &config, &learner, Some(&memory), None).unwrap();
+    checkpoint::save(&dir, &config, &pendulum(), &learner, Some(&memory), None).unwrap();
     (dir, config, learner, replay)
 }
 
@@ -143,11 +150,26 @@ fn future_format_versions_are_refused() {
     ));
 }
 
-/// A goal task's hindsight buffer survives a checkpoint exactly: same live rows in the same
-/// slots (the ring has wrapped and evicted whole episodes), same bookkeeping, an episode in
-/// progress included, so sampling after a resume is what it would have been.
-#[test]
-fn hindsight_buffers_round_trip_exactly() {
+/// The interface of a small goal task: 2 observations, a 3-value goal, 1 action.
+fn goal_task() -> TaskInterface {
+    TaskInterface {
+        name: "test:goal".into(),
+        obs_dim: 2,
+        action_low: vec![-1.0],
+        action_high: vec![1.0],
+        max_episode_steps: 5,
+        control_timestep: 0.04,
+        goal: Some(GoalRule {
+            goal_dim: 3,
+            distance_threshold: 0.05,
+            reward: GoalRewardKind::Sparse,
+        }),
+    }
+}
+
+/// A hindsight buffer whose ring has wrapped, with an episode in progress, saved with an
+/// untrained learner of [`goal_task`].
+fn her_saved(name: &str) -> (PathBuf, HerReplayBuffer) {
     let mut config = small_config();
     config.train.buffer_size = 23;
     let mut rng = Rng::seed_from_u64(5);
@@ -173,18 +195,23 @@ fn hindsight_buffers_round_trip_exactly() {
         her.in_progress_len() > 0,
         "the test wants an episode in progress"
     );
-    let dir = std::env::temp_dir().join(format!("egtqc-ckpt-her-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("egtqc-ckpt-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    checkpoint::save(
-        &dir,
-        &config,
-        &learner,
-        Some(&Memory::Her(her.clone())),
-        None,
-    )
-    .unwrap();
+    let memory = Memory::Her(her.clone());
+    checkpoint::save(&dir, &config, &goal_task(), &learner, Some(&memory), None).unwrap();
+    (dir, her)
+}
+
+/// A goal task's hindsight buffer survives a checkpoint exactly: same live rows in the same
+/// slots (the ring has wrapped and evicted whole episodes), same bookkeeping, an episode in
+/// progress included, so sampling after a resume is what it would have been.
+#[test]
+fn hindsight_buffers_round_trip_exactly() {
+    let (dir, her) = her_saved("her");
+    let (o, g, a) = her.dims();
     let mut ckpt = checkpoint::load(&dir).unwrap();
     assert!(ckpt.replay.is_none());
+    assert_eq!(ckpt.task_interface(), Some(&goal_task()));
     let back = ckpt.her.take().expect("hindsight buffer restored");
     // Evicted slots are not saved (they are never read again); every live one is.
     assert_eq!(back.snapshot(), her.snapshot());
@@ -200,5 +227,202 @@ fn hindsight_buffers_round_trip_exactly() {
     back.sample_into(&mut b2, &reward, &mut Rng::seed_from_u64(9))
         .unwrap();
     assert_eq!(b1, b2);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+const INDEX_COLUMNS: [&str; 3] = ["her.episode_id", "her.episode_step", "her.episode_length"];
+
+/// FNV-1a 64, hex: the sidecar's checksum of a tensor file.
+fn fnv1a(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) {
+    std::fs::write(path, serde_json::to_vec_pretty(value).unwrap()).unwrap();
+}
+
+#[test]
+fn hindsight_episode_columns_are_stored_as_integers() {
+    let (dir, her) = her_saved("her-dtypes");
+    let bytes = std::fs::read(dir.join(checkpoint::REPLAY_FILE)).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let dtype = |name: &str| st.tensor(name).unwrap().dtype();
+    use safetensors::Dtype;
+    assert_eq!(dtype("her.episode_id"), Dtype::U64);
+    assert_eq!(dtype("her.episode_step"), Dtype::U32);
+    assert_eq!(dtype("her.episode_length"), Dtype::U32);
+    assert_eq!(dtype("her.obs"), Dtype::F32);
+    let ids = st.tensor("her.episode_id").unwrap();
+    let first = u64::from_le_bytes(ids.data()[..8].try_into().unwrap());
+    assert_eq!(first, her.snapshot().ep_id[0]);
+    assert_eq!(ids.shape(), &[her.snapshot().rows()]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Rewrites a checkpoint into the layout saved before checkpoints recorded their task and
+/// stored episode bookkeeping as integers: the three index columns as F64, no `task` in
+/// `meta.json` (with the replay checksum fixed, as the old writer computed it).
+fn make_old_style(dir: &Path) {
+    let replay = dir.join(checkpoint::REPLAY_FILE);
+    let bytes = std::fs::read(&replay).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut tensors: Vec<(String, safetensors::Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, view) in st.tensors() {
+        let (dtype, data) = if INDEX_COLUMNS.contains(&name.as_str()) {
+            let width = view.data().len() / view.shape()[0].max(1);
+            let as_f64: Vec<u8> = view
+                .data()
+                .chunks_exact(width.max(1))
+                .flat_map(|b| {
+                    let x = match b.len() {
+                        8 => u64::from_le_bytes(b.try_into().unwrap()),
+                        _ => u32::from_le_bytes(b.try_into().unwrap()).into(),
+                    };
+                    (x as f64).to_le_bytes()
+                })
+                .collect();
+            (safetensors::Dtype::F64, as_f64)
+        } else {
+            (view.dtype(), view.data().to_vec())
+        };
+        tensors.push((name, dtype, view.shape().to_vec(), data));
+    }
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
+        .iter()
+        .map(|(n, d, s, b)| {
+            let view = safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap();
+            (n.clone(), view)
+        })
+        .collect();
+    let info =
+        std::collections::HashMap::from([("format".to_string(), "egtqc-checkpoint".to_string())]);
+    let old = safetensors::serialize(views, Some(info)).unwrap();
+    std::fs::write(&replay, &old).unwrap();
+    let meta_path = dir.join(checkpoint::META_FILE);
+    let mut meta = read_json(&meta_path);
+    let map = meta.as_object_mut().unwrap();
+    assert!(map.remove("task").is_some());
+    map.insert("replay_checksum".into(), fnv1a(&old).into());
+    write_json(&meta_path, &meta);
+}
+
+#[test]
+fn old_checkpoints_with_f64_episode_columns_and_no_interface_still_load() {
+    let (dir, her) = her_saved("her-old");
+    make_old_style(&dir);
+    let bytes = std::fs::read(dir.join(checkpoint::REPLAY_FILE)).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    for name in INDEX_COLUMNS {
+        assert_eq!(st.tensor(name).unwrap().dtype(), safetensors::Dtype::F64);
+    }
+    let mut ckpt = checkpoint::load(&dir).unwrap();
+    assert_eq!(ckpt.task_interface(), None);
+    assert_eq!(ckpt.her.take().unwrap().snapshot(), her.snapshot());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn non_integer_episode_ids_are_refused() {
+    let (dir, _) = her_saved("her-badtype");
+    make_old_style(&dir);
+    // F64 ids that are not integers cannot come from any writer.
+    let replay = dir.join(checkpoint::REPLAY_FILE);
+    let bytes = std::fs::read(&replay).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let ids = st.tensor("her.episode_id").unwrap();
+    let offset = ids.data().as_ptr() as usize - bytes.as_ptr() as usize;
+    let mut patched = bytes.clone();
+    patched[offset..offset + 8].copy_from_slice(&0.5f64.to_le_bytes());
+    std::fs::write(&replay, &patched).unwrap();
+    let meta_path = dir.join(checkpoint::META_FILE);
+    let mut meta = read_json(&meta_path);
+    meta["replay_checksum"] = fnv1a(&patched).into();
+    write_json(&meta_path, &meta);
+    let err = checkpoint::load(&dir).unwrap_err();
+    assert!(
+        matches!(err, CheckpointError::Tensors { .. }) && err.to_string().contains("episode_id"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_interface_that_does_not_fit_the_networks_is_refused() {
+    let (dir, ..) = saved("interface");
+    let ckpt = checkpoint::load(&dir).unwrap();
+    assert_eq!(ckpt.task_interface(), Some(&pendulum()));
+    let meta_path = dir.join(checkpoint::META_FILE);
+    let mut meta = read_json(&meta_path);
+    meta["task"]["obs_dim"] = 4.into();
+    write_json(&meta_path, &meta);
+    let err = checkpoint::load(&dir).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            CheckpointError::Interface {
+                interface: 4,
+                checkpoint: 3,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().contains("policy input"), "{err}");
+
+    // Saving refuses one too, before writing anything.
+    let other = dir.with_extension("refused");
+    let (config, learner) = (small_config(), ckpt.learner);
+    let mut wide = pendulum();
+    wide.action_low.push(-1.0);
+    wide.action_high.push(1.0);
+    let err = checkpoint::save(&other, &config, &wide, &learner, None, None).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            CheckpointError::Interface {
+                interface: 2,
+                checkpoint: 1,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(!other.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn recording_an_interface_rewrites_only_the_sidecar() {
+    let (dir, her) = her_saved("her-upgrade");
+    make_old_style(&dir);
+    let files = |dir: &Path| {
+        [checkpoint::MODEL_FILE, checkpoint::REPLAY_FILE]
+            .map(|f| std::fs::read(dir.join(f)).unwrap())
+    };
+    let before = files(&dir);
+    let mut wrong = goal_task();
+    wrong.goal.as_mut().unwrap().goal_dim = 2;
+    let err = checkpoint::record_task_interface(&dir, &wrong).unwrap_err();
+    assert!(matches!(err, CheckpointError::Interface { .. }), "{err}");
+    assert_eq!(checkpoint::load_meta(&dir).unwrap().task, None);
+
+    let (meta, changed) = checkpoint::record_task_interface(&dir, &goal_task()).unwrap();
+    assert!(changed);
+    assert_eq!(meta.task_interface(), Some(&goal_task()));
+    assert_eq!(files(&dir), before, "tensor files untouched");
+    let mut ckpt = checkpoint::load(&dir).unwrap();
+    assert_eq!(ckpt.task_interface(), Some(&goal_task()));
+    assert_eq!(ckpt.her.take().unwrap().snapshot(), her.snapshot());
+    let (_, changed) = checkpoint::record_task_interface(&dir, &goal_task()).unwrap();
+    assert!(!changed, "a recorded interface is left alone");
     let _ = std::fs::remove_dir_all(&dir);
 }

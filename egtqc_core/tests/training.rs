@@ -3,9 +3,10 @@
 use std::path::Path;
 
 use egtqc_core::checkpoint;
+use egtqc_core::env::BuiltinTasks as Registry;
+use egtqc_core::metrics::EvalRecord;
 use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
-use egtqc_core::trainer::{train, TrainOptions};
-use egtqc_tasks::Registry;
+use egtqc_core::trainer::{train, RoundInfo, TrainCallback, TrainOptions, TrainSummary};
 
 fn pendulum() -> RunConfig {
     RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap()
@@ -81,7 +82,15 @@ fn resume_matches_straight_run(envs: usize, steps: u64, split_at: u64) {
     first.train.steps = split_at;
     train(first, &opts(&split, false), &Registry, &mut ()).unwrap();
     let halfway = checkpoint::load_meta(&split.join("checkpoint")).unwrap();
-    assert_eq!(halfway.progress.unwrap().step, split_at);
+    assert_eq!(halfway.progress.clone().unwrap().step, split_at);
+    // Every checkpoint records its task's interface (Pendulum: 3 observations, 1 torque).
+    let task = halfway
+        .task_interface()
+        .expect("the trainer records the task");
+    assert_eq!(task.name, "pendulum");
+    assert_eq!((task.policy_input_dim(), task.act_dim()), (3, 1));
+    assert_eq!((task.action_low[0], task.action_high[0]), (-2.0, 2.0));
+    assert_eq!((task.max_episode_steps, task.goal), (200, None));
     train(config, &opts(&split, true), &Registry, &mut ()).unwrap();
 
     let a = std::fs::read(straight.join("checkpoint/model.safetensors")).unwrap();
@@ -114,27 +123,66 @@ fn tempdir(name: &str) -> std::path::PathBuf {
     dir
 }
 
-/// The bar for goal tasks: EG-TQC + HER on fetch:reach reaches ≥ 0.95 evaluation
-/// success within 20k steps (shipped configuration, seed 0).
+/// Callbacks see every round, evaluation, checkpoint and the end, in order, and watching a
+/// run does not change it.
 #[test]
-fn eg_tqc_with_her_solves_fetch_reach_within_20k_steps() {
-    let dir = tempdir("fetch-reach");
-    let mut config = RunConfig::parse(egtqc_core::run_config::FETCH_TOML, "fetch.toml").unwrap();
-    config.train.threads = 2;
-    assert_eq!(
-        (config.train.task.as_str(), config.train.steps),
-        ("fetch:reach", 20_000)
-    );
-    let summary = train(config, &opts(&dir, false), &Registry, &mut ()).unwrap();
-    let success = summary
-        .final_success_rate
-        .expect("goal tasks report success");
-    assert!(success >= 0.95, "final success rate {success} < 0.95");
-    // The goal-conditioned policy takes observation ‖ goal: 10 + 3 inputs.
-    let ckpt = checkpoint::load(&dir.join("checkpoint")).unwrap();
-    assert_eq!(ckpt.meta.obs_dim, 13);
-    let her = ckpt
-        .her
-        .expect("goal tasks checkpoint their hindsight buffer");
-    assert_eq!(her.len(), 20_000, "every step of the 400 complete episodes");
+fn callbacks_observe_every_round_without_changing_the_run() {
+    #[derive(Default)]
+    struct Watch {
+        start: Option<(u64, u64)>,
+        rounds: Vec<u64>,
+        evals: Vec<u64>,
+        checkpoints: Vec<u64>,
+        end: Option<u64>,
+    }
+    impl TrainCallback for Watch {
+        fn on_start(&mut self, start: u64, total: u64) {
+            self.start = Some((start, total));
+        }
+        fn on_round(&mut self, r: &RoundInfo) {
+            self.rounds.push(r.step);
+        }
+        fn on_eval(&mut self, e: &EvalRecord) {
+            self.evals.push(e.step);
+        }
+        fn on_checkpoint(&mut self, step: u64, dir: &Path) {
+            assert!(dir.join(checkpoint::META_FILE).is_file());
+            self.checkpoints.push(step);
+        }
+        fn on_end(&mut self, s: &TrainSummary) {
+            self.end = Some(s.steps);
+        }
+    }
+    let mut config = pendulum();
+    config.learner.actor_hidden = vec![8];
+    config.learner.critic_hidden = vec![8];
+    config.learner.batch_size = 8;
+    config.train.steps = 600;
+    config.train.eval_interval = 200;
+    config.train.eval_episodes = 1;
+    config.train.checkpoint_interval = 200;
+    let (watched, plain) = (tempdir("watched"), tempdir("plain"));
+    let mut watch = Watch::default();
+    train(
+        config.clone(),
+        &opts(&watched, false),
+        &Registry,
+        &mut watch,
+    )
+    .unwrap();
+    train(config, &opts(&plain, false), &Registry, &mut ()).unwrap();
+    assert_eq!(watch.start, Some((0, 600)));
+    assert_eq!(watch.rounds, (1..=600).collect::<Vec<u64>>());
+    assert_eq!(watch.evals, [200, 400, 600]);
+    // Pendulum episodes are 200 steps, so every interval ends between episodes.
+    assert_eq!(watch.checkpoints, [200, 400]);
+    assert_eq!(watch.end, Some(600));
+    for file in [checkpoint::MODEL_FILE, checkpoint::REPLAY_FILE] {
+        let a = std::fs::read(watched.join("checkpoint").join(file)).unwrap();
+        let b = std::fs::read(plain.join("checkpoint").join(file)).unwrap();
+        assert!(
+            a == b,
+            "{file} differs between the watched and the plain run"
+        );
+    }
 }

@@ -1,14 +1,26 @@
 //! egtqc_node (node `egtqc_policy`): serves a trained EG-TQC policy on ROS 2 and keeps
-//! learning online.
+//! learning online, without the simulator: everything it needs of the task comes from the
+//! checkpoint's task interface.
 //!
+//! - [`load`]: the checkpoint and its task interface;
+//! - [`params`]: the node's parameters as one typed value;
 //! - [`policy`]: the serving copy of actor and critic, request validation, the return
 //!   distribution of an action;
 //! - [`transitions`]: turns the observation stream and the applied actions into replay
 //!   transitions;
+//! - [`serving`]: the node without I/O — observations, requests, parameter changes, learner
+//!   events and clock ticks in; commands, status, diagnostics and replies out;
 //! - [`online`]: the learner thread (updates, hot-swapped actor snapshots, checkpoints);
-//! - [`node`]: the ROS 2 wiring, watchdog and diagnostics.
+//! - [`node`]: the DDS shell around [`serving`] and [`online`];
+//! - [`summary`]: the JSON line printed on exit.
 
+#![warn(missing_docs)]
+
+pub mod load;
 pub mod node;
 pub mod online;
+pub mod params;
 pub mod policy;
+pub mod serving;
+pub mod summary;
 pub mod transitions;

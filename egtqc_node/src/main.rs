@@ -12,7 +12,9 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 use egtqc_launch::ros_args::RosArgs;
-use egtqc_node::node::{load, parameters, run, PolicyOptions};
+use egtqc_node::load::load;
+use egtqc_node::node::{run, PolicyOptions};
+use egtqc_node::params::PolicyParams;
 use egtqc_ros::cli::SessionArgs;
 use egtqc_ros::{node_setup, topics};
 
@@ -50,10 +52,10 @@ fn real_main() -> Result<()> {
     let cli = Cli::parse_from(std::iter::once("egtqc_node".to_string()).chain(program));
     let session = cli.session.resolve()?;
     let loaded = load(&cli.checkpoint, cli.task.as_deref())?;
-    let params = parameters(
+    let params = PolicyParams::declare(
         &cli.checkpoint.display().to_string(),
-        &loaded.spec.action_low,
-        &loaded.spec.action_high,
+        &loaded.interface.action_low,
+        &loaded.interface.action_high,
     );
     let setup = node_setup(topics::POLICY_NODE, &ros, params)?;
     let opts = PolicyOptions {

@@ -13,8 +13,8 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use egtqc_core::checkpoint;
-use egtqc_core::env::Env;
+use egtqc_core::checkpoint::{self, CheckpointError};
+use egtqc_core::env::{GoalReward, TaskInterface};
 use egtqc_core::memory::{Memory, StepGoals};
 use egtqc_core::rng::Rng;
 use egtqc_core::run_config::RunConfig;
@@ -26,19 +26,33 @@ use crate::transitions::{Event, Transition};
 /// Numbers for `/egtqc_policy/status`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LearnerStats {
+    /// The learned discount γ_H.
     pub gamma_h: f64,
+    /// Its velocity (the discount's optimiser state).
     pub gamma_velocity: f64,
+    /// The temperature loss J(α) of the last update.
     pub j_alpha: f64,
+    /// The entropy temperature α.
     pub alpha: f64,
+    /// The policy's entropy estimate of the last update.
     pub entropy: f64,
+    /// Critic loss of the last update.
     pub critic_loss: f64,
+    /// Actor loss of the last update.
     pub actor_loss: f64,
+    /// Gradient steps taken (including the checkpoint's).
     pub updates: u64,
+    /// Transitions in the replay buffer.
     pub buffer_size: u64,
+    /// Version of the newest published weights.
     pub policy_version: u64,
+    /// Transitions stored since the start.
     pub transitions: u64,
+    /// Transitions dropped because the channel was full.
     pub dropped_transitions: u64,
+    /// Updates owed beyond the backlog cap, never run.
     pub skipped_updates: u64,
+    /// Breaks in the observation stream (lost messages).
     pub gaps: u64,
 }
 
@@ -74,6 +88,7 @@ pub struct OnlineOptions {
     pub threads: usize,
     /// Capacity of the transition channel.
     pub channel: usize,
+    /// Seed of the minibatch sampling.
     pub seed: u64,
     /// Version number of the weights the learner starts from.
     pub initial_version: u64,
@@ -99,7 +114,8 @@ pub struct OnlineLearner {
 }
 
 impl OnlineLearner {
-    /// Starts the thread. `goal_env` supplies HER's reward function for goal tasks.
+    /// Starts the thread. `task` is the interface saved checkpoints record; for goal tasks
+    /// its goal rule is HER's reward function.
     ///
     /// # Errors
     /// The thread cannot be spawned.
@@ -107,7 +123,7 @@ impl OnlineLearner {
         learner: Learner,
         memory: Memory,
         config: RunConfig,
-        goal_env: Option<Box<dyn Env>>,
+        task: TaskInterface,
         opts: OnlineOptions,
     ) -> std::io::Result<Self> {
         let (initial_version, learning, updates_per_step) =
@@ -130,7 +146,7 @@ impl OnlineLearner {
                     learner: learner.with_threads(threads),
                     memory,
                     config,
-                    goal_env,
+                    task,
                     shared: thread_shared,
                     version: initial_version,
                     rng: Rng::seed_from_u64(opts.seed),
@@ -229,7 +245,7 @@ struct Worker {
     learner: Learner,
     memory: Memory,
     config: RunConfig,
-    goal_env: Option<Box<dyn Env>>,
+    task: TaskInterface,
     shared: Arc<Shared>,
     version: u64,
     rng: Rng,
@@ -277,31 +293,11 @@ impl Worker {
                 owed = 0;
             }
             if owed > 0 && self.can_update() {
-                let goal = self
-                    .goal_env
-                    .as_deref()
-                    .and_then(|e| e.as_goal_env())
-                    .map(|g| g as &dyn egtqc_core::env::GoalReward);
-                if let Err(e) = self.memory.sample_into(&mut batch, goal, &mut self.rng) {
-                    tracing::warn!("cannot sample a batch: {e}");
-                    owed = 0;
-                    continue;
-                }
-                let u = self.learner.update(&batch, &mut self.rng);
-                owed -= 1;
-                since_sync += 1;
-                stats.gamma_h = u.discount.gamma;
-                stats.gamma_velocity = u.discount.velocity;
-                stats.j_alpha = u.alpha_loss;
-                stats.alpha = u.alpha;
-                stats.entropy = u.entropy;
-                stats.critic_loss = u.critic_loss;
-                stats.actor_loss = u.actor_loss;
-                if since_sync >= self.opts.sync_interval.max(1) {
-                    since_sync = 0;
-                    self.version += 1;
-                    if let Ok(mut slot) = self.shared.snapshot.lock() {
-                        *slot = Some(Snapshot::of(&self.learner, self.version));
+                match self.update(&mut batch, &mut stats, &mut since_sync) {
+                    Ok(()) => owed -= 1,
+                    Err(e) => {
+                        tracing::warn!("cannot sample a batch: {e}");
+                        owed = 0;
                     }
                 }
             }
@@ -312,6 +308,35 @@ impl Worker {
                 *s = stats.clone();
             }
         }
+    }
+
+    /// One update on a fresh minibatch (relabelled with the goal rule on goal tasks); every
+    /// `sync_interval` updates the new weights are published.
+    fn update(
+        &mut self,
+        batch: &mut Batch,
+        stats: &mut LearnerStats,
+        since_sync: &mut u64,
+    ) -> Result<(), egtqc_core::memory::MemoryError> {
+        let goal = self.task.goal.as_ref().map(|g| g as &dyn GoalReward);
+        self.memory.sample_into(batch, goal, &mut self.rng)?;
+        let u = self.learner.update(batch, &mut self.rng);
+        stats.gamma_h = u.discount.gamma;
+        stats.gamma_velocity = u.discount.velocity;
+        stats.j_alpha = u.alpha_loss;
+        stats.alpha = u.alpha;
+        stats.entropy = u.entropy;
+        stats.critic_loss = u.critic_loss;
+        stats.actor_loss = u.actor_loss;
+        *since_sync += 1;
+        if *since_sync >= self.opts.sync_interval.max(1) {
+            *since_sync = 0;
+            self.version += 1;
+            if let Ok(mut slot) = self.shared.snapshot.lock() {
+                *slot = Some(Snapshot::of(&self.learner, self.version));
+            }
+        }
+        Ok(())
     }
 
     fn handle(&mut self, command: Command, owed: &mut u64, stats: &mut LearnerStats) {
@@ -336,13 +361,23 @@ impl Worker {
                 Event::Start => {}
             },
             Command::Save { dir, reply } => {
-                let result =
-                    checkpoint::save(&dir, &self.config, &self.learner, Some(&self.memory), None)
-                        .map(|()| dir.clone())
-                        .map_err(|e| e.to_string());
+                let result = self.save(&dir).map(|()| dir).map_err(|e| e.to_string());
                 let _ = reply.send(result);
             }
         }
+    }
+
+    /// A resumable checkpoint of the current learner and experience, with the task
+    /// interface, so the online checkpoint is served the way the trained one was.
+    fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        checkpoint::save(
+            dir,
+            &self.config,
+            &self.task,
+            &self.learner,
+            Some(&self.memory),
+            None,
+        )
     }
 
     fn can_update(&self) -> bool {
@@ -369,5 +404,92 @@ impl Worker {
             t.truncated,
             goals,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use egtqc_core::env::{GoalRewardKind, GoalRule};
+    use egtqc_core::run_config::PENDULUM_TOML;
+    use std::time::Instant;
+
+    /// A goal task without a simulator: 2 observations, 2-value goals, 1 action.
+    fn goal_task() -> TaskInterface {
+        TaskInterface {
+            name: "test:goal".into(),
+            obs_dim: 2,
+            action_low: vec![-1.0],
+            action_high: vec![1.0],
+            max_episode_steps: 5,
+            control_timestep: 0.04,
+            goal: Some(GoalRule {
+                goal_dim: 2,
+                distance_threshold: 0.05,
+                reward: GoalRewardKind::Sparse,
+            }),
+        }
+    }
+
+    fn transition(t: usize) -> Transition {
+        let x = t as f32 * 0.1;
+        Transition {
+            obs: vec![x, -x],
+            action: vec![0.5],
+            reward: -1.0,
+            next_obs: vec![x + 0.1, -x],
+            terminated: false,
+            truncated: t == 4,
+            goals: Some([vec![x, 0.0], vec![1.0, 1.0], vec![x + 0.1, 0.0]]),
+        }
+    }
+
+    #[test]
+    fn hindsight_updates_use_the_interface_goal_rule_and_saves_record_it() {
+        let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        config.learner.actor_hidden = vec![8];
+        config.learner.critic_hidden = vec![8];
+        config.learner.batch_size = 8;
+        let task = goal_task();
+        let mut rng = Rng::seed_from_u64(2);
+        let learner = Learner::new(config.learner.clone(), 4, 1, &mut rng).unwrap();
+        let memory = Memory::new(256, 2, 1, Some(2), Default::default());
+        let opts = OnlineOptions {
+            sync_interval: 2,
+            threads: 1,
+            channel: 64,
+            seed: 0,
+            initial_version: 1,
+            learning: true,
+            updates_per_step: 1,
+        };
+        let online = OnlineLearner::spawn(learner, memory, config, task.clone(), opts).unwrap();
+        for _ in 0..4 {
+            for t in 0..5 {
+                assert!(online.offer(Event::Transition(transition(t))));
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while online.shared().stats().updates < 4 && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let stats = online.shared().stats();
+        assert!(
+            stats.updates >= 4,
+            "HER sampling needs the goal rule: {stats:?}"
+        );
+        assert_eq!(stats.transitions, 20);
+        let snapshot = online.take_snapshot().expect("new weights every 2 updates");
+        assert!(snapshot.version > 1);
+
+        let dir = tempfile::tempdir().unwrap();
+        let saved = online
+            .request_save(&dir.path().join("online"))
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap()
+            .unwrap();
+        online.stop();
+        let meta = checkpoint::load_meta(&saved).unwrap();
+        assert_eq!(meta.task_interface(), Some(&task));
     }
 }

@@ -12,14 +12,30 @@ use thiserror::Error;
 /// A request the policy cannot answer.
 #[derive(Debug, Error, PartialEq)]
 pub enum PolicyError {
+    /// The observation has the wrong length.
     #[error("observation has {got} values, the policy expects {expected}")]
-    ObservationLength { got: usize, expected: usize },
+    ObservationLength {
+        /// Given.
+        got: usize,
+        /// The task's observation size.
+        expected: usize,
+    },
+    /// The desired goal has the wrong length.
     #[error("desired_goal has {got} values, the task's goals have {expected}")]
-    GoalLength { got: usize, expected: usize },
+    GoalLength {
+        /// Given.
+        got: usize,
+        /// The task's goal size (0 for plain tasks).
+        expected: usize,
+    },
+    /// NaN or infinite input.
     #[error("{field}[{index}] is not finite ({value})")]
     NonFinite {
+        /// `observation` or `desired_goal`.
         field: &'static str,
+        /// Position of the value.
         index: usize,
+        /// The value.
         value: f64,
     },
 }
@@ -27,8 +43,11 @@ pub enum PolicyError {
 /// Actor and critic weights of one policy version.
 #[derive(Clone, Debug)]
 pub struct Snapshot {
+    /// The actor.
     pub actor: Actor,
+    /// The critic ensemble (for the return distribution).
     pub critic: Ensemble<f32>,
+    /// Version number (1: the checkpoint's weights; each publication adds 1).
     pub version: u64,
 }
 
@@ -52,8 +71,11 @@ pub struct Decision {
     pub unit_action: Vec<f32>,
     /// Kept (truncated) atoms of Z(s, a), sorted ascending.
     pub atoms: Vec<f64>,
+    /// Mean of the kept atoms.
     pub return_mean: f64,
+    /// Standard deviation of the kept atoms.
     pub return_std: f64,
+    /// Version of the weights that decided.
     pub version: u64,
 }
 

@@ -14,14 +14,25 @@ use thiserror::Error;
 /// An observation message that does not fit the task.
 #[derive(Debug, Error, PartialEq)]
 pub enum ObservationError {
+    /// A field has the wrong length.
     #[error("{field} has {got} values, the task needs {expected}")]
     Length {
+        /// Field name.
         field: &'static str,
+        /// Given.
         got: usize,
+        /// What the task needs.
         expected: usize,
     },
+    /// A field holds NaN or infinity.
     #[error("{field}[{index}] is not finite")]
-    NonFinite { field: &'static str, index: usize },
+    NonFinite {
+        /// Field name.
+        field: &'static str,
+        /// Position of the value.
+        index: usize,
+    },
+    /// NaN or infinite reward.
     #[error("reward is not finite")]
     Reward,
 }
@@ -29,11 +40,17 @@ pub enum ObservationError {
 /// One transition, in learner units (f32; actions in [−1, 1]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Transition {
+    /// Observation before the step.
     pub obs: Vec<f32>,
+    /// The applied action, in [−1, 1].
     pub action: Vec<f32>,
+    /// The step's reward.
     pub reward: f32,
+    /// Observation after the step.
     pub next_obs: Vec<f32>,
+    /// The episode ended in a terminal state.
     pub terminated: bool,
+    /// The episode was cut off (time limit).
     pub truncated: bool,
     /// Goal tasks: achieved goal before, desired goal, achieved goal after.
     pub goals: Option<[Vec<f32>; 3]>,
@@ -63,6 +80,7 @@ fn to32(v: &[f64]) -> Vec<f32> {
 }
 
 impl TransitionBuilder {
+    /// A builder for a task with `spec` and goals of `goal_dim` values (0: plain task).
     pub fn new(spec: EnvSpec, goal_dim: usize) -> Self {
         let unit = vec![0.0; spec.act_dim()];
         Self {

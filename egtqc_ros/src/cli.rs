@@ -56,15 +56,60 @@ impl SessionArgs {
 pub const LOG_FILTER: &str = "info,rustdds=error,rustdds::network::udp_listener=off,\
                               ros2_client=warn,ros2_client::distributions=error";
 
-/// Logs to stderr through `tracing`, filtered by `RUST_LOG` or [`LOG_FILTER`].
+/// Logs to stderr through `tracing`, filtered by `RUST_LOG` or [`LOG_FILTER`], without the
+/// one known, harmless RustDDS error of [`is_known_noise`].
 pub fn init_logging() {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| LOG_FILTER.into()),
-        )
-        .with_writer(std::io::stderr)
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| LOG_FILTER.into());
+    tracing_subscriber::registry()
+        .with(filter)
+        .with(KnownNoise)
+        .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
         .init();
+}
+
+/// Whether `message` is the error RustDDS logs, once per start, in a node that publishes
+/// `/clock` (sim_bridge): ros2-client 0.12.1's spinner subscribes to `/clock` with the type
+/// `builtin_interfaces/Time` instead of `rosgraph_msgs/Clock`, and RustDDS reports the two
+/// types on one topic of one participant as "Inconsistent topic update". Nothing we create
+/// causes it and nothing here uses simulated time through ros2-client, so the line only
+/// alarms users; any other inconsistency (other types, other topics) is still logged.
+pub fn is_known_noise(message: &str) -> bool {
+    message.starts_with("Inconsistent topic update")
+        && message.contains("\"rosgraph_msgs::msg::dds_::Clock_\"")
+        && message.contains("\"builtin_interfaces::msg::dds_::Time_\"")
+}
+
+/// Drops the error events [`is_known_noise`] recognises.
+struct KnownNoise;
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for KnownNoise {
+    fn event_enabled(
+        &self,
+        event: &tracing::Event<'_>,
+        _: tracing_subscriber::layer::Context<'_, S>,
+    ) -> bool {
+        if *event.metadata().level() != tracing::Level::ERROR {
+            return true;
+        }
+        let mut message = Message::default();
+        event.record(&mut message);
+        !is_known_noise(&message.0)
+    }
+}
+
+/// The `message` field of an event, as text.
+#[derive(Default)]
+struct Message(String);
+
+impl tracing::field::Visit for Message {
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+        if field.name() == "message" {
+            self.0 = format!("{value:?}");
+        }
+    }
 }
 
 /// Runs `body`, printing `program: error: ...` with its causes on failure.
@@ -125,6 +170,21 @@ mod tests {
         assert_eq!(s.network, Network::Loopback);
         assert!(session(&["--network", "not-an-address"]).is_err());
         assert!(session(&["--duration=-3"]).is_err());
+    }
+
+    #[test]
+    fn only_the_known_clock_type_clash_is_noise() {
+        let known = "Inconsistent topic update from GUID {0112 EntityId::PARTICIPANT}: type was: \
+                     \"rosgraph_msgs::msg::dds_::Clock_\" new type: \"builtin_interfaces::msg::dds_::Time_\"";
+        assert!(is_known_noise(known));
+        let other = known.replace(
+            "rosgraph_msgs::msg::dds_::Clock_",
+            "std_msgs::msg::dds_::Float64_",
+        );
+        assert!(!is_known_noise(&other));
+        assert!(!is_known_noise(
+            "Cannot remove Reader GUID {..} : TrySendError::Disconnected(..)"
+        ));
     }
 
     #[test]

@@ -7,7 +7,12 @@
 //! - [`qos`]: the profiles the topics use;
 //! - [`params`]: typed access to declared parameters that `ros2 param` can change;
 //! - [`diagnostics`]: `diagnostic_msgs/DiagnosticArray` building;
-//! - [`stop`]: SIGINT/SIGTERM and `--duration` as one stop condition.
+//! - [`recording`]: the session bag of `--record DIR`, over `egtqc_bag`'s recorder;
+//! - [`stop`]: SIGINT/SIGTERM and `--duration` as one stop condition;
+//! - [`cli`], [`setup`], [`topics`], [`throttle`]: the flags, `--ros-args`, names and
+//!   rate-limited logging both nodes share.
+
+#![warn(missing_docs)]
 
 pub mod cli;
 pub mod context;
@@ -15,13 +20,15 @@ pub mod diagnostics;
 pub mod node;
 pub mod params;
 pub mod qos;
+pub mod recording;
 pub mod setup;
 pub mod stop;
 pub mod throttle;
 pub mod topics;
 
 pub use context::{domain_id_from_env, open_context, Network};
-pub use node::{NodeSetup, RosNode};
+pub use node::{NodeSetup, ParamChange, RosNode};
+pub use recording::{BagTopic, Recording, RecordingError};
 pub use setup::node_setup;
 pub use stop::Stop;
 pub use throttle::Throttle;
@@ -29,30 +36,64 @@ pub use throttle::Throttle;
 /// Errors of setting up ROS 2 entities.
 #[derive(Debug, thiserror::Error)]
 pub enum RosError {
+    /// `ROS_DOMAIN_ID` is not a domain id.
     #[error("ROS_DOMAIN_ID={value:?} is not a domain id (an integer 0..=232)")]
-    DomainId { value: String },
+    DomainId {
+        /// The variable's value.
+        value: String,
+    },
+    /// `--network` is not a network choice.
     #[error(
         "`{0}` is not a network choice: use `loopback`, `all`, or comma-separated IP addresses"
     )]
     Network(String),
+    /// RustDDS could not create the participant.
     #[error("cannot create the DDS participant: {0}")]
     Participant(String),
+    /// A name ROS would reject.
     #[error("invalid ROS name `{name}`: {reason}")]
-    Name { name: String, reason: String },
+    Name {
+        /// The name as given.
+        name: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A message or service type name that is not `pkg/msg/Name`.
     #[error("`{0}` is not a fully qualified ROS type name like pkg/msg/Name")]
     TypeName(String),
+    /// ros2-client refused to create an entity.
     #[error("cannot create {what}: {source}")]
     Create {
+        /// The entity (topic or service name).
         what: String,
+        /// ros2-client's reason.
         #[source]
         source: ros2_client::CreateError,
     },
+    /// ros2-client refused to create the node.
     #[error("cannot create node `{name}`: {message}")]
-    Node { name: String, message: String },
+    Node {
+        /// Fully qualified node name.
+        name: String,
+        /// ros2-client's reason.
+        message: String,
+    },
+    /// A bad command-line argument.
     #[error("{0}")]
     Argument(String),
+    /// A parameter override or value that does not fit its declaration.
     #[error("bad parameter: {0}")]
     Param(String),
+    /// SIGINT/SIGTERM handlers could not be registered.
     #[error("cannot install the signal handler: {0}")]
     Signal(#[from] std::io::Error),
+    /// A thread could not be started.
+    #[error("cannot start {what}: {source}")]
+    Thread {
+        /// Which thread.
+        what: &'static str,
+        /// The operating system's reason.
+        #[source]
+        source: std::io::Error,
+    },
 }

@@ -5,13 +5,15 @@
 //! work, so resolution lives here.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::Arc;
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use egtqc_msgs::{RosService, RosType};
 use ros2_client::{
-    Context, Message, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
-    Server, ServiceMapping, ServiceTypeName, Subscription,
+    Context, Message, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue,
+    Publisher, QosProfile, Server, ServiceMapping, ServiceTypeName, Subscription,
 };
 
 use crate::params::ParamSpec;
@@ -30,13 +32,95 @@ pub struct NodeSetup {
     pub params: Vec<ParamSpec>,
 }
 
-/// A ros2-client node plus the naming rules and its spinner thread.
+/// A parameter value that `ros2 param set` (or the node itself) has just accepted.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamChange {
+    /// Parameter name.
+    pub name: String,
+    /// The new value (validated against the declaration).
+    pub value: ParameterValue,
+}
+
+/// How long dropping a [`RosNode`] waits for its spinner thread to finish.
+const SPINNER_JOIN_LIMIT: Duration = Duration::from_secs(2);
+
+/// The spinner thread; dropping it waits (boundedly) for the thread to end.
+///
+/// The spinner owns the parameter servers and two readers. They must be dropped while the
+/// DDS participant is still alive: RustDDS removes an entity through the participant's event
+/// loop and logs `Cannot remove Reader/Writer … Disconnected` at error level when that loop
+/// is already gone. Joining here, before the node's [`Context`] goes, orders it so.
+struct SpinnerThread(Option<JoinHandle<()>>);
+
+impl Drop for SpinnerThread {
+    fn drop(&mut self) {
+        let Some(handle) = self.0.take() else { return };
+        let deadline = Instant::now() + SPINNER_JOIN_LIMIT;
+        while !handle.is_finished() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        if handle.is_finished() {
+            if handle.join().is_err() {
+                tracing::error!("the ROS spinner thread panicked");
+            }
+        } else {
+            tracing::debug!("the ROS spinner did not stop within {SPINNER_JOIN_LIMIT:?}");
+        }
+    }
+}
+
+/// A ros2-client node plus the naming rules, its spinner thread and parameter changes.
+///
+/// Shutdown order: drop the publishers, subscriptions and servers made with it first (declare
+/// them before the `RosNode` in a struct, or after it in a function), then the `RosNode`: it
+/// stops and joins the spinner before releasing its hold on the DDS participant, so RustDDS
+/// removes every entity cleanly.
 pub struct RosNode {
+    // Field order is drop order: the node (which signals the spinner to stop), the spinner
+    // (joined), then the context, the participant's last owner in a normal run.
     node: Node,
+    spinner: SpinnerThread,
+    _context: Context,
     name: NodeName,
     remaps: Vec<(String, String)>,
-    /// The spinner thread ends when the node is dropped (ros2-client signals it then).
-    spinner: Option<JoinHandle<()>>,
+    changes: Receiver<ParamChange>,
+}
+
+/// Node options with the declared parameters, their validator and a set action that reports
+/// changes on `changes`. Until `created` is set the validator passes everything: ros2-client
+/// runs it on the declared values too, which were checked when the overrides were applied,
+/// and read-only ones must pass there.
+fn node_options(
+    params: &[ParamSpec],
+    created: &Arc<AtomicBool>,
+    changes: Sender<ParamChange>,
+) -> NodeOptions {
+    let mut options = NodeOptions::new()
+        .enable_rosout(true)
+        .start_parameter_services(true);
+    for p in params {
+        options = options.declare_parameter(p.name, p.value.clone());
+    }
+    let specs = params.to_vec();
+    let created_in_validator = Arc::clone(created);
+    options = options.parameter_validator(Box::new(move |name, value| {
+        match specs.iter().find(|p| p.name == name) {
+            Some(_) if !created_in_validator.load(Ordering::Acquire) => Ok(()),
+            Some(spec) => spec.validate(value),
+            None => Err(format!("parameter `{name}` is not declared")),
+        }
+    }));
+    let created_in_action = Arc::clone(created);
+    options.parameter_set_action(Box::new(move |name, value| {
+        if created_in_action.load(Ordering::Acquire) {
+            // The receiver goes with the node; a change after that has no one to tell.
+            let _ = changes.send(ParamChange {
+                name: name.to_string(),
+                value: value.clone(),
+            });
+        }
+        Ok(())
+    }))
 }
 
 impl RosNode {
@@ -50,24 +134,9 @@ impl RosNode {
             name: format!("{}/{}", setup.namespace, setup.name),
             reason: e.to_string(),
         })?;
-        let mut options = NodeOptions::new()
-            .enable_rosout(true)
-            .start_parameter_services(true);
-        for p in &setup.params {
-            options = options.declare_parameter(p.name, p.value.clone());
-        }
-        // ros2-client runs the validator on the declared values too; those were checked
-        // when the overrides were applied, and read-only ones must pass there.
-        let specs = setup.params.clone();
         let created = Arc::new(AtomicBool::new(false));
-        let created_in_validator = Arc::clone(&created);
-        options = options.parameter_validator(Box::new(move |name, value| {
-            match specs.iter().find(|p| p.name == name) {
-                Some(_) if !created_in_validator.load(Ordering::Acquire) => Ok(()),
-                Some(spec) => spec.validate(value),
-                None => Err(format!("parameter `{name}` is not declared")),
-            }
-        }));
+        let (tx, changes) = mpsc::channel();
+        let options = node_options(&setup.params, &created, tx);
         let node = context
             .new_node(name.clone(), options)
             .map_err(|e| RosError::Node {
@@ -86,10 +155,17 @@ impl RosNode {
         }
         Ok(Self {
             node,
+            spinner: SpinnerThread(None),
+            _context: context.clone(),
             name,
             remaps,
-            spinner: None,
+            changes,
         })
+    }
+
+    /// The parameter changes accepted since the last call, oldest first (never blocks).
+    pub fn parameter_changes(&self) -> Vec<ParamChange> {
+        self.changes.try_iter().collect()
     }
 
     /// The fully qualified node name, e.g. `/egtqc_policy`.
@@ -195,7 +271,8 @@ impl RosNode {
     /// Call once, after creating the node's entities.
     ///
     /// # Errors
-    /// [`RosError::Create`] when a spinner already runs.
+    /// [`RosError::Create`] when a spinner already runs, [`RosError::Thread`] when the
+    /// thread cannot be started.
     pub fn start_spinner(&mut self) -> Result<(), RosError> {
         let spinner = self
             .node
@@ -208,8 +285,12 @@ impl RosNode {
                 if let Err(e) = futures::executor::block_on(spinner.spin()) {
                     tracing::error!("spinner of {name} stopped: {e:?}");
                 }
+            })
+            .map_err(|e| RosError::Thread {
+                what: "the ROS spinner",
+                source: e,
             })?;
-        self.spinner = Some(handle);
+        self.spinner = SpinnerThread(Some(handle));
         Ok(())
     }
 }
@@ -262,6 +343,90 @@ fn resolve_name(node: &NodeName, name: &str) -> Result<String, RosError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::Mutex;
+
+    /// Log output of the whole process (RustDDS logs from its own threads too).
+    #[derive(Clone, Default)]
+    struct Captured(Arc<Mutex<Vec<u8>>>);
+
+    impl std::io::Write for Captured {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if let Ok(mut v) = self.0.lock() {
+                v.extend_from_slice(buf);
+            }
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for Captured {
+        type Writer = Captured;
+        fn make_writer(&'a self) -> Self::Writer {
+            self.clone()
+        }
+    }
+
+    /// A node's entities in the order the nodes hold them: entities first, the node last.
+    struct Entities {
+        _publisher: Publisher<egtqc_msgs::Float64MultiArray>,
+        _subscription: Subscription<egtqc_msgs::Float64MultiArray>,
+        _server: Server<egtqc_msgs::TriggerRequest, egtqc_msgs::TriggerResponse>,
+        node: RosNode,
+    }
+
+    #[test]
+    fn parameter_changes_arrive_and_shutdown_is_clean() {
+        let logs = Captured::default();
+        // The binaries' filter, so what is checked is what users would see.
+        let installed = tracing_subscriber::fmt()
+            .with_env_filter(crate::cli::LOG_FILTER)
+            .with_writer(logs.clone())
+            .with_ansi(false)
+            .try_init()
+            .is_ok();
+        let domain = 150 + (std::process::id() % 50) as u16;
+        let context = crate::open_context(domain, &crate::Network::Loopback).unwrap();
+        let setup = NodeSetup {
+            name: "shutdown_test".into(),
+            namespace: "/".into(),
+            remaps: Vec::new(),
+            params: vec![ParamSpec::new("flag", ParameterValue::Boolean(false))],
+        };
+        let mut node = RosNode::create(&context, setup).unwrap();
+        let qos = crate::qos::default_profile();
+        let mut entities = Entities {
+            _publisher: node.publisher("~/out", qos.clone()).unwrap(),
+            _subscription: node.subscription("~/in", qos.clone()).unwrap(),
+            _server: node
+                .server::<egtqc_msgs::srv::Trigger>("~/go", qos)
+                .unwrap(),
+            node,
+        };
+        entities.node.start_spinner().unwrap();
+        assert!(entities.node.parameter_changes().is_empty());
+        let n = entities.node.node();
+        n.set_parameter("flag", ParameterValue::Boolean(true))
+            .unwrap();
+        assert!(n.set_parameter("flag", ParameterValue::Integer(1)).is_err());
+        assert_eq!(
+            entities.node.parameter_changes(),
+            [ParamChange {
+                name: "flag".into(),
+                value: ParameterValue::Boolean(true)
+            }]
+        );
+        // Let the spinner start up (it creates its own readers), then shut down.
+        std::thread::sleep(Duration::from_millis(300));
+        drop(entities);
+        drop(context);
+        if installed {
+            let text = String::from_utf8_lossy(&logs.0.lock().unwrap()).into_owned();
+            assert!(!text.contains("Cannot remove"), "{text}");
+            assert!(!text.contains("ERROR"), "{text}");
+        }
+    }
 
     #[test]
     fn names_resolve_like_rcl() {

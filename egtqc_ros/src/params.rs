@@ -1,7 +1,13 @@
 //! Declared parameters: their type is fixed by the default (as `ros2 param set` with the
-//! wrong type is refused by rclcpp too), and each may carry a range check.
+//! wrong type is refused by rclcpp too), and each may carry a range check. A node holds its
+//! parameters as one typed value ([`TypedParams`]), built from the declarations at start and
+//! updated from [`crate::ParamChange`]s, so its loop never looks a parameter up by name.
 
-use ros2_client::{Node, ParameterValue};
+use std::time::Duration;
+
+use ros2_client::ParameterValue;
+
+use crate::RosError;
 
 /// A value check beyond the type: `Err` carries the reason the caller sees.
 pub type Check = fn(&ParameterValue) -> Result<(), String>;
@@ -9,6 +15,7 @@ pub type Check = fn(&ParameterValue) -> Result<(), String>;
 /// One declared parameter.
 #[derive(Clone, Debug)]
 pub struct ParamSpec {
+    /// Parameter name.
     pub name: &'static str,
     /// The current value; its variant is the parameter's type.
     pub value: ParameterValue,
@@ -17,6 +24,7 @@ pub struct ParamSpec {
 }
 
 impl ParamSpec {
+    /// A parameter of the type and default of `value`, without a range check.
     pub fn new(name: &'static str, value: ParameterValue) -> Self {
         Self {
             name,
@@ -25,6 +33,7 @@ impl ParamSpec {
         }
     }
 
+    /// Adds a range check.
     pub fn with_check(mut self, check: Check) -> Self {
         self.check = Some(check);
         self
@@ -83,45 +92,112 @@ pub fn type_name(value: &ParameterValue) -> &'static str {
     }
 }
 
-/// Current value of a bool parameter (`default` if it vanished).
-pub fn get_bool(node: &Node, name: &str, default: bool) -> bool {
-    match node.get_parameter(name) {
-        Some(ParameterValue::Boolean(b)) => b,
-        _ => default,
+/// A node's parameters as one typed value, updated from declared values and changes.
+pub trait TypedParams: Default {
+    /// Applies the value of parameter `name`.
+    ///
+    /// # Errors
+    /// A value of the wrong type or outside the parameter's range, or a name that is not one
+    /// of the node's parameters; `self` is then unchanged.
+    fn set(&mut self, name: &str, value: &ParameterValue) -> Result<(), String>;
+
+    /// The defaults with every declared (possibly overridden) value applied.
+    ///
+    /// # Errors
+    /// [`RosError::Param`] for the first value [`TypedParams::set`] refuses.
+    fn from_specs(specs: &[ParamSpec]) -> Result<Self, RosError> {
+        let mut params = Self::default();
+        for spec in specs {
+            params
+                .set(spec.name, &spec.value)
+                .map_err(|e| RosError::Param(format!("{}: {e}", spec.name)))?;
+        }
+        Ok(params)
     }
 }
 
-/// Current value of a double parameter (integers widen).
-pub fn get_f64(node: &Node, name: &str, default: f64) -> f64 {
-    match node.get_parameter(name) {
-        Some(ParameterValue::Double(x)) => x,
-        Some(ParameterValue::Integer(i)) => i as f64,
-        _ => default,
+fn wrong_type(expected: &str, value: &ParameterValue) -> String {
+    format!("expected {expected}, got {}", type_name(value))
+}
+
+/// A bool value.
+///
+/// # Errors
+/// Any other type.
+pub fn as_bool(value: &ParameterValue) -> Result<bool, String> {
+    match value {
+        ParameterValue::Boolean(b) => Ok(*b),
+        other => Err(wrong_type("bool", other)),
     }
 }
 
-/// Current value of an integer parameter.
-pub fn get_i64(node: &Node, name: &str, default: i64) -> i64 {
-    match node.get_parameter(name) {
-        Some(ParameterValue::Integer(i)) => i,
-        _ => default,
+/// A double value (an integer widens).
+///
+/// # Errors
+/// Any other type.
+pub fn as_f64(value: &ParameterValue) -> Result<f64, String> {
+    match value {
+        ParameterValue::Double(x) => Ok(*x),
+        ParameterValue::Integer(i) => Ok(*i as f64),
+        other => Err(wrong_type("double", other)),
     }
 }
 
-/// Current value of a string parameter.
-pub fn get_string(node: &Node, name: &str, default: &str) -> String {
-    match node.get_parameter(name) {
-        Some(ParameterValue::String(s)) => s,
-        _ => default.to_string(),
+/// A non-negative integer value.
+///
+/// # Errors
+/// Another type, or a negative integer.
+pub fn as_u64(value: &ParameterValue) -> Result<u64, String> {
+    match value {
+        ParameterValue::Integer(i) => {
+            u64::try_from(*i).map_err(|_| format!("must be ≥ 0, got {i}"))
+        }
+        other => Err(wrong_type("integer", other)),
     }
 }
 
-/// Current value of a double-array parameter.
-pub fn get_f64_array(node: &Node, name: &str) -> Vec<f64> {
-    match node.get_parameter(name) {
-        Some(ParameterValue::DoubleArray(v)) => v,
-        _ => Vec::new(),
+/// A string value.
+///
+/// # Errors
+/// Any other type.
+pub fn as_string(value: &ParameterValue) -> Result<String, String> {
+    match value {
+        ParameterValue::String(s) => Ok(s.clone()),
+        other => Err(wrong_type("string", other)),
     }
+}
+
+/// A double-array value.
+///
+/// # Errors
+/// Any other type.
+pub fn as_f64_array(value: &ParameterValue) -> Result<Vec<f64>, String> {
+    match value {
+        ParameterValue::DoubleArray(v) => Ok(v.clone()),
+        other => Err(wrong_type("double array", other)),
+    }
+}
+
+/// A positive number of seconds that a [`Duration`] can hold.
+///
+/// # Errors
+/// Another type, or a value that is not finite, not positive, or too large.
+pub fn as_duration(value: &ParameterValue) -> Result<Duration, String> {
+    let seconds = as_f64(value)?;
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(format!(
+            "must be a finite number of seconds > 0, got {seconds}"
+        ));
+    }
+    Duration::try_from_secs_f64(seconds).map_err(|_| format!("{seconds} s is too long"))
+}
+
+/// A check for durations in seconds (see [`as_duration`]).
+///
+/// # Errors
+/// The reason [`as_duration`] gives.
+pub fn duration_secs(value: &ParameterValue) -> Result<(), String> {
+    as_duration(value).map(|_| ())
 }
 
 /// A check for non-negative finite doubles.
@@ -145,6 +221,58 @@ pub fn positive(value: &ParameterValue) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(Default, Debug, PartialEq)]
+    struct Gains {
+        enabled: bool,
+        gain: f64,
+    }
+
+    impl TypedParams for Gains {
+        fn set(&mut self, name: &str, value: &ParameterValue) -> Result<(), String> {
+            match name {
+                "enabled" => self.enabled = as_bool(value)?,
+                "gain" => self.gain = as_f64(value)?,
+                other => return Err(format!("no parameter {other}")),
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn typed_values_come_from_the_declarations() {
+        let specs = [
+            ParamSpec::new("enabled", ParameterValue::Boolean(true)),
+            ParamSpec::new("gain", ParameterValue::Integer(2)),
+        ];
+        assert_eq!(
+            Gains::from_specs(&specs).unwrap(),
+            Gains {
+                enabled: true,
+                gain: 2.0
+            }
+        );
+        let err = Gains::from_specs(&[ParamSpec::new("gain", ParameterValue::Boolean(true))])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("gain") && err.contains("expected double"),
+            "{err}"
+        );
+        assert_eq!(as_u64(&ParameterValue::Integer(3)), Ok(3));
+        assert!(as_u64(&ParameterValue::Integer(-3)).is_err());
+        assert_eq!(
+            as_duration(&ParameterValue::Double(0.25)),
+            Ok(Duration::from_millis(250))
+        );
+        assert!(as_duration(&ParameterValue::Double(1e30)).is_err());
+        assert!(duration_secs(&ParameterValue::Double(0.0)).is_err());
+        assert_eq!(
+            as_f64_array(&ParameterValue::DoubleArray(vec![1.0])),
+            Ok(vec![1.0])
+        );
+        assert!(as_string(&ParameterValue::Boolean(true)).is_err());
+    }
 
     #[test]
     fn types_are_fixed_and_checks_apply() {

@@ -11,6 +11,7 @@ pub struct Throttle {
 }
 
 impl Throttle {
+    /// Lets the first event through, then one per `period`.
     pub fn new(period: Duration) -> Self {
         Self {
             period,

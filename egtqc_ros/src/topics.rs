@@ -18,7 +18,9 @@ pub const RESET: &str = "/sim_bridge/reset";
 pub const CLOCK: &str = "/clock";
 /// `diagnostic_msgs/DiagnosticArray`.
 pub const DIAGNOSTICS: &str = "/diagnostics";
-/// Private names of the policy node.
+/// `egtqc_msgs/GetAction` service of the policy node (private name).
 pub const GET_ACTION: &str = "~/get_action";
+/// `egtqc_msgs/LearnerStatus` of the policy node (private name).
 pub const STATUS: &str = "~/status";
+/// `std_srvs/Trigger` of the policy node that saves an online checkpoint (private name).
 pub const SAVE_CHECKPOINT: &str = "~/save_checkpoint";

@@ -126,76 +126,111 @@ fn supervise(
     out: Output,
     signals: &Receiver<i32>,
 ) -> Result<Outcome, LaunchError> {
-    let labels = unique_labels(nodes);
     let (done_tx, done_rx) = mpsc::channel::<()>();
-    let mut readers = 0usize;
-    let mut slots: Vec<Slot> = nodes
-        .iter()
-        .zip(labels)
-        .map(|(node, label)| Slot {
-            node,
-            label,
-            child: None,
-            pid: None,
-            exit: None,
-            respawn_at: None,
-        })
-        .collect();
-    let mut stopping: Option<Stopping> = None;
-    let mut spawn_error = None;
-
-    for slot in &mut slots {
-        match spawn(slot, &out, &done_tx) {
-            Ok(n) => readers += n,
-            Err(e) => {
-                spawn_error = Some(e);
-                break;
-            }
-        }
-    }
-    if spawn_error.is_some() {
-        stopping = Some(begin_stop(
-            &slots,
-            Reason::SpawnFailed,
-            Signal::SIGINT,
-            options.grace,
-        ));
-    }
-
+    let mut sup = Supervision::new(nodes, options.grace, out, done_tx);
+    sup.spawn_all();
     loop {
         match signals.recv_timeout(POLL) {
-            Ok(sig) => {
-                let signal = Signal::try_from(sig).unwrap_or(Signal::SIGINT);
-                match &stopping {
-                    None => {
-                        info!("received {signal}, stopping all nodes");
-                        stopping = Some(begin_stop(
-                            &slots,
-                            Reason::Signal(sig),
-                            signal,
-                            options.grace,
-                        ));
-                    }
-                    Some(_) => {
-                        warn!("received {signal} again, killing all nodes");
-                        kill_all(&slots, Signal::SIGKILL);
-                        if let Some(s) = &mut stopping {
-                            s.killed = true;
-                        }
-                    }
-                }
-            }
+            Ok(sig) => sup.on_signal(sig),
             Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {}
         }
-
         let now = Instant::now();
-        for i in 0..slots.len() {
-            let Some(status) = poll_exit(&mut slots[i]) else {
+        sup.reap_exits(now);
+        sup.respawn_due(now);
+        if !sup.has_work() {
+            break;
+        }
+        sup.kill_after_grace(now);
+    }
+    sup.finish(done_rx)
+}
+
+/// The state of one launch between starting the nodes and the last exit.
+struct Supervision<'a> {
+    slots: Vec<Slot<'a>>,
+    grace: Duration,
+    out: Output,
+    /// Cloned into every output reader, which signals on it when its stream ends.
+    done_tx: Sender<()>,
+    /// Output reader threads started (two per spawned child).
+    readers: usize,
+    stopping: Option<Stopping>,
+    /// The last spawn (or respawn) that failed; returned as the launch's error.
+    spawn_error: Option<LaunchError>,
+}
+
+impl<'a> Supervision<'a> {
+    fn new(nodes: &'a [NodeCommand], grace: Duration, out: Output, done_tx: Sender<()>) -> Self {
+        let slots = nodes
+            .iter()
+            .zip(unique_labels(nodes))
+            .map(|(node, label)| Slot {
+                node,
+                label,
+                child: None,
+                pid: None,
+                exit: None,
+                respawn_at: None,
+            })
+            .collect();
+        Supervision {
+            slots,
+            grace,
+            out,
+            done_tx,
+            readers: 0,
+            stopping: None,
+            spawn_error: None,
+        }
+    }
+
+    /// Starts the nodes in order; the first that cannot start stops the launch (the later
+    /// ones are not started).
+    fn spawn_all(&mut self) {
+        for slot in &mut self.slots {
+            match spawn(slot, &self.out, &self.done_tx) {
+                Ok(n) => self.readers += n,
+                Err(e) => {
+                    self.spawn_error = Some(e);
+                    break;
+                }
+            }
+        }
+        if self.spawn_error.is_some() {
+            self.begin_stop(Reason::SpawnFailed, Signal::SIGINT);
+        }
+    }
+
+    fn begin_stop(&mut self, reason: Reason, signal: Signal) {
+        self.stopping = Some(begin_stop(&self.slots, reason, signal, self.grace));
+    }
+
+    /// A first SIGINT/SIGTERM stops every node; a second one kills them.
+    fn on_signal(&mut self, sig: i32) {
+        let signal = Signal::try_from(sig).unwrap_or(Signal::SIGINT);
+        match &mut self.stopping {
+            None => {
+                info!("received {signal}, stopping all nodes");
+                self.begin_stop(Reason::Signal(sig), signal);
+            }
+            Some(s) => {
+                warn!("received {signal} again, killing all nodes");
+                kill_all(&self.slots, Signal::SIGKILL);
+                s.killed = true;
+            }
+        }
+    }
+
+    /// Records every child that has exited; schedules respawns, or stops the launch when a
+    /// child failed.
+    fn reap_exits(&mut self, now: Instant) {
+        for i in 0..self.slots.len() {
+            let Some(status) = poll_exit(&mut self.slots[i]) else {
                 continue;
             };
-            let killed = stopping.as_ref().is_some_and(|s| s.killed);
+            let killed = self.stopping.as_ref().is_some_and(|s| s.killed);
             let exit = ChildExit {
-                label: slots[i].label.clone(),
+                label: self.slots[i].label.clone(),
                 code: exit_code(status),
                 killed: killed && status.signal() == Some(libc_sigkill()),
             };
@@ -205,76 +240,80 @@ fn supervise(
                 warn!("[{}] process has died, exit code {}", exit.label, exit.code);
             }
             let failed = exit.code != 0;
-            slots[i].exit = Some(exit);
-            if stopping.is_none() {
-                if slots[i].node.respawn {
-                    slots[i].respawn_at = Some(now + slots[i].node.respawn_delay);
+            let slot = &mut self.slots[i];
+            slot.exit = Some(exit);
+            if self.stopping.is_none() {
+                if slot.node.respawn {
+                    slot.respawn_at = Some(now + slot.node.respawn_delay);
                 } else if failed {
-                    stopping = Some(begin_stop(
-                        &slots,
-                        Reason::Failed(i),
-                        Signal::SIGINT,
-                        options.grace,
-                    ));
+                    self.begin_stop(Reason::Failed(i), Signal::SIGINT);
                 }
             }
         }
+    }
 
-        for slot in &mut slots {
-            if slot.respawn_at.is_some_and(|t| t <= now) && stopping.is_none() {
+    /// Restarts the children whose respawn time has come (none once stopping); a respawn
+    /// that fails stops the launch.
+    fn respawn_due(&mut self, now: Instant) {
+        for slot in &mut self.slots {
+            if slot.respawn_at.is_some_and(|t| t <= now) && self.stopping.is_none() {
                 slot.respawn_at = None;
                 info!("[{}] respawning", slot.label);
-                match spawn(slot, &out, &done_tx) {
-                    Ok(n) => readers += n,
+                match spawn(slot, &self.out, &self.done_tx) {
+                    Ok(n) => self.readers += n,
                     Err(e) => {
-                        spawn_error = Some(e);
+                        self.spawn_error = Some(e);
                     }
                 }
             }
         }
-        if spawn_error.is_some() && stopping.is_none() {
-            stopping = Some(begin_stop(
-                &slots,
-                Reason::SpawnFailed,
-                Signal::SIGINT,
-                options.grace,
-            ));
+        if self.spawn_error.is_some() && self.stopping.is_none() {
+            self.begin_stop(Reason::SpawnFailed, Signal::SIGINT);
         }
+    }
 
-        let running = slots.iter().any(|s| s.child.is_some());
-        let pending = stopping.is_none() && slots.iter().any(|s| s.respawn_at.is_some());
-        if !running && !pending {
-            break;
-        }
-        if let Some(s) = &mut stopping {
+    /// Whether a child still runs or (unless stopping) waits to be respawned.
+    fn has_work(&self) -> bool {
+        let running = self.slots.iter().any(|s| s.child.is_some());
+        let pending = self.stopping.is_none() && self.slots.iter().any(|s| s.respawn_at.is_some());
+        running || pending
+    }
+
+    /// SIGKILLs everything once the grace period after the stop signal has passed.
+    fn kill_after_grace(&mut self, now: Instant) {
+        if let Some(s) = &mut self.stopping {
             if !s.killed && now >= s.deadline {
                 warn!(
                     "nodes still running {:.1} s after SIGINT/SIGTERM, sending SIGKILL",
-                    options.grace.as_secs_f64()
+                    self.grace.as_secs_f64()
                 );
-                kill_all(&slots, Signal::SIGKILL);
+                kill_all(&self.slots, Signal::SIGKILL);
                 s.killed = true;
             }
         }
     }
 
-    drop(done_tx);
-    let drain_until = Instant::now() + DRAIN;
-    for _ in 0..readers {
-        let left = drain_until.saturating_duration_since(Instant::now());
-        if done_rx.recv_timeout(left).is_err() {
-            break;
+    /// Lets the output readers drain (for at most [`DRAIN`]), flushes the output and says
+    /// how the launch ended.
+    fn finish(self, done_rx: Receiver<()>) -> Result<Outcome, LaunchError> {
+        drop(self.done_tx);
+        let drain_until = Instant::now() + DRAIN;
+        for _ in 0..self.readers {
+            let left = drain_until.saturating_duration_since(Instant::now());
+            if done_rx.recv_timeout(left).is_err() {
+                break;
+            }
         }
+        if let Ok(mut w) = self.out.lock() {
+            let _ = w.flush();
+        }
+        if let Some(e) = self.spawn_error {
+            return Err(e);
+        }
+        let children: Vec<ChildExit> = self.slots.iter().filter_map(|s| s.exit.clone()).collect();
+        let code = launcher_code(self.stopping.map(|s| s.reason), &self.slots);
+        Ok(Outcome { code, children })
     }
-    if let Ok(mut w) = out.lock() {
-        let _ = w.flush();
-    }
-    if let Some(e) = spawn_error {
-        return Err(e);
-    }
-    let children: Vec<ChildExit> = slots.iter().filter_map(|s| s.exit.clone()).collect();
-    let code = launcher_code(stopping.map(|s| s.reason), &slots);
-    Ok(Outcome { code, children })
 }
 
 fn libc_sigkill() -> i32 {

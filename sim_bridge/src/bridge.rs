@@ -16,24 +16,40 @@ use thiserror::Error;
 /// Why a command was refused.
 #[derive(Debug, Error, PartialEq)]
 pub enum CommandError {
+    /// The command has the wrong number of values.
     #[error("command has {got} values, task {task} takes {expected}")]
     Length {
+        /// Task name.
         task: String,
+        /// Given.
         got: usize,
+        /// The task's action size.
         expected: usize,
     },
+    /// NaN or infinite value.
     #[error("command value {index} is not finite ({value})")]
-    NonFinite { index: usize, value: f64 },
+    NonFinite {
+        /// Position of the value.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
 }
 
 /// What happened so far, for `/diagnostics`.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Counters {
+    /// Control steps taken.
     pub steps: u64,
+    /// Episodes started after the first.
     pub episodes: u64,
+    /// Valid commands taken.
     pub commands_accepted: u64,
+    /// Commands of the wrong length.
     pub commands_wrong_length: u64,
+    /// Commands with NaN or infinite values.
     pub commands_non_finite: u64,
+    /// Accepted commands that were clipped to the action bounds.
     pub commands_clipped: u64,
     /// Steps that applied the zero command because the last valid one was too old.
     pub watchdog_steps: u64,

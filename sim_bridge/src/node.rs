@@ -1,152 +1,289 @@
-//! The ROS 2 side of the bridge: entities, pacing, diagnostics.
+//! The DDS shell of the bridge: entities, the loop that feeds commands and resets to the
+//! [`Bridge`] and steps it when the [`Pacer`] says so, publishing (and recording) what comes
+//! out.
 //!
-//! Pacing: in real time (default) a tick runs every control period of the task, and late
-//! ticks are measured ([`LoopTiming`]). With `realtime` off the bridge runs in lockstep: it
-//! steps as soon as a new command arrives (or the watchdog timeout passes), so a policy node
-//! drives it as fast as both can go; until the first command arrives it free-runs.
+//! Shutdown order: the bag is finished, then the DDS entities are dropped, then the node
+//! (whose spinner is joined), then the participant, so RustDDS removes every reader and
+//! writer while its event loop still runs.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context as _, Result};
-use egtqc_bag::{QosSummary, Recorder, RecorderOptions, TopicId};
+use egtqc_core::env::EnvError;
 use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
-    Clock, DiagnosticLevel, Float64MultiArray, JointState, KeyValue, Observation, TriggerResponse,
+    Clock, DiagnosticArray, Float64MultiArray, JointState, Observation, TriggerRequest,
+    TriggerResponse,
 };
-use egtqc_ros::diagnostics;
-use egtqc_ros::params::{self, ParamSpec};
+use egtqc_ros::params::{ParamSpec, TypedParams};
 use egtqc_ros::qos::{control_loop_profile, default_profile};
-use egtqc_ros::topics;
-use egtqc_ros::{open_context, Network, NodeSetup, RosNode, Stop, Throttle};
-use ros2_client::{ParameterValue, Publisher};
+use egtqc_ros::{
+    open_context, topics, BagTopic, Network, NodeSetup, Recording, RecordingError, RosError,
+    RosNode, Stop, Throttle,
+};
+use ros2_client::{Publisher, Server, Subscription};
+use thiserror::Error;
 
 use crate::bridge::Bridge;
-use crate::timing::{LoopTiming, TimingSummary};
+use crate::pacing::{Demand, Pacer};
+use crate::params::BridgeParams;
+use crate::report::{diagnostics_message, RunSummary};
 
 /// How the bridge is started.
 #[derive(Clone, Debug)]
 pub struct BridgeOptions {
+    /// Task to simulate.
     pub task: String,
+    /// Seed of the first episode's reset (episode k uses seed + k).
     pub seed: u64,
+    /// ROS domain.
     pub domain_id: u16,
+    /// DDS interfaces.
     pub network: Network,
+    /// Run time limit, if any.
     pub duration: Option<Duration>,
+    /// Record the session into `DIR/sim_bridge`.
     pub record: Option<PathBuf>,
 }
 
-/// The parameters `ros2 param` sees, with their defaults.
+/// Why the bridge could not run.
+#[derive(Debug, Error)]
+pub enum BridgeError {
+    /// The task cannot be built.
+    #[error("task {task}: {source}")]
+    Task {
+        /// Task name.
+        task: String,
+        /// Why.
+        #[source]
+        source: EnvError,
+    },
+    /// The task's control period is not a usable duration.
+    #[error("task {task} has control period {seconds} s")]
+    Period {
+        /// Task name.
+        task: String,
+        /// The period it reports.
+        seconds: f64,
+    },
+    /// DDS, names, parameters or signals.
+    #[error(transparent)]
+    Ros(#[from] RosError),
+    /// The session bag.
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+}
+
+/// The parameters `ros2 param` sees, with their defaults (see [`BridgeParams::declare`]).
 pub fn parameters(realtime: bool) -> Vec<ParamSpec> {
-    vec![
-        ParamSpec::new("realtime", ParameterValue::Boolean(realtime)),
-        ParamSpec::new("real_time_factor", ParameterValue::Double(1.0))
-            .with_check(params::positive),
-        ParamSpec::new("command_timeout", ParameterValue::Double(0.5)).with_check(params::positive),
-    ]
+    BridgeParams::declare(realtime)
 }
 
-/// What a run did, printed as JSON when the bridge exits.
-#[derive(Clone, Debug, Default)]
-pub struct RunSummary {
-    pub steps: u64,
-    pub episodes: u64,
-    pub commands_accepted: u64,
-    pub commands_rejected: u64,
-    pub watchdog_steps: u64,
-    pub malformed: u64,
-    pub publish_failures: u64,
-    pub recorded_messages: u64,
-    pub recording_dropped: u64,
-    pub timing: TimingSummary,
-}
-
-impl RunSummary {
-    /// One JSON object (hand-written: the bridge has no JSON dependency to spare).
-    pub fn to_json(&self) -> String {
-        format!(
-            "{{\"node\":\"sim_bridge\",\"steps\":{},\"episodes\":{},\"commands_accepted\":{},\
-             \"commands_rejected\":{},\"watchdog_steps\":{},\"malformed\":{},\
-             \"publish_failures\":{},\"recorded_messages\":{},\"recording_dropped\":{},\"ticks\":{},\"late_p50_us\":{:.1},\"late_p99_us\":{:.1},\
-             \"late_max_us\":{:.1},\"overruns\":{}}}",
-            self.steps,
-            self.episodes,
-            self.commands_accepted,
-            self.commands_rejected,
-            self.watchdog_steps,
-            self.malformed,
-            self.publish_failures,
-            self.recorded_messages,
-            self.recording_dropped,
-            self.timing.ticks,
-            self.timing.p50_us,
-            self.timing.p99_us,
-            self.timing.max_us,
-            self.timing.overruns
-        )
+/// Runs the bridge until SIGINT/SIGTERM or the end of `opts.duration`.
+///
+/// # Errors
+/// [`BridgeError`]: the task, the DDS entities, a bad parameter or the bag.
+pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary, BridgeError> {
+    let env = egtqc_tasks::make(&opts.task).map_err(|source| BridgeError::Task {
+        task: opts.task.clone(),
+        source,
+    })?;
+    let mut bridge = Bridge::new(env, opts.seed);
+    let seconds = bridge.env().control_timestep();
+    let period = Duration::try_from_secs_f64(seconds)
+        .ok()
+        .filter(|p| !p.is_zero())
+        .ok_or_else(|| BridgeError::Period {
+            task: opts.task.clone(),
+            seconds,
+        })?;
+    let stop = Stop::install(opts.duration)?;
+    let mut params = BridgeParams::from_specs(&setup.params)?;
+    // Declared before the shell: the participant outlives the entities (see the module docs).
+    let context = open_context(opts.domain_id, &opts.network)?;
+    let mut shell = Shell::create(&context, setup, opts)?;
+    tracing::info!(
+        "sim_bridge {} on ROS domain {} ({:?}): task {}, control period {:.1} ms",
+        shell.node.fully_qualified_name(),
+        opts.domain_id,
+        opts.network,
+        opts.task,
+        period.as_secs_f64() * 1e3
+    );
+    let mut pacer = Pacer::new(period, Instant::now());
+    shell.publish_step(&bridge, vec![bridge.observation()]);
+    while !stop.should_stop() {
+        let now = Instant::now();
+        shell.take_commands(&mut bridge, now);
+        shell.serve_resets(&mut bridge);
+        shell.apply_parameter_changes(&mut params);
+        let demand = Demand {
+            fresh_command: bridge.has_fresh_command(),
+            controlled: bridge.counters().commands_accepted > 0,
+        };
+        if pacer.due(now, &params, demand) {
+            shell.step(&mut bridge, now, params.command_timeout);
+        }
+        if pacer.diagnostics_due(now) {
+            let array = diagnostics_message(
+                &bridge,
+                &opts.task,
+                pacer.timing(),
+                shell.failures,
+                params.realtime,
+            );
+            shell.publish_diagnostics(array);
+        }
+        std::thread::sleep(pacer.nap(Instant::now(), &params));
     }
+    let failures = shell.failures;
+    let recorded = shell.close()?;
+    Ok(RunSummary::new(
+        &bridge,
+        failures,
+        pacer.timing(),
+        recorded.as_ref(),
+    ))
 }
 
 /// The session bag: what the bridge published and the commands it accepted.
-struct Recording {
-    recorder: Recorder,
-    observation: TopicId,
-    joint_states: TopicId,
-    clock: TopicId,
-    commands: TopicId,
-    diagnostics: TopicId,
+struct BridgeBag {
+    rec: Recording,
+    observation: BagTopic<Observation>,
+    joint_states: BagTopic<JointState>,
+    clock: BagTopic<Clock>,
+    commands: BagTopic<Float64MultiArray>,
+    diagnostics: BagTopic<DiagnosticArray>,
 }
 
-impl Recording {
-    fn create(dir: &Path) -> Result<Self> {
-        let recorder = Recorder::create(dir, RecorderOptions::default())
-            .with_context(|| format!("creating the bag {}", dir.display()))?;
-        let q = QosSummary::default;
+impl BridgeBag {
+    fn create(dir: &Path) -> Result<Self, RecordingError> {
+        let rec = Recording::create(dir)?;
         Ok(Self {
-            observation: recorder.add_topic::<Observation>(topics::OBSERVATION, q())?,
-            joint_states: recorder.add_topic::<JointState>(topics::JOINT_STATES, q())?,
-            clock: recorder.add_topic::<Clock>(topics::CLOCK, q())?,
-            commands: recorder.add_topic::<Float64MultiArray>(topics::COMMANDS, q())?,
-            diagnostics: recorder
-                .add_topic::<egtqc_msgs::DiagnosticArray>(topics::DIAGNOSTICS, q())?,
-            recorder,
+            observation: rec.topic(topics::OBSERVATION)?,
+            joint_states: rec.topic(topics::JOINT_STATES)?,
+            clock: rec.topic(topics::CLOCK)?,
+            commands: rec.topic(topics::COMMANDS)?,
+            diagnostics: rec.topic(topics::DIAGNOSTICS)?,
+            rec,
         })
     }
-
-    /// Records without blocking; failures (a dead recorder) are logged, rate-limited.
-    fn record<T: egtqc_msgs::RosType>(&self, topic: TopicId, msg: &T, throttle: &mut Throttle) {
-        if let Err(e) = self.recorder.record(topic, now_ns(), msg) {
-            if let Some(n) = throttle.allow(Instant::now()) {
-                tracing::error!("recording failed ({n} more suppressed): {e}");
-            }
-        }
-    }
 }
 
-/// Wall-clock nanoseconds, the log time rosbag2 uses.
-fn now_ns() -> u64 {
-    egtqc_msgs::Time::now().as_nanos()
-}
-
-struct Outputs {
+/// The bridge's DDS entities. Field order is drop order: entities, then the node.
+struct Shell {
     joint_states: Publisher<JointState>,
     observation: Publisher<Observation>,
     clock: Publisher<Clock>,
-    recording: Option<Recording>,
+    diagnostics: Publisher<DiagnosticArray>,
+    commands: Subscription<Float64MultiArray>,
+    reset: Server<TriggerRequest, TriggerResponse>,
+    bag: Option<BridgeBag>,
+    /// Publishes that failed.
     failures: u64,
-    throttle: Throttle,
-    record_throttle: Throttle,
+    publish_warn: Throttle,
+    command_warn: Throttle,
+    node: RosNode,
 }
 
-impl Outputs {
+impl Shell {
+    fn create(
+        context: &ros2_client::Context,
+        setup: NodeSetup,
+        opts: &BridgeOptions,
+    ) -> Result<Self, BridgeError> {
+        let mut node = RosNode::create(context, setup)?;
+        let mut shell = Self {
+            joint_states: node.publisher(topics::JOINT_STATES, control_loop_profile())?,
+            observation: node.publisher(topics::OBSERVATION, control_loop_profile())?,
+            clock: node.publisher(topics::CLOCK, control_loop_profile())?,
+            diagnostics: node.publisher(topics::DIAGNOSTICS, default_profile())?,
+            commands: node.subscription(topics::COMMANDS, default_profile())?,
+            reset: node.server::<Trigger>(topics::RESET, default_profile())?,
+            bag: match &opts.record {
+                Some(dir) => Some(BridgeBag::create(&dir.join(topics::SIM_BRIDGE_NODE))?),
+                None => None,
+            },
+            failures: 0,
+            publish_warn: Throttle::new(Duration::from_secs(1)),
+            command_warn: Throttle::new(Duration::from_secs(1)),
+            node,
+        };
+        shell.node.start_spinner()?;
+        Ok(shell)
+    }
+
+    /// Every command that arrived, in order (recorded whether or not the bridge takes it).
+    fn take_commands(&mut self, bridge: &mut Bridge, now: Instant) {
+        loop {
+            match self.commands.take() {
+                Ok(Some((msg, _))) => {
+                    if let Some(bag) = &mut self.bag {
+                        bag.rec.record(bag.commands, &msg);
+                    }
+                    if let Err(e) = bridge.offer_command(&msg.data, now) {
+                        if let Some(n) = self.command_warn.allow(now) {
+                            tracing::warn!("rejected command ({n} more suppressed): {e}");
+                        }
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    bridge.count_malformed();
+                    if let Some(n) = self.command_warn.allow(now) {
+                        tracing::warn!("undecodable command ({n} more suppressed): {e:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// `reset` requests: a new episode each, answered with its number.
+    fn serve_resets(&mut self, bridge: &mut Bridge) {
+        while let Ok(Some((id, _))) = self.reset.receive_request() {
+            let first = bridge.reset();
+            let episode = first.episode;
+            self.publish_step(bridge, vec![first]);
+            let response = TriggerResponse {
+                success: true,
+                message: format!("started episode {episode}"),
+            };
+            if let Err(e) = self.reset.send_response(id, response) {
+                tracing::warn!("reset response not sent: {e:?}");
+            }
+        }
+    }
+
+    fn apply_parameter_changes(&self, params: &mut BridgeParams) {
+        for change in self.node.parameter_changes() {
+            if let Err(e) = params.set(&change.name, &change.value) {
+                tracing::warn!("parameter {} not applied: {e}", change.name);
+            }
+        }
+    }
+
+    /// One control step; a failing step starts a new episode.
+    fn step(&mut self, bridge: &mut Bridge, now: Instant, timeout: Duration) {
+        match bridge.step(now, timeout) {
+            Ok(observations) => self.publish_step(bridge, observations),
+            Err(e) => {
+                tracing::error!("task step failed, starting a new episode: {e}");
+                let first = bridge.reset();
+                self.publish_step(bridge, vec![first]);
+            }
+        }
+    }
+
+    /// The observations of a step, then `/joint_states` and `/clock` of the state after it.
     fn publish_step(&mut self, bridge: &Bridge, observations: Vec<Observation>) {
         let joints = bridge.joint_state();
         let clock = bridge.clock();
-        if let Some(rec) = &self.recording {
+        if let Some(bag) = &mut self.bag {
             for obs in &observations {
-                rec.record(rec.observation, obs, &mut self.record_throttle);
+                bag.rec.record(bag.observation, obs);
             }
-            rec.record(rec.joint_states, &joints, &mut self.record_throttle);
-            rec.record(rec.clock, &clock, &mut self.record_throttle);
+            bag.rec.record(bag.joint_states, &joints);
+            bag.rec.record(bag.clock, &clock);
         }
         for obs in observations {
             let r = self.observation.publish(obs).map_err(|e| format!("{e:?}"));
@@ -161,236 +298,31 @@ impl Outputs {
         self.check(r, topics::CLOCK);
     }
 
-    fn record_command(&mut self, msg: &Float64MultiArray) {
-        if let Some(rec) = &self.recording {
-            rec.record(rec.commands, msg, &mut self.record_throttle);
+    fn publish_diagnostics(&mut self, array: DiagnosticArray) {
+        if let Some(bag) = &mut self.bag {
+            bag.rec.record(bag.diagnostics, &array);
         }
-    }
-
-    fn record_diagnostics(&mut self, msg: &egtqc_msgs::DiagnosticArray) {
-        if let Some(rec) = &self.recording {
-            rec.record(rec.diagnostics, msg, &mut self.record_throttle);
+        if let Err(e) = self.diagnostics.publish(array) {
+            tracing::debug!("diagnostics not published: {e:?}");
         }
     }
 
     fn check(&mut self, result: Result<(), String>, topic: &str) {
         if let Err(e) = result {
             self.failures += 1;
-            if let Some(n) = self.throttle.allow(Instant::now()) {
+            if let Some(n) = self.publish_warn.allow(Instant::now()) {
                 tracing::warn!("publishing on {topic} failed ({n} more suppressed): {e}");
             }
         }
     }
-}
 
-/// Runs the bridge until SIGINT/SIGTERM or the end of `opts.duration`.
-///
-/// # Errors
-/// The task or the DDS entities cannot be created.
-pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary> {
-    let env = egtqc_tasks::make(&opts.task).with_context(|| format!("task {}", opts.task))?;
-    let mut bridge = Bridge::new(env, opts.seed);
-    let period = Duration::from_secs_f64(bridge.env().control_timestep());
-    let stop = Stop::install(opts.duration)?;
-
-    let context = open_context(opts.domain_id, &opts.network)?;
-    let mut node = RosNode::create(&context, setup)?;
-    let mut out = Outputs {
-        joint_states: node.publisher(topics::JOINT_STATES, control_loop_profile())?,
-        observation: node.publisher(topics::OBSERVATION, control_loop_profile())?,
-        clock: node.publisher(topics::CLOCK, control_loop_profile())?,
-        recording: match &opts.record {
-            Some(dir) => Some(Recording::create(&dir.join(topics::SIM_BRIDGE_NODE))?),
+    /// Finishes the bag, then drops the entities and the node in order.
+    fn close(mut self) -> Result<Option<egtqc_bag::RecordStats>, BridgeError> {
+        let recorded = match self.bag.take() {
+            Some(bag) => Some(bag.rec.finish()?),
             None => None,
-        },
-        failures: 0,
-        throttle: Throttle::new(Duration::from_secs(1)),
-        record_throttle: Throttle::new(Duration::from_secs(1)),
-    };
-    let diagnostics_pub =
-        node.publisher::<egtqc_msgs::DiagnosticArray>(topics::DIAGNOSTICS, default_profile())?;
-    let commands = node.subscription::<Float64MultiArray>(topics::COMMANDS, default_profile())?;
-    let reset = node.server::<Trigger>(topics::RESET, default_profile())?;
-    node.start_spinner()?;
-    tracing::info!(
-        "sim_bridge {} on ROS domain {} ({:?}): task {}, control period {:.1} ms",
-        node.fully_qualified_name(),
-        opts.domain_id,
-        opts.network,
-        opts.task,
-        period.as_secs_f64() * 1e3
-    );
-
-    let mut timing = LoopTiming::default();
-    let mut bad_command_log = Throttle::new(Duration::from_secs(1));
-    let mut next_tick = Instant::now();
-    let mut last_step = Instant::now();
-    let mut next_diagnostics = Instant::now() + Duration::from_secs(1);
-    out.publish_step(&bridge, vec![bridge.observation()]);
-
-    while !stop.should_stop() {
-        let now = Instant::now();
-        loop {
-            match commands.take() {
-                Ok(Some((msg, _))) => {
-                    out.record_command(&msg);
-                    if let Err(e) = bridge.offer_command(&msg.data, now) {
-                        if let Some(n) = bad_command_log.allow(now) {
-                            tracing::warn!("rejected command ({n} more suppressed): {e}");
-                        }
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    bridge.count_malformed();
-                    if let Some(n) = bad_command_log.allow(now) {
-                        tracing::warn!("undecodable command ({n} more suppressed): {e:?}");
-                    }
-                }
-            }
-        }
-        while let Ok(Some((id, _))) = reset.receive_request() {
-            let first = bridge.reset();
-            let episode = first.episode;
-            out.publish_step(&bridge, vec![first]);
-            let response = TriggerResponse {
-                success: true,
-                message: format!("started episode {episode}"),
-            };
-            if let Err(e) = reset.send_response(id, response) {
-                tracing::warn!("reset response not sent: {e:?}");
-            }
-        }
-
-        let n = node.node();
-        let realtime = params::get_bool(n, "realtime", true);
-        let timeout = Duration::from_secs_f64(params::get_f64(n, "command_timeout", 0.5));
-        let factor = params::get_f64(n, "real_time_factor", 1.0);
-        let scaled_period = period.div_f64(factor);
-        let due = if realtime {
-            now >= next_tick
-        } else {
-            // Free-run until a controller shows up, then wait for its commands.
-            bridge.has_fresh_command()
-                || now.duration_since(last_step) >= timeout
-                || bridge.counters().commands_accepted == 0
         };
-        if due {
-            if realtime {
-                timing.record(now.duration_since(next_tick), scaled_period);
-                next_tick += scaled_period;
-                if next_tick < now {
-                    next_tick = now + scaled_period; // re-base after an overrun
-                }
-            } else {
-                next_tick = now;
-            }
-            match bridge.step(now, timeout) {
-                Ok(observations) => out.publish_step(&bridge, observations),
-                Err(e) => {
-                    tracing::error!("task step failed, starting a new episode: {e}");
-                    let first = bridge.reset();
-                    out.publish_step(&bridge, vec![first]);
-                }
-            }
-            last_step = now;
-        }
-
-        if now >= next_diagnostics {
-            next_diagnostics = now + Duration::from_secs(1);
-            let array = diagnostics_message(&bridge, &opts.task, &timing, out.failures, realtime);
-            out.record_diagnostics(&array);
-            if let Err(e) = diagnostics_pub.publish(array) {
-                tracing::debug!("diagnostics not published: {e:?}");
-            }
-        }
-
-        let wait = if realtime {
-            next_tick
-                .saturating_duration_since(Instant::now())
-                .min(Duration::from_millis(1))
-        } else {
-            Duration::from_micros(100)
-        };
-        std::thread::sleep(wait);
+        drop(self);
+        Ok(recorded)
     }
-
-    let recorded = match out.recording.take() {
-        Some(rec) => {
-            let stats = rec.recorder.finish().context("finishing the bag")?;
-            tracing::info!(
-                "recorded {} messages into {} ({} dropped)",
-                stats.bag.message_count,
-                opts.record
-                    .as_deref()
-                    .unwrap_or(Path::new(""))
-                    .join(topics::SIM_BRIDGE_NODE)
-                    .display(),
-                stats.dropped
-            );
-            Some(stats)
-        }
-        None => None,
-    };
-    let c = bridge.counters();
-    Ok(RunSummary {
-        recorded_messages: recorded.as_ref().map_or(0, |s| s.bag.message_count),
-        recording_dropped: recorded.as_ref().map_or(0, |s| s.dropped),
-        steps: c.steps,
-        episodes: c.episodes,
-        commands_accepted: c.commands_accepted,
-        commands_rejected: c.commands_wrong_length + c.commands_non_finite,
-        watchdog_steps: c.watchdog_steps,
-        malformed: c.malformed,
-        publish_failures: out.failures,
-        timing: timing.summary(),
-    })
-}
-
-fn diagnostics_message(
-    bridge: &Bridge,
-    task: &str,
-    timing: &LoopTiming,
-    publish_failures: u64,
-    realtime: bool,
-) -> egtqc_msgs::DiagnosticArray {
-    let c = bridge.counters();
-    let t = timing.summary();
-    let rejected = c.commands_wrong_length + c.commands_non_finite + c.malformed;
-    let (level, message) = if rejected > 0 {
-        (
-            DiagnosticLevel::Warn,
-            format!("{rejected} commands rejected"),
-        )
-    } else if c.watchdog_steps > 0 && c.commands_accepted > 0 {
-        (
-            DiagnosticLevel::Warn,
-            format!("{} steps without a fresh command", c.watchdog_steps),
-        )
-    } else {
-        (DiagnosticLevel::Ok, "running".to_string())
-    };
-    let values = vec![
-        KeyValue::new("task", task),
-        KeyValue::new("realtime", realtime),
-        KeyValue::new("steps", c.steps),
-        KeyValue::new("episodes", c.episodes),
-        KeyValue::new("commands_accepted", c.commands_accepted),
-        KeyValue::new("commands_wrong_length", c.commands_wrong_length),
-        KeyValue::new("commands_non_finite", c.commands_non_finite),
-        KeyValue::new("commands_malformed", c.malformed),
-        KeyValue::new("commands_clipped", c.commands_clipped),
-        KeyValue::new("watchdog_steps", c.watchdog_steps),
-        KeyValue::new("publish_failures", publish_failures),
-        KeyValue::new("loop_late_p50_us", format!("{:.1}", t.p50_us)),
-        KeyValue::new("loop_late_p99_us", format!("{:.1}", t.p99_us)),
-        KeyValue::new("loop_overruns", t.overruns),
-    ];
-    diagnostics::array(vec![diagnostics::status(
-        level,
-        "sim_bridge: simulation",
-        message,
-        task,
-        values,
-    )])
 }

@@ -13,9 +13,13 @@ pub struct LoopTiming {
 /// Percentiles of lateness, in microseconds.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TimingSummary {
+    /// Ticks measured.
     pub ticks: usize,
+    /// Median lateness.
     pub p50_us: f64,
+    /// 99th percentile of lateness.
     pub p99_us: f64,
+    /// Largest lateness.
     pub max_us: f64,
     /// Ticks that started more than one period late (the schedule was then re-based).
     pub overruns: u64,

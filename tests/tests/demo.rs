@@ -1,6 +1,7 @@
 //! The README's first command in a shortened mode: `egtqc demo` on Pendulum with a small
 //! training budget and a short online phase, end to end (train → both nodes over DDS with
-//! online learning and recording → bag evaluation), then the artifacts are checked.
+//! online learning and recording → bag evaluation), then the artifacts are checked,
+//! timings.json with every phase among them.
 
 use std::process::Command;
 
@@ -23,6 +24,9 @@ fn shortened_demo_produces_a_loadable_checkpoint_bags_and_a_report() {
             "400",
             "--online-seconds",
             "10",
+            // What `cargo xtask demo` passes: the times of its provision and build phases.
+            "--prior-phase=provision=1.5",
+            "--prior-phase=build=2.5",
             "--out",
         ])
         .arg(&out)
@@ -76,6 +80,50 @@ fn shortened_demo_produces_a_loadable_checkpoint_bags_and_a_report() {
         stdout.contains("report:") && stdout.contains("checkpoint (after online):"),
         "{stdout}"
     );
+
+    // Every phase is timed: headers and durations as it goes, then the table, then the file.
+    let phases = ["provision", "build", "train", "serve+record", "evaluate"];
+    for (i, name) in phases.iter().enumerate().skip(2) {
+        let n = i + 1;
+        assert!(
+            stderr.contains(&format!("=== demo {n}/5 {name}: "))
+                && stderr.contains(&format!("=== demo {n}/5 {name}: done in ")),
+            "no header or duration for phase {n} {name}:\n{stderr}"
+        );
+    }
+    assert!(stdout.contains("=== demo: time per phase"), "{stdout}");
+    for name in phases {
+        assert!(
+            stdout.lines().any(|l| l.contains(&format!("/5  {name} "))),
+            "{name} not in the table:\n{stdout}"
+        );
+    }
+    assert!(
+        stdout.lines().any(|l| l.trim_start().starts_with("total ")),
+        "{stdout}"
+    );
+    let timings: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("timings.json")).unwrap()).unwrap();
+    let listed = timings["phases"].as_array().expect("phases array");
+    let names: Vec<&str> = listed.iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(names, phases, "{timings}");
+    let mut sum = 0.0;
+    for (i, p) in listed.iter().enumerate() {
+        assert_eq!(p["number"].as_u64(), Some(i as u64 + 1), "{timings}");
+        let seconds = p["seconds"].as_f64().expect("seconds");
+        assert!(seconds > 0.0, "{timings}");
+        sum += seconds;
+    }
+    assert_eq!(
+        listed[1]["seconds"].as_f64(),
+        Some(2.5),
+        "prior phases kept"
+    );
+    // The online phase lasts at least its --online-seconds.
+    assert!(listed[3]["seconds"].as_f64().unwrap() >= 10.0, "{timings}");
+    let total = timings["total_seconds"].as_f64().expect("total_seconds");
+    assert!((total - sum).abs() < 1e-6, "{timings}");
+    assert_eq!(timings["complete"], true, "{timings}");
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -1,5 +1,6 @@
 //! `cargo xtask test`: the CI gate (formatting, lints, tests). First runs the default
-//! `cargo xtask provision` (libmujoco and the model assets, which need `python3` with pip).
+//! `cargo xtask provision` ([`provision::Parts::Tests`]: libmujoco, the model assets and the
+//! test venvs; needs `python3` with pip).
 
 use crate::provision;
 use crate::util::{self, Error, Result};
@@ -12,7 +13,7 @@ pub fn run_cli(args: &[String]) -> Result<()> {
 }
 
 pub fn run() -> Result<()> {
-    provision::run(provision::Options::default())?;
+    provision::run(provision::Parts::Tests)?;
 
     util::header("cargo fmt --all -- --check");
     util::run(util::cargo().args(["fmt", "--all", "--", "--check"]))?;

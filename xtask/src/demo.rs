@@ -1,8 +1,17 @@
-//! `cargo xtask demo`: provisions what is missing, builds everything, and runs `egtqc demo`:
-//! train EG-TQC on the embedded default (fetch:reach), serve it on ROS 2 with sim_bridge
-//! standing in for the robot while it keeps learning, record the session, evaluate the bag.
-//! Flags are passed through (`--task`, `--train-steps`, `--online-seconds`, `--reuse`,
-//! `--out`, `--seed`).
+//! `cargo xtask demo`, in five numbered, timed phases:
+//!
+//! 1. `provision`: what the demo needs and is missing: libmujoco and the model assets only
+//!    ([`provision::Parts::Demo`]; the demo's nodes are Rust, so none of the test venvs);
+//! 2. `build`: the binaries the demo runs, in release: `egtqc` (which also launches the nodes
+//!    and evaluates the bags in-process), `egtqc_node` and `sim_bridge` (the executables of
+//!    `launch_configs/system.launch.yaml`, found next to `egtqc`);
+//! 3. to 5. `egtqc demo`: `train` EG-TQC on the embedded default (fetch:reach),
+//!    `serve+record` it on ROS 2 with sim_bridge standing in for the robot while it keeps
+//!    learning, `evaluate` the recorded bags.
+//!
+//! Phases 1 and 2 reach `egtqc demo` as `--prior-phase NAME=SECONDS`, so its closing table
+//! and `OUT/timings.json` list all five. Flags are passed through (`--task`,
+//! `--train-steps`, `--online-seconds`, `--reuse`, `--out`, `--seed`, `--launch-file`).
 
 use std::path::Path;
 
@@ -42,14 +51,43 @@ pub fn run_cli(args: &[String]) -> Result<()> {
     run(&parse(args)?)
 }
 
+/// The packages whose binaries the demo runs: `egtqc`, and the two nodes the launch file
+/// names (`exec: sim_bridge`, `exec: egtqc_node`).
+pub const DEMO_PACKAGES: [&str; 3] = ["egtqc_cli", "egtqc_node", "sim_bridge"];
+
+/// The phases: these two, then the three of `egtqc demo`.
+const PHASES: usize = 5;
+
+/// `cargo build --release -p egtqc_cli -p egtqc_node -p sim_bridge --bins`.
+fn build_command() -> std::process::Command {
+    let mut c = util::cargo();
+    c.args(["build", "--release"]);
+    for p in DEMO_PACKAGES {
+        c.args(["-p", p]);
+    }
+    c.arg("--bins");
+    c
+}
+
 pub fn run(args: &[String]) -> Result<()> {
-    provision::run(provision::Options::default())?;
-    util::header("demo: building the workspace (release)");
-    util::run(util::cargo().args(["build", "--release", "--workspace", "--bins"]))?;
-    util::header("demo: egtqc demo");
+    let parts = provision::Parts::Demo;
+    let provision_s = util::phase(1, PHASES, "provision", parts.describe(), || {
+        provision::run(parts)
+    })?;
+    let build_s = util::phase(
+        2,
+        PHASES,
+        "build",
+        "egtqc, egtqc_node and sim_bridge (release)",
+        || util::run(&mut build_command()),
+    )?;
     let bin = util::target_dir().join("release").join("egtqc");
     let mut c = std::process::Command::new(bin);
-    c.arg("demo").args(args).current_dir(util::root());
+    c.arg("demo")
+        .arg(format!("--prior-phase=provision={provision_s:.3}"))
+        .arg(format!("--prior-phase=build={build_s:.3}"))
+        .args(args)
+        .current_dir(util::root());
     // A demo domain, unless the user picked one: keeps it apart from ROS 2 systems on 0.
     if std::env::var_os("ROS_DOMAIN_ID").is_none() {
         c.env("ROS_DOMAIN_ID", "42");
@@ -77,6 +115,24 @@ mod tests {
         assert!(parse(&[]).unwrap().is_empty());
         let a = args(&["--task", "pendulum", "--online-seconds=20", "--reuse"]);
         assert_eq!(parse(&a).unwrap(), a);
+    }
+
+    #[test]
+    fn builds_only_what_the_demo_runs() {
+        let line = util::display(&build_command());
+        assert!(
+            line.ends_with("build --release -p egtqc_cli -p egtqc_node -p sim_bridge --bins"),
+            "{line}"
+        );
+        // The launch file's executables are among the packages built.
+        let launch =
+            util::read_to_string(&util::root().join("launch_configs/system.launch.yaml")).unwrap();
+        for exec in launch
+            .lines()
+            .filter_map(|l| l.trim().strip_prefix("exec:"))
+        {
+            assert!(DEMO_PACKAGES.contains(&exec.trim()), "{exec}");
+        }
     }
 
     #[test]

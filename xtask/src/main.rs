@@ -21,17 +21,20 @@ const USAGE: &str = "\
 usage: cargo xtask <command> [options]
 
 commands:
-  provision [--bench]          fill the ignored cache .cache/ (needs python3 with pip): libmujoco
+  provision [--demo | --bench] fill the ignored cache .cache/ (needs python3 with pip): libmujoco
                                3.17.0 and the dm_control / Fetch model assets from PyPI wheels,
                                the rclpy venv and egtqc_msgs interfaces, the bag-reader venv and
                                the reference-environment venv (dm_control, gymnasium-robotics);
-                               with --bench also the torch + sb3-contrib venv
+                               with --demo only libmujoco and the model assets (what the demo
+                               needs); with --bench also the torch + sb3-contrib venv
   test                         provision, then cargo fmt --check, clippy -D warnings, build the
                                binaries and cargo test (all --release)
   demo [--task T] [--train-steps N] [--online-seconds S] [--reuse] [--out DIR] [--seed S]
-       [--launch-file F]       provision, build, then `egtqc demo`: train EG-TQC (default
+       [--launch-file F]       in 5 timed phases: provision --demo, build egtqc, egtqc_node and
+                               sim_bridge (release), then `egtqc demo`: train EG-TQC (default
                                fetch:reach), serve it on ROS 2 with sim_bridge while it keeps
-                               learning, record the session and evaluate the bag
+                               learning and recording, evaluate the bags; ends with a table of
+                               the phase times (also in OUT/timings.json, OUT = runs/demo)
   bench [update|learning|env|ros|bag|all] [--quick]
                                update throughput vs SB3 TQC, the Pendulum learning benchmark,
                                env steps/s vs dm_control / Gymnasium-Robotics, ROS 2 latency and

@@ -1,6 +1,7 @@
-//! `cargo xtask provision [--bench]`: prepares the ignored cache `.cache/`.
+//! `cargo xtask provision [--demo | --bench]`: prepares the ignored cache `.cache/`.
 //!
-//! By default it provisions what building and testing `egtqc_core` needs:
+//! What it provisions is a [`Parts`]. `--demo` ([`Parts::Demo`], what `cargo xtask demo`
+//! uses) provisions only what building and running the binaries needs:
 //!
 //! - `.cache/mujoco/<MUJOCO_VERSION>/lib/libmujoco.so.<MUJOCO_VERSION>` (+ `libmujoco.so`
 //!   symlink), taken from the `mujoco` wheel on PyPI; its license files sit in
@@ -14,6 +15,10 @@
 //! Wheels are fetched with `python3 -m pip download --no-deps --only-binary=:all:` and
 //! unpacked with Python's `zipfile`, so xtask stays std-only. Each package is staged under
 //! `.cache/tmp/` and moved into place, then stamped; a present stamp skips the package.
+//!
+//! By default ([`Parts::Tests`], what `cargo xtask test` uses) it also creates the Python
+//! environments the tests check against:
+//!
 //! - `.cache/venvs/ros` and `.cache/ros/egtqc_msgs`: rclpy and the egtqc_msgs interfaces, for
 //!   the ROS 2 interop tests (see `ros.rs`).
 //! - `.cache/venvs/bag`: the Python bag readers the MCAP tests check our bags with.
@@ -34,20 +39,65 @@ pub const DM_CONTROL_VERSION: &str = "1.0.50";
 /// `gymnasium-robotics` release whose Fetch assets are provisioned.
 pub const GYMNASIUM_ROBOTICS_VERSION: &str = "1.4.2";
 
+/// What `provision` fills in. Each part includes the ones before it.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Parts {
+    /// libmujoco and the model assets: what building and running the binaries needs, and all
+    /// that `cargo xtask demo` provisions (its nodes are Rust; nothing in it runs Python).
+    /// `cargo xtask provision --demo`.
+    Demo,
+    /// Also the rclpy venv with the egtqc_msgs interfaces, the bag-reader venv and the
+    /// reference-environment venv: everything `cargo xtask test` needs. The default of
+    /// `cargo xtask provision`.
+    #[default]
+    Tests,
+    /// Also the torch + sb3-contrib venv of `cargo xtask bench`. `cargo xtask provision --bench`.
+    Bench,
+}
+
+impl Parts {
+    /// What the parts are, for messages.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Parts::Demo => "libmujoco and the model assets",
+            Parts::Tests => "libmujoco, the model assets and the test venvs",
+            Parts::Bench => "libmujoco, the model assets, the test venvs and the torch venv",
+        }
+    }
+}
+
+/// The older way to say [`Parts::Tests`] or, with `bench`, [`Parts::Bench`]; [`run`] takes
+/// it as well as a [`Parts`] (`cargo xtask bench` passes `Options { bench: true }`).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct Options {
     /// Also provision what `cargo xtask bench` needs (the Python venvs).
     pub bench: bool,
 }
 
-pub fn run_cli(args: &[String]) -> Result<()> {
-    let mut opts = Options::default();
+impl From<Options> for Parts {
+    fn from(opts: Options) -> Self {
+        if opts.bench {
+            Parts::Bench
+        } else {
+            Parts::Tests
+        }
+    }
+}
+
+/// `cargo xtask provision [--demo | --bench]`.
+pub fn parse(args: &[String]) -> Result<Parts> {
+    let mut demo = false;
+    let mut bench = false;
     let mut it = Args::new(args);
     while let Some(arg) = it.next_arg() {
         match arg {
             Arg::Flag("bench", v) => {
                 util::no_value("bench", v)?;
-                opts.bench = true;
+                bench = true;
+            }
+            Arg::Flag("demo", v) => {
+                util::no_value("demo", v)?;
+                demo = true;
             }
             Arg::Flag(name, _) => {
                 return Err(Error::usage(format!("provision: unknown option --{name}")))
@@ -59,10 +109,23 @@ pub fn run_cli(args: &[String]) -> Result<()> {
             }
         }
     }
-    run(opts)
+    match (demo, bench) {
+        (true, true) => Err(Error::usage(
+            "provision: --demo (only what the demo needs) and --bench (everything, plus the \
+             benchmark venv) exclude each other",
+        )),
+        (true, false) => Ok(Parts::Demo),
+        (false, true) => Ok(Parts::Bench),
+        (false, false) => Ok(Parts::Tests),
+    }
 }
 
-pub fn run(opts: Options) -> Result<()> {
+pub fn run_cli(args: &[String]) -> Result<()> {
+    run(parse(args)?)
+}
+
+pub fn run(parts: impl Into<Parts>) -> Result<()> {
+    let parts = parts.into();
     util::header("provision: cache directory");
     let cache = ensure_cache_dir()?;
     println!("cache: {}", util::rel(&cache));
@@ -79,18 +142,24 @@ pub fn run(opts: Options) -> Result<()> {
     }
     println!("assets: {}", util::rel(&assets_dir()));
 
-    util::header("provision: ROS 2 peer (rclpy venv, egtqc_msgs interfaces)");
-    crate::ros::ensure()?;
+    if parts >= Parts::Tests {
+        util::header("provision: ROS 2 peer (rclpy venv, egtqc_msgs interfaces)");
+        crate::ros::ensure()?;
 
-    util::header("provision: bag-reader venv (rosbags, mcap-ros2-support)");
-    let python = ensure_bag_venv()?;
-    println!("python: {}", util::rel(&python));
+        util::header("provision: bag-reader venv (rosbags, mcap-ros2-support)");
+        let python = ensure_bag_venv()?;
+        println!("python: {}", util::rel(&python));
 
-    util::header("provision: reference-environment venv (dm_control, gymnasium-robotics)");
-    let python = ensure_parity_venv()?;
-    println!("python: {}", util::rel(&python));
+        util::header("provision: reference-environment venv (dm_control, gymnasium-robotics)");
+        let python = ensure_parity_venv()?;
+        println!("python: {}", util::rel(&python));
 
-    if opts.bench {
+        util::header("provision: rliable venv (the reference of `egtqc report`'s statistics)");
+        let python = ensure_rliable_venv()?;
+        println!("python: {}", util::rel(&python));
+    }
+
+    if parts >= Parts::Bench {
         util::header("provision: torch venv for benchmarks");
         let python = ensure_torch_venv()?;
         println!("python: {}", util::rel(&python));
@@ -625,6 +694,17 @@ pub fn ensure_torch_venv() -> Result<PathBuf> {
     ensure_venv(&torch_venv_dir(), &requirements)
 }
 
+/// Creates `.cache/venvs/rliable` with `tools/rliable_check/requirements.txt`: rliable 1.2.0,
+/// which `cli/tests/report.rs` checks `egtqc report`'s statistics against.
+pub fn ensure_rliable_venv() -> Result<PathBuf> {
+    let req_path = util::root()
+        .join("tools")
+        .join("rliable_check")
+        .join("requirements.txt");
+    let requirements = util::read_to_string(&req_path)?;
+    ensure_venv(&cache_dir().join("venvs").join("rliable"), &requirements)
+}
+
 /// Creates `.cache/venvs/bag` with `tools/bag_check/requirements.txt`: the Python bag readers
 /// `bag/tests/bag_python.rs` checks our bags against.
 pub fn ensure_bag_venv() -> Result<PathBuf> {
@@ -704,6 +784,25 @@ mod tests {
         assert_eq!(tree.target("a/x/y.stl").as_deref(), Some("b/x/y.stl"));
         assert_eq!(tree.target("a/x/"), None);
         assert_eq!(tree.target("a/../evil"), None);
+    }
+
+    fn parse_args(args: &[&str]) -> Result<Parts> {
+        parse(&args.iter().map(|a| a.to_string()).collect::<Vec<_>>())
+    }
+
+    #[test]
+    fn flags_pick_the_parts() {
+        assert_eq!(parse_args(&[]).unwrap(), Parts::Tests);
+        assert_eq!(Parts::default(), Parts::Tests);
+        assert_eq!(parse_args(&["--demo"]).unwrap(), Parts::Demo);
+        assert_eq!(parse_args(&["--bench"]).unwrap(), Parts::Bench);
+        assert!(parse_args(&["--demo", "--bench"]).is_err());
+        assert!(parse_args(&["--demo=1"]).is_err());
+        assert!(parse_args(&["--tests"]).is_err());
+        assert_eq!(Parts::from(Options { bench: true }), Parts::Bench);
+        assert_eq!(Parts::from(Options::default()), Parts::Tests);
+        // Each part includes the ones before it.
+        assert!(Parts::Demo < Parts::Tests && Parts::Tests < Parts::Bench);
     }
 
     #[test]

@@ -75,6 +75,37 @@ pub fn header(text: &str) {
     println!("==> {text}");
 }
 
+/// `12.3 s` below a minute, else `4 min 05 s` (the format `egtqc demo` prints too).
+pub fn format_duration(seconds: f64) -> String {
+    if seconds < 59.95 {
+        format!("{seconds:.1} s")
+    } else {
+        let whole = seconds.round() as u64;
+        format!("{} min {:02} s", whole / 60, whole % 60)
+    }
+}
+
+/// Runs `f` as phase `n` of `count`, `name`, between the headers `=== demo N/M NAME: what`
+/// and `=== demo N/M NAME: done in DURATION` (the format of `egtqc demo`'s own phases);
+/// returns the seconds it took.
+pub fn phase(
+    n: usize,
+    count: usize,
+    name: &str,
+    what: &str,
+    f: impl FnOnce() -> Result<()>,
+) -> Result<f64> {
+    println!("\n=== demo {n}/{count} {name}: {what}");
+    let start = std::time::Instant::now();
+    f()?;
+    let seconds = start.elapsed().as_secs_f64();
+    println!(
+        "=== demo {n}/{count} {name}: done in {}",
+        format_duration(seconds)
+    );
+    Ok(seconds)
+}
+
 /// Renders a command line for messages, quoting arguments where needed.
 pub fn display(c: &Command) -> String {
     let mut s = quote(&c.get_program().to_string_lossy());
@@ -215,5 +246,18 @@ pub fn no_value(name: &str, inline: Option<&str>) -> Result<()> {
     match inline {
         Some(_) => Err(Error::usage(format!("--{name} takes no value"))),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn durations_read_well() {
+        assert_eq!(format_duration(0.04), "0.0 s");
+        assert_eq!(format_duration(41.26), "41.3 s");
+        assert_eq!(format_duration(59.96), "1 min 00 s");
+        assert_eq!(format_duration(926.4), "15 min 26 s");
     }
 }

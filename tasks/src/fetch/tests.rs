@@ -181,3 +181,48 @@ fn snapshots_after_reset_replay_exactly() {
         assert!(matches!(t.restore(&short), Err(EnvError::State(_))));
     }
 }
+
+/// The goal rule a checkpoint stores is Fetch's reward and success test, bit for bit, on
+/// seeded random goal pairs at distances around the threshold (and exactly on it).
+#[test]
+fn the_goal_rule_is_fetchs_reward_and_success_bit_for_bit() {
+    let mut rng = Rng::seed_from_u64(2024);
+    let mut pairs: Vec<([f64; 3], [f64; 3])> = vec![
+        ([0.0; 3], [DISTANCE_THRESHOLD, 0.0, 0.0]),
+        ([0.0; 3], [0.0, 0.0, -DISTANCE_THRESHOLD]),
+        ([1.3, 0.75, 0.42], [1.3, 0.75, 0.42]),
+    ];
+    for _ in 0..20_000 {
+        let achieved = [
+            rng.uniform_range(1.0, 1.6),
+            rng.uniform_range(0.4, 1.1),
+            rng.uniform_range(0.4, 0.9),
+        ];
+        // A random direction, at a distance within ±20 % of the threshold.
+        let dir = [rng.normal(), rng.normal(), rng.normal()];
+        let norm = GoalRule::distance(&dir, &[0.0; 3]).max(1e-12);
+        let r = DISTANCE_THRESHOLD * rng.uniform_range(0.8, 1.2);
+        let desired = [0, 1, 2].map(|i| achieved[i] + dir[i] / norm * r);
+        pairs.push((achieved, desired));
+    }
+    let (mut inside, mut outside) = (0, 0);
+    for (a, d) in &pairs {
+        let reward = GoalReward::compute_reward(&GOAL_RULE, a, d);
+        assert_eq!(
+            reward.to_bits(),
+            compute_reward(a, d).to_bits(),
+            "{a:?} {d:?}"
+        );
+        assert_eq!(GOAL_RULE.is_success(a, d), is_success(a, d), "{a:?} {d:?}");
+        if is_success(a, d) {
+            inside += 1;
+        } else {
+            outside += 1;
+        }
+    }
+    assert!(inside > 5_000 && outside > 5_000, "{inside} / {outside}");
+    // Exactly on the threshold: reward 0 (not beyond it), yet no success (not within it).
+    let on = ([0.0; 3], [DISTANCE_THRESHOLD, 0.0, 0.0]);
+    assert_eq!(GoalReward::compute_reward(&GOAL_RULE, &on.0, &on.1), 0.0);
+    assert!(!GOAL_RULE.is_success(&on.0, &on.1));
+}

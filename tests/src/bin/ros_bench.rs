@@ -60,12 +60,12 @@ fn scratch() -> PathBuf {
 
 /// µs per `Policy::decide` (deterministic, Pendulum-sized input, default 2×256 networks).
 fn inference(checkpoint: &Path, n: usize) -> Value {
-    let loaded = egtqc_node::node::load(checkpoint, None).expect("load checkpoint");
+    let loaded = egtqc_node::load::load(checkpoint, None).expect("load checkpoint");
     let kept = loaded.checkpoint.meta.config.learner.kept_atoms();
     let mut policy = Policy::new(
         Snapshot::of(&loaded.checkpoint.learner, 1),
-        loaded.spec.clone(),
-        loaded.goal_dim,
+        loaded.spec(),
+        loaded.goal_dim(),
         kept,
     );
     let mut rng = Rng::seed_from_u64(0);

@@ -1,0 +1,184 @@
+//! `egtqc checkpoint`: what a checkpoint holds, and recording the task interface in
+//! checkpoints saved before checkpoints carried it.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Subcommand;
+use egtqc_core::checkpoint::{self, Checkpoint};
+use egtqc_core::env::{GoalRewardKind, TaskInterface};
+use serde_json::json;
+
+use crate::eval::checkpoint_dir;
+
+/// Subcommands of `egtqc checkpoint`.
+#[derive(Subcommand)]
+pub enum CheckpointCommand {
+    /// Record the task's interface (sizes, action bounds, control period, goal rule) in a
+    /// checkpoint saved without one, building the task named in its configuration. Only
+    /// meta.json changes; a checkpoint that already records an interface is left alone.
+    Upgrade {
+        /// Checkpoint directory (a run's `checkpoint/`, or the run directory itself).
+        dir: PathBuf,
+    },
+    /// Print the task, sizes, updates, γ_H and saved experience of a checkpoint.
+    Info {
+        /// Checkpoint directory (a run's `checkpoint/`, or the run directory itself).
+        dir: PathBuf,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Runs `egtqc checkpoint`.
+pub fn run(cmd: CheckpointCommand) -> Result<()> {
+    match cmd {
+        CheckpointCommand::Upgrade { dir } => upgrade(&checkpoint_dir(&dir)),
+        CheckpointCommand::Info { dir, json } => info(&checkpoint_dir(&dir), json),
+    }
+}
+
+fn load(dir: &Path) -> Result<Checkpoint> {
+    checkpoint::load(dir).with_context(|| format!("loading checkpoint {}", dir.display()))
+}
+
+/// One line about an interface: `fetch:reach (observation 10 + goal 3, action 4, …)`.
+fn describe(task: &TaskInterface) -> String {
+    let goal = match task.goal {
+        Some(g) => {
+            let reward = match g.reward {
+                GoalRewardKind::Sparse => "sparse",
+                GoalRewardKind::Dense => "dense",
+            };
+            format!(
+                " + goal {} ({reward} reward, success within {})",
+                g.goal_dim, g.distance_threshold
+            )
+        }
+        None => String::new(),
+    };
+    format!(
+        "{} (observation {}{goal}, action {}, {} steps per episode, {} s per step)",
+        task.name,
+        task.obs_dim,
+        task.act_dim(),
+        task.max_episode_steps,
+        task.control_timestep
+    )
+}
+
+fn upgrade(dir: &Path) -> Result<()> {
+    // The whole checkpoint, so a damaged one is reported before its sidecar is touched.
+    let ckpt = load(dir)?;
+    if let Some(task) = ckpt.task_interface() {
+        println!(
+            "{}: already records the interface of {}; left unchanged",
+            dir.display(),
+            describe(task)
+        );
+        return Ok(());
+    }
+    let name = &ckpt.meta.config.train.task;
+    let env = egtqc_tasks::make(name).with_context(|| format!("building task {name}"))?;
+    let task = TaskInterface::of(env.as_ref());
+    let (_, changed) = checkpoint::record_task_interface(dir, &task)
+        .with_context(|| format!("recording the interface of {name} in {}", dir.display()))?;
+    if changed {
+        println!(
+            "{}: recorded the interface of {} in {} (tensor files unchanged)",
+            dir.display(),
+            describe(&task),
+            checkpoint::META_FILE
+        );
+    } else {
+        println!(
+            "{}: already records an interface; left unchanged",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// What the checkpoint holds of experience: kind and size.
+fn replay(ckpt: &Checkpoint) -> Option<(&'static str, usize, Option<usize>)> {
+    match (&ckpt.replay, &ckpt.her) {
+        (Some(r), _) => Some(("plain", r.len(), None)),
+        (None, Some(h)) => Some((
+            "hindsight",
+            h.len() + h.in_progress_len(),
+            Some(h.episodes()),
+        )),
+        (None, None) => None,
+    }
+}
+
+fn info(dir: &Path, as_json: bool) -> Result<()> {
+    let ckpt = load(dir)?;
+    let meta = &ckpt.meta;
+    let learner = &ckpt.learner;
+    let lc = learner.config();
+    let gamma = learner.discount().gamma();
+    let alpha = learner.temperature().alpha();
+    let replay = replay(&ckpt);
+    if as_json {
+        let progress = meta
+            .progress
+            .as_ref()
+            .map(|p| json!({"step": p.step, "episodes": p.episodes}));
+        let replay = replay.map(
+            |(kind, rows, episodes)| json!({"kind": kind, "rows": rows, "episodes": episodes}),
+        );
+        println!(
+            "{}",
+            json!({
+                "checkpoint": dir.display().to_string(),
+                "task": meta.config.train.task,
+                "interface": meta.task,
+                "algo": meta.config.algo().name(),
+                "obs_dim": meta.obs_dim,
+                "act_dim": meta.act_dim,
+                "actor_hidden": lc.actor_hidden,
+                "critic_hidden": lc.critic_hidden,
+                "critics": lc.critics,
+                "atoms": lc.atoms,
+                "updates": meta.updates,
+                "gamma_h": gamma,
+                "alpha": alpha,
+                "progress": progress,
+                "replay": replay,
+            })
+        );
+        return Ok(());
+    }
+    println!("checkpoint {}", dir.display());
+    match &meta.task {
+        Some(task) => println!("task: {}", describe(task)),
+        None => println!(
+            "task: {} (no interface recorded; `egtqc checkpoint upgrade` adds it)",
+            meta.config.train.task
+        ),
+    }
+    println!(
+        "networks: {} inputs, {} actions; actor {:?}, {} critics {:?} × {} atoms ({})",
+        meta.obs_dim,
+        meta.act_dim,
+        lc.actor_hidden,
+        lc.critics,
+        lc.critic_hidden,
+        lc.atoms,
+        meta.config.algo().name()
+    );
+    println!("updates: {}, γ_H {gamma:.5}, α {alpha:.5}", meta.updates);
+    if let Some(p) = &meta.progress {
+        println!("progress: {} steps, {} episodes", p.step, p.episodes);
+    }
+    match replay {
+        Some((kind, rows, Some(episodes))) => {
+            println!("replay: {kind}, {rows} steps ({episodes} complete episodes)")
+        }
+        Some((kind, rows, None)) => println!("replay: {kind}, {rows} transitions"),
+        None => println!("replay: none"),
+    }
+    Ok(())
+}

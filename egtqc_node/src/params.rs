@@ -1,0 +1,224 @@
+//! The parameters of `egtqc_policy`, declared once and held as one typed value: read from the
+//! declared (possibly overridden) values at start, updated when `ros2 param set` changes one,
+//! never looked up by name in the loop.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use egtqc_ros::params::{self, ParamSpec, TypedParams};
+use ros2_client::ParameterValue;
+
+/// Most learner updates per stored transition `updates_per_step` accepts.
+pub const MAX_UPDATES_PER_STEP: i64 = 64;
+
+/// The node's parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PolicyParams {
+    /// The served checkpoint (read-only).
+    pub checkpoint: String,
+    /// Act with the mean action instead of sampling.
+    pub deterministic: bool,
+    /// Whether the learner runs updates (transitions are stored either way).
+    pub learning: bool,
+    /// Learner updates per stored transition.
+    pub updates_per_step: u64,
+    /// Without a fresh observation for this long the node commands zeros.
+    pub watchdog_timeout: Duration,
+    /// Commands are clipped to `[action_low, action_high]` when both fit the action.
+    pub action_low: Vec<f64>,
+    /// See [`PolicyParams::action_low`].
+    pub action_high: Vec<f64>,
+    /// Where `save_checkpoint` and the save on exit write (`None`: next to the checkpoint).
+    pub save_directory: Option<PathBuf>,
+    /// Save the online checkpoint on a clean shutdown (when the learner made updates).
+    pub save_on_exit: bool,
+}
+
+impl Default for PolicyParams {
+    fn default() -> Self {
+        Self {
+            checkpoint: String::new(),
+            deterministic: false,
+            learning: true,
+            updates_per_step: 1,
+            watchdog_timeout: Duration::from_millis(500),
+            action_low: Vec::new(),
+            action_high: Vec::new(),
+            save_directory: None,
+            save_on_exit: true,
+        }
+    }
+}
+
+fn read_only(_: &ParameterValue) -> Result<(), String> {
+    Err("read-only: restart the node to use another checkpoint".into())
+}
+
+fn updates_range(value: &ParameterValue) -> Result<(), String> {
+    match value {
+        ParameterValue::Integer(i) if (0..=MAX_UPDATES_PER_STEP).contains(i) => Ok(()),
+        other => Err(format!(
+            "must be an integer in 0..={MAX_UPDATES_PER_STEP}, got {other:?}"
+        )),
+    }
+}
+
+impl PolicyParams {
+    /// The parameters `ros2 param` sees, with their defaults: the action bounds are the
+    /// task's.
+    pub fn declare(checkpoint: &str, action_low: &[f64], action_high: &[f64]) -> Vec<ParamSpec> {
+        let d = Self::default();
+        vec![
+            ParamSpec::new("checkpoint", ParameterValue::String(checkpoint.into()))
+                .with_check(read_only),
+            ParamSpec::new("deterministic", ParameterValue::Boolean(d.deterministic)),
+            ParamSpec::new("learning", ParameterValue::Boolean(d.learning)),
+            ParamSpec::new("updates_per_step", ParameterValue::Integer(1))
+                .with_check(updates_range),
+            ParamSpec::new(
+                "watchdog_timeout",
+                ParameterValue::Double(d.watchdog_timeout.as_secs_f64()),
+            )
+            .with_check(params::duration_secs),
+            ParamSpec::new(
+                "action_low",
+                ParameterValue::DoubleArray(action_low.to_vec()),
+            ),
+            ParamSpec::new(
+                "action_high",
+                ParameterValue::DoubleArray(action_high.to_vec()),
+            ),
+            ParamSpec::new("save_directory", ParameterValue::String(String::new())),
+            ParamSpec::new("save_on_exit", ParameterValue::Boolean(d.save_on_exit)),
+        ]
+    }
+
+    /// Clips `action` to `[action_low, action_high]` when both have its length; a pair with
+    /// `low > high` leaves that component alone.
+    pub fn clip(&self, mut action: Vec<f64>) -> Vec<f64> {
+        let (low, high) = (&self.action_low, &self.action_high);
+        if low.len() == action.len() && high.len() == action.len() {
+            for ((a, &lo), &hi) in action.iter_mut().zip(low).zip(high) {
+                if lo <= hi {
+                    *a = a.clamp(lo, hi);
+                }
+            }
+        }
+        action
+    }
+
+    /// Where a checkpoint save writes: `save_directory`, else next to `checkpoint`.
+    pub fn save_dir(&self, checkpoint: &Path) -> PathBuf {
+        self.save_directory
+            .clone()
+            .unwrap_or_else(|| default_save_dir(checkpoint))
+    }
+}
+
+impl TypedParams for PolicyParams {
+    fn set(&mut self, name: &str, value: &ParameterValue) -> Result<(), String> {
+        match name {
+            "checkpoint" => self.checkpoint = params::as_string(value)?,
+            "deterministic" => self.deterministic = params::as_bool(value)?,
+            "learning" => self.learning = params::as_bool(value)?,
+            "updates_per_step" => {
+                updates_range(value)?;
+                self.updates_per_step = params::as_u64(value)?;
+            }
+            "watchdog_timeout" => self.watchdog_timeout = params::as_duration(value)?,
+            "action_low" => self.action_low = params::as_f64_array(value)?,
+            "action_high" => self.action_high = params::as_f64_array(value)?,
+            "save_directory" => {
+                let dir = params::as_string(value)?;
+                self.save_directory = (!dir.is_empty()).then(|| PathBuf::from(dir));
+            }
+            "save_on_exit" => self.save_on_exit = params::as_bool(value)?,
+            other => return Err(format!("`{other}` is not a parameter of egtqc_policy")),
+        }
+        Ok(())
+    }
+}
+
+/// Where `save_checkpoint` writes by default: next to the served checkpoint, never over it.
+pub fn default_save_dir(checkpoint: &Path) -> PathBuf {
+    let name = checkpoint
+        .file_name()
+        .map_or("checkpoint".into(), |n| n.to_string_lossy().into_owned());
+    checkpoint.with_file_name(format!("{name}-online"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn declared() -> PolicyParams {
+        PolicyParams::from_specs(&PolicyParams::declare("runs/x/checkpoint", &[-2.0], &[2.0]))
+            .unwrap()
+    }
+
+    #[test]
+    fn declared_values_parse_into_the_defaults() {
+        let p = declared();
+        assert_eq!(
+            p,
+            PolicyParams {
+                checkpoint: "runs/x/checkpoint".into(),
+                action_low: vec![-2.0],
+                action_high: vec![2.0],
+                ..PolicyParams::default()
+            }
+        );
+    }
+
+    #[test]
+    fn changes_are_typed_and_checked() {
+        let mut p = declared();
+        p.set("updates_per_step", &ParameterValue::Integer(4))
+            .unwrap();
+        assert_eq!(p.updates_per_step, 4);
+        assert!(p
+            .set("updates_per_step", &ParameterValue::Integer(-1))
+            .is_err());
+        assert!(p
+            .set("updates_per_step", &ParameterValue::Integer(65))
+            .is_err());
+        assert_eq!(p.updates_per_step, 4, "a refused value changes nothing");
+        p.set("watchdog_timeout", &ParameterValue::Integer(2))
+            .unwrap();
+        assert_eq!(p.watchdog_timeout, Duration::from_secs(2));
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e300] {
+            assert!(
+                p.set("watchdog_timeout", &ParameterValue::Double(bad))
+                    .is_err(),
+                "{bad}"
+            );
+        }
+        assert!(p.set("learning", &ParameterValue::Integer(1)).is_err());
+        assert!(p.set("no_such", &ParameterValue::Boolean(true)).is_err());
+        p.set("save_directory", &ParameterValue::String("/tmp/s".into()))
+            .unwrap();
+        assert_eq!(p.save_dir(Path::new("a/ck")), PathBuf::from("/tmp/s"));
+        p.set("save_directory", &ParameterValue::String(String::new()))
+            .unwrap();
+        assert_eq!(p.save_dir(Path::new("a/ck")), PathBuf::from("a/ck-online"));
+    }
+
+    #[test]
+    fn clipping_and_save_dirs() {
+        let p = PolicyParams {
+            action_low: vec![-1.0, 0.0],
+            action_high: vec![1.0, 0.5],
+            ..PolicyParams::default()
+        };
+        assert_eq!(p.clip(vec![2.0, 0.7]), [1.0, 0.5]);
+        assert_eq!(
+            p.clip(vec![2.0]),
+            [2.0],
+            "limits of another size are ignored"
+        );
+        assert_eq!(
+            default_save_dir(Path::new("runs/demo/checkpoint")),
+            PathBuf::from("runs/demo/checkpoint-online")
+        );
+    }
+}

@@ -1,0 +1,176 @@
+//! The session bag a node writes with `--record DIR`: an [`egtqc_bag::Recorder`] (serialise
+//! and `try_send`, never block the control loop) behind typed topic handles, with failures
+//! logged at most once a second instead of returned into the loop.
+
+use std::marker::PhantomData;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use egtqc_bag::{BagError, QosSummary, RecordStats, Recorder, RecorderOptions, TopicId};
+use egtqc_msgs::{RosType, Time};
+
+use crate::Throttle;
+
+/// Why a bag could not be started or finished.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    /// The bag folder or its writer could not be created.
+    #[error("creating the bag {dir}: {source}")]
+    Create {
+        /// Bag folder.
+        dir: PathBuf,
+        /// What the bag writer said.
+        #[source]
+        source: Box<BagError>,
+    },
+    /// A topic could not be added.
+    #[error("adding {topic} to the bag {dir}: {source}")]
+    Topic {
+        /// Bag folder.
+        dir: PathBuf,
+        /// Topic name.
+        topic: String,
+        /// What the bag writer said.
+        #[source]
+        source: Box<BagError>,
+    },
+    /// The writer failed while finishing (summary, `metadata.yaml`).
+    #[error("finishing the bag {dir}: {source}")]
+    Finish {
+        /// Bag folder.
+        dir: PathBuf,
+        /// What the bag writer said.
+        #[source]
+        source: Box<BagError>,
+    },
+}
+
+/// A topic of a [`Recording`]; only messages of type `T` can be recorded on it.
+#[derive(Debug)]
+pub struct BagTopic<T> {
+    id: TopicId,
+    _msg: PhantomData<fn(&T)>,
+}
+
+impl<T> Clone for BagTopic<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for BagTopic<T> {}
+
+/// A node's bag, open for recording.
+pub struct Recording {
+    recorder: Recorder,
+    folder: PathBuf,
+    errors: Throttle,
+}
+
+impl Recording {
+    /// Creates the bag folder `dir` (it must not exist yet) and starts its writer thread.
+    ///
+    /// # Errors
+    /// [`RecordingError::Create`] when the folder or the writer cannot be created.
+    pub fn create(dir: &Path) -> Result<Self, RecordingError> {
+        let recorder = Recorder::create(dir, RecorderOptions::default()).map_err(|source| {
+            RecordingError::Create {
+                dir: dir.to_path_buf(),
+                source: Box::new(source),
+            }
+        })?;
+        Ok(Self {
+            recorder,
+            folder: dir.to_path_buf(),
+            errors: Throttle::new(Duration::from_secs(1)),
+        })
+    }
+
+    /// Adds the topic `name` of type `T` (with the default QoS summary). Call at start-up: it
+    /// waits for the writer thread.
+    ///
+    /// # Errors
+    /// [`RecordingError::Topic`]: a type without a shipped definition, a duplicate topic, or
+    /// a writer that stopped.
+    pub fn topic<T: RosType>(&self, name: &str) -> Result<BagTopic<T>, RecordingError> {
+        let id = self
+            .recorder
+            .add_topic::<T>(name, QosSummary::default())
+            .map_err(|source| RecordingError::Topic {
+                dir: self.folder.clone(),
+                topic: name.to_string(),
+                source: Box::new(source),
+            })?;
+        Ok(BagTopic {
+            id,
+            _msg: PhantomData,
+        })
+    }
+
+    /// Records `msg` on `topic`, stamped with the wall clock (rosbag2's log time). Never
+    /// blocks; a failure (a dead writer, a full disk) is logged, at most once a second.
+    pub fn record<T: RosType>(&mut self, topic: BagTopic<T>, msg: &T) {
+        if let Err(e) = self.recorder.record(topic.id, Time::now().as_nanos(), msg) {
+            if let Some(n) = self.errors.allow(Instant::now()) {
+                tracing::error!("recording failed ({n} more suppressed): {e}");
+            }
+        }
+    }
+
+    /// The bag folder.
+    pub fn folder(&self) -> &Path {
+        &self.folder
+    }
+
+    /// Drains the queue, finishes the bag and logs what it holds.
+    ///
+    /// # Errors
+    /// [`RecordingError::Finish`] with the writer thread's first error.
+    pub fn finish(self) -> Result<RecordStats, RecordingError> {
+        let folder = self.folder;
+        let stats = self
+            .recorder
+            .finish()
+            .map_err(|source| RecordingError::Finish {
+                dir: folder.clone(),
+                source: Box::new(source),
+            })?;
+        tracing::info!(
+            "recorded {} messages into {} ({} dropped)",
+            stats.bag.message_count,
+            folder.display(),
+            stats.dropped
+        );
+        Ok(stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use egtqc_bag::BagReader;
+    use egtqc_msgs::Float64MultiArray;
+
+    #[test]
+    fn records_typed_topics_into_a_readable_bag() {
+        let dir = tempfile::tempdir().unwrap();
+        let bag = dir.path().join("node");
+        let mut rec = Recording::create(&bag).unwrap();
+        let commands = rec.topic::<Float64MultiArray>("/commands").unwrap();
+        assert!(
+            rec.topic::<Float64MultiArray>("/commands").is_err(),
+            "duplicate topic"
+        );
+        for i in 0..3 {
+            rec.record(commands, &Float64MultiArray::from_vec(vec![f64::from(i)]));
+        }
+        assert_eq!(rec.folder(), bag);
+        let stats = rec.finish().unwrap();
+        assert_eq!((stats.bag.message_count, stats.dropped), (3, 0));
+        assert!(BagReader::open(&bag).is_ok());
+        assert!(matches!(
+            Recording::create(&bag),
+            Err(RecordingError::Create { .. })
+        ));
+    }
+}

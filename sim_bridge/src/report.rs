@@ -1,0 +1,158 @@
+//! What the bridge reports: `/diagnostics` while it runs, the JSON summary when it exits.
+
+use egtqc_bag::RecordStats;
+use egtqc_msgs::{DiagnosticArray, DiagnosticLevel, KeyValue};
+use egtqc_ros::diagnostics;
+
+use crate::bridge::Bridge;
+use crate::timing::{LoopTiming, TimingSummary};
+
+/// What a run did, printed as JSON when the bridge exits.
+#[derive(Clone, Debug, Default)]
+pub struct RunSummary {
+    /// Control steps taken.
+    pub steps: u64,
+    /// Episodes started after the first.
+    pub episodes: u64,
+    /// Valid commands taken.
+    pub commands_accepted: u64,
+    /// Commands refused (wrong length or non-finite).
+    pub commands_rejected: u64,
+    /// Steps that applied zeros for lack of a fresh command.
+    pub watchdog_steps: u64,
+    /// Undecodable messages on the command topic.
+    pub malformed: u64,
+    /// Publishes that failed.
+    pub publish_failures: u64,
+    /// Messages in the bridge's bag.
+    pub recorded_messages: u64,
+    /// Messages the recorder dropped (queue full).
+    pub recording_dropped: u64,
+    /// Real-time loop lateness.
+    pub timing: TimingSummary,
+}
+
+impl RunSummary {
+    /// The summary of `bridge`'s run with `publish_failures`, `timing` and the bag's
+    /// `recorded` stats.
+    pub fn new(
+        bridge: &Bridge,
+        publish_failures: u64,
+        timing: &LoopTiming,
+        recorded: Option<&RecordStats>,
+    ) -> Self {
+        let c = bridge.counters();
+        Self {
+            steps: c.steps,
+            episodes: c.episodes,
+            commands_accepted: c.commands_accepted,
+            commands_rejected: c.commands_wrong_length + c.commands_non_finite,
+            watchdog_steps: c.watchdog_steps,
+            malformed: c.malformed,
+            publish_failures,
+            recorded_messages: recorded.map_or(0, |s| s.bag.message_count),
+            recording_dropped: recorded.map_or(0, |s| s.dropped),
+            timing: timing.summary(),
+        }
+    }
+
+    /// One JSON object (hand-written: the bridge has no JSON dependency to spare).
+    pub fn to_json(&self) -> String {
+        format!(
+            "{{\"node\":\"sim_bridge\",\"steps\":{},\"episodes\":{},\"commands_accepted\":{},\
+             \"commands_rejected\":{},\"watchdog_steps\":{},\"malformed\":{},\
+             \"publish_failures\":{},\"recorded_messages\":{},\"recording_dropped\":{},\"ticks\":{},\"late_p50_us\":{:.1},\"late_p99_us\":{:.1},\
+             \"late_max_us\":{:.1},\"overruns\":{}}}",
+            self.steps,
+            self.episodes,
+            self.commands_accepted,
+            self.commands_rejected,
+            self.watchdog_steps,
+            self.malformed,
+            self.publish_failures,
+            self.recorded_messages,
+            self.recording_dropped,
+            self.timing.ticks,
+            self.timing.p50_us,
+            self.timing.p99_us,
+            self.timing.max_us,
+            self.timing.overruns
+        )
+    }
+}
+
+/// `/diagnostics` of the bridge: WARN after rejected commands or watchdog steps.
+pub fn diagnostics_message(
+    bridge: &Bridge,
+    task: &str,
+    timing: &LoopTiming,
+    publish_failures: u64,
+    realtime: bool,
+) -> DiagnosticArray {
+    let c = bridge.counters();
+    let t = timing.summary();
+    let rejected = c.commands_wrong_length + c.commands_non_finite + c.malformed;
+    let (level, message) = if rejected > 0 {
+        (
+            DiagnosticLevel::Warn,
+            format!("{rejected} commands rejected"),
+        )
+    } else if c.watchdog_steps > 0 && c.commands_accepted > 0 {
+        (
+            DiagnosticLevel::Warn,
+            format!("{} steps without a fresh command", c.watchdog_steps),
+        )
+    } else {
+        (DiagnosticLevel::Ok, "running".to_string())
+    };
+    let values = vec![
+        KeyValue::new("task", task),
+        KeyValue::new("realtime", realtime),
+        KeyValue::new("steps", c.steps),
+        KeyValue::new("episodes", c.episodes),
+        KeyValue::new("commands_accepted", c.commands_accepted),
+        KeyValue::new("commands_wrong_length", c.commands_wrong_length),
+        KeyValue::new("commands_non_finite", c.commands_non_finite),
+        KeyValue::new("commands_malformed", c.malformed),
+        KeyValue::new("commands_clipped", c.commands_clipped),
+        KeyValue::new("watchdog_steps", c.watchdog_steps),
+        KeyValue::new("publish_failures", publish_failures),
+        KeyValue::new("loop_late_p50_us", format!("{:.1}", t.p50_us)),
+        KeyValue::new("loop_late_p99_us", format!("{:.1}", t.p99_us)),
+        KeyValue::new("loop_overruns", t.overruns),
+    ];
+    diagnostics::array(vec![diagnostics::status(
+        level,
+        "sim_bridge: simulation",
+        message,
+        task,
+        values,
+    )])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Instant;
+
+    #[test]
+    fn diagnostics_warn_after_rejected_commands_and_the_summary_counts_them() {
+        let mut bridge = Bridge::new(egtqc_tasks::make("pendulum").unwrap(), 0);
+        let timing = LoopTiming::default();
+        let ok = diagnostics_message(&bridge, "pendulum", &timing, 0, true);
+        assert_eq!(ok.status[0].level, DiagnosticLevel::Ok as u8);
+        assert_eq!(ok.status[0].message, "running");
+        assert!(bridge.offer_command(&[1.0, 2.0], Instant::now()).is_err());
+        let warn = diagnostics_message(&bridge, "pendulum", &timing, 0, true);
+        assert_eq!(warn.status[0].level, DiagnosticLevel::Warn as u8);
+        assert_eq!(warn.status[0].message, "1 commands rejected");
+        let summary = RunSummary::new(&bridge, 2, &timing, None);
+        assert_eq!(
+            (summary.commands_rejected, summary.publish_failures),
+            (1, 2)
+        );
+        assert!(summary
+            .to_json()
+            .starts_with("{\"node\":\"sim_bridge\",\"steps\":0,"));
+    }
+}
