@@ -21,8 +21,9 @@ use crate::names;
 use crate::qos::Profile;
 use crate::raw::{RawBeWriterAdapter, RawCdr, RawLeWriterAdapter};
 
-/// The slowest and fastest `--rate`.
+/// The slowest `--rate`.
 pub const MIN_RATE: f64 = 1e-3;
+/// The fastest `--rate`; with [`MIN_RATE`] it keeps every scaled offset a valid `Duration`.
 pub const MAX_RATE: f64 = 1e6;
 
 /// Longest wait for subscribers to acknowledge the last messages of reliable topics.
@@ -31,6 +32,7 @@ const ACK_WAIT: Duration = Duration::from_secs(2);
 /// How to play.
 #[derive(Debug, Clone)]
 pub struct PlayOptions {
+    /// The bag to play: its folder or its `.mcap` file.
     pub bag: PathBuf,
     /// Speed factor: 2.0 plays twice as fast.
     pub rate: f64,
@@ -42,6 +44,7 @@ pub struct PlayOptions {
     /// `wait_timeout`): DDS discovery takes a moment, and volatile messages sent before a
     /// subscriber matched are gone for it. 0: do not wait.
     pub wait_for_subscribers: usize,
+    /// Longest wait for `wait_for_subscribers`; playback then starts anyway, with a warning.
     pub wait_timeout: Duration,
     /// Sleep this long before the first message (`ros2 bag play --delay`).
     pub delay: Duration,
@@ -50,6 +53,7 @@ pub struct PlayOptions {
 /// What a playback did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct PlayReport {
+    /// Messages written to DDS, over all passes.
     pub published: u64,
     /// Messages not sent: unsupported encoding, too short, or the write failed.
     pub skipped: u64,

@@ -21,8 +21,12 @@ const MAX_BLOCKING_MS: i64 = 100;
 /// The parts of a profile that decide matching and delivery.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Profile {
+    /// Reliable delivery; `false` is best-effort.
     pub reliable: bool,
+    /// Transient-local durability (late joiners get the last `depth` messages); `false` is
+    /// volatile.
     pub transient_local: bool,
+    /// Keep-last history depth.
     pub depth: u32,
 }
 

@@ -35,13 +35,16 @@ const RECORDABLE: [RepresentationIdentifier; 6] = [
 /// One sample: its representation identifier and its CDR body (after the header).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RawCdr {
+    /// The representation identifier, the first two header bytes (e.g. `[0, 1]` for CDR_LE).
     pub encoding: [u8; 2],
+    /// The serialized message after the 4-byte encapsulation header.
     pub body: Bytes,
 }
 
 /// Why a stored payload cannot be sent as a sample.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum RawError {
+    /// The payload cannot even hold the encapsulation header; holds its length in bytes.
     #[error("payload of {0} bytes is shorter than the 4-byte CDR encapsulation header")]
     TooShort(usize),
 }

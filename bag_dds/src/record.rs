@@ -44,6 +44,7 @@ pub struct RecordOptions {
     pub topics: Vec<String>,
     /// Every ROS topic (`rt/...`) that appears, instead of `topics`.
     pub all: bool,
+    /// How the bag is written: chunking, compression and flushing.
     pub writer: WriterOptions,
 }
 

@@ -129,14 +129,16 @@ pub fn exit_with<E: std::fmt::Display>(
 /// `--duration S`: launch files always pass one, and 0 there means "run until stopped".
 ///
 /// # Errors
-/// A negative or non-finite value.
+/// A negative, non-finite or too large value.
 pub fn duration_arg(seconds: Option<f64>) -> Result<Option<Duration>, RosError> {
     match seconds {
         Some(s) if !(s.is_finite() && s >= 0.0) => Err(RosError::Argument(format!(
             "--duration {s}: must be ≥ 0 seconds"
         ))),
         Some(0.0) | None => Ok(None),
-        Some(s) => Ok(Some(Duration::from_secs_f64(s))),
+        Some(s) => Duration::try_from_secs_f64(s)
+            .map(Some)
+            .map_err(|_| RosError::Argument(format!("--duration {s}: too long"))),
     }
 }
 
@@ -196,6 +198,7 @@ mod tests {
         );
         assert!(duration_arg(Some(-1.0)).is_err());
         assert!(duration_arg(Some(f64::NAN)).is_err());
+        assert!(duration_arg(Some(1e30)).is_err());
         assert_eq!(record_arg(Some(PathBuf::new())), None);
         assert_eq!(record_arg(Some("x".into())), Some(PathBuf::from("x")));
     }

@@ -27,7 +27,8 @@ impl Stop {
         }
         Ok(Self {
             signalled,
-            deadline: duration.map(|d| Instant::now() + d),
+            // A deadline beyond what `Instant` can hold is no deadline.
+            deadline: duration.and_then(|d| Instant::now().checked_add(d)),
         })
     }
 

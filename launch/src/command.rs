@@ -12,13 +12,19 @@ use crate::shell;
 pub struct NodeCommand {
     /// The label of its output lines: the node name, else the executable name.
     pub label: String,
+    /// The `pkg:` of the entry; informational only, executables are not looked up by package.
     pub pkg: String,
+    /// The `exec:` of the entry after substitution, as it was searched for.
     pub exec: String,
+    /// The executable found for `exec` (or `exec` itself when missing ones are allowed).
     pub program: PathBuf,
     /// Arguments after the program: `args:` words, then `--ros-args ...` when there are any.
     pub args: Vec<String>,
+    /// `(name, value)` variables set for the child on top of the launcher's environment.
     pub env: Vec<(String, String)>,
+    /// Restart the process whenever it exits, instead of letting a failure stop the launch.
     pub respawn: bool,
+    /// How long to wait after an exit before a respawn.
     pub respawn_delay: Duration,
 }
 
@@ -69,7 +75,9 @@ pub fn ros_args(
 /// own folder, so a `cargo build` target dir works without installing), then `PATH`.
 #[derive(Debug, Clone, Default)]
 pub struct ExecSearch {
+    /// Folders searched before `PATH`, in order.
     pub first: Vec<PathBuf>,
+    /// A `PATH`-style list of folders searched next; `None` searches only `first`.
     pub path: Option<OsString>,
 }
 

@@ -9,78 +9,110 @@ use crate::yaml::{self, Kind, Node};
 /// A parsed launch file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LaunchFile {
+    /// Where the file was read from; relative includes resolve against its folder.
     pub path: PathBuf,
+    /// The items of its `launch:` list, in file order.
     pub entries: Vec<Entry>,
 }
 
 /// One action of the `launch:` list.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Entry {
+    /// `arg:`, declares a launch argument.
     Arg(ArgDecl),
+    /// `let:`, sets a launch configuration.
     Let(LetDecl),
     /// Boxed: a node entry is much larger than the others.
     Node(Box<NodeDecl>),
+    /// `include:`, evaluates another launch file.
     Include(IncludeDecl),
 }
 
 /// `arg: {name, default, description}`: a launch argument, set with `name:=value`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArgDecl {
+    /// The argument's name, as used in `$(var NAME)` and `NAME:=value`.
     pub name: String,
+    /// Value when none is given, still unsubstituted; `None` makes the argument required.
     pub default: Option<String>,
+    /// Help text shown by `--show-args`.
     pub description: Option<String>,
+    /// 1-based line of the entry, for errors.
     pub line: usize,
 }
 
 /// `let: {name, value}`: sets a launch configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LetDecl {
+    /// The configuration's name, as used in `$(var NAME)`.
     pub name: String,
+    /// Its value, still unsubstituted.
     pub value: String,
+    /// 1-based line of the entry, for errors.
     pub line: usize,
 }
 
 /// `if:`/`unless:` on an action; the text is substituted, then read as a boolean.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Condition {
+    /// `if: TEXT`: the action runs when TEXT is true.
     If(String),
+    /// `unless: TEXT`: the action runs when TEXT is false.
     Unless(String),
 }
 
 /// `param: [{name, value}]`; `value` keeps its YAML form so that its type follows ROS rules.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParamDecl {
+    /// The parameter's name, still unsubstituted.
     pub name: String,
+    /// Its value as parsed YAML, so that quoting decides between string and other types.
     pub value: Node,
+    /// 1-based line of the item, for errors.
     pub line: usize,
 }
 
 /// `node: {...}`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NodeDecl {
+    /// The `pkg:` field; kept for display, not used to find the executable.
     pub pkg: String,
+    /// The `exec:` field: the executable's name (searched for) or a path.
     pub exec: String,
+    /// Node name, passed as `-r __node:=NAME`; also the label of its output lines.
     pub name: Option<String>,
+    /// Node namespace, passed as `-r __ns:=/NS`.
     pub namespace: Option<String>,
+    /// `param:` items, passed as `-p name:=value`.
     pub params: Vec<ParamDecl>,
     /// (from, to) pairs.
     pub remaps: Vec<(String, String)>,
     /// `env: [{name, value}]` for the child's environment.
     pub env: Vec<(String, String)>,
+    /// Extra command-line text, split like a shell line before it is substituted.
     pub args: Option<String>,
+    /// `output: screen|log`; accepted but ignored, output always goes to the screen.
     pub output: Option<String>,
+    /// Text read as a boolean after substitution: restart the node when it exits.
     pub respawn: Option<String>,
+    /// Text read as seconds after substitution: the wait before a respawn.
     pub respawn_delay: Option<String>,
+    /// `if:`/`unless:` on the entry; `None` always runs it.
     pub condition: Option<Condition>,
+    /// 1-based line of the entry, for errors.
     pub line: usize,
 }
 
 /// `include: {file, arg: [{name, value}]}`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IncludeDecl {
+    /// Path of the included file, still unsubstituted; relative to the including file.
     pub file: String,
+    /// `(name, value)` arguments passed to the include; they are visible only inside it.
     pub args: Vec<(String, String)>,
+    /// `if:`/`unless:` on the entry; `None` always includes.
     pub condition: Option<Condition>,
+    /// 1-based line of the entry, for errors.
     pub line: usize,
 }
 

@@ -1,7 +1,7 @@
 //! Runs ROS 2 launch YAML files without a ROS install (`egtqc launch`), and parses the
 //! `--ros-args` that launchers hand to nodes (for `sim_bridge` and `egtqc_node`).
 //!
-//! Flow: [`file`] parses the YAML, [`resolve`] applies arguments and substitutions and builds
+//! Flow: [`mod@file`] parses the YAML, [`resolve`] applies arguments and substitutions and builds
 //! [`command::NodeCommand`]s, [`supervisor`] runs and stops them.
 
 pub mod cli;

@@ -8,25 +8,37 @@ use crate::yaml::{self, Kind, Node};
 /// A parameter value with a ROS 2 parameter type.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ParamValue {
+    /// `PARAMETER_BOOL`: YAML 1.1 words such as `true`, `yes`, `off`.
     Bool(bool),
+    /// `PARAMETER_INTEGER`: a plain decimal or `0x` hexadecimal integer.
     Integer(i64),
+    /// `PARAMETER_DOUBLE`: a plain number with a point or exponent, or `.inf`/`.nan`.
     Double(f64),
+    /// `PARAMETER_STRING`: quoted text, or plain text that is no other type.
     String(String),
+    /// `PARAMETER_BOOL_ARRAY`.
     BoolArray(Vec<bool>),
+    /// `PARAMETER_INTEGER_ARRAY`.
     IntegerArray(Vec<i64>),
+    /// `PARAMETER_DOUBLE_ARRAY`; a list of integers and doubles is read as this.
     DoubleArray(Vec<f64>),
+    /// `PARAMETER_STRING_ARRAY`.
     StringArray(Vec<String>),
 }
 
 /// Why a value has no ROS parameter type.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ValueError {
+    /// The `-p` value text is not YAML; holds the parser's message.
     #[error("not valid YAML: {0}")]
     Syntax(String),
+    /// A list mixes types that do not widen into one (integers with doubles do).
     #[error("a list must hold values of one type (bool, integer, double or string)")]
     MixedArray,
+    /// `[]`: ROS cannot tell which array type it is.
     #[error("an empty list has no parameter type")]
     EmptyArray,
+    /// The value is a mapping, or a list holding lists or mappings.
     #[error("nested lists and mappings are not parameter values")]
     Nested,
 }
@@ -72,6 +84,7 @@ impl ParamValue {
         }
     }
 
+    /// The value of a [`ParamValue::Bool`]; `None` for every other type.
     pub fn as_bool(&self) -> Option<bool> {
         match self {
             ParamValue::Bool(b) => Some(*b),
@@ -79,6 +92,7 @@ impl ParamValue {
         }
     }
 
+    /// The value of a [`ParamValue::Integer`]; `None` for every other type, doubles included.
     pub fn as_i64(&self) -> Option<i64> {
         match self {
             ParamValue::Integer(i) => Some(*i),
@@ -95,6 +109,7 @@ impl ParamValue {
         }
     }
 
+    /// The text of a [`ParamValue::String`]; `None` for every other type.
     pub fn as_str(&self) -> Option<&str> {
         match self {
             ParamValue::String(s) => Some(s),

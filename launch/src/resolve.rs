@@ -19,15 +19,20 @@ const MAX_INCLUDE_DEPTH: usize = 32;
 /// A declared launch argument with the value it got.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArgValue {
+    /// The argument's name.
     pub name: String,
+    /// The override given for it, else its substituted default.
     pub value: String,
+    /// The `description:` of its declaration.
     pub description: Option<String>,
 }
 
 /// An evaluated launch file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
+    /// Every argument declared across the launch and its includes, first declaration only.
     pub args: Vec<ArgValue>,
+    /// The nodes whose conditions held, in launch order.
     pub nodes: Vec<NodeCommand>,
 }
 
@@ -52,9 +57,11 @@ pub fn parse_overrides<S: AsRef<str>>(words: &[S]) -> Result<Vec<(String, String
 /// Options for [`resolve`].
 #[derive(Debug, Clone, Default)]
 pub struct ResolveOptions {
+    /// Where node executables are looked for.
     pub search: ExecSearch,
+    /// What `$(env ...)` and `$(optenv ...)` read.
     pub env: EnvSource,
-    /// When false (dry runs), an executable that is not found is shown by its name instead
+    /// When true (dry runs), an executable that is not found is shown by its name instead
     /// of failing the launch, so a plan can be inspected before the nodes are built.
     pub allow_missing_executables: bool,
 }

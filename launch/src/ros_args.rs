@@ -15,22 +15,29 @@ use crate::yaml::{self, Kind, Node};
 pub struct Remap {
     /// The node the rule is limited to (`-r talker:chatter:=news`), if any.
     pub node: Option<String>,
+    /// The name being remapped, e.g. a topic such as `/clock`.
     pub from: String,
+    /// The name it is replaced with.
     pub to: String,
 }
 
 /// One `-p [node:]name:=value` override.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParamOverride {
+    /// The node the override is limited to (`-p talker:rate:=5`), if any.
     pub node: Option<String>,
+    /// The parameter's name; nested ones are `.`-separated.
     pub name: String,
+    /// The value, typed from its text as rcl types it.
     pub value: ParamValue,
 }
 
 /// Where a parameter value came from, in command-line order (later wins).
 #[derive(Debug, Clone, PartialEq)]
 pub enum ParamSource {
+    /// A `-p [node:]name:=value` flag.
     Override(ParamOverride),
+    /// A `--params-file PATH` flag; the file is read when parameters are asked for.
     File(PathBuf),
 }
 
@@ -41,7 +48,9 @@ pub struct RosArgs {
     pub node_name: Option<String>,
     /// From `-r __ns:=/NS`.
     pub namespace: Option<String>,
+    /// The other `-r` rules, in command-line order (later ones win).
     pub remaps: Vec<Remap>,
+    /// `-p` overrides and `--params-file`s, in command-line order.
     pub params: Vec<ParamSource>,
     /// `--log-level LEVEL` or `--log-level logger:=LEVEL`, as given.
     pub log_levels: Vec<String>,
@@ -52,27 +61,50 @@ pub struct RosArgs {
 /// A bad `--ros-args` section.
 #[derive(Debug, thiserror::Error)]
 pub enum RosArgsError {
+    /// A flag such as `-r`, `-p` or `--params-file` ends the arguments without its value.
     #[error("`{flag}` needs a value")]
-    MissingValue { flag: String },
+    MissingValue {
+        /// The flag as given.
+        flag: String,
+    },
+    /// The value of `-r` or `-p` has no `:=`, or an empty name before it.
     #[error("`{flag} {text}`: expected NAME:=VALUE")]
-    NotARule { flag: String, text: String },
+    NotARule {
+        /// The flag as given.
+        flag: String,
+        /// Its value as given.
+        text: String,
+    },
+    /// The value of a `-p` has no parameter type (bad YAML, mixed or empty list, nesting).
     #[error("`-p {name}:={text}`: {source}")]
     BadValue {
+        /// The parameter's name.
         name: String,
+        /// The value text after `:=`.
         text: String,
+        /// Why it has no type.
         source: ValueError,
     },
+    /// A flag that is neither understood nor on the list of accepted-and-ignored ones.
     #[error("unknown ROS argument `{0}`")]
     Unknown(String),
+    /// A `--params-file` cannot be read.
     #[error("cannot read params file {path}: {source}")]
     ReadParamsFile {
+        /// The file as given.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// A `--params-file` is bad YAML or not `node: {ros__parameters: {...}}` with typable
+    /// values.
     #[error("params file {path}:{line}: {message}")]
     ParamsFile {
+        /// The file as given.
         path: PathBuf,
+        /// 1-based line of the problem.
         line: usize,
+        /// What is wrong there.
         message: String,
     },
 }

@@ -7,10 +7,13 @@
 /// Why an `args:` text cannot be split.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SplitError {
+    /// A `'` or `"` is never closed.
     #[error("unterminated quote")]
     UnterminatedQuote,
+    /// A `$(` has no matching `)`.
     #[error("unterminated `$(`")]
     UnterminatedSubstitution,
+    /// The text ends in an unquoted `\`, which has nothing left to escape.
     #[error("trailing backslash")]
     TrailingBackslash,
 }

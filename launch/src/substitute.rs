@@ -7,16 +7,22 @@ use std::path::PathBuf;
 /// Why a substitution failed.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SubstError {
+    /// `$(var NAME)` where no argument or `let` named NAME is in scope; holds the name.
     #[error("`$(var {0})`: no launch argument or `let` named `{0}`")]
     UnknownVar(String),
+    /// `$(env NAME)` without a default, and NAME is not set; holds the name.
     #[error("`$(env {0})`: environment variable `{0}` is not set (give a default: `$(env {0} DEFAULT)`)")]
     UnsetEnv(String),
+    /// A substitution kind other than var, env, optenv and dirname, such as
+    /// `find-pkg-share`; holds the kind.
     #[error(
         "`$({0} ...)` is not supported by egtqc launch (supported: var, env, optenv, dirname)"
     )]
     Unsupported(String),
+    /// A known kind with the wrong number of words, or `$()`; holds the kind and what it takes.
     #[error("`$({0})`: {1}")]
     BadArity(String, &'static str),
+    /// A `$(` has no matching `)`.
     #[error("unterminated `$(`")]
     Unterminated,
 }
@@ -24,8 +30,10 @@ pub enum SubstError {
 /// Where environment values come from: the process, or a fixed map (tests).
 #[derive(Debug, Clone, Default)]
 pub enum EnvSource {
+    /// The launcher's own environment.
     #[default]
     Process,
+    /// Only these variables; every other one reads as unset.
     Map(BTreeMap<String, String>),
 }
 
@@ -41,8 +49,11 @@ impl EnvSource {
 /// What substitutions see: launch configurations, the environment, the current file's folder.
 #[derive(Debug, Clone, Default)]
 pub struct Context {
+    /// Launch arguments and `let` values in scope, read by `$(var NAME)`.
     pub vars: BTreeMap<String, String>,
+    /// Read by `$(env ...)` and `$(optenv ...)`.
     pub env: EnvSource,
+    /// Folder of the launch file being evaluated, the value of `$(dirname)`.
     pub dirname: PathBuf,
 }
 

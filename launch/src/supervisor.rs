@@ -44,8 +44,10 @@ const POLL: Duration = Duration::from_millis(20);
 /// that kept the pipe open must not hang the launcher).
 const DRAIN: Duration = Duration::from_secs(1);
 
+/// How [`run`] stops a launch.
 #[derive(Debug, Clone)]
 pub struct SupervisorOptions {
+    /// Time the children get between SIGINT and SIGKILL when the launch stops.
     pub grace: Duration,
 }
 
@@ -60,6 +62,7 @@ impl Default for SupervisorOptions {
 /// How one child ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChildExit {
+    /// The child's output label; repeats of a label get `-2`, `-3`, ... appended.
     pub label: String,
     /// Exit code, or 128+signal.
     pub code: i32,

@@ -10,7 +10,9 @@ use yaml_rust2::scanner::{Marker, TScalarStyle};
 /// A YAML node with its 1-based source line.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Node {
+    /// 1-based line where the node starts.
     pub line: usize,
+    /// What the node holds.
     pub kind: Kind,
 }
 
@@ -19,18 +21,25 @@ pub struct Node {
 pub enum Kind {
     /// `plain` is false for quoted and block scalars: their text is always a string.
     Scalar {
+        /// The scalar's value, quotes and escapes resolved.
         text: String,
+        /// Unquoted, non-block scalar: ROS infers its type from the text.
         plain: bool,
     },
+    /// A sequence (`[a, b]` or `- a` items), in order.
     Seq(Vec<Node>),
+    /// A mapping as `(key, value)` pairs.
     Map(Vec<(Node, Node)>),
 }
 
 /// A syntax error with its position.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SyntaxError {
+    /// 1-based line of the error.
     pub line: usize,
+    /// 1-based column of the error (1 for errors the tree builder finds).
     pub column: usize,
+    /// What the parser found wrong.
     pub message: String,
 }
 

@@ -5,12 +5,19 @@ use std::collections::BTreeSet;
 /// A `.msg`/`.srv` text problem, or a type we hold no definition for.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum SchemaError {
+    /// [`schema_text`] was asked for a type, or reached a dependency, that this crate ships no
+    /// definition text for; holds the fully qualified type name.
     #[error("no definition known for ROS type `{0}`")]
     UnknownType(String),
+    /// A non-comment line has fewer than two words, or an array bracket that is unclosed or
+    /// holds something other than a size or `<=N` bound.
     #[error("line {line} of `{type_name}` is not `TYPE NAME` or `TYPE NAME=VALUE`: {text:?}")]
     BadLine {
+        /// The type whose definition text was being parsed.
         type_name: String,
+        /// 1-based line number within that text.
         line: usize,
+        /// The offending line as written, comment included.
         text: String,
     },
 }
@@ -111,6 +118,8 @@ pub struct FieldType {
 }
 
 impl FieldType {
+    /// Whether the base type is a built-in primitive rather than a nested message, i.e. has no
+    /// definition of its own to inline into a schema.
     pub fn is_primitive(&self) -> bool {
         is_primitive(&self.base)
     }
@@ -119,7 +128,9 @@ impl FieldType {
 /// One field (constants are skipped: they take no bytes on the wire).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Field {
+    /// The field name as written, e.g. `header`; it never reaches the wire (CDR is positional).
     pub name: String,
+    /// The field's type, with the package of message types resolved.
     pub ty: FieldType,
 }
 

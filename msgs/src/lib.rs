@@ -27,7 +27,9 @@ pub trait RosType: serde::Serialize + serde::de::DeserializeOwned + Clone + Send
 
 /// `(package, name)` of a service, for `ServiceTypeName::new`.
 pub trait RosService {
+    /// The request half (`pkg/srv/Name_Request`), sent by the client.
     type Request: RosType;
+    /// The response half (`pkg/srv/Name_Response`), sent back by the server.
     type Response: RosType;
     /// Fully qualified name, e.g. `egtqc_msgs/srv/GetAction`.
     const TYPE_NAME: &'static str;

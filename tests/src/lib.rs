@@ -8,6 +8,9 @@
 //! Every participant, Rust or Python, stays on loopback ([`loopback_context`], and
 //! `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` for rclpy) and on a per-test domain
 //! ([`test_domain_id`]), so parallel tests neither leave 127.0.0.0/8 nor hear each other.
+// A test harness for this workspace's own tests, not a library for users: its helpers are
+// documented where they are not obvious, and the workspace's missing_docs lint is off here.
+#![allow(missing_docs)]
 
 mod dds;
 mod env;

@@ -114,8 +114,8 @@ pub struct Ticks {
 }
 
 impl Ticks {
-    /// The text of tick `v`: `decimals` places, large magnitudes with a k or M suffix
-    /// (250000 → "250k", 1500000 → "1.5M"), zero as "0".
+    /// The text of tick `v`: as many decimals as the step needs, large magnitudes with a k or
+    /// M suffix (250000 → "250k", 1500000 → "1.5M"), zero as "0".
     pub fn label(&self, v: f64) -> String {
         let top = self.values.iter().fold(0.0f64, |m, t| m.max(t.abs()));
         let (shift, suffix) = if top >= 1e6 {
@@ -151,7 +151,7 @@ fn split_step(step: f64) -> (f64, i32) {
     }
 }
 
-/// At most `max_ticks` round ticks in [`lo`, `hi`]: the smallest step of 1, 2, 2.5 or 5 ×
+/// At most `max_ticks` round ticks in `lo..=hi`: the smallest step of 1, 2, 2.5 or 5 ×
 /// 10^k that needs no more (0, 0.25, 0.5, … or 0, 10, 20, …; never 0.214).
 pub fn nice_ticks(lo: f64, hi: f64, max_ticks: usize) -> Ticks {
     nice_ticks_from(lo, hi, max_ticks, 0.0)
