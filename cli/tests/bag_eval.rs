@@ -2,7 +2,7 @@
 //! the BagWriter: the numbers in the report are the ones that were recorded.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
 
 use egtqc_bag::{BagWriter, QosSummary, WriterOptions};
@@ -11,15 +11,10 @@ use egtqc_msgs::{Header, LearnerStatus, Observation, Time};
 use egtqc_tasks as env;
 use serde_json::Value;
 
-const STEPS: u32 = 150;
+mod common;
+use common::egtqc;
 
-fn egtqc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_egtqc"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("egtqc runs")
-}
+const STEPS: u32 = 150;
 
 fn ok(o: &Output) -> String {
     assert!(

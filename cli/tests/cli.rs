@@ -1,14 +1,9 @@
 //! The `egtqc` binary as a user runs it.
 
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn egtqc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_egtqc"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("egtqc runs")
-}
+mod common;
+use common::egtqc;
 
 fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()

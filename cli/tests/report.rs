@@ -14,20 +14,15 @@
 //! interval must equal the estimate in both.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use serde_json::{json, Value};
 
+mod common;
+use common::egtqc;
+
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn egtqc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_egtqc"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("egtqc runs")
 }
 
 fn scratch(name: &str) -> PathBuf {

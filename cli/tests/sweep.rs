@@ -8,6 +8,9 @@ use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+mod common;
+use common::egtqc;
+
 const GRID: &str = r#"# A tiny sweep for the tests.
 [sweep]
 run_file = "pendulum"
@@ -43,14 +46,6 @@ const RUNS: [&str; 4] = [
     "pendulum/eg-tqc/seed1",
     "pendulum/tqc-0.98/seed1",
 ];
-
-fn egtqc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_egtqc"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("egtqc runs")
-}
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
