@@ -219,22 +219,10 @@ pub fn make(name: &str) -> Result<FetchTask, FetchError> {
     FetchTask::new(cfg)
 }
 
-/// `‖a − b‖` (`np.linalg.norm(a - b, axis=-1)` of one row).
-fn goal_distance(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum::<f64>()
-        .sqrt()
-}
-
-/// The sparse Fetch reward: −1 when `‖achieved − desired‖ > 0.05`, else 0.
+/// The sparse Fetch reward: −1 when `‖achieved − desired‖ > 0.05`, else 0 ([`GOAL_RULE`], the
+/// rule a checkpoint stores, so the two cannot drift apart).
 pub fn compute_reward(achieved: &[f64], desired: &[f64]) -> f64 {
-    if goal_distance(achieved, desired) > DISTANCE_THRESHOLD {
-        -1.0
-    } else {
-        0.0
-    }
+    GOAL_RULE.compute_reward(achieved, desired)
 }
 
 /// [`compute_reward`] of each row: `achieved` and `desired` hold rows of [`GOAL_DIM`] values.
@@ -255,9 +243,9 @@ pub fn compute_rewards(achieved: &[f64], desired: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// `_is_success`: the distance is below 0.05.
+/// `_is_success`: the distance is below 0.05 ([`GOAL_RULE`]).
 pub fn is_success(achieved: &[f64], desired: &[f64]) -> bool {
-    goal_distance(achieved, desired) < DISTANCE_THRESHOLD
+    GOAL_RULE.is_success(achieved, desired)
 }
 
 /// `rotations.mat2euler` of a row-major 3 × 3 matrix.
