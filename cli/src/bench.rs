@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use egtqc_bench::{bag, collect, update};
+use egtqc_bench::{bag, collect, inference, train, update};
 
 use crate::train::positive_usize;
 
@@ -23,6 +23,38 @@ pub enum BenchCommand {
         /// Untimed warm-up updates.
         #[arg(long, default_value_t = 30)]
         warmup: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Steps per second of a real training run (one update per step) after its random
+    /// warm-up, beside the bare update rate of `bench update`.
+    Train {
+        /// Task name (see `egtqc env list`); the run file is the task family's shipped one.
+        #[arg(long, default_value = "dmc:walker-walk")]
+        task: String,
+        /// Random warm-up steps before the timed ones.
+        #[arg(long, default_value_t = 1_000, value_parser = clap::value_parser!(u64).range(256..))]
+        warmup: u64,
+        /// Timed steps.
+        #[arg(long, default_value_t = 2_000, value_parser = clap::value_parser!(u64).range(1..))]
+        steps: u64,
+        /// Threads of the run.
+        #[arg(long, default_value_t = 1, value_parser = positive_usize)]
+        threads: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Latency of one request to a deployed policy: deterministic action (actor only) and
+    /// action with its return distribution (as `get_action` answers), default networks.
+    Inference {
+        /// Task name (see `egtqc env list`): sets the input and action sizes.
+        #[arg(long)]
+        task: String,
+        /// Timed calls per measurement.
+        #[arg(long, default_value_t = 20_000, value_parser = positive_usize)]
+        calls: usize,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -109,6 +141,32 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 r.sgemm_peak_gflops,
                 r.peak_rss_mb
             )
+            })
+        }
+        BenchCommand::Train {
+            task,
+            warmup,
+            steps,
+            threads,
+            json,
+        } => {
+            let scratch = tempfile::tempdir().context("creating a scratch run folder")?;
+            let r = train::bench_train(&task, warmup, steps, threads, scratch.path())
+                .with_context(|| format!("training {task} for the benchmark"))?;
+            print(json, &r, || {
+                format!(
+                    "egtqc train {}, {} thread(s): {:.1} steps/s over {} steps after {} warm-up steps (one update per step)",
+                    r.task, r.threads, r.steps_per_s, r.timed_steps, r.warmup_steps
+                )
+            })
+        }
+        BenchCommand::Inference { task, calls, json } => {
+            let r = inference::bench_inference(&task, calls)?;
+            print(json, &r, || {
+                format!(
+                    "egtqc {} inference (input {}, action {}): action p50 {:.1} µs, p99 {:.1} µs; with return distribution p50 {:.1} µs, p99 {:.1} µs",
+                    r.task, r.input_dim, r.act_dim, r.action_p50_us, r.action_p99_us, r.decide_p50_us, r.decide_p99_us
+                )
             })
         }
         BenchCommand::Replay { capacity, json } => {

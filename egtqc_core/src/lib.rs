@@ -18,6 +18,7 @@ pub mod discount;
 pub mod env;
 pub mod eval;
 pub mod her;
+pub mod inference;
 pub mod memory;
 pub mod metrics;
 pub mod naming;

@@ -1,10 +1,10 @@
 //! The serving side of the policy: a copy of actor and critic that answers requests while the
 //! learner trains its own, swapped in whole when the learner publishes a new version.
 
-use egtqc_core::actor::{Actor, ActorPass};
-use egtqc_core::critic;
+use egtqc_core::actor::Actor;
 use egtqc_core::env::EnvSpec;
-use egtqc_core::nn::{Ensemble, Workspace};
+use egtqc_core::inference::Inference;
+use egtqc_core::nn::Ensemble;
 use egtqc_core::rng::Rng;
 use egtqc_core::Learner;
 use thiserror::Error;
@@ -85,18 +85,15 @@ pub struct Policy {
     spec: EnvSpec,
     goal_dim: usize,
     kept_atoms_per_row: usize,
-    pass: ActorPass,
-    critic_ws: Workspace<f32>,
+    buffers: Inference,
     input: Vec<f32>,
     unit: Vec<f32>,
-    sort_buf: Vec<f32>,
 }
 
 impl Policy {
     /// `goal_dim` is 0 for plain tasks; `kept_atoms` is N·(M − d) of the learner config.
     pub fn new(snapshot: Snapshot, spec: EnvSpec, goal_dim: usize, kept_atoms: usize) -> Self {
-        let pass = snapshot.actor.pass(1);
-        let critic_ws = Workspace::new(snapshot.critic.shape(), 1);
+        let buffers = Inference::new(&snapshot.actor, &snapshot.critic);
         let input = vec![0.0; spec.obs_dim + goal_dim];
         let unit = vec![0.0; spec.act_dim()];
         Self {
@@ -104,11 +101,9 @@ impl Policy {
             spec,
             goal_dim,
             kept_atoms_per_row: kept_atoms,
-            pass,
-            critic_ws,
+            buffers,
             input,
             unit,
-            sort_buf: Vec::new(),
         }
     }
 
@@ -182,32 +177,27 @@ impl Policy {
         {
             *d = *s as f32;
         }
-        let actor = &self.snapshot.actor;
-        if deterministic {
-            actor.act_deterministic(&mut self.pass, &self.input, &mut self.unit);
-        } else {
-            rng.fill_normal(&mut self.pass.noise);
-            actor.sample(&mut self.pass, &self.input, 1);
-            self.unit
-                .copy_from_slice(&self.pass.actions[..self.spec.act_dim()]);
-        }
+        self.buffers.act(
+            &self.snapshot.actor,
+            &self.input,
+            deterministic,
+            rng,
+            &mut self.unit,
+        );
         let mut action = vec![0.0; self.spec.act_dim()];
         self.spec.scale_action(&self.unit, &mut action);
-
-        let obs_dim = self.input.len();
-        critic::evaluate(
-            &self.snapshot.critic,
-            &mut self.critic_ws,
-            &self.input,
-            &self.unit,
-            1,
-            obs_dim,
-        );
-        self.sort_buf.clear();
-        self.sort_buf.extend_from_slice(self.critic_ws.output());
-        self.sort_buf.sort_unstable_by(f32::total_cmp);
-        let kept = self.kept_atoms_per_row.min(self.sort_buf.len());
-        let atoms: Vec<f64> = self.sort_buf[..kept].iter().map(|&z| z as f64).collect();
+        let atoms: Vec<f64> = self
+            .buffers
+            .return_atoms(
+                &self.snapshot.critic,
+                &self.input,
+                &self.unit,
+                self.kept_atoms_per_row,
+            )
+            .iter()
+            .map(|&z| z as f64)
+            .collect();
+        let kept = atoms.len();
         let mean = atoms.iter().sum::<f64>() / kept.max(1) as f64;
         let var = atoms.iter().map(|z| (z - mean).powi(2)).sum::<f64>() / kept.max(1) as f64;
         Ok(Decision {

@@ -69,6 +69,14 @@ impl Adam {
     pub fn update(&mut self, params: &mut [f32], grads: &[f32]) {
         assert_eq!(params.len(), self.m.len(), "Adam state has another size");
         assert_eq!(grads.len(), self.m.len(), "gradient has another size");
+        let step = self.begin_step();
+        step.apply(params, grads, &mut self.m, &mut self.v);
+    }
+
+    /// Counts one step and returns its scalars. The caller then applies it to every part of
+    /// the parameters with [`AdamStep::apply`] (possibly chunk by chunk on several threads: the
+    /// update is element-wise, so any split gives the same bits as [`Adam::update`]).
+    pub fn begin_step(&mut self) -> AdamStep {
         self.step += 1;
         let AdamConfig {
             lr,
@@ -78,14 +86,37 @@ impl Adam {
         } = self.config;
         let t = self.step as i32;
         let bias1 = 1.0 - beta1.powi(t);
-        let bias2_sqrt = (1.0 - beta2.powi(t)).sqrt();
-        let step_size = lr / bias1;
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grads)
-            .zip(&mut self.m)
-            .zip(&mut self.v)
-        {
+        AdamStep {
+            beta1,
+            beta2,
+            eps,
+            step_size: lr / bias1,
+            bias2_sqrt: (1.0 - beta2.powi(t)).sqrt(),
+        }
+    }
+}
+
+/// The scalars of one Adam step, shared by every chunk of the parameters.
+#[derive(Clone, Copy, Debug)]
+pub struct AdamStep {
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    step_size: f32,
+    bias2_sqrt: f32,
+}
+
+impl AdamStep {
+    /// Applies the step to matching chunks of parameters, gradients and both moments.
+    pub fn apply(&self, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+        let Self {
+            beta1,
+            beta2,
+            eps,
+            step_size,
+            bias2_sqrt,
+        } = *self;
+        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m).zip(v) {
             *m = beta1 * *m + (1.0 - beta1) * g;
             *v = beta2 * *v + (1.0 - beta2) * g * g;
             let denom = v.sqrt() / bias2_sqrt + eps;

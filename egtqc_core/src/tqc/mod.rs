@@ -130,7 +130,7 @@ fn for_each_shard(shards: &mut [Shard], f: impl Fn(&mut Shard) + Send + Sync) {
     }
 }
 
-/// `total = Σ parts`, element-wise.
+/// `total = Σ parts`, element-wise, in shard order.
 fn sum_into<'a>(total: &mut [f32], mut parts: impl Iterator<Item = &'a [f32]>) {
     total.copy_from_slice(parts.next().expect("at least one shard"));
     for part in parts {
@@ -138,6 +138,39 @@ fn sum_into<'a>(total: &mut [f32], mut parts: impl Iterator<Item = &'a [f32]>) {
             *t += p;
         }
     }
+}
+
+/// Sums the shards' gradients (`grads_of`) into `total` and takes one Adam step on `params`,
+/// in `parts` contiguous chunks on the current rayon pool when `parts > 1`. Both are
+/// element-wise, so the bits do not depend on `parts`; summing and stepping chunk by chunk
+/// reads each gradient while it is still in cache.
+fn reduce_and_step(
+    opt: &mut Adam,
+    params: &mut [f32],
+    total: &mut [f32],
+    shards: &[Shard],
+    grads_of: impl Fn(&Shard) -> &[f32] + Sync,
+    parts: usize,
+) {
+    let step = opt.begin_step();
+    let chunk = params.len().div_ceil(parts.max(1)).next_multiple_of(16);
+    let apply = |i: usize, p: &mut [f32], t: &mut [f32], m: &mut [f32], v: &mut [f32]| {
+        let lo = i * chunk;
+        let hi = lo + p.len();
+        sum_into(t, shards.iter().map(|sh| &grads_of(sh)[lo..hi]));
+        step.apply(p, t, m, v);
+    };
+    if parts <= 1 {
+        apply(0, params, total, &mut opt.m, &mut opt.v);
+        return;
+    }
+    params
+        .par_chunks_mut(chunk)
+        .zip(total.par_chunks_mut(chunk))
+        .zip(opt.m.par_chunks_mut(chunk))
+        .zip(opt.v.par_chunks_mut(chunk))
+        .enumerate()
+        .for_each(|(i, (((p, t), m), v))| apply(i, p, t, m, v));
 }
 
 /// Validates `config` and the dimensions, and returns the actor and critic network shapes.
@@ -470,12 +503,14 @@ impl Learner {
             });
         }
         let critic_loss: f64 = shards.iter().map(|sh| sh.critic_loss).sum();
-        sum_into(
+        reduce_and_step(
+            &mut self.critic_opt,
+            self.critic.params_mut(),
             &mut self.scratch.critic_grads,
-            shards.iter().map(|sh| &sh.critic_grads[..]),
+            &shards,
+            |sh| &sh.critic_grads,
+            shards.len(),
         );
-        self.critic_opt
-            .update(self.critic.params_mut(), &self.scratch.critic_grads);
 
         // 6. Actor gradients through the updated critics, one Adam step.
         {
@@ -487,19 +522,28 @@ impl Learner {
         let mean_q = shards.iter().map(|sh| sh.q_sum).sum::<f64>()
             / (rows * self.config.critics * self.config.atoms) as f64;
         let actor_loss = alpha as f64 * -entropy - mean_q;
-        sum_into(
-            &mut self.scratch.actor_grads,
-            shards.iter().map(|sh| &sh.actor_grads[..]),
-        );
-        self.actor_opt
-            .update(self.actor.net_mut().params_mut(), &self.scratch.actor_grads);
-
-        // 7. Targets.
-        polyak_update(
-            self.critic_target.params_mut(),
-            self.critic.params(),
-            self.config.tau,
-        );
+        // 7. The actor's step and the targets' Polyak average touch disjoint memory: on two
+        // threads they run side by side.
+        let parts = shards.len();
+        let mut actor_step = || {
+            reduce_and_step(
+                &mut self.actor_opt,
+                self.actor.net_mut().params_mut(),
+                &mut self.scratch.actor_grads,
+                &shards,
+                |sh| &sh.actor_grads,
+                1,
+            )
+        };
+        let tau = self.config.tau;
+        let mut targets =
+            || polyak_update(self.critic_target.params_mut(), self.critic.params(), tau);
+        if parts > 1 {
+            rayon::join(actor_step, targets);
+        } else {
+            actor_step();
+            targets();
+        }
         self.updates += 1;
         self.scratch.shards = shards;
 
