@@ -34,7 +34,11 @@
 //! `DIR/grid.toml` (a copy of the grid), and one ordinary run folder per point,
 //! `DIR/<task, ':' → '_'>/<variant>/seed<k>`, holding what `egtqc train` writes (metrics.jsonl,
 //! summary.json, checkpoint/) plus the sweep's `run.toml` (the resolved run file the run was
-//! started from), `train.log` (the run's output) and, while it trains, `sweep.pid`.
+//! started from), `train.log` (the run's output) and, while it trains, `sweep.pid` (a
+//! [`RunMarker`]: the training process's pid, its host and, under Slurm, its array task).
+//! A sweep submitted to Slurm (`egtqc sweep --slurm`) also keeps `DIR/slurm/`: the script
+//! of each submission, `array-<job id>.sh`, and Slurm's output of each array task,
+//! `<job id>_<task>.out`.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -48,8 +52,10 @@ use thiserror::Error;
 pub const GRID_FILE: &str = "grid.toml";
 /// File name of a run's resolved run file.
 pub const RUN_FILE: &str = "run.toml";
-/// File name of the marker holding the pid of a run's training process.
+/// File name of the marker of a run's training process (a [`RunMarker`]).
 pub const PID_FILE: &str = "sweep.pid";
+/// Folder of a sweep folder holding what its Slurm submissions leave.
+pub const SLURM_DIR: &str = "slurm";
 
 /// Keys of the run file that the grid and the sweep own.
 const OWNED_KEYS: [(&str, &str); 4] = [
@@ -546,6 +552,53 @@ pub fn run_file_text(config: &RunConfig, origin: &str) -> Result<String, StudyEr
     ))
 }
 
+/// The marker `sweep.pid` of a run being trained: which process trains it, and where.
+///
+/// Written as TOML (`pid = 123`, `host = "node07"`, `slurm_job = "4711_3"`); the marker of
+/// an older sweep, a bare pid, reads as a marker of this host without a Slurm job.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunMarker {
+    /// Pid of the `egtqc train` process, on `host`.
+    pub pid: u32,
+    /// Host it runs on (absent in the markers of older sweeps, which ran here).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host: Option<String>,
+    /// The Slurm job that runs it: `<array job>_<task>` for an array task, else the job id.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slurm_job: Option<String>,
+}
+
+impl RunMarker {
+    /// Reads a marker's text: TOML, or a bare pid. None when it is neither.
+    pub fn parse(text: &str) -> Option<Self> {
+        if let Ok(pid) = text.trim().parse::<u32>() {
+            return Some(Self {
+                pid,
+                ..Self::default()
+            });
+        }
+        toml::from_str(text).ok()
+    }
+
+    /// The marker as the text of `sweep.pid`.
+    pub fn to_text(&self) -> String {
+        toml::to_string(self).expect("a marker serialises")
+    }
+
+    /// Whether the process runs on `host` (a marker without a host does).
+    pub fn is_on(&self, host: &str) -> bool {
+        self.host.as_deref().is_none_or(|h| h == host)
+    }
+
+    /// The Slurm array job of `slurm_job` (`4711` of `4711_3`).
+    pub fn slurm_array_job(&self) -> Option<&str> {
+        self.slurm_job
+            .as_deref()
+            .map(|j| j.split_once('_').map_or(j, |(array, _)| array))
+    }
+}
+
 /// What a run folder shows of its run.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RunProbe {
@@ -553,8 +606,8 @@ pub struct RunProbe {
     pub summary_steps: Option<u64>,
     /// Step of the resumable checkpoint.
     pub checkpoint_step: Option<u64>,
-    /// Pid of a training process that is alive.
-    pub running_pid: Option<u32>,
+    /// The marker of a training process that is alive.
+    pub running: Option<RunMarker>,
     /// The last step metrics.jsonl records.
     pub latest_step: Option<u64>,
     /// Environment steps per second of the last logging window.
@@ -597,7 +650,7 @@ impl RunProbe {
     /// # Errors
     /// A finished run longer than `target` (the grid's steps were lowered).
     pub fn state(&self, target: u64) -> Result<RunState, String> {
-        if self.running_pid.is_some() {
+        if self.running.is_some() {
             return Ok(RunState::Running);
         }
         match (self.summary_steps, self.checkpoint_step) {
@@ -623,9 +676,9 @@ impl RunProbe {
     }
 }
 
-/// Reads a run folder (missing files are absent facts); `alive` tells whether a pid from
-/// `sweep.pid` is a live training process of this folder.
-pub fn probe_run(dir: &Path, alive: impl Fn(u32, &Path) -> bool) -> RunProbe {
+/// Reads a run folder (missing files are absent facts); `alive` tells whether the process
+/// of the folder's `sweep.pid` marker is a live training process of this folder.
+pub fn probe_run(dir: &Path, alive: impl Fn(&RunMarker, &Path) -> bool) -> RunProbe {
     let summary_steps = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
@@ -634,14 +687,14 @@ pub fn probe_run(dir: &Path, alive: impl Fn(u32, &Path) -> bool) -> RunProbe {
         .ok()
         .and_then(|m| m.progress)
         .map(|p| p.step);
-    let running_pid = std::fs::read_to_string(dir.join(PID_FILE))
+    let running = std::fs::read_to_string(dir.join(PID_FILE))
         .ok()
-        .and_then(|s| s.trim().parse::<u32>().ok())
-        .filter(|&pid| alive(pid, dir));
+        .and_then(|s| RunMarker::parse(&s))
+        .filter(|m| alive(m, dir));
     let mut probe = RunProbe {
         summary_steps,
         checkpoint_step,
-        running_pid,
+        running,
         run_file: RunConfig::load(&dir.join(RUN_FILE)).ok(),
         ..RunProbe::default()
     };
@@ -670,6 +723,12 @@ pub struct RunStatus {
     pub step: u64,
     /// Steps the grid asks for.
     pub target: u64,
+    /// While running: the host of its training process, when the marker names one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub host: Option<String>,
+    /// While running under Slurm: its job (`<array job>_<task>`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slurm_job: Option<String>,
 }
 
 /// Where a sweep stands, with an estimate of the time left.
@@ -741,11 +800,17 @@ pub fn summarize(runs: &[(String, RunProbe, u64)]) -> SweepStatus {
         let step = probe.progress(state, *target);
         status.steps_done += step;
         status.steps_total += target;
+        let marker = probe
+            .running
+            .as_ref()
+            .filter(|_| state == RunState::Running);
         status.runs.push(RunStatus {
             name: name.clone(),
             state: state.label().to_string(),
             step,
             target: *target,
+            host: marker.and_then(|m| m.host.clone()),
+            slurm_job: marker.and_then(|m| m.slurm_job.clone()),
         });
     }
     let remaining = status.steps_total - status.steps_done;
@@ -924,7 +989,10 @@ gamma = 0.98
         assert_eq!(partial.state(600), Ok(RunState::Resume { from: 200 }));
         assert_eq!(RunProbe::default().state(600), Ok(RunState::New));
         let running = RunProbe {
-            running_pid: Some(1),
+            running: Some(RunMarker {
+                pid: 1,
+                ..RunMarker::default()
+            }),
             ..partial.clone()
         };
         assert_eq!(running.state(600), Ok(RunState::Running));
@@ -933,10 +1001,14 @@ gamma = 0.98
 
     #[test]
     fn status_counts_runs_and_estimates_the_time_left() {
-        let p = |summary, ckpt, pid, latest, rate| RunProbe {
+        let p = |summary, ckpt, pid: Option<u32>, latest, rate| RunProbe {
             summary_steps: summary,
             checkpoint_step: ckpt,
-            running_pid: pid,
+            running: pid.map(|pid| RunMarker {
+                pid,
+                host: Some("node07".into()),
+                slurm_job: Some("4711_3".into()),
+            }),
             latest_step: latest,
             steps_per_s: rate,
             run_file: None,
@@ -969,7 +1041,52 @@ gamma = 0.98
         // 220 steps left at 20 steps/s on one running run.
         assert_eq!(s.eta_s, Some(11.0));
         assert_eq!(s.runs[2].state, "resume");
+        assert_eq!(
+            (s.runs[1].host.as_deref(), s.runs[1].slurm_job.as_deref()),
+            (Some("node07"), Some("4711_3"))
+        );
+        assert_eq!((&s.runs[2].host, &s.runs[2].slurm_job), (&None, &None));
         assert_eq!(summarize(&runs[..1]).eta_s, Some(0.0));
+    }
+
+    #[test]
+    fn markers_read_old_and_new_forms() {
+        let old = RunMarker::parse("29649\n").unwrap();
+        assert_eq!(
+            old,
+            RunMarker {
+                pid: 29649,
+                host: None,
+                slurm_job: None
+            }
+        );
+        assert!(old.is_on("anywhere") && old.slurm_array_job().is_none());
+        let slurm = RunMarker {
+            pid: 12,
+            host: Some("node07".into()),
+            slurm_job: Some("4711_3".into()),
+        };
+        let text = slurm.to_text();
+        assert_eq!(
+            text,
+            "pid = 12\nhost = \"node07\"\nslurm_job = \"4711_3\"\n"
+        );
+        assert_eq!(RunMarker::parse(&text), Some(slurm.clone()));
+        assert!(slurm.is_on("node07") && !slurm.is_on("login1"));
+        assert_eq!(slurm.slurm_array_job(), Some("4711"));
+        let job = RunMarker {
+            slurm_job: Some("815".into()),
+            ..slurm
+        };
+        assert_eq!(job.slurm_array_job(), Some("815"));
+        assert_eq!(RunMarker::parse("pid = \"x\""), None);
+        assert_eq!(RunMarker::parse(""), None);
+        // probe_run hands the marker to `alive`.
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join(PID_FILE), text).unwrap();
+        let probe = probe_run(dir.path(), |m, _| m.slurm_job.is_some());
+        assert_eq!(probe.running.map(|m| m.pid), Some(12));
+        assert_eq!(probe_run(dir.path(), |_, _| false).running, None);
     }
 
     #[test]

@@ -53,18 +53,34 @@ enum Command {
     Bag(bag::BagCommand),
     /// Draw learning curves (mean ± std over runs of each algorithm) and the γ_H trace.
     Plot(plot::PlotArgs),
-    /// Train every run of a grid (tasks × variants × seeds) on a local pool, resumably.
+    /// Train every run of a grid (tasks × variants × seeds) on a local pool, or submit them
+    /// as one Slurm job array (--slurm); resumably.
     Sweep(sweep::SweepArgs),
     /// Aggregate runs: IQM, probability of improvement, performance profiles (rliable).
     Report(report::ReportArgs),
 }
 
+/// Lets a closed stdout end the process quietly, as it ends any Unix tool (`egtqc … | head`):
+/// Rust ignores SIGPIPE by default, which turns the closed pipe into a panic in `println!`.
+#[allow(unsafe_code)]
+fn exit_quietly_on_closed_pipe() {
+    // SAFETY: called first thing in `main`, before any other thread exists, and SIG_DFL is a
+    // valid disposition for SIGPIPE; no Rust state depends on the previous handler.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> Result<()> {
+    exit_quietly_on_closed_pipe();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
+        // Colour codes only for a terminal: logs redirected to files (a sweep's train.log)
+        // stay plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     match Cli::parse().command {
         Command::Train(args) => train::run(args),

@@ -272,7 +272,13 @@ fn kill_mid_way(grid: &Path, out: &Path) -> bool {
         assert!(started.elapsed() < Duration::from_secs(60), "no checkpoint");
         std::thread::sleep(Duration::from_millis(2));
     }
-    let pid = std::fs::read_to_string(run.join("sweep.pid")).unwrap_or_default();
+    // The marker: `pid = N`, the host and, under Slurm, the job.
+    let marker = std::fs::read_to_string(run.join("sweep.pid")).unwrap_or_default();
+    let pid = marker
+        .lines()
+        .find_map(|l| l.strip_prefix("pid = "))
+        .unwrap_or_default()
+        .to_string();
     if !signal("-STOP", pid.trim()) {
         child.wait().unwrap();
         return false;

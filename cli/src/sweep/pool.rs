@@ -1,0 +1,225 @@
+//! The local pool: `egtqc train` child processes, `workers` at a time, each writing into its
+//! run folder (`run.toml`, `train.log`, the `sweep.pid` marker while it trains). A Slurm
+//! array task runs this same pool on its one run.
+
+use std::collections::VecDeque;
+use std::fs;
+use std::io::Write as _;
+use std::path::Path;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use egtqc_analysis::study::{self, RunState, PID_FILE, RUN_FILE};
+use egtqc_core::metrics::Record;
+
+use super::live;
+use super::{state_text, Planned};
+
+/// A run being trained.
+struct Active<'a> {
+    job: &'a Planned,
+    child: Child,
+    started: Instant,
+}
+
+/// Counts of the pool, for the progress lines.
+#[derive(Default)]
+struct Tally {
+    total: usize,
+    started: usize,
+    finished: usize,
+    failed: Vec<String>,
+}
+
+/// Trains every run that is not done, `workers` at a time.
+pub fn execute(plan: &[Planned], workers: usize) -> Result<()> {
+    let mut todo: VecDeque<&Planned> = plan.iter().filter(|p| p.state != RunState::Done).collect();
+    let mut tally = Tally {
+        total: todo.len(),
+        ..Tally::default()
+    };
+    eprintln!(
+        "sweep: {} runs, {} done already, {} to train ({} at a time)",
+        plan.len(),
+        plan.len() - tally.total,
+        tally.total,
+        workers
+    );
+    let mut active: Vec<Active> = Vec::new();
+    loop {
+        while active.len() < workers {
+            let Some(job) = todo.pop_front() else { break };
+            tally.started += 1;
+            if let Some(note) = &job.note {
+                eprintln!("{}: {note}", job.point.name());
+            }
+            match start(job) {
+                Ok(a) => {
+                    eprintln!(
+                        "[{}/{} started] {} ({})",
+                        tally.started,
+                        tally.total,
+                        job.point.name(),
+                        state_text(job.state)
+                    );
+                    active.push(a);
+                }
+                Err(e) => fail(&mut tally, job, &format!("{e:#}")),
+            }
+        }
+        if active.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        let mut i = 0;
+        while i < active.len() {
+            match active[i].child.try_wait()? {
+                Some(status) => finish(active.swap_remove(i), status, &mut tally),
+                None => i += 1,
+            }
+        }
+    }
+    if !tally.failed.is_empty() {
+        bail!(
+            "{} of {} runs failed; run the same command again to resume them:\n  {}",
+            tally.failed.len(),
+            tally.total,
+            tally.failed.join("\n  ")
+        );
+    }
+    Ok(())
+}
+
+fn fail(tally: &mut Tally, job: &Planned, why: &str) {
+    eprintln!("[failed] {}: {why}", job.point.name());
+    tally.failed.push(format!("{}: {why}", job.point.name()));
+}
+
+/// Prepares the run folder and starts `egtqc train` on it.
+fn start(job: &Planned) -> Result<Active<'_>> {
+    let dir = &job.dir;
+    fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    // A summary of fewer steps (the grid's steps were raised) no longer describes the run.
+    let _ = fs::remove_file(dir.join("summary.json"));
+    if let RunState::Resume { from } = job.state {
+        trim_metrics(&dir.join("metrics.jsonl"), from)?;
+    }
+    let run_file = dir.join(RUN_FILE);
+    fs::write(
+        &run_file,
+        study::run_file_text(&job.config, &run_file.display().to_string())?,
+    )?;
+    let log_path = dir.join("train.log");
+    let mut log = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("opening {}", log_path.display()))?;
+    writeln!(log, "== egtqc sweep: {} ==", state_text(job.state))?;
+    let mut cmd = Command::new(std::env::current_exe().context("locating the egtqc binary")?);
+    cmd.arg("train")
+        .arg("--config")
+        .arg(&run_file)
+        .arg("--out")
+        .arg(dir)
+        .arg("--no-progress")
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log);
+    if matches!(job.state, RunState::Resume { .. }) {
+        cmd.arg("--resume");
+    }
+    let child = cmd.spawn().context("starting egtqc train")?;
+    // Whole or absent for whoever reads it, here or on another host.
+    let marker = dir.join(PID_FILE);
+    let tmp = marker.with_extension("pid.tmp");
+    fs::write(&tmp, live::marker_for(child.id()).to_text())?;
+    fs::rename(&tmp, &marker)?;
+    Ok(Active {
+        job,
+        child,
+        started: Instant::now(),
+    })
+}
+
+/// Records a run that ended.
+fn finish(a: Active<'_>, status: ExitStatus, tally: &mut Tally) {
+    let job = a.job;
+    let _ = fs::remove_file(job.dir.join(PID_FILE));
+    let log = job.dir.join("train.log");
+    let summary = fs::read_to_string(job.dir.join("summary.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok());
+    let steps = summary.as_ref().and_then(|s| s["steps"].as_u64());
+    if !status.success() || steps != Some(job.config.train.steps) {
+        let why = format!("egtqc train ended with {status} (log: {})", log.display());
+        fail(tally, job, &why);
+        return;
+    }
+    tally.finished += 1;
+    let eval = summary
+        .as_ref()
+        .and_then(|s| s["final_eval_mean_return"].as_f64())
+        .unwrap_or(f64::NAN);
+    eprintln!(
+        "[{}/{} finished] {} in {:.1} s: final evaluation return {eval:.2}",
+        tally.finished,
+        tally.total,
+        job.point.name(),
+        a.started.elapsed().as_secs_f64()
+    );
+}
+
+/// Drops the metrics lines after `step` (written after the checkpoint a resumed run starts
+/// from, which it writes again) and lines that do not parse (cut by a crash).
+fn trim_metrics(path: &Path, step: u64) -> Result<()> {
+    let Ok(text) = fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: String = text
+        .lines()
+        .filter(|l| match serde_json::from_str::<Record>(l) {
+            Ok(Record::Train(t)) => t.step <= step,
+            Ok(Record::Eval(e)) => e.step <= step,
+            Err(_) => false,
+        })
+        .flat_map(|l| [l, "\n"])
+        .collect();
+    let tmp = path.with_extension("jsonl.tmp");
+    fs::write(&tmp, kept)?;
+    fs::rename(&tmp, path).with_context(|| format!("rewriting {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_are_cut_back_to_the_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.jsonl");
+        let line = |kind: &str, step: u64| {
+            let r = match kind {
+                "eval" => Record::Eval(egtqc_core::metrics::EvalRecord {
+                    step,
+                    ..Default::default()
+                }),
+                _ => Record::Train(egtqc_core::metrics::TrainRecord {
+                    step,
+                    ..Default::default()
+                }),
+            };
+            serde_json::to_string(&r).unwrap()
+        };
+        let text = [line("train", 100), line("eval", 200), line("train", 300)].join("\n")
+            + "\n{\"kind\":\"tra";
+        fs::write(&path, text).unwrap();
+        trim_metrics(&path, 200).unwrap();
+        let kept = fs::read_to_string(&path).unwrap();
+        assert_eq!(
+            kept,
+            format!("{}\n{}\n", line("train", 100), line("eval", 200))
+        );
+    }
+}
