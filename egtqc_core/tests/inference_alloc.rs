@@ -61,5 +61,10 @@ fn warm_requests_allocate_nothing() {
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     assert!(sink.is_finite());
-    assert_eq!(after - before, 0, "200 warm requests allocated {} times", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "200 warm requests allocated {} times",
+        after - before
+    );
 }
