@@ -101,6 +101,55 @@ fn bench_update_prints_one_json_object() {
 }
 
 #[test]
+fn bench_inference_reports_both_latencies_for_the_tasks_sizes() {
+    let o = egtqc(&[
+        "bench",
+        "inference",
+        "--task",
+        "fetch:reach",
+        "--calls",
+        "200",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    // fetch:reach: 10 observation + 3 goal values, 4 action values.
+    assert_eq!(
+        (r["input_dim"].as_u64(), r["act_dim"].as_u64()),
+        (Some(13), Some(4))
+    );
+    for key in [
+        "action_p50_us",
+        "action_p99_us",
+        "decide_p50_us",
+        "decide_p99_us",
+    ] {
+        assert!(r[key].as_f64().unwrap() > 0.0, "{key} in {r}");
+    }
+    assert!(
+        r["action_p50_us"].as_f64() <= r["action_p99_us"].as_f64(),
+        "{r}"
+    );
+    let bad = egtqc(&["bench", "inference", "--task", "dmc:no-such-task"]);
+    assert!(!bad.status.success());
+    assert!(stderr(&bad).contains("no-such-task"), "{}", stderr(&bad));
+}
+
+#[test]
+fn bench_train_times_the_steps_after_the_warm_up() {
+    let o = egtqc(&[
+        "bench", "train", "--task", "pendulum", "--warmup", "256", "--steps", "40", "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(r["warmup_steps"], 256);
+    // Rounds are one step each; the clock starts at the round that ends the warm-up (step
+    // 256), so all 40 steps with an update are timed.
+    assert_eq!(r["timed_steps"], 40, "{r}");
+    assert!(r["steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
+}
+
+#[test]
 fn bench_replay_reports_memory_close_to_the_raw_bytes() {
     let o = egtqc(&["bench", "replay", "--capacity", "200000", "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
