@@ -2,11 +2,14 @@
 //! and `try_send`, never block the control loop) behind typed topic handles, with failures
 //! logged at most once a second instead of returned into the loop.
 
+use std::collections::BTreeMap;
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use egtqc_bag::{BagError, QosSummary, RecordStats, Recorder, RecorderOptions, TopicId};
+use egtqc_bag::{
+    BagError, BagMetadata, QosSummary, RecordStats, Recorder, RecorderOptions, TopicId,
+};
 use egtqc_msgs::{RosType, Time};
 
 use crate::Throttle;
@@ -65,6 +68,8 @@ pub struct Recording {
     recorder: Recorder,
     folder: PathBuf,
     errors: Throttle,
+    /// `custom_data` entries for metadata.yaml, written by [`Recording::finish`].
+    custom_data: BTreeMap<String, String>,
 }
 
 impl Recording {
@@ -83,7 +88,15 @@ impl Recording {
             recorder,
             folder: dir.to_path_buf(),
             errors: Throttle::new(Duration::from_secs(1)),
+            custom_data: BTreeMap::new(),
         })
+    }
+
+    /// Adds (or replaces) the entry `key: value` of metadata.yaml's `custom_data`, rosbag2's
+    /// place for what a recorder wants to say about the session (the bridge's dynamics
+    /// shift, say). Written when the bag is finished.
+    pub fn set_custom_data(&mut self, key: impl Into<String>, value: impl Into<String>) {
+        self.custom_data.insert(key.into(), value.into());
     }
 
     /// Adds the topic `name` of type `T` (with the default QoS summary). Call at start-up: it
@@ -122,19 +135,22 @@ impl Recording {
         &self.folder
     }
 
-    /// Drains the queue, finishes the bag and logs what it holds.
+    /// Drains the queue, finishes the bag, adds the [`Recording::set_custom_data`] entries to
+    /// its metadata.yaml and logs what it holds.
     ///
     /// # Errors
-    /// [`RecordingError::Finish`] with the writer thread's first error.
+    /// [`RecordingError::Finish`] with the writer thread's first error, or when metadata.yaml
+    /// cannot be read back or rewritten.
     pub fn finish(self) -> Result<RecordStats, RecordingError> {
         let folder = self.folder;
-        let stats = self
-            .recorder
-            .finish()
-            .map_err(|source| RecordingError::Finish {
-                dir: folder.clone(),
-                source: Box::new(source),
-            })?;
+        let finish_error = |source| RecordingError::Finish {
+            dir: folder.clone(),
+            source: Box::new(source),
+        };
+        let stats = self.recorder.finish().map_err(finish_error)?;
+        if !self.custom_data.is_empty() {
+            add_custom_data(&folder, self.custom_data).map_err(finish_error)?;
+        }
         tracing::info!(
             "recorded {} messages into {} ({} dropped)",
             stats.bag.message_count,
@@ -143,6 +159,19 @@ impl Recording {
         );
         Ok(stats)
     }
+}
+
+/// Merges `entries` into the `custom_data` of the finished bag's metadata.yaml. The bag writer
+/// writes the file last and whole; this rewrites it the same way (a temporary file renamed
+/// over it), so a reader never sees half a file.
+fn add_custom_data(folder: &Path, entries: BTreeMap<String, String>) -> Result<(), BagError> {
+    let path = folder.join("metadata.yaml");
+    let text = std::fs::read_to_string(&path).map_err(|e| BagError::io(&path, e))?;
+    let mut meta = BagMetadata::parse(&text)?;
+    meta.custom_data.get_or_insert_default().extend(entries);
+    let tmp = folder.join("metadata.yaml.tmp");
+    std::fs::write(&tmp, meta.to_yaml()).map_err(|e| BagError::io(&tmp, e))?;
+    std::fs::rename(&tmp, &path).map_err(|e| BagError::io(&path, e))
 }
 
 #[cfg(test)]
@@ -167,10 +196,32 @@ mod tests {
         assert_eq!(rec.folder(), bag);
         let stats = rec.finish().unwrap();
         assert_eq!((stats.bag.message_count, stats.dropped), (3, 0));
-        assert!(BagReader::open(&bag).is_ok());
+        let reader = BagReader::open(&bag).unwrap();
+        assert_eq!(reader.metadata().unwrap().custom_data, None);
         assert!(matches!(
             Recording::create(&bag),
             Err(RecordingError::Create { .. })
         ));
+    }
+
+    #[test]
+    fn custom_data_lands_in_metadata_yaml() {
+        let dir = tempfile::tempdir().unwrap();
+        let bag = dir.path().join("node");
+        let mut rec = Recording::create(&bag).unwrap();
+        let commands = rec.topic::<Float64MultiArray>("/commands").unwrap();
+        rec.record(commands, &Float64MultiArray::from_vec(vec![1.0]));
+        rec.set_custom_data("dynamics", "none");
+        rec.set_custom_data("dynamics", "mass=2,friction=0.5");
+        rec.set_custom_data("note", "");
+        let stats = rec.finish().unwrap();
+        assert_eq!(stats.bag.message_count, 1);
+        let reader = BagReader::open(&bag).unwrap();
+        let meta = reader.metadata().unwrap();
+        let custom = meta.custom_data.as_ref().unwrap();
+        assert_eq!(custom["dynamics"], "mass=2,friction=0.5");
+        assert_eq!(custom["note"], "");
+        assert_eq!(meta.message_count, 1, "the rest of the metadata is kept");
+        assert!(!bag.join("metadata.yaml.tmp").exists());
     }
 }

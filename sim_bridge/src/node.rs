@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use egtqc_core::env::EnvError;
+use egtqc_core::env::{Env, EnvError};
 use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
     Clock, DiagnosticArray, Float64MultiArray, JointState, Observation, TriggerRequest,
@@ -21,12 +21,13 @@ use egtqc_ros::{
     open_context, topics, BagTopic, Network, NodeSetup, Recording, RecordingError, RosError,
     RosNode, Stop, Throttle,
 };
+use egtqc_tasks::dynamics::{make_shifted, Dynamics, ShiftError};
 use ros2_client::{Publisher, Server, Subscription};
 use thiserror::Error;
 
 use crate::bridge::Bridge;
 use crate::pacing::{Demand, Pacer};
-use crate::params::BridgeParams;
+use crate::params::{self, BridgeParams};
 use crate::report::{diagnostics_message, RunSummary};
 
 /// How the bridge is started.
@@ -58,6 +59,17 @@ pub enum BridgeError {
         #[source]
         source: EnvError,
     },
+    /// The dynamics shift does not fit the task (a model shift of Pendulum, say).
+    #[error("dynamics {dynamics} on task {task}")]
+    Dynamics {
+        /// Task name.
+        task: String,
+        /// The shift asked for.
+        dynamics: Dynamics,
+        /// Why.
+        #[source]
+        source: Box<ShiftError>,
+    },
     /// The task's control period is not a usable duration.
     #[error("task {task} has control period {seconds} s")]
     Period {
@@ -75,19 +87,41 @@ pub enum BridgeError {
 }
 
 /// The parameters `ros2 param` sees, with their defaults (see [`BridgeParams::declare`]).
-pub fn parameters(realtime: bool) -> Vec<ParamSpec> {
-    BridgeParams::declare(realtime)
+pub fn parameters(realtime: bool, dynamics: &Dynamics) -> Vec<ParamSpec> {
+    BridgeParams::declare(realtime, dynamics)
+}
+
+/// Builds `task` with the dynamics shift `dynamics` applied (none for the identity).
+///
+/// # Errors
+/// [`BridgeError::Task`] when the task cannot be built, [`BridgeError::Dynamics`] when the
+/// shift does not apply to it.
+pub fn make_task(task: &str, dynamics: &Dynamics) -> Result<Box<dyn Env>, BridgeError> {
+    make_shifted(task, dynamics).map_err(|e| match e {
+        ShiftError::Env(source) => BridgeError::Task {
+            task: task.to_string(),
+            source,
+        },
+        source => BridgeError::Dynamics {
+            task: task.to_string(),
+            dynamics: *dynamics,
+            source: Box::new(source),
+        },
+    })
 }
 
 /// Runs the bridge until SIGINT/SIGTERM or the end of `opts.duration`.
 ///
+/// The task is built with the `dynamics` parameter's shift (read-only from here on, see
+/// [`params::freeze`]).
+///
 /// # Errors
-/// [`BridgeError`]: the task, the DDS entities, a bad parameter or the bag.
-pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary, BridgeError> {
-    let env = egtqc_tasks::make(&opts.task).map_err(|source| BridgeError::Task {
-        task: opts.task.clone(),
-        source,
-    })?;
+/// [`BridgeError`]: the task, the dynamics, the DDS entities, a bad parameter or the bag.
+pub fn run(opts: &BridgeOptions, mut setup: NodeSetup) -> Result<RunSummary, BridgeError> {
+    let mut params = BridgeParams::from_specs(&setup.params)?;
+    params::freeze(&mut setup.params);
+    let dynamics = params.dynamics;
+    let env = make_task(&opts.task, &dynamics)?;
     let mut bridge = Bridge::new(env, opts.seed);
     let seconds = bridge.env().control_timestep();
     let period = Duration::try_from_secs_f64(seconds)
@@ -98,16 +132,16 @@ pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary, BridgeE
             seconds,
         })?;
     let stop = Stop::install(opts.duration)?;
-    let mut params = BridgeParams::from_specs(&setup.params)?;
     // Declared before the shell: the participant outlives the entities (see the module docs).
     let context = open_context(opts.domain_id, &opts.network)?;
-    let mut shell = Shell::create(&context, setup, opts)?;
+    let mut shell = Shell::create(&context, setup, opts, &dynamics)?;
     tracing::info!(
-        "sim_bridge {} on ROS domain {} ({:?}): task {}, control period {:.1} ms",
+        "sim_bridge {} on ROS domain {} ({:?}): task {}, dynamics {}, control period {:.1} ms",
         shell.node.fully_qualified_name(),
         opts.domain_id,
         opts.network,
         opts.task,
+        dynamics,
         period.as_secs_f64() * 1e3
     );
     let mut pacer = Pacer::new(period, Instant::now());
@@ -131,6 +165,7 @@ pub fn run(opts: &BridgeOptions, setup: NodeSetup) -> Result<RunSummary, BridgeE
                 pacer.timing(),
                 shell.failures,
                 params.realtime,
+                &dynamics,
             );
             shell.publish_diagnostics(array);
         }
@@ -157,8 +192,11 @@ struct BridgeBag {
 }
 
 impl BridgeBag {
-    fn create(dir: &Path) -> Result<Self, RecordingError> {
-        let rec = Recording::create(dir)?;
+    /// Creates the bag; its metadata.yaml will hold `custom_data: {dynamics: <canonical>}`
+    /// (`none` for the unshifted task).
+    fn create(dir: &Path, dynamics: &Dynamics) -> Result<Self, RecordingError> {
+        let mut rec = Recording::create(dir)?;
+        rec.set_custom_data("dynamics", dynamics.to_string());
         Ok(Self {
             observation: rec.topic(topics::OBSERVATION)?,
             joint_states: rec.topic(topics::JOINT_STATES)?,
@@ -191,6 +229,7 @@ impl Shell {
         context: &ros2_client::Context,
         setup: NodeSetup,
         opts: &BridgeOptions,
+        dynamics: &Dynamics,
     ) -> Result<Self, BridgeError> {
         let mut node = RosNode::create(context, setup)?;
         let mut shell = Self {
@@ -201,7 +240,10 @@ impl Shell {
             commands: node.subscription(topics::COMMANDS, default_profile())?,
             reset: node.server::<Trigger>(topics::RESET, default_profile())?,
             bag: match &opts.record {
-                Some(dir) => Some(BridgeBag::create(&dir.join(topics::SIM_BRIDGE_NODE))?),
+                Some(dir) => Some(BridgeBag::create(
+                    &dir.join(topics::SIM_BRIDGE_NODE),
+                    dynamics,
+                )?),
                 None => None,
             },
             failures: 0,
@@ -324,5 +366,51 @@ impl Shell {
         };
         drop(self);
         Ok(recorded)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use egtqc_bag::BagReader;
+
+    #[test]
+    fn the_bag_metadata_names_the_dynamics() {
+        let dir = std::env::temp_dir().join(format!("sim_bridge-dyn-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        for (name, text) in [("shifted", "friction=0.5,mass=2"), ("plain", "")] {
+            let dynamics: Dynamics = text.parse().unwrap();
+            let bag = dir.join(name);
+            let mut b = BridgeBag::create(&bag, &dynamics).unwrap();
+            b.rec
+                .record(b.commands, &Float64MultiArray::from_vec(vec![0.5]));
+            b.rec.finish().unwrap();
+            let reader = BagReader::open(&bag).unwrap();
+            let custom = reader.metadata().unwrap().custom_data.clone().unwrap();
+            let want = if text.is_empty() {
+                "none"
+            } else {
+                "mass=2,friction=0.5"
+            };
+            assert_eq!(custom["dynamics"], want);
+            assert_eq!(custom["dynamics"].parse::<Dynamics>().unwrap(), dynamics);
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn tasks_are_built_with_their_shift_and_bad_shifts_are_named() {
+        let d: Dynamics = "action_delay=1".parse().unwrap();
+        assert!(make_task("pendulum", &d).is_ok());
+        let err = make_task("pendulum", &"mass=2".parse().unwrap())
+            .err()
+            .unwrap();
+        assert!(matches!(err, BridgeError::Dynamics { .. }), "{err}");
+        let msg = err.to_string();
+        assert!(msg.contains("mass") && msg.contains("pendulum"), "{msg}");
+        assert!(matches!(
+            make_task("walker-fly", &d).err().unwrap(),
+            BridgeError::Task { .. }
+        ));
     }
 }

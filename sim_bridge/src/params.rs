@@ -1,9 +1,14 @@
 //! The bridge's parameters, declared once and held as one typed value (see
 //! [`egtqc_ros::params::TypedParams`]).
+//!
+//! `dynamics` (the `--dynamics` shift, as its canonical text) is read-only: it may be given
+//! at start-up (`-p dynamics:=mass=2`, checked like `--dynamics`), but the task is built
+//! with it once, so [`freeze`] makes every later `ros2 param set` of it fail.
 
 use std::time::Duration;
 
 use egtqc_ros::params::{self, ParamSpec, TypedParams};
+use egtqc_tasks::dynamics::Dynamics;
 use ros2_client::ParameterValue;
 
 /// Longest control period [`BridgeParams::scaled_period`] returns, whatever the factor: a
@@ -19,6 +24,8 @@ pub struct BridgeParams {
     pub real_time_factor: f64,
     /// A command older than this is replaced by zeros (and, in lockstep, a step is taken).
     pub command_timeout: Duration,
+    /// The dynamics shift of the simulated task (read-only).
+    pub dynamics: Dynamics,
 }
 
 impl Default for BridgeParams {
@@ -27,13 +34,39 @@ impl Default for BridgeParams {
             realtime: true,
             real_time_factor: 1.0,
             command_timeout: Duration::from_millis(500),
+            dynamics: Dynamics::default(),
         }
     }
 }
 
+/// The `dynamics` parameter's check at start-up: a valid shift (see [`Dynamics`]).
+fn valid_dynamics(value: &ParameterValue) -> Result<(), String> {
+    parse_dynamics(value).map(|_| ())
+}
+
+/// The `dynamics` parameter's check once the node runs: none passes.
+fn read_only(_: &ParameterValue) -> Result<(), String> {
+    Err("read-only: restart sim_bridge with another --dynamics to change the dynamics".into())
+}
+
+fn parse_dynamics(value: &ParameterValue) -> Result<Dynamics, String> {
+    params::as_string(value)?
+        .parse()
+        .map_err(|e: egtqc_tasks::dynamics::DynamicsError| e.to_string())
+}
+
+/// Makes the read-only parameters of `specs` refuse every change: call once the start-up
+/// values (with their `-p` overrides) are read, before the node serves them.
+pub fn freeze(specs: &mut [ParamSpec]) {
+    for spec in specs.iter_mut().filter(|s| s.name == "dynamics") {
+        spec.check = Some(read_only);
+    }
+}
+
 impl BridgeParams {
-    /// The parameters `ros2 param` sees, with their defaults (`realtime` from `--fast`).
-    pub fn declare(realtime: bool) -> Vec<ParamSpec> {
+    /// The parameters `ros2 param` sees, with their defaults (`realtime` from `--fast`,
+    /// `dynamics` from `--dynamics`).
+    pub fn declare(realtime: bool, dynamics: &Dynamics) -> Vec<ParamSpec> {
         let d = Self::default();
         vec![
             ParamSpec::new("realtime", ParameterValue::Boolean(realtime)),
@@ -47,6 +80,8 @@ impl BridgeParams {
                 ParameterValue::Double(d.command_timeout.as_secs_f64()),
             )
             .with_check(params::duration_secs),
+            ParamSpec::new("dynamics", ParameterValue::String(dynamics.to_string()))
+                .with_check(valid_dynamics),
         ]
     }
 
@@ -67,6 +102,7 @@ impl TypedParams for BridgeParams {
                 self.real_time_factor = params::as_f64(value)?;
             }
             "command_timeout" => self.command_timeout = params::as_duration(value)?,
+            "dynamics" => self.dynamics = parse_dynamics(value)?,
             other => return Err(format!("`{other}` is not a parameter of sim_bridge")),
         }
         Ok(())
@@ -79,7 +115,8 @@ mod tests {
 
     #[test]
     fn declared_values_and_changes() {
-        let mut p = BridgeParams::from_specs(&BridgeParams::declare(false)).unwrap();
+        let mut p =
+            BridgeParams::from_specs(&BridgeParams::declare(false, &Dynamics::default())).unwrap();
         assert_eq!(
             p,
             BridgeParams {
@@ -111,5 +148,41 @@ mod tests {
             .is_err());
         assert!(p.set("realtime", &ParameterValue::Double(1.0)).is_err());
         assert!(p.set("gain", &ParameterValue::Double(1.0)).is_err());
+    }
+
+    #[test]
+    fn dynamics_is_checked_at_start_and_read_only_after() {
+        let shift: Dynamics = "mass=2,action_delay=1".parse().unwrap();
+        let mut specs = BridgeParams::declare(true, &shift);
+        let p = BridgeParams::from_specs(&specs).unwrap();
+        assert_eq!(p.dynamics, shift);
+        let spec = specs.iter_mut().find(|s| s.name == "dynamics").unwrap();
+        assert!(matches!(&spec.value, ParameterValue::String(s) if s == "action_delay=1,mass=2"));
+        // A start-up override is checked like --dynamics.
+        spec.set_override(ParameterValue::String("friction=0.5".into()))
+            .unwrap();
+        let err = spec
+            .set_override(ParameterValue::String("gravity=2".into()))
+            .unwrap_err();
+        assert!(err.contains("gravity"), "{err}");
+        let err = spec
+            .set_override(ParameterValue::String("mass=0".into()))
+            .unwrap_err();
+        assert!(err.contains("mass=0"), "{err}");
+        assert_eq!(
+            BridgeParams::from_specs(&specs).unwrap().dynamics,
+            "friction=0.5".parse().unwrap()
+        );
+        // Once frozen, nothing passes (what `ros2 param set` sees).
+        freeze(&mut specs);
+        let spec = specs.iter().find(|s| s.name == "dynamics").unwrap();
+        let err = spec
+            .validate(&ParameterValue::String("mass=3".into()))
+            .unwrap_err();
+        assert!(err.contains("read-only"), "{err}");
+        assert!(specs
+            .iter()
+            .filter(|s| s.name != "dynamics")
+            .all(|s| s.validate(&s.value).is_ok()));
     }
 }

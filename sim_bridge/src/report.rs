@@ -3,6 +3,7 @@
 use egtqc_bag::RecordStats;
 use egtqc_msgs::{DiagnosticArray, DiagnosticLevel, KeyValue};
 use egtqc_ros::diagnostics;
+use egtqc_tasks::dynamics::Dynamics;
 
 use crate::bridge::Bridge;
 use crate::timing::{LoopTiming, TimingSummary};
@@ -81,13 +82,15 @@ impl RunSummary {
     }
 }
 
-/// `/diagnostics` of the bridge: WARN after rejected commands or watchdog steps.
+/// `/diagnostics` of the bridge: WARN after rejected commands or watchdog steps. The
+/// `dynamics` value is the shift's canonical text (`none` for the unshifted task).
 pub fn diagnostics_message(
     bridge: &Bridge,
     task: &str,
     timing: &LoopTiming,
     publish_failures: u64,
     realtime: bool,
+    dynamics: &Dynamics,
 ) -> DiagnosticArray {
     let c = bridge.counters();
     let t = timing.summary();
@@ -108,6 +111,7 @@ pub fn diagnostics_message(
     let values = vec![
         KeyValue::new("task", task),
         KeyValue::new("realtime", realtime),
+        KeyValue::new("dynamics", dynamics.to_string()),
         KeyValue::new("steps", c.steps),
         KeyValue::new("episodes", c.episodes),
         KeyValue::new("commands_accepted", c.commands_accepted),
@@ -139,11 +143,26 @@ mod tests {
     fn diagnostics_warn_after_rejected_commands_and_the_summary_counts_them() {
         let mut bridge = Bridge::new(egtqc_tasks::make("pendulum").unwrap(), 0);
         let timing = LoopTiming::default();
-        let ok = diagnostics_message(&bridge, "pendulum", &timing, 0, true);
+        let none = Dynamics::default();
+        let ok = diagnostics_message(&bridge, "pendulum", &timing, 0, true, &none);
         assert_eq!(ok.status[0].level, DiagnosticLevel::Ok as u8);
         assert_eq!(ok.status[0].message, "running");
+        let value = |array: &DiagnosticArray, key: &str| {
+            array.status[0]
+                .values
+                .iter()
+                .find(|kv| kv.key == key)
+                .map(|kv| kv.value.clone())
+        };
+        assert_eq!(value(&ok, "dynamics").as_deref(), Some("none"));
+        let shifted: Dynamics = "obs_noise=0.1,mass=2".parse().unwrap();
+        let diag = diagnostics_message(&bridge, "pendulum", &timing, 0, true, &shifted);
+        assert_eq!(
+            value(&diag, "dynamics").as_deref(),
+            Some("mass=2,obs_noise=0.1")
+        );
         assert!(bridge.offer_command(&[1.0, 2.0], Instant::now()).is_err());
-        let warn = diagnostics_message(&bridge, "pendulum", &timing, 0, true);
+        let warn = diagnostics_message(&bridge, "pendulum", &timing, 0, true, &none);
         assert_eq!(warn.status[0].level, DiagnosticLevel::Warn as u8);
         assert_eq!(warn.status[0].message, "1 commands rejected");
         let summary = RunSummary::new(&bridge, 2, &timing, None);

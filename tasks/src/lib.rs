@@ -4,9 +4,11 @@
 //! against them by the parity tests: DeepMind Control hopper, walker and humanoid
 //! (`dm_control` 1.0.50, [`dmc`]) and the Gymnasium-Robotics Fetch tasks (1.4.2, [`fetch`]),
 //! on MuJoCo 3.17.0 through `mujoco-rs` ([`mujoco`]). [`Registry`] builds any of them, and
-//! Pendulum, by name. This is the only crate of the workspace that links MuJoCo.
+//! Pendulum, by name; [`dynamics::make_shifted`] builds one with its physics or signals
+//! shifted. This is the only crate of the workspace that links MuJoCo.
 
 pub mod dmc;
+pub mod dynamics;
 pub mod fetch;
 pub mod joints;
 pub mod mujoco;

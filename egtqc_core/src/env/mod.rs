@@ -5,6 +5,7 @@
 //! links MuJoCo; it implements [`TaskRegistry`] for every task. This crate knows only
 //! [`BuiltinTasks`] (Pendulum), so the learner builds and tests without libmujoco.
 
+pub mod dynamics;
 pub mod pendulum;
 
 use serde::{Deserialize, Serialize};

@@ -29,6 +29,7 @@ use mujoco_rs::mujoco_c::{mjtDisableBit, mjtIntegrator};
 use mujoco_rs::prelude::{MjData, MjModel, MjtJoint, MjtObjBase};
 use thiserror::Error;
 
+use crate::dynamics::{Dynamics, ModelShift};
 use crate::joints::read_joints;
 use crate::mujoco::{load_model, MujocoError};
 use egtqc_core::env::{Env, EnvError, EnvSpec, JointReadout, SimState, StepResult};
@@ -83,6 +84,19 @@ impl Physics {
     /// A missing or invalid model.
     pub fn load(path: &str) -> Result<Self, MujocoError> {
         let model = Box::new(load_model(path)?);
+        Ok(Self {
+            data: MjData::new(model),
+        })
+    }
+
+    /// [`Physics::load`] with `shift` applied to the model before its data is made (see
+    /// [`crate::dynamics`]).
+    ///
+    /// # Errors
+    /// A missing or invalid model.
+    pub fn load_shifted(path: &str, shift: &ModelShift) -> Result<Self, MujocoError> {
+        let mut model = Box::new(load_model(path)?);
+        shift.apply(&mut model);
         Ok(Self {
             data: MjData::new(model),
         })
@@ -258,6 +272,30 @@ pub struct DmcTask {
     needs_reset: bool,
 }
 
+/// The suite task of a name (one of [`TASKS`]; a `dmc:` prefix is accepted) and the name
+/// without the prefix.
+fn suite_task(name: &str) -> Result<(&str, Box<dyn Task>), DmcError> {
+    let short = name.strip_prefix("dmc:").unwrap_or(name);
+    let task: Box<dyn Task> = match short {
+        "hopper-stand" => Box::new(hopper::Hopper::new(false)),
+        "hopper-hop" => Box::new(hopper::Hopper::new(true)),
+        "walker-stand" => Box::new(walker::PlanarWalker::new(0.0)),
+        "walker-walk" => Box::new(walker::PlanarWalker::new(walker::WALK_SPEED)),
+        "walker-run" => Box::new(walker::PlanarWalker::new(walker::RUN_SPEED)),
+        "humanoid-stand" => Box::new(humanoid::Humanoid::new(0.0)),
+        "humanoid-walk" => Box::new(humanoid::Humanoid::new(humanoid::WALK_SPEED)),
+        "humanoid-run" => Box::new(humanoid::Humanoid::new(humanoid::RUN_SPEED)),
+        _ => {
+            return Err(EnvError::UnknownTask {
+                name: name.to_string(),
+                known: TASKS.join(", "),
+            }
+            .into())
+        }
+    };
+    Ok((short, task))
+}
+
 /// dm_control's `control.compute_n_steps`.
 fn compute_n_steps(control_timestep: f64, physics_timestep: f64) -> usize {
     assert!(
@@ -278,33 +316,43 @@ impl DmcTask {
     /// # Errors
     /// Unknown name, or the model does not load.
     pub fn new(name: &str) -> Result<Self, DmcError> {
-        let short = name.strip_prefix("dmc:").unwrap_or(name);
-        let task: Box<dyn Task> = match short {
-            "hopper-stand" => Box::new(hopper::Hopper::new(false)),
-            "hopper-hop" => Box::new(hopper::Hopper::new(true)),
-            "walker-stand" => Box::new(walker::PlanarWalker::new(0.0)),
-            "walker-walk" => Box::new(walker::PlanarWalker::new(walker::WALK_SPEED)),
-            "walker-run" => Box::new(walker::PlanarWalker::new(walker::RUN_SPEED)),
-            "humanoid-stand" => Box::new(humanoid::Humanoid::new(0.0)),
-            "humanoid-walk" => Box::new(humanoid::Humanoid::new(humanoid::WALK_SPEED)),
-            "humanoid-run" => Box::new(humanoid::Humanoid::new(humanoid::RUN_SPEED)),
-            _ => {
-                return Err(EnvError::UnknownTask {
-                    name: name.to_string(),
-                    known: TASKS.join(", "),
-                }
-                .into())
-            }
-        };
+        let (short, task) = suite_task(name)?;
         Self::with_task(short, task)
+    }
+
+    /// [`DmcTask::new`] with the model half of `dynamics` applied after loading
+    /// ([`ModelShift::dmc`]: `actuator_gain` scales the motors' gear); its `action_delay` and
+    /// `obs_noise` are [`crate::dynamics::ShiftedEnv`]'s. An identity model shift loads the
+    /// model exactly as [`DmcTask::new`] does.
+    ///
+    /// # Errors
+    /// Unknown name, or the model does not load.
+    pub fn new_shifted(name: &str, dynamics: &Dynamics) -> Result<Self, DmcError> {
+        let (short, task) = suite_task(name)?;
+        let shift = ModelShift::dmc(dynamics);
+        let physics = if shift.is_identity() {
+            Physics::load(task.model_path())?
+        } else {
+            Physics::load_shifted(task.model_path(), &shift)?
+        };
+        Self::with_physics(short, task, physics)
     }
 
     /// Wraps a task.
     ///
     /// # Errors
     /// The task's model does not load.
-    pub fn with_task(name: &str, mut task: Box<dyn Task>) -> Result<Self, DmcError> {
-        let mut physics = Physics::load(task.model_path())?;
+    pub fn with_task(name: &str, task: Box<dyn Task>) -> Result<Self, DmcError> {
+        let physics = Physics::load(task.model_path())?;
+        Self::with_physics(name, task, physics)
+    }
+
+    /// Wraps a task around its loaded physics.
+    fn with_physics(
+        name: &str,
+        mut task: Box<dyn Task>,
+        mut physics: Physics,
+    ) -> Result<Self, DmcError> {
         task.bind(&physics);
         let n_sub_steps = compute_n_steps(task.control_timestep(), physics.timestep());
         let step_limit = task.time_limit() / (physics.timestep() * n_sub_steps as f64);

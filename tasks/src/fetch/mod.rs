@@ -16,7 +16,8 @@
 //!   draws closer than 0.1, then `mj_forward`; the goal is drawn with the seeded
 //!   [`egtqc_core::rng::Rng`] (distribution-equal to NumPy's, not draw-identical).
 //! - [`Env::step`] clips the action to [−1, 1]^4, moves the mocap to the welded body's pose plus
-//!   `0.05 · action[..3]` with the quaternion plus `[1, 0, 1, 0]` (not normalised, as upstream),
+//!   `0.05 · action[..3]` ([`MOCAP_STEP`]; a dynamics shift's `actuator_gain` scales it, see
+//!   [`make_shifted`]) with the quaternion plus `[1, 0, 1, 0]` (not normalised, as upstream),
 //!   sets the gripper position actuators to `qpos + action[3]` (zero for the blocked-gripper
 //!   tasks), runs `n_substeps` = 20 `mj_step`s, and for blocked grippers zeroes the finger joints
 //!   and calls `mj_forward`. Episodes are truncated after 50 steps and never terminate.
@@ -33,6 +34,7 @@ use std::sync::Arc;
 use mujoco_rs::mujoco_c::{_mjtObjBase, mjtBias, mjtEq};
 use thiserror::Error;
 
+use crate::dynamics::{Dynamics, ModelShift};
 use crate::joints::read_joints;
 use crate::mujoco::{load_model, MjData, MjModel, MujocoError};
 use egtqc_core::env::{
@@ -60,6 +62,10 @@ pub const MAX_EPISODE_STEPS: usize = 50;
 
 /// MuJoCo steps per environment step.
 pub const N_SUBSTEPS: usize = 20;
+
+/// Cartesian step of the mocap target per unit of action (`pos_ctrl *= 0.05` in
+/// `_set_action`).
+pub const MOCAP_STEP: f64 = 0.05;
 
 /// Success radius of all four tasks (`distance_threshold`).
 pub const DISTANCE_THRESHOLD: f64 = 0.05;
@@ -216,7 +222,23 @@ pub fn make(name: &str) -> Result<FetchTask, FetchError> {
         name: name.to_string(),
         known: TASKS.join(", "),
     })?;
-    FetchTask::new(cfg)
+    FetchTask::new(cfg, &Dynamics::default())
+}
+
+/// [`make`] with the Fetch part of `dynamics`: `mass` and `friction` scale the model after
+/// loading, before the setup steps ([`ModelShift::fetch`]), and `actuator_gain` scales the
+/// mocap step per action ([`MOCAP_STEP`]) — the arm's response to a command — leaving the
+/// gripper's position targets alone. Its `action_delay` and `obs_noise` are
+/// [`crate::dynamics::ShiftedEnv`]'s. The identity builds exactly [`make`]'s task.
+///
+/// # Errors
+/// As [`make`].
+pub fn make_shifted(name: &str, dynamics: &Dynamics) -> Result<FetchTask, FetchError> {
+    let cfg = config(name).ok_or_else(|| EnvError::UnknownTask {
+        name: name.to_string(),
+        known: TASKS.join(", "),
+    })?;
+    FetchTask::new(cfg, dynamics)
 }
 
 /// The sparse Fetch reward: −1 when `‖achieved − desired‖ > 0.05`, else 0 ([`GOAL_RULE`], the
@@ -289,6 +311,8 @@ pub struct FetchTask {
     data: MjData<Arc<MjModel>>,
     ids: Ids,
     dt: f64,
+    /// Mocap displacement per unit action: [`MOCAP_STEP`] × the shift's `actuator_gain`.
+    mocap_step: f64,
     rng: Rng,
     initial_time: f64,
     initial_qpos: Vec<f64>,
@@ -324,8 +348,18 @@ fn lookup(
 }
 
 impl FetchTask {
-    fn new(cfg: &'static TaskConfig) -> Result<Self, FetchError> {
+    fn new(cfg: &'static TaskConfig, dynamics: &Dynamics) -> Result<Self, FetchError> {
         let mut model = load_model(cfg.xml)?;
+        let shift = ModelShift::fetch(dynamics);
+        if !shift.is_identity() {
+            // Before the welds' reset below, so that mj_setConst cannot undo that edit.
+            shift.apply(&mut model);
+        }
+        let mocap_step = if dynamics.actuator_gain == 1.0 {
+            MOCAP_STEP
+        } else {
+            MOCAP_STEP * dynamics.actuator_gain
+        };
         // reset_mocap_welds: the welds' relative pose becomes the identity.
         let neq = model.ffi().neq as usize;
         if model.ffi().nmocap > 0 {
@@ -381,6 +415,7 @@ impl FetchTask {
             data,
             ids,
             dt,
+            mocap_step,
             rng: Rng::seed_from_u64(0),
             initial_time,
             initial_qpos,
@@ -702,7 +737,7 @@ impl FetchTask {
         }
         for p in self.data.mocap_pos_mut() {
             for (x, a) in p.iter_mut().zip(&action[..3]) {
-                *x += a * 0.05;
+                *x += a * self.mocap_step;
             }
         }
         for q in self.data.mocap_quat_mut() {
