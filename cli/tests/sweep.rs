@@ -11,34 +11,9 @@ use std::time::{Duration, Instant};
 mod common;
 use common::egtqc;
 
-const GRID: &str = r#"# A tiny sweep for the tests.
-[sweep]
-run_file = "pendulum"
-tasks = ["pendulum"]
-seeds = [0, 1]
-steps = 800
-
-[sweep.set]
-"train.learning_starts" = 100
-"train.eval_interval" = 200
-"train.eval_episodes" = 1
-"train.log_interval" = 100
-"train.checkpoint_interval" = 200
-"train.buffer_size" = 1000
-"learner.batch_size" = 64
-"learner.actor_hidden" = [64, 64]
-"learner.critic_hidden" = [64, 64]
-"learner.atoms" = 5
-
-[[sweep.variant]]
-name = "eg-tqc"
-algo = "eg-tqc"
-
-[[sweep.variant]]
-name = "tqc-0.98"
-algo = "tqc"
-gamma = 0.98
-"#;
+static GRID: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
+    common::tiny_grid("A tiny sweep for the tests.", "[0, 1]", 800, 200, 64)
+});
 
 const RUNS: [&str; 4] = [
     "pendulum/eg-tqc/seed0",
@@ -84,7 +59,7 @@ fn reference() -> &'static (PathBuf, PathBuf) {
     static REF: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
     REF.get_or_init(|| {
         let dir = scratch("reference");
-        let grid = write_grid(&dir, "grid.toml", GRID);
+        let grid = write_grid(&dir, "grid.toml", &GRID);
         let out = dir.join("out");
         let started = Instant::now();
         let o = sweep(&grid, &out, &["--workers", "2", "--threads", "1"]);
@@ -107,7 +82,7 @@ fn a_sweep_trains_every_run_then_skips_them() {
     let (grid, out) = reference();
     assert_eq!(
         std::fs::read_to_string(out.join("grid.toml")).unwrap(),
-        GRID
+        *GRID
     );
     for run in RUNS {
         let dir = out.join(run);
@@ -187,7 +162,7 @@ fn a_grid_may_only_be_extended() {
     // A dry run changes nothing.
     assert_eq!(
         std::fs::read_to_string(out.join("grid.toml")).unwrap(),
-        GRID
+        *GRID
     );
 
     let other = write_grid(

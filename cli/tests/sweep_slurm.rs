@@ -17,34 +17,11 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-const GRID: &str = r#"# A tiny sweep for the Slurm test.
-[sweep]
-run_file = "pendulum"
-tasks = ["pendulum"]
-seeds = [0]
-steps = 300
+mod common;
 
-[sweep.set]
-"train.learning_starts" = 100
-"train.eval_interval" = 100
-"train.eval_episodes" = 1
-"train.log_interval" = 100
-"train.checkpoint_interval" = 100
-"train.buffer_size" = 1000
-"learner.batch_size" = 32
-"learner.actor_hidden" = [32, 32]
-"learner.critic_hidden" = [32, 32]
-"learner.atoms" = 5
-
-[[sweep.variant]]
-name = "eg-tqc"
-algo = "eg-tqc"
-
-[[sweep.variant]]
-name = "tqc-0.98"
-algo = "tqc"
-gamma = 0.98
-"#;
+static GRID: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
+    common::tiny_grid("A tiny sweep for the Slurm test.", "[0]", 300, 100, 32)
+});
 
 const RUNS: [&str; 2] = ["pendulum/eg-tqc/seed0", "pendulum/tqc-0.98/seed0"];
 
@@ -424,7 +401,7 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
     let cluster = Cluster::start(&tmp.path().join("cluster"), bin);
     eprintln!("slurm up in {:.1} s", started.elapsed().as_secs_f64());
     let grid = tmp.path().join("grid.toml");
-    fs::write(&grid, GRID).unwrap();
+    fs::write(&grid, GRID.as_str()).unwrap();
     let out = tmp.path().join("out");
 
     // The script, not submitted.
@@ -586,7 +563,7 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
 fn without_sbatch_slurm_says_where_to_run() {
     let tmp = tempfile::tempdir().unwrap();
     let grid = tmp.path().join("grid.toml");
-    fs::write(&grid, GRID).unwrap();
+    fs::write(&grid, GRID.as_str()).unwrap();
     let empty = tmp.path().join("bin");
     fs::create_dir(&empty).unwrap();
     let out = tmp.path().join("out");
