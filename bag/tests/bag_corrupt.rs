@@ -6,11 +6,8 @@ use egtqc_bag::{BagError, BagReader, BagWarning, BagWriter, QosSummary, WriterOp
 use egtqc_msgs::{Header, JointState, Time};
 use std::path::{Path, PathBuf};
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("egtqc-bagc-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
+mod common;
+use common::tmp;
 
 fn msg(i: u64) -> JointState {
     JointState {
@@ -25,14 +22,7 @@ fn msg(i: u64) -> JointState {
 /// A bag of `n` messages in small chunks; returns the folder and the .mcap path.
 fn small_chunk_bag(name: &str, n: u64) -> (PathBuf, PathBuf) {
     let dir = tmp(name);
-    let mut w = BagWriter::create(
-        &dir,
-        WriterOptions {
-            chunk_size: 4096,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let mut w = common::small_chunk_writer(&dir);
     let t = w
         .add_topic::<JointState>("/js", QosSummary::default())
         .unwrap();
@@ -322,14 +312,7 @@ fn writer_killed_with_sigkill_leaves_a_readable_bag() {
 #[test]
 fn forgotten_writer_keeps_flushed_chunks() {
     let dir = tmp("forgot");
-    let mut w = BagWriter::create(
-        &dir,
-        WriterOptions {
-            chunk_size: 4096,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let mut w = common::small_chunk_writer(&dir);
     let t = w
         .add_topic::<JointState>("/js", QosSummary::default())
         .unwrap();

@@ -1,9 +1,11 @@
 //! Our bags read by two independent Python readers (rosbags' AnyReader with our types
 //! registered from the bag's schema text, and mcap_ros2), from `.cache/venvs/bag`.
 
-use egtqc_bag::{BagWriter, QosSummary, WriterOptions};
+use egtqc_bag::QosSummary;
 use egtqc_msgs::{Header, JointState, LearnerStatus, Observation, Time};
 use std::path::{Path, PathBuf};
+
+mod common;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -22,16 +24,8 @@ fn python() -> PathBuf {
 #[test]
 fn rosbags_and_mcap_ros2_read_our_bags() {
     let python = python();
-    let dir = std::env::temp_dir().join(format!("egtqc-bag-py-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let mut w = BagWriter::create(
-        &dir,
-        WriterOptions {
-            chunk_size: 4096,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let dir = common::tmp("py");
+    let mut w = common::small_chunk_writer(&dir);
     let js = w
         .add_topic::<JointState>("/joint_states", QosSummary::default())
         .unwrap();

@@ -6,11 +6,8 @@ use egtqc_bag::{
 use egtqc_msgs::*;
 use std::path::{Path, PathBuf};
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("egtqc-bag-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
+mod common;
+use common::tmp;
 
 fn joint_state(i: u64) -> JointState {
     JointState {
