@@ -57,6 +57,19 @@ class HopperShapedEnv(gym.Env):
         return obs, float(self.np_random.standard_normal()), False, self._t >= 1000, {}
 
 
+def fill_replay_buffer(rb):
+    """Fills an SB3 replay buffer (n_envs = 1) with N_TRANSITIONS random transitions, seed 0."""
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((N_TRANSITIONS, 1, OBS_DIM)).astype(np.float32)
+    next_obs = rng.standard_normal((N_TRANSITIONS, 1, OBS_DIM)).astype(np.float32)
+    act = rng.uniform(-1.0, 1.0, (N_TRANSITIONS, 1, ACT_DIM)).astype(np.float32)
+    rew = rng.standard_normal((N_TRANSITIONS, 1)).astype(np.float32)
+    done = (rng.random((N_TRANSITIONS, 1)) < 0.01).astype(np.float32)
+    for i in range(N_TRANSITIONS):
+        rb.add(obs[i], next_obs[i], act[i], rew[i], done[i], [{}])
+    assert rb.size() == N_TRANSITIONS, rb.size()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--critics", type=int, default=2, help="number of critics N (default 2)")
@@ -91,17 +104,7 @@ def main(argv=None):
     logdir = tempfile.TemporaryDirectory(prefix="sb3_tqc_bench_")
     model.set_logger(configure(logdir.name, []))
 
-    # Fill the replay buffer with random transitions (n_envs = 1).
-    rng = np.random.default_rng(0)
-    rb = model.replay_buffer
-    obs = rng.standard_normal((N_TRANSITIONS, 1, OBS_DIM)).astype(np.float32)
-    next_obs = rng.standard_normal((N_TRANSITIONS, 1, OBS_DIM)).astype(np.float32)
-    act = rng.uniform(-1.0, 1.0, (N_TRANSITIONS, 1, ACT_DIM)).astype(np.float32)
-    rew = rng.standard_normal((N_TRANSITIONS, 1)).astype(np.float32)
-    done = (rng.random((N_TRANSITIONS, 1)) < 0.01).astype(np.float32)
-    for i in range(N_TRANSITIONS):
-        rb.add(obs[i], next_obs[i], act[i], rew[i], done[i], [{}])
-    assert rb.size() == N_TRANSITIONS, rb.size()
+    fill_replay_buffer(model.replay_buffer)
 
     if args.warmup > 0:
         model.train(gradient_steps=args.warmup, batch_size=BATCH)

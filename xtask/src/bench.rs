@@ -1,7 +1,9 @@
 //! `cargo xtask bench [update|learning|env|all] [--quick]`.
 //!
-//! * update: gradient-update throughput and peak RSS of `egtqc bench update`
-//!   against the SB3/sb3-contrib TQC reference (`bench/sb3_tqc_update.py`).
+//! * update: gradient-update throughput and peak RSS of `egtqc bench update` against
+//!   sb3-contrib's TQC on PyTorch (`bench/sb3_tqc_update.py`) and sbx's jitted TQC on JAX
+//!   (`bench/sbx_tqc_update.py`), side by side, with the SGEMM ceilings of egtqc's `gemm`
+//!   and of PyTorch's BLAS (`bench/torch_sgemm_peak.py`).
 //! * learning: Pendulum-v1 learning curves for EG-TQC and plain TQC, 3 seeds.
 //! * env: environment steps/s of `egtqc bench env` against dm_control / Gymnasium-Robotics
 //!   (`bench/env_step.py`) on the same tasks, in the same run.
@@ -28,6 +30,12 @@ pub const QUICK_STEPS: u64 = 3000;
 /// Pendulum-v1 counts as solved at a final evaluation return of at least this.
 pub const SOLVED_RETURN: f64 = -250.0;
 const SB3_SCRIPT: &str = "bench/sb3_tqc_update.py";
+const SBX_SCRIPT: &str = "bench/sbx_tqc_update.py";
+const SGEMM_SCRIPT: &str = "bench/torch_sgemm_peak.py";
+/// The critic counts sbx runs: its TQC has two critics hard-wired.
+pub const SBX_CRITICS: [u32; 1] = [2];
+const SBX_NOTE: &str = "sbx's TQC has exactly two critics (`qf1_state`, `qf2_state`; its \
+                        `n_critics` only changes how many quantiles are kept)";
 /// Tasks of the env-step benchmark (plus [`ENV_OPTIONAL_TASK`] where `egtqc env list` has it).
 pub const ENV_TASKS: [&str; 4] = [
     "dmc:hopper-hop",
@@ -145,23 +153,42 @@ pub fn run(opts: Options) -> Result<()> {
 
 // ---------------------------------------------------------------- update ---
 
-/// One critic count's raw results from both implementations.
+/// One critic count's raw results from egtqc and its peers.
 #[derive(Debug, Clone)]
-pub struct UpdatePair {
+pub struct UpdateRow {
     pub critics: u32,
     pub egtqc: Json,
+    /// sb3-contrib's `TQC.train` on PyTorch ([`SB3_SCRIPT`]).
     pub sb3: Json,
+    /// sbx's jitted `TQC.train` on JAX/XLA ([`SBX_SCRIPT`]); `None` where sbx cannot run
+    /// this critic count (see [`SBX_CRITICS`]).
+    pub sbx: Option<Json>,
 }
 
-impl UpdatePair {
-    fn ratio(&self, key: &str) -> Option<f64> {
-        let (a, b) = (self.egtqc.num(key)?, self.sb3.num(key)?);
-        (b != 0.0).then(|| a / b)
+/// `a[key] / b[key]`, if both are numbers and the divisor is not 0.
+fn ratio_of(a: &Json, b: &Json, key: &str) -> Option<f64> {
+    let (a, b) = (a.num(key)?, b.num(key)?);
+    (b != 0.0).then(|| a / b)
+}
+
+impl UpdateRow {
+    /// egtqc updates/s divided by sb3-contrib's.
+    pub fn speed_ratio_sb3(&self) -> Option<f64> {
+        ratio_of(&self.egtqc, &self.sb3, "updates_per_s")
     }
 
-    /// egtqc updates/s divided by SB3 updates/s.
-    pub fn speed_ratio(&self) -> Option<f64> {
-        self.ratio("updates_per_s")
+    /// egtqc updates/s divided by sbx's.
+    pub fn speed_ratio_sbx(&self) -> Option<f64> {
+        ratio_of(&self.egtqc, self.sbx.as_ref()?, "updates_per_s")
+    }
+
+    /// The implementations of this row, by name.
+    fn impls(&self) -> Vec<(&'static str, &Json)> {
+        let mut v = vec![("egtqc", &self.egtqc), ("sb3-contrib", &self.sb3)];
+        if let Some(sbx) = &self.sbx {
+            v.push(("sbx", sbx));
+        }
+        v
     }
 }
 
@@ -188,40 +215,68 @@ fn run_json(c: &mut std::process::Command) -> Result<Json> {
 }
 
 fn run_update(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
-    util::header("bench update: egtqc vs SB3 TQC update throughput");
-    let script = util::root().join(SB3_SCRIPT);
-    if !script.is_file() {
-        return Err(Error::new(format!("{SB3_SCRIPT} does not exist")));
+    util::header("bench update: egtqc vs sb3-contrib and sbx TQC update throughput");
+    for script in [SB3_SCRIPT, SBX_SCRIPT, SGEMM_SCRIPT] {
+        if !util::root().join(script).is_file() {
+            return Err(Error::new(format!("{script} does not exist")));
+        }
     }
     let python = provision::torch_python();
-    let mut pairs = Vec::new();
+    if !python.is_file() {
+        return Err(Error::new(format!(
+            "bench update: {} is missing; run `cargo xtask provision --bench`",
+            util::rel(&python)
+        )));
+    }
+
+    util::header("bench update: PyTorch SGEMM ceiling");
+    let torch_sgemm = run_json(util::cmd(&python).args([
+        SGEMM_SCRIPT,
+        "--threads",
+        &THREADS.to_string(),
+        "1",
+        "--json",
+    ]))?;
+
+    let mut rows = Vec::new();
     for critics in UPDATE_CRITICS {
+        util::header(&format!("bench update: {critics} critics"));
         let flags = update_flags(critics, quick);
         let egtqc = run_json(util::cmd(bin).args(["bench", "update"]).args(&flags))?;
         let sb3 = run_json(util::cmd(&python).arg(SB3_SCRIPT).args(&flags))?;
-        pairs.push(UpdatePair {
+        let sbx = if SBX_CRITICS.contains(&critics) {
+            Some(run_json(util::cmd(&python).arg(SBX_SCRIPT).args(&flags))?)
+        } else {
+            println!("sbx: skipped ({SBX_NOTE})");
+            None
+        };
+        rows.push(UpdateRow {
             critics,
             egtqc,
             sb3,
+            sbx,
         });
     }
-    for p in &pairs {
-        for (name, v) in [("egtqc", &p.egtqc), ("sb3", &p.sb3)] {
+    for r in &rows {
+        for (name, v) in r.impls() {
             if v.num("updates_per_s").is_none() {
                 eprintln!(
                     "warning: {name} (critics {}) reported no numeric updates_per_s",
-                    p.critics
+                    r.critics
                 );
             }
         }
     }
 
-    let md = update_markdown(&pairs, quick);
+    let md = update_markdown(&rows, &torch_sgemm, quick);
     util::header("bench update: results");
     print!("{md}");
     let json_path = out_dir.join("update.json");
     let md_path = out_dir.join("update.md");
-    util::write(&json_path, format!("{:#}\n", update_json(&pairs, quick)))?;
+    util::write(
+        &json_path,
+        format!("{:#}\n", update_json(&rows, &torch_sgemm, quick)),
+    )?;
     util::write(&md_path, &md)?;
     println!(
         "wrote {} and {}",
@@ -245,13 +300,62 @@ fn run_update(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
     Ok(())
 }
 
-/// Keys shown in the fixed columns; every other numeric field becomes an extra column.
+/// `torch_sgemm_peak.py`'s best GFLOP/s with `threads` threads.
+fn torch_peak(torch_sgemm: &Json, threads: u32) -> Option<f64> {
+    torch_sgemm.num(&format!("sgemm_peak_gflops_{threads}t"))
+}
+
+/// The side-by-side table: one row per critic count, both peers' updates/s and egtqc's
+/// speed-up over each, peak RSS, and the SGEMM ceilings (egtqc's `gemm`, torch's BLAS).
+pub fn update_table(rows: &[UpdateRow], torch_sgemm: &Json) -> String {
+    let headers = [
+        "critics",
+        "egtqc updates/s",
+        "sb3-contrib updates/s",
+        "egtqc/sb3",
+        "sbx updates/s",
+        "egtqc/sbx",
+        "egtqc RSS MB",
+        "sb3 RSS MB",
+        "sbx RSS MB",
+        "egtqc gemm peak GFLOP/s",
+        "torch SGEMM peak GFLOP/s (2 thr / 1 thr)",
+    ];
+    let torch_peaks = format!(
+        "{} / {}",
+        table::fixed(torch_peak(torch_sgemm, THREADS), 1),
+        table::fixed(torch_peak(torch_sgemm, 1), 1)
+    );
+    let sbx_num = |r: &UpdateRow, key: &str| r.sbx.as_ref().and_then(|j| j.num(key));
+    let cells: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.critics.to_string(),
+                table::fixed(r.egtqc.num("updates_per_s"), 1),
+                table::fixed(r.sb3.num("updates_per_s"), 1),
+                table::fixed(r.speed_ratio_sb3(), 2),
+                table::fixed(sbx_num(r, "updates_per_s"), 1),
+                table::fixed(r.speed_ratio_sbx(), 2),
+                table::fixed(r.egtqc.num("peak_rss_mb"), 1),
+                table::fixed(r.sb3.num("peak_rss_mb"), 1),
+                table::fixed(sbx_num(r, "peak_rss_mb"), 1),
+                table::fixed(r.egtqc.num("sgemm_peak_gflops"), 1),
+                torch_peaks.clone(),
+            ]
+        })
+        .collect();
+    table::markdown(&headers, &cells)
+}
+
+/// Keys shown in the fixed columns of [`update_details_table`]; every other numeric field
+/// becomes an extra column.
 const UPDATE_FIXED_KEYS: [&str; 3] = ["updates_per_s", "peak_rss_mb", "critics"];
 
-fn extra_numeric_keys(pairs: &[UpdatePair]) -> Vec<String> {
+fn extra_numeric_keys(rows: &[UpdateRow]) -> Vec<String> {
     let mut keys: Vec<String> = Vec::new();
-    for p in pairs {
-        for v in [&p.egtqc, &p.sb3] {
+    for r in rows {
+        for (_, v) in r.impls() {
             for (k, field) in v.fields() {
                 let numeric = matches!(field, Json::Number(_));
                 if numeric && !UPDATE_FIXED_KEYS.contains(&k.as_str()) && !keys.contains(k) {
@@ -263,71 +367,98 @@ fn extra_numeric_keys(pairs: &[UpdatePair]) -> Vec<String> {
     keys
 }
 
-pub fn update_table(pairs: &[UpdatePair]) -> String {
-    let extras = extra_numeric_keys(pairs);
-    let mut headers = vec![
-        "implementation",
-        "critics",
-        "updates/s",
-        "peak RSS MB",
-        "ratio egtqc/sb3",
-    ];
+/// Every numeric field each implementation reported, one row per implementation and
+/// critic count.
+pub fn update_details_table(rows: &[UpdateRow]) -> String {
+    let extras = extra_numeric_keys(rows);
+    let mut headers = vec!["implementation", "critics", "updates/s", "peak RSS MB"];
     headers.extend(extras.iter().map(String::as_str));
-    let mut rows = Vec::new();
-    for p in pairs {
-        for (name, v, ratio) in [
-            ("egtqc", &p.egtqc, table::fixed(p.speed_ratio(), 2)),
-            ("sb3", &p.sb3, "".to_string()),
-        ] {
+    let mut cells = Vec::new();
+    for r in rows {
+        for (name, v) in r.impls() {
             let mut row = vec![
                 name.to_string(),
-                p.critics.to_string(),
+                r.critics.to_string(),
                 table::fixed(v.num("updates_per_s"), 1),
                 table::fixed(v.num("peak_rss_mb"), 1),
-                ratio,
             ];
             row.extend(
                 extras
                     .iter()
                     .map(|k| v.num(k).map(table::num).unwrap_or_default()),
             );
-            rows.push(row);
+            cells.push(row);
         }
     }
-    table::markdown(&headers, &rows)
+    table::markdown(&headers, &cells)
 }
 
-fn update_markdown(pairs: &[UpdatePair], quick: bool) -> String {
+/// What a peer ran on, from the version fields of its JSON (`key=value, ...`).
+fn versions(v: &Json, keys: &[&str]) -> String {
+    keys.iter()
+        .filter_map(|k| v.text(k).map(|t| format!("{k} {t}")))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn update_markdown(rows: &[UpdateRow], torch_sgemm: &Json, quick: bool) -> String {
     let mode = if quick {
         format!(", quick ({QUICK_UPDATES} updates)")
     } else {
         String::new()
     };
+    let sb3 = rows
+        .first()
+        .map(|r| versions(&r.sb3, &["sb3_contrib", "torch"]))
+        .unwrap_or_default();
+    let sbx = rows
+        .iter()
+        .find_map(|r| r.sbx.as_ref())
+        .map(|j| versions(j, &["sbx", "jax", "jaxlib"]))
+        .unwrap_or_default();
+    let blas = torch_sgemm.text("blas").unwrap_or_else(|| "n/a".into());
     format!(
-        "# Update throughput: egtqc vs SB3 TQC\n\n\
-         {THREADS} threads{mode}. Ratio = egtqc updates/s ÷ SB3 updates/s.\n\n{}",
-        update_table(pairs)
+        "# Update throughput: egtqc vs sb3-contrib (PyTorch) and sbx (JAX)\n\n\
+         {THREADS} threads{mode}. egtqc/peer = egtqc updates/s ÷ the peer's updates/s. \
+         sb3-contrib: {sb3}. sbx: {sbx}; {SBX_NOTE}, so only N = 2 has sbx numbers. \
+         egtqc gemm peak: two single-threaded `gemm` products at once (egtqc's own ceiling); \
+         torch SGEMM peak: `torch.mm` ({blas}) with `torch.set_num_threads(2)` and (1), best of \
+         256², 512², 1024².\n\n{}\n## Every reported field\n\n{}",
+        update_table(rows, torch_sgemm),
+        update_details_table(rows)
     )
 }
 
-pub fn update_json(pairs: &[UpdatePair], quick: bool) -> Json {
+pub fn update_json(rows: &[UpdateRow], torch_sgemm: &Json, quick: bool) -> Json {
     let ratio = |r: Option<f64>| r.map_or(Json::Null, Json::Number);
-    Json::Array(
-        pairs
-            .iter()
-            .map(|p| {
-                Json::Object(vec![
-                    ("critics".into(), Json::Number(p.critics.into())),
-                    ("threads".into(), Json::Number(THREADS.into())),
-                    ("quick".into(), Json::Bool(quick)),
-                    ("egtqc".into(), p.egtqc.clone()),
-                    ("sb3".into(), p.sb3.clone()),
-                    ("ratio_updates_per_s".into(), ratio(p.speed_ratio())),
-                    ("ratio_peak_rss_mb".into(), ratio(p.ratio("peak_rss_mb"))),
-                ])
-            })
-            .collect(),
-    )
+    let items = rows
+        .iter()
+        .map(|r| {
+            let sbx_rss = r
+                .sbx
+                .as_ref()
+                .and_then(|s| ratio_of(&r.egtqc, s, "peak_rss_mb"));
+            Json::Object(vec![
+                ("critics".into(), Json::Number(r.critics.into())),
+                ("egtqc".into(), r.egtqc.clone()),
+                ("sb3".into(), r.sb3.clone()),
+                ("sbx".into(), r.sbx.clone().unwrap_or(Json::Null)),
+                ("ratio_updates_per_s_sb3".into(), ratio(r.speed_ratio_sb3())),
+                ("ratio_updates_per_s_sbx".into(), ratio(r.speed_ratio_sbx())),
+                (
+                    "ratio_peak_rss_mb_sb3".into(),
+                    ratio(ratio_of(&r.egtqc, &r.sb3, "peak_rss_mb")),
+                ),
+                ("ratio_peak_rss_mb_sbx".into(), ratio(sbx_rss)),
+            ])
+        })
+        .collect();
+    Json::Object(vec![
+        ("threads".into(), Json::Number(THREADS.into())),
+        ("quick".into(), Json::Bool(quick)),
+        ("torch_sgemm".into(), torch_sgemm.clone()),
+        ("rows".into(), Json::Array(items)),
+    ])
 }
 
 // -------------------------------------------------------------- learning ---
@@ -700,14 +831,6 @@ mod tests {
         s.iter().map(|a| a.to_string()).collect()
     }
 
-    fn pair(critics: u32, egtqc: &str, sb3: &str) -> UpdatePair {
-        UpdatePair {
-            critics,
-            egtqc: json::extract_object(egtqc).unwrap(),
-            sb3: json::extract_object(sb3).unwrap(),
-        }
-    }
-
     #[test]
     fn parses_bench_args() {
         let all = Options {
@@ -736,49 +859,161 @@ mod tests {
         );
     }
 
-    #[test]
-    fn update_table_with_extra_fields() {
-        let pairs = vec![
-            pair(
+    fn row(critics: u32, egtqc: &str, sb3: &str, sbx: Option<&str>) -> UpdateRow {
+        UpdateRow {
+            critics,
+            egtqc: json::extract_object(egtqc).unwrap(),
+            sb3: json::extract_object(sb3).unwrap(),
+            sbx: sbx.map(|s| json::extract_object(s).unwrap()),
+        }
+    }
+
+    fn cells(l: &str) -> Vec<String> {
+        l.split('|')
+            .map(|c| c.trim().to_string())
+            .filter(|c| !c.is_empty())
+            .collect()
+    }
+
+    fn update_rows() -> Vec<UpdateRow> {
+        vec![
+            row(
                 2,
                 r#"{"updates_per_s": 900.0, "peak_rss_mb": 40.25, "sgemm_peak_gflops": 110.5, "fraction_of_peak": 0.4123, "impl": "egtqc"}"#,
-                "loading torch\n{\"updates_per_s\": 300, \"peak_rss_mb\": 410.0}",
+                "loading torch\n{\"updates_per_s\": 300, \"peak_rss_mb\": 410.0, \"sb3_contrib\": \"2.9.2\", \"torch\": \"2.15.0\"}",
+                Some(
+                    r#"{"impl": "sbx", "updates_per_s": 450, "peak_rss_mb": 800.04, "compile_s": 4.5, "sbx": "0.28.0", "jax": "0.10.2"}"#,
+                ),
             ),
-            pair(
+            row(
                 5,
-                r#"{"updates_per_s": 400, "peak_rss_mb": 60}"#,
+                r#"{"updates_per_s": 400, "peak_rss_mb": 60, "sgemm_peak_gflops": 100}"#,
                 r#"{"updates_per_s": 0, "peak_rss_mb": 500}"#,
+                None,
             ),
-        ];
-        assert_eq!(pairs[0].speed_ratio(), Some(3.0));
-        assert_eq!(pairs[1].speed_ratio(), None);
-        let t = update_table(&pairs);
+        ]
+    }
+
+    fn torch_sgemm() -> Json {
+        json::extract_object(
+            r#"{"impl": "torch", "blas": "mkl", "sgemm_peak_gflops_2t": 150.04, "sgemm_peak_gflops_1t": 80.0}"#,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn update_table_side_by_side() {
+        let rows = update_rows();
+        assert_eq!(rows[0].speed_ratio_sb3(), Some(3.0));
+        assert_eq!(rows[0].speed_ratio_sbx(), Some(2.0));
+        assert_eq!(rows[1].speed_ratio_sb3(), None, "a peer at 0 updates/s");
+        assert_eq!(rows[1].speed_ratio_sbx(), None, "no sbx run");
+        let t = update_table(&rows, &torch_sgemm());
         let lines: Vec<&str> = t.lines().collect();
-        assert_eq!(lines.len(), 6);
-        assert!(lines[0].starts_with("| implementation | critics | updates/s |"));
-        assert!(lines[0].contains("| sgemm_peak_gflops | fraction_of_peak |"));
-        assert!(
-            !lines[0].contains("impl |"),
-            "string fields are not columns"
+        assert_eq!(lines.len(), 4, "{t}");
+        assert_eq!(
+            cells(lines[0]),
+            [
+                "critics",
+                "egtqc updates/s",
+                "sb3-contrib updates/s",
+                "egtqc/sb3",
+                "sbx updates/s",
+                "egtqc/sbx",
+                "egtqc RSS MB",
+                "sb3 RSS MB",
+                "sbx RSS MB",
+                "egtqc gemm peak GFLOP/s",
+                "torch SGEMM peak GFLOP/s (2 thr / 1 thr)"
+            ]
         );
-        let cells = |l: &str| -> Vec<String> {
-            l.split('|')
-                .map(|c| c.trim().to_string())
-                .filter(|c| !c.is_empty())
-                .collect()
-        };
+        assert!(lines[1].starts_with("|---"));
         assert_eq!(
             cells(lines[2]),
-            ["egtqc", "2", "900.0", "40.2", "3.00", "110.5", "0.412"]
+            [
+                "2",
+                "900.0",
+                "300.0",
+                "3.00",
+                "450.0",
+                "2.00",
+                "40.2",
+                "410.0",
+                "800.0",
+                "110.5",
+                "150.0 / 80.0"
+            ]
         );
-        assert_eq!(cells(lines[3]), ["sb3", "2", "300.0", "410.0"]);
-        assert_eq!(cells(lines[4]), ["egtqc", "5", "400.0", "60.0", "n/a"]);
+        assert_eq!(
+            cells(lines[3]),
+            [
+                "5",
+                "400.0",
+                "0.0",
+                "n/a",
+                "n/a",
+                "n/a",
+                "60.0",
+                "500.0",
+                "n/a",
+                "100.0",
+                "150.0 / 80.0"
+            ]
+        );
+        // Without the torch ceiling the cells say so.
+        let t = update_table(&rows[1..], &Json::Object(vec![]));
+        assert!(t.contains("| n/a / n/a "), "{t}");
+    }
 
-        let j = update_json(&pairs, true);
-        let Json::Array(items) = &j else { panic!() };
+    #[test]
+    fn update_details_list_every_numeric_field() {
+        let rows = update_rows();
+        let t = update_details_table(&rows);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(lines.len(), 2 + 5, "{t}");
+        assert!(lines[0].starts_with("| implementation | critics | updates/s | peak RSS MB |"));
+        assert!(lines[0].contains("| sgemm_peak_gflops | fraction_of_peak | compile_s |"));
+        assert!(
+            !lines[0].contains("impl |") && !lines[0].contains("| jax "),
+            "string fields are not columns"
+        );
+        assert_eq!(
+            cells(lines[2]),
+            ["egtqc", "2", "900.0", "40.2", "110.5", "0.412"]
+        );
+        assert_eq!(cells(lines[3]), ["sb3-contrib", "2", "300.0", "410.0"]);
+        assert_eq!(cells(lines[4]), ["sbx", "2", "450.0", "800.0", "4.500"]);
+        assert_eq!(cells(lines[5]), ["egtqc", "5", "400.0", "60.0", "100"]);
+        assert_eq!(cells(lines[6]), ["sb3-contrib", "5", "0.0", "500.0"]);
+
+        let md = update_markdown(&rows, &torch_sgemm(), false);
+        assert!(md.starts_with("# Update throughput"));
+        assert!(md.contains("sb3-contrib: sb3_contrib 2.9.2, torch 2.15.0."));
+        assert!(md.contains("sbx: sbx 0.28.0, jax 0.10.2;"));
+        assert!(md.contains("`torch.mm` (mkl)"));
+        assert!(md.contains(&update_table(&rows, &torch_sgemm())));
+        assert!(md.ends_with(&t));
+    }
+
+    #[test]
+    fn update_json_has_both_peers() {
+        let rows = update_rows();
+        let j = update_json(&rows, &torch_sgemm(), true);
+        assert_eq!(j.get("quick"), Some(&Json::Bool(true)));
+        assert_eq!(
+            j.get("torch_sgemm")
+                .and_then(|t| t.num("sgemm_peak_gflops_2t")),
+            Some(150.04)
+        );
+        let Some(Json::Array(items)) = j.get("rows") else {
+            panic!("no rows in {j}")
+        };
         assert_eq!(items.len(), 2);
-        assert_eq!(items[0].num("ratio_updates_per_s"), Some(3.0));
-        assert_eq!(items[1].get("ratio_updates_per_s"), Some(&Json::Null));
+        assert_eq!(items[0].num("ratio_updates_per_s_sb3"), Some(3.0));
+        assert_eq!(items[0].num("ratio_updates_per_s_sbx"), Some(2.0));
+        assert_eq!(items[0].num("ratio_peak_rss_mb_sbx"), Some(40.25 / 800.04));
+        assert_eq!(items[1].get("ratio_updates_per_s_sb3"), Some(&Json::Null));
+        assert_eq!(items[1].get("sbx"), Some(&Json::Null));
         assert_eq!(
             items[0]
                 .get("egtqc")
@@ -787,6 +1022,13 @@ mod tests {
         );
         // What we write parses back to the same thing.
         assert_eq!(Json::parse(&format!("{j:#}")).unwrap(), j);
+    }
+
+    #[test]
+    fn sbx_runs_only_two_critics() {
+        assert_eq!(SBX_CRITICS, [2]);
+        assert!(UPDATE_CRITICS.iter().all(|c| [2, 5].contains(c)));
+        assert!(SBX_NOTE.contains("two critics") && !SBX_NOTE.contains('\n'));
     }
 
     #[test]

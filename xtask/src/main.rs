@@ -26,7 +26,8 @@ commands:
                                the rclpy venv and egtqc_msgs interfaces, the bag-reader venv and
                                the reference-environment venv (dm_control, gymnasium-robotics);
                                with --demo only libmujoco and the model assets (what the demo
-                               needs); with --bench also the torch + sb3-contrib venv
+                               needs); with --bench also the benchmark venv (torch +
+                               sb3-contrib, sbx + JAX)
   test                         provision, then cargo fmt --check, clippy -D warnings, build the
                                binaries and cargo test (all --release)
   demo [--task T] [--train-steps N] [--online-seconds S] [--reuse] [--out DIR] [--seed S]
@@ -36,7 +37,8 @@ commands:
                                learning and recording, evaluate the bags; ends with a table of
                                the phase times (also in OUT/timings.json, OUT = runs/demo)
   bench [update|learning|env|ros|bag|all] [--quick]
-                               update throughput vs SB3 TQC, the Pendulum learning benchmark,
+                               update throughput vs sb3-contrib and sbx TQC (and the SGEMM
+                               ceilings of gemm and torch), the Pendulum learning benchmark,
                                env steps/s vs dm_control / Gymnasium-Robotics, ROS 2 latency and
                                bag writing (default all; update and learning need
                                `provision --bench`); results go to target/bench/

@@ -25,8 +25,9 @@
 //! - `.cache/venvs/parity`: dm_control and Gymnasium-Robotics on MuJoCo 3.17.0
 //!   (`tools/parity/requirements.txt`), the reference environments the parity tests run.
 //!
-//! With `--bench` it also creates the torch + sb3-contrib venv `cargo xtask bench` compares
-//! against.
+//! With `--bench` it also creates `.cache/venvs/torch` from `bench/requirements.txt`: the
+//! peers `cargo xtask bench update` compares against (sb3-contrib on PyTorch, sbx on
+//! JAX/XLA), in one venv.
 
 use std::path::{Path, PathBuf};
 
@@ -51,7 +52,8 @@ pub enum Parts {
     /// `cargo xtask provision`.
     #[default]
     Tests,
-    /// Also the torch + sb3-contrib venv of `cargo xtask bench`. `cargo xtask provision --bench`.
+    /// Also the benchmark venv of `cargo xtask bench` (torch + sb3-contrib, sbx + JAX).
+    /// `cargo xtask provision --bench`.
     Bench,
 }
 
@@ -61,7 +63,10 @@ impl Parts {
         match self {
             Parts::Demo => "libmujoco and the model assets",
             Parts::Tests => "libmujoco, the model assets and the test venvs",
-            Parts::Bench => "libmujoco, the model assets, the test venvs and the torch venv",
+            Parts::Bench => {
+                "libmujoco, the model assets, the test venvs and the benchmark venv \
+                 (torch, sb3-contrib, sbx, JAX)"
+            }
         }
     }
 }
@@ -160,7 +165,7 @@ pub fn run(parts: impl Into<Parts>) -> Result<()> {
     }
 
     if parts >= Parts::Bench {
-        util::header("provision: torch venv for benchmarks");
+        util::header("provision: benchmark venv (torch + sb3-contrib, sbx + JAX)");
         let python = ensure_torch_venv()?;
         println!("python: {}", util::rel(&python));
     }
@@ -192,7 +197,7 @@ pub fn torch_venv_dir() -> PathBuf {
     cache_dir().join("venvs").join("torch")
 }
 
-/// The venv's interpreter, used to run the SB3 benchmark scripts.
+/// The venv's interpreter, used to run the sb3-contrib, sbx and torch SGEMM benchmark scripts.
 pub fn torch_python() -> PathBuf {
     torch_venv_dir().join("bin").join("python")
 }
@@ -685,8 +690,8 @@ pub fn ensure_torch_venv() -> Result<PathBuf> {
     let req_path = requirements_file();
     if !req_path.is_file() {
         return Err(Error::new(format!(
-            "{} does not exist; it lists the Python packages the SB3 benchmark needs \
-             (torch, stable-baselines3, sb3-contrib, ...)",
+            "{} does not exist; it lists the Python packages the benchmark peers need \
+             (torch, stable-baselines3, sb3-contrib, sbx-rl, jax, ...)",
             util::rel(&req_path)
         )));
     }
