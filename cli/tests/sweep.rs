@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 mod common;
 use common::egtqc;
+use common::text;
 
 static GRID: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
     common::tiny_grid("A tiny sweep for the tests.", "[0, 1]", 800, 200, 64)
@@ -21,10 +22,6 @@ const RUNS: [&str; 4] = [
     "pendulum/eg-tqc/seed1",
     "pendulum/tqc-0.98/seed1",
 ];
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
 
 /// A fresh folder under cargo's scratch directory.
 fn scratch(name: &str) -> PathBuf {

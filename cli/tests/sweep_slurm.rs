@@ -18,6 +18,7 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 
 mod common;
+use common::text;
 
 static GRID: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
     common::tiny_grid("A tiny sweep for the Slurm test.", "[0]", 300, 100, 32)
@@ -36,10 +37,6 @@ const PROGRAMS: [&str; 8] = [
     "scancel",
     "scontrol",
 ];
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
 
 /// `prog` on PATH or in the sbin folders (where Debian puts the daemons).
 fn find(prog: &str) -> Option<PathBuf> {

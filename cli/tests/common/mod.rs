@@ -14,6 +14,11 @@ pub fn egtqc(args: &[&str]) -> Output {
         .expect("egtqc runs")
 }
 
+/// Process output as text (lossy UTF-8).
+pub fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
 /// A small Pendulum sweep grid for the sweep tests: EG-TQC and TQC γ = 0.98 over `seeds` (TOML
 /// list text such as `[0, 1]`), `steps` steps, evaluation and checkpoints every `every` steps,
 /// `width`-unit networks trained on batches of `width`.
