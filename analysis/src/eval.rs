@@ -71,6 +71,9 @@ pub struct EpisodeRow {
     /// The learner's gradient updates at that time (its last status before), where the
     /// session recorded LearnerStatus.
     pub updates_at_start: Option<u64>,
+    /// The version of the weights serving actions at that time (from the same status): the
+    /// policy this episode mostly ran (a new version may arrive within the episode).
+    pub policy_version_at_start: Option<u64>,
     /// Transitions recorded.
     pub length: usize,
     /// Sum of rewards.
@@ -615,12 +618,15 @@ fn episode_rows(
             let start = e.steps[0].log_time;
             // The last status logged at or before the episode's first observation.
             let before = status.partition_point(|(t, _)| *t <= start);
+            let at_start = |f: fn(&LearnerStatus) -> u64| {
+                (!status.is_empty()).then(|| before.checked_sub(1).map_or(0, |i| f(&status[i].1)))
+            };
             EpisodeRow {
                 episode: e.episode,
                 first_step: e.steps[0].msg.step,
                 start_s: start.saturating_sub(t0) as f64 * 1e-9,
-                updates_at_start: (!status.is_empty())
-                    .then(|| before.checked_sub(1).map_or(0, |i| status[i].1.updates)),
+                updates_at_start: at_start(|s| s.updates),
+                policy_version_at_start: at_start(|s| s.policy_version),
                 length: e.len(),
                 ret: e.undiscounted_return(),
                 discounted_return: gamma

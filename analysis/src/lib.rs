@@ -6,6 +6,7 @@
 //! and [`plot`] draws learning curves and the report's figures (SVG and PNG, with an embedded
 //! font).
 
+pub mod adaptation;
 pub mod episodes;
 pub mod eval;
 pub mod plot;

@@ -169,8 +169,8 @@ fn episode_table(md: &mut String, rows: &[EpisodeRow]) {
     let _ = writeln!(
         md,
         "\n## Episodes\n\n| episode | start (s) |{} length | return | discounted return | success | end |\n|---|---|{}---|---|---|---|---|",
-        if updates { " learner updates at start |" } else { "" },
-        if updates { "---|" } else { "" }
+        if updates { " learner updates at start | policy version |" } else { "" },
+        if updates { "---|---|" } else { "" }
     );
     for e in rows {
         // A run recorded from mid-episode says from which step.
@@ -180,7 +180,10 @@ fn episode_table(md: &mut String, rows: &[EpisodeRow]) {
         };
         let at_start = match (updates, e.updates_at_start) {
             (false, _) => String::new(),
-            (true, u) => format!(" {} |", u.map_or("–".into(), |u| u.to_string())),
+            (true, u) => {
+                let show = |v: Option<u64>| v.map_or("–".into(), |v| v.to_string());
+                format!(" {} | {} |", show(u), show(e.policy_version_at_start))
+            }
         };
         let _ = writeln!(
             md,
@@ -221,36 +224,7 @@ pub fn figures(r: &EvalReport) -> Vec<(&'static str, Figure)> {
         points,
         mark,
     };
-    let per_episode = |f: fn(&EpisodeRow) -> f64| {
-        let pts = r.episodes.iter().enumerate();
-        pts.map(|(i, e)| (i as f64, f(e))).collect::<Vec<_>>()
-    };
-    let mut out = vec![(
-        "returns",
-        Figure {
-            title: format!("episodes of {}", r.bag),
-            panels: vec![
-                panel(
-                    "episode return",
-                    "recorded episode",
-                    "return",
-                    vec![series("return", per_episode(|e| e.ret), Mark::LinePoints)],
-                    false,
-                ),
-                panel(
-                    "episode length",
-                    "recorded episode",
-                    "transitions",
-                    vec![series(
-                        "length",
-                        per_episode(|e| e.length as f64),
-                        Mark::LinePoints,
-                    )],
-                    false,
-                ),
-            ],
-        },
-    )];
+    let mut out = vec![("returns", episodes_figure(r))];
     if !r.status.is_empty() {
         let pts = |f: fn(&crate::eval::StatusPoint) -> f64| {
             r.status.iter().map(|s| (s.t_s, f(s))).collect::<Vec<_>>()
@@ -303,6 +277,85 @@ pub fn figures(r: &EvalReport) -> Vec<(&'static str, Figure)> {
     out
 }
 
+/// Episodes over the session's time: return (each episode and its moving mean), success
+/// rate or length, and, where the learner's status was recorded, the policy version each
+/// episode started under — what an online-adaptation session is judged by.
+fn episodes_figure(r: &EvalReport) -> Figure {
+    let at = |f: &dyn Fn(&EpisodeRow) -> f64| -> Vec<(f64, f64)> {
+        r.episodes.iter().map(|e| (e.start_s, f(e))).collect()
+    };
+    let moving = |points: &[(f64, f64)]| -> Vec<(f64, f64)> {
+        let ys: Vec<f64> = points.iter().map(|p| p.1).collect();
+        let means = crate::stats::trailing_mean(&ys, MOVING_WINDOW);
+        points.iter().zip(means).map(|(p, m)| (p.0, m)).collect()
+    };
+    let series = |label: String, points, mark| Series {
+        label,
+        points,
+        mark,
+    };
+    let panel = |title: &str, ylabel: &str, series| XyPanel {
+        title: title.into(),
+        xlabel: "episode start, time in the session (s)".into(),
+        ylabel: ylabel.into(),
+        series,
+        diagonal: false,
+    };
+    let returns = at(&|e| e.ret);
+    let moving_label = format!("mean of the last {MOVING_WINDOW}");
+    let mut panels = vec![panel(
+        "episode return",
+        "return",
+        vec![
+            series("episode".into(), returns.clone(), Mark::Points),
+            series(moving_label.clone(), moving(&returns), Mark::Line),
+        ],
+    )];
+    if r.episodes.iter().all(|e| e.success.is_some()) && !r.episodes.is_empty() {
+        let success = at(&|e| f64::from(u8::from(e.success == Some(true))));
+        panels.push(panel(
+            "success",
+            "success rate",
+            vec![series(moving_label, moving(&success), Mark::LinePoints)],
+        ));
+    } else {
+        panels.push(panel(
+            "episode length",
+            "transitions",
+            vec![series(
+                "length".into(),
+                at(&|e| e.length as f64),
+                Mark::LinePoints,
+            )],
+        ));
+    }
+    if r.episodes
+        .iter()
+        .any(|e| e.policy_version_at_start.is_some())
+    {
+        let version = r
+            .episodes
+            .iter()
+            .filter_map(|e| e.policy_version_at_start.map(|v| (e.start_s, v as f64)));
+        panels.push(panel(
+            "policy serving at the episode's start",
+            "policy version",
+            vec![series(
+                "version".into(),
+                version.collect(),
+                Mark::LinePoints,
+            )],
+        ));
+    }
+    Figure {
+        title: format!("episodes of {}", r.bag),
+        panels,
+    }
+}
+
+/// Episodes in the moving mean of the episodes figure.
+pub const MOVING_WINDOW: usize = 10;
+
 /// Writes `dir/report.md` and the figures (`.svg` and `.png`); returns the files written.
 ///
 /// # Errors
@@ -333,6 +386,7 @@ mod tests {
             first_step,
             start_s,
             updates_at_start: Some(u64::from(episode) * 200),
+            policy_version_at_start: Some(u64::from(episode) * 4 + 1),
             length: 150,
             ret,
             discounted_return: Some(ret / 10.0),
@@ -436,11 +490,16 @@ mod tests {
             "{md}"
         );
         assert!(
-            md.contains("| episode | start (s) | learner updates at start | length |"),
+            md.contains(
+                "| episode | start (s) | learner updates at start | policy version | length |"
+            ),
             "{md}"
         );
-        assert!(md.contains("| 0 (from step 12) | 0.00 | 0 | 150 |"), "{md}");
-        assert!(md.contains("| 3 | 22.50 | 600 | 150 |"), "{md}");
+        assert!(
+            md.contains("| 0 (from step 12) | 0.00 | 0 | 1 | 150 |"),
+            "{md}"
+        );
+        assert!(md.contains("| 3 | 22.50 | 600 | 13 | 150 |"), "{md}");
         // Without a status trace the updates column goes.
         let mut r = report();
         for e in &mut r.episodes {

@@ -114,6 +114,15 @@ pub fn mean(values: &[f64]) -> f64 {
     }
 }
 
+/// The mean of each value with the up to `window - 1` before it (a trailing moving average;
+/// the first values average what there is). `window` 0 is taken as 1.
+pub fn trailing_mean(values: &[f64], window: usize) -> Vec<f64> {
+    let window = window.max(1);
+    (0..values.len())
+        .map(|i| mean(&values[(i + 1).saturating_sub(window)..=i]))
+        .collect()
+}
+
 /// The median (NaN for no values).
 pub fn median(values: &[f64]) -> f64 {
     let mut v = values.to_vec();
@@ -599,6 +608,14 @@ fn curve(variant: &str, by_task: &BTreeMap<&str, Vec<&RunResult>>, b: &Bootstrap
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn trailing_mean_averages_what_there_is() {
+        let m = trailing_mean(&[1.0, 3.0, 5.0, 7.0], 2);
+        assert_eq!(m, [1.0, 2.0, 4.0, 6.0]);
+        assert_eq!(trailing_mean(&[2.0, 4.0], 0), [2.0, 4.0]);
+        assert!(trailing_mean(&[], 3).is_empty());
+    }
 
     #[test]
     fn iqm_is_scipys_quarter_trimmed_mean() {

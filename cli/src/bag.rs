@@ -67,6 +67,10 @@ pub enum BagCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Whether online learning recovered what a dynamics shift cost: sessions on the nominal
+    /// robot, on the shifted one with learning off, and on the shifted one learning online;
+    /// prints the table and writes a figure of the moving means against transitions.
+    Adaptation(crate::adaptation::AdaptationArgs),
 }
 
 /// Runs `egtqc-bag-dds SUBCOMMAND ARGS...` from egtqc's own folder, like a git/cargo
@@ -127,6 +131,7 @@ pub fn run(cmd: BagCommand) -> Result<()> {
             gamma,
             json,
         } => run_bag_eval(bag, policy, task, out, gamma, json)?,
+        BagCommand::Adaptation(args) => crate::adaptation::run(args)?,
     }
     Ok(())
 }

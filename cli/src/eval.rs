@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use egtqc_core::checkpoint;
+use egtqc_core::env::dynamics::Dynamics;
 use egtqc_core::eval::evaluate;
 use serde_json::json;
 
@@ -21,6 +22,10 @@ pub struct EvalArgs {
     /// Evaluation seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Evaluate on a shifted robot: `KEY=VALUE[,KEY=VALUE…]` with the keys of `sim_bridge
+    /// --dynamics` (actuator_gain, action_delay, mass, friction, obs_noise).
+    #[arg(long, default_value = "none")]
+    dynamics: Dynamics,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -41,7 +46,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let ckpt =
         checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
     let task = ckpt.meta.config.train.task.clone();
-    let mut env = egtqc_tasks::make(&task)?;
+    let mut env = egtqc_tasks::dynamics::make_shifted(&task, &args.dynamics)
+        .with_context(|| format!("making {task} with dynamics {}", args.dynamics))?;
     let mut learner = ckpt.learner;
     let result = evaluate(&mut learner, env.as_mut(), args.episodes, args.seed)?;
     if args.json {
@@ -49,6 +55,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             "{}",
             json!({
                 "task": task,
+                "dynamics": args.dynamics.to_string(),
                 "checkpoint": dir.display().to_string(),
                 "episodes": args.episodes,
                 "mean_return": result.mean(),
@@ -65,7 +72,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
             .map(|s| format!(", success rate {s:.3}"))
             .unwrap_or_default();
         println!(
-            "{task}: mean return {:.2} ± {:.2} over {} episodes{success} ({} updates, γ_H {:.5})",
+            "{task}{}: mean return {:.2} ± {:.2} over {} episodes{success} ({} updates, γ_H {:.5})",
+            shift_label(&args.dynamics),
             result.mean(),
             result.std(),
             args.episodes,
@@ -74,4 +82,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// ` (dynamics …)` after the task's name when the robot is shifted, nothing otherwise.
+fn shift_label(dynamics: &Dynamics) -> String {
+    if dynamics.is_identity() {
+        String::new()
+    } else {
+        format!(" (dynamics {dynamics})")
+    }
 }

@@ -2,6 +2,7 @@
 //!
 //! One module per subcommand; this file only parses and dispatches.
 
+mod adaptation;
 mod bag;
 mod bench;
 mod checkpoint;

@@ -64,9 +64,16 @@ impl Loaded {
     }
 }
 
-/// The interface a checkpoint records, if it records one.
+/// The interface a checkpoint records, if it records one. Checkpoints of DMC tasks saved
+/// before the interface carried the registry name record `walker-walk` for `dmc:walker-walk`;
+/// their run configuration names the task in full, and that name is the one kept.
 fn recorded_interface(meta: &CheckpointMeta) -> Option<TaskInterface> {
-    meta.task_interface().cloned()
+    let mut interface = meta.task_interface().cloned()?;
+    let configured = &meta.config.train.task;
+    if configured.strip_prefix("dmc:") == Some(interface.name.as_str()) {
+        interface.name = configured.clone();
+    }
+    Some(interface)
 }
 
 /// Loads the checkpoint in `dir` and checks it against `expected_task`.
@@ -137,6 +144,21 @@ mod tests {
         );
         let err = load(&tmp.path().join("missing"), None).err().unwrap();
         assert!(matches!(err, LoadError::Checkpoint { .. }), "{err}");
+    }
+
+    #[test]
+    fn an_old_dmc_interface_name_is_read_as_the_registry_name() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("checkpoint");
+        saved(&dir);
+        let mut meta = checkpoint::load(&dir).unwrap().meta;
+        // A DMC checkpoint saved before the interface carried the `dmc:` prefix.
+        meta.config.train.task = "dmc:walker-walk".into();
+        meta.task.as_mut().unwrap().name = "walker-walk".into();
+        assert_eq!(recorded_interface(&meta).unwrap().name, "dmc:walker-walk");
+        // Any other disagreement is left for the task check to report.
+        meta.task.as_mut().unwrap().name = "hopper-hop".into();
+        assert_eq!(recorded_interface(&meta).unwrap().name, "hopper-hop");
     }
 
     #[test]

@@ -296,6 +296,16 @@ fn suite_task(name: &str) -> Result<(&str, Box<dyn Task>), DmcError> {
     Ok((short, task))
 }
 
+/// `dmc:<task>`, the name the task registry knows a suite task by (given with or without the
+/// prefix).
+fn registry_name(name: &str) -> String {
+    if name.starts_with("dmc:") {
+        name.to_string()
+    } else {
+        format!("dmc:{name}")
+    }
+}
+
 /// dm_control's `control.compute_n_steps`.
 fn compute_n_steps(control_timestep: f64, physics_timestep: f64) -> usize {
     assert!(
@@ -374,7 +384,8 @@ impl DmcTask {
         let mut obs = Vec::new();
         task.observation(&physics, &mut obs);
         let spec = EnvSpec {
-            name: name.to_string(),
+            // The registry's name, which checkpoints record and nodes check `--task` against.
+            name: registry_name(name),
             obs_dim: obs.len(),
             action_low,
             action_high,
@@ -527,6 +538,8 @@ mod tests {
                 (obs_dim, act_dim, 1000)
             );
             assert_eq!(t.n_sub_steps(), n_sub, "{name}");
+            // The registry's name: what a checkpoint records and a node's --task is checked by.
+            assert_eq!(s.name, format!("dmc:{name}"));
             assert!(s.action_low.iter().all(|&l| l == -1.0), "{name}");
             assert!(s.action_high.iter().all(|&h| h == 1.0), "{name}");
         }

@@ -1,0 +1,80 @@
+# Online adaptation: a policy trained on the nominal task serves a robot that differs from it
+# (sim_bridge with a dynamics shift) while egtqc_policy keeps learning, both recording.
+#   egtqc launch launch_configs/adaptation.launch.yaml \
+#       checkpoint:=runs/walker/checkpoint task:=dmc:walker-walk \
+#       dynamics:=actuator_gain=0.6 record:=runs/adapt/walker-learn duration:=600
+# The control is the same command with learning:=false (transitions are still stored, no
+# update runs). Evaluate either session with
+#   egtqc bag eval runs/adapt/walker-learn --json --figure runs/adapt/walker-learn.svg
+# The simulation runs in real time × real_time_factor, so that the learner's one update per
+# transition keeps up; the learner's status (recorded) says how many updates it skipped.
+launch:
+  - arg:
+      name: checkpoint
+      description: Checkpoint trained on the nominal task (a run's checkpoint folder). Required.
+  - arg:
+      name: task
+      default: "fetch:reach"
+      description: Task to simulate and act in (the checkpoint's).
+  - arg:
+      name: dynamics
+      default: "none"
+      description: The shift, KEY=VALUE[,KEY=VALUE…] (actuator_gain, action_delay, mass, friction, obs_noise).
+  - arg:
+      name: learning
+      default: "true"
+      description: Keep learning online; false is the control run.
+  - arg:
+      name: updates_per_step
+      default: "1"
+      description: Learner updates per stored transition.
+  - arg:
+      name: learner_threads
+      default: "1"
+      description: Threads of the online learner's matrix products.
+  - arg:
+      name: real_time_factor
+      default: "1.0"
+      description: Simulated seconds per wall-clock second.
+  - arg:
+      name: seed
+      default: "0"
+      description: Seed of the simulator's resets and of the policy's sampling and minibatches.
+  - arg:
+      name: record
+      default: ""
+      description: Folder to record both nodes into (MCAP); empty records nothing.
+  - arg:
+      name: duration
+      default: "0"
+      description: Seconds to run before both nodes exit on their own; 0 runs until stopped.
+  - arg:
+      name: save_directory
+      default: ""
+      description: Where the online checkpoint is saved on exit; empty saves it next to the checkpoint.
+  - node:
+      pkg: sim_bridge
+      exec: sim_bridge
+      name: sim_bridge
+      output: screen
+      args: "--task $(var task) --seed $(var seed) --dynamics '$(var dynamics)' --record '$(var record)' --duration $(var duration)"
+      param:
+        - name: realtime
+          value: true
+        - name: real_time_factor
+          value: $(var real_time_factor)
+  - node:
+      pkg: egtqc_node
+      exec: egtqc_node
+      name: egtqc_policy
+      output: screen
+      args: "--task $(var task) --checkpoint $(var checkpoint) --seed $(var seed) --learner-threads $(var learner_threads) --record '$(var record)' --duration $(var duration)"
+      param:
+        - name: learning
+          value: $(var learning)
+        - name: deterministic
+          value: false
+        - name: updates_per_step
+          value: $(var updates_per_step)
+        - name: save_directory
+          value: "$(var save_directory)"
