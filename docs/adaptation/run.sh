@@ -1,0 +1,34 @@
+#!/bin/bash
+# Online adaptation sessions, as measured in BENCHMARKS.md ("Online adaptation").
+#   docs/adaptation/run.sh OUT CHECKPOINT TASK DYNAMICS SECONDS SEEDS...
+# e.g. docs/adaptation/run.sh runs/adapt/fetch-reach-gain3 runs/fetch/checkpoint fetch:reach \
+#        actuator_gain=3 500 0 1 2
+# For each seed, three sessions of launch_configs/adaptation.launch.yaml, each recording both
+# nodes: `nominal-sK` (unshifted robot, learning off; a fifth of the time), then at the same
+# time `control-sK` (shifted, learning off) and `learn-sK` (shifted, learning online), on
+# ROS domains of their own. Then `egtqc bag adaptation` compares them into OUT/compare.
+# RTF=0.5 runs the simulation at half real time (what the learner of dmc:walker-walk needs to
+# keep up with one update per transition on two busy cores). EGTQC picks the binary folder.
+set -eu
+out=$1; ckpt=$2; task=$3; dyn=$4; dur=$5; shift 5
+B=${EGTQC:-target/release}
+L=$(dirname "$0")/../../launch_configs/adaptation.launch.yaml
+mkdir -p "$out"
+session() { # name dynamics learning seconds domain seed
+  ROS_DOMAIN_ID=$5 "$B/egtqc" launch "$L" checkpoint:="$ckpt" task:="$task" dynamics:="$2" \
+    learning:="$3" seed:="$6" record:="$out/$1" duration:="$4" save_directory:="$out/$1-online" \
+    real_time_factor:="${RTF:-1.0}" > "$out/$1.log" 2>&1
+}
+for seed in "$@"; do
+  rm -rf "$out"/{nominal,control,learn}-s"$seed"{,-online}
+  session "nominal-s$seed" none false $((dur / 5 + 30)) $((190 + seed)) "$seed"
+  session "control-s$seed" "$dyn" false "$dur" $((170 + seed)) "$seed" &
+  session "learn-s$seed" "$dyn" true "$dur" $((150 + seed)) "$seed"
+  wait
+done
+args=()
+for role in nominal control learn; do
+  flag=$role; [ $role = control ] && flag=shifted; [ $role = learn ] && flag=adapted
+  args+=("--$flag"); for seed in "$@"; do args+=("$out/$role-s$seed"); done
+done
+"$B/egtqc" bag adaptation --task "$task" "${args[@]}" --window 20 --out "$out/compare"
