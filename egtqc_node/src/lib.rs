@@ -10,6 +10,8 @@
 //!   transitions;
 //! - [`serving`]: the node without I/O — observations, requests, parameter changes, learner
 //!   events and clock ticks in; commands, status, diagnostics and replies out;
+//! - [`safety`]: safety while learning — episode scores, the rollback rule, the
+//!   action-rate limit;
 //! - [`online`]: the learner thread (updates, hot-swapped actor snapshots, checkpoints);
 //! - [`node`]: the DDS shell around [`serving`] and [`online`];
 //! - [`summary`]: the JSON line printed on exit.
@@ -21,6 +23,7 @@ pub mod node;
 pub mod online;
 pub mod params;
 pub mod policy;
+pub mod safety;
 pub mod serving;
 pub mod summary;
 pub mod transitions;

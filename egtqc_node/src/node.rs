@@ -169,18 +169,20 @@ fn start(
         initial_version: 1,
         learning: params.learning,
         updates_per_step: params.updates_per_step,
+        adaptive: params.adaptive_updates,
         sync_interval: opts.sync_interval,
         threads: opts.learner_threads,
         channel: 4096,
         seed: opts.seed ^ 0x5eed,
     };
-    let task = interface.name.clone();
+    let (task, goal) = (interface.name.clone(), interface.goal);
     let learner = OnlineLearner::spawn(ckpt.learner, memory, config, interface, online)
         .map_err(NodeError::Learner)?;
     let serving = ServingConfig {
         task,
         policy,
         transitions: TransitionBuilder::new(spec, goal_dim),
+        goal,
         params,
         checkpoint: opts.checkpoint.clone(),
         seed: opts.seed,
@@ -402,13 +404,16 @@ impl Shell {
                 Output::Switches {
                     learning,
                     updates_per_step,
+                    adaptive,
                 } => {
                     let shared = learner.shared();
                     shared.learning.store(learning, Ordering::Relaxed);
                     shared
                         .updates_per_step
                         .store(updates_per_step, Ordering::Relaxed);
+                    shared.adaptive.store(adaptive, Ordering::Relaxed);
                 }
+                Output::RollBack(order) => learner.rollback(order.snapshot, order.epoch),
             }
         }
         serving.commands_published(published);

@@ -4,22 +4,38 @@
 //! The serving loop never waits on it: transitions go through a bounded channel with
 //! `try_send` (a full channel drops the transition and counts it), and snapshots are picked
 //! up with `try_lock`. When updates fall behind the data, the backlog is capped rather than
-//! allowed to grow without bound.
+//! allowed to grow without bound; the backlog, the updates skipped beyond the cap and the
+//! updates actually run per transition are in the stats, so status says how far behind the
+//! learner is.
+//!
+//! With `adaptive_updates` the learner uses the time it would spend waiting for the next
+//! transition: once it owes nothing, it runs extra updates until the next transition arrives,
+//! at most [`MAX_UPDATES_PER_STEP`] per transition in all (the budget is per transition and
+//! does not accumulate, so a robot standing still is not overfitted to). Without it the
+//! updates and their random draws are exactly those of `updates_per_step`.
+//!
+//! A rollback ([`OnlineLearner::rollback`]) makes the learner continue from a snapshot it
+//! published earlier: actor, critics, target critics, log α, γ_H and its velocity come from
+//! the snapshot; the Adam states of actor, critics and α are kept (their second moments are
+//! the gradient scale, which a restart at zero would turn into full-size first steps, and
+//! the first moments fade within ~10 updates); the update count keeps counting; the replay
+//! buffer is kept whole (it is data, not policy). Snapshots it made before are discarded.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use egtqc_core::checkpoint::{self, CheckpointError};
 use egtqc_core::env::{GoalReward, TaskInterface};
 use egtqc_core::memory::{Memory, StepGoals};
 use egtqc_core::rng::Rng;
 use egtqc_core::run_config::RunConfig;
-use egtqc_core::{Batch, Learner};
+use egtqc_core::{Batch, Learner, LearnerState};
 
+use crate::params::MAX_UPDATES_PER_STEP;
 use crate::policy::Snapshot;
 use crate::transitions::{Event, Transition};
 
@@ -54,6 +70,14 @@ pub struct LearnerStats {
     pub skipped_updates: u64,
     /// Breaks in the observation stream (lost messages).
     pub gaps: u64,
+    /// Updates owed right now.
+    pub update_backlog: u64,
+    /// Updates run per stored transition over the last [`RATE_WINDOW`] with transitions.
+    pub updates_per_step_effective: f64,
+    /// Updates `adaptive_updates` ran beyond `updates_per_step`.
+    pub extra_updates: u64,
+    /// Rollbacks the learner applied.
+    pub rollbacks: u64,
 }
 
 /// State shared between the learner thread and the node.
@@ -63,6 +87,8 @@ pub struct Shared {
     pub learning: AtomicBool,
     /// Updates per stored transition.
     pub updates_per_step: AtomicU64,
+    /// Whether idle time goes into extra updates (see the module docs).
+    pub adaptive: AtomicBool,
     stats: Mutex<LearnerStats>,
     snapshot: Mutex<Option<Snapshot>>,
     dropped: AtomicU64,
@@ -96,6 +122,13 @@ pub struct OnlineOptions {
     pub learning: bool,
     /// Initial updates per stored transition.
     pub updates_per_step: u64,
+    /// Whether `adaptive_updates` starts switched on.
+    pub adaptive: bool,
+}
+
+/// Orders that bypass the bounded transition queue (they must never be dropped).
+enum Control {
+    RollBack { snapshot: Arc<Snapshot>, epoch: u64 },
 }
 
 enum Command {
@@ -109,6 +142,7 @@ enum Command {
 /// Handle of the running learner thread.
 pub struct OnlineLearner {
     tx: Option<SyncSender<Command>>,
+    control: mpsc::Sender<Control>,
     shared: Arc<Shared>,
     handle: Option<JoinHandle<()>>,
 }
@@ -131,12 +165,14 @@ impl OnlineLearner {
         let shared = Arc::new(Shared {
             learning: AtomicBool::new(learning),
             updates_per_step: AtomicU64::new(updates_per_step),
+            adaptive: AtomicBool::new(opts.adaptive),
             stats: Mutex::new(LearnerStats::default()),
             snapshot: Mutex::new(None),
             dropped: AtomicU64::new(0),
             stopping: AtomicBool::new(false),
         });
         let (tx, rx) = mpsc::sync_channel(opts.channel.max(1));
+        let (control, control_rx) = mpsc::channel();
         let thread_shared = Arc::clone(&shared);
         let handle = std::thread::Builder::new()
             .name("learner".into())
@@ -149,7 +185,9 @@ impl OnlineLearner {
                     task,
                     shared: thread_shared,
                     version: initial_version,
+                    epoch: 0,
                     rng: Rng::seed_from_u64(opts.seed),
+                    control: control_rx,
                     opts,
                 };
                 match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
@@ -159,6 +197,7 @@ impl OnlineLearner {
             })?;
         let learner = Self {
             tx: Some(tx),
+            control,
             shared,
             handle: Some(handle),
         };
@@ -186,6 +225,18 @@ impl OnlineLearner {
                 self.shared.dropped.fetch_add(1, Ordering::Relaxed);
                 false
             }
+        }
+    }
+
+    /// Makes the learner continue from `snapshot` (see the module docs); `epoch` is the
+    /// number of rollbacks so far, which the snapshots it publishes afterwards carry.
+    pub fn rollback(&self, snapshot: Arc<Snapshot>, epoch: u64) {
+        if self
+            .control
+            .send(Control::RollBack { snapshot, epoch })
+            .is_err()
+        {
+            tracing::error!("the learner stopped: it cannot roll back");
         }
     }
 
@@ -241,6 +292,44 @@ impl Drop for OnlineLearner {
 /// would only make the policy lag further behind the data.
 const MAX_BACKLOG: u64 = 64;
 
+/// Period over which `updates_per_step_effective` is measured.
+pub const RATE_WINDOW: Duration = Duration::from_secs(1);
+
+/// Updates per transition over the last [`RATE_WINDOW`] that had transitions.
+struct RateMeter {
+    start: Instant,
+    transitions: u64,
+    updates: u64,
+}
+
+impl RateMeter {
+    fn new(transitions: u64, updates: u64) -> Self {
+        Self {
+            start: Instant::now(),
+            transitions,
+            updates,
+        }
+    }
+
+    /// The ratio when a window closed with transitions in it.
+    fn measure(&mut self, transitions: u64, updates: u64) -> Option<f64> {
+        if self.start.elapsed() < RATE_WINDOW {
+            return None;
+        }
+        let (dt, du) = (transitions - self.transitions, updates - self.updates);
+        *self = Self::new(transitions, updates);
+        (dt > 0).then(|| du as f64 / dt as f64)
+    }
+}
+
+/// The learner's work in hand: updates owed, and the extra ones `adaptive_updates` may still
+/// run before the next transition.
+#[derive(Default)]
+struct Owed {
+    updates: u64,
+    extra: u64,
+}
+
 struct Worker {
     learner: Learner,
     memory: Memory,
@@ -248,7 +337,9 @@ struct Worker {
     task: TaskInterface,
     shared: Arc<Shared>,
     version: u64,
+    epoch: u64,
     rng: Rng,
+    control: Receiver<Control>,
     opts: OnlineOptions,
 }
 
@@ -260,7 +351,7 @@ impl Worker {
             self.learner.obs_dim(),
             self.learner.act_dim(),
         );
-        let mut owed: u64 = 0;
+        let mut owed = Owed::default();
         let mut stats = LearnerStats {
             policy_version: self.version,
             gamma_h: self.learner.discount().gamma(),
@@ -269,13 +360,17 @@ impl Worker {
             ..LearnerStats::default()
         };
         let mut since_sync = 0u64;
+        let mut rate = RateMeter::new(0, self.learner.updates());
         loop {
             if self.shared.stopping.load(Ordering::Relaxed) {
                 break;
             }
+            while let Ok(control) = self.control.try_recv() {
+                self.apply(control, &mut stats, &mut since_sync);
+            }
             // Store everything that has arrived before the next update: storing is cheap,
             // and a transition left in the channel may be dropped when it fills up.
-            let idle = owed == 0 || !self.can_update();
+            let idle = (owed.updates == 0 && owed.extra == 0) || !self.can_update();
             let mut next = if idle {
                 match rx.recv_timeout(Duration::from_millis(50)) {
                     Ok(c) => Some(c),
@@ -290,24 +385,93 @@ impl Worker {
                 next = rx.try_recv().ok();
             }
             if !self.shared.learning.load(Ordering::Relaxed) {
-                owed = 0;
+                owed = Owed::default();
             }
-            if owed > 0 && self.can_update() {
-                match self.update(&mut batch, &mut stats, &mut since_sync) {
-                    Ok(()) => owed -= 1,
-                    Err(e) => {
-                        tracing::warn!("cannot sample a batch: {e}");
-                        owed = 0;
-                    }
-                }
+            if !self.shared.adaptive.load(Ordering::Relaxed) {
+                owed.extra = 0;
             }
+            self.step(&mut owed, &mut batch, &mut stats, &mut since_sync);
             stats.updates = self.learner.updates();
             stats.buffer_size = self.memory.len() as u64;
             stats.policy_version = self.version;
+            stats.update_backlog = owed.updates;
+            if let Some(r) = rate.measure(stats.transitions, stats.updates) {
+                stats.updates_per_step_effective = r;
+            }
             if let Ok(mut s) = self.shared.stats.lock() {
                 *s = stats.clone();
             }
         }
+    }
+
+    /// One owed update, else (nothing owed, nothing waiting in the queue) one extra update.
+    fn step(
+        &mut self,
+        owed: &mut Owed,
+        batch: &mut Batch,
+        stats: &mut LearnerStats,
+        since_sync: &mut u64,
+    ) {
+        if !self.can_update() || (owed.updates == 0 && owed.extra == 0) {
+            return;
+        }
+        let extra = owed.updates == 0;
+        match self.update(batch, stats, since_sync) {
+            Ok(()) if extra => {
+                owed.extra -= 1;
+                stats.extra_updates += 1;
+            }
+            Ok(()) => owed.updates -= 1,
+            Err(e) => {
+                tracing::warn!("cannot sample a batch: {e}");
+                *owed = Owed::default();
+            }
+        }
+    }
+
+    fn apply(&mut self, control: Control, stats: &mut LearnerStats, since_sync: &mut u64) {
+        let Control::RollBack { snapshot, epoch } = control;
+        match self.restore(&snapshot) {
+            Ok(learner) => {
+                self.learner = learner;
+                self.epoch = epoch;
+                *since_sync = 0;
+                stats.rollbacks += 1;
+                // Weights made before the rollback must not be served after it.
+                if let Ok(mut slot) = self.shared.snapshot.lock() {
+                    *slot = None;
+                }
+                tracing::info!(
+                    "learner continues from policy version {} (rollback {epoch})",
+                    snapshot.version
+                );
+            }
+            // Cannot happen with the learner's own snapshots; the node then keeps serving the
+            // best weights (it drops snapshots of the old epoch) while this is in the log.
+            Err(e) => tracing::error!("the learner cannot roll back: {e}"),
+        }
+    }
+
+    /// A learner with `snapshot`'s networks and controllers and this one's optimiser state
+    /// and update count (see the module docs).
+    fn restore(&self, snapshot: &Snapshot) -> Result<Learner, egtqc_core::tqc::LearnerError> {
+        let current = self.learner.export_state();
+        let state = LearnerState {
+            actor: snapshot.actor.net().params().to_vec(),
+            critic: snapshot.critic.params().to_vec(),
+            critic_target: snapshot.critic_target.params().to_vec(),
+            log_alpha: snapshot.log_alpha,
+            gamma: snapshot.gamma,
+            velocity: snapshot.velocity,
+            ..current
+        };
+        let learner = Learner::from_state(
+            self.learner.config().clone(),
+            self.learner.obs_dim(),
+            self.learner.act_dim(),
+            state,
+        )?;
+        Ok(learner.with_threads(self.opts.threads.max(1)))
     }
 
     /// One update on a fresh minibatch (relabelled with the goal rule on goal tasks); every
@@ -333,13 +497,13 @@ impl Worker {
             *since_sync = 0;
             self.version += 1;
             if let Ok(mut slot) = self.shared.snapshot.lock() {
-                *slot = Some(Snapshot::of(&self.learner, self.version));
+                *slot = Some(Snapshot::of(&self.learner, self.version).with_epoch(self.epoch));
             }
         }
         Ok(())
     }
 
-    fn handle(&mut self, command: Command, owed: &mut u64, stats: &mut LearnerStats) {
+    fn handle(&mut self, command: Command, owed: &mut Owed, stats: &mut LearnerStats) {
         match command {
             Command::Event(event) => match *event {
                 Event::Transition(t) => match self.store(&t) {
@@ -347,9 +511,11 @@ impl Worker {
                         stats.transitions += 1;
                         if self.shared.learning.load(Ordering::Relaxed) {
                             let per = self.shared.updates_per_step.load(Ordering::Relaxed);
-                            let want = *owed + per;
+                            let want = owed.updates + per;
                             stats.skipped_updates += want.saturating_sub(MAX_BACKLOG);
-                            *owed = want.min(MAX_BACKLOG);
+                            owed.updates = want.min(MAX_BACKLOG);
+                            // A fresh budget per transition, never banked across them.
+                            owed.extra = (MAX_UPDATES_PER_STEP as u64).saturating_sub(per);
                         }
                     }
                     Err(e) => tracing::warn!("transition not stored: {e}"),
@@ -462,6 +628,7 @@ mod tests {
             initial_version: 1,
             learning: true,
             updates_per_step: 1,
+            adaptive: false,
         };
         let online = OnlineLearner::spawn(learner, memory, config, task.clone(), opts).unwrap();
         for _ in 0..4 {
@@ -491,5 +658,182 @@ mod tests {
         online.stop();
         let meta = checkpoint::load_meta(&saved).unwrap();
         assert_eq!(meta.task_interface(), Some(&task));
+    }
+
+    /// A plain task without a simulator: 2 observations, 1 action.
+    fn plain_task() -> TaskInterface {
+        TaskInterface {
+            goal: None,
+            ..goal_task()
+        }
+    }
+
+    fn plain_transition(t: usize) -> Transition {
+        Transition {
+            goals: None,
+            truncated: false,
+            ..transition(t % 4)
+        }
+    }
+
+    /// A learner thread on tiny networks for the plain task.
+    fn plain_learner(sync_interval: u64, adaptive: bool) -> OnlineLearner {
+        let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        config.learner.actor_hidden = vec![8];
+        config.learner.critic_hidden = vec![8];
+        config.learner.batch_size = 8;
+        let mut rng = Rng::seed_from_u64(5);
+        let learner = Learner::new(config.learner.clone(), 2, 1, &mut rng).unwrap();
+        let memory = Memory::new(1024, 2, 1, None, Default::default());
+        let opts = OnlineOptions {
+            sync_interval,
+            threads: 1,
+            channel: 64,
+            seed: 1,
+            initial_version: 1,
+            learning: true,
+            updates_per_step: 1,
+            adaptive,
+        };
+        OnlineLearner::spawn(learner, memory, config, plain_task(), opts).unwrap()
+    }
+
+    /// Waits (at most 30 s) until `done` holds for the stats, and returns them.
+    fn wait_for(online: &OnlineLearner, done: impl Fn(&LearnerStats) -> bool) -> LearnerStats {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            let stats = online.shared().stats();
+            if done(&stats) || Instant::now() > deadline {
+                return stats;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// The stats once updates stopped changing for 100 ms (at most 30 s).
+    fn settled(online: &OnlineLearner) -> LearnerStats {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let mut last = online.shared().stats();
+        loop {
+            std::thread::sleep(Duration::from_millis(100));
+            let now = online.shared().stats();
+            if now.updates == last.updates || Instant::now() > deadline {
+                return now;
+            }
+            last = now;
+        }
+    }
+
+    fn offer(online: &OnlineLearner, range: std::ops::Range<usize>) {
+        for t in range {
+            assert!(online.offer(Event::Transition(plain_transition(t))));
+        }
+    }
+
+    #[test]
+    fn pausing_keeps_storing_and_resuming_updates_again() {
+        let online = plain_learner(1000, false);
+        offer(&online, 0..10);
+        // One update per transition, owed while the buffer fills up to a batch.
+        let s = wait_for(&online, |s| s.updates == 10);
+        assert_eq!((s.updates, s.buffer_size), (10, 10), "{s:?}");
+        online.shared().learning.store(false, Ordering::Relaxed);
+        offer(&online, 10..20);
+        let s = wait_for(&online, |s| s.transitions == 20);
+        std::thread::sleep(Duration::from_millis(100));
+        let s2 = online.shared().stats();
+        assert_eq!((s.buffer_size, s2.updates), (20, 10), "paused: {s2:?}");
+        online.shared().learning.store(true, Ordering::Relaxed);
+        offer(&online, 20..25);
+        let s = wait_for(&online, |s| s.updates == 15);
+        assert_eq!((s.updates, s.buffer_size, s.update_backlog), (15, 25, 0));
+        assert_eq!(s.skipped_updates, 0);
+        online.stop();
+    }
+
+    #[test]
+    fn adaptive_updates_fill_idle_time_up_to_the_cap_per_transition() {
+        let online = plain_learner(1000, true);
+        let max = MAX_UPDATES_PER_STEP as u64;
+        offer(&online, 0..8);
+        // The 8th transition makes a batch: 8 owed, then 63 extra before the next one.
+        let s = wait_for(&online, |s| s.updates == 8 + (max - 1));
+        assert_eq!(s.updates, 8 + max - 1, "{s:?}");
+        for t in 8..28 {
+            offer(&online, t..t + 1);
+            std::thread::sleep(Duration::from_millis(60));
+        }
+        let s = settled(&online);
+        // Never more than the cap per transition (1351 when the idle time suffices for all).
+        assert!(s.updates <= 8 + max - 1 + 20 * max, "{s:?}");
+        assert!(
+            s.updates >= 8 + 20 * max / 2,
+            "idle time went unused: {s:?}"
+        );
+        assert!(s.extra_updates >= s.updates - 28, "{s:?}");
+        assert!(
+            s.updates_per_step_effective > 1.0,
+            "status reports the effective ratio: {s:?}"
+        );
+        // Off: exactly updates_per_step again.
+        online.shared().adaptive.store(false, Ordering::Relaxed);
+        std::thread::sleep(Duration::from_millis(20));
+        let before = online.shared().stats().updates;
+        for t in 28..33 {
+            offer(&online, t..t + 1);
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let s = settled(&online);
+        assert_eq!((s.transitions, s.updates), (33, before + 5), "{s:?}");
+        online.stop();
+    }
+
+    #[test]
+    fn after_a_rollback_the_learner_continues_from_the_snapshot() {
+        let online = plain_learner(2, false);
+        offer(&online, 0..12);
+        wait_for(&online, |s| s.updates == 12);
+        let best = online.take_snapshot().expect("published every 2 updates");
+        assert_eq!((best.version, best.epoch), (7, 0));
+        offer(&online, 12..20);
+        let s = wait_for(&online, |s| s.updates == 20);
+        assert_eq!(s.policy_version, 11);
+        online.shared().learning.store(false, Ordering::Relaxed);
+        online.rollback(Arc::new(best.clone()), 1);
+        let s = wait_for(&online, |s| s.rollbacks == 1);
+        assert_eq!(
+            (s.rollbacks, s.updates, s.buffer_size),
+            (1, 20, 20),
+            "the count and the buffer go on"
+        );
+        assert!(
+            online.take_snapshot().is_none(),
+            "older weights are dropped"
+        );
+
+        let dir = tempfile::tempdir().unwrap();
+        let saved = online
+            .request_save(&dir.path().join("rolled-back"))
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap()
+            .unwrap();
+        let restored = checkpoint::load(&saved).unwrap().learner;
+        assert_eq!(restored.actor().net().params(), best.actor.net().params());
+        assert_eq!(restored.critic().params(), best.critic.params());
+        assert_eq!(
+            restored.critic_target().params(),
+            best.critic_target.params()
+        );
+        assert_eq!(restored.temperature().log_alpha, best.log_alpha);
+        assert_eq!(restored.discount().gamma(), best.gamma);
+        assert_eq!(restored.updates(), 20);
+
+        // Learning on again: new versions, in the new epoch.
+        online.shared().learning.store(true, Ordering::Relaxed);
+        offer(&online, 20..22);
+        wait_for(&online, |s| s.updates == 22);
+        let next = online.take_snapshot().expect("a new version");
+        assert_eq!((next.version, next.epoch), (12, 1));
+        online.stop();
     }
 }

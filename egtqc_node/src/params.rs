@@ -8,8 +8,11 @@ use std::time::Duration;
 use egtqc_ros::params::{self, ParamSpec, TypedParams};
 use ros2_client::ParameterValue;
 
-/// Most learner updates per stored transition `updates_per_step` accepts.
+/// Most learner updates per stored transition `updates_per_step` accepts, and the most
+/// `adaptive_updates` runs per transition.
 pub const MAX_UPDATES_PER_STEP: i64 = 64;
+/// Longest `rollback_window` (episodes) accepted.
+pub const MAX_ROLLBACK_WINDOW: i64 = 10_000;
 
 /// The node's parameters.
 #[derive(Clone, Debug, PartialEq)]
@@ -32,6 +35,20 @@ pub struct PolicyParams {
     pub save_directory: Option<PathBuf>,
     /// Save the online checkpoint on a clean shutdown (when the learner made updates).
     pub save_on_exit: bool,
+    /// Roll back to the best policy served so far when the current one falls behind it
+    /// (see [`crate::safety`]).
+    pub rollback: bool,
+    /// Roll back when the current moving mean falls below this fraction of the best's, in
+    /// [0, 1] (the rule for negative returns is in [`crate::safety`]).
+    pub rollback_fraction: f64,
+    /// Episodes in a moving mean, ≥ 1.
+    pub rollback_window: usize,
+    /// Most a command component moves from the previous command in one control step, in
+    /// action units; 0 is off.
+    pub max_action_rate: f64,
+    /// Run extra updates while the learner would otherwise wait for the next transition, up
+    /// to [`MAX_UPDATES_PER_STEP`] per transition.
+    pub adaptive_updates: bool,
 }
 
 impl Default for PolicyParams {
@@ -46,6 +63,11 @@ impl Default for PolicyParams {
             action_high: Vec::new(),
             save_directory: None,
             save_on_exit: true,
+            rollback: false,
+            rollback_fraction: 0.8,
+            rollback_window: 10,
+            max_action_rate: 0.0,
+            adaptive_updates: false,
         }
     }
 }
@@ -61,6 +83,28 @@ fn updates_range(value: &ParameterValue) -> Result<(), String> {
             "must be an integer in 0..={MAX_UPDATES_PER_STEP}, got {other:?}"
         )),
     }
+}
+
+fn fraction_range(value: &ParameterValue) -> Result<(), String> {
+    match params::as_f64(value) {
+        Ok(x) if (0.0..=1.0).contains(&x) => Ok(()),
+        Ok(x) => Err(format!("must be a fraction in [0, 1], got {x}")),
+        Err(e) => Err(e),
+    }
+}
+
+fn window_range(value: &ParameterValue) -> Result<(), String> {
+    match value {
+        ParameterValue::Integer(i) if (1..=MAX_ROLLBACK_WINDOW).contains(i) => Ok(()),
+        other => Err(format!(
+            "must be a number of episodes in 1..={MAX_ROLLBACK_WINDOW}, got {other:?}"
+        )),
+    }
+}
+
+fn rate_range(value: &ParameterValue) -> Result<(), String> {
+    params::non_negative(value)
+        .map_err(|e| format!("{e} (action units per control step; 0 turns the limit off)"))
 }
 
 impl PolicyParams {
@@ -90,6 +134,23 @@ impl PolicyParams {
             ),
             ParamSpec::new("save_directory", ParameterValue::String(String::new())),
             ParamSpec::new("save_on_exit", ParameterValue::Boolean(d.save_on_exit)),
+            ParamSpec::new("rollback", ParameterValue::Boolean(d.rollback)),
+            ParamSpec::new(
+                "rollback_fraction",
+                ParameterValue::Double(d.rollback_fraction),
+            )
+            .with_check(fraction_range),
+            ParamSpec::new(
+                "rollback_window",
+                ParameterValue::Integer(d.rollback_window as i64),
+            )
+            .with_check(window_range),
+            ParamSpec::new("max_action_rate", ParameterValue::Double(d.max_action_rate))
+                .with_check(rate_range),
+            ParamSpec::new(
+                "adaptive_updates",
+                ParameterValue::Boolean(d.adaptive_updates),
+            ),
         ]
     }
 
@@ -133,6 +194,20 @@ impl TypedParams for PolicyParams {
                 self.save_directory = (!dir.is_empty()).then(|| PathBuf::from(dir));
             }
             "save_on_exit" => self.save_on_exit = params::as_bool(value)?,
+            "rollback" => self.rollback = params::as_bool(value)?,
+            "rollback_fraction" => {
+                fraction_range(value)?;
+                self.rollback_fraction = params::as_f64(value)?;
+            }
+            "rollback_window" => {
+                window_range(value)?;
+                self.rollback_window = params::as_u64(value)? as usize;
+            }
+            "max_action_rate" => {
+                rate_range(value)?;
+                self.max_action_rate = params::as_f64(value)?;
+            }
+            "adaptive_updates" => self.adaptive_updates = params::as_bool(value)?,
             other => return Err(format!("`{other}` is not a parameter of egtqc_policy")),
         }
         Ok(())
@@ -219,6 +294,63 @@ mod tests {
         assert_eq!(
             default_save_dir(Path::new("runs/demo/checkpoint")),
             PathBuf::from("runs/demo/checkpoint-online")
+        );
+    }
+
+    #[test]
+    fn safety_parameters_are_checked_with_reasons() {
+        let mut p = declared();
+        assert!(!p.rollback && !p.adaptive_updates, "off by default");
+        assert_eq!((p.rollback_fraction, p.rollback_window), (0.8, 10));
+        assert_eq!(p.max_action_rate, 0.0, "no rate limit by default");
+        p.set("rollback", &ParameterValue::Boolean(true)).unwrap();
+        p.set("rollback_fraction", &ParameterValue::Double(0.5))
+            .unwrap();
+        p.set("rollback_window", &ParameterValue::Integer(3))
+            .unwrap();
+        p.set("max_action_rate", &ParameterValue::Double(0.05))
+            .unwrap();
+        p.set("adaptive_updates", &ParameterValue::Boolean(true))
+            .unwrap();
+        assert!(p.rollback && p.adaptive_updates);
+        assert_eq!(
+            (p.rollback_fraction, p.rollback_window, p.max_action_rate),
+            (0.5, 3, 0.05)
+        );
+        let refused = [
+            ("rollback_fraction", ParameterValue::Double(1.5), "[0, 1]"),
+            ("rollback_fraction", ParameterValue::Double(-0.1), "[0, 1]"),
+            (
+                "rollback_fraction",
+                ParameterValue::Double(f64::NAN),
+                "[0, 1]",
+            ),
+            ("rollback_window", ParameterValue::Integer(0), "1..=10000"),
+            (
+                "rollback_window",
+                ParameterValue::Integer(10_001),
+                "1..=10000",
+            ),
+            ("max_action_rate", ParameterValue::Double(-1.0), "0 turns"),
+            (
+                "max_action_rate",
+                ParameterValue::Double(f64::INFINITY),
+                "0 turns",
+            ),
+            ("rollback", ParameterValue::Integer(1), "bool"),
+        ];
+        let specs = PolicyParams::declare("ck", &[-1.0], &[1.0]);
+        for (name, value, reason) in refused {
+            let e = p.set(name, &value).unwrap_err();
+            assert!(e.contains(reason), "{name}={value:?}: {e}");
+            // `ros2 param set` is refused with the same reason before it reaches the node.
+            let spec = specs.iter().find(|s| s.name == name).unwrap();
+            assert!(spec.validate(&value).is_err(), "{name}={value:?}");
+        }
+        assert_eq!(
+            (p.rollback_fraction, p.rollback_window, p.max_action_rate),
+            (0.5, 3, 0.05),
+            "refused values change nothing"
         );
     }
 }

@@ -1,5 +1,11 @@
 //! The serving side of the policy: a copy of actor and critic that answers requests while the
 //! learner trains its own, swapped in whole when the learner publishes a new version.
+//!
+//! Snapshots are shared (`Arc`): the serving core keeps the one that began each episode and
+//! the best one served so far without copying weights, and a rollback hands the best one back
+//! to the learner thread.
+
+use std::sync::Arc;
 
 use egtqc_core::actor::Actor;
 use egtqc_core::env::EnvSpec;
@@ -40,25 +46,48 @@ pub enum PolicyError {
     },
 }
 
-/// Actor and critic weights of one policy version.
+/// The weights of one policy version: what serving needs (actor, critic) and what the learner
+/// needs to continue from them after a rollback (target critic, α, γ_H and its velocity).
 #[derive(Clone, Debug)]
 pub struct Snapshot {
     /// The actor.
     pub actor: Actor,
     /// The critic ensemble (for the return distribution).
     pub critic: Ensemble<f32>,
+    /// The target critics of the learner when it published this version.
+    pub critic_target: Ensemble<f32>,
+    /// log α of the learner when it published this version.
+    pub log_alpha: f32,
+    /// γ_H of the learner when it published this version.
+    pub gamma: f64,
+    /// The discount's velocity v then.
+    pub velocity: f64,
     /// Version number (1: the checkpoint's weights; each publication adds 1).
     pub version: u64,
+    /// Rollbacks the learner had applied when it made this snapshot: the serving core drops
+    /// snapshots of an older epoch, made from weights it has just rolled back from.
+    pub epoch: u64,
 }
 
 impl Snapshot {
-    /// Copies the learner's current networks.
+    /// Copies the learner's current networks and controllers (epoch 0).
     pub fn of(learner: &Learner, version: u64) -> Self {
         Self {
             actor: learner.actor().clone(),
             critic: learner.critic().clone(),
+            critic_target: learner.critic_target().clone(),
+            log_alpha: learner.temperature().log_alpha,
+            gamma: learner.discount().gamma(),
+            velocity: learner.discount().velocity(),
             version,
+            epoch: 0,
         }
+    }
+
+    /// The same snapshot in rollback epoch `epoch`.
+    pub fn with_epoch(mut self, epoch: u64) -> Self {
+        self.epoch = epoch;
+        self
     }
 }
 
@@ -81,7 +110,7 @@ pub struct Decision {
 
 /// The policy as served.
 pub struct Policy {
-    snapshot: Snapshot,
+    snapshot: Arc<Snapshot>,
     spec: EnvSpec,
     goal_dim: usize,
     kept_atoms_per_row: usize,
@@ -97,7 +126,7 @@ impl Policy {
         let input = vec![0.0; spec.obs_dim + goal_dim];
         let unit = vec![0.0; spec.act_dim()];
         Self {
-            snapshot,
+            snapshot: Arc::new(snapshot),
             spec,
             goal_dim,
             kept_atoms_per_row: kept_atoms,
@@ -124,7 +153,17 @@ impl Policy {
 
     /// Replaces the weights (same shapes: the learner only ever sends its own).
     pub fn swap(&mut self, snapshot: Snapshot) {
+        self.snapshot = Arc::new(snapshot);
+    }
+
+    /// Serves shared weights again (a rollback to a snapshot kept earlier).
+    pub fn swap_shared(&mut self, snapshot: Arc<Snapshot>) {
         self.snapshot = snapshot;
+    }
+
+    /// The weights in use, shared.
+    pub fn snapshot(&self) -> &Arc<Snapshot> {
+        &self.snapshot
     }
 
     /// Checks lengths and finiteness.

@@ -3,10 +3,18 @@
 //! It returns what to publish and what to hand the learner ([`Output`]); the DDS shell in
 //! [`crate::node`] only moves messages between it, DDS and the learner thread, so everything
 //! here is tested without DDS.
+//!
+//! Safety while learning lives here too (the rules are in [`crate::safety`]): every
+//! observation feeds the episode scores, a rollback swaps the best snapshot back in and tells
+//! the learner ([`Output::RollBack`]), commands go through the action-rate limit after
+//! clipping, and rollbacks and pauses are events: counted in `~/status`, named in the next
+//! `/diagnostics` message, which is published at once (and so recorded in the bag).
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use egtqc_core::env::GoalRule;
 use egtqc_core::rng::Rng;
 use egtqc_msgs::{
     DiagnosticArray, DiagnosticLevel, Float64MultiArray, GetActionRequest, GetActionResponse,
@@ -19,6 +27,7 @@ use ros2_client::ParameterValue;
 use crate::online::LearnerStats;
 use crate::params::PolicyParams;
 use crate::policy::{Policy, Snapshot};
+use crate::safety::{self, EpisodeTracker, RollbackMonitor, Verdict};
 use crate::transitions::{Event, TransitionBuilder};
 
 /// Period of `~/status`.
@@ -40,13 +49,41 @@ pub enum Output {
     Diagnostics(DiagnosticArray),
     /// An observation's meaning for the replay buffer, for the learner thread.
     Learn(Event),
-    /// The learner's switches changed (`learning`, `updates_per_step`).
+    /// The learner's switches changed (`learning`, `updates_per_step`, `adaptive_updates`).
     Switches {
         /// Whether updates run.
         learning: bool,
         /// Updates per stored transition.
         updates_per_step: u64,
+        /// Whether idle time goes into extra updates.
+        adaptive: bool,
     },
+    /// The node rolled back: the learner must continue from these weights.
+    RollBack(RollbackOrder),
+}
+
+/// The weights a rollback returned to, for the learner thread.
+#[derive(Clone)]
+pub struct RollbackOrder {
+    /// The best snapshot, now serving again.
+    pub snapshot: Arc<Snapshot>,
+    /// Rollbacks so far, this one included: the learner's snapshots carry it from now on.
+    pub epoch: u64,
+}
+
+impl PartialEq for RollbackOrder {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.snapshot, &other.snapshot) && self.epoch == other.epoch
+    }
+}
+
+impl std::fmt::Debug for RollbackOrder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RollbackOrder")
+            .field("version", &self.snapshot.version)
+            .field("epoch", &self.epoch)
+            .finish()
+    }
 }
 
 /// Counts of what the node saw and did.
@@ -64,6 +101,21 @@ pub struct Counters {
     pub rejected_requests: u64,
     /// Times the observations went stale.
     pub watchdog_events: u64,
+    /// Rollbacks to the best policy.
+    pub rollbacks: u64,
+    /// Times `learning` was switched off.
+    pub pauses: u64,
+    /// Commands the action-rate limit changed.
+    pub rate_limited: u64,
+}
+
+/// Something a person next to the robot should hear about: in `/diagnostics` at once.
+#[derive(Clone, Debug, PartialEq)]
+struct Notice {
+    level: DiagnosticLevel,
+    text: String,
+    /// Not published yet.
+    pending: bool,
 }
 
 /// The watchdog: no fresh observation for `watchdog_timeout` → zeros, repeated each timeout.
@@ -112,6 +164,8 @@ pub struct ServingConfig {
     pub policy: Policy,
     /// Pairs observations into transitions.
     pub transitions: TransitionBuilder,
+    /// The goal rule of a goal task (episodes are then scored by success), else `None`.
+    pub goal: Option<GoalRule>,
     /// The parameters at start.
     pub params: PolicyParams,
     /// The served checkpoint (default save folder).
@@ -125,6 +179,8 @@ pub struct Serving {
     task: String,
     policy: Policy,
     transitions: TransitionBuilder,
+    episodes: EpisodeTracker,
+    monitor: RollbackMonitor,
     params: PolicyParams,
     checkpoint: PathBuf,
     rng: Rng,
@@ -134,6 +190,9 @@ pub struct Serving {
     next_diagnostics: Instant,
     warn: Throttle,
     zero: Vec<f64>,
+    /// The last command sent (zeros before the first): what the rate limit moves from.
+    last_command: Vec<f64>,
+    notice: Option<Notice>,
     out: Vec<Output>,
 }
 
@@ -146,6 +205,8 @@ impl Serving {
             task: config.task,
             policy: config.policy,
             transitions: config.transitions,
+            episodes: EpisodeTracker::new(config.goal),
+            monitor: RollbackMonitor::default(),
             params: config.params,
             checkpoint: config.checkpoint,
             rng: Rng::seed_from_u64(config.seed),
@@ -154,7 +215,9 @@ impl Serving {
             next_status: now,
             next_diagnostics: now + DIAGNOSTICS_PERIOD,
             warn: Throttle::new(Duration::from_secs(1)),
+            last_command: zero.clone(),
             zero,
+            notice: None,
             out: Vec::new(),
         }
     }
@@ -187,6 +250,7 @@ impl Serving {
         match self.transitions.observe(msg) {
             Ok(event) => self.out.push(Output::Learn(event)),
             Err(e) => {
+                self.episodes.forget();
                 self.counters.rejected_observations += 1;
                 if let Some(k) = self.warn.allow(now) {
                     tracing::warn!("rejected observation ({k} more suppressed): {e}");
@@ -194,6 +258,7 @@ impl Serving {
                 return;
             }
         }
+        self.score(msg);
         if msg.terminated || msg.truncated {
             return;
         }
@@ -205,7 +270,7 @@ impl Serving {
             &mut self.rng,
         ) {
             Ok(d) => {
-                let command = Float64MultiArray::from_vec(self.params.clip(d.action));
+                let command = Float64MultiArray::from_vec(self.limit(d.action));
                 self.out.push(Output::Command(command));
             }
             Err(e) => {
@@ -216,8 +281,97 @@ impl Serving {
         }
     }
 
+    /// Clips `action`, then moves it at most `max_action_rate` from the last command; the
+    /// bounds win where both cannot hold (bounds changed since the last command).
+    fn limit(&mut self, action: Vec<f64>) -> Vec<f64> {
+        let mut action = self.params.clip(action);
+        if self.params.max_action_rate > 0.0 {
+            let before = action.clone();
+            safety::limit_rate(&mut action, &self.last_command, self.params.max_action_rate);
+            action = self.params.clip(action);
+            self.counters.rate_limited += u64::from(action != before);
+        }
+        self.last_command.clone_from(&action);
+        action
+    }
+
+    /// Scores the episode `msg` may end and acts on the verdict.
+    fn score(&mut self, msg: &Observation) {
+        let Some(episode) = self.episodes.observe(msg, self.policy.snapshot()) else {
+            return;
+        };
+        let p = &self.params;
+        let verdict = self.monitor.record(
+            episode,
+            self.policy.snapshot(),
+            p.rollback_window,
+            p.rollback_fraction,
+            p.rollback,
+        );
+        match verdict {
+            Verdict::RollBack { mean, threshold } => self.roll_back(mean, threshold),
+            Verdict::NewBest => {
+                if let Some(best) = self.monitor.best() {
+                    tracing::debug!(
+                        "best policy: version {} (mean {:.4})",
+                        best.snapshot.version,
+                        best.mean
+                    );
+                }
+            }
+            Verdict::Remeasured { mean } => {
+                tracing::info!("the best policy's mean is re-measured at {mean:.4}");
+            }
+            Verdict::Filling | Verdict::Keep => {}
+        }
+    }
+
+    /// Serves the best snapshot again and tells the learner to continue from it.
+    fn roll_back(&mut self, mean: f64, threshold: f64) {
+        let Some(best) = self.monitor.best().cloned() else {
+            return;
+        };
+        self.counters.rollbacks += 1;
+        let from = self.policy.version();
+        self.policy.swap_shared(Arc::clone(&best.snapshot));
+        self.episodes.forget();
+        self.monitor.rolled_back();
+        let text = format!(
+            "rolled back from policy version {from} to version {}: mean {mean:.4} of the last \
+             {} episodes < {threshold:.4} (rollback_fraction {} of the best's {:.4})",
+            best.snapshot.version,
+            self.params.rollback_window,
+            self.params.rollback_fraction,
+            best.mean,
+        );
+        tracing::warn!("{text}");
+        self.notify(DiagnosticLevel::Warn, text);
+        self.out.push(Output::RollBack(RollbackOrder {
+            snapshot: best.snapshot,
+            epoch: self.counters.rollbacks,
+        }));
+    }
+
+    /// Queues an event for the next `/diagnostics` (joined to one not published yet).
+    fn notify(&mut self, level: DiagnosticLevel, text: String) {
+        let notice = match self.notice.take() {
+            Some(n) if n.pending => Notice {
+                level: n.level.max(level),
+                text: format!("{}; {text}", n.text),
+                pending: true,
+            },
+            _ => Notice {
+                level,
+                text,
+                pending: true,
+            },
+        };
+        self.notice = Some(notice);
+    }
+
     /// A message on the observation topic that did not deserialise.
     pub fn undecodable_observation(&mut self, now: Instant, error: &dyn std::fmt::Debug) {
+        self.episodes.forget();
         self.counters.rejected_observations += 1;
         if let Some(k) = self.warn.allow(now) {
             tracing::warn!("undecodable observation ({k} more suppressed): {error:?}");
@@ -259,20 +413,49 @@ impl Serving {
     /// # Errors
     /// The value does not fit [`PolicyParams`]; the parameters are then unchanged.
     pub fn set_parameter(&mut self, name: &str, value: &ParameterValue) -> Result<(), String> {
-        let before = (self.params.learning, self.params.updates_per_step);
+        let p = &self.params;
+        let before = (p.learning, p.updates_per_step, p.adaptive_updates);
         self.params.set(name, value)?;
-        let after = (self.params.learning, self.params.updates_per_step);
+        let p = &self.params;
+        let after = (p.learning, p.updates_per_step, p.adaptive_updates);
         if after != before {
             self.out.push(Output::Switches {
                 learning: after.0,
                 updates_per_step: after.1,
+                adaptive: after.2,
             });
+        }
+        if after.0 != before.0 {
+            self.paused_or_resumed(after.0);
         }
         Ok(())
     }
 
-    /// The learner published new weights.
+    fn paused_or_resumed(&mut self, learning: bool) {
+        let text = if learning {
+            "learning resumed".to_string()
+        } else {
+            self.counters.pauses += 1;
+            format!(
+                "learning paused (pause {}): transitions are still stored",
+                self.counters.pauses
+            )
+        };
+        tracing::info!("{text}");
+        self.notify(DiagnosticLevel::Ok, text);
+    }
+
+    /// The learner published new weights. Weights of an older rollback epoch were made from
+    /// what the node has just rolled back from, and are dropped.
     pub fn new_weights(&mut self, snapshot: Snapshot) {
+        if snapshot.epoch != self.counters.rollbacks {
+            tracing::debug!(
+                "dropped policy version {} of rollback epoch {}",
+                snapshot.version,
+                snapshot.epoch
+            );
+            return;
+        }
         self.policy.swap(snapshot);
     }
 
@@ -290,7 +473,14 @@ impl Serving {
                 );
             }
             let zero = Float64MultiArray::from_vec(self.zero.clone());
+            // The robot holds zeros now: the rate limit ramps up from them.
+            self.last_command.clone_from(&self.zero);
             self.out.push(Output::SafeCommand(zero));
+        }
+        if self.notice.as_ref().is_some_and(|n| n.pending) {
+            // An event goes out at once, with the status that counts it.
+            self.next_status = now;
+            self.next_diagnostics = now;
         }
         if now < self.next_status && now < self.next_diagnostics {
             return;
@@ -304,6 +494,9 @@ impl Serving {
         if now >= self.next_diagnostics {
             self.next_diagnostics = now + DIAGNOSTICS_PERIOD;
             let array = self.diagnostics(&stats);
+            if let Some(n) = &mut self.notice {
+                n.pending = false;
+            }
             self.out.push(Output::Diagnostics(array));
         }
     }
@@ -322,10 +515,26 @@ impl Serving {
             buffer_size: s.buffer_size,
             policy_version: self.policy.version(),
             learning: self.params.learning,
+            rollbacks: self.counters.rollbacks,
+            best_policy_version: self.monitor.best().map_or(0, |b| b.snapshot.version),
+            best_mean: self.monitor.best().map_or(0.0, |b| b.mean),
+            current_mean: self
+                .monitor
+                .current_mean(self.params.rollback_window)
+                .unwrap_or(0.0),
+            window_episodes: self.monitor.window_episodes() as u64,
+            episodes: self.monitor.episodes(),
+            pauses: self.counters.pauses,
+            update_backlog: s.update_backlog,
+            skipped_updates: s.skipped_updates,
+            dropped_transitions: s.dropped_transitions,
+            updates_per_step_effective: s.updates_per_step_effective,
         }
     }
 
-    fn diagnostics(&self, s: &LearnerStats) -> DiagnosticArray {
+    /// The level and message of `/diagnostics`: a pending event first (at least at its own
+    /// level), then the standing conditions.
+    fn diagnostic_message(&self) -> (DiagnosticLevel, String) {
         let c = &self.counters;
         let (level, message) = if self.watchdog.stale {
             (
@@ -340,6 +549,17 @@ impl Serving {
         } else {
             (DiagnosticLevel::Ok, "serving")
         };
+        match &self.notice {
+            Some(n) if n.pending => (level.max(n.level), n.text.clone()),
+            _ => (level, message.to_string()),
+        }
+    }
+
+    fn diagnostics(&self, s: &LearnerStats) -> DiagnosticArray {
+        let c = &self.counters;
+        let (level, message) = self.diagnostic_message();
+        let best = self.monitor.best();
+        let mean = self.monitor.current_mean(self.params.rollback_window);
         let values = vec![
             KeyValue::new("task", &self.task),
             KeyValue::new("policy_version", self.policy.version()),
@@ -354,6 +574,34 @@ impl Serving {
             KeyValue::new("dropped_transitions", s.dropped_transitions),
             KeyValue::new("skipped_updates", s.skipped_updates),
             KeyValue::new("stream_gaps", s.gaps),
+            KeyValue::new("update_backlog", s.update_backlog),
+            KeyValue::new("extra_updates", s.extra_updates),
+            KeyValue::new(
+                "updates_per_step_effective",
+                format!("{:.3}", s.updates_per_step_effective),
+            ),
+            KeyValue::new("learning", self.params.learning),
+            KeyValue::new("pauses", c.pauses),
+            KeyValue::new("rollback", self.params.rollback),
+            KeyValue::new("rollbacks", c.rollbacks),
+            KeyValue::new("episodes", self.monitor.episodes()),
+            KeyValue::new(
+                "current_mean",
+                mean.map_or("none".into(), |m| format!("{m:.4}")),
+            ),
+            KeyValue::new(
+                "best_policy_version",
+                best.map_or(0, |b| b.snapshot.version),
+            ),
+            KeyValue::new(
+                "best_mean",
+                best.map_or("none".into(), |b| format!("{:.4}", b.mean)),
+            ),
+            KeyValue::new("rate_limited_commands", c.rate_limited),
+            KeyValue::new(
+                "last_event",
+                self.notice.as_ref().map_or("none", |n| n.text.as_str()),
+            ),
         ];
         diagnostics::array(vec![diagnostics::status(
             level,
@@ -405,6 +653,7 @@ mod tests {
     use super::*;
     use egtqc_core::env::EnvSpec;
     use egtqc_core::{Learner, LearnerConfig};
+    use egtqc_msgs::DiagnosticStatus;
 
     const TIMEOUT: Duration = Duration::from_millis(500);
 
@@ -443,6 +692,7 @@ mod tests {
                 task: "pendulum".into(),
                 policy,
                 transitions: TransitionBuilder::new(spec(), 0),
+                goal: None,
                 params: PolicyParams::from_specs(&decl).unwrap(),
                 checkpoint: PathBuf::from("runs/x/checkpoint"),
                 seed: 0,
@@ -567,11 +817,13 @@ mod tests {
             [
                 Output::Switches {
                     learning: false,
-                    updates_per_step: 1
+                    updates_per_step: 1,
+                    adaptive: false
                 },
                 Output::Switches {
                     learning: false,
-                    updates_per_step: 3
+                    updates_per_step: 3,
+                    adaptive: false
                 }
             ]
         );
@@ -666,5 +918,246 @@ mod tests {
             Serving::save_reply(None).message,
             "the learner stopped".to_string()
         );
+    }
+
+    /// Another policy: same shapes, other weights.
+    fn snapshot(version: u64, seed: u64) -> Snapshot {
+        let (_, config) = learner();
+        let mut rng = Rng::seed_from_u64(seed);
+        let other = Learner::new(config, 3, 1, &mut rng).unwrap();
+        Snapshot::of(&other, version)
+    }
+
+    /// One episode of three observations with `reward` on each step: return 2·reward.
+    fn episode(s: &mut Serving, t: Instant, id: u32, reward: f64) -> Vec<Output> {
+        let mut out = Vec::new();
+        for step in 0..3u32 {
+            let mut o = obs(step, if step == 0 { &[] } else { &[0.5] });
+            o.episode = id;
+            o.reward = if step == 0 { 0.0 } else { reward };
+            o.truncated = step == 2;
+            s.observation(t, &o);
+            out.extend(s.drain());
+        }
+        out
+    }
+
+    fn mean_action(s: &mut Serving) -> (Vec<f64>, u64) {
+        let a = s.get_action(&GetActionRequest {
+            observation: vec![0.3, -0.2, 0.1],
+            desired_goal: vec![],
+            deterministic: true,
+        });
+        (a.action, a.policy_version)
+    }
+
+    fn status_and_diagnostics(s: &mut Serving, t: Instant) -> (LearnerStatus, DiagnosticStatus) {
+        s.tick(t, LearnerStats::default);
+        let out: Vec<Output> = s.drain().collect();
+        let status = out.iter().find_map(|o| match o {
+            Output::Status(st) => Some(st.clone()),
+            _ => None,
+        });
+        let diag = out.iter().find_map(|o| match o {
+            Output::Diagnostics(d) => Some(d.status[0].clone()),
+            _ => None,
+        });
+        (status.expect("status"), diag.expect("diagnostics"))
+    }
+
+    fn value<'a>(d: &'a DiagnosticStatus, key: &str) -> &'a str {
+        &d.values.iter().find(|kv| kv.key == key).unwrap().value
+    }
+
+    #[test]
+    fn a_policy_made_worse_is_rolled_back_to_the_best_snapshot() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        for (name, value) in [
+            ("rollback", ParameterValue::Boolean(true)),
+            ("rollback_window", ParameterValue::Integer(3)),
+            ("rollback_fraction", ParameterValue::Double(0.8)),
+            ("watchdog_timeout", ParameterValue::Double(1e6)),
+        ] {
+            s.set_parameter(name, &value).unwrap();
+        }
+        let (best_action, _) = mean_action(&mut s);
+        // Version 1 earns 10 per episode: after 3 episodes it is the best.
+        for id in 0..3 {
+            let out = episode(&mut s, t0, id, 5.0);
+            assert!(!out.iter().any(|o| matches!(o, Output::RollBack(_))));
+        }
+        let t1 = t0 + DIAGNOSTICS_PERIOD;
+        let (st, _) = status_and_diagnostics(&mut s, t1);
+        assert_eq!((st.best_policy_version, st.best_mean), (1, 10.0));
+        assert_eq!(
+            (st.current_mean, st.window_episodes, st.episodes),
+            (10.0, 3, 3)
+        );
+        // Version 2 is worse: 2 per episode, and acts differently.
+        s.new_weights(snapshot(2, 99));
+        let (worse_action, version) = mean_action(&mut s);
+        assert_eq!(version, 2);
+        assert_ne!(worse_action, best_action);
+        // 10, 10, 2: mean 7.33 < 0.8 × 10, so the first bad episode rolls back.
+        let out = episode(&mut s, t0, 3, 1.0);
+        let order = out
+            .iter()
+            .find_map(|o| match o {
+                Output::RollBack(r) => Some(r.clone()),
+                _ => None,
+            })
+            .expect("a rollback");
+        assert_eq!((order.snapshot.version, order.epoch), (1, 1));
+        // The best weights serve again.
+        assert_eq!(mean_action(&mut s), (best_action.clone(), 1));
+        assert_eq!(s.policy_version(), 1);
+        // Status and diagnostics say so, at once (not a period later).
+        let t1 = t1 + Duration::from_millis(1);
+        let (st, diag) = status_and_diagnostics(&mut s, t1);
+        assert_eq!(
+            (st.rollbacks, st.best_policy_version, st.policy_version),
+            (1, 1, 1)
+        );
+        assert_eq!(st.window_episodes, 0, "the window restarts");
+        assert_eq!(diag.level, DiagnosticLevel::Warn as u8);
+        assert!(
+            diag.message
+                .contains("rolled back from policy version 2 to version 1"),
+            "{diag:?}"
+        );
+        assert_eq!(value(&diag, "rollbacks"), "1");
+        assert!(value(&diag, "last_event").contains("rolled back"));
+        // Weights the learner made before it heard of the rollback are not served; those
+        // made after it are.
+        s.new_weights(snapshot(3, 98));
+        assert_eq!(s.policy_version(), 1);
+        s.new_weights(snapshot(4, 97).with_epoch(1));
+        assert_eq!(s.policy_version(), 4);
+        // The event was published once; the next diagnostics are periodic and plain again.
+        let t2 = t1 + DIAGNOSTICS_PERIOD;
+        let (_, diag) = status_and_diagnostics(&mut s, t2);
+        assert_eq!(diag.message, "serving");
+        assert_eq!(s.counters().rollbacks, 1);
+    }
+
+    #[test]
+    fn without_the_switch_the_means_are_reported_but_nothing_rolls_back() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        s.set_parameter("rollback_window", &ParameterValue::Integer(2))
+            .unwrap();
+        for id in 0..2 {
+            episode(&mut s, t0, id, -1.0);
+        }
+        s.new_weights(snapshot(2, 99));
+        let mut out = Vec::new();
+        for id in 2..6 {
+            out.extend(episode(&mut s, t0, id, -10.0));
+        }
+        assert!(!out.iter().any(|o| matches!(o, Output::RollBack(_))));
+        assert_eq!(s.policy_version(), 2);
+        let (st, diag) = status_and_diagnostics(&mut s, t0 + DIAGNOSTICS_PERIOD);
+        assert_eq!((st.best_mean, st.current_mean), (-2.0, -20.0));
+        assert_eq!((st.rollbacks, st.episodes), (0, 6));
+        assert_eq!(value(&diag, "best_mean"), "-2.0000");
+    }
+
+    #[test]
+    fn the_rate_limit_moves_commands_step_by_step_from_the_last_one() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        s.set_parameter("watchdog_timeout", &ParameterValue::Double(1.0))
+            .unwrap();
+        s.set_parameter("max_action_rate", &ParameterValue::Double(1e-3))
+            .unwrap();
+        s.set_parameter("deterministic", &ParameterValue::Boolean(true))
+            .unwrap();
+        let mut last = 0.0;
+        for step in 0..4 {
+            s.observation(t0, &obs(step, if step == 0 { &[] } else { &[0.5] }));
+            let out: Vec<Output> = s.drain().collect();
+            let c = commands(&out)[0].data[0];
+            assert!((c - last).abs() <= 1e-3 + 1e-12, "{last} → {c}");
+            last = c;
+        }
+        assert!(last != 0.0 && s.counters().rate_limited > 0);
+        // Watchdog zeros: the limit ramps up from them.
+        let t1 = t0 + Duration::from_secs(2);
+        s.tick(t1, LearnerStats::default);
+        assert!(s.drain().any(|o| matches!(o, Output::SafeCommand(_))));
+        s.observation(t1, &obs(4, &[0.0]));
+        let out: Vec<Output> = s.drain().collect();
+        assert!(commands(&out)[0].data[0].abs() <= 1e-3 + 1e-12);
+        // Off again: the policy's (clipped) action unchanged.
+        s.set_parameter("max_action_rate", &ParameterValue::Double(0.0))
+            .unwrap();
+        s.observation(t1, &obs(5, &[0.0]));
+        let out: Vec<Output> = s.drain().collect();
+        let unlimited = s.get_action(&GetActionRequest {
+            observation: obs(5, &[]).observation,
+            desired_goal: vec![],
+            deterministic: true,
+        });
+        assert_eq!(commands(&out)[0].data, unlimited.action);
+        assert!(
+            (unlimited.action[0] - last).abs() > 1e-3,
+            "the limit did act"
+        );
+        let (_, diag) = status_and_diagnostics(&mut s, t1 + DIAGNOSTICS_PERIOD);
+        assert_eq!(
+            value(&diag, "rate_limited_commands"),
+            s.counters().rate_limited.to_string()
+        );
+    }
+
+    #[test]
+    fn pauses_and_resumes_are_events() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        s.tick(t0, LearnerStats::default);
+        s.drain().count();
+        s.set_parameter("learning", &ParameterValue::Boolean(false))
+            .unwrap();
+        let t1 = t0 + Duration::from_millis(20);
+        let (st, diag) = status_and_diagnostics(&mut s, t1);
+        assert_eq!((st.learning, st.pauses), (false, 1));
+        assert!(diag.message.starts_with("learning paused"), "{diag:?}");
+        assert_eq!(diag.level, DiagnosticLevel::Ok as u8);
+        s.set_parameter("learning", &ParameterValue::Boolean(true))
+            .unwrap();
+        assert_eq!(
+            s.drain().collect::<Vec<_>>(),
+            [Output::Switches {
+                learning: true,
+                updates_per_step: 1,
+                adaptive: false
+            }]
+        );
+        let (st, diag) = status_and_diagnostics(&mut s, t1 + Duration::from_millis(1));
+        assert_eq!((st.learning, st.pauses), (true, 1));
+        assert_eq!(diag.message, "learning resumed");
+        // The learner's backlog numbers go through to status.
+        s.tick(t1 + Duration::from_secs(5), || LearnerStats {
+            update_backlog: 5,
+            skipped_updates: 7,
+            updates_per_step_effective: 0.5,
+            ..LearnerStats::default()
+        });
+        let st = s
+            .drain()
+            .find_map(|o| match o {
+                Output::Status(st) => Some(st),
+                _ => None,
+            })
+            .unwrap();
+        assert_eq!((st.update_backlog, st.skipped_updates), (5, 7));
+        assert_eq!(st.updates_per_step_effective, 0.5);
+        // adaptive_updates is a learner switch too.
+        s.set_parameter("adaptive_updates", &ParameterValue::Boolean(true))
+            .unwrap();
+        assert!(s
+            .drain()
+            .any(|o| matches!(o, Output::Switches { adaptive: true, .. })));
     }
 }

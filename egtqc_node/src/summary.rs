@@ -20,6 +20,10 @@ pub struct RunSummary {
     pub rejected_requests: u64,
     /// Times the observations went stale.
     pub watchdog_events: u64,
+    /// Rollbacks to the best policy.
+    pub rollbacks: u64,
+    /// Times learning was paused.
+    pub pauses: u64,
     /// Version of the weights served last.
     pub policy_version: u64,
     /// Messages in the node's bag.
@@ -40,6 +44,8 @@ impl RunSummary {
             requests: counters.requests,
             rejected_requests: counters.rejected_requests,
             watchdog_events: counters.watchdog_events,
+            rollbacks: counters.rollbacks,
+            pauses: counters.pauses,
             policy_version,
             recorded_messages: 0,
             saved_checkpoint: None,
@@ -54,7 +60,9 @@ impl RunSummary {
             "{{\"node\":\"egtqc_policy\",\"observations\":{},\"rejected_observations\":{},\
              \"commands\":{},\"requests\":{},\"rejected_requests\":{},\"watchdog_events\":{},\
              \"policy_version\":{},\"updates\":{},\"buffer_size\":{},\"transitions\":{},\
-             \"dropped_transitions\":{},\"recorded_messages\":{},\"saved_checkpoint\":{},\"gamma_h\":{},\"alpha\":{}}}",
+             \"dropped_transitions\":{},\"skipped_updates\":{},\"extra_updates\":{},\
+             \"rollbacks\":{},\"pauses\":{},\"recorded_messages\":{},\"saved_checkpoint\":{},\
+             \"gamma_h\":{},\"alpha\":{}}}",
             self.observations,
             self.rejected_observations,
             self.commands,
@@ -66,6 +74,10 @@ impl RunSummary {
             s.buffer_size,
             s.transitions,
             s.dropped_transitions,
+            s.skipped_updates,
+            s.extra_updates,
+            self.rollbacks,
+            self.pauses,
             self.recorded_messages,
             match &self.saved_checkpoint {
                 Some(p) => format!("{:?}", p.display().to_string()),

@@ -22,3 +22,27 @@ uint64 policy_version
 
 # Whether online learning is switched on.
 bool learning
+
+# Safety while learning (parameters rollback, rollback_fraction, rollback_window). An episode's
+# score is its success (1 or 0) on goal tasks and its return otherwise. current_mean is the mean
+# score of the last rollback_window episodes, window_episodes how many of them have been scored
+# (current_mean is 0 until then); best_mean is the best such mean so far, reached while the
+# policy best_policy_version was serving (0: no full window yet); rollbacks counts returns to it;
+# episodes counts every scored episode.
+uint64 rollbacks
+uint64 best_policy_version
+float64 best_mean
+float64 current_mean
+uint64 window_episodes
+uint64 episodes
+
+# Times learning was paused (learning set to false); the learning field is the state now.
+uint64 pauses
+
+# Whether the learner keeps up: updates owed now, updates owed beyond the backlog cap and never
+# run, transitions dropped because its queue was full, and the updates run per stored transition
+# over the last second (with adaptive_updates, the extra ones included).
+uint64 update_backlog
+uint64 skipped_updates
+uint64 dropped_transitions
+float64 updates_per_step_effective

@@ -57,6 +57,55 @@ pub struct LearnerStatus {
     pub policy_version: u64,
     /// Whether online learning is switched on (otherwise the policy is only served).
     pub learning: bool,
+    // The fields below were added after the first release of the message. Each reads as 0
+    // when a payload ends before it (see [`added_later`]), so bags recorded before they
+    // existed still decode into this type.
+    /// Times the node rolled back to the best policy it had served.
+    #[serde(default, deserialize_with = "added_later")]
+    pub rollbacks: u64,
+    /// Version of the best policy served so far (0: no full window of episodes yet).
+    #[serde(default, deserialize_with = "added_later")]
+    pub best_policy_version: u64,
+    /// The best policy's mean episode score: success rate on goal tasks, return otherwise.
+    #[serde(default, deserialize_with = "added_later")]
+    pub best_mean: f64,
+    /// Mean score of the last `rollback_window` episodes (0 until that many were scored).
+    #[serde(default, deserialize_with = "added_later")]
+    pub current_mean: f64,
+    /// Episodes scored in the current window (at most `rollback_window`).
+    #[serde(default, deserialize_with = "added_later")]
+    pub window_episodes: u64,
+    /// Episodes scored since the start.
+    #[serde(default, deserialize_with = "added_later")]
+    pub episodes: u64,
+    /// Times learning was paused (`learning` set to false).
+    #[serde(default, deserialize_with = "added_later")]
+    pub pauses: u64,
+    /// Updates the learner owes right now.
+    #[serde(default, deserialize_with = "added_later")]
+    pub update_backlog: u64,
+    /// Updates owed beyond the learner's backlog cap, never run.
+    #[serde(default, deserialize_with = "added_later")]
+    pub skipped_updates: u64,
+    /// Transitions dropped because the learner's queue was full.
+    #[serde(default, deserialize_with = "added_later")]
+    pub dropped_transitions: u64,
+    /// Updates run per stored transition over the last second.
+    #[serde(default, deserialize_with = "added_later")]
+    pub updates_per_step_effective: f64,
+}
+
+/// A field appended to a message after its first release: a CDR payload written before it
+/// existed ends where the field would start, and CDR (no field names, no lengths) can only
+/// say so by running out of bytes. That is read as the field's default, so old bags decode.
+/// In CDR the end of input is the only error reading a number can give; in a self-describing
+/// format (JSON) a value of the wrong type would read as 0 too, which only tools see.
+fn added_later<'de, D, T>(deserializer: D) -> Result<T, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de> + Default,
+{
+    Ok(T::deserialize(deserializer).unwrap_or_default())
 }
 
 /// `egtqc_msgs/srv/GetAction` request.
@@ -103,5 +152,95 @@ impl GetActionResponse {
             policy_version,
             ..Self::default()
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Time;
+    use byteorder::LittleEndian;
+
+    /// `LearnerStatus` as first released: what bags recorded before the safety and backlog
+    /// fields hold.
+    #[derive(Serialize)]
+    struct LearnerStatusV1 {
+        header: Header,
+        gamma_h: f64,
+        gamma_velocity: f64,
+        j_alpha: f64,
+        alpha: f64,
+        entropy: f64,
+        critic_loss: f64,
+        actor_loss: f64,
+        updates: u64,
+        buffer_size: u64,
+        policy_version: u64,
+        learning: bool,
+    }
+
+    fn decode(bytes: &[u8]) -> LearnerStatus {
+        cdr_encoding::from_bytes::<LearnerStatus, LittleEndian>(bytes)
+            .unwrap()
+            .0
+    }
+
+    #[test]
+    fn first_release_payloads_decode_with_the_added_fields_zero() {
+        let v1 = LearnerStatusV1 {
+            header: Header::new(Time { sec: 3, nanosec: 4 }, "f"),
+            gamma_h: 0.98,
+            gamma_velocity: -1e-4,
+            j_alpha: 0.5,
+            alpha: 0.1,
+            entropy: -2.0,
+            critic_loss: 3.0,
+            actor_loss: -4.0,
+            updates: 42,
+            buffer_size: 1000,
+            policy_version: 7,
+            learning: true,
+        };
+        let bytes = cdr_encoding::to_vec::<_, LittleEndian>(&v1).unwrap();
+        let status = decode(&bytes);
+        assert_eq!(
+            status,
+            LearnerStatus {
+                header: v1.header.clone(),
+                gamma_h: 0.98,
+                gamma_velocity: -1e-4,
+                j_alpha: 0.5,
+                alpha: 0.1,
+                entropy: -2.0,
+                critic_loss: 3.0,
+                actor_loss: -4.0,
+                updates: 42,
+                buffer_size: 1000,
+                policy_version: 7,
+                learning: true,
+                ..LearnerStatus::default()
+            }
+        );
+    }
+
+    #[test]
+    fn current_payloads_round_trip_every_field() {
+        let status = LearnerStatus {
+            learning: true,
+            rollbacks: 2,
+            best_policy_version: 5,
+            best_mean: 0.9,
+            current_mean: 0.4,
+            window_episodes: 10,
+            episodes: 31,
+            pauses: 1,
+            update_backlog: 3,
+            skipped_updates: 8,
+            dropped_transitions: 9,
+            updates_per_step_effective: 1.5,
+            ..LearnerStatus::default()
+        };
+        let bytes = cdr_encoding::to_vec::<_, LittleEndian>(&status).unwrap();
+        assert_eq!(decode(&bytes), status);
     }
 }
