@@ -150,17 +150,42 @@ impl MsgSchema {
         Ok(schema)
     }
 
+    /// Checks that every type reachable from `name` is defined and nests at most 64 deep.
+    ///
+    /// Each type is walked once (its height memoised): a schema whose types each use the
+    /// next one twice would otherwise take 2^depth steps.
     fn check(&self, name: &str, depth: usize) -> Result<()> {
+        self.height(name, depth, &mut HashMap::new()).map(drop)
+    }
+
+    /// The nesting height below `name` (0 for a type of primitives), reached at `depth`;
+    /// `memo` holds the types done (`Some`) and those on the current path (`None`).
+    fn height(
+        &self,
+        name: &str,
+        depth: usize,
+        memo: &mut HashMap<String, Option<usize>>,
+    ) -> Result<usize> {
+        let too_deep = || self.error(format!("type nesting deeper than 64 at `{name}`"));
+        match memo.get(name) {
+            Some(Some(h)) if depth + h <= 64 => return Ok(*h),
+            // Deeper than allowed through this path, or a type that contains itself.
+            Some(_) => return Err(too_deep()),
+            None => {}
+        }
         let fields = self.fields(name)?;
         if depth > 64 {
-            return Err(self.error(format!("type nesting deeper than 64 at `{name}`")));
+            return Err(too_deep());
         }
+        memo.insert(name.to_string(), None);
+        let mut height = 0;
         for f in fields {
             if !f.ty.is_primitive() {
-                self.check(&key(&f.ty.base), depth + 1)?;
+                height = height.max(1 + self.height(&key(&f.ty.base), depth + 1, memo)?);
             }
         }
-        Ok(())
+        memo.insert(name.to_string(), Some(height));
+        Ok(height)
     }
 
     fn fields(&self, name: &str) -> Result<&Vec<Field>> {
@@ -187,6 +212,7 @@ impl MsgSchema {
             buf: body,
             pos: 0,
             order,
+            values: value_budget(body.len()),
         };
         let value = self
             .decode_struct(&self.root, &mut cur)
@@ -203,6 +229,7 @@ impl MsgSchema {
     }
 
     fn decode_struct(&self, name: &str, cur: &mut Cursor) -> std::result::Result<Value, String> {
+        cur.count_value()?;
         let fields = self
             .types
             .get(name)
@@ -232,6 +259,7 @@ impl MsgSchema {
                             cur.remaining()
                         ));
                     }
+                    cur.count_value()?;
                     let mut items = Vec::with_capacity(n);
                     for _ in 0..n {
                         items.push(self.decode_one(&f.ty.base, cur)?);
@@ -245,6 +273,9 @@ impl MsgSchema {
     }
 
     fn decode_one(&self, base: &str, cur: &mut Cursor) -> std::result::Result<Value, String> {
+        if !is_struct(base) {
+            cur.count_value()?;
+        }
         Ok(match base {
             "bool" => Value::Bool(cur.bytes(1, 1)?[0] != 0),
             "byte" | "char" | "uint8" => Value::UInt(u64::from(cur.bytes(1, 1)?[0])),
@@ -316,13 +347,61 @@ fn service_event_schema(type_name: &str, text: &str) -> Option<String> {
     ))
 }
 
+/// Whether `base` names a nested message rather than a primitive (which `decode_one` reads).
+fn is_struct(base: &str) -> bool {
+    !matches!(
+        base,
+        "bool"
+            | "byte"
+            | "char"
+            | "uint8"
+            | "int8"
+            | "uint16"
+            | "int16"
+            | "uint32"
+            | "int32"
+            | "uint64"
+            | "int64"
+            | "float32"
+            | "float64"
+            | "string"
+            | "wstring"
+    )
+}
+
+/// How many values a body of `len` bytes may decode into. Every primitive takes at least one
+/// byte, and above it sit at most 64 nested types and as many arrays, so a real payload
+/// decodes into fewer than 130 values per byte. Only empty fixed arrays (`T[0]`) take no
+/// byte at all: a schema nesting them (or arrays of structs made of them) lets each level
+/// multiply the count for free, and a few bytes could ask for billions of values. The bound
+/// stops that, and leaves 4096 values of room for the rare real schema with such arrays.
+fn value_budget(len: usize) -> usize {
+    len.saturating_add(1).saturating_mul(130).saturating_add(4096)
+}
+
 struct Cursor<'a> {
     buf: &'a [u8],
     pos: usize,
     order: Endianness,
+    /// Values this payload may still decode into (see [`value_budget`]).
+    values: usize,
 }
 
 impl Cursor<'_> {
+    fn count_value(&mut self) -> std::result::Result<(), String> {
+        match self.values.checked_sub(1) {
+            Some(left) => {
+                self.values = left;
+                Ok(())
+            }
+            None => Err(format!(
+                "the schema expands {} bytes into more than {} values",
+                self.buf.len(),
+                value_budget(self.buf.len())
+            )),
+        }
+    }
+
     fn remaining(&self) -> usize {
         self.buf.len().saturating_sub(self.pos)
     }
@@ -387,6 +466,48 @@ mod tests {
                             "values": [{"key": "k", "value": "4.5"}]}]
             })
         );
+    }
+
+    /// Found by review while fuzzing (issue 17): each type using the next one twice made the
+    /// schema check take 2^depth steps; it now walks each type once.
+    #[test]
+    fn schema_check_is_linear_in_the_types() {
+        let mut text = String::from("p/T1 a\np/T1 b\n");
+        for i in 1..60 {
+            text.push_str(&format!("===\nMSG: p/T{i}\np/T{0} a\np/T{0} b\n", i + 1));
+        }
+        text.push_str("===\nMSG: p/T60\nuint8 x\n");
+        let start = std::time::Instant::now();
+        let schema = MsgSchema::parse("p/msg/T0", &text).unwrap();
+        assert!(start.elapsed().as_secs() < 5, "{:?}", start.elapsed());
+        assert!(schema.types.len() == 61);
+        // Deeper than 64 through any path is still refused, and so is a type containing itself.
+        let mut deep = String::from("p/T1 a\n");
+        for i in 1..70 {
+            deep.push_str(&format!("===\nMSG: p/T{i}\np/T{} a\n", i + 1));
+        }
+        deep.push_str("===\nMSG: p/T70\nuint8 x\n");
+        assert!(MsgSchema::parse("p/msg/T0", &deep).is_err());
+        assert!(MsgSchema::parse("p/msg/T", "p/T t\n").is_err());
+    }
+
+    /// Found by review while fuzzing (issue 17): empty fixed arrays take no bytes, so arrays of
+    /// structs of them multiplied the decoded values without bound — this 1 KiB payload asked
+    /// for 10^9 values (~40 GB). It is now a typed error.
+    #[test]
+    fn zero_byte_elements_cannot_multiply_values() {
+        let text = "p/A[1000] a\n===\nMSG: p/A\np/B[1000] b\n===\nMSG: p/B\n\
+                    p/C[1000] c\n===\nMSG: p/C\nfloat64[0] x\n";
+        let schema = MsgSchema::parse("p/msg/T", text).unwrap();
+        let mut payload = vec![0, 1, 0, 0];
+        payload.extend([0u8; 1000]);
+        let err = schema.decode(&payload).unwrap_err().to_string();
+        assert!(err.contains("values"), "{err}");
+        // A real payload with an empty fixed array still decodes.
+        let ok = MsgSchema::parse("p/msg/T", "float64[0] x\nuint8 y\n").unwrap();
+        let v = ok.decode(&[0, 1, 0, 0, 7]).unwrap();
+        assert_eq!(v.get("y"), Some(&Value::UInt(7)));
+        assert_eq!(v.get("x"), Some(&Value::Array(vec![])));
     }
 
     #[test]

@@ -21,6 +21,7 @@ pub mod metadata;
 pub mod qos;
 pub mod reader;
 pub mod recorder;
+mod records;
 mod scan;
 pub mod writer;
 

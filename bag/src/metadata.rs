@@ -5,10 +5,64 @@
 
 use super::error::{BagError, Result};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;
+use yaml_rust2::parser::{Event, Parser};
 use yaml_rust2::yaml::Hash;
 use yaml_rust2::{Yaml, YamlLoader};
+
+/// Deepest nesting of sequences and mappings a metadata.yaml may have (rosbag2 writes 5).
+const MAX_DEPTH: usize = 256;
+
+/// Checks what yaml-rust2's loader would choke on, with a pull parse that neither recurses
+/// nor copies: nesting past [`MAX_DEPTH`] (its loader recurses once per level, and 20 000
+/// nested `- ` overflowed the stack) and aliases expanding past about twice the text's size
+/// in nodes (its loader copies each alias, so anchors listing anchors grow exponentially).
+/// Both found by the issue-17 fuzzing; a syntax error is reported as the loader would.
+fn check_shape(text: &str) -> Result<()> {
+    let budget = text.len().saturating_mul(2).saturating_add(1024);
+    let mut parser = Parser::new_from_str(text);
+    let (mut nodes, mut open) = (0usize, Vec::new());
+    let mut sizes: HashMap<usize, usize> = HashMap::new();
+    loop {
+        let (event, _) = parser
+            .next_token()
+            .map_err(|e| BagError::Metadata(e.to_string()))?;
+        match event {
+            Event::StreamEnd => return Ok(()),
+            Event::DocumentStart => sizes.clear(),
+            Event::Scalar(_, _, anchor, _) => {
+                nodes += 1;
+                if anchor > 0 {
+                    sizes.insert(anchor, 1);
+                }
+            }
+            Event::SequenceStart(anchor, _) | Event::MappingStart(anchor, _) => {
+                if open.len() >= MAX_DEPTH {
+                    return Err(BagError::Metadata(format!(
+                        "nested deeper than {MAX_DEPTH} levels"
+                    )));
+                }
+                open.push((anchor, nodes));
+                nodes += 1;
+            }
+            Event::SequenceEnd | Event::MappingEnd => {
+                if let Some((anchor, start)) = open.pop() {
+                    if anchor > 0 {
+                        sizes.insert(anchor, nodes - start);
+                    }
+                }
+            }
+            Event::Alias(id) => nodes = nodes.saturating_add(*sizes.get(&id).unwrap_or(&1)),
+            _ => {}
+        }
+        if nodes > budget {
+            return Err(BagError::Metadata(format!(
+                "aliases expand the file past {budget} nodes"
+            )));
+        }
+    }
+}
 
 /// The metadata.yaml version we write (rosbag2 Jazzy and later).
 pub const METADATA_VERSION: u32 = 8;
@@ -408,6 +462,7 @@ impl BagMetadata {
     /// `storage_identifier`, a topic's `name` and `type`, a file's `path`) or holds a value of
     /// the wrong kind.
     pub fn parse(text: &str) -> Result<Self> {
+        check_shape(text)?;
         let docs =
             YamlLoader::load_from_str(text).map_err(|e| BagError::Metadata(e.to_string()))?;
         let root = docs
@@ -581,5 +636,22 @@ mod tests {
             BagMetadata::parse("other: 1\n"),
             Err(BagError::Metadata(_))
         ));
+    }
+
+    /// Found by fuzzing (issue 17): a metadata.yaml of 20 000 nested `- ` (40 kB) overflowed
+    /// the stack in yaml-rust2's loader, and anchors listing anchors (billion laughs) made it
+    /// copy 10^10 nodes. Both are now typed errors, before the loader runs.
+    #[test]
+    fn hostile_shapes_are_refused_before_loading() {
+        let deep = format!("{}1\n", "- ".repeat(20_000));
+        let err = BagMetadata::parse(&deep).unwrap_err().to_string();
+        assert!(err.contains("nested deeper than 256"), "{err}");
+        let mut laughs = String::from("a0: &a0 [x, x, x, x, x, x, x, x, x, x]\n");
+        for i in 1..10 {
+            let refs = vec![format!("*a{}", i - 1); 10].join(", ");
+            laughs.push_str(&format!("a{i}: &a{i} [{refs}]\n"));
+        }
+        let err = BagMetadata::parse(&laughs).unwrap_err().to_string();
+        assert!(err.contains("aliases expand"), "{err}");
     }
 }

@@ -13,6 +13,7 @@ use super::dynamic::{MsgSchema, Value};
 use super::error::{BagError, BagWarning, Result};
 use super::mapped::MappedFile;
 use super::metadata::BagMetadata;
+use super::records;
 use super::scan::{self, RawMessage, MAGIC};
 use egtqc_msgs::RosType;
 use mcap::records::{op, Record};
@@ -112,6 +113,11 @@ impl Body {
             .zip(self.summary.as_ref())
             .and_then(|(i, summary)| {
                 let index = summary.chunk_indexes.get(i)?;
+                // The mcap crate trusts these offsets (it slices at them unchecked).
+                let intact = |&offset: &u64| message_index_at(bytes, offset);
+                if !index.message_index_offsets.values().all(intact) {
+                    return None;
+                }
                 let indexes = summary.read_message_indexes(bytes, index).ok()?;
                 Some(indexes.values().map(|v| v.len() as u64).sum())
             });
@@ -152,7 +158,7 @@ impl Body {
             self.file.release(unit.body.clone());
             result?;
         } else {
-            take(mcap::parse_record(op::MESSAGE, body).map_err(|e| e.to_string())?);
+            take(records::parse(op::MESSAGE, body)?);
         }
         out.sort_by_key(|m| m.log_time);
         Ok(out)
@@ -464,16 +470,17 @@ impl BagReader {
             library,
         };
         let len = bytes.len();
-        let body = match mcap::Summary::read(bytes) {
+        // The mcap crate's summary reader trusts the lengths inside the summary's records.
+        let summary = summary_section_intact(bytes).and_then(|()| {
+            mcap::Summary::read(bytes).map_err(|e| e.to_string())
+        });
+        let body = match summary {
             Ok(Some(summary)) if usable(&summary, len) => reader.index_summary(file, summary),
             Ok(Some(_)) => {
                 reader.index_scan(file, "the summary has no chunk index for its messages")
             }
             Ok(None) => reader.index_scan(file, "the file has no summary section"),
-            Err(e) => {
-                let reason = e.to_string();
-                reader.index_scan(file, &reason)
-            }
+            Err(reason) => reader.index_scan(file, &reason),
         };
         reader.body = Arc::new(body);
         Ok(reader)
@@ -751,10 +758,64 @@ fn read_header(bytes: &[u8]) -> (String, String) {
     let Some(rest) = bytes.get(MAGIC.len()..) else {
         return Default::default();
     };
+    if records::check_all(rest, 0, first_record_end(rest)).is_err() {
+        return Default::default();
+    }
     match mcap::read::LinearReader::sans_magic(rest).next() {
         Some(Ok(Record::Header(h))) => (h.profile, h.library),
         _ => Default::default(),
     }
+}
+
+/// Where the first record of `rest` ends (0 when its header does not fit).
+fn first_record_end(rest: &[u8]) -> usize {
+    rest.get(1..9)
+        .and_then(|l| usize::try_from(u64::from_le_bytes(l.try_into().ok()?)).ok())
+        .and_then(|l| l.checked_add(9))
+        .unwrap_or(0)
+}
+
+/// Footer record (opcode, length, 20-byte body) and the closing magic.
+const FOOTER_AND_MAGIC: usize = 1 + 8 + 20 + 8;
+
+/// Checks what the mcap crate's summary reader will parse: the records from the footer's
+/// `summary_start` to the footer must each hold every byte they claim (see `records.rs`),
+/// and none may be a chunk (a summary has none; a `summary_start` pointing into the data
+/// section would have the reader unpack chunks unchecked). A file without a footer or with
+/// `summary_start` 0 passes: the reader then finds no summary and the scan takes over.
+fn summary_section_intact(bytes: &[u8]) -> std::result::Result<(), String> {
+    let Some(footer) = bytes.len().checked_sub(FOOTER_AND_MAGIC) else {
+        return Ok(());
+    };
+    let start = u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().expect("8 bytes"));
+    if start == 0 || bytes[footer] != op::FOOTER {
+        return Ok(());
+    }
+    let start = usize::try_from(start)
+        .ok()
+        .filter(|&s| (MAGIC.len()..=footer).contains(&s))
+        .ok_or_else(|| format!("the footer's summary start {start} lies outside the file"))?;
+    records::check_all(bytes, start, footer)?;
+    let mut pos = start;
+    while pos < footer {
+        if bytes[pos] == op::CHUNK {
+            return Err(format!("the summary section holds a chunk at {pos}"));
+        }
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().expect("8 bytes"));
+        pos += 9 + len as usize; // check_all checked that it fits
+    }
+    Ok(())
+}
+
+/// Whether a message index record that the mcap crate can parse starts at `offset`.
+fn message_index_at(bytes: &[u8], offset: u64) -> bool {
+    let Some(rest) = usize::try_from(offset).ok().and_then(|o| bytes.get(o..)) else {
+        return false;
+    };
+    let end = first_record_end(rest);
+    rest.first() == Some(&op::MESSAGE_INDEX)
+        && end <= rest.len()
+        && records::check_all(rest, 0, end).is_ok()
 }
 
 /// A summary whose chunk indexes point inside the file and cover its messages.

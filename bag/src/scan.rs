@@ -10,9 +10,11 @@
 //! at a time, while iterating. Memory stays bounded by one chunk whatever the file's size.
 
 use super::error::BagWarning;
-use mcap::read::ChunkReader;
+use super::records;
 use mcap::records::{op, Record};
+use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::io::Read;
 use std::ops::Range;
 
 pub(crate) const MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -97,26 +99,75 @@ pub(crate) struct Scan {
 /// Decompresses the chunk whose record body is `body`, checking its CRC, and hands each
 /// record inside to `visit`; returns the chunk's compression. An error means the chunk is
 /// unusable as a whole: records `visit` saw before it may be damaged too.
-pub(crate) fn walk_chunk<'a>(
-    body: &'a [u8],
-    mut visit: impl FnMut(Record<'a>),
-) -> Result<String, String> {
-    let (header, data) = match mcap::parse_record(op::CHUNK, body) {
-        Ok(Record::Chunk { header, data }) => (header, data),
-        Ok(_) => return Err("not a chunk".into()),
-        Err(e) => return Err(e.to_string()),
+///
+/// The chunk is unpacked here rather than by the mcap crate's chunk reader, which reserves
+/// the header's `uncompressed_size` and each inner record's claimed length up front (a few
+/// bytes could ask for gigabytes): the output grows only as the decompressor produces it,
+/// up to the declared size, and every inner record is length-checked before it is parsed.
+pub(crate) fn walk_chunk(body: &[u8], mut visit: impl FnMut(Record<'_>)) -> Result<String, String> {
+    let (header, data) = match records::parse(op::CHUNK, body)? {
+        Record::Chunk { header, data } => (header, data),
+        _ => return Err("not a chunk".into()),
     };
-    let compression = header.compression.clone();
-    // A chunk record borrows its data from `body` (the mcap crate never copies it here).
-    let data: &'a [u8] = match data {
-        std::borrow::Cow::Borrowed(d) => d,
-        std::borrow::Cow::Owned(_) => return Err("chunk data was copied".into()),
-    };
-    let reader = ChunkReader::new(header, data).map_err(|e| e.to_string())?;
-    for record in reader {
-        visit(record.map_err(|e| e.to_string())?);
+    let records = decompress(&header, &data)?;
+    let crc = header.uncompressed_crc;
+    if crc != 0 && crc32fast::hash(&records) != crc {
+        return Err(format!(
+            "chunk CRC mismatch: the header says {crc:08x}, the records hash to {:08x}",
+            crc32fast::hash(&records)
+        ));
     }
-    Ok(compression)
+    let mut pos = 0;
+    while pos < records.len() {
+        let (opcode, range) = record_at(&records, pos)
+            .ok_or_else(|| format!("a record at {pos} of the chunk runs past its end"))?;
+        pos = range.end;
+        visit(records::parse(opcode, &records[range])?);
+    }
+    Ok(header.compression)
+}
+
+/// The records of a chunk: its data itself when uncompressed, else decompressed with the
+/// output bounded by what the decompressor really produces (at most the declared size).
+fn decompress<'a>(
+    header: &mcap::records::ChunkHeader,
+    data: &'a [u8],
+) -> Result<Cow<'a, [u8]>, String> {
+    let declared = header.uncompressed_size;
+    let out = match header.compression.as_str() {
+        "" => Cow::Borrowed(data),
+        "zstd" => Cow::Owned(read_bounded(
+            zstd::stream::read::Decoder::with_buffer(data).map_err(|e| e.to_string())?,
+            declared,
+        )?),
+        "lz4" => Cow::Owned(read_bounded(
+            lz4::Decoder::new(data).map_err(|e| e.to_string())?,
+            declared,
+        )?),
+        other => return Err(format!("unsupported chunk compression `{other}`")),
+    };
+    if out.len() as u64 != declared {
+        return Err(format!(
+            "the chunk holds {} bytes of records, its header says {declared}",
+            out.len()
+        ));
+    }
+    Ok(out)
+}
+
+/// Reads `reader` to its end or to `limit` bytes, growing the buffer as bytes arrive.
+fn read_bounded(reader: impl Read, limit: u64) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    let mut piece = [0u8; 16 * 1024];
+    let mut reader = reader.take(limit);
+    loop {
+        match reader.read(&mut piece) {
+            Ok(0) => return Ok(out),
+            Ok(n) => out.extend_from_slice(&piece[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(format!("decompressing the chunk: {e}")),
+        }
+    }
 }
 
 fn raw_schema(header: mcap::records::SchemaHeader, data: &[u8]) -> (u16, RawSchema) {
@@ -249,7 +300,7 @@ pub(crate) fn scan(buf: &[u8], release: &dyn Fn(Range<usize>)) -> Scan {
             },
             op::MESSAGE_INDEX => {
                 if let (Some(i), Ok(Record::MessageIndex(index))) =
-                    (lost_chunk, mcap::parse_record(opcode, body))
+                    (lost_chunk, records::parse(opcode, body))
                 {
                     let n = index.records.len() as u64;
                     s.records_lost += n;
@@ -258,7 +309,7 @@ pub(crate) fn scan(buf: &[u8], release: &dyn Fn(Range<usize>)) -> Scan {
                     }
                 }
             }
-            op::SCHEMA | op::CHANNEL | op::MESSAGE => match mcap::parse_record(opcode, body) {
+            op::SCHEMA | op::CHANNEL | op::MESSAGE => match records::parse(opcode, body) {
                 Ok(Record::Schema { header, data }) => {
                     let (id, schema) = raw_schema(header, &data);
                     s.schemas.insert(id, schema);

@@ -7,7 +7,7 @@ use egtqc_msgs::{Header, JointState, Time};
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::tmp;
+use common::{tmp, TmpBag};
 
 fn msg(i: u64) -> JointState {
     JointState {
@@ -20,7 +20,7 @@ fn msg(i: u64) -> JointState {
 }
 
 /// A bag of `n` messages in small chunks; returns the folder and the .mcap path.
-fn small_chunk_bag(name: &str, n: u64) -> (PathBuf, PathBuf) {
+fn small_chunk_bag(name: &str, n: u64) -> (TmpBag, PathBuf) {
     let dir = tmp(name);
     let mut w = common::small_chunk_writer(&dir);
     let t = w
@@ -93,7 +93,6 @@ fn truncated_files_keep_every_complete_chunk() {
     std::fs::write(&path, &full[..12]).unwrap();
     let r = BagReader::open(&path).unwrap();
     assert_eq!(r.message_count(), 0);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Offsets of the top-level records with `opcode`, walking record lengths.
@@ -193,7 +192,6 @@ fn flipped_bytes_lose_only_their_chunk() {
         .any(|w| matches!(w, BagWarning::BytesSkipped { .. })));
     let n = check_messages(&r);
     assert!(n > 1500, "{n}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -238,8 +236,6 @@ fn metadata_missing_empty_and_foreign_files() {
         BagWriter::create(&dir, WriterOptions::default()),
         Err(BagError::AlreadyExists(_))
     ));
-    std::fs::remove_dir_all(&dir).unwrap();
-    std::fs::remove_dir_all(&empty).unwrap();
 }
 
 fn killed_writer_child(dir: &Path) {
@@ -277,7 +273,7 @@ fn writer_killed_with_sigkill_leaves_a_readable_bag() {
             "writer_killed_with_sigkill_leaves_a_readable_bag",
             "--nocapture",
         ])
-        .env("EGTQC_BAG_KILL_CHILD", &dir)
+        .env("EGTQC_BAG_KILL_CHILD", dir.as_os_str())
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();
@@ -306,7 +302,6 @@ fn writer_killed_with_sigkill_leaves_a_readable_bag() {
         .iter()
         .enumerate()
         .all(|(i, t)| *t == 1_000 + i as u64));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -323,5 +318,4 @@ fn forgotten_writer_keeps_flushed_chunks() {
     let r = BagReader::open(&dir).unwrap();
     let n = check_messages(&r);
     assert!((900..1000).contains(&n), "{n}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

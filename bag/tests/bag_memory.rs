@@ -6,9 +6,10 @@
 //! then iterated while `/proc/self/status` is sampled. Linux only (elsewhere it returns
 //! early). This binary holds this one test, so no other test shares the process's RSS.
 
+mod common;
+
 use egtqc_bag::{BagReader, BagWriter, QosSummary, WriterOptions};
 use egtqc_msgs::{Header, JointState, Time};
-use std::path::PathBuf;
 
 const BAG_BYTES: u64 = 200 << 20;
 /// f64s per message: 64 KiB payloads, 16 to a default 1 MiB chunk.
@@ -62,14 +63,6 @@ impl Rss {
 
 fn mb(kb: u64) -> f64 {
     kb as f64 / 1024.0
-}
-
-struct RemoveOnDrop(PathBuf);
-
-impl Drop for RemoveOnDrop {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
 }
 
 /// SplitMix64: incompressible, reproducible payloads.
@@ -137,9 +130,7 @@ fn reading_a_200_mb_bag_keeps_memory_bounded() {
     if !cfg!(target_os = "linux") {
         return;
     }
-    let dir = std::env::temp_dir().join(format!("egtqc-bag-mem-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let _cleanup = RemoveOnDrop(dir.clone());
+    let dir = common::tmp("mem");
     let started = std::time::Instant::now();
     let mut w = BagWriter::create(&dir, WriterOptions::default()).unwrap();
     let t = w

@@ -86,7 +86,7 @@ fn rosbags_and_mcap_ros2_read_our_bags() {
     let script = root().join("tools/bag_check/check_bag.py");
     let out = std::process::Command::new(&python)
         .arg(&script)
-        .arg(&dir)
+        .arg(dir.as_os_str())
         .output()
         .unwrap();
     assert!(
@@ -118,7 +118,6 @@ fn rosbags_and_mcap_ros2_read_our_bags() {
             "{reader}"
         );
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Our metadata.yaml as another YAML implementation reads it: ruamel.yaml (what rosbags
@@ -171,9 +170,8 @@ fn ruamel_reads_our_metadata_yaml() {
         ros_distro: "kilted".into(),
         ..Default::default()
     };
-    let dir = std::env::temp_dir().join(format!("egtqc-bag-yaml-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("metadata.yaml");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("metadata.yaml");
     std::fs::write(&path, meta.to_yaml()).unwrap();
     let script = "import json, sys\nfrom ruamel.yaml import YAML\n\
                   with open(sys.argv[1], encoding='utf-8') as f:\n    \
@@ -201,5 +199,4 @@ fn ruamel_reads_our_metadata_yaml() {
         assert_eq!(t["offered_qos_profiles"], *s, "{i}");
         assert_eq!(info["custom_data"][format!("k{s}")], *s, "{i}");
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }

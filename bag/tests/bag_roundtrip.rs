@@ -195,7 +195,6 @@ fn every_type_round_trips_typed_and_dynamic() {
         decoded[8].2.to_json()["structure_needs_at_least_one_member"],
         0
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -229,7 +228,6 @@ fn topic_filter_and_time_order_across_chunks() {
     assert_eq!(times.len(), 600);
     assert!(times.windows(2).all(|p| p[0] < p[1]));
     assert_eq!(r.topic("/a").unwrap().message_count, 300);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// The merge of chunks while streaming gives exactly a stable sort by log time of the
@@ -303,7 +301,6 @@ fn streamed_order_is_a_stable_sort_of_the_file() {
         r.topic("/a").unwrap().message_count,
         3000 - only_b.len() as u64
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -344,7 +341,6 @@ fn recorder_records_from_the_caller_and_counts_drops() {
         first.decode::<JointState>().unwrap(),
         joint_state(first.log_time)
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 
     // A one-slot queue with a slow consumer must drop rather than block.
     let dir = tmp("recorder-drop");
@@ -371,7 +367,6 @@ fn recorder_records_from_the_caller_and_counts_drops() {
     let r = BagReader::open(&dir).unwrap();
     assert!(r.warnings().is_empty());
     assert_eq!(r.message_count() + dropped, 2000);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// The real rosbag2 bags shipped with the tests (see `tests/fixtures/rosbag2/README.md`).

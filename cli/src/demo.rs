@@ -395,9 +395,8 @@ mod tests {
 
     #[test]
     fn table_numbers_every_phase_and_totals() {
-        let dir = std::env::temp_dir().join(format!("egtqc-demo-phases-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("timings.json");
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("timings.json");
         let prior = vec![
             parse_phase("provision=30").unwrap(),
             parse_phase("build=90").unwrap(),
@@ -427,6 +426,5 @@ mod tests {
         );
         assert_eq!(json["complete"], true);
         assert!(json["total_seconds"].as_f64().unwrap() >= 120.0);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

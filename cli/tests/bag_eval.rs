@@ -1,15 +1,16 @@
 //! `egtqc bag eval` and `egtqc train --from-bag` on synthetic pendulum recordings written with
 //! the BagWriter: the numbers in the report are the ones that were recorded.
 
+use std::ops::Deref;
 use std::path::{Path, PathBuf};
 use std::process::Output;
-use std::sync::OnceLock;
 
 use egtqc_bag::{BagWriter, QosSummary, WriterOptions};
 use egtqc_core::rng::Rng;
 use egtqc_msgs::{Header, LearnerStatus, Observation, Time};
 use egtqc_tasks as env;
 use serde_json::Value;
+use tempfile::TempDir;
 
 mod common;
 use common::egtqc;
@@ -30,10 +31,34 @@ fn failure(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("egtqc-bageval-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+/// A path `name` (not created) in a temporary folder of its own; the folder is deleted when
+/// this is dropped, also when the test fails. Derefs to the path.
+struct Tmp {
+    _root: TempDir,
+    path: PathBuf,
+}
+
+impl Deref for Tmp {
+    type Target = Path;
+
+    fn deref(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl AsRef<Path> for Tmp {
+    fn as_ref(&self) -> &Path {
+        &self.path
+    }
+}
+
+fn tmp(name: &str) -> Tmp {
+    let root = tempfile::Builder::new()
+        .prefix("egtqc-bageval-")
+        .tempdir()
+        .unwrap();
+    let path = root.path().join(name);
+    Tmp { _root: root, path }
 }
 
 fn s(p: &Path) -> &str {
@@ -97,6 +122,7 @@ fn status(i: u64) -> LearnerStatus {
         gamma_h: 0.99 - 0.001 * i as f64,
         alpha: 0.5 / (1.0 + i as f64),
         updates: 100 * i,
+        policy_version: 1 + i / 2,
         learning: true,
         ..LearnerStatus::default()
     }
@@ -230,10 +256,11 @@ fn eval_reports_the_recorded_numbers_markdown_and_pngs() {
     // Default output folder: BAG/report.
     let out = dir.join("report");
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    // Episode, start in the session (s), learner updates at that time (the status before).
-    assert!(md.contains(&format!("| 0 | 0.00 | 0 | {STEPS} |")), "{md}");
+    // Episode, start in the session (s), learner updates and policy version at that time
+    // (the status logged at or before the episode's first observation).
+    assert!(md.contains(&format!("| 0 | 0.00 | 0 | 1 | {STEPS} |")), "{md}");
     assert!(
-        md.contains(&format!("| 1 | 50.00 | 400 | {STEPS} |")),
+        md.contains(&format!("| 1 | 50.00 | 400 | 3 | {STEPS} |")),
         "{md}"
     );
     assert!(md.contains("## Applied actions") && md.contains("| transitions | 300 |"));
@@ -281,30 +308,24 @@ fn eval_reports_the_recorded_numbers_markdown_and_pngs() {
     // The report folder written inside REC is not taken for a bag on the next run.
     ok(&egtqc(&["bag", "eval", s(&rec)]));
     ok(&egtqc(&["bag", "eval", s(&rec)]));
-    for d in [dir, rec] {
-        std::fs::remove_dir_all(d).unwrap();
-    }
 }
 
-/// A short pendulum run shared by the tests that need a checkpoint.
-fn trained_run() -> &'static Path {
-    static RUN: OnceLock<PathBuf> = OnceLock::new();
-    RUN.get_or_init(|| {
-        let run = tmp("run");
-        ok(&egtqc(&[
-            "train",
-            "--steps",
-            "300",
-            "--seed",
-            "5",
-            "--threads",
-            "1",
-            "--out",
-            s(&run),
-            "--no-progress",
-        ]));
-        run
-    })
+/// A short pendulum run, for the tests that need a checkpoint.
+fn trained_run() -> Tmp {
+    let run = tmp("run");
+    ok(&egtqc(&[
+        "train",
+        "--steps",
+        "300",
+        "--seed",
+        "5",
+        "--threads",
+        "1",
+        "--out",
+        s(&run),
+        "--no-progress",
+    ]));
+    run
 }
 
 #[test]
@@ -333,7 +354,7 @@ fn policy_divergence_and_value_calibration() {
         "eval",
         s(&bag),
         "--policy",
-        s(run),
+        s(&run),
         "--json",
     ])));
     let p = &v["policy"];
@@ -379,7 +400,7 @@ fn policy_divergence_and_value_calibration() {
         "eval",
         s(&bag2),
         "--policy",
-        s(run),
+        s(&run),
         "--json",
     ])));
     let div = v2["policy"]["divergence"]["overall"].as_f64().unwrap();
@@ -393,9 +414,6 @@ fn policy_divergence_and_value_calibration() {
         expected += (a[0] - 2.0).abs() / f64::from(STEPS);
     }
     assert!(close(div, expected, 1e-6), "{div} vs {expected}");
-    for d in [bag, bag2] {
-        std::fs::remove_dir_all(d).unwrap();
-    }
 }
 
 #[test]
@@ -468,9 +486,6 @@ fn train_from_bag_loads_the_transitions_then_trains() {
     ok(&egtqc(&["plot", s(&run), "--out", s(&svg)]));
     check_png(&fig, &svg);
     assert_eq!(svg_size(&svg).0, 1060);
-    for d in [rec, run, off] {
-        std::fs::remove_dir_all(d).unwrap();
-    }
 }
 
 #[test]
@@ -521,10 +536,6 @@ fn malformed_sessions_give_clear_errors() {
     std::fs::create_dir_all(&empty).unwrap();
     let err = failure(&egtqc(&["bag", "eval", s(&empty)]));
     assert!(err.contains("is neither a bag"), "{err}");
-    for d in [only_status, bad, empty] {
-        std::fs::remove_dir_all(d).unwrap();
-    }
-    let _ = std::fs::remove_dir_all(tmp("y"));
 }
 
 /// Fetch reach rollouts with random actions, recorded with their goals.
@@ -654,7 +665,4 @@ fn goal_task_success_and_her_prefill() {
         err.contains("observation has 3 values, the task `fetch:reach` expects"),
         "{err}"
     );
-    for d in [bag, run, pend] {
-        std::fs::remove_dir_all(d).unwrap();
-    }
 }

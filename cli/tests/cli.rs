@@ -15,8 +15,8 @@ fn stderr(o: &Output) -> String {
 
 #[test]
 fn train_then_eval_then_resume() {
-    let dir = std::env::temp_dir().join(format!("egtqc-cli-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
     let out = dir.to_str().unwrap();
     let o = egtqc(&[
         "train",
@@ -164,8 +164,8 @@ fn bench_replay_reports_memory_close_to_the_raw_bytes() {
 
 #[test]
 fn reset_state_and_rollout_replay_a_seeded_episode() {
-    let dir = std::env::temp_dir().join(format!("egtqc-rollout-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     for task in ["pendulum", "dmc:hopper-stand", "fetch:reach"] {
         let o = egtqc(&["env", "reset-state", "--task", task, "--seed", "5"]);
         assert!(o.status.success(), "{}", stderr(&o));
@@ -225,8 +225,9 @@ fn fails_with(args: &[&str], message: &str) {
 
 #[test]
 fn bad_input_gets_a_clear_message_and_a_failure_code() {
-    // A folder that never holds a checkpoint (unique per run: other runs may share /tmp).
-    let never_dir = std::env::temp_dir().join(format!("egtqc-never-{}", std::process::id()));
+    // A folder that never holds a checkpoint.
+    let tmp = tempfile::tempdir().unwrap();
+    let never_dir = tmp.path().join("never");
     let never = never_dir.to_string_lossy().into_owned();
     fails_with(
         &[
@@ -275,9 +276,8 @@ fn bad_input_gets_a_clear_message_and_a_failure_code() {
 /// shows it; a second upgrade leaves it alone.
 #[test]
 fn checkpoint_upgrade_records_the_interface_and_info_shows_it() {
-    let dir = std::env::temp_dir().join(format!("egtqc-cli-upgrade-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let config = dir.join("small.toml");
     std::fs::write(
         &config,
@@ -359,5 +359,4 @@ fn checkpoint_upgrade_records_the_interface_and_info_shows_it() {
     assert!(o.status.success(), "{}", stderr(&o));
 
     fails_with(&["checkpoint", "info", "/nonexistent/run"], "meta.json");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -12,12 +12,35 @@
 //!   that stored them as F64 and still load.
 //! - `meta.json`: format version, dimensions, the task's [`TaskInterface`] (absent in
 //!   checkpoints saved before it was recorded; `egtqc checkpoint upgrade` adds it), the run
-//!   configuration, counters, RNG state and an FNV-1a checksum of each tensor file. It is
-//!   written last (after the tensor files are renamed into place), so a crash mid-save never
-//!   leaves a sidecar describing a partial model.
+//!   configuration, counters, RNG state and an FNV-1a checksum of each tensor file.
+//!
+//! # A save replaces the whole folder at once
+//! The three files only make sense together (the sidecar's checksums name the tensor files'
+//! bytes), so a save never rewrites them one by one in place: a crash between two renames
+//! would leave a sidecar whose checksum disagrees with its model, and neither the old nor the
+//! new checkpoint would load. Instead [`save`] writes the new checkpoint into a fresh sibling
+//! folder `<name>.tmp-<pid>`, flushes every file and the folder to disk, then sets the
+//! previous folder aside as `<name>.old-<pid>`, renames the new one to `<name>`, flushes the
+//! parent, and only then deletes the previous one. Every moment of that leaves one complete,
+//! consistent checkpoint to read:
+//! - before the first rename, `<name>` is the previous checkpoint, untouched;
+//! - between the two renames `<name>` is missing, and [`load`] / [`load_meta`] read the
+//!   previous checkpoint where it was set aside (the next [`save`] puts it back first);
+//! - after the second, `<name>` is the new checkpoint; leftovers are deleted by the next save.
+//!
+//! Swapping folders rather than letting the sidecar name tensor files of new names keeps the
+//! layout exactly what it was: the same three fixed names, so every existing checkpoint loads,
+//! older builds load new ones, `safetensors.torch.load_file("model.safetensors")` keeps
+//! working, and the tensor files keep their bytes (studies compare them byte for byte); nor
+//! are there orphaned tensor files to collect. Because the folder is replaced whole, [`save`]
+//! refuses a target folder that holds anything but a checkpoint's files
+//! ([`CheckpointError::NotACheckpoint`]) instead of deleting it.
 
+use std::borrow::Cow;
 use std::collections::HashMap;
+use std::ffi::OsString;
 use std::fs;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
@@ -127,6 +150,18 @@ pub enum CheckpointError {
         interface: usize,
         /// That size according to the networks or the buffer.
         checkpoint: usize,
+    },
+    /// The folder to save into holds something a checkpoint does not; a save replaces the
+    /// folder as a whole, so it would be lost.
+    #[error(
+        "{path}: {entry} is not part of a checkpoint, so the folder is not replaced (save into \
+         a new folder or an existing checkpoint)"
+    )]
+    NotACheckpoint {
+        /// The folder.
+        path: PathBuf,
+        /// What it holds that a checkpoint does not.
+        entry: String,
     },
 }
 
@@ -349,18 +384,48 @@ fn serialize(entries: &[Entry], path: &Path) -> Result<Vec<u8>, CheckpointError>
     safetensors::serialize(views, Some(info)).map_err(tensor_err)
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename, so readers never see a
-/// half-written file.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let tmp = path.with_extension("tmp");
-    fs::write(&tmp, bytes).map_err(io_err(&tmp))?;
-    fs::rename(&tmp, path).map_err(io_err(path))
+/// Writes `bytes` to the new file `path` and flushes it to disk, so that a rename publishing
+/// it can never publish a file whose data was still only in memory when the power went.
+fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let mut file = fs::File::create(path).map_err(io_err(path))?;
+    file.write_all(bytes).map_err(io_err(path))?;
+    file.sync_all().map_err(io_err(path))
 }
 
-/// Serializes `entries` into `path` (atomically); returns the file's checksum.
+/// The folder `path` is in (`.` for a bare name).
+fn parent_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
+/// Flushes the entries of `dir` (names created or renamed in it) to disk. Only Unix can
+/// open a folder for that; elsewhere the renames are left to the file system.
+fn sync_dir(dir: &Path) -> Result<(), CheckpointError> {
+    #[cfg(unix)]
+    fs::File::open(dir)
+        .and_then(|f| f.sync_all())
+        .map_err(io_err(dir))?;
+    #[cfg(not(unix))]
+    let _ = dir;
+    Ok(())
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so readers never see a
+/// half-written file. For a file that stands alone ([`record_task_interface`] rewriting
+/// only the sidecar); a whole checkpoint is replaced by [`save`]'s folder swap.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let tmp = path.with_extension("tmp");
+    write_synced(&tmp, bytes)?;
+    fs::rename(&tmp, path).map_err(io_err(path))?;
+    sync_dir(parent_of(path))
+}
+
+/// Serializes `entries` into the new file `path`; returns the file's checksum.
 fn write_tensors(entries: &[Entry], path: &Path) -> Result<String, CheckpointError> {
     let bytes = serialize(entries, path)?;
-    write_atomic(path, &bytes)?;
+    write_synced(path, &bytes)?;
     Ok(fnv1a(&bytes))
 }
 
@@ -507,7 +572,8 @@ struct ReplayRecord {
     her: Option<HerMeta>,
 }
 
-/// Writes the replay file of `memory` (or removes a stale one when there is nothing to keep).
+/// Writes the replay file of `memory` into the fresh folder `dir` (none when there is nothing
+/// to keep).
 fn write_replay(dir: &Path, memory: Option<&Memory>) -> Result<ReplayRecord, CheckpointError> {
     let path = dir.join(REPLAY_FILE);
     let keep =
@@ -528,31 +594,238 @@ fn write_replay(dir: &Path, memory: Option<&Memory>) -> Result<ReplayRecord, Che
             checksum: write_tensors(&plain_entries(buf), &path)?,
             her: None,
         }),
-        None => {
-            if path.exists() {
-                fs::remove_file(&path).map_err(io_err(&path))?;
-            }
-            Ok(ReplayRecord::default())
-        }
+        None => Ok(ReplayRecord::default()),
     }
 }
 
-/// Writes `meta` as the sidecar of `dir`, atomically.
+/// `meta` as the bytes of a sidecar at `path`.
+fn meta_json(path: &Path, meta: &CheckpointMeta) -> Result<Vec<u8>, CheckpointError> {
+    serde_json::to_vec_pretty(meta).map_err(|e| CheckpointError::Meta {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// Replaces the sidecar of `dir`, atomically.
 fn write_meta(dir: &Path, meta: &CheckpointMeta) -> Result<(), CheckpointError> {
     let path = dir.join(META_FILE);
-    let json = serde_json::to_vec_pretty(meta).map_err(|e| CheckpointError::Meta {
-        path: path.clone(),
-        message: e.to_string(),
-    })?;
-    write_atomic(&path, &json)
+    write_atomic(&path, &meta_json(&path, meta)?)
+}
+
+/// The points of a [`save`] a crash can fall between, in order: after each, what is on disk
+/// differs. [`save_interrupted`] stops at one of them.
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SaveStage {
+    /// The new tensor file is in the staging folder.
+    ModelWritten,
+    /// The new replay file too (when there is experience to keep).
+    ReplayWritten,
+    /// The new sidecar too; the staging folder is complete and flushed.
+    MetaWritten,
+    /// The previous checkpoint is set aside; the checkpoint's own name is missing.
+    OldSetAside,
+    /// The new checkpoint is in place; the previous one not yet deleted.
+    NewInPlace,
+}
+
+impl SaveStage {
+    /// Every stage, in the order a save passes them.
+    pub const ALL: [SaveStage; 5] = [
+        SaveStage::ModelWritten,
+        SaveStage::ReplayWritten,
+        SaveStage::MetaWritten,
+        SaveStage::OldSetAside,
+        SaveStage::NewInPlace,
+    ];
+}
+
+/// What may be in a checkpoint folder: its files, and what saves before the folder swap left
+/// when interrupted (`<stem>.tmp`). Anything else makes [`save`] refuse to replace the folder.
+const CHECKPOINT_ENTRIES: [&str; 6] = [
+    MODEL_FILE,
+    REPLAY_FILE,
+    META_FILE,
+    "model.tmp",
+    "replay.tmp",
+    "meta.tmp",
+];
+
+/// A checkpoint folder and the sibling folders a save of it uses: `<name>.tmp-<pid>` to
+/// write the new checkpoint into, `<name>.old-<pid>` to set the previous one aside.
+struct Slot {
+    /// The checkpoint folder.
+    dir: PathBuf,
+    /// The folder it is in.
+    parent: PathBuf,
+    /// Its name.
+    name: OsString,
+}
+
+impl Slot {
+    /// The slot of `dir`; a symbolic link is followed, so the folder it points to is replaced,
+    /// not the link.
+    fn of(dir: &Path) -> Result<Self, CheckpointError> {
+        let dir = match fs::symlink_metadata(dir) {
+            Ok(m) if m.file_type().is_symlink() => fs::canonicalize(dir).map_err(io_err(dir))?,
+            _ => dir.to_path_buf(),
+        };
+        let name = dir.file_name().map(OsString::from).ok_or_else(|| {
+            let message = "a checkpoint folder needs a name of its own";
+            io_err(&dir)(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                message,
+            ))
+        })?;
+        let parent = parent_of(&dir).to_path_buf();
+        Ok(Self { dir, parent, name })
+    }
+
+    /// The sibling `<name>.<kind>-<pid>` of this process.
+    fn sibling(&self, kind: &str) -> PathBuf {
+        let mut name = self.name.clone();
+        name.push(format!(".{kind}-{}", std::process::id()));
+        self.parent.join(name)
+    }
+
+    /// Every sibling `<name>.<kind>-<pid>`, of any process, sorted.
+    fn siblings(&self, kind: &str) -> Vec<PathBuf> {
+        let prefix = format!("{}.{kind}-", self.name.to_string_lossy());
+        let Ok(entries) = fs::read_dir(&self.parent) else {
+            return Vec::new();
+        };
+        let mut found: Vec<PathBuf> = entries
+            .filter_map(Result::ok)
+            .filter(|e| {
+                let name = e.file_name();
+                let name = name.to_string_lossy();
+                name.strip_prefix(&prefix)
+                    .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+            })
+            .map(|e| e.path())
+            .collect();
+        found.sort();
+        found
+    }
+
+    /// The previous checkpoint an interrupted save set aside (the most recent when, against
+    /// expectation, there are several), if the checkpoint's own name is missing.
+    fn set_aside(&self) -> Option<PathBuf> {
+        if fs::symlink_metadata(&self.dir).is_ok() {
+            return None;
+        }
+        let modified = |p: &PathBuf| fs::metadata(p.join(META_FILE)).and_then(|m| m.modified());
+        self.siblings("old")
+            .into_iter()
+            .filter_map(|p| modified(&p).ok().map(|t| (t, p)))
+            .max()
+            .map(|(_, p)| p)
+    }
+
+    /// Undoes what an interrupted save left: puts a previous checkpoint set aside back under
+    /// its name, and deletes staging folders and checkpoints already replaced (a leftover that
+    /// cannot be deleted is only logged: it holds nothing the checkpoint needs).
+    fn recover(&self) -> Result<(), CheckpointError> {
+        if let Some(old) = self.set_aside() {
+            tracing::warn!(
+                "{} is missing (a save was interrupted); restoring the previous checkpoint \
+                 from {}",
+                self.dir.display(),
+                old.display()
+            );
+            fs::rename(&old, &self.dir).map_err(io_err(&self.dir))?;
+            sync_dir(&self.parent)?;
+        }
+        for leftover in self.siblings("tmp").into_iter().chain(self.siblings("old")) {
+            remove_leftover(&leftover);
+        }
+        Ok(())
+    }
+
+    /// Whether the folder is absent or a checkpoint, so replacing it loses nothing else.
+    fn check_replaceable(&self) -> Result<(), CheckpointError> {
+        let not_ours = |entry: String| CheckpointError::NotACheckpoint {
+            path: self.dir.clone(),
+            entry,
+        };
+        match fs::metadata(&self.dir) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => return Err(io_err(&self.dir)(e)),
+            Ok(m) if !m.is_dir() => return Err(not_ours("the path itself (a file)".into())),
+            Ok(_) => {}
+        }
+        for entry in fs::read_dir(&self.dir).map_err(io_err(&self.dir))? {
+            let name = entry.map_err(io_err(&self.dir))?.file_name();
+            if !CHECKPOINT_ENTRIES.iter().any(|&ours| name == ours) {
+                return Err(not_ours(name.to_string_lossy().into_owned()));
+            }
+        }
+        Ok(())
+    }
+
+    /// Swaps the complete, flushed checkpoint in `staging` in for the folder (see the module
+    /// doc for why every moment of it leaves a consistent checkpoint), stopping after `stop`.
+    /// Once the new checkpoint has its name the save has succeeded; the previous one is then
+    /// deleted on a best-effort basis (the next save retries).
+    fn replace_with(&self, staging: &Path, stop: Option<SaveStage>) -> Result<(), CheckpointError> {
+        let aside = self.sibling("old");
+        let had_previous = fs::symlink_metadata(&self.dir).is_ok();
+        if had_previous {
+            fs::rename(&self.dir, &aside).map_err(io_err(&self.dir))?;
+        }
+        if stop == Some(SaveStage::OldSetAside) {
+            return Ok(());
+        }
+        if let Err(e) = fs::rename(staging, &self.dir) {
+            // Put the previous checkpoint back rather than leave the name missing.
+            if had_previous {
+                let _ = fs::rename(&aside, &self.dir);
+            }
+            return Err(io_err(&self.dir)(e));
+        }
+        sync_dir(&self.parent)?;
+        if stop != Some(SaveStage::NewInPlace) && had_previous {
+            remove_leftover(&aside);
+        }
+        Ok(())
+    }
+}
+
+/// Deletes what a save left beside a checkpoint; a failure is logged, not returned.
+fn remove_leftover(path: &Path) {
+    match fs::remove_dir_all(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            tracing::warn!("could not delete {}: {e}", path.display());
+        }
+        _ => {}
+    }
+}
+
+/// The folder to read for the checkpoint `dir`: `dir`, or, when it is missing because a save
+/// was interrupted after setting the previous checkpoint aside, that previous checkpoint.
+fn resolve(dir: &Path) -> Cow<'_, Path> {
+    match Slot::of(dir).ok().and_then(|slot| slot.set_aside()) {
+        Some(old) => {
+            tracing::warn!(
+                "{} is missing (a save was interrupted); reading the previous checkpoint from {}",
+                dir.display(),
+                old.display()
+            );
+            Cow::Owned(old)
+        }
+        None => Cow::Borrowed(dir),
+    }
 }
 
 /// Saves `learner` (and optionally its experience, plain or hindsight, and the trainer's
-/// progress) into `dir`, with the interface of the task it acts on.
+/// progress) as the checkpoint `dir`, with the interface of the task it acts on. The folder
+/// is replaced as a whole, so a crash at any moment leaves either the previous checkpoint or
+/// the new one readable, never a mix (see the module doc).
 ///
 /// # Errors
 /// [`CheckpointError::Interface`] when `task` does not fit the learner or the hindsight
-/// buffer (nothing is written then); file system errors.
+/// buffer, [`CheckpointError::NotACheckpoint`] when `dir` holds other files (nothing is
+/// written then); file system errors.
 pub fn save(
     dir: &Path,
     config: &RunConfig,
@@ -561,15 +834,66 @@ pub fn save(
     memory: Option<&Memory>,
     progress: Option<TrainerProgress>,
 ) -> Result<(), CheckpointError> {
+    let saved = save_until(dir, config, task, learner, memory, progress, None);
+    if saved.is_err() {
+        // A save that failed (disk full, ...) leaves no half-written staging folder behind.
+        if let Ok(slot) = Slot::of(dir) {
+            remove_leftover(&slot.sibling("tmp"));
+        }
+    }
+    saved
+}
+
+/// [`save`], stopped right after `stage` as if the process had been killed there: it leaves
+/// what a crash at that moment would leave on disk. For the tests that show every such state
+/// still loads a consistent checkpoint; no use outside them.
+///
+/// # Errors
+/// As [`save`].
+#[doc(hidden)]
+pub fn save_interrupted(
+    dir: &Path,
+    config: &RunConfig,
+    task: &TaskInterface,
+    learner: &Learner,
+    memory: Option<&Memory>,
+    progress: Option<TrainerProgress>,
+    stage: SaveStage,
+) -> Result<(), CheckpointError> {
+    save_until(dir, config, task, learner, memory, progress, Some(stage))
+}
+
+/// [`save`], returning early after `stop` when given.
+fn save_until(
+    dir: &Path,
+    config: &RunConfig,
+    task: &TaskInterface,
+    learner: &Learner,
+    memory: Option<&Memory>,
+    progress: Option<TrainerProgress>,
+    stop: Option<SaveStage>,
+) -> Result<(), CheckpointError> {
     let her_dims = match memory {
         Some(Memory::Her(h)) => Some((h.dims().0, h.dims().1)),
         _ => None,
     };
     check_interface(task, learner.obs_dim(), learner.act_dim(), her_dims)?;
-    fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let slot = Slot::of(dir)?;
+    slot.recover()?;
+    slot.check_replaceable()?;
+    fs::create_dir_all(&slot.parent).map_err(io_err(&slot.parent))?;
+    let staging = slot.sibling("tmp");
+    fs::create_dir(&staging).map_err(io_err(&staging))?;
     let state = learner.export_state();
-    let model_checksum = write_tensors(&model_entries(learner, &state), &dir.join(MODEL_FILE))?;
-    let replay = write_replay(dir, memory)?;
+    let model_path = staging.join(MODEL_FILE);
+    let model_checksum = write_tensors(&model_entries(learner, &state), &model_path)?;
+    if stop == Some(SaveStage::ModelWritten) {
+        return Ok(());
+    }
+    let replay = write_replay(&staging, memory)?;
+    if stop == Some(SaveStage::ReplayWritten) {
+        return Ok(());
+    }
     let meta = CheckpointMeta {
         format_version: FORMAT_VERSION,
         obs_dim: learner.obs_dim(),
@@ -589,7 +913,13 @@ pub fn save(
         replay_checksum: replay.checksum,
         her: replay.her,
     };
-    write_meta(dir, &meta)
+    let meta_path = staging.join(META_FILE);
+    write_synced(&meta_path, &meta_json(&meta_path, &meta)?)?;
+    sync_dir(&staging)?;
+    if stop == Some(SaveStage::MetaWritten) {
+        return Ok(());
+    }
+    slot.replace_with(&staging, stop)
 }
 
 /// Records `task` in the sidecar of the checkpoint in `dir`, one saved before checkpoints
@@ -604,6 +934,7 @@ pub fn record_task_interface(
     dir: &Path,
     task: &TaskInterface,
 ) -> Result<(CheckpointMeta, bool), CheckpointError> {
+    Slot::of(dir)?.recover()?;
     let mut meta = load_meta(dir)?;
     if meta.task.is_some() {
         return Ok((meta, false));
@@ -655,7 +986,13 @@ fn load_her(
     let path = dir.join(REPLAY_FILE);
     let bytes = read_checked(&path, &meta.replay_checksum)?;
     let r = parse_tensors(&path, &bytes)?;
-    let n = h.n_complete + h.cur_len;
+    let n = h
+        .n_complete
+        .checked_add(h.cur_len)
+        .ok_or_else(|| CheckpointError::Meta {
+            path: dir.join(META_FILE),
+            message: "the hindsight step counts overflow".into(),
+        })?;
     let dims = (h.obs_dim, h.goal_dim, meta.act_dim);
     let mut snap = HerSnapshot {
         head: h.head,
@@ -677,6 +1014,16 @@ fn load_her(
     let capacity = meta.config.train.buffer_size.max(n);
     let config = meta.config.train.her.unwrap_or_default();
     let (o, g, a) = dims;
+    let row = [o, o, g, g, g, a, 2]
+        .iter()
+        .try_fold(16usize, |b, &f| b.checked_add(f.checked_mul(4)?));
+    let sidecar = dir.join(META_FILE);
+    check_capacity(
+        capacity,
+        row.unwrap_or(usize::MAX),
+        "replay buffer",
+        &sidecar,
+    )?;
     HerReplayBuffer::from_snapshot(capacity, o, g, a, config, &snap).map_err(|e| {
         CheckpointError::Tensors {
             path,
@@ -738,6 +1085,86 @@ impl Reader<'_> {
     }
 }
 
+/// Parameters of an ensemble of `members` MLPs with layer `sizes`, `None` on overflow (the
+/// count `EnsembleShape::param_count` gives when it does not overflow).
+fn checked_params(members: usize, sizes: &[usize]) -> Option<usize> {
+    sizes.windows(2).try_fold(0usize, |total, w| {
+        let layer = w[0].checked_mul(w[1])?.checked_add(w[1])?;
+        total.checked_add(layer.checked_mul(members)?)
+    })
+}
+
+/// The sizes a sidecar records are checked before anything is allocated for them (issue 17's
+/// fuzzing: a huge `buffer_size` or `batch_size` aborted the process on its allocation).
+/// Every parameter, Adam moment and target weight is an F32 of the model file, so they
+/// cannot outnumber its bytes / 4; this also keeps the shape arithmetic from overflowing.
+fn check_sizes(
+    meta: &CheckpointMeta,
+    file_bytes: usize,
+    path: &Path,
+) -> Result<(), CheckpointError> {
+    let (o, a, lc) = (meta.obs_dim, meta.act_dim, &meta.config.learner);
+    let sizes = |first: Option<usize>, hidden: &[usize], last: Option<usize>| {
+        let mut s = vec![first?];
+        s.extend_from_slice(hidden);
+        s.push(last?);
+        Some(s)
+    };
+    let actor = sizes(Some(o), &lc.actor_hidden, a.checked_mul(2));
+    let critic = sizes(o.checked_add(a), &lc.critic_hidden, Some(lc.atoms));
+    let floats = actor
+        .and_then(|s| checked_params(1, &s)?.checked_mul(3))
+        .zip(critic.and_then(|s| checked_params(lc.critics, &s)?.checked_mul(4)))
+        .and_then(|(x, y)| x.checked_add(y));
+    if !matches!(floats, Some(n) if o > 0 && a > 0 && n <= file_bytes / 4) {
+        return Err(CheckpointError::Meta {
+            path: path.to_path_buf(),
+            message: format!(
+                "its sizes ({o} observations, {a} actions and the configured layers) need \
+                 more parameters than the {file_bytes}-byte model file holds"
+            ),
+        });
+    }
+    // The learner keeps minibatch buffers of `batch_size` rows through every layer (a
+    // generous estimate: 8 floats per unit), and the node and trainer allocate the configured
+    // replay capacity: both come from the sidecar alone, so both are probed.
+    let units =
+        |hidden: &[usize], extra: usize| hidden.iter().try_fold(extra, |t, &h| t.checked_add(h));
+    let per_row = units(&lc.actor_hidden, 3 * a + o)
+        .zip(units(&lc.critic_hidden, lc.atoms).and_then(|u| u.checked_mul(lc.critics)))
+        .and_then(|(x, y)| x.checked_add(y)?.checked_add(o + a)?.checked_mul(8 * 4));
+    check_capacity(
+        lc.batch_size,
+        per_row.unwrap_or(usize::MAX),
+        "minibatch",
+        path,
+    )?;
+    let row = (2 * o + a + 2) * 4;
+    check_capacity(meta.config.train.buffer_size, row, "replay buffer", path)
+}
+
+/// Buffers of `rows` rows the sidecar asks for must be ones the allocator can grant: probed
+/// with a fallible reservation (freed at once; the buffers' zeroed pages are only mapped as
+/// they are used), so an absurd `buffer_size` or `batch_size` is an error rather than an
+/// overflow or an abort.
+fn check_capacity(
+    rows: usize,
+    row_bytes: usize,
+    what: &str,
+    path: &Path,
+) -> Result<(), CheckpointError> {
+    let bytes = rows
+        .checked_mul(row_bytes)
+        .filter(|&b| b <= isize::MAX as usize);
+    match bytes {
+        Some(b) if Vec::<u8>::new().try_reserve_exact(b).is_ok() => Ok(()),
+        _ => Err(CheckpointError::Meta {
+            path: path.to_path_buf(),
+            message: format!("a {what} of {rows} rows cannot be allocated"),
+        }),
+    }
+}
+
 fn read_checked(path: &Path, checksum: &str) -> Result<Vec<u8>, CheckpointError> {
     let bytes = fs::read(path).map_err(io_err(path))?;
     if fnv1a(&bytes) != checksum {
@@ -756,14 +1183,15 @@ fn parse_tensors<'a>(path: &'a Path, bytes: &'a [u8]) -> Result<Reader<'a>, Chec
     Ok(Reader { path, tensors })
 }
 
-/// Reads only the sidecar of a checkpoint directory.
+/// Reads only the sidecar of a checkpoint directory (of the previous checkpoint when a save
+/// of `dir` was interrupted with `dir` missing, see the module doc).
 ///
 /// # Errors
 /// Missing or invalid `meta.json`, an unsupported version, an invalid configuration, or a
 /// recorded task interface that does not fit the recorded sizes
 /// ([`CheckpointError::Interface`]).
 pub fn load_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
-    let meta_path = dir.join(META_FILE);
+    let meta_path = resolve(dir).join(META_FILE);
     let text = fs::read_to_string(&meta_path).map_err(io_err(&meta_path))?;
     let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| CheckpointError::Meta {
         path: meta_path.clone(),
@@ -781,7 +1209,8 @@ pub fn load_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
     Ok(meta)
 }
 
-/// Loads a checkpoint directory written by [`save`].
+/// Loads a checkpoint directory written by [`save`] (the previous checkpoint when a save of
+/// `dir` was interrupted with `dir` missing, see the module doc).
 ///
 /// # Errors
 /// Missing files, checksum mismatches, unparsable tensors, tensors that do not match the
@@ -789,12 +1218,15 @@ pub fn load_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
 /// in the error. Checkpoints without a task interface (saved before it was recorded) load,
 /// with [`CheckpointMeta::task`] `None`.
 pub fn load(dir: &Path) -> Result<Checkpoint, CheckpointError> {
+    let resolved = resolve(dir);
+    let dir = resolved.as_ref();
     let meta = load_meta(dir)?;
     let (o, a) = (meta.obs_dim, meta.act_dim);
     let lc = &meta.config.learner;
     let model_path = dir.join(MODEL_FILE);
     let bytes = read_checked(&model_path, &meta.model_checksum)?;
     let r = parse_tensors(&model_path, &bytes)?;
+    check_sizes(&meta, bytes.len(), &dir.join(META_FILE))?;
     let actor_shape = Actor::shape(o, a, &lc.actor_hidden);
     let cshape = critic_shape(o, a, &lc.critic_hidden, lc.critics, lc.atoms);
     let adam = |name: &str, lr: f32, len: usize, step: u64| -> Result<Adam, CheckpointError> {
@@ -854,6 +1286,8 @@ pub fn load(dir: &Path) -> Result<Checkpoint, CheckpointError> {
                 &terminated[..],
             ];
             let capacity = meta.config.train.buffer_size.max(n);
+            let sidecar = dir.join(META_FILE);
+            check_capacity(capacity, (2 * o + a + 2) * 4, "replay buffer", &sidecar)?;
             let buf = ReplayBuffer::from_columns(capacity, o, a, cols, meta.replay_cursor)
                 .map_err(|e| CheckpointError::Tensors {
                     path: path.clone(),

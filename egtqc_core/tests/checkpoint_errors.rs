@@ -1,5 +1,6 @@
 //! Checkpoints round-trip exactly, and damaged ones fail with errors that say what is wrong.
 
+use std::ops::Deref;
 use std::path::{Path, PathBuf};
 
 use egtqc_core::checkpoint::{self, CheckpointError};
@@ -11,6 +12,7 @@ use egtqc_core::replay::{ReplayBuffer, Transition};
 use egtqc_core::rng::Rng;
 use egtqc_core::run_config::{RunConfig, PENDULUM_TOML};
 use egtqc_core::{Batch, Learner};
+use tempfile::TempDir;
 
 fn small_config() -> RunConfig {
     let mut c = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
@@ -26,8 +28,34 @@ fn pendulum() -> TaskInterface {
     TaskInterface::of(&Pendulum::new())
 }
 
+/// A checkpoint folder (not yet created) in a temporary folder of its own; both are deleted
+/// when this is dropped, also when the test fails. Derefs to the checkpoint folder.
+struct CkptDir {
+    _tmp: TempDir,
+    path: PathBuf,
+}
+
+impl CkptDir {
+    fn new(name: &str) -> Self {
+        let tmp = tempfile::Builder::new()
+            .prefix(&format!("egtqc-ckpt-{name}-"))
+            .tempdir()
+            .unwrap();
+        let path = tmp.path().join("checkpoint");
+        Self { _tmp: tmp, path }
+    }
+}
+
+impl Deref for CkptDir {
+    type Target = Path;
+
+    fn deref(&self) -> &Path {
+        &self.path
+    }
+}
+
 /// A learner that has taken a few updates (so moments, α and γ_H are non-trivial), saved.
-fn saved(name: &str) -> (PathBuf, RunConfig, Learner, ReplayBuffer) {
+fn saved(name: &str) -> (CkptDir, RunConfig, Learner, ReplayBuffer) {
     let config = small_config();
     let mut rng = Rng::seed_from_u64(11);
     let mut learner = Learner::new(config.learner.clone(), 3, 1, &mut rng).unwrap();
@@ -49,8 +77,7 @@ fn saved(name: &str) -> (PathBuf, RunConfig, Learner, ReplayBuffer) {
         replay.sample_into(&mut batch, &mut rng).unwrap();
         learner.update(&batch, &mut rng);
     }
-    let dir = std::env::temp_dir().join(format!("egtqc-ckpt-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = CkptDir::new(name);
     let memory = Memory::Plain(replay.clone());
     checkpoint::save(&dir, &config, &pendulum(), &learner, Some(&memory), None).unwrap();
     (dir, config, learner, replay)
@@ -169,7 +196,7 @@ fn goal_task() -> TaskInterface {
 
 /// A hindsight buffer whose ring has wrapped, with an episode in progress, saved with an
 /// untrained learner of [`goal_task`].
-fn her_saved(name: &str) -> (PathBuf, HerReplayBuffer) {
+fn her_saved(name: &str) -> (CkptDir, HerReplayBuffer) {
     let mut config = small_config();
     config.train.buffer_size = 23;
     let mut rng = Rng::seed_from_u64(5);
@@ -195,8 +222,7 @@ fn her_saved(name: &str) -> (PathBuf, HerReplayBuffer) {
         her.in_progress_len() > 0,
         "the test wants an episode in progress"
     );
-    let dir = std::env::temp_dir().join(format!("egtqc-ckpt-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = CkptDir::new(name);
     let memory = Memory::Her(her.clone());
     checkpoint::save(&dir, &config, &goal_task(), &learner, Some(&memory), None).unwrap();
     (dir, her)
@@ -227,7 +253,6 @@ fn hindsight_buffers_round_trip_exactly() {
     back.sample_into(&mut b2, &reward, &mut Rng::seed_from_u64(9))
         .unwrap();
     assert_eq!(b1, b2);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 const INDEX_COLUMNS: [&str; 3] = ["her.episode_id", "her.episode_step", "her.episode_length"];
@@ -265,7 +290,6 @@ fn hindsight_episode_columns_are_stored_as_integers() {
     let first = u64::from_le_bytes(ids.data()[..8].try_into().unwrap());
     assert_eq!(first, her.snapshot().ep_id[0]);
     assert_eq!(ids.shape(), &[her.snapshot().rows()]);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Rewrites a checkpoint into the layout saved before checkpoints recorded their task and
@@ -327,7 +351,6 @@ fn old_checkpoints_with_f64_episode_columns_and_no_interface_still_load() {
     let mut ckpt = checkpoint::load(&dir).unwrap();
     assert_eq!(ckpt.task_interface(), None);
     assert_eq!(ckpt.her.take().unwrap().snapshot(), her.snapshot());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -352,7 +375,6 @@ fn non_integer_episode_ids_are_refused() {
         matches!(err, CheckpointError::Tensors { .. }) && err.to_string().contains("episode_id"),
         "{err}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -397,7 +419,6 @@ fn an_interface_that_does_not_fit_the_networks_is_refused() {
         "{err}"
     );
     assert!(!other.exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -424,5 +445,4 @@ fn recording_an_interface_rewrites_only_the_sidecar() {
     assert_eq!(ckpt.her.take().unwrap().snapshot(), her.snapshot());
     let (_, changed) = checkpoint::record_task_interface(&dir, &goal_task()).unwrap();
     assert!(!changed, "a recorded interface is left alone");
-    let _ = std::fs::remove_dir_all(&dir);
 }

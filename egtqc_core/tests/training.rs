@@ -7,14 +7,15 @@ use egtqc_core::env::BuiltinTasks as Registry;
 use egtqc_core::metrics::EvalRecord;
 use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
 use egtqc_core::trainer::{train, RoundInfo, TrainCallback, TrainOptions, TrainSummary};
+use tempfile::TempDir;
 
 fn pendulum() -> RunConfig {
     RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap()
 }
 
-fn opts(out: &Path, resume: bool) -> TrainOptions {
+fn opts(out: &TempDir, resume: bool) -> TrainOptions {
     TrainOptions {
-        out: out.to_path_buf(),
+        out: out.path().to_path_buf(),
         resume,
     }
 }
@@ -38,7 +39,8 @@ fn eg_tqc_learns_pendulum_within_15k_steps() {
     // γ_H stayed inside its range and moved (the controller is live).
     assert!((0.97..=0.99).contains(&summary.final_gamma));
     assert_ne!(summary.final_gamma, 0.98);
-    let (records, skipped) = egtqc_core::metrics::read_records(&dir.join("metrics.jsonl")).unwrap();
+    let (records, skipped) =
+        egtqc_core::metrics::read_records(&dir.path().join("metrics.jsonl")).unwrap();
     assert_eq!(skipped, 0);
     assert!(records.len() >= 30, "15 train windows + 15 evaluations");
 }
@@ -81,7 +83,7 @@ fn resume_matches_straight_run(envs: usize, steps: u64, split_at: u64) {
     let mut first = config.clone();
     first.train.steps = split_at;
     train(first, &opts(&split, false), &Registry, &mut ()).unwrap();
-    let halfway = checkpoint::load_meta(&split.join("checkpoint")).unwrap();
+    let halfway = checkpoint::load_meta(&split.path().join("checkpoint")).unwrap();
     assert_eq!(halfway.progress.clone().unwrap().step, split_at);
     // Every checkpoint records its task's interface (Pendulum: 3 observations, 1 torque).
     let task = halfway
@@ -93,11 +95,11 @@ fn resume_matches_straight_run(envs: usize, steps: u64, split_at: u64) {
     assert_eq!((task.max_episode_steps, task.goal), (200, None));
     train(config, &opts(&split, true), &Registry, &mut ()).unwrap();
 
-    let a = std::fs::read(straight.join("checkpoint/model.safetensors")).unwrap();
-    let b = std::fs::read(split.join("checkpoint/model.safetensors")).unwrap();
+    let a = std::fs::read(straight.path().join("checkpoint/model.safetensors")).unwrap();
+    let b = std::fs::read(split.path().join("checkpoint/model.safetensors")).unwrap();
     assert!(a == b, "resumed run diverged from the uninterrupted one");
-    let ra = std::fs::read(straight.join("checkpoint/replay.safetensors")).unwrap();
-    let rb = std::fs::read(split.join("checkpoint/replay.safetensors")).unwrap();
+    let ra = std::fs::read(straight.path().join("checkpoint/replay.safetensors")).unwrap();
+    let rb = std::fs::read(split.path().join("checkpoint/replay.safetensors")).unwrap();
     assert!(ra == rb, "replay buffers differ");
 }
 
@@ -116,11 +118,12 @@ fn resume_refuses_a_changed_configuration() {
     assert!(err.to_string().contains("configuration differs"), "{err}");
 }
 
-fn tempdir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("egtqc-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A run folder that is deleted when dropped, also when the test fails.
+fn tempdir(name: &str) -> TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("egtqc-test-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 /// Callbacks see every round, evaluation, checkpoint and the end, in order, and watching a
@@ -178,8 +181,8 @@ fn callbacks_observe_every_round_without_changing_the_run() {
     assert_eq!(watch.checkpoints, [200, 400]);
     assert_eq!(watch.end, Some(600));
     for file in [checkpoint::MODEL_FILE, checkpoint::REPLAY_FILE] {
-        let a = std::fs::read(watched.join("checkpoint").join(file)).unwrap();
-        let b = std::fs::read(plain.join("checkpoint").join(file)).unwrap();
+        let a = std::fs::read(watched.path().join("checkpoint").join(file)).unwrap();
+        let b = std::fs::read(plain.path().join("checkpoint").join(file)).unwrap();
         assert!(
             a == b,
             "{file} differs between the watched and the plain run"

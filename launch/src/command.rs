@@ -171,8 +171,8 @@ mod tests {
 
     #[test]
     fn finds_executables_in_order() {
-        let dir = std::env::temp_dir().join(format!("egtqc_launch_exec_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let tool = dir.join("mytool");
         std::fs::write(&tool, "#!/bin/sh\n").unwrap();
         let not_exec = dir.join("plainfile");
@@ -180,7 +180,7 @@ mod tests {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&tool, std::fs::Permissions::from_mode(0o755)).unwrap();
         let search = ExecSearch {
-            first: vec![dir.clone()],
+            first: vec![dir.to_path_buf()],
             path: Some("/bin:/usr/bin".into()),
         };
         assert_eq!(search.find("mytool"), Some(tool.clone()));
@@ -188,7 +188,6 @@ mod tests {
         assert_eq!(search.find("plainfile"), None, "not executable");
         assert_eq!(search.find("no-such-program-egtqc"), None);
         assert_eq!(search.find(tool.to_str().unwrap()), Some(tool));
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

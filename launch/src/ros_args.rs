@@ -452,9 +452,8 @@ mod tests {
 
     #[test]
     fn params_file_order_and_wildcards() {
-        let dir = std::env::temp_dir().join(format!("egtqc_launch_params_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("p.yaml");
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("p.yaml");
         std::fs::write(
             &file,
             "/**:\n  ros__parameters:\n    use_sim_time: true\n    rate: 10\n\
@@ -512,6 +511,5 @@ mod tests {
             missing.parameters("a"),
             Err(RosArgsError::ReadParamsFile { .. })
         ));
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -25,7 +25,14 @@ pub enum SubstError {
     /// A `$(` has no matching `)`.
     #[error("unterminated `$(`")]
     Unterminated,
+    /// Substitutions nest deeper than [`MAX_NESTING`].
+    #[error("substitutions nested deeper than {MAX_NESTING}")]
+    TooDeep,
 }
+
+/// Deepest nesting of `$(...)` inside `$(...)`: expansion recurses once per level, and a few
+/// kilobytes of `$(var $(var ...` overflowed the stack (found by fuzzing, issue 17).
+pub const MAX_NESTING: usize = 32;
 
 /// Where environment values come from: the process, or a fixed map (tests).
 #[derive(Debug, Clone, Default)]
@@ -71,7 +78,7 @@ impl Context {
         let mut out = String::new();
         while pos < chars.len() {
             if chars[pos] == '$' && chars.get(pos + 1) == Some(&'(') {
-                let (value, next) = self.expand(&chars, pos + 2)?;
+                let (value, next) = self.expand(&chars, pos + 2, 1)?;
                 out.push_str(&value);
                 pos = next;
             } else {
@@ -84,7 +91,15 @@ impl Context {
 
     /// Expands the substitution whose body starts at `start`; returns its value and the
     /// position after its `)`.
-    fn expand(&self, chars: &[char], start: usize) -> Result<(String, usize), SubstError> {
+    fn expand(
+        &self,
+        chars: &[char],
+        start: usize,
+        depth: usize,
+    ) -> Result<(String, usize), SubstError> {
+        if depth > MAX_NESTING {
+            return Err(SubstError::TooDeep);
+        }
         let mut words: Vec<String> = Vec::new();
         let mut word = String::new();
         let mut in_word = false;
@@ -101,7 +116,7 @@ impl Context {
                     return Ok((self.evaluate(&words)?, pos + 1));
                 }
                 '$' if chars.get(pos + 1) == Some(&'(') => {
-                    let (value, next) = self.expand(chars, pos + 2)?;
+                    let (value, next) = self.expand(chars, pos + 2, depth + 1)?;
                     word.push_str(&value);
                     in_word = true;
                     pos = next;
@@ -215,6 +230,11 @@ mod tests {
             Err(SubstError::Unsupported(_))
         ));
         assert_eq!(c.substitute("$(var task"), Err(SubstError::Unterminated));
+        // Found by fuzzing (issue 17): this overflowed the stack.
+        let deep = "$(env ".repeat(100_000);
+        assert_eq!(c.substitute(&deep), Err(SubstError::TooDeep));
+        let nested = format!("{}HOME{}", "$(env ".repeat(32), ")".repeat(32));
+        assert_eq!(c.substitute(&nested), Err(SubstError::UnsetEnv("/home/u".into())));
         assert!(matches!(
             c.substitute("$(var a b)"),
             Err(SubstError::BadArity(..))

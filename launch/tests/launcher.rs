@@ -10,36 +10,37 @@ use std::time::{Duration, Instant};
 
 use egtqc_launch::command::ExecSearch;
 use egtqc_launch::resolve::{resolve, ResolveOptions};
+use tempfile::TempDir;
 
 const LAUNCHER: &str = env!("CARGO_BIN_EXE_egtqc-launch");
 
-/// A scratch folder for one test's launch file and scripts.
-struct Scratch(PathBuf);
+/// A scratch folder for one test's launch file and scripts, deleted when dropped (also when
+/// the test fails).
+struct Scratch(TempDir);
 
 impl Scratch {
     fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("egtqc_launch_{name}_{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = tempfile::Builder::new()
+            .prefix(&format!("egtqc_launch_{name}_"))
+            .tempdir()
+            .unwrap();
         Scratch(dir)
     }
 
+    fn path(&self) -> &Path {
+        self.0.path()
+    }
+
     fn script(&self, name: &str, body: &str) {
-        let path = self.0.join(name);
+        let path = self.path().join(name);
         std::fs::write(&path, format!("#!/bin/sh\n{body}\n")).unwrap();
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).unwrap();
     }
 
     fn launch_file(&self, text: &str) -> PathBuf {
-        let path = self.0.join("test.launch.yaml");
+        let path = self.path().join("test.launch.yaml");
         std::fs::write(&path, text).unwrap();
         path
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 
@@ -241,7 +242,7 @@ fn children_exiting_zero_do_not_stop_others() {
 #[test]
 fn respawning_child_restarts_until_the_launch_ends() {
     let s = Scratch::new("respawn");
-    let count = s.0.join("count");
+    let count = s.path().join("count");
     s.script(
         "flaky.sh",
         &format!(
@@ -476,9 +477,9 @@ fn shipped_launch_files_resolve() {
 #[test]
 fn includes_see_parent_args_and_their_own() {
     let s = Scratch::new("include");
-    std::fs::create_dir_all(s.0.join("sub")).unwrap();
+    std::fs::create_dir_all(s.path().join("sub")).unwrap();
     std::fs::write(
-        s.0.join("sub/child.launch.yaml"),
+        s.path().join("sub/child.launch.yaml"),
         "launch:\n  - arg: {name: task, default: from-child}\n  - arg: {name: rate, default: '10'}\n\
          \x20 - node: {pkg: p, exec: sh, name: $(var prefix)_child, args: '--task $(var task) --rate $(var rate) --dir $(dirname)'}\n",
     )
@@ -501,7 +502,7 @@ fn includes_see_parent_args_and_their_own() {
     assert_eq!(plan.nodes.len(), 2, "the `if: false` include adds nothing");
     let child = &plan.nodes[0];
     assert_eq!(child.label, "top_child");
-    let dir = s.0.join("sub").display().to_string();
+    let dir = s.path().join("sub").display().to_string();
     assert_eq!(
         child.args[..6],
         ["--task", "cli", "--rate", "20", "--dir", dir.as_str()]

@@ -50,8 +50,9 @@ pub struct BridgeOptions {
 /// Why the bridge could not run.
 #[derive(Debug, Error)]
 pub enum BridgeError {
-    /// The task cannot be built.
-    #[error("task {task}: {source}")]
+    /// The task cannot be built. (The cause is the error's source, which `{:#}` prints after
+    /// this message: naming it here too printed it twice.)
+    #[error("task {task}")]
     Task {
         /// Task name.
         task: String,
@@ -376,11 +377,10 @@ mod tests {
 
     #[test]
     fn the_bag_metadata_names_the_dynamics() {
-        let dir = std::env::temp_dir().join(format!("sim_bridge-dyn-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = tempfile::tempdir().unwrap();
         for (name, text) in [("shifted", "friction=0.5,mass=2"), ("plain", "")] {
             let dynamics: Dynamics = text.parse().unwrap();
-            let bag = dir.join(name);
+            let bag = dir.path().join(name);
             let mut b = BridgeBag::create(&bag, &dynamics).unwrap();
             b.rec
                 .record(b.commands, &Float64MultiArray::from_vec(vec![0.5]));
@@ -395,7 +395,6 @@ mod tests {
             assert_eq!(custom["dynamics"], want);
             assert_eq!(custom["dynamics"].parse::<Dynamics>().unwrap(), dynamics);
         }
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

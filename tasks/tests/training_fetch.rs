@@ -14,25 +14,19 @@ fn opts(out: &Path, resume: bool) -> TrainOptions {
     }
 }
 
-fn tempdir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("egtqc-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 /// The bar for goal tasks: EG-TQC + HER on fetch:reach reaches ≥ 0.95 evaluation
 /// success within 20k steps (shipped configuration, seed 0).
 #[test]
 fn eg_tqc_with_her_solves_fetch_reach_within_20k_steps() {
-    let dir = tempdir("fetch-reach");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let mut config = RunConfig::parse(egtqc_core::run_config::FETCH_TOML, "fetch.toml").unwrap();
     config.train.threads = 2;
     assert_eq!(
         (config.train.task.as_str(), config.train.steps),
         ("fetch:reach", 20_000)
     );
-    let summary = train(config, &opts(&dir, false), &Registry, &mut ()).unwrap();
+    let summary = train(config, &opts(dir, false), &Registry, &mut ()).unwrap();
     let success = summary
         .final_success_rate
         .expect("goal tasks report success");

@@ -1,7 +1,14 @@
-//! Where the provisioned rclpy lives, and the environment it needs (tools/ros_peer/README.md).
+//! Where the provisioned rclpy lives, and the environment it needs (tools/ros_peer/README.md):
+//! the one place that decides how every rclpy process of the tests is started. Loopback is
+//! the Fast DDS profile `tools/ros_peer/fastdds_loopback.xml` together with
+//! `ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT` (not `LOCALHOST`, which makes rmw_fastrtps
+//! replace the profile's transports; see the README's *Quirks*).
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use tempfile::TempDir;
 
 use crate::peer::PeerError;
 
@@ -36,6 +43,9 @@ pub struct PeerEnv {
     pub vars: Vec<(String, OsString)>,
     /// Variables to remove.
     pub removed: Vec<&'static str>,
+    /// rclpy's log folder (`ROS_LOG_DIR`), deleted when the last clone of this environment is
+    /// dropped.
+    logs: Arc<TempDir>,
 }
 
 impl PeerEnv {
@@ -88,6 +98,10 @@ impl PeerEnv {
         let join = |parts: &[PathBuf]| {
             std::env::join_paths(parts).map_err(|e| PeerError::BadPath(e.to_string()))
         };
+        let logs = tempfile::Builder::new()
+            .prefix("egtqc_ros_peer_logs-")
+            .tempdir()
+            .map_err(PeerError::LogDir)?;
         let vars = vec![
             (
                 "PYTHONPATH".to_string(),
@@ -107,10 +121,7 @@ impl PeerEnv {
             ),
             ("FASTDDS_DEFAULT_PROFILES_FILE".to_string(), profile.into()),
             ("ROS_DOMAIN_ID".to_string(), domain_id.to_string().into()),
-            (
-                "ROS_LOG_DIR".to_string(),
-                std::env::temp_dir().join("egtqc_ros_peer_logs").into(),
-            ),
+            ("ROS_LOG_DIR".to_string(), logs.path().into()),
             ("PYTHONUNBUFFERED".to_string(), "1".into()),
             ("PYTHONDONTWRITEBYTECODE".to_string(), "1".into()),
         ];
@@ -119,7 +130,14 @@ impl PeerEnv {
             script,
             vars,
             removed: SCRUBBED.to_vec(),
+            logs: Arc::new(logs),
         })
+    }
+
+    /// The folder rclpy writes its log files to (`ROS_LOG_DIR`); it lives as long as this
+    /// environment (and the peer processes started with it).
+    pub fn log_dir(&self) -> &Path {
+        self.logs.path()
     }
 
     /// A command running `peer.py ARGS` in this environment.

@@ -12,6 +12,19 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use tempfile::TempDir;
+
+/// A temporary folder for one test's logs, checkpoints and bags, deleted when dropped (also
+/// when the test fails); named `egtqc-<name>-…` so a leftover of a killed run says whose it is.
+///
+/// # Panics
+/// When no temporary folder can be created.
+pub fn scratch(name: &str) -> TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("egtqc-{name}-"))
+        .tempdir()
+        .expect("a temporary folder")
+}
 
 /// A workspace binary `name` from the same profile as the running test.
 ///

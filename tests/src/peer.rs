@@ -21,6 +21,8 @@ pub enum PeerError {
     NotProvisioned { missing: PathBuf },
     #[error("could not build the peer's search paths: {0}")]
     BadPath(String),
+    #[error("could not create a folder for rclpy's logs: {0}")]
+    LogDir(std::io::Error),
     #[error("could not start `peer.py {args}`: {source}")]
     Spawn {
         args: String,
@@ -62,6 +64,8 @@ pub struct FailedRun {
 /// before the Rust side publishes). Killed when dropped.
 pub struct PeerProcess {
     args: String,
+    /// The environment it was started with, kept so that its log folder outlives it.
+    _env: PeerEnv,
     child: Option<Child>,
     stdout: Option<JoinHandle<String>>,
     stderr: Option<JoinHandle<String>>,
@@ -183,6 +187,16 @@ impl RosPeer {
         })
     }
 
+    /// [`RosPeer::new`] for a test or benchmark: the peer, or a panic that says how to
+    /// provision it. A missing peer fails rather than skips, so a machine without the venv
+    /// never reports the interop tests as passed.
+    ///
+    /// # Panics
+    /// When the venv or the egtqc_msgs build is missing.
+    pub fn for_test(domain_id: u16) -> Self {
+        Self::new(domain_id).unwrap_or_else(|e| panic!("{e}"))
+    }
+
     pub fn domain_id(&self) -> u16 {
         self.domain_id
     }
@@ -229,6 +243,7 @@ impl RosPeer {
         });
         Ok(PeerProcess {
             args: shown,
+            _env: self.env.clone(),
             child: Some(child),
             stdout,
             stderr,

@@ -8,13 +8,13 @@ use std::process::Command;
 use egtqc_bag::BagReader;
 use egtqc_core::checkpoint;
 use egtqc_msgs::Observation;
-use egtqc_tests::nodes::{binary, tiny_checkpoint};
+use egtqc_tests::nodes::{binary, scratch, tiny_checkpoint};
 use egtqc_tests::test_domain_id;
 
 #[test]
 fn shortened_demo_produces_a_loadable_checkpoint_bags_and_a_report() {
-    let out = std::env::temp_dir().join(format!("egtqc-demo-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
+    let tmp = scratch("demo");
+    let out = tmp.path().join("demo");
     let run = Command::new(binary("egtqc"))
         .args([
             "demo",
@@ -124,7 +124,6 @@ fn shortened_demo_produces_a_loadable_checkpoint_bags_and_a_report() {
     let total = timings["total_seconds"].as_f64().expect("total_seconds");
     assert!((total - sum).abs() < 1e-6, "{timings}");
     assert_eq!(timings["complete"], true, "{timings}");
-    let _ = std::fs::remove_dir_all(&out);
 }
 
 /// `egtqc launch launch_configs/system.launch.yaml` with nothing but the checkpoint: the
@@ -132,8 +131,8 @@ fn shortened_demo_produces_a_loadable_checkpoint_bags_and_a_report() {
 /// until stopped" (here `duration:=4` stops them; a recording default would write bags).
 #[test]
 fn system_launch_file_runs_with_its_defaults() {
-    let dir = std::env::temp_dir().join(format!("egtqc-launch-defaults-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = scratch("launch-defaults");
+    let dir = tmp.path();
     let checkpoint = tiny_checkpoint(&dir.join("train"));
     let launch_file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../launch_configs/system.launch.yaml");
@@ -142,7 +141,7 @@ fn system_launch_file_runs_with_its_defaults() {
         .arg(&launch_file)
         .arg(format!("checkpoint:={}", checkpoint.display()))
         .args(["task:=pendulum", "duration:=4"])
-        .current_dir(&dir)
+        .current_dir(dir)
         .env("ROS_DOMAIN_ID", test_domain_id(22).to_string())
         .output()
         .expect("run egtqc launch");
@@ -161,11 +160,10 @@ fn system_launch_file_runs_with_its_defaults() {
             "no summary from {node}:\n{stdout}"
         );
     }
-    let entries: Vec<_> = std::fs::read_dir(&dir)
+    let entries: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
         .flatten()
         .map(|e| e.file_name())
         .collect();
     assert_eq!(entries, ["train"], "nothing recorded by default");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -6,25 +6,13 @@
 //! Needs `cargo xtask provision` (rclpy venv, egtqc_msgs build) and the workspace binaries
 //! (`cargo build --release --workspace --bins`); `cargo xtask test` does both.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
-use egtqc_tests::nodes::{tiny_checkpoint, NodeProcess};
+use egtqc_tests::nodes::{scratch, tiny_checkpoint, NodeProcess};
 use egtqc_tests::{test_domain_id, RosPeer};
 use serde_json::{json, Value};
 
 const DISCOVERY: Duration = Duration::from_secs(20);
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("egtqc-nodes-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn peer(domain: u16) -> RosPeer {
-    RosPeer::new(domain).unwrap_or_else(|e| panic!("{e}"))
-}
 
 fn diagnostic_value(array: &Value, key: &str) -> Option<String> {
     array["status"].as_array()?.iter().find_map(|s| {
@@ -37,14 +25,15 @@ fn diagnostic_value(array: &Value, key: &str) -> Option<String> {
 #[test]
 fn sim_bridge_behaves_like_a_robot_driver() {
     let domain = test_domain_id(11);
-    let dir = scratch("bridge");
+    let tmp = scratch("nodes-bridge");
+    let dir = tmp.path();
     let bridge = NodeProcess::spawn(
         "sim_bridge",
         &["--task", "pendulum", "--duration", "90"],
         domain,
-        &dir,
+        dir,
     );
-    let peer = peer(domain);
+    let peer = RosPeer::for_test(domain);
 
     // `ros2 node list` / `ros2 topic list -t` / `ros2 service list -t`.
     let graph = peer
@@ -210,16 +199,17 @@ fn sim_bridge_behaves_like_a_robot_driver() {
 #[test]
 fn policy_node_serves_actions_and_parameters() {
     let domain = test_domain_id(12);
-    let dir = scratch("policy");
+    let tmp = scratch("nodes-policy");
+    let dir = tmp.path();
     let checkpoint = tiny_checkpoint(&dir.join("train"));
     let ckpt = checkpoint.to_str().unwrap();
     let node = NodeProcess::spawn(
         "egtqc_node",
         &["--checkpoint", ckpt, "--duration", "90"],
         domain,
-        &dir,
+        dir,
     );
-    let peer = peer(domain);
+    let peer = RosPeer::for_test(domain);
 
     peer.graph(
         &["/egtqc_policy"],
@@ -308,6 +298,16 @@ fn policy_node_serves_actions_and_parameters() {
         )
         .unwrap();
     assert_eq!(ro["successful"], json!(false), "{ro}");
+    let bad = peer
+        .param_set(
+            "/egtqc_policy",
+            "rollback_fraction",
+            &json!(1.5),
+            None,
+            DISCOVERY,
+        )
+        .unwrap();
+    assert_eq!(bad["successful"], json!(false), "a fraction above 1: {bad}");
     let names = peer.param_list("/egtqc_policy", DISCOVERY).unwrap();
     for p in [
         "checkpoint",
@@ -317,6 +317,11 @@ fn policy_node_serves_actions_and_parameters() {
         "watchdog_timeout",
         "action_low",
         "action_high",
+        "rollback",
+        "rollback_fraction",
+        "rollback_window",
+        "max_action_rate",
+        "adaptive_updates",
     ] {
         assert!(names.iter().any(|n| n == p), "{p} missing from {names:?}");
     }
@@ -332,6 +337,13 @@ fn policy_node_serves_actions_and_parameters() {
     assert_eq!(
         status.last().unwrap()["learning"],
         json!(false),
+        "{status:?}"
+    );
+    // The pause is counted in status, next to the learner's backlog.
+    assert_eq!(status.last().unwrap()["pauses"], json!(1), "{status:?}");
+    assert_eq!(
+        status.last().unwrap()["update_backlog"],
+        json!(0),
         "{status:?}"
     );
 
@@ -362,7 +374,8 @@ fn policy_node_serves_actions_and_parameters() {
 #[test]
 fn closed_loop_learns_online_and_records() {
     let domain = test_domain_id(13);
-    let dir = scratch("loop");
+    let tmp = scratch("nodes-loop");
+    let dir = tmp.path();
     let checkpoint = tiny_checkpoint(&dir.join("train"));
     let record = dir.join("session");
     let rec = record.to_str().unwrap();
@@ -381,7 +394,7 @@ fn closed_loop_learns_online_and_records() {
             "real_time_factor:=4.0",
         ],
         domain,
-        &dir,
+        dir,
     );
     let node = NodeProcess::spawn(
         "egtqc_node",
@@ -396,9 +409,9 @@ fn closed_loop_learns_online_and_records() {
             "20",
         ],
         domain,
-        &dir,
+        dir,
     );
-    let peer = peer(domain);
+    let peer = RosPeer::for_test(domain);
     let echo = peer
         .start_echo(
             "/egtqc_policy/status",
@@ -430,6 +443,9 @@ fn closed_loop_learns_online_and_records() {
         "updates did not grow: {updates:?}"
     );
     assert!(n["policy_version"].as_u64().unwrap() > 1, "{n}");
+    // The node scored the episodes it saw, from the observation stream.
+    let episodes = status.last().unwrap()["episodes"].as_u64().unwrap();
+    assert!(episodes >= 1, "{:?}", status.last());
     assert!(n["transitions"].as_u64().unwrap() > 100, "{n}");
 
     // Both sessions were recorded into bags in the record folder.

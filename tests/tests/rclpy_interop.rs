@@ -35,10 +35,6 @@ fn qos() -> QosProfile {
         .history(History::KeepLast { depth: 10 })
 }
 
-fn peer(domain_id: u16) -> RosPeer {
-    RosPeer::new(domain_id).unwrap_or_else(|e| panic!("{e}"))
-}
-
 fn node(domain_id: u16, name: &str, options: NodeOptions) -> Node {
     let ctx = loopback_context(domain_id).unwrap_or_else(|e| panic!("{e}"));
     let mut node = ctx
@@ -77,7 +73,7 @@ fn stamp() -> Header {
 #[test]
 fn rclpy_echo_receives_what_rust_publishes() {
     let domain = test_domain_id(1);
-    let peer = peer(domain);
+    let peer = RosPeer::for_test(domain);
     let mut node = node(domain, "talker", NodeOptions::new());
     let obs_pub = publisher::<Observation>(&mut node, "/egtqc_test/observation");
     let js_pub = publisher::<JointState>(&mut node, "/egtqc_test/joint_states");
@@ -155,7 +151,7 @@ fn rclpy_echo_receives_what_rust_publishes() {
 #[test]
 fn rust_subscriber_receives_what_rclpy_publishes() {
     let domain = test_domain_id(2);
-    let peer = peer(domain);
+    let peer = RosPeer::for_test(domain);
     let mut node = node(domain, "listener", NodeOptions::new());
     let topic = node
         .create_topic(
@@ -212,7 +208,7 @@ fn rust_subscriber_receives_what_rclpy_publishes() {
 #[test]
 fn rust_service_answers_rclpy_call() {
     let domain = test_domain_id(3);
-    let peer = peer(domain);
+    let peer = RosPeer::for_test(domain);
     let mut node = node(domain, "policy", NodeOptions::new());
     let server = node
         .create_server::<GetActionRequest, GetActionResponse>(
@@ -311,7 +307,7 @@ fn has(list: &Value, name: &str, type_name: &str) -> bool {
 #[test]
 fn rclpy_graph_sees_rust_node_topics_and_services() {
     let domain = test_domain_id(4);
-    let peer = peer(domain);
+    let peer = RosPeer::for_test(domain);
     let mut node = node(domain, "graph_probe", NodeOptions::new());
     let _status = publisher::<LearnerStatus>(&mut node, "/egtqc_test/learner_status");
     let cmd_topic = node
@@ -395,7 +391,7 @@ fn rclpy_graph_sees_rust_node_topics_and_services() {
 #[test]
 fn rclpy_param_get_set_on_rust_node() {
     let domain = test_domain_id(5);
-    let peer = peer(domain);
+    let peer = RosPeer::for_test(domain);
     let options = NodeOptions::new()
         .start_parameter_services(true)
         .declare_parameter("gain", ParameterValue::Double(0.5))
@@ -449,7 +445,7 @@ fn rclpy_param_get_set_on_rust_node() {
 #[test]
 fn rust_client_calls_rclpy_service() {
     let domain = test_domain_id(6);
-    let peer = peer(domain);
+    let peer = RosPeer::for_test(domain);
     let mut node = node(domain, "caller", NodeOptions::new());
     let client = node
         .create_client::<SetBoolRequest, SetBoolResponse>(
@@ -502,8 +498,8 @@ fn rust_client_calls_rclpy_service() {
 /// A missing venv is an error that says how to fix it, never a silent pass.
 #[test]
 fn missing_venv_says_run_provision() {
-    let empty = std::env::temp_dir().join(format!("egtqc_no_venv_{}", std::process::id()));
-    let err = egtqc_tests::PeerEnv::new(&empty, 1).unwrap_err();
+    let empty = egtqc_tests::nodes::scratch("no-venv");
+    let err = egtqc_tests::PeerEnv::new(empty.path(), 1).unwrap_err();
     assert!(
         err.to_string().contains("run `cargo xtask provision`"),
         "{err}"

@@ -7,6 +7,7 @@
 mod bench;
 mod ci;
 mod demo;
+mod fuzz;
 mod json;
 mod provision;
 mod ros;
@@ -42,6 +43,13 @@ commands:
                                env steps/s vs dm_control / Gymnasium-Robotics, ROS 2 latency and
                                bag writing (default all; update and learning need
                                `provision --bench`); results go to target/bench/
+  fuzz [--cases N] [--seed S] [FILTER]
+                               the decoder fuzz tests (fuzz/tests/fuzz: CDR, MCAP, metadata.yaml,
+                               checkpoints, run files, launch YAML, --ros-args, env rollout
+                               inputs) in release with N cases per target (default 100000; the
+                               plain test run does 10000), then a table of cases, rejections,
+                               failures, allocations and time per target (target/fuzz/report.md;
+                               failing inputs, minimised, in target/fuzz/failures/)
   help                         print this message
 ";
 
@@ -69,6 +77,7 @@ fn dispatch(args: &[String]) -> Result<()> {
         "test" => ci::run_cli(rest),
         "demo" => demo::run_cli(rest),
         "bench" => bench::run_cli(rest),
+        "fuzz" => fuzz::run_cli(rest),
         "help" | "-h" | "--help" => {
             print!("{USAGE}");
             Ok(())

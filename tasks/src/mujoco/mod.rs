@@ -181,16 +181,14 @@ mod tests {
 
     #[test]
     fn bad_model_is_a_load_error() {
-        let dir = std::env::temp_dir().join(format!("egtqc-mujoco-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("bad.xml");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.xml");
         std::fs::write(
             &path,
             "<mujoco><worldbody><body><geom type='nope'/></body></worldbody></mujoco>",
         )
         .unwrap();
         let err = load_model(&path).unwrap_err();
-        std::fs::remove_dir_all(&dir).unwrap();
         match err {
             MujocoError::Load { message, .. } => assert!(!message.is_empty()),
             other => panic!("expected a load error, got {other}"),

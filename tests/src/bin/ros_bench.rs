@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use egtqc_core::rng::Rng;
 use egtqc_msgs::{GetActionRequest, GetActionResponse};
 use egtqc_node::policy::{Policy, Snapshot};
-use egtqc_tests::nodes::{tiny_checkpoint, NodeProcess};
+use egtqc_tests::nodes::{scratch, tiny_checkpoint, NodeProcess};
 use egtqc_tests::{loopback_context, spawn_spinner, test_domain_id, RosPeer};
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{Name, NodeName, NodeOptions, QosProfile, ServiceMapping, ServiceTypeName};
@@ -49,13 +49,6 @@ fn percentiles(mut v: Vec<f64>) -> Value {
     let pick = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
     json!({"n": v.len(), "p50": pick(0.5), "p99": pick(0.99), "max": v[v.len() - 1],
            "mean": v.iter().sum::<f64>() / v.len() as f64})
-}
-
-fn scratch() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("egtqc-ros-bench-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch dir");
-    dir
 }
 
 /// µs per `Policy::decide` (deterministic, Pendulum-sized input, default 2×256 networks).
@@ -171,7 +164,8 @@ fn bridge_timing(
 
 fn main() {
     let opts = parse();
-    let dir = scratch();
+    let tmp = scratch("ros-bench");
+    let dir = tmp.path();
     let calls = if opts.quick { 200 } else { 2000 };
     let seconds = if opts.quick { 6 } else { 20 };
     println!("ros_bench: training a small checkpoint ...");
@@ -196,12 +190,12 @@ fn main() {
             "watchdog_timeout:=1000.0",
         ],
         domain,
-        &dir,
+        dir,
     );
     println!("ros_bench: get_action from Rust ({calls} calls) ...");
     let rust = rust_round_trip(domain, calls);
     println!("ros_bench: get_action from rclpy ...");
-    let peer = RosPeer::new(domain).unwrap_or_else(|e| panic!("{e}"));
+    let peer = RosPeer::for_test(domain);
     let request =
         json!({"observation": [0.3, -0.9, 0.1], "desired_goal": [], "deterministic": true});
     let py_calls = (calls / 4).max(100).to_string();
@@ -225,13 +219,13 @@ fn main() {
     drop(node);
 
     println!("ros_bench: sim_bridge loop timing, fetch:reach at 25 Hz, {seconds} s each ...");
-    let plain = bridge_timing(test_domain_id(92), "fetch:reach", seconds, None, &dir);
+    let plain = bridge_timing(test_domain_id(92), "fetch:reach", seconds, None, dir);
     let recorded = bridge_timing(
         test_domain_id(93),
         "fetch:reach",
         seconds,
         Some(&dir.join("rec")),
-        &dir,
+        dir,
     );
 
     let results = json!({
@@ -308,5 +302,4 @@ fn main() {
     .expect("write json");
     std::fs::write(opts.out.join("ros.md"), format!("{table}\n")).expect("write table");
     println!("results: {}", opts.out.join("ros.json").display());
-    let _ = std::fs::remove_dir_all(&dir);
 }
