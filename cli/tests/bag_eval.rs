@@ -258,7 +258,10 @@ fn eval_reports_the_recorded_numbers_markdown_and_pngs() {
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     // Episode, start in the session (s), learner updates and policy version at that time
     // (the status logged at or before the episode's first observation).
-    assert!(md.contains(&format!("| 0 | 0.00 | 0 | 1 | {STEPS} |")), "{md}");
+    assert!(
+        md.contains(&format!("| 0 | 0.00 | 0 | 1 | {STEPS} |")),
+        "{md}"
+    );
     assert!(
         md.contains(&format!("| 1 | 50.00 | 400 | 3 | {STEPS} |")),
         "{md}"

@@ -27,7 +27,9 @@ pub fn run_cli(args: &[String]) -> Result<()> {
         let mut value = || inline.clone().or_else(|| it.next().cloned());
         match name {
             Some("cases") => cases = number("cases", value())?,
-            Some("seed") => seed = Some(value().ok_or_else(|| Error::usage("--seed needs a value"))?),
+            Some("seed") => {
+                seed = Some(value().ok_or_else(|| Error::usage("--seed needs a value"))?)
+            }
             Some(other) => return Err(Error::usage(format!("fuzz: unknown option --{other}"))),
             None if filter.is_none() => filter = Some(arg.clone()),
             None => return Err(Error::usage(format!("fuzz: unexpected `{arg}`"))),
@@ -50,7 +52,15 @@ fn run(cases: u64, seed: Option<&str>, filter: Option<&str>) -> Result<()> {
     let _ = std::fs::remove_file(&report);
     util::header(&format!("fuzz: {cases} cases per target (release)"));
     let mut c = util::cargo();
-    c.args(["test", "--release", "-p", "egtqc_fuzz", "--test", "fuzz", "--"]);
+    c.args([
+        "test",
+        "--release",
+        "-p",
+        "egtqc_fuzz",
+        "--test",
+        "fuzz",
+        "--",
+    ]);
     c.args(filter);
     c.env("EGTQC_FUZZ_CASES", cases.to_string())
         .env("EGTQC_FUZZ_REPORT", &report)
@@ -85,7 +95,8 @@ struct Row {
 fn rows(text: &str) -> Result<Vec<Row>> {
     let mut out = Vec::new();
     for line in text.lines().filter(|l| !l.trim().is_empty()) {
-        let j = Json::parse(line).map_err(|e| Error::new(format!("fuzz report line {line:?}: {e}")))?;
+        let j =
+            Json::parse(line).map_err(|e| Error::new(format!("fuzz report line {line:?}: {e}")))?;
         let n = |k: &str| j.num(k).unwrap_or(0.0);
         out.push(Row {
             target: j.text("target").unwrap_or_default(),
@@ -153,11 +164,11 @@ mod tests {
     fn report_lines_become_a_table() {
         let text = "{\"target\":\"cdr/x\",\"cases\":10,\"ok\":4,\"rejected\":6,\"failures\":0,\
                     \"largest_alloc\":2048,\"peak_alloc\":4096,\"seconds\":0.5,\"seed\":1}\n";
-        let rows = rows(text).unwrap();
-        assert_eq!(rows.len(), 1);
-        let md = render(&rows, 10, 1.0);
+        let parsed = rows(text).unwrap();
+        assert_eq!(parsed.len(), 1);
+        let md = render(&parsed, 10, 1.0);
         assert!(md.contains("| cdr/x "), "{md}");
         assert!(md.contains("1 targets, 10 cases"), "{md}");
-        assert!(rows(&"not json").is_err());
+        assert!(rows("not json").is_err());
     }
 }
