@@ -7,8 +7,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
-use egtqc_tests::test_domain_id;
 use egtqc_tests::nodes::{binary, tiny_checkpoint};
+use egtqc_tests::test_domain_id;
 use serde_json::Value;
 
 /// Seconds each session runs: a few Pendulum episodes (200 steps of 50 ms) at 4× real time.
