@@ -376,7 +376,9 @@ fn is_struct(base: &str) -> bool {
 /// multiply the count for free, and a few bytes could ask for billions of values. The bound
 /// stops that, and leaves 4096 values of room for the rare real schema with such arrays.
 fn value_budget(len: usize) -> usize {
-    len.saturating_add(1).saturating_mul(130).saturating_add(4096)
+    len.saturating_add(1)
+        .saturating_mul(130)
+        .saturating_add(4096)
 }
 
 struct Cursor<'a> {

@@ -471,9 +471,8 @@ impl BagReader {
         };
         let len = bytes.len();
         // The mcap crate's summary reader trusts the lengths inside the summary's records.
-        let summary = summary_section_intact(bytes).and_then(|()| {
-            mcap::Summary::read(bytes).map_err(|e| e.to_string())
-        });
+        let summary = summary_section_intact(bytes)
+            .and_then(|()| mcap::Summary::read(bytes).map_err(|e| e.to_string()));
         let body = match summary {
             Ok(Some(summary)) if usable(&summary, len) => reader.index_summary(file, summary),
             Ok(Some(_)) => {

@@ -36,13 +36,17 @@ impl Body<'_> {
     fn u32(&mut self, what: &str) -> Result<u32, String> {
         let at = self.pos;
         self.skip(4, what)?;
-        Ok(u32::from_le_bytes(self.buf[at..at + 4].try_into().expect("4 bytes")))
+        Ok(u32::from_le_bytes(
+            self.buf[at..at + 4].try_into().expect("4 bytes"),
+        ))
     }
 
     fn u64(&mut self, what: &str) -> Result<u64, String> {
         let at = self.pos;
         self.skip(8, what)?;
-        Ok(u64::from_le_bytes(self.buf[at..at + 8].try_into().expect("8 bytes")))
+        Ok(u64::from_le_bytes(
+            self.buf[at..at + 8].try_into().expect("8 bytes"),
+        ))
     }
 
     /// A `u32`-length-prefixed string or byte array.
@@ -119,7 +123,9 @@ pub(crate) fn check(opcode: u8, body: &[u8]) -> Result<(), String> {
         }
         op::CHUNK_INDEX => {
             b.skip(32, "the chunk index")?;
-            b.group("the message index offsets", |e| e.skip(10, "an offset entry"))?;
+            b.group("the message index offsets", |e| {
+                e.skip(10, "an offset entry")
+            })?;
             b.skip(8, "the message index length")?;
             b.string("the chunk compression")?;
             b.skip(16, "the chunk sizes")?;
@@ -137,7 +143,9 @@ pub(crate) fn check(opcode: u8, body: &[u8]) -> Result<(), String> {
         }
         op::STATISTICS => {
             b.skip(42, "the statistics")?;
-            b.group("the channel message counts", |e| e.skip(10, "a count entry"))?;
+            b.group("the channel message counts", |e| {
+                e.skip(10, "a count entry")
+            })?;
         }
         op::METADATA => {
             b.string("the metadata name")?;

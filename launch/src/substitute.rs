@@ -234,7 +234,10 @@ mod tests {
         let deep = "$(env ".repeat(100_000);
         assert_eq!(c.substitute(&deep), Err(SubstError::TooDeep));
         let nested = format!("{}HOME{}", "$(env ".repeat(32), ")".repeat(32));
-        assert_eq!(c.substitute(&nested), Err(SubstError::UnsetEnv("/home/u".into())));
+        assert_eq!(
+            c.substitute(&nested),
+            Err(SubstError::UnsetEnv("/home/u".into()))
+        );
         assert!(matches!(
             c.substitute("$(var a b)"),
             Err(SubstError::BadArity(..))
