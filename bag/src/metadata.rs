@@ -18,7 +18,8 @@ const MAX_DEPTH: usize = 256;
 /// nor copies: nesting past [`MAX_DEPTH`] (its loader recurses once per level, and 20 000
 /// nested `- ` overflowed the stack) and aliases expanding past about twice the text's size
 /// in nodes (its loader copies each alias, so anchors listing anchors grow exponentially).
-/// Both found by the issue-17 fuzzing; a syntax error is reported as the loader would.
+/// Found by review after the issue-17 fuzzing crashed the launch crate's YAML reader the
+/// first way; a syntax error is reported as the loader would.
 fn check_shape(text: &str) -> Result<()> {
     let budget = text.len().saturating_mul(2).saturating_add(1024);
     let mut parser = Parser::new_from_str(text);
@@ -638,7 +639,7 @@ mod tests {
         ));
     }
 
-    /// Found by fuzzing (issue 17): a metadata.yaml of 20 000 nested `- ` (40 kB) overflowed
+    /// Found by review while fuzzing (issue 17): a metadata.yaml of 20 000 nested `- ` (40 kB) overflowed
     /// the stack in yaml-rust2's loader, and anchors listing anchors (billion laughs) made it
     /// copy 10^10 nodes. Both are now typed errors, before the loader runs.
     #[test]

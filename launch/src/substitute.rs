@@ -31,7 +31,8 @@ pub enum SubstError {
 }
 
 /// Deepest nesting of `$(...)` inside `$(...)`: expansion recurses once per level, and a few
-/// kilobytes of `$(var $(var ...` overflowed the stack (found by fuzzing, issue 17).
+/// kilobytes of `$(var $(var ...` overflowed the stack (found by review while fuzzing, issue
+/// 17: the fuzzer's nesting mutation writes such text).
 pub const MAX_NESTING: usize = 32;
 
 /// Where environment values come from: the process, or a fixed map (tests).
@@ -230,7 +231,7 @@ mod tests {
             Err(SubstError::Unsupported(_))
         ));
         assert_eq!(c.substitute("$(var task"), Err(SubstError::Unterminated));
-        // Found by fuzzing (issue 17): this overflowed the stack.
+        // Found by review while fuzzing (issue 17): this overflowed the stack.
         let deep = "$(env ".repeat(100_000);
         assert_eq!(c.substitute(&deep), Err(SubstError::TooDeep));
         let nested = format!("{}HOME{}", "$(env ".repeat(32), ")".repeat(32));

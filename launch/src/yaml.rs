@@ -67,9 +67,10 @@ impl Node {
     }
 }
 
-/// Deepest nesting of sequences and mappings accepted. The tree is built without recursion,
-/// but dropping, cloning and walking it recurse, and a 20 000-deep `[[[...` of a few dozen
-/// kilobytes overflowed the stack (found by fuzzing, issue 17); ROS files nest a handful deep.
+/// Deepest nesting of sequences and mappings accepted. yaml-rust2's own loader recurses once
+/// per level, and 20 000 nested block sequences (`- - - ... x`, 40 kB) overflowed the stack
+/// (found by fuzzing, issue 17); the tree's drop, clone and walks recurse too. ROS files
+/// nest a handful deep.
 pub const MAX_DEPTH: usize = 256;
 
 /// Parses the first document of `text`; an empty text gives `None`.
