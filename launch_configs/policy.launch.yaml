@@ -1,9 +1,11 @@
 # The EG-TQC policy node alone (expects a running sim_bridge).
 #   egtqc launch launch_configs/policy.launch.yaml checkpoint:=runs/fetch/checkpoint
+#   egtqc launch launch_configs/policy.launch.yaml checkpoint:=zoo/walker-walk/checkpoint \
+#       task:=dmc:walker-walk     # a committed policy of zoo/ (zoo/README.md), no training
 launch:
   - arg:
       name: checkpoint
-      description: Checkpoint to load (a run's checkpoint folder). Required.
+      description: Checkpoint to load (a run's checkpoint folder, or zoo/<entry>/checkpoint with its task). Required.
   - arg:
       name: task
       default: "fetch:reach"
@@ -20,6 +22,14 @@ launch:
       name: updates_per_step
       default: "1"
       description: Learner updates per environment step while learning.
+  - arg:
+      name: autostart
+      default: "true"
+      description: The node configures and activates itself at start; false leaves it unconfigured for a lifecycle manager (`ros2 lifecycle set`).
+  - arg:
+      name: use_sim_time
+      default: "false"
+      description: Stamp messages and run the watchdog and status periods on the simulator's /clock instead of the wall clock.
   - node:
       pkg: egtqc_node
       exec: egtqc_node
@@ -33,3 +43,7 @@ launch:
           value: $(var deterministic)
         - name: updates_per_step
           value: $(var updates_per_step)
+        - name: autostart
+          value: $(var autostart)
+        - name: use_sim_time
+          value: $(var use_sim_time)

@@ -2,10 +2,17 @@
 #   egtqc launch launch_configs/system.launch.yaml checkpoint:=runs/fetch/checkpoint \
 #       record:=runs/fetch/rec duration:=60
 # record:='' (the default) records nothing; duration:=0 (the default) runs until stopped.
+# Without checkpoint:=, the committed fetch:reach policy of zoo/ runs (no training needed):
+#   egtqc launch launch_configs/system.launch.yaml
+#   egtqc launch launch_configs/system.launch.yaml checkpoint:=zoo/walker-walk/checkpoint \
+#       task:=dmc:walker-walk
+# (zoo/README.md lists the policies; an installed copy of this file is not next to zoo/, so
+# there pass checkpoint:= explicitly.)
 launch:
   - arg:
       name: checkpoint
-      description: Checkpoint to load (a run's checkpoint folder). Required.
+      default: "$(dirname)/../zoo/fetch-reach/checkpoint"
+      description: Checkpoint to load (a run's checkpoint folder, or zoo/<entry>/checkpoint with its task). Default the zoo's fetch:reach policy; its online checkpoint is saved beside it (zoo/fetch-reach/checkpoint-online, ignored by git).
   - arg:
       name: task
       default: "fetch:reach"
@@ -34,6 +41,14 @@ launch:
       name: duration
       default: "0"
       description: Seconds to run before both nodes exit on their own; 0 runs until stopped.
+  - arg:
+      name: autostart
+      default: "true"
+      description: Both nodes configure and activate themselves at start; false leaves them unconfigured for a lifecycle manager (`ros2 lifecycle set`).
+  - arg:
+      name: use_sim_time
+      default: "false"
+      description: egtqc_policy stamps its messages and runs its watchdog and status periods on sim_bridge's /clock (sim_bridge stamps its diagnostics with its own simulated time).
   - node:
       pkg: sim_bridge
       exec: sim_bridge
@@ -43,6 +58,10 @@ launch:
       param:
         - name: realtime
           value: $(var realtime)
+        - name: autostart
+          value: $(var autostart)
+        - name: use_sim_time
+          value: $(var use_sim_time)
   - node:
       pkg: egtqc_node
       exec: egtqc_node
@@ -56,3 +75,7 @@ launch:
           value: $(var deterministic)
         - name: updates_per_step
           value: $(var updates_per_step)
+        - name: autostart
+          value: $(var autostart)
+        - name: use_sim_time
+          value: $(var use_sim_time)

@@ -233,9 +233,10 @@ fn run(mut writer: BagWriter, rx: Receiver<Command>, shared: Arc<Shared>) -> Res
     // The thread polls instead of blocking in `recv`: a blocked receiver makes every
     // `try_send` pay a futex wake-up (a syscall, microseconds) on the control loop's thread.
     let poll = Duration::from_millis(2);
+    let folder = writer.folder().to_path_buf();
     let fail = |e: BagError| {
         if let Ok(mut f) = shared.failure.lock() {
-            *f = Some(e.to_string());
+            *f = Some(failure_text(&folder, &e));
         }
         e
     };
@@ -266,4 +267,22 @@ fn run(mut writer: BagWriter, rx: Receiver<Command>, shared: Arc<Shared>) -> Res
         }
     }
     writer.finish().map_err(fail)
+}
+
+/// Why the writer thread stopped, for [`BagError::RecorderStopped`]: the bag folder and the
+/// whole chain of causes, since that text is all a caller gets (an MCAP I/O error says
+/// "I/O error from writing" and only its source says "No space left on device").
+fn failure_text(folder: &Path, e: &BagError) -> String {
+    let mut text = format!("{}: {e}", folder.display());
+    let mut source = std::error::Error::source(e);
+    while let Some(s) = source {
+        let s_text = s.to_string();
+        // A variant that already prints its source would otherwise say it twice.
+        if !text.ends_with(&s_text) {
+            text.push_str(": ");
+            text.push_str(&s_text);
+        }
+        source = s.source();
+    }
+    text
 }

@@ -1,9 +1,10 @@
-//! `egtqc checkpoint`: what a checkpoint holds, and recording the task interface in
-//! checkpoints saved before checkpoints carried it.
+//! `egtqc checkpoint`: what a checkpoint holds, recording the task interface in
+//! checkpoints saved before checkpoints carried it, and exporting a policy without its
+//! experience (what `zoo/` commits).
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use egtqc_core::checkpoint::{self, Checkpoint};
 use egtqc_core::env::{GoalRewardKind, TaskInterface};
@@ -21,6 +22,18 @@ pub enum CheckpointCommand {
         /// Checkpoint directory (a run's `checkpoint/`, or the run directory itself).
         dir: PathBuf,
     },
+    /// Write a copy of a checkpoint without its experience (no replay.safetensors): the
+    /// networks, target critics, Adam moments, α, γ_H, configuration, interface and trainer
+    /// progress, as a normal save writes them. What `zoo/` commits: the policy runs, is
+    /// evaluated and learns online from it (from an empty replay buffer); `train --resume`
+    /// refuses it (no buffer to resume with).
+    Export {
+        /// Checkpoint directory (a run's `checkpoint/`, or the run directory itself).
+        dir: PathBuf,
+        /// The new checkpoint folder (absent, or a checkpoint to replace).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Print the task, sizes, updates, γ_H and saved experience of a checkpoint.
     Info {
         /// Checkpoint directory (a run's `checkpoint/`, or the run directory itself).
@@ -35,8 +48,58 @@ pub enum CheckpointCommand {
 pub fn run(cmd: CheckpointCommand) -> Result<()> {
     match cmd {
         CheckpointCommand::Upgrade { dir } => upgrade(&checkpoint_dir(&dir)),
+        CheckpointCommand::Export { dir, out } => export(&checkpoint_dir(&dir), &out),
         CheckpointCommand::Info { dir, json } => info(&checkpoint_dir(&dir), json),
     }
+}
+
+/// Saves the learner of `dir` into `out` without experience. The learner's tensors go through
+/// the same save as training's, so `model.safetensors` keeps the source's bytes (checked).
+fn export(dir: &Path, out: &Path) -> Result<()> {
+    let ckpt = load(dir)?;
+    let Some(task) = ckpt.task_interface() else {
+        bail!(
+            "{} does not record its task interface; run `egtqc checkpoint upgrade {}` first",
+            dir.display(),
+            dir.display()
+        );
+    };
+    let meta = &ckpt.meta;
+    // DMC checkpoints saved before the interface carried the registry name record
+    // `walker-walk` for `dmc:walker-walk` (the node reads them so); the export records the
+    // registry name, so the copy needs no such reading.
+    let mut task = task.clone();
+    if meta.config.train.task.strip_prefix("dmc:") == Some(task.name.as_str()) {
+        task.name = meta.config.train.task.clone();
+    }
+    checkpoint::save(
+        out,
+        &meta.config,
+        &task,
+        &ckpt.learner,
+        None,
+        meta.progress.clone(),
+    )
+    .with_context(|| format!("writing {}", out.display()))?;
+    let exported = checkpoint::load_meta(out)?;
+    if exported.model_checksum != meta.model_checksum {
+        bail!(
+            "{}: {} differs from the source's (checksum {} vs {})",
+            out.display(),
+            checkpoint::MODEL_FILE,
+            exported.model_checksum,
+            meta.model_checksum
+        );
+    }
+    println!(
+        "{}: {} of {} ({} updates, {} byte-identical to the source's), without experience",
+        out.display(),
+        meta.config.algo().name(),
+        task.name,
+        meta.updates,
+        checkpoint::MODEL_FILE
+    );
+    Ok(())
 }
 
 fn load(dir: &Path) -> Result<Checkpoint> {

@@ -1,10 +1,14 @@
 //! `egtqc demo`: the whole system on one task, end to end, in three timed phases:
 //!
-//! 1. `train`: trains an EG-TQC policy (or reuses the checkpoint of an earlier demo);
+//! 1. `train`: trains an EG-TQC policy (or reuses the checkpoint of an earlier demo); with
+//!    `--policy zoo/<task>` (or any checkpoint) it is `policy` instead: no training, the
+//!    given policy is checked and copied to `OUT/policy/checkpoint`, so the node's online
+//!    checkpoint lands beside the copy (`OUT/policy/checkpoint-online`) and never inside
+//!    `zoo/`;
 //! 2. `serve+record`: launches `launch_configs/system.launch.yaml`: sim_bridge runs the task
 //!    in real time, egtqc_node drives it with the policy and keeps learning, both record the
 //!    session;
-//! 3. `evaluate`: evaluates the recorded session against the trained policy
+//! 3. `evaluate`: evaluates the recorded session against the policy it started from
 //!    (`egtqc bag eval`);
 //!
 //! then says where the checkpoint, the online checkpoint, the bags and the report are, and
@@ -23,12 +27,20 @@ use clap::Args;
 use egtqc_core::run_config::{RunConfig, ShippedRunFile};
 use egtqc_core::trainer::{train, TrainOptions};
 
+use crate::zoo::Policy;
+
 /// Options of `egtqc demo`.
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// Task (fetch:reach learns in a few minutes on 2 cores).
-    #[arg(long, default_value = "fetch:reach")]
-    task: String,
+    /// Task (default fetch:reach, which learns in a few minutes on 2 cores; with --policy,
+    /// the policy's task).
+    #[arg(long)]
+    task: Option<String>,
+    /// Skip training: serve this trained policy, a zoo entry (`zoo/fetch-reach`) or a
+    /// checkpoint folder (a run's `checkpoint/` or the run folder). It is copied into
+    /// OUT/policy, so the online checkpoint is written there.
+    #[arg(long, conflicts_with_all = ["train_steps", "reuse"])]
+    policy: Option<PathBuf>,
     /// Training steps before going online (default: 10000 for Fetch tasks, else the
     /// shipped configuration's).
     #[arg(long)]
@@ -196,12 +208,36 @@ fn default_launch_file() -> PathBuf {
         .join("launch_configs/system.launch.yaml")
 }
 
+/// The task the demo runs when neither `--task` nor `--policy` names one.
+const DEFAULT_TASK: &str = "fetch:reach";
+
+/// Where the demo's policy comes from.
+enum Source {
+    /// Trained (or reused) in `OUT/train`.
+    Trained { train_dir: PathBuf },
+    /// `--policy`: a trained policy from elsewhere, copied into `OUT/policy`.
+    Given(Policy),
+}
+
 pub fn run(args: DemoArgs) -> Result<()> {
     if !(args.online_seconds.is_finite() && args.online_seconds > 0.0) {
         bail!("--online-seconds must be > 0");
     }
-    let train_dir = args.out.join("train");
-    let checkpoint = train_dir.join("checkpoint");
+    // A --policy that is no checkpoint fails here, before anything is written or launched.
+    let (source, task, checkpoint) = match &args.policy {
+        Some(path) => {
+            let policy = Policy::resolve(path, args.task.as_deref())?;
+            let task = policy.task.clone();
+            let checkpoint = args.out.join("policy").join("checkpoint");
+            (Source::Given(policy), task, checkpoint)
+        }
+        None => {
+            let train_dir = args.out.join("train");
+            let checkpoint = train_dir.join("checkpoint");
+            let task = args.task.clone().unwrap_or_else(|| DEFAULT_TASK.into());
+            (Source::Trained { train_dir }, task, checkpoint)
+        }
+    };
     let session = args.out.join("session");
     let report = args.out.join("report");
     let launch_file = args.launch_file.clone().unwrap_or_else(default_launch_file);
@@ -217,25 +253,36 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let _ = std::fs::remove_file(&timings); // an earlier run's
     let mut phases = Phases::new(args.prior_phase.clone(), timings.clone());
 
-    if args.reuse && checkpoint.join("meta.json").is_file() {
-        phases.run(
-            "train",
-            &format!("reusing {}", checkpoint.display()),
-            || check_reusable(&checkpoint, &args.task),
-        )?;
-    } else {
-        let mut config = config_for(&args.task)?;
-        if let Some(steps) = args.train_steps {
-            config.train.steps = steps;
+    match &source {
+        Source::Given(policy) => {
+            let what = format!(
+                "using the trained policy {} (no training)",
+                policy.dir.display()
+            );
+            phases.run("policy", &what, || {
+                policy.copy_to(&checkpoint)?;
+                eprintln!("{}", policy.describe());
+                Ok(())
+            })?;
         }
-        config.train.seed = args.seed;
-        config.train.threads = 2;
-        config.validate()?;
-        let what = format!(
-            "training EG-TQC on {} for {} steps",
-            args.task, config.train.steps
-        );
-        phases.run("train", &what, || train_policy(config, &train_dir))?;
+        Source::Trained { .. } if args.reuse && checkpoint.join("meta.json").is_file() => {
+            phases.run(
+                "train",
+                &format!("reusing {}", checkpoint.display()),
+                || check_reusable(&checkpoint, &task),
+            )?;
+        }
+        Source::Trained { train_dir } => {
+            let mut config = config_for(&task)?;
+            if let Some(steps) = args.train_steps {
+                config.train.steps = steps;
+            }
+            config.train.seed = args.seed;
+            config.train.threads = 2;
+            config.validate()?;
+            let what = format!("training EG-TQC on {task} for {} steps", config.train.steps);
+            phases.run("train", &what, || train_policy(config, train_dir))?;
+        }
     }
 
     let what = format!(
@@ -243,17 +290,17 @@ pub fn run(args: DemoArgs) -> Result<()> {
         args.online_seconds
     );
     phases.run("serve+record", &what, || {
-        serve_and_record(&args, &launch_file, &checkpoint, &session)
+        serve_and_record(&args, &task, &launch_file, &checkpoint, &session)
     })?;
 
     phases.run(
         "evaluate",
-        "evaluating the recorded session against the trained policy",
+        "evaluating the recorded session against the policy it started from",
         || evaluate(&session, &checkpoint, &report),
     )?;
 
     eprintln!("\n=== demo: outputs");
-    print_outputs(&checkpoint, &train_dir, &session, &report);
+    print_outputs(&source, &checkpoint, &session, &report);
     println!("timings:                   {}", timings.display());
     println!();
     print!("{}", phases.table());
@@ -298,6 +345,7 @@ fn train_policy(config: RunConfig, train_dir: &Path) -> Result<()> {
 /// Runs both nodes through the launch file for `--online-seconds`, recording into `session`.
 fn serve_and_record(
     args: &DemoArgs,
+    task: &str,
     launch_file: &Path,
     checkpoint: &Path,
     session: &Path,
@@ -312,7 +360,7 @@ fn serve_and_record(
         file: launch_file.to_path_buf(),
         overrides: vec![
             format!("checkpoint:={}", checkpoint.display()),
-            format!("task:={}", args.task),
+            format!("task:={task}"),
             format!("record:={}", session.display()),
             format!("duration:={}", args.online_seconds),
         ],
@@ -345,14 +393,23 @@ fn evaluate(session: &Path, checkpoint: &Path, report: &Path) -> Result<()> {
     Ok(())
 }
 
-fn print_outputs(checkpoint: &Path, train_dir: &Path, session: &Path, report: &Path) {
+fn print_outputs(source: &Source, checkpoint: &Path, session: &Path, report: &Path) {
     let online = checkpoint.with_file_name("checkpoint-online");
-    println!("checkpoint (trained):      {}", checkpoint.display());
-    println!("checkpoint (after online): {}", online.display());
-    println!(
-        "training metrics:          {}",
-        train_dir.join("metrics.jsonl").display()
-    );
+    match source {
+        Source::Trained { train_dir } => {
+            println!("checkpoint (trained):      {}", checkpoint.display());
+            println!("checkpoint (after online): {}", online.display());
+            println!(
+                "training metrics:          {}",
+                train_dir.join("metrics.jsonl").display()
+            );
+        }
+        Source::Given(policy) => {
+            println!("policy (--policy):         {}", policy.dir.display());
+            println!("checkpoint (its copy):     {}", checkpoint.display());
+            println!("checkpoint (after online): {}", online.display());
+        }
+    }
     println!(
         "session bags:              {}/{{sim_bridge,egtqc_policy}}",
         session.display()

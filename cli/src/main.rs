@@ -9,11 +9,13 @@ mod checkpoint;
 mod demo;
 mod env;
 mod eval;
+mod fault;
 mod plot;
 mod progress;
 mod report;
 mod sweep;
 mod train;
+mod zoo;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};

@@ -9,6 +9,7 @@ use egtqc_analysis::episodes::{load_session, split_episodes, RecordedEpisodes};
 use egtqc_core::run_config::{Algo, RunConfig, ShippedRunFile};
 use egtqc_core::trainer::{train_with, Prefill, TrainOptions, TrainSummary};
 
+use crate::fault;
 use crate::progress::ProgressBarCallback;
 
 /// Arguments of `egtqc train`.
@@ -152,7 +153,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     tracing::info!(task = %config.train.task, algo = config.algo().name(), seed = config.train.seed, steps = config.train.steps, "training");
     let mut bar = ProgressBarCallback::new(!args.no_progress);
-    let summary = train_with(config, &opts, &egtqc_tasks::Registry, prefill, &mut bar)
+    // Inert unless a fault-injection test sets its variables (see `fault`).
+    let hooks = fault::Hooks::from_env(&args.out);
+    let tasks = fault::HookedTasks::new(&egtqc_tasks::Registry, config.train.envs, hooks);
+    let mut callback = fault::MarkedRounds::new(&mut bar, hooks);
+    let summary = train_with(config, &opts, &tasks, prefill, &mut callback)
         .with_context(|| format!("training into {}", args.out.display()))?;
     print_summary(&args, &summary);
     Ok(())

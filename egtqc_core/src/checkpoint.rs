@@ -764,16 +764,16 @@ impl Slot {
     }
 
     /// Swaps the complete, flushed checkpoint in `staging` in for the folder (see the module
-    /// doc for why every moment of it leaves a consistent checkpoint), stopping after `stop`.
+    /// doc for why every moment of it leaves a consistent checkpoint), stopping where `stops` says.
     /// Once the new checkpoint has its name the save has succeeded; the previous one is then
     /// deleted on a best-effort basis (the next save retries).
-    fn replace_with(&self, staging: &Path, stop: Option<SaveStage>) -> Result<(), CheckpointError> {
+    fn replace_with(&self, staging: &Path, stops: &Stops) -> Result<(), CheckpointError> {
         let aside = self.sibling("old");
         let had_previous = fs::symlink_metadata(&self.dir).is_ok();
         if had_previous {
             fs::rename(&self.dir, &aside).map_err(io_err(&self.dir))?;
         }
-        if stop == Some(SaveStage::OldSetAside) {
+        if stops.after(SaveStage::OldSetAside) {
             return Ok(());
         }
         if let Err(e) = fs::rename(staging, &self.dir) {
@@ -784,7 +784,7 @@ impl Slot {
             return Err(io_err(&self.dir)(e));
         }
         sync_dir(&self.parent)?;
-        if stop != Some(SaveStage::NewInPlace) && had_previous {
+        if !stops.after(SaveStage::NewInPlace) && had_previous {
             remove_leftover(&aside);
         }
         Ok(())
@@ -878,6 +878,10 @@ fn save_until(
         _ => None,
     };
     check_interface(task, learner.obs_dim(), learner.act_dim(), her_dims)?;
+    let stops = Stops {
+        stop,
+        pause: fault::save_pause(dir, progress.as_ref().map(|p| p.step)),
+    };
     let slot = Slot::of(dir)?;
     slot.recover()?;
     slot.check_replaceable()?;
@@ -887,11 +891,11 @@ fn save_until(
     let state = learner.export_state();
     let model_path = staging.join(MODEL_FILE);
     let model_checksum = write_tensors(&model_entries(learner, &state), &model_path)?;
-    if stop == Some(SaveStage::ModelWritten) {
+    if stops.after(SaveStage::ModelWritten) {
         return Ok(());
     }
     let replay = write_replay(&staging, memory)?;
-    if stop == Some(SaveStage::ReplayWritten) {
+    if stops.after(SaveStage::ReplayWritten) {
         return Ok(());
     }
     let meta = CheckpointMeta {
@@ -916,10 +920,125 @@ fn save_until(
     let meta_path = staging.join(META_FILE);
     write_synced(&meta_path, &meta_json(&meta_path, &meta)?)?;
     sync_dir(&staging)?;
-    if stop == Some(SaveStage::MetaWritten) {
+    if stops.after(SaveStage::MetaWritten) {
         return Ok(());
     }
-    slot.replace_with(&staging, stop)
+    slot.replace_with(&staging, &stops)
+}
+
+/// Where a save ends early: `stop`, for [`save_interrupted`], returns after that stage; `pause`
+/// waits there to be killed ([`fault`]'s hook, with the text it reports).
+struct Stops {
+    stop: Option<SaveStage>,
+    pause: Option<(SaveStage, String)>,
+}
+
+impl Stops {
+    /// Whether the save returns after `stage` (it never returns from a pause there).
+    fn after(&self, stage: SaveStage) -> bool {
+        if let Some((at, what)) = &self.pause {
+            if *at == stage {
+                fault::pause(&format!("{what} after {stage:?}"));
+            }
+        }
+        self.stop == Some(stage)
+    }
+}
+
+/// Fault-injection hooks for the tests that SIGKILL whole processes at chosen points
+/// (`cli/tests/faults.rs`: `egtqc train` and `egtqc sweep`; `tests/tests/faults.rs`: the
+/// policy node's online checkpoint). A test cannot time a signal to land between two renames
+/// of a save, so the process waits there, says so on its log, and the test kills it. Inert
+/// unless a test sets the variable; no use outside those tests, and nothing a save writes
+/// depends on them.
+#[doc(hidden)]
+pub mod fault {
+    use std::path::Path;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::OnceLock;
+    use std::time::Duration;
+
+    use super::SaveStage;
+
+    /// `EGTQC_FAULT_SAVE_PAUSE=<stage>[:<n>][@<path part>]`: the `n`-th save (default: the
+    /// first) of this process into a folder whose path contains `<path part>` (any folder
+    /// without it) waits forever after `<stage>` (a [`SaveStage`] name, `OldSetAside`).
+    pub const SAVE_PAUSE: &str = "EGTQC_FAULT_SAVE_PAUSE";
+    /// What a paused process logs (at `warn`) before it waits, followed by where it is.
+    pub const MARKER: &str = "egtqc-fault: paused at";
+
+    /// A point named by a fault variable, `<what>[@<path part>]`.
+    #[derive(Clone, Debug, PartialEq, Eq)]
+    pub struct Target {
+        /// The point, in the variable's own terms.
+        pub what: String,
+        /// Only in a process working on a folder whose path contains this.
+        pub within: Option<String>,
+    }
+
+    impl Target {
+        /// The target that `var` names, if it is set.
+        pub fn from_env(var: &str) -> Option<Self> {
+            let text = std::env::var(var).ok().filter(|v| !v.is_empty())?;
+            let (what, within) = match text.split_once('@') {
+                Some((w, p)) => (w.to_string(), Some(p.to_string())),
+                None => (text, None),
+            };
+            Some(Self { what, within })
+        }
+
+        /// Whether the target applies to work on `path`.
+        pub fn applies_to(&self, path: &Path) -> bool {
+            self.within
+                .as_ref()
+                .is_none_or(|w| path.to_string_lossy().contains(w.as_str()))
+        }
+    }
+
+    /// Logs [`MARKER`] and `point`, then waits until the process is killed.
+    pub fn pause(point: &str) -> ! {
+        tracing::warn!("{MARKER} {point}");
+        loop {
+            std::thread::sleep(Duration::from_secs(3600));
+        }
+    }
+
+    /// [`SAVE_PAUSE`] parsed: the stage and the ordinal of the save to stop.
+    fn save_target() -> Option<&'static (SaveStage, u64, Target)> {
+        static TARGET: OnceLock<Option<(SaveStage, u64, Target)>> = OnceLock::new();
+        TARGET
+            .get_or_init(|| {
+                let target = Target::from_env(SAVE_PAUSE)?;
+                let (stage, n) = match target.what.split_once(':') {
+                    Some((s, n)) => (s, n.parse().ok()),
+                    None => (target.what.as_str(), Some(1)),
+                };
+                let stage = SaveStage::ALL
+                    .into_iter()
+                    .find(|s| format!("{s:?}") == stage);
+                match (stage, n) {
+                    (Some(stage), Some(n)) => Some((stage, n, target)),
+                    _ => {
+                        tracing::error!("{SAVE_PAUSE}={}: not <stage>[:<n>]", target.what);
+                        None
+                    }
+                }
+            })
+            .as_ref()
+    }
+
+    /// For a save into `dir` (of the trainer at `step`): the stage to pause after and what
+    /// to report there, when [`SAVE_PAUSE`] names this save.
+    pub(super) fn save_pause(dir: &Path, step: Option<u64>) -> Option<(SaveStage, String)> {
+        static SAVES: AtomicU64 = AtomicU64::new(0);
+        let (stage, n, target) = save_target()?;
+        if !target.applies_to(dir) {
+            return None;
+        }
+        let k = SAVES.fetch_add(1, Ordering::Relaxed) + 1;
+        let step = step.map_or(String::new(), |s| format!(" (step {s})"));
+        (k == *n).then(|| (*stage, format!("save {k} of {}{step}", dir.display())))
+    }
 }
 
 /// Records `task` in the sidecar of the checkpoint in `dir`, one saved before checkpoints

@@ -13,12 +13,15 @@
 //! - [`safety`]: safety while learning — episode scores, the rollback rule, the
 //!   action-rate limit;
 //! - [`online`]: the learner thread (updates, hot-swapped actor snapshots, checkpoints);
-//! - [`node`]: the DDS shell around [`serving`] and [`online`];
+//! - [`managed`]: the lifecycle (managed node) callbacks: `configure` loads the checkpoint,
+//!   `activate`/`deactivate` start and stop commanding and learning, `cleanup` unloads;
+//! - [`node`]: the DDS shell around [`managed`], [`serving`] and [`online`];
 //! - [`summary`]: the JSON line printed on exit.
 
 #![warn(missing_docs)]
 
 pub mod load;
+pub mod managed;
 pub mod node;
 pub mod online;
 pub mod params;

@@ -103,6 +103,15 @@ pub fn load(dir: &Path, expected_task: Option<&str>) -> Result<Loaded, LoadError
         .meta
         .check_interface(&interface)
         .map_err(checkpoint_error)?;
+    if checkpoint.replay.is_none() && checkpoint.her.is_none() {
+        // A policy exported without its experience (`zoo/`, `egtqc checkpoint export`).
+        tracing::info!(
+            "{} holds no saved experience (no {}): online learning starts from an empty \
+             replay buffer",
+            dir.display(),
+            checkpoint::REPLAY_FILE
+        );
+    }
     Ok(Loaded {
         checkpoint,
         interface,

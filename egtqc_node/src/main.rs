@@ -3,8 +3,12 @@
 //! ```text
 //! egtqc_node --checkpoint runs/demo/checkpoint [--task fetch:reach] [--record DIR]
 //!            [--duration S] [--network loopback|all|IP,...]
-//!            [--ros-args -p learning:=true -p deterministic:=false -p updates_per_step:=1]
+//!            [--ros-args -p learning:=true -p deterministic:=false -p updates_per_step:=1
+//!             -p autostart:=false]
 //! ```
+//!
+//! A managed (lifecycle) node: with `autostart` (default) it configures and activates itself
+//! at start; with `-p autostart:=false` it waits in `unconfigured` for `ros2 lifecycle set`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -12,19 +16,47 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 use egtqc_launch::ros_args::RosArgs;
-use egtqc_node::load::load;
 use egtqc_node::node::{run, PolicyOptions};
 use egtqc_node::params::PolicyParams;
 use egtqc_ros::cli::SessionArgs;
 use egtqc_ros::{node_setup, topics};
 
+/// What `--help` adds after the options: the lifecycle and the ROS parameters, which clap
+/// does not see (they come after `--ros-args`).
+const AFTER_HELP: &str = "\
+A managed (lifecycle) node, `egtqc_policy`: ~/change_state, ~/get_state,
+~/get_available_states, ~/get_available_transitions, ~/get_transition_graph and
+~/transition_event (lifecycle_msgs). `configure` loads and checks the checkpoint, `activate`
+commands and learns, `deactivate` sends one zero command and pauses learning, `cleanup`
+unloads. A failed `configure` is reported on /diagnostics and leaves the node up, unconfigured
+(at start with autostart, it stops the node with the error instead).
+
+ROS parameters (--ros-args -p NAME:=VALUE, or `ros2 param set`):
+  checkpoint          the folder `configure` loads (default --checkpoint); settable while unconfigured
+  autostart           true (default): configure and activate at start; false: wait unconfigured
+  use_sim_time        true: stamps, watchdog and status periods follow /clock
+  deterministic       act with the mean action
+  learning            run learner updates (transitions are stored either way)
+  updates_per_step    learner updates per stored transition
+  adaptive_updates    run extra updates while the learner waits for transitions
+  watchdog_timeout    seconds without observations before a zero command
+  action_low          command bounds (empty: the checkpoint's, filled in by configure)
+  action_high
+  max_action_rate     largest command change per control step (0: off)
+  save_directory      where save_checkpoint and the exit save write (empty: CHECKPOINT-online)
+  save_on_exit        save the online checkpoint on a clean exit and at cleanup
+  rollback            return to the best policy served when the current one falls behind
+  rollback_fraction
+  rollback_window";
+
 /// ROS 2 node serving an EG-TQC policy that keeps learning online.
 #[derive(Parser, Debug)]
-#[command(name = "egtqc_node", version)]
+#[command(name = "egtqc_node", version, after_help = AFTER_HELP)]
 struct Cli {
-    /// Checkpoint folder (from `egtqc train`: RUN/checkpoint).
+    /// Checkpoint folder (from `egtqc train`: RUN/checkpoint); the `checkpoint` parameter's
+    /// initial value, which `configure` loads.
     #[arg(long)]
-    checkpoint: PathBuf,
+    checkpoint: Option<PathBuf>,
     /// Task the checkpoint must have been trained on (default: the checkpoint's).
     #[arg(long)]
     task: Option<String>,
@@ -51,16 +83,12 @@ fn real_main() -> Result<()> {
     let (program, ros) = RosArgs::from_argv(&argv).context("parsing --ros-args")?;
     let cli = Cli::parse_from(std::iter::once("egtqc_node".to_string()).chain(program));
     let session = cli.session.resolve()?;
-    let loaded = load(&cli.checkpoint, cli.task.as_deref())?;
-    let params = PolicyParams::declare(
-        &cli.checkpoint.display().to_string(),
-        &loaded.interface.action_low,
-        &loaded.interface.action_high,
-    );
+    // The action bounds are declared empty: `configure` fills them in from the checkpoint.
+    let checkpoint = cli.checkpoint.map(|c| c.display().to_string());
+    let params = PolicyParams::declare(checkpoint.as_deref().unwrap_or(""), &[], &[]);
     let setup = node_setup(topics::POLICY_NODE, &ros, params)?;
     let opts = PolicyOptions {
         task: cli.task,
-        checkpoint: cli.checkpoint,
         domain_id: session.domain_id,
         network: session.network,
         duration: session.duration,
@@ -69,7 +97,20 @@ fn real_main() -> Result<()> {
         learner_threads: cli.learner_threads.max(1),
         sync_interval: cli.sync_interval.max(1),
     };
-    let summary = run(&opts, loaded, setup)?;
+    let summary = run(&opts, setup)?;
     println!("{}", summary.to_json());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_help_names_every_parameter() {
+        for spec in PolicyParams::declare("", &[], &[]) {
+            let line = format!("\n  {}", spec.name);
+            assert!(AFTER_HELP.contains(&line), "{} is not in --help", spec.name);
+        }
+    }
 }

@@ -1,11 +1,12 @@
-//! The DDS shell of `egtqc_policy`: it creates the topics and services, waits for DDS,
-//! feeds what arrives to the [`Serving`] core and the learner thread, and publishes (and
-//! records) what the core returns. Every decision is the core's.
+//! The DDS shell of `egtqc_policy`: it creates the topics and services (the lifecycle ones
+//! included), waits for DDS, feeds what arrives to the lifecycle [`Session`], the [`Serving`]
+//! core and the learner thread, and publishes (and records) what they return. Every
+//! decision is theirs.
 //!
 //! The loop is event-driven (mio): an observation or a request is handled as soon as DDS
 //! delivers it, which is what keeps the `get_action` round trip well under a millisecond.
-//! Periodic work (status, diagnostics, watchdog, picking up new weights) runs on a 10 ms
-//! poll timeout.
+//! Periodic work (status, diagnostics, watchdog, picking up new weights, lifecycle requests)
+//! runs on a 10 ms poll timeout.
 //!
 //! Shutdown order: the learner saves and stops, the bag is finished, then the DDS entities
 //! are dropped, then the node (whose spinner is joined), then the participant, so RustDDS
@@ -14,37 +15,34 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, TryRecvError};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
-use egtqc_core::memory::Memory;
 use egtqc_msgs::srv::{GetAction, Trigger};
 use egtqc_msgs::{
-    DiagnosticArray, Float64MultiArray, GetActionRequest, GetActionResponse, LearnerStatus,
-    Observation, TriggerRequest, TriggerResponse,
+    Clock, DiagnosticArray, Float64MultiArray, GetActionRequest, GetActionResponse, LearnerStatus,
+    Observation, Time, TriggerRequest, TriggerResponse,
 };
+use egtqc_ros::clock::{NodeClock, USE_SIM_TIME};
+use egtqc_ros::lifecycle::{self, LifecycleServer, State};
 use egtqc_ros::params::TypedParams;
 use egtqc_ros::qos::{control_loop_profile, default_profile};
 use egtqc_ros::{
-    open_context, topics, BagTopic, Network, NodeSetup, Recording, RecordingError, RosError,
-    RosNode, Stop,
+    diagnostics, open_context, topics, BagTopic, Network, NodeSetup, Recording, RecordingError,
+    RosError, RosNode, Stop,
 };
-use ros2_client::{Publisher, RmwRequestId, Server, Subscription};
+use ros2_client::{ParameterValue, Publisher, RmwRequestId, Server, Subscription};
 use rustdds::mio1::{Events, Interest, Poll, Token};
 use thiserror::Error;
 
-use crate::load::{LoadError, Loaded};
-use crate::online::{OnlineLearner, OnlineOptions};
-use crate::params::PolicyParams;
-use crate::policy::{Policy, Snapshot};
-use crate::serving::{Output, Serving, ServingConfig};
+use crate::managed::{ConfigureError, ParamEffect, Session, SessionOptions};
+use crate::online::OnlineLearner;
+use crate::params::{PolicyParams, AUTOSTART_LOCKED};
+use crate::serving::{Output, Serving};
 use crate::summary::RunSummary;
-use crate::transitions::TransitionBuilder;
 
 pub use crate::load::load;
 pub use crate::params::default_save_dir;
 
-/// How long the node waits for the learner to write the online checkpoint on exit.
-const EXIT_SAVE_LIMIT: Duration = Duration::from_secs(120);
 /// Longest wait for DDS between two rounds of periodic work.
 const POLL_PERIOD: Duration = Duration::from_millis(10);
 
@@ -53,8 +51,6 @@ const POLL_PERIOD: Duration = Duration::from_millis(10);
 pub struct PolicyOptions {
     /// Expected task; must match the checkpoint's when given.
     pub task: Option<String>,
-    /// The served checkpoint folder.
-    pub checkpoint: PathBuf,
     /// ROS domain.
     pub domain_id: u16,
     /// DDS interfaces.
@@ -74,20 +70,20 @@ pub struct PolicyOptions {
 /// Why the node could not run.
 #[derive(Debug, Error)]
 pub enum NodeError {
-    /// The checkpoint cannot be served.
+    /// `autostart` could not configure the node (the checkpoint cannot be served, say).
     #[error(transparent)]
-    Load(#[from] LoadError),
+    Configure(#[from] ConfigureError),
     /// DDS, names, parameters or signals.
     #[error(transparent)]
     Ros(#[from] RosError),
     /// The session bag.
     #[error(transparent)]
     Recording(#[from] RecordingError),
-    /// The learner thread did not start.
-    #[error("cannot start the learner thread: {0}")]
-    Learner(#[source] std::io::Error),
+    /// `autostart` could not activate the node.
+    #[error("autostart could not activate egtqc_policy")]
+    Activate,
     /// Waiting for DDS events failed.
-    #[error("waiting for DDS events: {0}")]
+    #[error("waiting for DDS events")]
     Poll(#[source] std::io::Error),
 }
 
@@ -102,111 +98,57 @@ pub fn parameters(
 
 /// Runs the node until SIGINT/SIGTERM or the end of `opts.duration`.
 ///
+/// With `autostart` (the default) the checkpoint is loaded before DDS starts, so a bad one
+/// stops the node with its error as before, and the node configures and activates itself;
+/// without, it waits in `unconfigured` for a lifecycle manager.
+///
 /// # Errors
-/// [`NodeError`]: bad parameters, DDS setup, the bag, or the learner thread.
-pub fn run(
-    opts: &PolicyOptions,
-    loaded: Loaded,
-    setup: NodeSetup,
-) -> Result<RunSummary, NodeError> {
+/// [`NodeError`]: bad parameters, DDS setup, the bag, or (with `autostart`) a checkpoint
+/// that cannot be served.
+pub fn run(opts: &PolicyOptions, setup: NodeSetup) -> Result<RunSummary, NodeError> {
     let stop = Stop::install(opts.duration)?;
     let params = PolicyParams::from_specs(&setup.params)?;
-    let task = loaded.task().to_string();
-    let (mut serving, learner) = start(opts, loaded, params)?;
+    let autostart = params.autostart;
+    let preloaded = if autostart {
+        Some(Session::load(&params, opts.task.as_deref())?)
+    } else {
+        None
+    };
+    let session_options = SessionOptions {
+        task: opts.task.clone(),
+        seed: opts.seed,
+        learner_threads: opts.learner_threads,
+        sync_interval: opts.sync_interval,
+    };
+    let mut session = Session::new(session_options, params, preloaded, Instant::now());
     // Declared before the shell: the participant outlives the entities (see the module docs).
     let context = open_context(opts.domain_id, &opts.network)?;
-    let mut shell = Shell::create(&context, setup, opts)?;
+    let mut shell = Shell::create(&context, setup, opts, session.use_sim_time())?;
     tracing::info!(
-        "egtqc_policy {} on ROS domain {} ({:?}): task {task}, checkpoint {}",
+        "egtqc_policy {} on ROS domain {} ({:?}){}",
         shell.node.fully_qualified_name(),
         opts.domain_id,
         opts.network,
-        opts.checkpoint.display()
+        if autostart {
+            ""
+        } else {
+            ": unconfigured, waiting for a lifecycle `configure`"
+        }
     );
-    shell.serve(&mut serving, &learner, &stop)?;
-    let mut summary = finish(&serving, learner);
+    session.set_now(shell.clock.instant(Instant::now()));
+    let clock = &shell.clock;
+    let stamp = || clock.stamp_nanos(SystemTime::now());
+    if autostart && !lifecycle::autostart(&mut shell.lifecycle, &mut session, stamp) {
+        return Err(match session.take_failure() {
+            Some(e) => e.into(),
+            None => NodeError::Activate,
+        });
+    }
+    shell.apply_effects(&mut session);
+    shell.serve(&mut session, &stop)?;
+    let mut summary = session.finish();
     summary.recorded_messages = shell.close()?;
     Ok(summary)
-}
-
-/// The serving core and the learner thread, from the checkpoint.
-fn start(
-    opts: &PolicyOptions,
-    loaded: Loaded,
-    params: PolicyParams,
-) -> Result<(Serving, OnlineLearner), NodeError> {
-    let Loaded {
-        checkpoint: mut ckpt,
-        interface,
-    } = loaded;
-    let (spec, goal_dim) = (interface.spec(), interface.goal_dim().unwrap_or(0));
-    let config = ckpt.meta.config.clone();
-    let policy = Policy::new(
-        Snapshot::of(&ckpt.learner, 1),
-        spec.clone(),
-        goal_dim,
-        config.learner.kept_atoms(),
-    );
-    // Continue on the experience the checkpoint was trained with (plain or hindsight): a
-    // fresh, tiny buffer with updates on every step overfits and undoes the training.
-    let mut memory = ckpt.take_memory().unwrap_or_else(|| {
-        Memory::new(
-            config.train.buffer_size,
-            spec.obs_dim,
-            spec.act_dim(),
-            (goal_dim > 0).then_some(goal_dim),
-            config.train.her.unwrap_or_default(),
-        )
-    });
-    // A checkpoint saved inside an episode holds its first steps; what the node sees next
-    // belongs to other episodes, and relabelling must not join the two.
-    memory.abandon_episode();
-    tracing::info!(
-        "online learning starts with {} stored transitions",
-        memory.len()
-    );
-    let online = OnlineOptions {
-        initial_version: 1,
-        learning: params.learning,
-        updates_per_step: params.updates_per_step,
-        adaptive: params.adaptive_updates,
-        sync_interval: opts.sync_interval,
-        threads: opts.learner_threads,
-        channel: 4096,
-        seed: opts.seed ^ 0x5eed,
-    };
-    let (task, goal) = (interface.name.clone(), interface.goal);
-    let learner = OnlineLearner::spawn(ckpt.learner, memory, config, interface, online)
-        .map_err(NodeError::Learner)?;
-    let serving = ServingConfig {
-        task,
-        policy,
-        transitions: TransitionBuilder::new(spec, goal_dim),
-        goal,
-        params,
-        checkpoint: opts.checkpoint.clone(),
-        seed: opts.seed,
-    };
-    Ok((Serving::new(serving, Instant::now()), learner))
-}
-
-/// The summary, after the save on exit; stops the learner.
-fn finish(serving: &Serving, learner: OnlineLearner) -> RunSummary {
-    let stats = learner.shared().stats();
-    let mut summary = RunSummary::new(serving.counters(), serving.policy_version(), stats);
-    // What was learned online is worth keeping: save it on a clean shutdown.
-    if let Some(dir) = serving.exit_save_dir(summary.stats.updates) {
-        match learner.request_save(&dir).recv_timeout(EXIT_SAVE_LIMIT) {
-            Ok(Ok(dir)) => {
-                tracing::info!("saved the online checkpoint to {}", dir.display());
-                summary.saved_checkpoint = Some(dir);
-            }
-            Ok(Err(e)) => tracing::error!("could not save the online checkpoint: {e}"),
-            Err(_) => tracing::error!("the learner did not save the online checkpoint in time"),
-        }
-    }
-    learner.stop();
-    summary
 }
 
 /// The node's own bag: the commands it sent, its learner status and diagnostics (the
@@ -248,6 +190,10 @@ struct Shell {
     diagnostics: Publisher<DiagnosticArray>,
     get_action: Server<GetActionRequest, GetActionResponse>,
     save: Server<TriggerRequest, TriggerResponse>,
+    lifecycle: LifecycleServer,
+    clock_samples: Subscription<Clock>,
+    /// Wall or simulated time (`use_sim_time`).
+    clock: NodeClock,
     poll: Poll,
     events: Events,
     pending: Vec<PendingSave>,
@@ -260,14 +206,18 @@ impl Shell {
         context: &ros2_client::Context,
         setup: NodeSetup,
         opts: &PolicyOptions,
+        use_sim_time: bool,
     ) -> Result<Self, NodeError> {
         let mut node = RosNode::create(context, setup)?;
+        node.lock_parameter(lifecycle::AUTOSTART, AUTOSTART_LOCKED);
         let mut observations = node.subscription(topics::OBSERVATION, default_profile())?;
         let commands = node.publisher(topics::COMMANDS, control_loop_profile())?;
         let status = node.publisher(topics::STATUS, default_profile())?;
         let diagnostics = node.publisher(topics::DIAGNOSTICS, default_profile())?;
         let mut get_action = node.server::<GetAction>(topics::GET_ACTION, default_profile())?;
         let mut save = node.server::<Trigger>(topics::SAVE_CHECKPOINT, default_profile())?;
+        let lifecycle = LifecycleServer::create(&mut node)?;
+        let clock_samples = node.subscription(topics::CLOCK, default_profile())?;
         node.start_spinner()?;
         let bag = match &opts.record {
             Some(dir) => Some(PolicyBag::create(&dir.join(topics::POLICY_NODE))?),
@@ -287,6 +237,9 @@ impl Shell {
             diagnostics,
             get_action,
             save,
+            lifecycle,
+            clock_samples,
+            clock: NodeClock::new(use_sim_time),
             poll,
             events: Events::with_capacity(64),
             pending: Vec::new(),
@@ -296,29 +249,42 @@ impl Shell {
     }
 
     /// Serves until `stop`.
-    fn serve(
-        &mut self,
-        serving: &mut Serving,
-        learner: &OnlineLearner,
-        stop: &Stop,
-    ) -> Result<(), NodeError> {
+    fn serve(&mut self, session: &mut Session, stop: &Stop) -> Result<(), NodeError> {
         while !stop.should_stop() {
             self.wait()?;
-            let now = Instant::now();
+            self.follow_clock();
+            let now = self.clock.instant(Instant::now());
+            let stamp = self.clock.stamp(SystemTime::now());
+            session.set_now(now);
             for change in self.node.parameter_changes() {
-                if let Err(e) = serving.set_parameter(&change.name, &change.value) {
+                if let Err(e) = session.set_parameter(&change.name, &change.value) {
                     tracing::warn!("parameter {} not applied: {e}", change.name);
                 }
             }
-            if let Some(snapshot) = learner.take_snapshot() {
-                serving.new_weights(snapshot);
+            let clock = &self.clock;
+            self.lifecycle
+                .serve(session, || clock.stamp_nanos(SystemTime::now()));
+            self.apply_effects(session);
+            match session.live_mut() {
+                Some(live) => {
+                    let (serving, learner) = (&mut live.serving, &live.learner);
+                    if let Some(snapshot) = learner.take_snapshot() {
+                        serving.new_weights(snapshot);
+                    }
+                    self.take_observations(serving, now);
+                    self.apply(serving, learner);
+                    self.answer_requests(serving);
+                    self.take_saves(serving, learner);
+                    serving.tick_at(now, stamp, || learner.shared().stats());
+                    self.apply(serving, learner);
+                }
+                None => self.unloaded(),
             }
-            self.take_observations(serving, now);
-            self.apply(serving, learner);
-            self.answer_requests(serving);
-            self.take_saves(serving, learner);
-            serving.tick(now, || learner.shared().stats());
-            self.apply(serving, learner);
+            self.answer_pending_saves();
+            if !session.is_active() && session.report_mut().due(now) {
+                let state = self.lifecycle.state();
+                self.publish_report(session, state, stamp);
+            }
         }
         Ok(())
     }
@@ -333,12 +299,85 @@ impl Shell {
         }
     }
 
+    /// Takes the `/clock` samples, and follows `use_sim_time` (ros2-client keeps that
+    /// parameter to itself: its changes are read here rather than announced).
+    fn follow_clock(&mut self) {
+        if let Some(ParameterValue::Boolean(on)) = self.node.node().get_parameter(USE_SIM_TIME) {
+            if on != self.clock.uses_sim_time() {
+                tracing::info!(
+                    "use_sim_time {on}: the node's clock is now {}",
+                    if on { "/clock" } else { "the wall clock" }
+                );
+                self.clock.set_use_sim_time(on);
+            }
+        }
+        let wall = Instant::now();
+        loop {
+            match self.clock_samples.take() {
+                Ok(Some((sample, _))) => self.clock.on_clock(sample.clock, wall),
+                Ok(None) => break,
+                Err(e) => tracing::debug!("undecodable /clock sample: {e:?}"),
+            }
+        }
+    }
+
+    /// Makes the parameter changes the session asked for on the node itself.
+    fn apply_effects(&mut self, session: &mut Session) {
+        for effect in session.take_effects() {
+            match effect {
+                ParamEffect::Lock(name, reason) => self.node.lock_parameter(name, reason),
+                ParamEffect::Unlock(name) => self.node.unlock_parameter(name),
+                ParamEffect::Set(name, value) => {
+                    if let Err(e) = self.node.node().set_parameter(name, value) {
+                        tracing::warn!("could not set parameter {name}: {e}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Nothing is loaded (unconfigured or finalized): observations are dropped, requests
+    /// refused with the reason.
+    fn unloaded(&mut self) {
+        while let Ok(Some(_)) | Err(_) = self.observations.take() {}
+        let state = self.lifecycle.state();
+        let why = format!("egtqc_policy is {state} (lifecycle): no checkpoint is loaded");
+        while let Ok(Some((id, _))) = self.get_action.receive_request() {
+            let response = GetActionResponse::rejected(why.clone(), 0);
+            if let Err(e) = self.get_action.send_response(id, response) {
+                tracing::warn!("get_action response not sent: {e:?}");
+            }
+        }
+        while let Ok(Some((id, _))) = self.save.receive_request() {
+            let response = TriggerResponse {
+                success: false,
+                message: why.clone(),
+            };
+            if let Err(e) = self.save.send_response(id, response) {
+                tracing::warn!("save_checkpoint response not sent: {e:?}");
+            }
+        }
+    }
+
+    /// The lifecycle entry of `/diagnostics` (while the node is not active).
+    fn publish_report(&mut self, session: &mut Session, state: State, stamp: Time) {
+        let array = diagnostics::array_at(stamp, vec![session.report_mut().status(state)]);
+        if let Some(bag) = &mut self.bag {
+            bag.rec.record(bag.diagnostics, &array);
+        }
+        let _ = self.diagnostics.publish(array);
+    }
+
+    /// Observations feed the core while it is active; otherwise they are dropped.
     fn take_observations(&mut self, serving: &mut Serving, now: Instant) {
+        let active = serving.is_active();
         loop {
             match self.observations.take() {
-                Ok(Some((msg, _))) => serving.observation(now, &msg),
+                Ok(Some((msg, _))) if active => serving.observation(now, &msg),
+                Ok(Some(_)) => {}
                 Ok(None) => break,
-                Err(e) => serving.undecodable_observation(now, &e),
+                Err(e) if active => serving.undecodable_observation(now, &e),
+                Err(_) => {}
             }
         }
     }
@@ -352,12 +391,18 @@ impl Shell {
         }
     }
 
-    /// Checkpoint requests: answered when the learner thread has written the files.
+    /// Checkpoint requests: handed to the learner, answered when it has written the files
+    /// (see [`Shell::answer_pending_saves`]).
     fn take_saves(&mut self, serving: &Serving, learner: &OnlineLearner) {
         while let Ok(Some((id, _))) = self.save.receive_request() {
             let reply = learner.request_save(&serving.save_dir());
             self.pending.push(PendingSave { id, reply });
         }
+    }
+
+    /// Answers the checkpoint requests the learner has answered (or will never answer: it
+    /// stopped, at `cleanup` say).
+    fn answer_pending_saves(&mut self) {
         let save = &self.save;
         self.pending.retain(|p| {
             let result = match p.reply.try_recv() {

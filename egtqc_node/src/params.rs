@@ -17,8 +17,14 @@ pub const MAX_ROLLBACK_WINDOW: i64 = 10_000;
 /// The node's parameters.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PolicyParams {
-    /// The served checkpoint (read-only).
+    /// The checkpoint `configure` loads; settable only while unconfigured (the node locks
+    /// it while one is loaded, see [`CHECKPOINT_LOCKED`]).
     pub checkpoint: String,
+    /// Configure and activate at start (lifecycle); read-only.
+    pub autostart: bool,
+    /// Stamp messages and run the watchdog and the status and diagnostics periods on the
+    /// simulated time of `/clock` (ros2-client's own parameter: the node reads it).
+    pub use_sim_time: bool,
     /// Act with the mean action instead of sampling.
     pub deterministic: bool,
     /// Whether the learner runs updates (transitions are stored either way).
@@ -55,6 +61,8 @@ impl Default for PolicyParams {
     fn default() -> Self {
         Self {
             checkpoint: String::new(),
+            autostart: true,
+            use_sim_time: false,
             deterministic: false,
             learning: true,
             updates_per_step: 1,
@@ -72,9 +80,11 @@ impl Default for PolicyParams {
     }
 }
 
-fn read_only(_: &ParameterValue) -> Result<(), String> {
-    Err("read-only: restart the node to use another checkpoint".into())
-}
+/// Why `checkpoint` refuses changes while a checkpoint is loaded.
+pub const CHECKPOINT_LOCKED: &str =
+    "read-only while a checkpoint is loaded: `cleanup` the node (lifecycle), set it, then `configure`";
+/// Why `autostart` refuses changes once the node runs.
+pub const AUTOSTART_LOCKED: &str = "read-only: it applies at start-up only";
 
 fn updates_range(value: &ParameterValue) -> Result<(), String> {
     match value {
@@ -108,13 +118,21 @@ fn rate_range(value: &ParameterValue) -> Result<(), String> {
 }
 
 impl PolicyParams {
-    /// The parameters `ros2 param` sees, with their defaults: the action bounds are the
-    /// task's.
+    /// The parameters `ros2 param` sees, with their defaults. Empty action bounds stand for
+    /// the task's: `configure` fills them in from the checkpoint (and `cleanup` empties
+    /// them again), so `ros2 param get` shows what clips the commands.
     pub fn declare(checkpoint: &str, action_low: &[f64], action_high: &[f64]) -> Vec<ParamSpec> {
         let d = Self::default();
         vec![
-            ParamSpec::new("checkpoint", ParameterValue::String(checkpoint.into()))
-                .with_check(read_only),
+            ParamSpec::new("checkpoint", ParameterValue::String(checkpoint.into())),
+            ParamSpec::new(
+                egtqc_ros::lifecycle::AUTOSTART,
+                ParameterValue::Boolean(d.autostart),
+            ),
+            ParamSpec::new(
+                egtqc_ros::clock::USE_SIM_TIME,
+                ParameterValue::Boolean(d.use_sim_time),
+            ),
             ParamSpec::new("deterministic", ParameterValue::Boolean(d.deterministic)),
             ParamSpec::new("learning", ParameterValue::Boolean(d.learning)),
             ParamSpec::new("updates_per_step", ParameterValue::Integer(1))
@@ -180,6 +198,8 @@ impl TypedParams for PolicyParams {
     fn set(&mut self, name: &str, value: &ParameterValue) -> Result<(), String> {
         match name {
             "checkpoint" => self.checkpoint = params::as_string(value)?,
+            "autostart" => self.autostart = params::as_bool(value)?,
+            "use_sim_time" => self.use_sim_time = params::as_bool(value)?,
             "deterministic" => self.deterministic = params::as_bool(value)?,
             "learning" => self.learning = params::as_bool(value)?,
             "updates_per_step" => {

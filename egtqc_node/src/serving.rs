@@ -193,6 +193,9 @@ pub struct Serving {
     /// The last command sent (zeros before the first): what the rate limit moves from.
     last_command: Vec<f64>,
     notice: Option<Notice>,
+    /// Commanding and learning (lifecycle `active`); otherwise observations and ticks are
+    /// ignored and `get_action` is refused.
+    active: bool,
     out: Vec<Output>,
 }
 
@@ -218,8 +221,56 @@ impl Serving {
             last_command: zero.clone(),
             zero,
             notice: None,
+            active: true,
             out: Vec::new(),
         }
+    }
+
+    /// As built by [`Serving::new`], but inactive (lifecycle `inactive`, after `configure`):
+    /// nothing is commanded or learned until [`Serving::activate`].
+    pub fn inactive(mut self) -> Self {
+        self.active = false;
+        self
+    }
+
+    /// Whether it commands and learns.
+    pub fn is_active(&self) -> bool {
+        self.active
+    }
+
+    /// Starts commanding at `now` (lifecycle `activate`): the watchdog counts from now, the
+    /// status is due at once, and learning follows the `learning` parameter again.
+    pub fn activate(&mut self, now: Instant) {
+        self.active = true;
+        self.watchdog = Watchdog::new(now);
+        self.next_status = now;
+        self.next_diagnostics = now + DIAGNOSTICS_PERIOD;
+        self.push_switches();
+    }
+
+    /// Stops commanding (lifecycle `deactivate`): one zero command goes out so the robot
+    /// holds still, learning pauses, and the episode in progress is forgotten (what the node
+    /// sees after the pause does not continue it).
+    pub fn deactivate(&mut self) {
+        self.active = false;
+        self.transitions.forget();
+        self.episodes.forget();
+        self.last_command.clone_from(&self.zero);
+        self.out
+            .push(Output::SafeCommand(Float64MultiArray::from_vec(
+                self.zero.clone(),
+            )));
+        self.push_switches();
+    }
+
+    /// The learner's switches as they apply now: no learning while inactive.
+    fn push_switches(&mut self) {
+        let p = &self.params;
+        self.out.push(Output::Switches {
+            learning: p.learning && self.active,
+            updates_per_step: p.updates_per_step,
+            adaptive: p.adaptive_updates,
+        });
     }
 
     /// What to do, in order, since the last call.
@@ -245,6 +296,9 @@ impl Serving {
     /// An observation arrived at `now`: hand its transition to the learner and, unless it
     /// ends an episode, answer with a command.
     pub fn observation(&mut self, now: Instant, msg: &Observation) {
+        if !self.active {
+            return;
+        }
         self.counters.observations += 1;
         self.watchdog.observed(now);
         match self.transitions.observe(msg) {
@@ -385,6 +439,12 @@ impl Serving {
 
     /// Answers a `get_action` request.
     pub fn get_action(&mut self, req: &GetActionRequest) -> GetActionResponse {
+        if !self.active {
+            return GetActionResponse::rejected(
+                "egtqc_policy is inactive (lifecycle): activate it to get actions",
+                self.policy.version(),
+            );
+        }
         self.counters.requests += 1;
         match self.policy.decide(
             &req.observation,
@@ -419,11 +479,7 @@ impl Serving {
         let p = &self.params;
         let after = (p.learning, p.updates_per_step, p.adaptive_updates);
         if after != before {
-            self.out.push(Output::Switches {
-                learning: after.0,
-                updates_per_step: after.1,
-                adaptive: after.2,
-            });
+            self.push_switches();
         }
         if after.0 != before.0 {
             self.paused_or_resumed(after.0);
@@ -459,9 +515,18 @@ impl Serving {
         self.policy.swap(snapshot);
     }
 
-    /// Time passed: the watchdog, `~/status` and `/diagnostics` when due. `stats` is asked
-    /// for the learner's numbers only when a message needs them.
+    /// Time passed: the watchdog, `~/status` and `/diagnostics` when due, stamped with the
+    /// wall clock. `stats` is asked for the learner's numbers only when a message needs them.
     pub fn tick(&mut self, now: Instant, stats: impl FnOnce() -> LearnerStats) {
+        self.tick_at(now, Time::now(), stats);
+    }
+
+    /// [`Serving::tick`] on the node's clock: `now` for the periods and the watchdog, `stamp`
+    /// for the messages (both simulated time under `use_sim_time`).
+    pub fn tick_at(&mut self, now: Instant, stamp: Time, stats: impl FnOnce() -> LearnerStats) {
+        if !self.active {
+            return;
+        }
         if let Some((silence, became_stale)) =
             self.watchdog.check(now, self.params.watchdog_timeout)
         {
@@ -488,12 +553,12 @@ impl Serving {
         let stats = stats();
         if now >= self.next_status {
             self.next_status = now + STATUS_PERIOD;
-            let status = self.status(&stats);
+            let status = self.status(&stats, stamp);
             self.out.push(Output::Status(status));
         }
         if now >= self.next_diagnostics {
             self.next_diagnostics = now + DIAGNOSTICS_PERIOD;
-            let array = self.diagnostics(&stats);
+            let array = self.diagnostics(&stats, stamp);
             if let Some(n) = &mut self.notice {
                 n.pending = false;
             }
@@ -501,9 +566,9 @@ impl Serving {
         }
     }
 
-    fn status(&self, s: &LearnerStats) -> LearnerStatus {
+    fn status(&self, s: &LearnerStats, stamp: Time) -> LearnerStatus {
         LearnerStatus {
-            header: Header::new(Time::now(), ""),
+            header: Header::new(stamp, ""),
             gamma_h: s.gamma_h,
             gamma_velocity: s.gamma_velocity,
             j_alpha: s.j_alpha,
@@ -555,7 +620,7 @@ impl Serving {
         }
     }
 
-    fn diagnostics(&self, s: &LearnerStats) -> DiagnosticArray {
+    fn diagnostics(&self, s: &LearnerStats, stamp: Time) -> DiagnosticArray {
         let c = &self.counters;
         let (level, message) = self.diagnostic_message();
         let best = self.monitor.best();
@@ -603,13 +668,16 @@ impl Serving {
                 self.notice.as_ref().map_or("none", |n| n.text.as_str()),
             ),
         ];
-        diagnostics::array(vec![diagnostics::status(
-            level,
-            "egtqc_policy: policy",
-            message,
-            &self.task,
-            values,
-        )])
+        diagnostics::array_at(
+            stamp,
+            vec![diagnostics::status(
+                level,
+                "egtqc_policy: policy",
+                message,
+                &self.task,
+                values,
+            )],
+        )
     }
 
     /// Where a `save_checkpoint` request saves now.
@@ -745,6 +813,101 @@ mod tests {
     }
 
     #[test]
+    fn inactive_serving_neither_commands_nor_learns() {
+        let t0 = Instant::now();
+        let mut s = serving(t0).inactive();
+        assert!(!s.is_active());
+        s.observation(t0, &obs(0, &[]));
+        s.tick(t0 + TIMEOUT * 4, LearnerStats::default);
+        assert_eq!(s.drain().count(), 0, "no command, no watchdog, no status");
+        let req = GetActionRequest {
+            observation: vec![1.0, 0.0, 0.0],
+            desired_goal: vec![],
+            deterministic: true,
+        };
+        let r = s.get_action(&req);
+        assert!(!r.success && r.message.contains("inactive"), "{r:?}");
+        assert_eq!(s.counters(), Counters::default());
+
+        // Activating switches learning on (as the parameter says) and serves.
+        let t1 = t0 + TIMEOUT * 5;
+        s.activate(t1);
+        let on = Output::Switches {
+            learning: true,
+            updates_per_step: 1,
+            adaptive: false,
+        };
+        assert_eq!(s.drain().collect::<Vec<_>>(), [on]);
+        s.observation(t1, &obs(0, &[]));
+        s.observation(t1, &obs(1, &[0.5]));
+        let out: Vec<Output> = s.drain().collect();
+        assert_eq!(commands(&out).len(), 2);
+        assert!(s.get_action(&req).success);
+        // Not stale: the watchdog counts from the activation.
+        s.tick(t1, LearnerStats::default);
+        assert!(!s.drain().any(|o| matches!(o, Output::SafeCommand(_))));
+
+        // Deactivating: one zero command, learning off, then nothing.
+        s.deactivate();
+        let out: Vec<Output> = s.drain().collect();
+        assert_eq!(
+            out,
+            [
+                Output::SafeCommand(Float64MultiArray::from_vec(vec![0.0])),
+                Output::Switches {
+                    learning: false,
+                    updates_per_step: 1,
+                    adaptive: false
+                }
+            ]
+        );
+        s.set_parameter("learning", &ParameterValue::Boolean(true))
+            .unwrap();
+        s.set_parameter("updates_per_step", &ParameterValue::Integer(2))
+            .unwrap();
+        assert!(
+            s.drain().all(|o| matches!(
+                o,
+                Output::Switches {
+                    learning: false,
+                    ..
+                }
+            )),
+            "no learning while inactive, whatever the parameter"
+        );
+        s.observation(t1, &obs(2, &[0.5]));
+        s.tick(t1 + TIMEOUT * 4, LearnerStats::default);
+        assert_eq!(s.drain().count(), 0);
+        // After the pause the stream does not continue the old episode.
+        s.activate(t1 + TIMEOUT * 5);
+        let _ = s.drain().count();
+        s.observation(t1 + TIMEOUT * 5, &obs(3, &[0.5]));
+        assert_eq!(s.drain().next(), Some(Output::Learn(Event::Gap)));
+    }
+
+    #[test]
+    fn messages_are_stamped_by_the_nodes_clock() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        // Simulated time: the stamp is what the node's clock says, not the wall.
+        let sim = Time {
+            sec: 42,
+            nanosec: 500,
+        };
+        s.tick_at(t0 + DIAGNOSTICS_PERIOD, sim, LearnerStats::default);
+        let out: Vec<Output> = s.drain().collect();
+        let stamps: Vec<Time> = out
+            .iter()
+            .filter_map(|o| match o {
+                Output::Status(st) => Some(st.header.stamp),
+                Output::Diagnostics(d) => Some(d.header.stamp),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(stamps, [sim, sim], "{out:?}");
+    }
+
+    #[test]
     fn malformed_observations_are_counted_and_unanswered() {
         let t0 = Instant::now();
         let mut s = serving(t0);
@@ -863,6 +1026,41 @@ mod tests {
         // Stale again: a second event.
         s.tick(t2 + 3 * TIMEOUT, LearnerStats::default);
         assert_eq!(s.counters().watchdog_events, 2);
+    }
+
+    /// Under `use_sim_time` the shell hands the core the instants of a [`NodeClock`] fed by
+    /// `/clock`: the watchdog then measures simulated silence. A paused simulator (or a
+    /// lockstep one waiting for us) is no silence; simulated time passing without an
+    /// observation is, however little wall time it took.
+    #[test]
+    fn the_watchdog_on_simulated_time() {
+        use egtqc_ros::clock::NodeClock;
+        let sim = |ms: u64| Time {
+            sec: (ms / 1000) as i32,
+            nanosec: ((ms % 1000) * 1_000_000) as u32,
+        };
+        let w0 = Instant::now();
+        let mut clock = NodeClock::new(true);
+        clock.on_clock(sim(100_000), w0);
+        let mut s = serving(clock.instant(w0));
+        s.observation(clock.instant(w0), &obs(0, &[]));
+        let _ = s.drain().count();
+        let zeros = |s: &mut Serving| {
+            s.drain()
+                .filter(|o| matches!(o, Output::SafeCommand(_)))
+                .count()
+        };
+        // A minute of wall time with /clock standing still: no watchdog.
+        s.tick(
+            clock.instant(w0 + Duration::from_secs(60)),
+            LearnerStats::default,
+        );
+        assert_eq!(zeros(&mut s), 0);
+        // Two timeouts of simulated time in 10 wall milliseconds: stale.
+        let w1 = w0 + Duration::from_secs(60) + Duration::from_millis(10);
+        clock.on_clock(sim(100_000 + 2 * TIMEOUT.as_millis() as u64), w1);
+        s.tick(clock.instant(w1), LearnerStats::default);
+        assert_eq!(zeros(&mut s), 1);
     }
 
     #[test]

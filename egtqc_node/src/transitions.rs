@@ -121,6 +121,12 @@ impl TransitionBuilder {
         Ok(())
     }
 
+    /// Forgets the episode in progress: the next observation starts afresh (a `Start` at
+    /// step 0, else a `Gap`), as after a pause in which observations were not fed.
+    pub fn forget(&mut self) {
+        self.prev = None;
+    }
+
     /// Feeds the next observation.
     ///
     /// # Errors

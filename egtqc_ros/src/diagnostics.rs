@@ -20,10 +20,15 @@ pub fn status(
     }
 }
 
-/// An array stamped now.
+/// An array stamped now (wall time).
 pub fn array(status: Vec<DiagnosticStatus>) -> DiagnosticArray {
+    array_at(Time::now(), status)
+}
+
+/// An array stamped `stamp` (the node's clock, simulated time included).
+pub fn array_at(stamp: Time, status: Vec<DiagnosticStatus>) -> DiagnosticArray {
     DiagnosticArray {
-        header: Header::new(Time::now(), ""),
+        header: Header::new(stamp, ""),
         status,
     }
 }

@@ -6,7 +6,10 @@
 //!   remapped), with typed publishers, subscriptions and servers for [`egtqc_msgs`] types;
 //! - [`qos`]: the profiles the topics use;
 //! - [`params`]: typed access to declared parameters that `ros2 param` can change;
+//! - [`clock`]: the node's clock, wall or simulated (`use_sim_time`, fed by `/clock`);
 //! - [`diagnostics`]: `diagnostic_msgs/DiagnosticArray` building;
+//! - [`lifecycle`]: managed nodes (rcl_lifecycle's state machine, the `lifecycle_msgs`
+//!   services and `~/transition_event`);
 //! - [`recording`]: the session bag of `--record DIR`, over `egtqc_bag`'s recorder;
 //! - [`stop`]: SIGINT/SIGTERM and `--duration` as one stop condition;
 //! - [`cli`], [`setup`], [`topics`], [`throttle`]: the flags, `--ros-args`, names and
@@ -15,8 +18,10 @@
 #![warn(missing_docs)]
 
 pub mod cli;
+pub mod clock;
 pub mod context;
 pub mod diagnostics;
+pub mod lifecycle;
 pub mod node;
 pub mod params;
 pub mod qos;

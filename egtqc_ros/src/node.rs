@@ -6,7 +6,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -84,6 +84,19 @@ pub struct RosNode {
     name: NodeName,
     remaps: Vec<(String, String)>,
     changes: Receiver<ParamChange>,
+    locks: Locks,
+}
+
+/// Parameters that refuse every change for now, each with the reason the caller sees (a
+/// managed node's `checkpoint` while one is loaded, say).
+type Locks = Arc<Mutex<Vec<(String, String)>>>;
+
+fn lock_reason(locks: &Locks, name: &str) -> Option<String> {
+    let locks = locks.lock().unwrap_or_else(PoisonError::into_inner);
+    locks
+        .iter()
+        .find(|(n, _)| n == name)
+        .map(|(_, reason)| reason.clone())
 }
 
 /// Node options with the declared parameters, their validator and a set action that reports
@@ -93,6 +106,7 @@ pub struct RosNode {
 fn node_options(
     params: &[ParamSpec],
     created: &Arc<AtomicBool>,
+    locks: &Locks,
     changes: Sender<ParamChange>,
 ) -> NodeOptions {
     let mut options = NodeOptions::new()
@@ -103,9 +117,13 @@ fn node_options(
     }
     let specs = params.to_vec();
     let created_in_validator = Arc::clone(created);
+    let locks = Arc::clone(locks);
     options = options.parameter_validator(Box::new(move |name, value| {
         match specs.iter().find(|p| p.name == name) {
             Some(_) if !created_in_validator.load(Ordering::Acquire) => Ok(()),
+            Some(_) if lock_reason(&locks, name).is_some() => {
+                Err(lock_reason(&locks, name).unwrap_or_default())
+            }
             Some(spec) => spec.validate(value),
             None => Err(format!("parameter `{name}` is not declared")),
         }
@@ -136,7 +154,8 @@ impl RosNode {
         })?;
         let created = Arc::new(AtomicBool::new(false));
         let (tx, changes) = mpsc::channel();
-        let options = node_options(&setup.params, &created, tx);
+        let locks = Locks::default();
+        let options = node_options(&setup.params, &created, &locks, tx);
         let node = context
             .new_node(name.clone(), options)
             .map_err(|e| RosError::Node {
@@ -160,7 +179,22 @@ impl RosNode {
             name,
             remaps,
             changes,
+            locks,
         })
+    }
+
+    /// Makes parameter `name` refuse every change (from `ros2 param set` and from the node
+    /// itself) with `reason`, until [`RosNode::unlock_parameter`].
+    pub fn lock_parameter(&self, name: &str, reason: &str) {
+        let mut locks = self.locks.lock().unwrap_or_else(PoisonError::into_inner);
+        locks.retain(|(n, _)| n != name);
+        locks.push((name.to_string(), reason.to_string()));
+    }
+
+    /// Lets parameter `name` change again (within its declaration).
+    pub fn unlock_parameter(&self, name: &str) {
+        let mut locks = self.locks.lock().unwrap_or_else(PoisonError::into_inner);
+        locks.retain(|(n, _)| n != name);
     }
 
     /// The parameter changes accepted since the last call, oldest first (never blocks).
@@ -410,6 +444,15 @@ mod tests {
         n.set_parameter("flag", ParameterValue::Boolean(true))
             .unwrap();
         assert!(n.set_parameter("flag", ParameterValue::Integer(1)).is_err());
+        entities
+            .node
+            .lock_parameter("flag", "read-only while configured");
+        let refused = n.set_parameter("flag", ParameterValue::Boolean(false));
+        assert!(
+            format!("{refused:?}").contains("read-only while configured"),
+            "{refused:?}"
+        );
+        entities.node.unlock_parameter("flag");
         assert_eq!(
             entities.node.parameter_changes(),
             [ParamChange {

@@ -106,14 +106,27 @@ impl Recording {
     /// [`RecordingError::Topic`]: a type without a shipped definition, a duplicate topic, or
     /// a writer that stopped.
     pub fn topic<T: RosType>(&self, name: &str) -> Result<BagTopic<T>, RecordingError> {
-        let id = self
-            .recorder
-            .add_topic::<T>(name, QosSummary::default())
-            .map_err(|source| RecordingError::Topic {
-                dir: self.folder.clone(),
-                topic: name.to_string(),
-                source: Box::new(source),
-            })?;
+        self.topic_with_qos(name, QosSummary::default())
+    }
+
+    /// [`Recording::topic`] with the QoS the topic is published with (e.g.
+    /// [`QosSummary::latched`]), so that `ros2 bag play` offers it the same way.
+    ///
+    /// # Errors
+    /// As [`Recording::topic`].
+    pub fn topic_with_qos<T: RosType>(
+        &self,
+        name: &str,
+        qos: QosSummary,
+    ) -> Result<BagTopic<T>, RecordingError> {
+        let id =
+            self.recorder
+                .add_topic::<T>(name, qos)
+                .map_err(|source| RecordingError::Topic {
+                    dir: self.folder.clone(),
+                    topic: name.to_string(),
+                    source: Box::new(source),
+                })?;
         Ok(BagTopic {
             id,
             _msg: PhantomData,

@@ -12,7 +12,7 @@ use crate::shell;
 pub struct NodeCommand {
     /// The label of its output lines: the node name, else the executable name.
     pub label: String,
-    /// The `pkg:` of the entry; informational only, executables are not looked up by package.
+    /// The `pkg:` of the entry: where the executable is looked for first ([`ExecSearch`]).
     pub pkg: String,
     /// The `exec:` of the entry after substitution, as it was searched for.
     pub exec: String,
@@ -71,18 +71,29 @@ pub fn ros_args(
     out
 }
 
-/// Where executables are looked for: first the folders in `first` (the running launcher's
-/// own folder, so a `cargo build` target dir works without installing), then `PATH`.
+/// Where executables are looked for, in order:
+///
+/// 1. like `ros2 launch` with a sourced colcon install: `<prefix>/lib/<pkg>/<exec>`, where
+///    `<prefix>` is the first of `ament_prefixes` (`AMENT_PREFIX_PATH`) whose ament index
+///    registers `pkg` (`share/ament_index/resource_index/packages/<pkg>`);
+/// 2. the folders in `first` (the running launcher's own folder, so a `cargo build` target
+///    dir works without installing);
+/// 3. `PATH`.
+///
+/// Unlike `ros2 launch`, an executable missing from its package's prefix is then looked for
+/// in 2 and 3 rather than failing, so a workspace build and an install work alike.
 #[derive(Debug, Clone, Default)]
 pub struct ExecSearch {
-    /// Folders searched before `PATH`, in order.
+    /// Install prefixes searched first for `lib/<pkg>/<exec>`, in order; `AMENT_PREFIX_PATH`.
+    pub ament_prefixes: Vec<PathBuf>,
+    /// Folders searched next, in order.
     pub first: Vec<PathBuf>,
-    /// A `PATH`-style list of folders searched next; `None` searches only `first`.
+    /// A `PATH`-style list of folders searched last; `None` searches only the folders above.
     pub path: Option<OsString>,
 }
 
 impl ExecSearch {
-    /// The running binary's folder, then the process `PATH`.
+    /// `AMENT_PREFIX_PATH`, then the running binary's folder, then the process `PATH`.
     pub fn from_env() -> Self {
         let first = std::env::current_exe()
             .ok()
@@ -90,12 +101,15 @@ impl ExecSearch {
             .into_iter()
             .collect();
         ExecSearch {
+            ament_prefixes: std::env::var_os("AMENT_PREFIX_PATH")
+                .map(|v| ament_prefixes(&v))
+                .unwrap_or_default(),
             first,
             path: std::env::var_os("PATH"),
         }
     }
 
-    /// The folders searched, in order.
+    /// The folders searched for a bare name after the package prefixes, in order.
     pub fn dirs(&self) -> Vec<PathBuf> {
         let mut dirs = self.first.clone();
         if let Some(path) = &self.path {
@@ -104,7 +118,8 @@ impl ExecSearch {
         dirs
     }
 
-    /// Finds `exec`; a name with a `/` is a path and is taken as it is.
+    /// Finds `exec` without a package: a name with a `/` is a path and is taken as it is,
+    /// else the first executable of that name in [`dirs`](Self::dirs).
     pub fn find(&self, exec: &str) -> Option<PathBuf> {
         if exec.contains('/') {
             let p = PathBuf::from(exec);
@@ -116,9 +131,49 @@ impl ExecSearch {
             .find(|p| is_executable(p))
     }
 
+    /// Finds the `exec` of package `pkg`, as a launch file's node entry names it:
+    /// `<prefix>/lib/<pkg>/<exec>` of [`package_prefix`](Self::package_prefix) first, then
+    /// [`find`](Self::find).
+    pub fn find_node(&self, pkg: &str, exec: &str) -> Option<PathBuf> {
+        if !exec.contains('/') && is_plain_name(exec) {
+            if let Some(prefix) = self.package_prefix(pkg) {
+                let p = prefix.join("lib").join(pkg).join(exec);
+                if is_executable(&p) {
+                    return Some(p);
+                }
+            }
+        }
+        self.find(exec)
+    }
+
+    /// The first of [`ament_prefixes`](Self::ament_prefixes) whose ament index registers
+    /// `pkg`, as `ament_index_python.get_package_prefix` answers; `None` for a name that is
+    /// no package name (empty, or with a path separator).
+    pub fn package_prefix(&self, pkg: &str) -> Option<&Path> {
+        if !is_plain_name(pkg) {
+            return None;
+        }
+        self.ament_prefixes
+            .iter()
+            .find(|prefix| {
+                prefix
+                    .join("share/ament_index/resource_index/packages")
+                    .join(pkg)
+                    .is_file()
+            })
+            .map(PathBuf::as_path)
+    }
+
     /// A short description of the search, for "not found" errors.
     pub fn describe(&self) -> String {
-        let mut parts: Vec<String> = self.first.iter().map(|d| d.display().to_string()).collect();
+        let mut parts = Vec::new();
+        if !self.ament_prefixes.is_empty() {
+            parts.push(format!(
+                "lib/<pkg>/ of the {} AMENT_PREFIX_PATH prefix(es)",
+                self.ament_prefixes.len()
+            ));
+        }
+        parts.extend(self.first.iter().map(|d| d.display().to_string()));
         if self.path.is_some() {
             parts.push("PATH".into());
         }
@@ -128,6 +183,20 @@ impl ExecSearch {
             parts.join(", ")
         }
     }
+}
+
+/// The prefixes of an `AMENT_PREFIX_PATH` value, empty entries dropped (a leading or
+/// doubled `:` is common when the variable is built up by scripts).
+pub fn ament_prefixes(value: &std::ffi::OsStr) -> Vec<PathBuf> {
+    std::env::split_paths(value)
+        .filter(|p| !p.as_os_str().is_empty())
+        .collect()
+}
+
+/// A package or executable name that is one path component: not empty, no separator, not
+/// `.` or `..`, so joining it cannot leave the prefix.
+fn is_plain_name(name: &str) -> bool {
+    !name.is_empty() && name != "." && name != ".." && !name.contains(['/', '\\', '\0'])
 }
 
 fn is_executable(path: &Path) -> bool {
@@ -180,6 +249,7 @@ mod tests {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&tool, std::fs::Permissions::from_mode(0o755)).unwrap();
         let search = ExecSearch {
+            ament_prefixes: Vec::new(),
             first: vec![dir.to_path_buf()],
             path: Some("/bin:/usr/bin".into()),
         };
@@ -188,6 +258,110 @@ mod tests {
         assert_eq!(search.find("plainfile"), None, "not executable");
         assert_eq!(search.find("no-such-program-egtqc"), None);
         assert_eq!(search.find(tool.to_str().unwrap()), Some(tool));
+    }
+
+    /// `<root>/<name>`: a fake install prefix registering `pkg` in its ament index, with an
+    /// executable `lib/<pkg>/<exec>` (when `exec` is given).
+    fn fake_prefix(root: &Path, name: &str, pkg: &str, exec: Option<&str>) -> PathBuf {
+        use std::os::unix::fs::PermissionsExt;
+        let prefix = root.join(name);
+        let index = prefix.join("share/ament_index/resource_index/packages");
+        std::fs::create_dir_all(&index).unwrap();
+        std::fs::write(index.join(pkg), "").unwrap();
+        if let Some(exec) = exec {
+            let lib = prefix.join("lib").join(pkg);
+            std::fs::create_dir_all(&lib).unwrap();
+            std::fs::write(lib.join(exec), "#!/bin/sh\n").unwrap();
+            std::fs::set_permissions(lib.join(exec), std::fs::Permissions::from_mode(0o755))
+                .unwrap();
+        }
+        prefix
+    }
+
+    #[test]
+    fn finds_node_executables_in_ament_prefixes_first() {
+        use std::os::unix::fs::PermissionsExt;
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path();
+        let overlay = fake_prefix(root, "overlay", "demo_pkg", Some("node"));
+        let underlay = fake_prefix(root, "underlay", "demo_pkg", Some("node"));
+        // Registered, but without this executable: the package's prefix has no `tool`.
+        fake_prefix(root, "overlay", "empty_pkg", None);
+        // lib/<pkg>/<exec> without the index marker is no package prefix.
+        let unregistered = root.join("unregistered/lib/ghost_pkg");
+        std::fs::create_dir_all(&unregistered).unwrap();
+        std::fs::write(unregistered.join("node"), "#!/bin/sh\n").unwrap();
+        std::fs::set_permissions(
+            unregistered.join("node"),
+            std::fs::Permissions::from_mode(0o755),
+        )
+        .unwrap();
+        let bin = root.join("bin");
+        std::fs::create_dir_all(&bin).unwrap();
+        for name in ["node", "tool"] {
+            std::fs::write(bin.join(name), "#!/bin/sh\n").unwrap();
+            std::fs::set_permissions(bin.join(name), std::fs::Permissions::from_mode(0o755))
+                .unwrap();
+        }
+
+        let value =
+            std::env::join_paths([&overlay, &underlay, &root.join("unregistered")]).unwrap();
+        let search = ExecSearch {
+            ament_prefixes: ament_prefixes(&value),
+            first: vec![bin.clone()],
+            path: None,
+        };
+        // The first prefix that registers the package wins, as get_package_prefix answers.
+        assert_eq!(search.package_prefix("demo_pkg"), Some(overlay.as_path()));
+        assert_eq!(
+            search.find_node("demo_pkg", "node"),
+            Some(overlay.join("lib/demo_pkg/node"))
+        );
+        let reversed = ExecSearch {
+            ament_prefixes: vec![underlay.clone(), overlay.clone()],
+            ..search.clone()
+        };
+        assert_eq!(
+            reversed.find_node("demo_pkg", "node"),
+            Some(underlay.join("lib/demo_pkg/node"))
+        );
+        // Not found through the package: what was searched before, in order.
+        assert_eq!(
+            search.find_node("empty_pkg", "tool"),
+            Some(bin.join("tool"))
+        );
+        assert_eq!(
+            search.find_node("ghost_pkg", "node"),
+            Some(bin.join("node"))
+        );
+        assert_eq!(search.package_prefix("ghost_pkg"), None);
+        assert_eq!(search.find_node("demo_pkg", "tool"), Some(bin.join("tool")));
+        assert_eq!(search.find_node("demo_pkg", "missing"), None);
+        // Names that would leave the prefix are never joined onto it.
+        assert_eq!(search.package_prefix(".."), None);
+        assert_eq!(search.package_prefix("a/b"), None);
+        assert_eq!(search.find_node("..", "node"), Some(bin.join("node")));
+        let path = overlay.join("lib/demo_pkg/node");
+        assert_eq!(search.find_node("x", path.to_str().unwrap()), Some(path));
+        // Without prefixes the search is what `find` does.
+        let plain = ExecSearch {
+            ament_prefixes: Vec::new(),
+            ..search.clone()
+        };
+        assert_eq!(plain.find_node("demo_pkg", "node"), Some(bin.join("node")));
+        assert!(search
+            .describe()
+            .starts_with("lib/<pkg>/ of the 3 AMENT_PREFIX_PATH"));
+        assert!(!plain.describe().contains("AMENT_PREFIX_PATH"));
+    }
+
+    #[test]
+    fn ament_prefix_path_drops_empty_entries() {
+        assert_eq!(
+            ament_prefixes(std::ffi::OsStr::new(":/opt/a::/opt/b:")),
+            [PathBuf::from("/opt/a"), PathBuf::from("/opt/b")]
+        );
+        assert!(ament_prefixes(std::ffi::OsStr::new("")).is_empty());
     }
 
     #[test]

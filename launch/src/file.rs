@@ -75,7 +75,7 @@ pub struct ParamDecl {
 /// `node: {...}`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NodeDecl {
-    /// The `pkg:` field; kept for display, not used to find the executable.
+    /// The `pkg:` field: where the executable is looked for first (`<prefix>/lib/<pkg>/`).
     pub pkg: String,
     /// The `exec:` field: the executable's name (searched for) or a path.
     pub exec: String,

@@ -210,7 +210,8 @@ impl Resolver<'_> {
         let name = n.name.as_deref().map(|t| sub(t, n.line)).transpose()?;
         let label = name.clone().unwrap_or_else(|| exec.clone());
         let namespace = n.namespace.as_deref().map(|t| sub(t, n.line)).transpose()?;
-        let program = match self.options.search.find(&exec) {
+        let pkg = sub(&n.pkg, n.line)?;
+        let program = match self.options.search.find_node(&pkg, &exec) {
             Some(p) => p,
             None => {
                 self.missing.push(LaunchError::ExecutableNotFound {
@@ -272,7 +273,7 @@ impl Resolver<'_> {
         };
         Ok(NodeCommand {
             label,
-            pkg: sub(&n.pkg, n.line)?,
+            pkg,
             exec,
             program,
             args,

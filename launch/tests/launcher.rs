@@ -51,10 +51,13 @@ fn node(name: &str, script: &str, extra: &str) -> String {
     )
 }
 
-/// Starts the launcher; its stdout lines arrive on the receiver.
+/// Starts the launcher; its stdout lines arrive on the receiver. Without the caller's
+/// `AMENT_PREFIX_PATH`: a sourced colcon install of this repository would otherwise resolve
+/// `pkg: sim_bridge` to its `lib/sim_bridge/sim_bridge` instead of the binaries built here.
 fn start(args: &[&str]) -> (Child, Receiver<String>) {
     let mut child = Command::new(LAUNCHER)
         .args(args)
+        .env_remove("AMENT_PREFIX_PATH")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -352,6 +355,7 @@ fn dry_run_prints_resolved_command_lines() {
         "duration:=30",
         "realtime:=false",
         "updates_per_step:=4",
+        "use_sim_time:=true",
     ]);
     let (code, lines, stderr) = finish(child, rx, Vec::new(), Duration::from_secs(10));
     assert_eq!(code, 0, "{stderr}");
@@ -366,10 +370,12 @@ fn dry_run_prints_resolved_command_lines() {
         lines,
         [
             "[sim_bridge] sim_bridge --task dmc:walker-walk --record /tmp/rec --duration 30 \
-             --ros-args -r __node:=sim_bridge -p realtime:=false",
+             --ros-args -r __node:=sim_bridge -p realtime:=false -p autostart:=true \
+             -p use_sim_time:=true",
             "[egtqc_policy] egtqc_node --task dmc:walker-walk --checkpoint 'runs/a b/ckpt' \
              --record /tmp/rec --duration 30 --ros-args -r __node:=egtqc_policy \
-             -p learning:=true -p deterministic:=false -p updates_per_step:=4",
+             -p learning:=true -p deterministic:=false -p updates_per_step:=4 \
+             -p autostart:=true -p use_sim_time:=true",
         ]
     );
 }
@@ -492,6 +498,7 @@ fn includes_see_parent_args_and_their_own() {
     );
     let options = ResolveOptions {
         search: ExecSearch {
+            ament_prefixes: Vec::new(),
             first: Vec::new(),
             path: Some("/bin:/usr/bin".into()),
         },

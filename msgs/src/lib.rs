@@ -109,3 +109,8 @@ ros_types! {
     GetActionRequest => "egtqc_msgs/srv/GetAction_Request",
     GetActionResponse => "egtqc_msgs/srv/GetAction_Response",
 }
+
+// Declared after `ros_types!` (macro_rules are in scope only below their definition), so the
+// module lists its own types.
+pub mod lifecycle;
+pub mod scene;

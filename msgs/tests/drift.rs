@@ -2,6 +2,15 @@
 //! same wire types. serde-reflection traces each struct; the definitions are parsed from the
 //! `.msg`/`.srv` files the ROS 2 generators also read.
 
+use egtqc_msgs::lifecycle::{
+    ChangeStateRequest, ChangeStateResponse, GetAvailableStatesRequest, GetAvailableStatesResponse,
+    GetAvailableTransitionsRequest, GetAvailableTransitionsResponse, GetStateRequest,
+    GetStateResponse, State, Transition, TransitionDescription, TransitionEvent,
+};
+use egtqc_msgs::scene::{
+    ColorRGBA, CompressedImage, Duration, Marker, MarkerArray, MeshFile, Point, Pose, Quaternion,
+    TFMessage, Transform, TransformStamped, UVCoordinate, Vector3,
+};
 use egtqc_msgs::*;
 use serde_reflection::{ContainerFormat, Format, Tracer, TracerConfig};
 
@@ -25,6 +34,44 @@ const TYPES: &[(&str, &str)] = &[
     ("LearnerStatus", LearnerStatus::TYPE_NAME),
     ("GetActionRequest", GetActionRequest::TYPE_NAME),
     ("GetActionResponse", GetActionResponse::TYPE_NAME),
+    ("State", State::TYPE_NAME),
+    ("Transition", Transition::TYPE_NAME),
+    ("TransitionDescription", TransitionDescription::TYPE_NAME),
+    ("TransitionEvent", TransitionEvent::TYPE_NAME),
+    ("ChangeStateRequest", ChangeStateRequest::TYPE_NAME),
+    ("ChangeStateResponse", ChangeStateResponse::TYPE_NAME),
+    ("GetStateRequest", GetStateRequest::TYPE_NAME),
+    ("GetStateResponse", GetStateResponse::TYPE_NAME),
+    (
+        "GetAvailableStatesRequest",
+        GetAvailableStatesRequest::TYPE_NAME,
+    ),
+    (
+        "GetAvailableStatesResponse",
+        GetAvailableStatesResponse::TYPE_NAME,
+    ),
+    (
+        "GetAvailableTransitionsRequest",
+        GetAvailableTransitionsRequest::TYPE_NAME,
+    ),
+    (
+        "GetAvailableTransitionsResponse",
+        GetAvailableTransitionsResponse::TYPE_NAME,
+    ),
+    ("Duration", Duration::TYPE_NAME),
+    ("Vector3", Vector3::TYPE_NAME),
+    ("Point", Point::TYPE_NAME),
+    ("Quaternion", Quaternion::TYPE_NAME),
+    ("Pose", Pose::TYPE_NAME),
+    ("Transform", Transform::TYPE_NAME),
+    ("TransformStamped", TransformStamped::TYPE_NAME),
+    ("TFMessage", TFMessage::TYPE_NAME),
+    ("ColorRGBA", ColorRGBA::TYPE_NAME),
+    ("CompressedImage", CompressedImage::TYPE_NAME),
+    ("UVCoordinate", UVCoordinate::TYPE_NAME),
+    ("MeshFile", MeshFile::TYPE_NAME),
+    ("Marker", Marker::TYPE_NAME),
+    ("MarkerArray", MarkerArray::TYPE_NAME),
 ];
 
 fn ros_name(rust: &str) -> &'static str {
@@ -92,7 +139,33 @@ fn trace_all() -> serde_reflection::Registry {
         Observation,
         LearnerStatus,
         GetActionRequest,
-        GetActionResponse
+        GetActionResponse,
+        State,
+        Transition,
+        TransitionDescription,
+        TransitionEvent,
+        ChangeStateRequest,
+        ChangeStateResponse,
+        GetStateRequest,
+        GetStateResponse,
+        GetAvailableStatesRequest,
+        GetAvailableStatesResponse,
+        GetAvailableTransitionsRequest,
+        GetAvailableTransitionsResponse,
+        Duration,
+        Vector3,
+        Point,
+        Quaternion,
+        Pose,
+        Transform,
+        TransformStamped,
+        TFMessage,
+        ColorRGBA,
+        CompressedImage,
+        UVCoordinate,
+        MeshFile,
+        Marker,
+        MarkerArray
     );
     tracer.registry().expect("complete registry")
 }

@@ -1,11 +1,13 @@
 //! sim_bridge: a MuJoCo task behind the topics a robot driver offers.
 //!
 //! The simulator side has no I/O, so its behaviour is tested without DDS:
+//! - [`managed`]: the lifecycle callbacks (`configure` builds the task, `activate` steps);
 //! - [`bridge`]: commands in (validated, clipped, watchdog), observations, joint states and
 //!   clock out, episodes rolled over;
 //! - [`pacing`]: when to step (real time at a factor, or lockstep with the controller);
 //! - [`params`]: the bridge's parameters as one typed value;
 //! - [`report`]: `/diagnostics` and the exit summary;
+//! - [`scene`]: `/tf` and the scene's markers (a robot you can see in RViz or Foxglove);
 //! - [`timing`]: the real-time loop's lateness.
 //!
 //! [`node`] is the thin DDS shell around them.
@@ -13,8 +15,10 @@
 #![warn(missing_docs)]
 
 pub mod bridge;
+pub mod managed;
 pub mod node;
 pub mod pacing;
 pub mod params;
 pub mod report;
+pub mod scene;
 pub mod timing;

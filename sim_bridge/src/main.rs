@@ -3,7 +3,7 @@
 //! ```text
 //! sim_bridge --task fetch:reach [--fast] [--seed N] [--dynamics KEY=VALUE,...]
 //!            [--record DIR] [--duration S] [--network loopback|all|IP,...]
-//!            [--ros-args -p realtime:=false ...]
+//!            [--ros-args -p realtime:=false -p autostart:=false -p use_sim_time:=true ...]
 //! ```
 
 use std::process::ExitCode;
@@ -18,9 +18,26 @@ use egtqc_tasks::dynamics::Dynamics;
 use sim_bridge::node::{parameters, run, BridgeOptions};
 use sim_bridge::params::BridgeParams;
 
+/// What `--help` adds after the options: the lifecycle and the ROS parameters, which clap
+/// does not see (they come after `--ros-args`).
+const AFTER_HELP: &str = "\
+A managed (lifecycle) node: ~/change_state, ~/get_state, ~/get_available_states,
+~/get_available_transitions, ~/get_transition_graph and ~/transition_event (lifecycle_msgs).
+`configure` builds the task, `activate` steps and publishes, `deactivate` stops stepping,
+`cleanup` drops the task. A failed `configure` is reported on /diagnostics and leaves the node
+up, unconfigured (at start with autostart, it stops the node with the error instead).
+
+ROS parameters (--ros-args -p NAME:=VALUE, or `ros2 param set`):
+  realtime            true: step at the task's control period; false: lockstep (as --fast)
+  real_time_factor    simulated seconds per wall second in real time
+  command_timeout     seconds without a command before zeros are applied
+  dynamics            the shift (as --dynamics); read-only once running
+  autostart           true (default): configure and activate at start; false: wait unconfigured
+  use_sim_time        true: stamp /diagnostics and lifecycle events with the simulated time";
+
 /// ROS 2 node that runs a MuJoCo task and stands in for the robot.
 #[derive(Parser, Debug)]
-#[command(name = "sim_bridge", version)]
+#[command(name = "sim_bridge", version, after_help = AFTER_HELP)]
 struct Cli {
     /// Task to simulate (`egtqc env list`).
     #[arg(long, default_value = "fetch:reach")]
@@ -75,4 +92,17 @@ fn real_main() -> Result<()> {
     let summary = run(&opts, setup)?;
     println!("{}", summary.to_json());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_help_names_every_parameter() {
+        for spec in parameters(true, &Dynamics::default()) {
+            let line = format!("\n  {}", spec.name);
+            assert!(AFTER_HELP.contains(&line), "{} is not in --help", spec.name);
+        }
+    }
 }

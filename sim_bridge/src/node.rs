@@ -7,28 +7,34 @@
 //! writer while its event loop still runs.
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
+use egtqc_bag::QosSummary;
 use egtqc_core::env::{Env, EnvError};
+use egtqc_msgs::scene::{MarkerArray, TFMessage};
 use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
     Clock, DiagnosticArray, Float64MultiArray, JointState, Observation, TriggerRequest,
     TriggerResponse,
 };
+use egtqc_ros::clock::{NodeClock, USE_SIM_TIME};
+use egtqc_ros::lifecycle::{self, LifecycleServer};
 use egtqc_ros::params::{ParamSpec, TypedParams};
-use egtqc_ros::qos::{control_loop_profile, default_profile};
+use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
 use egtqc_ros::{
-    open_context, topics, BagTopic, Network, NodeSetup, Recording, RecordingError, RosError,
-    RosNode, Stop, Throttle,
+    diagnostics, open_context, topics, BagTopic, Network, NodeSetup, Recording, RecordingError,
+    RosError, RosNode, Stop, Throttle,
 };
 use egtqc_tasks::dynamics::{make_shifted, Dynamics, ShiftError};
 use ros2_client::{Publisher, Server, Subscription};
 use thiserror::Error;
 
 use crate::bridge::Bridge;
-use crate::pacing::{Demand, Pacer};
+use crate::managed::{Managed, Sim};
+use crate::pacing::Demand;
 use crate::params::{self, BridgeParams};
 use crate::report::{diagnostics_message, RunSummary};
+use crate::scene::{SceneFeed, MARKERS_TOPIC, TF_TOPIC};
 
 /// How the bridge is started.
 #[derive(Clone, Debug)]
@@ -85,6 +91,9 @@ pub enum BridgeError {
     /// The session bag.
     #[error(transparent)]
     Recording(#[from] RecordingError),
+    /// `autostart` could not activate the bridge.
+    #[error("autostart could not activate sim_bridge")]
+    Activate,
 }
 
 /// The parameters `ros2 param` sees, with their defaults (see [`BridgeParams::declare`]).
@@ -114,7 +123,9 @@ pub fn make_task(task: &str, dynamics: &Dynamics) -> Result<Box<dyn Env>, Bridge
 /// Runs the bridge until SIGINT/SIGTERM or the end of `opts.duration`.
 ///
 /// The task is built with the `dynamics` parameter's shift (read-only from here on, see
-/// [`params::freeze`]).
+/// [`params::freeze`]). With `autostart` (the default) it is built before DDS starts, so a
+/// bad task stops the bridge with its error as before, and the node configures and
+/// activates itself; without, it waits in `unconfigured` for a lifecycle manager.
 ///
 /// # Errors
 /// [`BridgeError`]: the task, the dynamics, the DDS entities, a bad parameter or the bag.
@@ -122,64 +133,88 @@ pub fn run(opts: &BridgeOptions, mut setup: NodeSetup) -> Result<RunSummary, Bri
     let mut params = BridgeParams::from_specs(&setup.params)?;
     params::freeze(&mut setup.params);
     let dynamics = params.dynamics;
-    let env = make_task(&opts.task, &dynamics)?;
-    let mut bridge = Bridge::new(env, opts.seed);
-    let seconds = bridge.env().control_timestep();
-    let period = Duration::try_from_secs_f64(seconds)
-        .ok()
-        .filter(|p| !p.is_zero())
-        .ok_or_else(|| BridgeError::Period {
-            task: opts.task.clone(),
-            seconds,
-        })?;
+    let mut managed = Managed::new(&opts.task, opts.seed, dynamics, Instant::now());
+    if params.autostart {
+        managed.preload(Instant::now())?;
+    }
     let stop = Stop::install(opts.duration)?;
     // Declared before the shell: the participant outlives the entities (see the module docs).
     let context = open_context(opts.domain_id, &opts.network)?;
     let mut shell = Shell::create(&context, setup, opts, &dynamics)?;
     tracing::info!(
-        "sim_bridge {} on ROS domain {} ({:?}): task {}, dynamics {}, control period {:.1} ms",
+        "sim_bridge {} on ROS domain {} ({:?}): task {}, dynamics {}{}",
         shell.node.fully_qualified_name(),
         opts.domain_id,
         opts.network,
         opts.task,
         dynamics,
-        period.as_secs_f64() * 1e3
+        if params.autostart {
+            ""
+        } else {
+            "; unconfigured, waiting for a lifecycle `configure`"
+        }
     );
-    let mut pacer = Pacer::new(period, Instant::now());
-    shell.publish_step(&bridge, vec![bridge.observation()]);
+    // The bridge's own clock: with `use_sim_time`, the simulated time it publishes.
+    let mut clock = NodeClock::new(params.use_sim_time);
+    let stamp = |clock: &NodeClock| clock.stamp_nanos(SystemTime::now());
+    if params.autostart
+        && !lifecycle::autostart(&mut shell.lifecycle, &mut managed, || stamp(&clock))
+    {
+        return Err(managed.take_failure().unwrap_or(BridgeError::Activate));
+    }
     while !stop.should_stop() {
         let now = Instant::now();
-        shell.take_commands(&mut bridge, now);
-        shell.serve_resets(&mut bridge);
+        shell.follow_use_sim_time(&mut clock);
+        if let Some(sim_time) = managed.sim_time() {
+            clock.on_clock(sim_time, now);
+        }
+        shell.lifecycle.serve(&mut managed, || stamp(&clock));
         shell.apply_parameter_changes(&mut params);
-        let demand = Demand {
-            fresh_command: bridge.has_fresh_command(),
-            controlled: bridge.counters().commands_accepted > 0,
+        let diagnostics_stamp = clock.stamp(SystemTime::now());
+        let nap = match managed.active_sim() {
+            Some(sim) => shell.active_round(sim, now, &params, &opts.task, diagnostics_stamp),
+            None => {
+                shell.idle();
+                if managed.report_mut().due(now) {
+                    let state = shell.lifecycle.state();
+                    let status = managed.report_mut().status(state);
+                    shell.publish_diagnostics(diagnostics::array_at(
+                        diagnostics_stamp,
+                        vec![status],
+                    ));
+                }
+                IDLE_NAP
+            }
         };
-        if pacer.due(now, &params, demand) {
-            shell.step(&mut bridge, now, params.command_timeout);
-        }
-        if pacer.diagnostics_due(now) {
-            let array = diagnostics_message(
-                &bridge,
-                &opts.task,
-                pacer.timing(),
-                shell.failures,
-                params.realtime,
-                &dynamics,
-            );
-            shell.publish_diagnostics(array);
-        }
-        std::thread::sleep(pacer.nap(Instant::now(), &params));
+        std::thread::sleep(nap);
     }
     let failures = shell.failures;
     let recorded = shell.close()?;
-    Ok(RunSummary::new(
-        &bridge,
-        failures,
-        pacer.timing(),
-        recorded.as_ref(),
-    ))
+    let mut summary = managed.finish();
+    summary.publish_failures = failures;
+    summary.recorded_messages = recorded.as_ref().map_or(0, |s| s.bag.message_count);
+    summary.recording_dropped = recorded.as_ref().map_or(0, |s| s.dropped);
+    Ok(summary)
+}
+
+/// How long the loop sleeps between looks while the bridge is not stepping.
+const IDLE_NAP: Duration = Duration::from_millis(10);
+
+/// The scene of `task` for `/tf` and the markers; `None` (logged) when it has none or its
+/// model does not load here, and the bridge runs without them. A task without a MuJoCo model
+/// (Pendulum) is a normal run, so that is info, not a warning: a clean demo prints no WARN.
+fn scene_feed(task: &str) -> Option<SceneFeed> {
+    match SceneFeed::for_task(task) {
+        Ok(Some(feed)) => Some(feed),
+        Ok(None) => {
+            tracing::info!("task {task} has no MuJoCo model: no /tf or scene markers");
+            None
+        }
+        Err(e) => {
+            tracing::warn!("no /tf or markers for task {task}: {e}");
+            None
+        }
+    }
 }
 
 /// The session bag: what the bridge published and the commands it accepted.
@@ -190,6 +225,8 @@ struct BridgeBag {
     clock: BagTopic<Clock>,
     commands: BagTopic<Float64MultiArray>,
     diagnostics: BagTopic<DiagnosticArray>,
+    tf: BagTopic<TFMessage>,
+    markers: BagTopic<MarkerArray>,
 }
 
 impl BridgeBag {
@@ -204,6 +241,8 @@ impl BridgeBag {
             clock: rec.topic(topics::CLOCK)?,
             commands: rec.topic(topics::COMMANDS)?,
             diagnostics: rec.topic(topics::DIAGNOSTICS)?,
+            tf: rec.topic(TF_TOPIC)?,
+            markers: rec.topic_with_qos(MARKERS_TOPIC, QosSummary::latched())?,
             rec,
         })
     }
@@ -217,11 +256,17 @@ struct Shell {
     diagnostics: Publisher<DiagnosticArray>,
     commands: Subscription<Float64MultiArray>,
     reset: Server<TriggerRequest, TriggerResponse>,
+    tf: Publisher<TFMessage>,
+    markers: Publisher<MarkerArray>,
+    /// The task's scene for `/tf` and the markers; `None` without a MuJoCo model.
+    scene: Option<SceneFeed>,
     bag: Option<BridgeBag>,
     /// Publishes that failed.
     failures: u64,
     publish_warn: Throttle,
     command_warn: Throttle,
+    /// The lifecycle services and `~/transition_event`.
+    lifecycle: LifecycleServer,
     node: RosNode,
 }
 
@@ -240,6 +285,9 @@ impl Shell {
             diagnostics: node.publisher(topics::DIAGNOSTICS, default_profile())?,
             commands: node.subscription(topics::COMMANDS, default_profile())?,
             reset: node.server::<Trigger>(topics::RESET, default_profile())?,
+            tf: node.publisher(TF_TOPIC, control_loop_profile())?,
+            markers: node.publisher(MARKERS_TOPIC, latched_profile())?,
+            scene: scene_feed(&opts.task),
             bag: match &opts.record {
                 Some(dir) => Some(BridgeBag::create(
                     &dir.join(topics::SIM_BRIDGE_NODE),
@@ -250,10 +298,76 @@ impl Shell {
             failures: 0,
             publish_warn: Throttle::new(Duration::from_secs(1)),
             command_warn: Throttle::new(Duration::from_secs(1)),
+            lifecycle: LifecycleServer::create(&mut node)?,
             node,
         };
         shell.node.start_spinner()?;
         Ok(shell)
+    }
+
+    /// One round of an active bridge: what `activate` owes, commands, resets, the step when
+    /// due, diagnostics; returns how long to sleep.
+    fn active_round(
+        &mut self,
+        sim: &mut Sim,
+        now: Instant,
+        params: &BridgeParams,
+        task: &str,
+        stamp: egtqc_msgs::Time,
+    ) -> Duration {
+        if std::mem::take(&mut sim.announce) {
+            self.publish_step(&sim.bridge, vec![sim.bridge.observation()]);
+        }
+        self.take_commands(&mut sim.bridge, now);
+        self.serve_resets(&mut sim.bridge);
+        let demand = Demand {
+            fresh_command: sim.bridge.has_fresh_command(),
+            controlled: sim.bridge.counters().commands_accepted > 0,
+        };
+        if sim.pacer.due(now, params, demand) {
+            self.step(&mut sim.bridge, now, params.command_timeout);
+        }
+        if sim.pacer.diagnostics_due(now) {
+            let mut array = diagnostics_message(
+                &sim.bridge,
+                task,
+                sim.pacer.timing(),
+                self.failures,
+                params.realtime,
+                &params.dynamics,
+            );
+            array.header.stamp = stamp;
+            self.publish_diagnostics(array);
+        }
+        sim.pacer.nap(Instant::now(), params)
+    }
+
+    /// Follows `use_sim_time` (ros2-client keeps that parameter to itself: its changes are
+    /// read here rather than announced).
+    fn follow_use_sim_time(&self, clock: &mut NodeClock) {
+        if let Some(ros2_client::ParameterValue::Boolean(on)) =
+            self.node.node().get_parameter(USE_SIM_TIME)
+        {
+            clock.set_use_sim_time(on);
+        }
+    }
+
+    /// Not stepping (unconfigured, inactive or finalized): commands are dropped, resets
+    /// refused with the reason.
+    fn idle(&mut self) {
+        while let Ok(Some(_)) | Err(_) = self.commands.take() {}
+        while let Ok(Some((id, _))) = self.reset.receive_request() {
+            let response = TriggerResponse {
+                success: false,
+                message: format!(
+                    "sim_bridge is {} (lifecycle): activate it to step and reset",
+                    self.lifecycle.state()
+                ),
+            };
+            if let Err(e) = self.reset.send_response(id, response) {
+                tracing::warn!("reset response not sent: {e:?}");
+            }
+        }
     }
 
     /// Every command that arrived, in order (recorded whether or not the bridge takes it).
@@ -339,6 +453,35 @@ impl Shell {
         self.check(r, topics::JOINT_STATES);
         let r = self.clock.publish(clock).map_err(|e| format!("{e:?}"));
         self.check(r, topics::CLOCK);
+        self.publish_scene(bridge, clock.clock);
+    }
+
+    /// `/tf` of the state after a step (stamped like `/clock`), and the markers when due.
+    fn publish_scene(&mut self, bridge: &Bridge, stamp: egtqc_msgs::Time) {
+        let (Some(scene), Some(state)) = (&mut self.scene, bridge.env().snapshot()) else {
+            return;
+        };
+        let out = match scene.update(&state, stamp) {
+            Ok(out) => out,
+            Err(e) => {
+                if let Some(n) = self.publish_warn.allow(Instant::now()) {
+                    tracing::warn!("no /tf for this state ({n} more suppressed): {e}");
+                }
+                return;
+            }
+        };
+        if let Some(bag) = &mut self.bag {
+            bag.rec.record(bag.tf, &out.tf);
+            if let Some(markers) = &out.markers {
+                bag.rec.record(bag.markers, markers);
+            }
+        }
+        let r = self.tf.publish(out.tf).map_err(|e| format!("{e:?}"));
+        self.check(r, TF_TOPIC);
+        if let Some(markers) = out.markers {
+            let r = self.markers.publish(markers).map_err(|e| format!("{e:?}"));
+            self.check(r, MARKERS_TOPIC);
+        }
     }
 
     fn publish_diagnostics(&mut self, array: DiagnosticArray) {

@@ -79,6 +79,14 @@ impl Pacer {
         true
     }
 
+    /// Starts the schedule again at `now` after a pause (lifecycle `deactivate` and
+    /// `activate`): the first tick is due at once and the pause is not counted as lateness.
+    pub fn resume(&mut self, now: Instant) {
+        self.next_tick = now;
+        self.last_step = now;
+        self.next_diagnostics = now;
+    }
+
     /// How long to sleep at `now` before looking for commands again.
     pub fn nap(&self, now: Instant, params: &BridgeParams) -> Duration {
         if params.realtime {
@@ -114,6 +122,15 @@ mod tests {
         fresh_command: false,
         controlled: true,
     };
+
+    impl Demand {
+        fn with_fresh_command(self) -> Self {
+            Self {
+                fresh_command: true,
+                ..self
+            }
+        }
+    }
 
     fn realtime(factor: f64) -> BridgeParams {
         BridgeParams {
@@ -171,6 +188,43 @@ mod tests {
         );
         assert_eq!(p.nap(t0, &params), LOCKSTEP_NAP);
         assert_eq!(p.timing().summary().ticks, 0, "lockstep is not timed");
+    }
+
+    #[test]
+    fn a_resumed_schedule_ticks_at_once_and_does_not_count_the_pause() {
+        let t0 = Instant::now();
+        let mut p = Pacer::new(PERIOD, t0);
+        let params = realtime(1.0);
+        assert!(p.due(t0, &params, IDLE));
+        let back = t0 + Duration::from_secs(30);
+        p.resume(back);
+        assert!(p.diagnostics_due(back), "the state shows at once");
+        assert!(p.due(back, &params, IDLE));
+        assert!(!p.due(back + Duration::from_millis(5), &params, IDLE));
+        let s = p.timing().summary();
+        assert_eq!((s.ticks, s.overruns, s.max_us), (2, 0, 0.0));
+    }
+
+    /// After `activate` the bridge re-announces its observation and, in lockstep, waits for
+    /// the controller's answer: the pause must not count towards the command timeout, or the
+    /// first step would run on the command from before the pause.
+    #[test]
+    fn a_resumed_lockstep_waits_for_the_answer_to_its_announcement() {
+        let t0 = Instant::now();
+        let mut p = Pacer::new(PERIOD, t0);
+        let params = BridgeParams {
+            realtime: false,
+            ..BridgeParams::default()
+        };
+        assert!(p.due(t0, &params, IDLE.with_fresh_command()));
+        let back = t0 + Duration::from_secs(30);
+        p.resume(back);
+        assert!(!p.due(back, &params, IDLE), "no step before the answer");
+        assert!(!p.due(back + params.command_timeout / 2, &params, IDLE));
+        let answered = back + Duration::from_millis(3);
+        assert!(p.due(answered, &params, IDLE.with_fresh_command()));
+        // The timeout still steps a controller that went quiet, counted from the last step.
+        assert!(p.due(answered + params.command_timeout, &params, IDLE));
     }
 
     #[test]

@@ -7,6 +7,8 @@
 
 use std::time::Duration;
 
+use egtqc_ros::clock::USE_SIM_TIME;
+use egtqc_ros::lifecycle::AUTOSTART;
 use egtqc_ros::params::{self, ParamSpec, TypedParams};
 use egtqc_tasks::dynamics::Dynamics;
 use ros2_client::ParameterValue;
@@ -26,6 +28,11 @@ pub struct BridgeParams {
     pub command_timeout: Duration,
     /// The dynamics shift of the simulated task (read-only).
     pub dynamics: Dynamics,
+    /// Configure and activate at start (lifecycle); read-only.
+    pub autostart: bool,
+    /// Stamp `/diagnostics` and lifecycle events with the bridge's own simulated time (the
+    /// time it publishes on `/clock`) instead of the wall clock.
+    pub use_sim_time: bool,
 }
 
 impl Default for BridgeParams {
@@ -35,6 +42,8 @@ impl Default for BridgeParams {
             real_time_factor: 1.0,
             command_timeout: Duration::from_millis(500),
             dynamics: Dynamics::default(),
+            autostart: true,
+            use_sim_time: false,
         }
     }
 }
@@ -55,11 +64,20 @@ fn parse_dynamics(value: &ParameterValue) -> Result<Dynamics, String> {
         .map_err(|e: egtqc_tasks::dynamics::DynamicsError| e.to_string())
 }
 
+/// The `autostart` parameter's check once the node runs: none passes.
+fn autostart_read_only(_: &ParameterValue) -> Result<(), String> {
+    Err("read-only: it applies at start-up only".into())
+}
+
 /// Makes the read-only parameters of `specs` refuse every change: call once the start-up
 /// values (with their `-p` overrides) are read, before the node serves them.
 pub fn freeze(specs: &mut [ParamSpec]) {
-    for spec in specs.iter_mut().filter(|s| s.name == "dynamics") {
-        spec.check = Some(read_only);
+    for spec in specs.iter_mut() {
+        match spec.name {
+            "dynamics" => spec.check = Some(read_only),
+            AUTOSTART => spec.check = Some(autostart_read_only),
+            _ => {}
+        }
     }
 }
 
@@ -82,6 +100,8 @@ impl BridgeParams {
             .with_check(params::duration_secs),
             ParamSpec::new("dynamics", ParameterValue::String(dynamics.to_string()))
                 .with_check(valid_dynamics),
+            ParamSpec::new(AUTOSTART, ParameterValue::Boolean(d.autostart)),
+            ParamSpec::new(USE_SIM_TIME, ParameterValue::Boolean(d.use_sim_time)),
         ]
     }
 
@@ -103,6 +123,8 @@ impl TypedParams for BridgeParams {
             }
             "command_timeout" => self.command_timeout = params::as_duration(value)?,
             "dynamics" => self.dynamics = parse_dynamics(value)?,
+            AUTOSTART => self.autostart = params::as_bool(value)?,
+            USE_SIM_TIME => self.use_sim_time = params::as_bool(value)?,
             other => return Err(format!("`{other}` is not a parameter of sim_bridge")),
         }
         Ok(())
@@ -180,9 +202,14 @@ mod tests {
             .validate(&ParameterValue::String("mass=3".into()))
             .unwrap_err();
         assert!(err.contains("read-only"), "{err}");
+        let autostart = specs.iter().find(|s| s.name == AUTOSTART).unwrap();
+        assert!(autostart
+            .validate(&ParameterValue::Boolean(false))
+            .unwrap_err()
+            .contains("start-up"));
         assert!(specs
             .iter()
-            .filter(|s| s.name != "dynamics")
+            .filter(|s| s.name != "dynamics" && s.name != AUTOSTART)
             .all(|s| s.validate(&s.value).is_ok()));
     }
 }

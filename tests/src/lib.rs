@@ -18,6 +18,8 @@ mod dds;
 mod env;
 pub mod nodes;
 mod peer;
+pub mod raw_dds;
+pub mod victim;
 
 pub use dds::{block_on_timeout, loopback_context, spawn_spinner, test_domain_id, DdsError};
 pub use env::{workspace_root, PeerEnv};

@@ -10,8 +10,9 @@
 //!    learning, `evaluate` the recorded bags.
 //!
 //! Phases 1 and 2 reach `egtqc demo` as `--prior-phase NAME=SECONDS`, so its closing table
-//! and `OUT/timings.json` list all five. Flags are passed through (`--task`,
-//! `--train-steps`, `--online-seconds`, `--reuse`, `--out`, `--seed`, `--launch-file`).
+//! and `OUT/timings.json` list all five. Flags are passed through (`--task`, `--policy`,
+//! `--train-steps`, `--online-seconds`, `--reuse`, `--out`, `--seed`, `--launch-file`);
+//! `--policy zoo/<task>` makes phase 3 `policy` (a trained policy from `zoo/`, no training).
 
 use std::path::Path;
 
@@ -22,8 +23,9 @@ use crate::util::{self, Error, Result};
 pub const PENDULUM_CONFIG: &str = "egtqc_core/configs/pendulum.toml";
 
 /// Flags `egtqc demo` takes (checked here so a typo fails before the build).
-const FLAGS: [&str; 7] = [
+const FLAGS: [&str; 8] = [
     "--task",
+    "--policy",
     "--train-steps",
     "--online-seconds",
     "--reuse",
@@ -48,7 +50,32 @@ pub fn parse(args: &[String]) -> Result<Vec<String>> {
 }
 
 pub fn run_cli(args: &[String]) -> Result<()> {
-    run(&parse(args)?)
+    let args = parse(args)?;
+    if args.iter().any(|a| a == "--help" || a == "-h") {
+        print!("{}", usage());
+        return Ok(());
+    }
+    run(&args)
+}
+
+/// `cargo xtask demo --help`: the demo's entry of `cargo xtask help`, printed at once (asking
+/// for help must not provision and build for minutes first), and where the full flag list is.
+fn usage() -> String {
+    let mut entry = Vec::new();
+    for line in crate::USAGE.lines() {
+        let starts_command = line.starts_with("  ") && !line.starts_with("   ");
+        if starts_command && !entry.is_empty() {
+            break;
+        }
+        if line.starts_with("  demo ") || !entry.is_empty() {
+            entry.push(line);
+        }
+    }
+    format!(
+        "usage: cargo xtask demo [options]\n\n{}\n\nThe options are `egtqc demo`'s, passed \
+         through; once built,\n`target/release/egtqc demo --help` describes each.\n",
+        entry.join("\n")
+    )
 }
 
 /// The packages whose binaries the demo runs: `egtqc`, and the two nodes the launch file
@@ -115,6 +142,8 @@ mod tests {
         assert!(parse(&[]).unwrap().is_empty());
         let a = args(&["--task", "pendulum", "--online-seconds=20", "--reuse"]);
         assert_eq!(parse(&a).unwrap(), a);
+        let a = args(&["--policy", "zoo/fetch-reach", "--online-seconds=30"]);
+        assert_eq!(parse(&a).unwrap(), a);
     }
 
     #[test]
@@ -132,6 +161,16 @@ mod tests {
             .filter_map(|l| l.trim().strip_prefix("exec:"))
         {
             assert!(DEMO_PACKAGES.contains(&exec.trim()), "{exec}");
+        }
+    }
+
+    #[test]
+    fn help_is_the_usage_entry_with_every_flag() {
+        let text = usage();
+        assert!(text.contains("  demo [--task T]"), "{text}");
+        assert!(!text.contains("  bench"), "{text}");
+        for flag in FLAGS {
+            assert!(text.contains(flag), "{flag} missing from\n{text}");
         }
     }
 

@@ -6,11 +6,13 @@
 
 mod bench;
 mod ci;
+mod colcon;
 mod demo;
 mod fuzz;
 mod json;
 mod provision;
 mod ros;
+mod soak;
 mod table;
 mod util;
 
@@ -24,17 +26,20 @@ usage: cargo xtask <command> [options]
 commands:
   provision [--demo | --bench] fill the ignored cache .cache/ (needs python3 with pip): libmujoco
                                3.17.0 and the dm_control / Fetch model assets from PyPI wheels,
-                               the rclpy venv and egtqc_msgs interfaces, the bag-reader venv and
-                               the reference-environment venv (dm_control, gymnasium-robotics);
+                               the rclpy venv and egtqc_msgs interfaces, the colcon venv, the
+                               bag-reader venv and the reference-environment venv (dm_control,
+                               gymnasium-robotics);
                                with --demo only libmujoco and the model assets (what the demo
                                needs); with --bench also the benchmark venv (torch +
                                sb3-contrib, sbx + JAX)
   test                         provision, then cargo fmt --check, clippy -D warnings, build the
                                binaries and cargo test (all --release)
   demo [--task T] [--train-steps N] [--online-seconds S] [--reuse] [--out DIR] [--seed S]
-       [--launch-file F]       in 5 timed phases: provision --demo, build egtqc, egtqc_node and
+       [--launch-file F] [--policy zoo/TASK]
+                               in 5 timed phases: provision --demo, build egtqc, egtqc_node and
                                sim_bridge (release), then `egtqc demo`: train EG-TQC (default
-                               fetch:reach), serve it on ROS 2 with sim_bridge while it keeps
+                               fetch:reach; --policy zoo/TASK: a trained policy of zoo/, no
+                               training), serve it on ROS 2 with sim_bridge while it keeps
                                learning and recording, evaluate the bags; ends with a table of
                                the phase times (also in OUT/timings.json, OUT = runs/demo)
   bench [update|learning|env|ros|bag|all] [--quick]
@@ -50,6 +55,14 @@ commands:
                                plain test run does 10000), then a table of cases, rejections,
                                failures, allocations and time per target (target/fuzz/report.md;
                                failing inputs, minimised, in target/fuzz/failures/)
+  soak [--minutes M] [--task T] [--checkpoint DIR] [--interval S] [--domain D]
+                               sim_bridge in lockstep (realtime:=false, its fastest) with
+                               egtqc_node learning online from DIR (default the zoo's
+                               fetch:reach policy), both recording, for M minutes (default 10);
+                               samples both RSS every S s (default 5), stops them with SIGINT,
+                               checks every published message is in its node's bag and none
+                               was lost; tables in target/soak/report.md and report.json
+                               (bags and logs in target/soak/<UTC stamp>/; not in `test`)
   help                         print this message
 ";
 
@@ -78,6 +91,7 @@ fn dispatch(args: &[String]) -> Result<()> {
         "demo" => demo::run_cli(rest),
         "bench" => bench::run_cli(rest),
         "fuzz" => fuzz::run_cli(rest),
+        "soak" => soak::run_cli(rest),
         "help" | "-h" | "--help" => {
             print!("{USAGE}");
             Ok(())

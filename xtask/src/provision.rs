@@ -21,6 +21,8 @@
 //!
 //! - `.cache/venvs/ros` and `.cache/ros/egtqc_msgs`: rclpy and the egtqc_msgs interfaces, for
 //!   the ROS 2 interop tests (see `ros.rs`).
+//! - `.cache/venvs/colcon` and `COLCON_IGNORE` markers in `.cache/`, the target dir and
+//!   `runs/`: colcon, for `colcon build` of the ROS 2 packages (see `colcon.rs`).
 //! - `.cache/venvs/bag`: the Python bag readers the MCAP tests check our bags with.
 //! - `.cache/venvs/parity`: dm_control and Gymnasium-Robotics on MuJoCo 3.17.0
 //!   (`tools/parity/requirements.txt`), the reference environments the parity tests run.
@@ -150,6 +152,10 @@ pub fn run(parts: impl Into<Parts>) -> Result<()> {
     if parts >= Parts::Tests {
         util::header("provision: ROS 2 peer (rclpy venv, egtqc_msgs interfaces)");
         crate::ros::ensure()?;
+
+        util::header("provision: colcon venv (colcon build of the ROS 2 packages)");
+        let colcon = crate::colcon::ensure()?;
+        println!("colcon: {}", util::rel(&colcon));
 
         util::header("provision: bag-reader venv (rosbags, mcap-ros2-support)");
         let python = ensure_bag_venv()?;

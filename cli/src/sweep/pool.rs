@@ -11,7 +11,6 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use egtqc_analysis::study::{self, RunState, PID_FILE, RUN_FILE};
-use egtqc_core::metrics::Record;
 
 use super::live;
 use super::{state_text, Planned};
@@ -171,6 +170,14 @@ fn finish(a: Active<'_>, status: ExitStatus, tally: &mut Tally) {
     );
 }
 
+/// What [`trim_metrics`] reads of a metrics line: its step, nothing else. A window without
+/// updates writes its NaN losses as `null`, which a whole [`egtqc_core::metrics::Record`] does not read back, and
+/// such a line (the first one of every run) must be kept all the same.
+#[derive(serde::Deserialize)]
+struct Stamp {
+    step: u64,
+}
+
 /// Drops the metrics lines after `step` (written after the checkpoint a resumed run starts
 /// from, which it writes again) and lines that do not parse (cut by a crash).
 fn trim_metrics(path: &Path, step: u64) -> Result<()> {
@@ -179,11 +186,7 @@ fn trim_metrics(path: &Path, step: u64) -> Result<()> {
     };
     let kept: String = text
         .lines()
-        .filter(|l| match serde_json::from_str::<Record>(l) {
-            Ok(Record::Train(t)) => t.step <= step,
-            Ok(Record::Eval(e)) => e.step <= step,
-            Err(_) => false,
-        })
+        .filter(|l| serde_json::from_str::<Stamp>(l).is_ok_and(|s| s.step <= step))
         .flat_map(|l| [l, "\n"])
         .collect();
     let tmp = path.with_extension("jsonl.tmp");
@@ -194,6 +197,7 @@ fn trim_metrics(path: &Path, step: u64) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use egtqc_core::metrics::Record;
 
     #[test]
     fn metrics_are_cut_back_to_the_checkpoint() {
@@ -212,14 +216,28 @@ mod tests {
             };
             serde_json::to_string(&r).unwrap()
         };
-        let text = [line("train", 100), line("eval", 200), line("train", 300)].join("\n")
+        // The first window of a run has no updates: NaN losses, written as `null`.
+        let first = serde_json::to_string(&Record::Train(egtqc_core::metrics::TrainRecord {
+            step: 50,
+            critic_loss: f64::NAN,
+            ..Default::default()
+        }))
+        .unwrap();
+        assert!(first.contains("null"), "{first}");
+        let text = [
+            first.clone(),
+            line("train", 100),
+            line("eval", 200),
+            line("train", 300),
+        ]
+        .join("\n")
             + "\n{\"kind\":\"tra";
         fs::write(&path, text).unwrap();
         trim_metrics(&path, 200).unwrap();
         let kept = fs::read_to_string(&path).unwrap();
         assert_eq!(
             kept,
-            format!("{}\n{}\n", line("train", 100), line("eval", 200))
+            format!("{first}\n{}\n{}\n", line("train", 100), line("eval", 200))
         );
     }
 }

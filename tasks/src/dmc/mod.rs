@@ -296,6 +296,12 @@ fn suite_task(name: &str) -> Result<(&str, Box<dyn Task>), DmcError> {
     Ok((short, task))
 }
 
+/// The model file (below the assets folder) of a suite task (one of [`TASKS`], with or without
+/// the `dmc:` prefix); `None` for other names. What [`crate::mujoco::scene`] loads.
+pub fn model_path(name: &str) -> Option<&'static str> {
+    suite_task(name).ok().map(|(_, task)| task.model_path())
+}
+
 /// `dmc:<task>`, the name the task registry knows a suite task by (given with or without the
 /// prefix).
 fn registry_name(name: &str) -> String {

@@ -212,6 +212,12 @@ fn config(name: &str) -> Option<&'static TaskConfig> {
     }
 }
 
+/// The model file (below the assets folder) of a Fetch task by name; `None` for other names.
+/// What [`crate::mujoco::scene`] loads.
+pub fn model_path(name: &str) -> Option<&'static str> {
+    config(name).map(|cfg| cfg.xml)
+}
+
 /// Builds a Fetch task by name (`fetch:reach` or `FetchReach-v4`, and so on).
 ///
 /// # Errors

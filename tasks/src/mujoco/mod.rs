@@ -8,6 +8,11 @@
 //! - `dm_control/suite/{hopper,walker,humanoid,cheetah,...}.xml` and `dm_control/suite/common/`
 //! - `gymnasium_robotics/envs/assets/fetch/{reach,push,slide,pick_and_place}.xml`, with the
 //!   meshes in `.../stls/fetch/` and textures in `.../textures/` where the XMLs expect them.
+//!
+//! [`scene`] reads a task's body tree, poses, geoms and goal for viewers (sim_bridge's `/tf`
+//! and markers).
+
+pub mod scene;
 
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,187 @@
+//! Fault-injection hooks of `egtqc train`, for `cli/tests/faults.rs`, which SIGKILLs runs at
+//! chosen points and resumes them: the process must be at the point when the signal comes,
+//! and say so. Inert unless a variable is set; nothing a run computes or writes depends on
+//! them (a paused process only waits, a marked round only logs).
+//!
+//! - `EGTQC_FAULT_EVAL_PAUSE=<episode>:<step>[@<path part>]`: the evaluation environment
+//!   waits forever before the `<step>`-th step of its `<episode>`-th episode in this process,
+//!   that is, in the middle of an evaluation.
+//! - `EGTQC_FAULT_ROUND_MARK=<step>[@<path part>]`: logs when the round that reaches `<step>`
+//!   is over, so the test can kill the run a moment later, while it collects and updates.
+//!
+//! `@<path part>` limits a hook to runs whose `--out` contains it (one run of a sweep). Both
+//! log [`fault::MARKER`]; the checkpoint's own stages are `EGTQC_FAULT_SAVE_PAUSE` (see
+//! [`egtqc_core::checkpoint::fault`]).
+
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use egtqc_core::checkpoint::fault::{self, Target};
+use egtqc_core::env::{
+    Env, EnvError, EnvSpec, GoalEnv, JointReadout, SimState, StepResult, TaskRegistry,
+};
+use egtqc_core::metrics::EvalRecord;
+use egtqc_core::trainer::{RoundInfo, TrainCallback, TrainSummary};
+
+/// `EGTQC_FAULT_EVAL_PAUSE`, see the module doc.
+const EVAL_PAUSE: &str = "EGTQC_FAULT_EVAL_PAUSE";
+/// `EGTQC_FAULT_ROUND_MARK`, see the module doc.
+const ROUND_MARK: &str = "EGTQC_FAULT_ROUND_MARK";
+
+/// The hooks set for one run.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Hooks {
+    /// Pause before step `.1` of evaluation episode `.0` (both from 1).
+    eval_pause: Option<(u64, u64)>,
+    /// Log after the round that reaches this step.
+    round_mark: Option<u64>,
+}
+
+impl Hooks {
+    /// The hooks the environment sets for a run into `out`.
+    pub fn from_env(out: &Path) -> Self {
+        let target = |var: &str| Target::from_env(var).filter(|t| t.applies_to(out));
+        let eval_pause = target(EVAL_PAUSE).and_then(|t| {
+            let (e, s) = t.what.split_once(':')?;
+            Some((e.parse().ok()?, s.parse().ok()?))
+        });
+        let round_mark = target(ROUND_MARK).and_then(|t| t.what.parse().ok());
+        Self {
+            eval_pause,
+            round_mark,
+        }
+    }
+}
+
+/// The run's tasks, with the evaluation copy pausing where [`Hooks`] says.
+///
+/// The trainer makes its `envs` collection copies first and then the evaluation copy, so the
+/// copy made `envs`-th (from 0) is the one that evaluates.
+pub struct HookedTasks<'a> {
+    inner: &'a dyn TaskRegistry,
+    eval_copy: usize,
+    made: AtomicUsize,
+    eval_pause: Option<(u64, u64)>,
+}
+
+impl<'a> HookedTasks<'a> {
+    /// `inner`'s tasks for a run with `envs` collection copies.
+    pub fn new(inner: &'a dyn TaskRegistry, envs: usize, hooks: Hooks) -> Self {
+        Self {
+            inner,
+            eval_copy: envs,
+            made: AtomicUsize::new(0),
+            eval_pause: hooks.eval_pause,
+        }
+    }
+}
+
+impl TaskRegistry for HookedTasks<'_> {
+    fn make(&self, name: &str) -> Result<Box<dyn Env>, EnvError> {
+        let env = self.inner.make(name)?;
+        let copy = self.made.fetch_add(1, Ordering::Relaxed);
+        Ok(match self.eval_pause {
+            Some(at) if copy == self.eval_copy => Box::new(PausingEnv {
+                inner: env,
+                at,
+                episode: 0,
+                step: 0,
+            }),
+            _ => env,
+        })
+    }
+
+    fn names(&self) -> Vec<String> {
+        self.inner.names()
+    }
+}
+
+/// A task that waits forever before step `at.1` of its episode `at.0`.
+struct PausingEnv {
+    inner: Box<dyn Env>,
+    at: (u64, u64),
+    episode: u64,
+    step: u64,
+}
+
+impl Env for PausingEnv {
+    fn spec(&self) -> &EnvSpec {
+        self.inner.spec()
+    }
+
+    fn reset(&mut self, seed: u64) -> Vec<f64> {
+        self.episode += 1;
+        self.step = 0;
+        self.inner.reset(seed)
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<StepResult, EnvError> {
+        self.step += 1;
+        if (self.episode, self.step) == self.at {
+            let (e, s) = self.at;
+            fault::pause(&format!("evaluation episode {e} step {s}"));
+        }
+        self.inner.step(action)
+    }
+
+    fn as_goal_env(&self) -> Option<&dyn GoalEnv> {
+        self.inner.as_goal_env()
+    }
+
+    fn control_timestep(&self) -> f64 {
+        self.inner.control_timestep()
+    }
+
+    fn joint_states(&self) -> JointReadout {
+        self.inner.joint_states()
+    }
+
+    fn snapshot(&self) -> Option<SimState> {
+        self.inner.snapshot()
+    }
+
+    fn restore(&mut self, state: &SimState) -> Result<Vec<f64>, EnvError> {
+        self.inner.restore(state)
+    }
+}
+
+/// A callback that passes everything on to `inner` and logs the marked round.
+pub struct MarkedRounds<'a> {
+    inner: &'a mut dyn TrainCallback,
+    mark: Option<u64>,
+}
+
+impl<'a> MarkedRounds<'a> {
+    /// `inner`, marking the round of [`Hooks`].
+    pub fn new(inner: &'a mut dyn TrainCallback, hooks: Hooks) -> Self {
+        Self {
+            inner,
+            mark: hooks.round_mark,
+        }
+    }
+}
+
+impl TrainCallback for MarkedRounds<'_> {
+    fn on_start(&mut self, start_step: u64, total_steps: u64) {
+        self.inner.on_start(start_step, total_steps);
+    }
+
+    fn on_round(&mut self, round: &RoundInfo) {
+        self.inner.on_round(round);
+        if self.mark == Some(round.step) {
+            tracing::warn!("{} round {} (not paused)", fault::MARKER, round.step);
+        }
+    }
+
+    fn on_eval(&mut self, eval: &EvalRecord) {
+        self.inner.on_eval(eval);
+    }
+
+    fn on_checkpoint(&mut self, step: u64, dir: &Path) {
+        self.inner.on_checkpoint(step, dir);
+    }
+
+    fn on_end(&mut self, summary: &TrainSummary) {
+        self.inner.on_end(summary);
+    }
+}

@@ -1,0 +1,415 @@
+//! The policy node's lifecycle ([`Session`], the machine's callbacks): what `configure`,
+//! `activate`, `deactivate`, `cleanup`, `shutdown` and error processing do.
+//!
+//! - `configure` loads and checks the checkpoint named by the `checkpoint` parameter,
+//!   starts the learner (paused) and the serving core (inactive); a checkpoint that does not
+//!   load is an error: logged, named in `/diagnostics`, and the node returns to
+//!   `unconfigured` through error processing, ready to be configured again;
+//! - `activate` starts commanding and learning; `deactivate` sends one zero command, stops
+//!   commanding and pauses learning;
+//! - `cleanup` (and `shutdown`) end the session as an exit does (the online checkpoint is
+//!   saved when `save_on_exit` says so) and unload it.
+//!
+//! Nothing here touches DDS: parameter changes the node must make on itself (locking
+//! `checkpoint`, filling in the action bounds) are [`ParamEffect`]s for the shell.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use egtqc_core::memory::Memory;
+use egtqc_ros::lifecycle::{Callbacks, LifecycleReport, Outcome, State};
+use ros2_client::ParameterValue;
+
+use crate::load::{load, LoadError, Loaded};
+use crate::online::{OnlineLearner, OnlineOptions};
+use crate::params::{PolicyParams, CHECKPOINT_LOCKED};
+use crate::policy::{Policy, Snapshot};
+use crate::serving::{Serving, ServingConfig};
+use crate::summary::RunSummary;
+use crate::transitions::TransitionBuilder;
+
+/// How long ending a session waits for the learner to write the online checkpoint.
+const SAVE_LIMIT: Duration = Duration::from_secs(120);
+
+/// What the learner is started with (from the command line).
+#[derive(Clone, Debug)]
+pub struct SessionOptions {
+    /// Expected task; must match the checkpoint's when given.
+    pub task: Option<String>,
+    /// Seed of action sampling and of the learner's minibatches.
+    pub seed: u64,
+    /// Threads of the learner's matrix products.
+    pub learner_threads: usize,
+    /// New actor weights are served every this many updates.
+    pub sync_interval: u64,
+}
+
+/// Why `configure` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigureError {
+    /// The `checkpoint` parameter is empty.
+    #[error("no checkpoint to serve: give --checkpoint DIR or set the `checkpoint` parameter")]
+    NoCheckpoint,
+    /// The checkpoint cannot be served.
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    /// The learner thread did not start.
+    #[error("cannot start the learner thread")]
+    Learner(#[source] std::io::Error),
+}
+
+/// A parameter change the node makes on itself (through ros2-client, so `ros2 param` sees
+/// it and the usual change notification follows).
+#[derive(Clone, Debug, PartialEq)]
+pub enum ParamEffect {
+    /// Refuse every change of the parameter, with this reason.
+    Lock(&'static str, &'static str),
+    /// Accept changes again.
+    Unlock(&'static str),
+    /// Set it.
+    Set(&'static str, ParameterValue),
+}
+
+/// What is loaded between `configure` and `cleanup`.
+pub struct Live {
+    /// The serving core.
+    pub serving: Serving,
+    /// The learner thread.
+    pub learner: OnlineLearner,
+    /// The action bounds `configure` filled in from the checkpoint, if it did.
+    filled: [Option<Vec<f64>>; 2],
+}
+
+/// The node's lifecycle side: parameters, the loaded session, and the lifecycle report.
+pub struct Session {
+    options: SessionOptions,
+    params: PolicyParams,
+    preloaded: Option<Loaded>,
+    live: Option<Live>,
+    report: LifecycleReport,
+    effects: Vec<ParamEffect>,
+    summary: RunSummary,
+    failure: Option<ConfigureError>,
+    /// The node's clock now (simulated under `use_sim_time`), set by the shell.
+    now: Instant,
+}
+
+/// `error` and its causes, as one line.
+fn with_causes(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut source = error.source();
+    while let Some(cause) = source {
+        let cause_text = cause.to_string();
+        if !text.contains(&cause_text) {
+            text = format!("{text}: {cause_text}");
+        }
+        source = cause.source();
+    }
+    text
+}
+
+impl Session {
+    /// A session not configured yet, with the node's parameters at start. `preloaded` is a
+    /// checkpoint already loaded from `params.checkpoint` (the `autostart` path loads it
+    /// before DDS starts, as the node always did); the first `configure` uses it.
+    pub fn new(
+        options: SessionOptions,
+        params: PolicyParams,
+        preloaded: Option<Loaded>,
+        now: Instant,
+    ) -> Self {
+        let hardware = options.task.clone().unwrap_or_default();
+        Self {
+            options,
+            params,
+            preloaded,
+            live: None,
+            report: LifecycleReport::new("egtqc_policy", &hardware, now),
+            effects: Vec::new(),
+            summary: RunSummary::default(),
+            failure: None,
+            now,
+        }
+    }
+
+    /// The node's clock reads `now` (call before each round of callbacks).
+    pub fn set_now(&mut self, now: Instant) {
+        self.now = now;
+    }
+
+    /// Whether the parameters say to follow `/clock`.
+    pub fn use_sim_time(&self) -> bool {
+        self.params.use_sim_time
+    }
+
+    /// Loads the checkpoint the parameters name, checked against `--task`.
+    ///
+    /// # Errors
+    /// [`ConfigureError::NoCheckpoint`] or the loader's error.
+    pub fn load(params: &PolicyParams, task: Option<&str>) -> Result<Loaded, ConfigureError> {
+        if params.checkpoint.is_empty() {
+            return Err(ConfigureError::NoCheckpoint);
+        }
+        Ok(load(Path::new(&params.checkpoint), task)?)
+    }
+
+    /// The loaded session, between `configure` and `cleanup`.
+    pub fn live_mut(&mut self) -> Option<&mut Live> {
+        self.live.as_mut()
+    }
+
+    /// Whether it commands and learns.
+    pub fn is_active(&self) -> bool {
+        self.live.as_ref().is_some_and(|l| l.serving.is_active())
+    }
+
+    /// The lifecycle entry of `/diagnostics`.
+    pub fn report_mut(&mut self) -> &mut LifecycleReport {
+        &mut self.report
+    }
+
+    /// The parameter changes to make on the node, oldest first.
+    pub fn take_effects(&mut self) -> Vec<ParamEffect> {
+        std::mem::take(&mut self.effects)
+    }
+
+    /// Why the last `configure` failed (taken).
+    pub fn take_failure(&mut self) -> Option<ConfigureError> {
+        self.failure.take()
+    }
+
+    /// A parameter changed (validated by the declarations).
+    ///
+    /// # Errors
+    /// The value does not fit [`PolicyParams`]; nothing changed then.
+    pub fn set_parameter(&mut self, name: &str, value: &ParameterValue) -> Result<(), String> {
+        use egtqc_ros::params::TypedParams;
+        self.params.set(name, value)?;
+        match &mut self.live {
+            Some(live) => live.serving.set_parameter(name, value),
+            None => Ok(()),
+        }
+    }
+
+    /// The summary of the run: the live session is ended first (saving as on exit).
+    pub fn finish(mut self) -> RunSummary {
+        self.end();
+        self.summary
+    }
+
+    /// Ends the live session, if any: save (see [`Serving::exit_save_dir`]), stop the
+    /// learner, keep its summary, unlock `checkpoint` and empty the bounds it filled in.
+    fn end(&mut self) {
+        let Some(live) = self.live.take() else { return };
+        let Live {
+            serving,
+            learner,
+            filled,
+        } = live;
+        self.summary = finish(&serving, learner);
+        self.effects.push(ParamEffect::Unlock("checkpoint"));
+        let [low, high] = filled;
+        for (name, filled, current) in [
+            ("action_low", low, &mut self.params.action_low),
+            ("action_high", high, &mut self.params.action_high),
+        ] {
+            // Bounds the user changed since are the user's: they stay.
+            if filled.is_some_and(|f| f == *current) {
+                current.clear();
+                self.effects.push(ParamEffect::Set(
+                    name,
+                    ParameterValue::DoubleArray(Vec::new()),
+                ));
+            }
+        }
+    }
+
+    /// Fills in the action bounds the parameters leave empty from the checkpoint's.
+    fn fill_bounds(&mut self, loaded: &Loaded) -> [Option<Vec<f64>>; 2] {
+        let interface = &loaded.interface;
+        let mut filled = [None, None];
+        for (slot, (name, task_bounds, current)) in filled.iter_mut().zip([
+            (
+                "action_low",
+                &interface.action_low,
+                &mut self.params.action_low,
+            ),
+            (
+                "action_high",
+                &interface.action_high,
+                &mut self.params.action_high,
+            ),
+        ]) {
+            if current.is_empty() {
+                current.clone_from(task_bounds);
+                self.effects.push(ParamEffect::Set(
+                    name,
+                    ParameterValue::DoubleArray(task_bounds.clone()),
+                ));
+                *slot = Some(task_bounds.clone());
+            }
+        }
+        filled
+    }
+
+    fn configure(&mut self) -> Result<(), ConfigureError> {
+        let loaded = match self.preloaded.take() {
+            Some(loaded) => loaded,
+            None => Self::load(&self.params, self.options.task.as_deref())?,
+        };
+        let filled = self.fill_bounds(&loaded);
+        let checkpoint = PathBuf::from(&self.params.checkpoint);
+        tracing::info!(
+            "configuring: task {}, checkpoint {}",
+            loaded.task(),
+            checkpoint.display()
+        );
+        let (serving, learner) = start(&self.options, loaded, self.params.clone(), checkpoint)?;
+        self.live = Some(Live {
+            serving: serving.inactive(),
+            learner,
+            filled,
+        });
+        self.effects
+            .push(ParamEffect::Lock("checkpoint", CHECKPOINT_LOCKED));
+        Ok(())
+    }
+}
+
+impl Callbacks for Session {
+    fn on_configure(&mut self) -> Outcome {
+        match self.configure() {
+            Ok(()) => {
+                self.report.succeeded();
+                Outcome::Success
+            }
+            Err(e) => {
+                let text = format!("configure failed: {}", with_causes(&e));
+                tracing::error!("{text}");
+                self.report.failed(text);
+                self.failure = Some(e);
+                Outcome::Error
+            }
+        }
+    }
+
+    fn on_activate(&mut self) -> Outcome {
+        let Some(live) = &mut self.live else {
+            return Outcome::Error;
+        };
+        live.serving.activate(self.now);
+        self.report.succeeded();
+        Outcome::Success
+    }
+
+    fn on_deactivate(&mut self) -> Outcome {
+        let Some(live) = &mut self.live else {
+            return Outcome::Error;
+        };
+        live.serving.deactivate();
+        self.report.succeeded();
+        Outcome::Success
+    }
+
+    fn on_cleanup(&mut self) -> Outcome {
+        self.end();
+        self.report.succeeded();
+        Outcome::Success
+    }
+
+    fn on_shutdown(&mut self, _from: State) -> Outcome {
+        self.end();
+        self.preloaded = None;
+        self.report.succeeded();
+        Outcome::Success
+    }
+
+    fn on_error(&mut self, from: State) -> Outcome {
+        tracing::warn!("error processing after a transition from {from}: unloading");
+        // Whatever the failed callback left half-done goes; the node can be configured again.
+        self.end();
+        Outcome::Success
+    }
+}
+
+/// The serving core and the learner thread (paused), from the checkpoint.
+fn start(
+    opts: &SessionOptions,
+    loaded: Loaded,
+    params: PolicyParams,
+    checkpoint: PathBuf,
+) -> Result<(Serving, OnlineLearner), ConfigureError> {
+    let Loaded {
+        checkpoint: mut ckpt,
+        interface,
+    } = loaded;
+    let (spec, goal_dim) = (interface.spec(), interface.goal_dim().unwrap_or(0));
+    let config = ckpt.meta.config.clone();
+    let policy = Policy::new(
+        Snapshot::of(&ckpt.learner, 1),
+        spec.clone(),
+        goal_dim,
+        config.learner.kept_atoms(),
+    );
+    // Continue on the experience the checkpoint was trained with (plain or hindsight): a
+    // fresh, tiny buffer with updates on every step overfits and undoes the training.
+    let mut memory = ckpt.take_memory().unwrap_or_else(|| {
+        Memory::new(
+            config.train.buffer_size,
+            spec.obs_dim,
+            spec.act_dim(),
+            (goal_dim > 0).then_some(goal_dim),
+            config.train.her.unwrap_or_default(),
+        )
+    });
+    // A checkpoint saved inside an episode holds its first steps; what the node sees next
+    // belongs to other episodes, and relabelling must not join the two.
+    memory.abandon_episode();
+    tracing::info!(
+        "online learning starts with {} stored transitions",
+        memory.len()
+    );
+    let online = OnlineOptions {
+        initial_version: 1,
+        // Paused until `activate`.
+        learning: false,
+        updates_per_step: params.updates_per_step,
+        adaptive: params.adaptive_updates,
+        sync_interval: opts.sync_interval,
+        threads: opts.learner_threads,
+        channel: 4096,
+        seed: opts.seed ^ 0x5eed,
+    };
+    let (task, goal) = (interface.name.clone(), interface.goal);
+    let learner = OnlineLearner::spawn(ckpt.learner, memory, config, interface, online)
+        .map_err(ConfigureError::Learner)?;
+    let serving = ServingConfig {
+        task,
+        policy,
+        transitions: TransitionBuilder::new(spec, goal_dim),
+        goal,
+        params,
+        checkpoint,
+        seed: opts.seed,
+    };
+    Ok((Serving::new(serving, Instant::now()), learner))
+}
+
+/// The summary, after the save (see [`Serving::exit_save_dir`]); stops the learner.
+fn finish(serving: &Serving, learner: OnlineLearner) -> RunSummary {
+    let stats = learner.shared().stats();
+    let mut summary = RunSummary::new(serving.counters(), serving.policy_version(), stats);
+    // What was learned online is worth keeping: save it when the session ends cleanly.
+    if let Some(dir) = serving.exit_save_dir(summary.stats.updates) {
+        match learner.request_save(&dir).recv_timeout(SAVE_LIMIT) {
+            Ok(Ok(dir)) => {
+                tracing::info!("saved the online checkpoint to {}", dir.display());
+                summary.saved_checkpoint = Some(dir);
+            }
+            Ok(Err(e)) => tracing::error!("could not save the online checkpoint: {e}"),
+            Err(_) => tracing::error!("the learner did not save the online checkpoint in time"),
+        }
+    }
+    learner.stop();
+    summary
+}
