@@ -377,3 +377,75 @@ fn parameter_services() {
         set || list || named
     });
 }
+
+/// The lifecycle services both nodes serve (`ros2 lifecycle`, a lifecycle manager): requests
+/// as the servers decode them, the replies and events as clients decode them.
+#[test]
+fn lifecycle_services() {
+    use egtqc_msgs::lifecycle::*;
+    let transition = |id, label: &str| Transition {
+        id,
+        label: label.into(),
+    };
+    let state = |id, label: &str| State {
+        id,
+        label: label.into(),
+    };
+    typed(&[
+        ChangeStateRequest::default(),
+        ChangeStateRequest {
+            transition: transition(1, "configure"),
+        },
+        ChangeStateRequest {
+            transition: transition(0, "activate"),
+        },
+    ]);
+    typed(&[GetStateRequest::default()]);
+    typed(&[GetAvailableStatesRequest::default()]);
+    typed(&[GetAvailableTransitionsRequest::default()]);
+    typed(&[ChangeStateResponse { success: true }]);
+    typed(&[GetStateResponse {
+        current_state: state(3, "active"),
+    }]);
+    typed(&[TransitionEvent {
+        timestamp: 1_700_000_000_123_456_789,
+        transition: transition(3, "activate"),
+        start_state: state(2, "inactive"),
+        goal_state: state(3, "active"),
+    }]);
+}
+
+/// What sim_bridge records for viewers, read back schema-driven as `egtqc bag` does.
+#[test]
+fn scene_messages() {
+    use egtqc_msgs::scene::*;
+    let frame = |child: &str, x: f64| TransformStamped {
+        header: header(2),
+        child_frame_id: child.into(),
+        transform: Transform {
+            translation: Vector3 { x, y: 0.5, z: -1.0 },
+            rotation: Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: std::f64::consts::FRAC_1_SQRT_2,
+                w: std::f64::consts::FRAC_1_SQRT_2,
+            },
+        },
+    };
+    let tf = [
+        TFMessage::default(),
+        TFMessage {
+            transforms: vec![frame("torso", 0.1), frame("thigh", -0.2)],
+        },
+    ];
+    typed(&tf);
+    dynamic(&tf);
+    let markers = [
+        MarkerArray::default(),
+        MarkerArray {
+            markers: vec![Marker::default(), Marker::default()],
+        },
+    ];
+    typed(&markers);
+    dynamic(&markers);
+}
