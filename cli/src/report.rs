@@ -324,7 +324,36 @@ fn load(inputs: &[PathBuf]) -> Result<Loaded> {
     loaded
         .runs
         .sort_by(|a, b| (&a.task, &a.variant, a.seed).cmp(&(&b.task, &b.variant, b.seed)));
+    loaded.runs = merge_duplicates(std::mem::take(&mut loaded.runs))?;
     Ok(loaded)
+}
+
+/// Runs sorted by (task, variant, seed), each once: a run given twice with the same
+/// evaluations (in a results.csv and as its folder, when new runs are merged into a committed
+/// CSV) counts once, not as two seeds; two different runs under one name are an error rather
+/// than a silent pick.
+fn merge_duplicates(runs: Vec<RawRun>) -> Result<Vec<RawRun>> {
+    let mut out: Vec<RawRun> = Vec::with_capacity(runs.len());
+    for run in runs {
+        if let Some(last) = out.last() {
+            if (&last.task, &last.variant, last.seed) == (&run.task, &run.variant, run.seed) {
+                if last.evals != run.evals {
+                    bail!(
+                        "{} / {} / seed {} is given twice with different evaluations \
+                         ({} and {}); pass one of them",
+                        run.task,
+                        run.variant,
+                        run.seed,
+                        last.evals.len(),
+                        run.evals.len()
+                    );
+                }
+                continue;
+            }
+        }
+        out.push(run);
+    }
+    Ok(out)
 }
 
 /// results.csv of the runs.
@@ -652,6 +681,23 @@ fn write_figures(a: &Analysis, out: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_given_twice_counts_once_and_conflicting_twins_are_refused() {
+        let run = |seed, score| RawRun {
+            task: "dmc:walker-walk".into(),
+            variant: "eg-tqc".into(),
+            algo: "eg-tqc".into(),
+            gamma: None,
+            seed,
+            evals: vec![(10_000, 30.5), (20_000, score)],
+            success: false,
+        };
+        let merged = merge_duplicates(vec![run(0, 27.5), run(0, 27.5), run(1, 40.0)]).unwrap();
+        assert_eq!(merged, [run(0, 27.5), run(1, 40.0)]);
+        let e = merge_duplicates(vec![run(0, 27.5), run(0, 28.0)]).unwrap_err();
+        assert!(e.to_string().contains("seed 0 is given twice"), "{e}");
+    }
 
     #[test]
     fn csv_fields_round_trip() {
