@@ -13,6 +13,7 @@ mod fault;
 mod plot;
 mod progress;
 mod report;
+mod security;
 mod sweep;
 mod train;
 mod zoo;
@@ -61,6 +62,9 @@ enum Command {
     Sweep(sweep::SweepArgs),
     /// Aggregate runs: IQM, probability of improvement, performance profiles (rliable).
     Report(report::ReportArgs),
+    /// DDS Security: SROS2-layout keystores and enclaves (feature `security`).
+    #[command(subcommand)]
+    Security(security::SecurityCommand),
 }
 
 /// Lets a closed stdout end the process quietly, as it ends any Unix tool (`egtqc … | head`):
@@ -97,5 +101,6 @@ fn main() -> Result<()> {
         Command::Plot(args) => plot::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Report(args) => report::run(args),
+        Command::Security(cmd) => security::run(cmd),
     }
 }

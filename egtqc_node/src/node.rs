@@ -27,7 +27,7 @@ use egtqc_ros::lifecycle::{self, LifecycleServer, State};
 use egtqc_ros::params::TypedParams;
 use egtqc_ros::qos::{control_loop_profile, default_profile};
 use egtqc_ros::{
-    diagnostics, open_context, topics, BagTopic, Network, NodeSetup, Recording, RecordingError,
+    diagnostics, open_context_in, topics, BagTopic, Network, NodeSetup, Recording, RecordingError,
     RosError, RosNode, Stop,
 };
 use ros2_client::{ParameterValue, Publisher, RmwRequestId, Server, Subscription};
@@ -122,7 +122,7 @@ pub fn run(opts: &PolicyOptions, setup: NodeSetup) -> Result<RunSummary, NodeErr
     };
     let mut session = Session::new(session_options, params, preloaded, Instant::now());
     // Declared before the shell: the participant outlives the entities (see the module docs).
-    let context = open_context(opts.domain_id, &opts.network)?;
+    let context = open_context_in(opts.domain_id, &opts.network, &setup.fully_qualified_name())?;
     let mut shell = Shell::create(&context, setup, opts, session.use_sim_time())?;
     tracing::info!(
         "egtqc_policy {} on ROS domain {} ({:?}){}",
@@ -419,7 +419,7 @@ impl Shell {
 
     /// Does what the core asked for: publish (and record), feed the learner.
     fn apply(&mut self, serving: &mut Serving, learner: &OnlineLearner) {
-        let mut published = 0;
+        let (mut published, mut safe) = (0, 0);
         for output in serving.drain() {
             match output {
                 Output::Command(command) => {
@@ -428,8 +428,12 @@ impl Shell {
                     }
                     published += u64::from(self.commands.publish(command).is_ok());
                 }
+                // Recorded like the policy's commands: a bag shows every command the robot got.
                 Output::SafeCommand(zero) => {
-                    let _ = self.commands.publish(zero);
+                    if let Some(bag) = &mut self.bag {
+                        bag.rec.record(bag.commands, &zero);
+                    }
+                    safe += u64::from(self.commands.publish(zero).is_ok());
                 }
                 Output::Status(status) => {
                     if let Some(bag) = &mut self.bag {
@@ -462,6 +466,7 @@ impl Shell {
             }
         }
         serving.commands_published(published);
+        serving.safe_commands_published(safe);
     }
 
     /// Finishes the bag, then drops the entities and the node in order; returns the number

@@ -95,6 +95,8 @@ pub struct Counters {
     pub rejected_observations: u64,
     /// Policy commands published.
     pub commands: u64,
+    /// Zero commands published (watchdog, deactivate): recorded beside the policy's commands.
+    pub safe_commands: u64,
     /// `get_action` requests.
     pub requests: u64,
     /// `get_action` requests answered with an error.
@@ -437,6 +439,11 @@ impl Serving {
         self.counters.commands += n;
     }
 
+    /// `n` [`Output::SafeCommand`]s went out.
+    pub fn safe_commands_published(&mut self, n: u64) {
+        self.counters.safe_commands += n;
+    }
+
     /// Answers a `get_action` request.
     pub fn get_action(&mut self, req: &GetActionRequest) -> GetActionResponse {
         if !self.active {
@@ -631,6 +638,7 @@ impl Serving {
             KeyValue::new("observations", c.observations),
             KeyValue::new("rejected_observations", c.rejected_observations),
             KeyValue::new("commands", c.commands),
+            KeyValue::new("safe_commands", c.safe_commands),
             KeyValue::new("requests", c.requests),
             KeyValue::new("rejected_requests", c.rejected_requests),
             KeyValue::new("watchdog_events", c.watchdog_events),

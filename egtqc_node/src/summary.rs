@@ -14,6 +14,8 @@ pub struct RunSummary {
     pub rejected_observations: u64,
     /// Policy commands published.
     pub commands: u64,
+    /// Zero commands published (watchdog, deactivate); the bag holds them with the commands.
+    pub safe_commands: u64,
     /// `get_action` requests.
     pub requests: u64,
     /// `get_action` requests answered with an error.
@@ -41,6 +43,7 @@ impl RunSummary {
             observations: counters.observations,
             rejected_observations: counters.rejected_observations,
             commands: counters.commands,
+            safe_commands: counters.safe_commands,
             requests: counters.requests,
             rejected_requests: counters.rejected_requests,
             watchdog_events: counters.watchdog_events,
@@ -58,7 +61,7 @@ impl RunSummary {
         let s = &self.stats;
         format!(
             "{{\"node\":\"egtqc_policy\",\"observations\":{},\"rejected_observations\":{},\
-             \"commands\":{},\"requests\":{},\"rejected_requests\":{},\"watchdog_events\":{},\
+             \"commands\":{},\"safe_commands\":{},\"requests\":{},\"rejected_requests\":{},\"watchdog_events\":{},\
              \"policy_version\":{},\"updates\":{},\"buffer_size\":{},\"transitions\":{},\
              \"dropped_transitions\":{},\"skipped_updates\":{},\"extra_updates\":{},\
              \"rollbacks\":{},\"pauses\":{},\"recorded_messages\":{},\"saved_checkpoint\":{},\
@@ -66,6 +69,7 @@ impl RunSummary {
             self.observations,
             self.rejected_observations,
             self.commands,
+            self.safe_commands,
             self.requests,
             self.rejected_requests,
             self.watchdog_events,

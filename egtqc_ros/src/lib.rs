@@ -11,6 +11,7 @@
 //! - [`lifecycle`]: managed nodes (rcl_lifecycle's state machine, the `lifecycle_msgs`
 //!   services and `~/transition_event`);
 //! - [`recording`]: the session bag of `--record DIR`, over `egtqc_bag`'s recorder;
+//! - [`security`]: DDS Security from `ROS_SECURITY_*` (SROS2 keystores), feature `security`;
 //! - [`stop`]: SIGINT/SIGTERM and `--duration` as one stop condition;
 //! - [`cli`], [`setup`], [`topics`], [`throttle`]: the flags, `--ros-args`, names and
 //!   rate-limited logging both nodes share.
@@ -26,12 +27,13 @@ pub mod node;
 pub mod params;
 pub mod qos;
 pub mod recording;
+pub mod security;
 pub mod setup;
 pub mod stop;
 pub mod throttle;
 pub mod topics;
 
-pub use context::{domain_id_from_env, open_context, Network};
+pub use context::{domain_id_from_env, open_context, open_context_in, Network};
 pub use node::{NodeSetup, ParamChange, RosNode};
 pub use recording::{BagTopic, Recording, RecordingError};
 pub use setup::node_setup;
@@ -52,6 +54,9 @@ pub enum RosError {
         "`{0}` is not a network choice: use `loopback`, `all`, or comma-separated IP addresses"
     )]
     Network(String),
+    /// DDS Security was asked for (`ROS_SECURITY_*`) and cannot be had as asked.
+    #[error(transparent)]
+    Security(#[from] security::SecurityError),
     /// RustDDS could not create the participant.
     #[error("cannot create the DDS participant: {0}")]
     Participant(String),

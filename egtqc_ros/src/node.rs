@@ -32,6 +32,14 @@ pub struct NodeSetup {
     pub params: Vec<ParamSpec>,
 }
 
+impl NodeSetup {
+    /// The node's fully qualified name, e.g. `/egtqc_policy` (before DDS exists: the default
+    /// DDS Security enclave, see [`crate::open_context_in`]).
+    pub fn fully_qualified_name(&self) -> String {
+        format!("{}/{}", self.namespace.trim_end_matches('/'), self.name)
+    }
+}
+
 /// A parameter value that `ros2 param set` (or the node itself) has just accepted.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParamChange {

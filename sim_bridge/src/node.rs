@@ -22,7 +22,7 @@ use egtqc_ros::lifecycle::{self, LifecycleServer};
 use egtqc_ros::params::{ParamSpec, TypedParams};
 use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
 use egtqc_ros::{
-    diagnostics, open_context, topics, BagTopic, Network, NodeSetup, Recording, RecordingError,
+    diagnostics, open_context_in, topics, BagTopic, Network, NodeSetup, Recording, RecordingError,
     RosError, RosNode, Stop, Throttle,
 };
 use egtqc_tasks::dynamics::{make_shifted, Dynamics, ShiftError};
@@ -139,7 +139,7 @@ pub fn run(opts: &BridgeOptions, mut setup: NodeSetup) -> Result<RunSummary, Bri
     }
     let stop = Stop::install(opts.duration)?;
     // Declared before the shell: the participant outlives the entities (see the module docs).
-    let context = open_context(opts.domain_id, &opts.network)?;
+    let context = open_context_in(opts.domain_id, &opts.network, &setup.fully_qualified_name())?;
     let mut shell = Shell::create(&context, setup, opts, &dynamics)?;
     tracing::info!(
         "sim_bridge {} on ROS domain {} ({:?}): task {}, dynamics {}{}",

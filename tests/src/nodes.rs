@@ -6,7 +6,6 @@
 //! test` builds them first (`cargo build --release --workspace --bins`).
 
 use std::fs::File;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -71,11 +70,26 @@ impl NodeProcess {
     /// # Panics
     /// When it cannot be started.
     pub fn spawn(name: &str, args: &[&str], domain_id: u16, log_dir: &Path) -> Self {
+        Self::spawn_with_env(name, args, &[], domain_id, log_dir)
+    }
+
+    /// As [`NodeProcess::spawn`], with the variables `env` set too (e.g. `ROS_SECURITY_*`).
+    ///
+    /// # Panics
+    /// When it cannot be started.
+    pub fn spawn_with_env(
+        name: &str,
+        args: &[&str],
+        env: &[(&str, &str)],
+        domain_id: u16,
+        log_dir: &Path,
+    ) -> Self {
         std::fs::create_dir_all(log_dir).expect("log dir");
         let stdout = log_dir.join(format!("{name}.stdout"));
         let stderr = log_dir.join(format!("{name}.stderr"));
         let child = Command::new(binary(name))
             .args(args)
+            .envs(env.iter().copied())
             .env("ROS_DOMAIN_ID", domain_id.to_string())
             .env("ROS_DISTRO", "kilted")
             .env_remove("RUST_LOG")
@@ -155,24 +169,22 @@ impl Drop for NodeProcess {
     }
 }
 
-fn read(path: &Path) -> String {
-    let mut s = String::new();
-    if let Ok(mut f) = File::open(path) {
-        let _ = f.read_to_string(&mut s);
-    }
-    s
+/// A log file as text so far (lossy UTF-8; empty while it does not exist).
+pub(crate) fn read(path: &Path) -> String {
+    std::fs::read(path)
+        .map(|b| String::from_utf8_lossy(&b).into_owned())
+        .unwrap_or_default()
 }
 
-/// Trains a small Pendulum checkpoint with `egtqc train` into `dir/checkpoint` (a few
-/// seconds): enough for the nodes to load and serve; not a good policy.
+/// Runs `egtqc train ARGS --out DIR --no-progress` and returns `DIR/checkpoint`.
 ///
 /// # Panics
-/// When training fails.
-pub fn tiny_checkpoint(dir: &Path) -> PathBuf {
+/// When training fails (with its stderr).
+pub fn train_checkpoint(dir: &Path, args: &[&std::ffi::OsStr]) -> PathBuf {
     let out = Command::new(binary("egtqc"))
-        .args([
-            "train", "--task", "pendulum", "--steps", "300", "--seed", "1", "--out",
-        ])
+        .arg("train")
+        .args(args)
+        .arg("--out")
         .arg(dir)
         .arg("--no-progress")
         .output()
@@ -183,4 +195,14 @@ pub fn tiny_checkpoint(dir: &Path) -> PathBuf {
         String::from_utf8_lossy(&out.stderr)
     );
     dir.join("checkpoint")
+}
+
+/// Trains a small Pendulum checkpoint with `egtqc train` into `dir/checkpoint` (a few
+/// seconds): enough for the nodes to load and serve; not a good policy.
+///
+/// # Panics
+/// When training fails.
+pub fn tiny_checkpoint(dir: &Path) -> PathBuf {
+    let args = ["--task", "pendulum", "--steps", "300", "--seed", "1"].map(std::ffi::OsStr::new);
+    train_checkpoint(dir, &args)
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::nodes::binary;
+use crate::nodes::{binary, read, train_checkpoint};
 
 /// A running binary whose stdout and stderr go to files in its log folder.
 pub struct Victim {
@@ -157,12 +157,6 @@ pub fn rss_kib(pid: u32) -> Option<u64> {
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
-fn read(path: &Path) -> String {
-    std::fs::read(path)
-        .map(|b| String::from_utf8_lossy(&b).into_owned())
-        .unwrap_or_default()
-}
-
 /// Trains a small Pendulum checkpoint (2×32 networks, 400 steps, a second or so) with
 /// `egtqc train` into `dir/checkpoint`, with `seed`.
 ///
@@ -181,21 +175,5 @@ pub fn small_checkpoint(dir: &Path, seed: u64) -> PathBuf {
         ),
     )
     .expect("run file");
-    let out = Command::new(binary("egtqc"))
-        .arg("train")
-        .arg("--config")
-        .arg(&run_file)
-        .arg("--out")
-        .arg(dir)
-        .arg("--no-progress")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .output()
-        .expect("run egtqc train");
-    assert!(
-        out.status.success(),
-        "egtqc train failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    dir.join("checkpoint")
+    train_checkpoint(dir, &["--config".as_ref(), run_file.as_os_str()])
 }

@@ -203,9 +203,17 @@ fn policy_node_serves_actions_and_parameters() {
     let dir = tmp.path();
     let checkpoint = tiny_checkpoint(&dir.join("train"));
     let ckpt = checkpoint.to_str().unwrap();
+    let record = dir.join("session");
     let node = NodeProcess::spawn(
         "egtqc_node",
-        &["--checkpoint", ckpt, "--duration", "90"],
+        &[
+            "--checkpoint",
+            ckpt,
+            "--duration",
+            "90",
+            "--record",
+            record.to_str().unwrap(),
+        ],
         domain,
         dir,
     );
@@ -364,11 +372,20 @@ fn policy_node_serves_actions_and_parameters() {
     assert!(exit.status.success(), "{exit:?}");
     let summary = exit.summary.expect("summary line");
     assert_eq!(summary["rejected_requests"], json!(1), "{summary}");
-    // No simulator was running: the watchdog noticed and commanded zeros.
+    // No simulator was running: the watchdog noticed and commanded zeros, and the bag holds
+    // every one of them (a bag shows each command the robot was sent, the policy's or not).
     assert!(
         summary["watchdog_events"].as_u64().unwrap() >= 1,
         "{summary}"
     );
+    let zeros = summary["safe_commands"].as_u64().unwrap();
+    assert!(zeros >= 1, "{summary}");
+    assert_eq!(summary["commands"], json!(0), "{summary}");
+    let bag = egtqc_bag::BagReader::open(record.join("egtqc_policy")).unwrap();
+    let recorded = bag
+        .topic("/sim_bridge/commands")
+        .map_or(0, |t| t.message_count);
+    assert_eq!(recorded, zeros, "{summary}");
 }
 
 #[test]

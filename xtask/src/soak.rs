@@ -362,8 +362,8 @@ fn soak(o: &Options, task: &str, out: &Path) -> Result<Run> {
             out.join("policy-online").display()
         ))
         // It waits for the bridge, which starts after it: the default 0.5 s watchdog would
-        // send a zero command (not recorded in its bag) before the first observation. Stalls
-        // of the loop still show as the bridge's watchdog steps.
+        // send zero commands before the bridge listens, which no one receives and which would
+        // read as lost commands. Stalls of the loop still show as the bridge's watchdog steps.
         .args(["-p", "watchdog_timeout:=30.0"]);
     let mut policy = Node::spawn(POLICY, c, o.domain, out)?;
     if !policy.wait_for_log("→ active", Duration::from_secs(60))? {
@@ -540,12 +540,12 @@ struct Delivery {
     free_run_steps: Option<u64>,
     /// Watchdog steps after the first command: stalls of the loop (None: unknown).
     stalls: Option<u64>,
-    /// Commands the policy published (its summary).
+    /// Commands the policy published, its zero commands included (its summary).
     cmd_published: u64,
     /// Commands the bridge took (in its bag).
     cmd_received: u64,
-    /// Zero commands of the policy's watchdog: published, not recorded by the node.
-    unrecorded_zeros: u64,
+    /// Of `cmd_published`, the zero commands of the policy's watchdog and deactivation.
+    safe_commands: u64,
 }
 
 impl Delivery {
@@ -580,19 +580,13 @@ impl Delivery {
                 ));
             }
         }
-        if self.cmd_received > self.cmd_published + self.unrecorded_zeros {
+        if self.cmd_received > self.cmd_published {
             f.push("the bridge took more commands than the policy published".into());
         }
         if self.cmd_missed() > 1 {
             f.push(format!(
                 "{} commands not received (at most 1, the answer to the last observation)",
                 self.cmd_missed()
-            ));
-        }
-        if self.unrecorded_zeros > 0 {
-            f.push(format!(
-                "{} watchdog zero commands of the policy are not in its bag",
-                self.unrecorded_zeros
             ));
         }
         f
@@ -697,8 +691,8 @@ impl Report {
                 found: self.b("recording_dropped"),
             },
             Check {
-                what: format!("egtqc_policy bag {COMMANDS} = commands published"),
-                expected: self.p("commands"),
+                what: format!("egtqc_policy bag {COMMANDS} = commands + zero commands published"),
+                expected: self.p("commands") + self.p("safe_commands"),
                 found: pb.topic(COMMANDS),
             },
             Check {
@@ -729,9 +723,9 @@ impl Report {
             obs_received: self.p("observations") + self.p("rejected_observations"),
             free_run_steps,
             stalls: free_run_steps.map(|f| self.b("watchdog_steps").saturating_sub(f)),
-            cmd_published: self.p("commands"),
+            cmd_published: self.p("commands") + self.p("safe_commands"),
             cmd_received: self.bridge_bag.topic(COMMANDS),
-            unrecorded_zeros: self.p("watchdog_events"),
+            safe_commands: self.p("safe_commands"),
         }
     }
 
@@ -897,10 +891,10 @@ impl Report {
         );
         s += &format!(
             "\nA loss in the running loop stalls it until the bridge's command timeout \
-             (watchdog steps after the first command: {}); zero commands of the policy's \
-             watchdog (published, not recorded): {}.\n",
+             (watchdog steps after the first command: {}); of the policy's commands, zero \
+             commands of its watchdog (published and recorded): {}.\n",
             opt(d.stalls),
-            d.unrecorded_zeros
+            d.safe_commands
         );
         s
     }
@@ -1007,7 +1001,7 @@ impl Report {
                     ("cmd_received".into(), u(d.cmd_received)),
                     ("cmd_missed_at_shutdown".into(), u(d.cmd_missed())),
                     ("lost_loop_stalls".into(), opt(d.stalls)),
-                    ("unrecorded_watchdog_zeros".into(), u(d.unrecorded_zeros)),
+                    ("safe_commands".into(), u(d.safe_commands)),
                 ]),
             ),
             ("sim_bridge_rss".into(), mem(bm)),
@@ -1136,7 +1130,7 @@ mod tests {
             stalls: Some(0),
             cmd_published: 13_222,
             cmd_received: 13_221,
-            unrecorded_zeros: 0,
+            safe_commands: 0,
         }
     }
 
@@ -1159,11 +1153,11 @@ mod tests {
             ..delivery()
         };
         assert!(commands.failures()[0].contains("commands not received"));
-        let zeros = Delivery {
-            unrecorded_zeros: 1,
+        let extra = Delivery {
+            cmd_received: 13_223,
             ..delivery()
         };
-        assert!(zeros.failures()[0].contains("watchdog zero"));
+        assert!(extra.failures()[0].contains("more commands than"));
         let early = Delivery {
             obs_received: 13_000,
             ..delivery()
