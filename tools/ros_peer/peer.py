@@ -428,15 +428,29 @@ def json_to_value(value, forced_type):
     return pv
 
 
+# A parameter call is resent when no reply came within this many seconds. `service_is_ready`
+# only says the server's request reader has matched the client; the server's reply writer
+# may not have matched the client's reply reader yet, and a reply written before that match
+# is never delivered (volatile durability): the call then waits forever. Parameter calls are
+# idempotent (list, get, set to one value), so sending the request again is safe; other calls
+# (reset, save_checkpoint) are not resent.
+PARAM_RESEND_S = 4.0
+
+
 def _param_call(peer, node_name, service, srv, request, timeout):
     name = qualify(node_name).rstrip("/") + "/" + service
     client = peer.node.create_client(srv, name, qos_profile=qos())
     if not peer.spin_until(client.service_is_ready, timeout):
         fail(f"parameter service {name} not available within {timeout} s")
-    future = client.call_async(request)
-    if not peer.spin_until(future.done, timeout):
-        fail(f"parameter service {name} did not answer within {timeout} s")
-    return future.result()
+    deadline = time.monotonic() + timeout
+    futures = []
+    while True:
+        futures.append(client.call_async(request))
+        left = deadline - time.monotonic()
+        if peer.spin_until(lambda: any(f.done() for f in futures), min(PARAM_RESEND_S, max(left, 0.0))):
+            return next(f for f in futures if f.done()).result()
+        if time.monotonic() >= deadline:
+            fail(f"parameter service {name} did not answer within {timeout} s ({len(futures)} requests sent)")
 
 
 def cmd_param(peer, args):
