@@ -78,7 +78,15 @@ impl<'a> HookedTasks<'a> {
 
 impl TaskRegistry for HookedTasks<'_> {
     fn make(&self, name: &str) -> Result<Box<dyn Env>, EnvError> {
-        let env = self.inner.make(name)?;
+        self.make_shifted(name, &Default::default())
+    }
+
+    fn make_shifted(
+        &self,
+        name: &str,
+        dynamics: &egtqc_core::env::dynamics::Dynamics,
+    ) -> Result<Box<dyn Env>, EnvError> {
+        let env = self.inner.make_shifted(name, dynamics)?;
         let copy = self.made.fetch_add(1, Ordering::Relaxed);
         Ok(match self.eval_pause {
             Some(at) if copy == self.eval_copy => Box::new(PausingEnv {

@@ -6,9 +6,12 @@ use anyhow::{Context, Result};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::Args;
 use egtqc_analysis::episodes::{load_session, split_episodes, RecordedEpisodes};
-use egtqc_core::run_config::{Algo, RunConfig, ShippedRunFile};
+use egtqc_core::checkpoint;
+use egtqc_core::env::dynamics::Dynamics;
+use egtqc_core::run_config::{Algo, Init, RunConfig, ShippedRunFile};
 use egtqc_core::trainer::{train_with, Prefill, TrainOptions, TrainSummary};
 
+use crate::eval::checkpoint_dir;
 use crate::fault;
 use crate::progress::ProgressBarCallback;
 
@@ -58,6 +61,19 @@ pub struct TrainArgs {
     /// only; each of --steps is one round of updates).
     #[arg(long, requires = "from_bag")]
     offline: bool,
+    /// Start from this checkpoint's trained policy (fine-tuning): its networks, optimiser
+    /// states and γ_H, acting with it from the first step. Without --config the run file is
+    /// the checkpoint's own.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// With --init: keep the checkpoint's replay buffer instead of starting with an empty one.
+    #[arg(long, requires = "init")]
+    init_replay: bool,
+    /// Train on a shifted robot: `KEY=VALUE[,KEY=VALUE…]` with the keys of `sim_bridge
+    /// --dynamics` (actuator_gain, action_delay, mass, friction, obs_noise); evaluations run on
+    /// it too.
+    #[arg(long)]
+    dynamics: Option<Dynamics>,
 }
 
 /// `--algo`'s parser: the spellings of [`Algo::name`], listed in `--help`.
@@ -87,9 +103,16 @@ pub fn positive_usize(s: &str) -> Result<usize, String> {
 
 /// The run file and the overrides, validated.
 fn config(args: &TrainArgs) -> Result<RunConfig> {
-    let mut config = match &args.config {
-        Some(path) => RunConfig::load(path)?,
-        None => {
+    let init = args.init.as_deref().map(checkpoint_dir);
+    let mut config = match (&args.config, &init) {
+        (Some(path), _) => RunConfig::load(path)?,
+        (None, Some(dir)) => {
+            let meta = checkpoint::load_meta(dir)
+                .with_context(|| format!("reading checkpoint {}", dir.display()))?;
+            tracing::info!("no --config: using the run file of {}", dir.display());
+            meta.config
+        }
+        (None, None) => {
             let task = args.task.as_deref().unwrap_or("pendulum");
             let file = ShippedRunFile::for_task(task);
             tracing::info!(
@@ -113,6 +136,15 @@ fn config(args: &TrainArgs) -> Result<RunConfig> {
     }
     if let Some(envs) = args.envs {
         config.train.envs = envs;
+    }
+    if let Some(dir) = init {
+        config.train.init = Some(Init {
+            checkpoint: dir,
+            replay: args.init_replay,
+        });
+    }
+    if let Some(dynamics) = args.dynamics {
+        config.train.dynamics = dynamics;
     }
     if args.algo.is_some() || args.gamma.is_some() {
         let algo = args.algo.unwrap_or(config.algo());

@@ -333,3 +333,74 @@ fn export_keeps_the_model_bytes_and_drops_the_experience() {
         text(&o.stderr)
     );
 }
+
+/// `train --init --dynamics`: a fine-tuning run starts from the zoo's walker on a shifted
+/// robot with the checkpoint's run file. Before its first update (the walker's run file waits
+/// 10k steps) its policy is the checkpoint's, so its evaluation on the shifted robot is
+/// exactly `egtqc eval --dynamics` of the checkpoint; the run file records both keys, and
+/// `--init-replay` of a checkpoint saved without replay is refused with the reason.
+#[test]
+fn train_init_fine_tunes_a_zoo_policy_on_a_shifted_robot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ft");
+    let policy = zoo().join("walker-walk");
+    let (policy, out_s) = (policy.to_str().unwrap(), out.to_str().unwrap());
+    let o = egtqc(&[
+        "train",
+        "--init",
+        policy,
+        "--dynamics",
+        "actuator_gain=0.6",
+        "--steps",
+        "200",
+        "--out",
+        out_s,
+        "--no-progress",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let summary = json(&out.join("summary.json"));
+    assert_eq!(summary["steps"], 200);
+    assert_eq!(
+        summary["updates"], 90_000,
+        "no update before learning_starts"
+    );
+    let o = egtqc(&[
+        "eval",
+        policy,
+        "--dynamics",
+        "actuator_gain=0.6",
+        "--episodes",
+        "10",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let eval: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["final_eval_mean_return"], eval["mean_return"]);
+    assert!(
+        eval["mean_return"].as_f64().unwrap() < 700.0,
+        "the shift costs return"
+    );
+
+    let meta = checkpoint::load_meta(&out.join("checkpoint")).unwrap();
+    assert_eq!(meta.config.train.dynamics.to_string(), "actuator_gain=0.6");
+    let init = meta.config.train.init.expect("the run file records init");
+    assert!(init.checkpoint.ends_with("walker-walk/checkpoint") && !init.replay);
+
+    let o = egtqc(&[
+        "train",
+        "--init",
+        policy,
+        "--init-replay",
+        "--steps",
+        "10",
+        "--out",
+        tmp.path().join("keep").to_str().unwrap(),
+        "--no-progress",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("no replay buffer"),
+        "{}",
+        text(&o.stderr)
+    );
+}

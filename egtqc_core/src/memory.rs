@@ -5,7 +5,7 @@ use thiserror::Error;
 
 use crate::env::GoalReward;
 use crate::her::{HerConfig, HerError, HerReplayBuffer, HerStep};
-use crate::replay::{ReplayBuffer, ReplayError, Transition};
+use crate::replay::{RecentMix, ReplayBuffer, ReplayError, Transition};
 use crate::rng::Rng;
 use crate::tqc::Batch;
 
@@ -18,6 +18,9 @@ pub enum MemoryError {
     /// Hindsight replay.
     #[error("HER buffer: {0}")]
     Her(#[from] HerError),
+    /// A sampling scheme the storage kind does not have.
+    #[error("{0} is not available with hindsight replay")]
+    Unsupported(&'static str),
 }
 
 /// Goals around one step of a goal-conditioned task.
@@ -161,6 +164,25 @@ impl Memory {
                 h.sample_into(batch, &reward, rng)?;
                 Ok(())
             }
+        }
+    }
+
+    /// [`Memory::sample_into`] with part of the batch from the newest transitions (see
+    /// [`ReplayBuffer::sample_mixed_into`]); `None` is exactly `sample_into`.
+    ///
+    /// # Errors
+    /// Those of `sample_into`; [`MemoryError::Unsupported`] for a mix with hindsight replay.
+    pub fn sample_mixed_into(
+        &self,
+        batch: &mut Batch,
+        goal_reward: Option<&dyn GoalReward>,
+        mix: Option<RecentMix>,
+        rng: &mut Rng,
+    ) -> Result<(), MemoryError> {
+        match (mix, self) {
+            (None, _) => self.sample_into(batch, goal_reward, rng),
+            (Some(mix), Self::Plain(r)) => Ok(r.sample_mixed_into(batch, mix, rng)?),
+            (Some(_), Self::Her(_)) => Err(MemoryError::Unsupported("train.recent_mix")),
         }
     }
 

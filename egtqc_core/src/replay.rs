@@ -4,6 +4,7 @@
 //! the raw transition bytes and nothing more; `vec![0.0; n]` maps zero pages lazily, so a
 //! 1e6-transition buffer only becomes resident as it fills.
 
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::rng::Rng;
@@ -46,6 +47,29 @@ pub struct Transition<'a> {
     pub next_obs: &'a [f32],
     /// Whether s′ is terminal (truncation is not termination).
     pub terminated: bool,
+}
+
+/// Part of every minibatch drawn from the newest transitions (`train.recent_mix`): for
+/// fine-tuning on a robot that differs from the one the buffer's older data came from.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecentMix {
+    /// Fraction of each minibatch, in [0, 1].
+    pub fraction: f64,
+    /// How many of the newest transitions those rows are drawn from (≥ 1).
+    pub window: usize,
+}
+
+impl RecentMix {
+    /// Rows of a `rows`-row minibatch drawn from the window (rounded to the nearest row).
+    pub fn rows(&self, rows: usize) -> usize {
+        ((self.fraction * rows as f64).round() as usize).min(rows)
+    }
+
+    /// Whether the values are in range.
+    pub fn is_valid(&self) -> bool {
+        (0.0..=1.0).contains(&self.fraction) && self.window >= 1
+    }
 }
 
 /// A fixed-capacity ring buffer of transitions.
@@ -173,16 +197,51 @@ impl ReplayBuffer {
         if self.len == 0 {
             return Err(ReplayError::Empty);
         }
-        let (o, a) = (self.obs_dim, self.act_dim);
         for r in 0..batch.rows {
             let i = rng.below(self.len as u64) as usize;
-            batch.obs[r * o..(r + 1) * o].copy_from_slice(&self.obs[i * o..(i + 1) * o]);
-            batch.action[r * a..(r + 1) * a].copy_from_slice(&self.action[i * a..(i + 1) * a]);
-            batch.reward[r] = self.reward[i];
-            batch.next_obs[r * o..(r + 1) * o].copy_from_slice(&self.next_obs[i * o..(i + 1) * o]);
-            batch.terminated[r] = self.terminated[i];
+            self.copy_row(batch, r, i);
         }
         Ok(())
+    }
+
+    /// Fills `batch` like [`ReplayBuffer::sample_into`], except that its first
+    /// `mix.rows(batch.rows)` rows are drawn uniformly from the newest `mix.window`
+    /// transitions (RLPD's symmetric sampling when the window is what a fine-tuning run has
+    /// collected): what lets new data outweigh a large old buffer without throwing it away.
+    ///
+    /// # Errors
+    /// [`ReplayError::Empty`] when nothing is stored.
+    pub fn sample_mixed_into(
+        &self,
+        batch: &mut Batch,
+        mix: RecentMix,
+        rng: &mut Rng,
+    ) -> Result<(), ReplayError> {
+        if self.len == 0 {
+            return Err(ReplayError::Empty);
+        }
+        let recent_rows = mix.rows(batch.rows);
+        let window = mix.window.clamp(1, self.len);
+        for r in 0..batch.rows {
+            let i = if r < recent_rows {
+                // The j-th newest slot, walking back from the write cursor around the ring.
+                let j = rng.below(window as u64) as usize;
+                (self.next + self.capacity - 1 - j) % self.capacity
+            } else {
+                rng.below(self.len as u64) as usize
+            };
+            self.copy_row(batch, r, i);
+        }
+        Ok(())
+    }
+
+    fn copy_row(&self, batch: &mut Batch, r: usize, i: usize) {
+        let (o, a) = (self.obs_dim, self.act_dim);
+        batch.obs[r * o..(r + 1) * o].copy_from_slice(&self.obs[i * o..(i + 1) * o]);
+        batch.action[r * a..(r + 1) * a].copy_from_slice(&self.action[i * a..(i + 1) * a]);
+        batch.reward[r] = self.reward[i];
+        batch.next_obs[r * o..(r + 1) * o].copy_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+        batch.terminated[r] = self.terminated[i];
     }
 
     /// Dimensions `(obs_dim, act_dim)`.
@@ -287,6 +346,67 @@ mod tests {
         let copy = ReplayBuffer::from_columns(3, 2, 1, cols, next).unwrap();
         assert_eq!(copy, buf);
         assert!(ReplayBuffer::from_columns(3, 2, 1, cols, 7).is_err());
+    }
+
+    /// The mixed rows come from the newest `window` slots also after the ring wrapped, the
+    /// rest from the whole buffer; a fraction of 0 is exactly uniform sampling.
+    #[test]
+    fn a_recent_mix_draws_its_rows_from_the_newest_transitions() {
+        let mut buf = ReplayBuffer::new(10, 2, 1);
+        for k in 0..15 {
+            push(&mut buf, k as f32); // slots hold 5..=14, the newest (14) in slot 4
+        }
+        let mix = RecentMix {
+            fraction: 0.25,
+            window: 3,
+        };
+        let mut batch = Batch::zeros(400, 2, 1);
+        buf.sample_mixed_into(&mut batch, mix, &mut Rng::seed_from_u64(1))
+            .unwrap();
+        assert_eq!(mix.rows(400), 100);
+        let (recent, rest) = batch.reward.split_at(100);
+        assert!(
+            recent.iter().all(|&r| (12.0..=14.0).contains(&r)),
+            "{recent:?}"
+        );
+        for k in [12.0, 13.0, 14.0] {
+            assert!(recent.contains(&k), "{k} never drawn from the window");
+        }
+        assert!(
+            rest.iter().any(|&r| r < 12.0),
+            "the other rows span the whole buffer"
+        );
+        for r in 0..400 {
+            let k = batch.reward[r];
+            assert_eq!(
+                batch.obs[2 * r..2 * r + 2],
+                [k, k],
+                "rows stay whole transitions"
+            );
+            assert_eq!(batch.next_obs[2 * r], k + 1.0);
+        }
+
+        let none = RecentMix {
+            fraction: 0.0,
+            window: 3,
+        };
+        let mut uniform = Batch::zeros(64, 2, 1);
+        let mut mixed = Batch::zeros(64, 2, 1);
+        buf.sample_into(&mut uniform, &mut Rng::seed_from_u64(2))
+            .unwrap();
+        buf.sample_mixed_into(&mut mixed, none, &mut Rng::seed_from_u64(2))
+            .unwrap();
+        assert_eq!(uniform.reward, mixed.reward);
+        assert!(!RecentMix {
+            fraction: 1.5,
+            window: 3
+        }
+        .is_valid());
+        assert!(!RecentMix {
+            fraction: 0.5,
+            window: 0
+        }
+        .is_valid());
     }
 
     #[test]

@@ -7,6 +7,8 @@ use thiserror::Error;
 
 use crate::config::{ConfigError, LearnerConfig};
 use crate::discount::{DiscountConfig, EntropyGuidedConfig};
+use crate::env::dynamics::Dynamics;
+use crate::replay::RecentMix;
 
 /// Problems reading or combining run settings.
 #[derive(Debug, Error)]
@@ -139,6 +141,33 @@ pub struct TrainConfig {
     /// other tasks.
     #[serde(default)]
     pub her: Option<crate::her::HerConfig>,
+    /// A shifted robot to train on (`KEY=VALUE,…` as `sim_bridge --dynamics`; default: the
+    /// task as ported). Fine-tuning a policy on the robot it will meet is what `train --init`
+    /// with this key does; left out of the file when it is the identity, so run files and
+    /// checkpoints of unshifted runs read and compare exactly as before.
+    #[serde(default, skip_serializing_if = "Dynamics::is_identity")]
+    pub dynamics: Dynamics,
+    /// Start from another run's trained policy instead of fresh networks (fine-tuning; see
+    /// the trainer's docs). Part of the run file, so that `--resume` and a re-run of the same
+    /// file start from the same policy.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<Init>,
+    /// Draw part of every minibatch from the newest transitions (plain replay only; default:
+    /// every row uniform over the whole buffer).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recent_mix: Option<RecentMix>,
+}
+
+/// The trained policy a fine-tuning run starts from (`[train.init]`, `train --init`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Init {
+    /// Checkpoint directory; its `[learner]` table must equal the run's.
+    pub checkpoint: std::path::PathBuf,
+    /// Keep the checkpoint's replay buffer (the data it was trained on) instead of starting
+    /// with an empty one.
+    #[serde(default)]
+    pub replay: bool,
 }
 
 /// A whole run: `[train]` and `[learner]` tables.
@@ -196,6 +225,11 @@ impl RunConfig {
                 "buffer_size, eval_episodes, eval_interval, log_interval, threads and envs must \
                  be positive"
                     .into(),
+            ));
+        }
+        if t.recent_mix.is_some_and(|m| !m.is_valid()) {
+            return Err(RunConfigError::Train(
+                "recent_mix needs fraction in [0, 1] and window ≥ 1".into(),
             ));
         }
         Ok(())

@@ -13,6 +13,11 @@
 //! Tasks come from a [`TaskRegistry`], and whoever watches the run (a progress bar, a sweep's
 //! status) does so through a [`TrainCallback`]: the learner knows neither simulators, bags nor
 //! terminals, and callbacks only observe, so a run's numbers never depend on who watches.
+//! A run can start from another run's trained policy (`train.init`, `train --init`): fine-tuning,
+//! usually on a shifted robot (`train.dynamics`, applied through
+//! [`TaskRegistry::make_shifted`]). It keeps the checkpoint's networks, optimiser states and
+//! γ_H, acts with that policy from the first step (no random phase) and starts updating after
+//! `learning_starts` steps, into either the checkpoint's own replay buffer or an empty one.
 //! Checkpoints are taken between episodes (of every copy), where the whole trainer state is
 //! the learner, the replay buffer, the counters and one RNG — so `--resume` continues bit for
 //! bit. (With several copies and tasks that terminate early, the copies may rarely be between
@@ -26,12 +31,12 @@ use thiserror::Error;
 
 use crate::checkpoint::{self, CheckpointError, TrainerProgress};
 use crate::collector::{uniform_action, CollectError, Collector};
-use crate::env::{Env, EnvError, EnvSpec, GoalReward, TaskInterface, TaskRegistry};
+use crate::env::{Env, EnvError, EnvSpec, GoalReward, ShiftedTasks, TaskInterface, TaskRegistry};
 use crate::eval::evaluate;
 use crate::memory::{Memory, MemoryError};
 use crate::metrics::{EvalRecord, MetricsWriter, Record, TrainRecord};
 use crate::rng::Rng;
-use crate::run_config::{RunConfig, TrainConfig};
+use crate::run_config::{Init, RunConfig, TrainConfig};
 use crate::tqc::{Batch, Learner, LearnerError, UpdateStats};
 
 /// An error of a [`TransitionSource`], boxed so the learner does not know the source's types.
@@ -63,6 +68,14 @@ pub enum TrainError {
     /// `--resume` without a resumable checkpoint, or with a different configuration.
     #[error("cannot resume: {0}")]
     Resume(String),
+    /// An [`Init`] checkpoint that does not fit the run.
+    #[error("cannot start from {path}: {reason}")]
+    Init {
+        /// The checkpoint.
+        path: PathBuf,
+        /// What does not fit.
+        reason: String,
+    },
     /// A request this trainer cannot carry out.
     #[error("{0}")]
     Unsupported(String),
@@ -314,6 +327,79 @@ impl Start {
         })
     }
 
+    /// The trained policy of `init`, for a new run of `config` (counters and RNG start afresh).
+    fn init(
+        config: &RunConfig,
+        init: &Init,
+        obs_dim: usize,
+        act_dim: usize,
+        goal_dim: Option<usize>,
+    ) -> Result<Self, TrainError> {
+        let unfit = |reason: String| TrainError::Init {
+            path: init.checkpoint.clone(),
+            reason,
+        };
+        let mut ckpt = checkpoint::load(&init.checkpoint)?;
+        if ckpt.meta.config.learner != config.learner {
+            return Err(unfit(
+                "its [learner] table differs from the run's (leave out --config to use the \
+                 checkpoint's, or copy it)"
+                    .into(),
+            ));
+        }
+        let input = obs_dim + goal_dim.unwrap_or(0);
+        if (ckpt.learner.obs_dim(), ckpt.learner.act_dim()) != (input, act_dim) {
+            return Err(unfit(format!(
+                "its policy takes {} inputs and gives {} actions; {} has {input} and {act_dim}",
+                ckpt.learner.obs_dim(),
+                ckpt.learner.act_dim(),
+                config.train.task
+            )));
+        }
+        let tc = &config.train;
+        let fresh = || {
+            Memory::new(
+                tc.buffer_size,
+                obs_dim,
+                act_dim,
+                goal_dim,
+                tc.her.unwrap_or_default(),
+            )
+        };
+        let replay = match (init.replay, ckpt.take_memory()) {
+            (false, _) => fresh(),
+            (true, Some(m @ Memory::Her(_))) if goal_dim.is_some() => m,
+            (true, Some(m @ Memory::Plain(_))) if goal_dim.is_none() => m,
+            (true, Some(_)) => {
+                return Err(unfit(
+                    "its replay buffer is of the other kind (plain vs hindsight)".into(),
+                ))
+            }
+            (true, None) => {
+                return Err(unfit(
+                    "it has no replay buffer to keep (zoo checkpoints are saved without one)"
+                        .into(),
+                ))
+            }
+        };
+        let mut replay = replay;
+        replay.abandon_episode();
+        tracing::info!(
+            updates = ckpt.learner.updates(),
+            transitions = replay.len(),
+            "starting from the trained policy of {}",
+            init.checkpoint.display()
+        );
+        Ok(Self {
+            learner: ckpt.learner.with_threads(tc.threads),
+            replay,
+            rng: Rng::seed_from_u64(tc.seed),
+            step: 0,
+            episodes: 0,
+            best: None,
+        })
+    }
+
     /// The state of `ckpt_dir`, which must have been written by a run with `config` (up to
     /// `steps`) on a task with `goal_dim`.
     fn resume(
@@ -380,6 +466,8 @@ struct Run {
     prefilled: Option<u64>,
     offline: bool,
     learning_starts: u64,
+    /// Steps acted uniformly at random (`learning_starts`, or none for a trained policy).
+    random_steps: u64,
     metrics: MetricsWriter,
     batch: Batch,
     window: Window,
@@ -398,6 +486,11 @@ impl Run {
         prefill: Option<Prefill<'_>>,
     ) -> Result<Self, TrainError> {
         let tc = config.train.clone();
+        let shifted = ShiftedTasks {
+            inner: tasks,
+            dynamics: tc.dynamics,
+        };
+        let tasks: &dyn TaskRegistry = &shifted;
         let collector = Collector::new(tasks, &tc.task, tc.envs)?;
         let eval_env = tasks.make(&tc.task)?;
         let spec = collector.spec().clone();
@@ -412,6 +505,8 @@ impl Run {
         std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
         let start = if opts.resume {
             Start::resume(&config, &opts.out.join("checkpoint"), goal_dim)?
+        } else if let Some(init) = &config.train.init {
+            Start::init(&config, init, spec.obs_dim, spec.act_dim(), goal_dim)?
         } else {
             Start::fresh(&config, spec.obs_dim, spec.act_dim(), goal_dim)?
         };
@@ -435,11 +530,18 @@ impl Run {
                     .into(),
             ));
         }
-        // With a batch of recorded transitions, random exploration steps are not needed.
+        // With a batch of recorded transitions, random exploration steps are not needed. A
+        // trained policy acts from the first step; its updates still wait `learning_starts`
+        // steps, so that the first minibatches are not drawn from a handful of transitions.
         let learning_starts = if prefilled.is_some_and(|n| n >= config.learner.batch_size as u64) {
             0
         } else {
             tc.learning_starts
+        };
+        let random_steps = if config.train.init.is_some() {
+            0
+        } else {
+            learning_starts
         };
         let metrics_path = opts.out.join("metrics.jsonl");
         let metrics = MetricsWriter::open(&metrics_path, opts.resume).map_err(io(&metrics_path))?;
@@ -462,6 +564,7 @@ impl Run {
             prefilled,
             offline,
             learning_starts,
+            random_steps,
             metrics,
             started: Instant::now(),
             last_eval: f64::NAN,
@@ -520,12 +623,12 @@ impl Run {
         }
         let before = self.step;
         let k = self.collector.len().min((self.tc.steps - before) as usize);
-        let (learner, learning_starts) = (&mut self.learner, self.learning_starts);
+        let (learner, random_steps) = (&mut self.learner, self.random_steps);
         let finished = self.collector.step(
             k,
             &mut self.rng,
             |i, input, unit, rng| {
-                if before + (i as u64) < learning_starts {
+                if before + (i as u64) < random_steps {
                     uniform_action(i, input, unit, rng);
                 } else {
                     learner.act(input, false, rng, unit);
@@ -544,9 +647,10 @@ impl Run {
         let fresh = self.step.saturating_sub(before.max(self.learning_starts));
         if fresh > 0 && self.replay.ready() {
             for _ in 0..fresh as usize * self.tc.updates_per_step {
-                self.replay.sample_into(
+                self.replay.sample_mixed_into(
                     &mut self.batch,
                     self.collector.goal_env().map(|g| g as &dyn GoalReward),
+                    self.tc.recent_mix,
                     &mut self.rng,
                 )?;
                 self.window

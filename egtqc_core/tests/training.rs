@@ -189,3 +189,118 @@ fn callbacks_observe_every_round_without_changing_the_run() {
         );
     }
 }
+
+/// A small, fast Pendulum run for the fine-tuning tests.
+fn tiny(steps: u64) -> RunConfig {
+    let mut config = pendulum();
+    config.learner.actor_hidden = vec![16];
+    config.learner.critic_hidden = vec![16];
+    config.learner.batch_size = 16;
+    config.train.threads = 1;
+    config.train.steps = steps;
+    config.train.eval_interval = steps;
+    config.train.eval_episodes = 1;
+    config
+}
+
+/// `train.init` starts from the checkpoint's policy: its update count goes on, no random
+/// phase runs, updates wait `learning_starts` steps; with `replay = true` the checkpoint's data
+/// are kept. Resuming the fine-tuning run is bit-exact like any other.
+#[test]
+fn init_fine_tunes_from_a_trained_policy_and_resumes_bit_for_bit() {
+    use egtqc_core::run_config::Init;
+    let base = tempdir("init-base");
+    let trained = train(tiny(400), &opts(&base, false), &Registry, &mut ()).unwrap();
+    assert_eq!(trained.updates, 300); // 100 random steps first
+    let ckpt = base.path().join("checkpoint");
+
+    let mut config = tiny(300);
+    config.train.seed = 7;
+    config.train.learning_starts = 16;
+    config.train.init = Some(Init {
+        checkpoint: ckpt.clone(),
+        replay: false,
+    });
+    let fine = tempdir("init-fine");
+    let summary = train(config.clone(), &opts(&fine, false), &Registry, &mut ()).unwrap();
+    // The trained policy acts at once; updates start after `learning_starts` (16) steps.
+    assert_eq!(summary.updates, 300 + (300 - 16));
+    let meta = checkpoint::load_meta(&fine.path().join("checkpoint")).unwrap();
+    assert_eq!(
+        meta.config.train.init, config.train.init,
+        "the run file records init"
+    );
+
+    let mut keep = config.clone();
+    keep.train.learning_starts = 0;
+    keep.train.init = Some(Init {
+        checkpoint: ckpt.clone(),
+        replay: true,
+    });
+    let kept = tempdir("init-keep");
+    let summary = train(keep, &opts(&kept, false), &Registry, &mut ()).unwrap();
+    assert_eq!(
+        summary.updates,
+        300 + 300,
+        "the kept buffer is sampled at once"
+    );
+
+    // Stopped at 200 steps and resumed: the same networks and buffer as straight through.
+    let split = tempdir("init-split");
+    let mut first = config.clone();
+    first.train.steps = 200;
+    train(first, &opts(&split, false), &Registry, &mut ()).unwrap();
+    train(config, &opts(&split, true), &Registry, &mut ()).unwrap();
+    for file in ["model.safetensors", "replay.safetensors"] {
+        let a = std::fs::read(fine.path().join("checkpoint").join(file)).unwrap();
+        let b = std::fs::read(split.path().join("checkpoint").join(file)).unwrap();
+        assert!(a == b, "{file}: the resumed fine-tuning run diverged");
+    }
+}
+
+/// A checkpoint that does not fit the run is refused with the reason, before any step.
+#[test]
+fn init_refuses_a_checkpoint_that_does_not_fit() {
+    use egtqc_core::run_config::Init;
+    let base = tempdir("init-unfit");
+    train(tiny(150), &opts(&base, false), &Registry, &mut ()).unwrap();
+    let init = |replay| {
+        Some(Init {
+            checkpoint: base.path().join("checkpoint"),
+            replay,
+        })
+    };
+    let mut other = tiny(50);
+    other.learner.tau = 0.01;
+    other.train.init = init(false);
+    let dir = tempdir("init-unfit-run");
+    let err = train(other, &opts(&dir, false), &Registry, &mut ()).unwrap_err();
+    assert!(err.to_string().contains("[learner] table differs"), "{err}");
+    assert!(
+        !dir.path().join("metrics.jsonl").exists(),
+        "nothing was written"
+    );
+
+    let mut missing = tiny(50);
+    missing.train.init = Some(Init {
+        checkpoint: base.path().join("nowhere"),
+        replay: false,
+    });
+    let err = train(missing, &opts(&dir, false), &Registry, &mut ()).unwrap_err();
+    assert!(err.to_string().contains("nowhere"), "{err}");
+}
+
+/// A registry without models (Pendulum only) refuses a model shift by name and reason, and
+/// runs the identity as the unshifted task.
+#[test]
+fn a_dynamics_shift_the_registry_cannot_apply_is_refused() {
+    let mut config = tiny(50);
+    config.train.dynamics = "mass=2".parse().unwrap();
+    let dir = tempdir("unshiftable");
+    let err = train(config, &opts(&dir, false), &Registry, &mut ()).unwrap_err();
+    let text = err.to_string();
+    assert!(
+        text.contains("pendulum") && text.contains("mass=2"),
+        "{text}"
+    );
+}

@@ -28,6 +28,21 @@ impl TaskRegistry for Registry {
     fn names(&self) -> Vec<String> {
         task_names()
     }
+
+    fn make_shifted(
+        &self,
+        name: &str,
+        dynamics: &egtqc_core::env::dynamics::Dynamics,
+    ) -> Result<Box<dyn Env>, EnvError> {
+        dynamics::make_shifted(name, dynamics).map_err(|e| match e {
+            dynamics::ShiftError::Env(e) => e,
+            other => EnvError::Unshiftable {
+                task: name.to_string(),
+                dynamics: dynamics.to_string(),
+                reason: other.to_string(),
+            },
+        })
+    }
 }
 
 /// Names of the tasks [`make`] knows: `pendulum`, the DeepMind Control tasks as

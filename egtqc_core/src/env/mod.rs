@@ -50,6 +50,16 @@ pub enum EnvError {
         /// Comma-separated known names.
         known: String,
     },
+    /// A dynamics shift this registry cannot apply to the task.
+    #[error("task {task} cannot be shifted by `{dynamics}`: {reason}")]
+    Unshiftable {
+        /// Task name.
+        task: String,
+        /// The shift, as `KEY=VALUE,…`.
+        dynamics: String,
+        /// Why not.
+        reason: String,
+    },
 }
 
 /// Names and per-joint position, velocity and effort, in model joint order.
@@ -451,6 +461,47 @@ pub trait TaskRegistry: Sync {
 
     /// The names [`TaskRegistry::make`] accepts.
     fn names(&self) -> Vec<String>;
+
+    /// Builds the task `name` on a shifted robot (`train.dynamics`). The identity is
+    /// [`TaskRegistry::make`]; a registry that cannot shift its tasks refuses anything else,
+    /// which is what this default does.
+    ///
+    /// # Errors
+    /// Those of `make`, and [`EnvError::Unshiftable`].
+    fn make_shifted(
+        &self,
+        name: &str,
+        dynamics: &dynamics::Dynamics,
+    ) -> Result<Box<dyn Env>, EnvError> {
+        if dynamics.is_identity() {
+            return self.make(name);
+        }
+        self.make(name)?;
+        Err(EnvError::Unshiftable {
+            task: name.to_string(),
+            dynamics: dynamics.to_string(),
+            reason: "this task registry applies no dynamics shifts".into(),
+        })
+    }
+}
+
+/// A registry whose every task is built with one dynamics shift: what the trainer steps and
+/// evaluates when `train.dynamics` is set.
+pub struct ShiftedTasks<'a> {
+    /// The registry that builds (and shifts) the tasks.
+    pub inner: &'a dyn TaskRegistry,
+    /// The shift.
+    pub dynamics: dynamics::Dynamics,
+}
+
+impl TaskRegistry for ShiftedTasks<'_> {
+    fn make(&self, name: &str) -> Result<Box<dyn Env>, EnvError> {
+        self.inner.make_shifted(name, &self.dynamics)
+    }
+
+    fn names(&self) -> Vec<String> {
+        self.inner.names()
+    }
 }
 
 /// The tasks that need no simulator library: `pendulum` (also spelled `Pendulum-v1`).
