@@ -29,6 +29,14 @@ launch:
       default: "1"
       description: Learner updates per stored transition.
   - arg:
+      name: recent_fraction
+      default: "0.0"
+      description: Part of each learner minibatch drawn from the newest recent_window transitions (0 - uniform over the whole buffer).
+  - arg:
+      name: recent_window
+      default: "20000"
+      description: How many of the newest transitions recent_fraction draws from.
+  - arg:
       name: learner_threads
       default: "1"
       description: Threads of the online learner's matrix products.
@@ -76,5 +84,9 @@ launch:
           value: false
         - name: updates_per_step
           value: $(var updates_per_step)
+        - name: recent_fraction
+          value: $(var recent_fraction)
+        - name: recent_window
+          value: $(var recent_window)
         - name: save_directory
           value: "$(var save_directory)"

@@ -8,7 +8,9 @@
 # time `control-sK` (shifted, learning off) and `learn-sK` (shifted, learning online), on
 # ROS domains of their own. Then `egtqc bag adaptation` compares them into OUT/compare.
 # RTF=0.5 runs the simulation at half real time (what the learner of dmc:walker-walk needs to
-# keep up with one update per transition on two busy cores). EGTQC picks the binary folder.
+# keep up with one update per transition on two busy cores). EGTQC picks the binary folder,
+# LAUNCH_ARGS adds launch arguments to every session (e.g. "recent_fraction:=0.5"), WINDOW
+# sets the episodes of the comparison's last window (default 20).
 set -eu
 out=$1; ckpt=$2; task=$3; dyn=$4; dur=$5; shift 5
 B=${EGTQC:-target/release}
@@ -17,7 +19,7 @@ mkdir -p "$out"
 session() { # name dynamics learning seconds domain seed
   ROS_DOMAIN_ID=$5 "$B/egtqc" launch "$L" checkpoint:="$ckpt" task:="$task" dynamics:="$2" \
     learning:="$3" seed:="$6" record:="$out/$1" duration:="$4" save_directory:="$out/$1-online" \
-    real_time_factor:="${RTF:-1.0}" > "$out/$1.log" 2>&1
+    real_time_factor:="${RTF:-1.0}" ${LAUNCH_ARGS:-} > "$out/$1.log" 2>&1
 }
 for seed in "$@"; do
   rm -rf "$out"/{nominal,control,learn}-s"$seed"{,-online}
@@ -31,4 +33,4 @@ for role in nominal control learn; do
   flag=$role; [ $role = control ] && flag=shifted; [ $role = learn ] && flag=adapted
   args+=("--$flag"); for seed in "$@"; do args+=("$out/$role-s$seed"); done
 done
-"$B/egtqc" bag adaptation --task "$task" "${args[@]}" --window 20 --out "$out/compare"
+"$B/egtqc" bag adaptation --task "$task" "${args[@]}" --window "${WINDOW:-20}" --out "$out/compare"

@@ -39,6 +39,8 @@ ROS parameters (--ros-args -p NAME:=VALUE, or `ros2 param set`):
   learning            run learner updates (transitions are stored either way)
   updates_per_step    learner updates per stored transition
   adaptive_updates    run extra updates while the learner waits for transitions
+  recent_fraction     part of each minibatch from the newest recent_window transitions (0: off)
+  recent_window
   watchdog_timeout    seconds without observations before a zero command
   action_low          command bounds (empty: the checkpoint's, filled in by configure)
   action_high

@@ -56,6 +56,9 @@ pub enum ConfigureError {
     /// The learner thread did not start.
     #[error("cannot start the learner thread")]
     Learner(#[source] std::io::Error),
+    /// Parameters that do not fit the checkpoint's task.
+    #[error("{0}")]
+    Params(&'static str),
 }
 
 /// A parameter change the node makes on itself (through ros2-client, so `ros2 param` sees
@@ -344,6 +347,9 @@ fn start(
         interface,
     } = loaded;
     let (spec, goal_dim) = (interface.spec(), interface.goal_dim().unwrap_or(0));
+    if goal_dim > 0 && params.recent_mix().is_some() {
+        return Err(ConfigureError::Params(crate::params::RECENT_MIX_HER));
+    }
     let config = ckpt.meta.config.clone();
     let policy = Policy::new(
         Snapshot::of(&ckpt.learner, 1),
@@ -375,6 +381,7 @@ fn start(
         learning: false,
         updates_per_step: params.updates_per_step,
         adaptive: params.adaptive_updates,
+        recent_mix: params.recent_mix(),
         sync_interval: opts.sync_interval,
         threads: opts.learner_threads,
         channel: 4096,

@@ -463,6 +463,7 @@ impl Shell {
                     shared.adaptive.store(adaptive, Ordering::Relaxed);
                 }
                 Output::RollBack(order) => learner.rollback(order.snapshot, order.epoch),
+                Output::RecentMix(mix) => learner.shared().set_recent_mix(mix),
             }
         }
         serving.commands_published(published);

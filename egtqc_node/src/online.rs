@@ -31,6 +31,7 @@ use std::time::{Duration, Instant};
 use egtqc_core::checkpoint::{self, CheckpointError};
 use egtqc_core::env::{GoalReward, TaskInterface};
 use egtqc_core::memory::{Memory, StepGoals};
+use egtqc_core::replay::RecentMix;
 use egtqc_core::rng::Rng;
 use egtqc_core::run_config::RunConfig;
 use egtqc_core::{Batch, Learner, LearnerState};
@@ -89,6 +90,9 @@ pub struct Shared {
     pub updates_per_step: AtomicU64,
     /// Whether idle time goes into extra updates (see the module docs).
     pub adaptive: AtomicBool,
+    /// `recent_fraction` as f64 bits (0: uniform minibatches) and `recent_window`.
+    recent_fraction: AtomicU64,
+    recent_window: AtomicU64,
     stats: Mutex<LearnerStats>,
     snapshot: Mutex<Option<Snapshot>>,
     dropped: AtomicU64,
@@ -97,6 +101,23 @@ pub struct Shared {
 }
 
 impl Shared {
+    /// Sets the minibatch mix the next updates use (`None`: uniform over the whole buffer).
+    pub fn set_recent_mix(&self, mix: Option<RecentMix>) {
+        let (fraction, window) = mix.map_or((0.0, 1), |m| (m.fraction, m.window as u64));
+        self.recent_window.store(window, Ordering::Relaxed);
+        self.recent_fraction
+            .store(fraction.to_bits(), Ordering::Relaxed);
+    }
+
+    /// The minibatch mix in force.
+    pub fn recent_mix(&self) -> Option<RecentMix> {
+        let fraction = f64::from_bits(self.recent_fraction.load(Ordering::Relaxed));
+        (fraction > 0.0).then(|| RecentMix {
+            fraction,
+            window: self.recent_window.load(Ordering::Relaxed) as usize,
+        })
+    }
+
     /// A copy of the current numbers.
     pub fn stats(&self) -> LearnerStats {
         let mut s = self.stats.lock().map(|s| s.clone()).unwrap_or_default();
@@ -124,6 +145,8 @@ pub struct OnlineOptions {
     pub updates_per_step: u64,
     /// Whether `adaptive_updates` starts switched on.
     pub adaptive: bool,
+    /// The minibatch mix at start (`recent_fraction`, `recent_window`).
+    pub recent_mix: Option<RecentMix>,
 }
 
 /// Orders that bypass the bounded transition queue (they must never be dropped).
@@ -166,11 +189,14 @@ impl OnlineLearner {
             learning: AtomicBool::new(learning),
             updates_per_step: AtomicU64::new(updates_per_step),
             adaptive: AtomicBool::new(opts.adaptive),
+            recent_fraction: AtomicU64::new(0),
+            recent_window: AtomicU64::new(1),
             stats: Mutex::new(LearnerStats::default()),
             snapshot: Mutex::new(None),
             dropped: AtomicU64::new(0),
             stopping: AtomicBool::new(false),
         });
+        shared.set_recent_mix(opts.recent_mix);
         let (tx, rx) = mpsc::sync_channel(opts.channel.max(1));
         let (control, control_rx) = mpsc::channel();
         let thread_shared = Arc::clone(&shared);
@@ -483,7 +509,9 @@ impl Worker {
         since_sync: &mut u64,
     ) -> Result<(), egtqc_core::memory::MemoryError> {
         let goal = self.task.goal.as_ref().map(|g| g as &dyn GoalReward);
-        self.memory.sample_into(batch, goal, &mut self.rng)?;
+        let mix = self.shared.recent_mix();
+        self.memory
+            .sample_mixed_into(batch, goal, mix, &mut self.rng)?;
         let u = self.learner.update(batch, &mut self.rng);
         stats.gamma_h = u.discount.gamma;
         stats.gamma_velocity = u.discount.velocity;
@@ -629,6 +657,7 @@ mod tests {
             learning: true,
             updates_per_step: 1,
             adaptive: false,
+            recent_mix: None,
         };
         let online = OnlineLearner::spawn(learner, memory, config, task.clone(), opts).unwrap();
         for _ in 0..4 {
@@ -694,6 +723,7 @@ mod tests {
             learning: true,
             updates_per_step: 1,
             adaptive,
+            recent_mix: None,
         };
         OnlineLearner::spawn(learner, memory, config, plain_task(), opts).unwrap()
     }
@@ -728,6 +758,30 @@ mod tests {
         for t in range {
             assert!(online.offer(Event::Transition(plain_transition(t))));
         }
+    }
+
+    /// The mix set through `Shared` is the one the next updates sample with; `None` (and a
+    /// zero fraction) is uniform sampling, and the learner keeps updating with a mix set.
+    #[test]
+    fn the_minibatch_mix_is_shared_with_the_learner_thread() {
+        let online = plain_learner(1, false);
+        let shared = Arc::clone(online.shared());
+        assert_eq!(shared.recent_mix(), None);
+        let mix = RecentMix {
+            fraction: 0.25,
+            window: 3,
+        };
+        shared.set_recent_mix(Some(mix));
+        assert_eq!(shared.recent_mix(), Some(mix));
+        assert!(online.offer(Event::Start));
+        for t in 0..40 {
+            assert!(online.offer(Event::Transition(plain_transition(t))));
+        }
+        let stats = wait_for(&online, |s| s.updates >= 30);
+        assert!(stats.critic_loss.is_finite());
+        shared.set_recent_mix(None);
+        assert_eq!(shared.recent_mix(), None);
+        online.stop();
     }
 
     #[test]

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use egtqc_core::replay::RecentMix;
 use egtqc_ros::params::{self, ParamSpec, TypedParams};
 use ros2_client::ParameterValue;
 
@@ -13,6 +14,11 @@ use ros2_client::ParameterValue;
 pub const MAX_UPDATES_PER_STEP: i64 = 64;
 /// Longest `rollback_window` (episodes) accepted.
 pub const MAX_ROLLBACK_WINDOW: i64 = 10_000;
+/// Largest `recent_window` (transitions) accepted: the replay capacity of the shipped run files.
+pub const MAX_RECENT_WINDOW: i64 = 1_000_000;
+/// Why `recent_fraction` cannot be set on a goal task.
+pub const RECENT_MIX_HER: &str =
+    "recent_fraction must stay 0 on a goal task: hindsight replay samples whole episodes";
 
 /// The node's parameters.
 #[derive(Clone, Debug, PartialEq)]
@@ -55,6 +61,12 @@ pub struct PolicyParams {
     /// Run extra updates while the learner would otherwise wait for the next transition, up
     /// to [`MAX_UPDATES_PER_STEP`] per transition.
     pub adaptive_updates: bool,
+    /// Fraction of every learner minibatch drawn from the newest `recent_window` transitions,
+    /// in [0, 1]; 0 (the default) samples the whole buffer uniformly. What lets the robot's
+    /// new data outweigh the simulator data the checkpoint brought along.
+    pub recent_fraction: f64,
+    /// How many of the newest transitions `recent_fraction` draws from, ≥ 1.
+    pub recent_window: u64,
 }
 
 impl Default for PolicyParams {
@@ -76,6 +88,8 @@ impl Default for PolicyParams {
             rollback_window: 10,
             max_action_rate: 0.0,
             adaptive_updates: false,
+            recent_fraction: 0.0,
+            recent_window: 20_000,
         }
     }
 }
@@ -108,6 +122,15 @@ fn window_range(value: &ParameterValue) -> Result<(), String> {
         ParameterValue::Integer(i) if (1..=MAX_ROLLBACK_WINDOW).contains(i) => Ok(()),
         other => Err(format!(
             "must be a number of episodes in 1..={MAX_ROLLBACK_WINDOW}, got {other:?}"
+        )),
+    }
+}
+
+fn recent_window_range(value: &ParameterValue) -> Result<(), String> {
+    match value {
+        ParameterValue::Integer(i) if (1..=MAX_RECENT_WINDOW).contains(i) => Ok(()),
+        other => Err(format!(
+            "must be a number of transitions in 1..={MAX_RECENT_WINDOW}, got {other:?}"
         )),
     }
 }
@@ -169,6 +192,13 @@ impl PolicyParams {
                 "adaptive_updates",
                 ParameterValue::Boolean(d.adaptive_updates),
             ),
+            ParamSpec::new("recent_fraction", ParameterValue::Double(d.recent_fraction))
+                .with_check(fraction_range),
+            ParamSpec::new(
+                "recent_window",
+                ParameterValue::Integer(d.recent_window as i64),
+            )
+            .with_check(recent_window_range),
         ]
     }
 
@@ -184,6 +214,14 @@ impl PolicyParams {
             }
         }
         action
+    }
+
+    /// The learner's minibatch mix: `None` while `recent_fraction` is 0.
+    pub fn recent_mix(&self) -> Option<RecentMix> {
+        (self.recent_fraction > 0.0).then_some(RecentMix {
+            fraction: self.recent_fraction,
+            window: self.recent_window as usize,
+        })
     }
 
     /// Where a checkpoint save writes: `save_directory`, else next to `checkpoint`.
@@ -228,6 +266,14 @@ impl TypedParams for PolicyParams {
                 self.max_action_rate = params::as_f64(value)?;
             }
             "adaptive_updates" => self.adaptive_updates = params::as_bool(value)?,
+            "recent_fraction" => {
+                fraction_range(value)?;
+                self.recent_fraction = params::as_f64(value)?;
+            }
+            "recent_window" => {
+                recent_window_range(value)?;
+                self.recent_window = params::as_u64(value)?;
+            }
             other => return Err(format!("`{other}` is not a parameter of egtqc_policy")),
         }
         Ok(())
@@ -333,6 +379,18 @@ mod tests {
         p.set("adaptive_updates", &ParameterValue::Boolean(true))
             .unwrap();
         assert!(p.rollback && p.adaptive_updates);
+        assert_eq!(p.recent_mix(), None, "uniform minibatches by default");
+        p.set("recent_fraction", &ParameterValue::Double(0.5))
+            .unwrap();
+        p.set("recent_window", &ParameterValue::Integer(5000))
+            .unwrap();
+        assert_eq!(
+            p.recent_mix(),
+            Some(RecentMix {
+                fraction: 0.5,
+                window: 5000
+            })
+        );
         assert_eq!(
             (p.rollback_fraction, p.rollback_window, p.max_action_rate),
             (0.5, 3, 0.05)
@@ -358,6 +416,8 @@ mod tests {
                 "0 turns",
             ),
             ("rollback", ParameterValue::Integer(1), "bool"),
+            ("recent_fraction", ParameterValue::Double(1.01), "[0, 1]"),
+            ("recent_window", ParameterValue::Integer(0), "1..=1000000"),
         ];
         let specs = PolicyParams::declare("ck", &[-1.0], &[1.0]);
         for (name, value, reason) in refused {

@@ -15,17 +15,18 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use egtqc_core::env::GoalRule;
+use egtqc_core::replay::RecentMix;
 use egtqc_core::rng::Rng;
 use egtqc_msgs::{
     DiagnosticArray, DiagnosticLevel, Float64MultiArray, GetActionRequest, GetActionResponse,
     Header, KeyValue, LearnerStatus, Observation, Time, TriggerResponse,
 };
-use egtqc_ros::params::TypedParams;
+use egtqc_ros::params::{self, TypedParams};
 use egtqc_ros::{diagnostics, Throttle};
 use ros2_client::ParameterValue;
 
 use crate::online::LearnerStats;
-use crate::params::PolicyParams;
+use crate::params::{PolicyParams, RECENT_MIX_HER};
 use crate::policy::{Policy, Snapshot};
 use crate::safety::{self, EpisodeTracker, RollbackMonitor, Verdict};
 use crate::transitions::{Event, TransitionBuilder};
@@ -60,6 +61,8 @@ pub enum Output {
     },
     /// The node rolled back: the learner must continue from these weights.
     RollBack(RollbackOrder),
+    /// `recent_fraction` / `recent_window` changed: the learner's minibatch mix from now on.
+    RecentMix(Option<RecentMix>),
 }
 
 /// The weights a rollback returned to, for the learner thread.
@@ -199,6 +202,8 @@ pub struct Serving {
     /// ignored and `get_action` is refused.
     active: bool,
     out: Vec<Output>,
+    /// Goal task (hindsight replay): `recent_fraction` must stay 0.
+    goal_task: bool,
 }
 
 impl Serving {
@@ -206,7 +211,9 @@ impl Serving {
     /// period later, the watchdog counts from now.
     pub fn new(config: ServingConfig, now: Instant) -> Self {
         let zero = vec![0.0; config.policy.spec().act_dim()];
+        let goal_task = config.goal.is_some();
         Self {
+            goal_task,
             task: config.task,
             policy: config.policy,
             transitions: config.transitions,
@@ -482,7 +489,17 @@ impl Serving {
     pub fn set_parameter(&mut self, name: &str, value: &ParameterValue) -> Result<(), String> {
         let p = &self.params;
         let before = (p.learning, p.updates_per_step, p.adaptive_updates);
+        let mix_before = p.recent_mix();
+        if name == "recent_fraction"
+            && self.goal_task
+            && params::as_f64(value).is_ok_and(|f| f != 0.0)
+        {
+            return Err(RECENT_MIX_HER.into());
+        }
         self.params.set(name, value)?;
+        if self.params.recent_mix() != mix_before {
+            self.out.push(Output::RecentMix(self.params.recent_mix()));
+        }
         let p = &self.params;
         let after = (p.learning, p.updates_per_step, p.adaptive_updates);
         if after != before {
@@ -1365,5 +1382,38 @@ mod tests {
         assert!(s
             .drain()
             .any(|o| matches!(o, Output::Switches { adaptive: true, .. })));
+    }
+
+    /// `recent_fraction` / `recent_window` reach the learner as the mix in force, only when
+    /// it changes; a goal task refuses a non-zero fraction with the reason and keeps 0.
+    #[test]
+    fn the_minibatch_mix_follows_its_parameters() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        s.drain().for_each(drop);
+        s.set_parameter("recent_window", &ParameterValue::Integer(5000))
+            .unwrap();
+        assert_eq!(s.drain().count(), 0, "the window alone mixes nothing in");
+        s.set_parameter("recent_fraction", &ParameterValue::Double(0.5))
+            .unwrap();
+        let mix = RecentMix {
+            fraction: 0.5,
+            window: 5000,
+        };
+        assert_eq!(
+            s.drain().collect::<Vec<_>>(),
+            [Output::RecentMix(Some(mix))]
+        );
+        s.set_parameter("recent_fraction", &ParameterValue::Double(0.0))
+            .unwrap();
+        assert_eq!(s.drain().collect::<Vec<_>>(), [Output::RecentMix(None)]);
+
+        s.goal_task = true;
+        let e = s
+            .set_parameter("recent_fraction", &ParameterValue::Double(0.5))
+            .unwrap_err();
+        assert!(e.contains("goal task"), "{e}");
+        assert_eq!(s.params().recent_fraction, 0.0);
+        assert_eq!(s.drain().count(), 0);
     }
 }

@@ -330,6 +330,8 @@ fn policy_node_serves_actions_and_parameters() {
         "rollback_window",
         "max_action_rate",
         "adaptive_updates",
+        "recent_fraction",
+        "recent_window",
     ] {
         assert!(names.iter().any(|n| n == p), "{p} missing from {names:?}");
     }
