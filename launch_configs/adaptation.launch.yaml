@@ -25,6 +25,10 @@ launch:
       default: "true"
       description: Keep learning online; false is the control run.
   - arg:
+      name: deterministic
+      default: "false"
+      description: Serve the policy's mean action tanh(μ(s)) instead of a sample (learning still runs on what was served).
+  - arg:
       name: updates_per_step
       default: "1"
       description: Learner updates per stored transition.
@@ -36,6 +40,18 @@ launch:
       name: recent_window
       default: "20000"
       description: How many of the newest transitions recent_fraction draws from.
+  - arg:
+      name: rollback
+      default: "false"
+      description: Roll back to the best policy served so far when the current one falls behind it.
+  - arg:
+      name: rollback_fraction
+      default: "0.8"
+      description: Roll back when the current moving mean is below this fraction of the best's.
+  - arg:
+      name: rollback_window
+      default: "10"
+      description: Episodes in each moving mean of the rollback guard.
   - arg:
       name: learner_threads
       default: "1"
@@ -81,12 +97,18 @@ launch:
         - name: learning
           value: $(var learning)
         - name: deterministic
-          value: false
+          value: $(var deterministic)
         - name: updates_per_step
           value: $(var updates_per_step)
         - name: recent_fraction
           value: $(var recent_fraction)
         - name: recent_window
           value: $(var recent_window)
+        - name: rollback
+          value: $(var rollback)
+        - name: rollback_fraction
+          value: $(var rollback_fraction)
+        - name: rollback_window
+          value: $(var rollback_window)
         - name: save_directory
           value: "$(var save_directory)"

@@ -2,7 +2,10 @@
 //!
 //! - **nominal**: the robot the policy was trained for (learning off), the level to get back to;
 //! - **shifted**: a robot that differs (a dynamics shift), learning off, the control;
-//! - **adapted**: the same shifted robot with the node learning online.
+//! - **adapted**: the same shifted robot with the node learning online;
+//! - **frozen** (optional): the policy an adapted session ended with, served with learning off
+//!   on the shifted robot — what was recovered by the end of the budget, without the lag of a
+//!   moving mean over episodes that were served while the policy was still changing.
 //!
 //! The shift's cost is `loss = nominal − shifted` (means over each group's complete episodes).
 //! An adapted session has recovered the fraction `(m − shifted) / loss` where `m` is the mean
@@ -30,6 +33,8 @@ pub enum Role {
     Shifted,
     /// Shifted robot, learning online.
     Adapted,
+    /// Shifted robot, learning off, serving the policy an adapted session ended with.
+    Frozen,
 }
 
 impl Role {
@@ -39,6 +44,7 @@ impl Role {
             Role::Nominal => "nominal",
             Role::Shifted => "shifted (learning off)",
             Role::Adapted => "adapted (learning on)",
+            Role::Frozen => "adapted, then frozen (learning off)",
         }
     }
 }
@@ -167,6 +173,8 @@ pub struct Adaptation {
     pub adapted_recovered: f64,
     /// Mean over the control sessions of theirs.
     pub control_recovered: f64,
+    /// Mean over the frozen sessions of theirs, if there are any.
+    pub frozen_recovered: Option<f64>,
     /// Every session.
     pub sessions: Vec<SessionResult>,
     /// The curves behind the figure.
@@ -192,7 +200,8 @@ pub fn compare(curves: Vec<Curve>, success: bool, settings: Settings) -> Adaptat
         .map(|c| {
             let recovered = (c.role != Role::Nominal).then(|| (c.last(w) - shifted) / loss);
             let threshold = shifted + settings.target * loss;
-            let transitions_to_target = (c.role != Role::Nominal)
+            // A frozen session does not learn: there is nothing to reach over its transitions.
+            let transitions_to_target = matches!(c.role, Role::Shifted | Role::Adapted)
                 .then(|| {
                     let moving = c.moving(w);
                     // A full window is needed: one lucky episode is not a recovery.
@@ -235,6 +244,10 @@ pub fn compare(curves: Vec<Curve>, success: bool, settings: Settings) -> Adaptat
         loss_fraction: loss / nominal.abs(),
         adapted_recovered: recovered_mean(Role::Adapted),
         control_recovered: recovered_mean(Role::Shifted),
+        frozen_recovered: sessions
+            .iter()
+            .any(|s| s.role == Role::Frozen)
+            .then(|| recovered_mean(Role::Frozen)),
         sessions,
         curves,
     }
@@ -250,9 +263,17 @@ impl Adaptation {
             "score: {} (moving mean over {} episodes; episodes ending within {} transitions)\n",
             self.score, self.window, self.budget
         );
+        let (frozen_head, frozen_rule, frozen_cell) = match self.frozen_recovered {
+            Some(r) => (
+                " then frozen: recovered (mean) |",
+                "---|",
+                format!(" {:.0} % |", 100.0 * r),
+            ),
+            None => ("", "", String::new()),
+        };
         let _ = writeln!(
             md,
-            "| nominal | shifted | loss | adapted: recovered (mean) | control: recovered (mean) |\n|---|---|---|---|---|\n| {:.3} | {:.3} | {:.3} ({:.0} %) | {:.0} % | {:.0} % |\n",
+            "| nominal | shifted | loss | adapted: recovered (mean) | control: recovered (mean) |{frozen_head}\n|---|---|---|---|---|{frozen_rule}\n| {:.3} | {:.3} | {:.3} ({:.0} %) | {:.0} % | {:.0} % |{frozen_cell}\n",
             self.nominal,
             self.shifted,
             self.loss,
@@ -285,8 +306,8 @@ impl Adaptation {
         md
     }
 
-    /// Moving means of every session against transitions, with the nominal level and the
-    /// recovery target as flat lines.
+    /// Moving means of the control and adapted sessions against transitions, with the nominal
+    /// level, the recovery target and the frozen sessions' mean (if any) as flat lines.
     pub fn figure(&self, title: &str) -> Figure {
         let end = self
             .curves
@@ -308,6 +329,15 @@ impl Adaptation {
             }));
         }
         series.push(flat("nominal level".into(), self.nominal));
+        let frozen: Vec<f64> = self
+            .curves
+            .iter()
+            .filter(|c| c.role == Role::Frozen)
+            .flat_map(Curve::scores)
+            .collect();
+        if !frozen.is_empty() {
+            series.push(flat("adapted policy, frozen: mean".into(), mean(&frozen)));
+        }
         series.push(flat(
             format!("{:.0} % recovered", 100.0 * self.target),
             self.shifted + self.target * self.loss,
@@ -341,13 +371,15 @@ mod tests {
         }
     }
 
+    /// Moving means of two episodes, everything within the budget, the usual 80 % target.
+    const WINDOW_2: Settings = Settings {
+        window: 2,
+        budget: 1000,
+        target: 0.8,
+    };
+
     #[test]
     fn recovery_is_measured_against_the_shifts_loss() {
-        let settings = Settings {
-            window: 2,
-            budget: 1000,
-            target: 0.8,
-        };
         let a = compare(
             vec![
                 curve(Role::Nominal, &[1.0, 1.0, 1.0, 1.0]),
@@ -355,7 +387,7 @@ mod tests {
                 curve(Role::Adapted, &[0.5, 0.5, 1.0, 0.9]),
             ],
             true,
-            settings,
+            WINDOW_2,
         );
         assert_eq!((a.nominal, a.shifted, a.loss), (1.0, 0.5, 0.5));
         assert!((a.loss_fraction - 0.5).abs() < 1e-12);
@@ -373,6 +405,33 @@ mod tests {
             "{md}"
         );
         assert!(a.figure("t").svg().unwrap().contains("80 % recovered"));
+        assert_eq!(a.frozen_recovered, None);
+        assert!(!md.contains("frozen"), "{md}");
+    }
+
+    #[test]
+    fn a_frozen_session_scores_the_policy_adaptation_ended_with() {
+        let a = compare(
+            vec![
+                curve(Role::Nominal, &[1.0, 1.0]),
+                curve(Role::Shifted, &[0.5, 0.5]),
+                curve(Role::Adapted, &[0.5, 0.5, 0.75, 0.85]),
+                curve(Role::Frozen, &[0.95, 0.95, 0.9, 0.9]),
+            ],
+            true,
+            WINDOW_2,
+        );
+        // The frozen session's last two, (0.9 + 0.9) / 2, are (0.9 − 0.5) / 0.5 = 80 %
+        // recovered; the adapted session's moving mean only got to 60 %.
+        assert!((a.frozen_recovered.unwrap() - 0.8).abs() < 1e-12);
+        assert!((a.adapted_recovered - 0.6).abs() < 1e-12);
+        // Frozen sessions do not enter the control's or the adapted mean.
+        assert_eq!(a.control_recovered, 0.0);
+        let md = a.markdown();
+        assert!(md.contains("| 60 % | 0 % | 80 % |"), "{md}");
+        assert!(md.contains("adapted, then frozen (learning off)"), "{md}");
+        let svg = a.figure("t").svg().unwrap();
+        assert!(svg.contains("adapted policy, frozen: mean"));
     }
 
     #[test]

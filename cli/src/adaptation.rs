@@ -23,6 +23,10 @@ pub struct AdaptationArgs {
     /// Sessions on the shifted robot with online learning.
     #[arg(long, num_args = 1.., required = true)]
     adapted: Vec<PathBuf>,
+    /// Sessions on the shifted robot serving, with learning off, the policy an adapted session
+    /// ended with (its saved online checkpoint): what was recovered by the end of the budget.
+    #[arg(long, num_args = 1..)]
+    frozen: Vec<PathBuf>,
     /// The task, when the bags' episodes need its success rule (goal tasks).
     #[arg(long)]
     task: Option<String>,
@@ -55,6 +59,7 @@ pub fn run(args: AdaptationArgs) -> Result<()> {
         (Role::Nominal, &args.nominal),
         (Role::Shifted, &args.shifted),
         (Role::Adapted, &args.adapted),
+        (Role::Frozen, &args.frozen),
     ] {
         for bag in bags {
             let r = eval::evaluate_bag(bag, &opts)

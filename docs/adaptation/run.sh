@@ -10,27 +10,34 @@
 # RTF=0.5 runs the simulation at half real time (what the learner of dmc:walker-walk needs to
 # keep up with one update per transition on two busy cores). EGTQC picks the binary folder,
 # LAUNCH_ARGS adds launch arguments to every session (e.g. "recent_fraction:=0.5"), WINDOW
-# sets the episodes of the comparison's last window (default 20).
+# sets the episodes of the comparison's last window (default 20). FROZEN=S adds a fourth
+# session per seed, `frozen-sK`: the policy learn-sK ended with (its saved online checkpoint)
+# served for S seconds on the shifted robot with learning off, compared with `--frozen`:
+# what was recovered by the end of the budget, without the lag of the moving mean.
 set -eu
 out=$1; ckpt=$2; task=$3; dyn=$4; dur=$5; shift 5
 B=${EGTQC:-target/release}
 L=$(dirname "$0")/../../launch_configs/adaptation.launch.yaml
 mkdir -p "$out"
-session() { # name dynamics learning seconds domain seed
-  ROS_DOMAIN_ID=$5 "$B/egtqc" launch "$L" checkpoint:="$ckpt" task:="$task" dynamics:="$2" \
+session() { # name dynamics learning seconds domain seed checkpoint
+  ROS_DOMAIN_ID=$5 "$B/egtqc" launch "$L" checkpoint:="$7" task:="$task" dynamics:="$2" \
     learning:="$3" seed:="$6" record:="$out/$1" duration:="$4" save_directory:="$out/$1-online" \
     real_time_factor:="${RTF:-1.0}" ${LAUNCH_ARGS:-} > "$out/$1.log" 2>&1
 }
 for seed in "$@"; do
-  rm -rf "$out"/{nominal,control,learn}-s"$seed"{,-online}
-  session "nominal-s$seed" none false $((dur / 5 + 30)) $((190 + seed)) "$seed"
-  session "control-s$seed" "$dyn" false "$dur" $((170 + seed)) "$seed" &
-  session "learn-s$seed" "$dyn" true "$dur" $((150 + seed)) "$seed"
+  rm -rf "$out"/{nominal,control,learn,frozen}-s"$seed"{,-online}
+  session "nominal-s$seed" none false $((dur / 5 + 30)) $((190 + seed)) "$seed" "$ckpt"
+  session "control-s$seed" "$dyn" false "$dur" $((170 + seed)) "$seed" "$ckpt" &
+  session "learn-s$seed" "$dyn" true "$dur" $((150 + seed)) "$seed" "$ckpt"
   wait
+  if [ "${FROZEN:-0}" -gt 0 ]; then
+    session "frozen-s$seed" "$dyn" false "$FROZEN" $((210 + seed)) "$seed" "$out/learn-s$seed-online"
+  fi
 done
 args=()
-for role in nominal control learn; do
-  flag=$role; [ $role = control ] && flag=shifted; [ $role = learn ] && flag=adapted
+roles="nominal control learn"; [ "${FROZEN:-0}" -gt 0 ] && roles="$roles frozen"
+for role in $roles; do
+  case $role in control) flag=shifted ;; learn) flag=adapted ;; *) flag=$role ;; esac
   args+=("--$flag"); for seed in "$@"; do args+=("$out/$role-s$seed"); done
 done
 "$B/egtqc" bag adaptation --task "$task" "${args[@]}" --window "${WINDOW:-20}" --out "$out/compare"

@@ -366,23 +366,21 @@ impl Start {
                 tc.her.unwrap_or_default(),
             )
         };
-        let replay = match (init.replay, ckpt.take_memory()) {
-            (false, _) => fresh(),
-            (true, Some(m @ Memory::Her(_))) if goal_dim.is_some() => m,
-            (true, Some(m @ Memory::Plain(_))) if goal_dim.is_none() => m,
-            (true, Some(_)) => {
-                return Err(unfit(
-                    "its replay buffer is of the other kind (plain vs hindsight)".into(),
-                ))
-            }
-            (true, None) => {
-                return Err(unfit(
-                    "it has no replay buffer to keep (zoo checkpoints are saved without one)"
-                        .into(),
-                ))
-            }
+        let mut replay = if init.replay {
+            kept_memory(ckpt.take_memory(), goal_dim).map_err(|why| {
+                unfit(match why {
+                    Unkept::OtherKind => {
+                        "its replay buffer is of the other kind (plain vs hindsight)".into()
+                    }
+                    Unkept::Missing => {
+                        "it has no replay buffer to keep (zoo checkpoints are saved without one)"
+                            .into()
+                    }
+                })
+            })?
+        } else {
+            fresh()
         };
-        let mut replay = replay;
         replay.abandon_episode();
         tracing::info!(
             updates = ckpt.learner.updates(),
@@ -419,21 +417,17 @@ impl Start {
                 "the configuration differs from the checkpoint's (only --steps may change)".into(),
             ));
         }
-        let mut replay = match ckpt.take_memory() {
-            Some(m @ Memory::Her(_)) if goal_dim.is_some() => m,
-            Some(m @ Memory::Plain(_)) if goal_dim.is_none() => m,
-            Some(_) => {
-                return Err(TrainError::Resume(
-                    "the checkpoint's replay buffer is of the other kind (plain vs hindsight)"
-                        .into(),
-                ))
-            }
-            None => {
-                return Err(TrainError::Resume(
-                    "the checkpoint has no replay buffer".into(),
-                ))
-            }
-        };
+        let mut replay = kept_memory(ckpt.take_memory(), goal_dim).map_err(|why| {
+            TrainError::Resume(
+                match why {
+                    Unkept::OtherKind => {
+                        "the checkpoint's replay buffer is of the other kind (plain vs hindsight)"
+                    }
+                    Unkept::Missing => "the checkpoint has no replay buffer",
+                }
+                .into(),
+            )
+        })?;
         // A final checkpoint can fall inside an episode; the resumed run starts new ones.
         replay.abandon_episode();
         tracing::info!(step = progress.step, "resuming from {}", ckpt_dir.display());
@@ -445,6 +439,24 @@ impl Start {
             episodes: progress.episodes,
             best: progress.best_eval_return,
         })
+    }
+}
+
+/// Why a checkpoint's replay buffer cannot go on in a run.
+enum Unkept {
+    /// Plain replay for a goal task, or hindsight replay for one without goals.
+    OtherKind,
+    /// The checkpoint was saved without one.
+    Missing,
+}
+
+/// A checkpoint's replay buffer, if it is of the kind the task needs (hindsight replay for goal
+/// tasks, plain otherwise): what both resuming and fine-tuning with `--init-replay` keep.
+fn kept_memory(memory: Option<Memory>, goal_dim: Option<usize>) -> Result<Memory, Unkept> {
+    match memory {
+        Some(m) if matches!(m, Memory::Her(_)) == goal_dim.is_some() => Ok(m),
+        Some(_) => Err(Unkept::OtherKind),
+        None => Err(Unkept::Missing),
     }
 }
 

@@ -1,7 +1,8 @@
 //! The online-adaptation path end to end, short: `launch_configs/adaptation.launch.yaml` run
 //! three times over DDS (nominal robot, shifted robot with learning off, shifted robot learning
-//! online), each recording both nodes; `egtqc bag eval` reads the sessions and `egtqc bag
-//! adaptation` compares them. Whether learning recovers the shift's cost takes minutes of
+//! online), each recording both nodes, then a fourth time serving the policy the learning
+//! session saved, frozen; `egtqc bag eval` reads the sessions and `egtqc bag adaptation`
+//! compares them. Whether learning recovers the shift's cost takes minutes of
 //! real time and is measured by the documented runs (BENCHMARKS.md), not here.
 
 use std::path::{Path, PathBuf};
@@ -18,12 +19,41 @@ fn launch_file() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_configs/adaptation.launch.yaml")
 }
 
-/// (domain salt, name, dynamics, learning) of a session.
-type Run = (u16, &'static str, &'static str, bool);
+/// One session of the adaptation launch file.
+#[derive(Clone, Copy)]
+struct Run {
+    /// Salt of its ROS domain.
+    salt: u16,
+    /// Its folder (bags) and log name.
+    name: &'static str,
+    dynamics: &'static str,
+    learning: bool,
+    /// Further launch arguments.
+    extra: &'static [&'static str],
+}
+
+impl Run {
+    const fn new(salt: u16, name: &'static str, dynamics: &'static str, learning: bool) -> Self {
+        Self {
+            salt,
+            name,
+            dynamics,
+            learning,
+            extra: &[],
+        }
+    }
+}
 
 /// Starts one session of the adaptation launch file on its own ROS domain.
-fn session(dir: &Path, checkpoint: &Path, (i, name, dynamics, learning): Run) -> Child {
-    let domain = test_domain_id(40 + i);
+fn session(dir: &Path, checkpoint: &Path, run: Run) -> Child {
+    let Run {
+        salt,
+        name,
+        dynamics,
+        learning,
+        extra,
+    } = run;
+    let domain = test_domain_id(40 + salt);
     let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
     Command::new(binary("egtqc"))
         .arg("launch")
@@ -36,6 +66,7 @@ fn session(dir: &Path, checkpoint: &Path, (i, name, dynamics, learning): Run) ->
             "real_time_factor:=4",
             &format!("duration:={SECONDS}"),
         ])
+        .args(extra)
         .arg(format!("record:={}", dir.join(name).display()))
         .arg(format!(
             "save_directory:={}",
@@ -66,20 +97,34 @@ fn an_adaptation_session_is_recorded_evaluated_and_compared() {
     let dir = tmp.path();
     let checkpoint = tiny_checkpoint(&dir.join("train"));
     // Pendulum has no MuJoCo model to change; the shift is the observation noise.
-    let runs: [Run; 3] = [
-        (0, "nominal", "none", false),
-        (1, "shifted", "obs_noise=0.5", false),
-        (2, "adapted", "obs_noise=0.5", true),
+    let runs = [
+        Run::new(0, "nominal", "none", false),
+        Run::new(1, "shifted", "obs_noise=0.5", false),
+        // Served as BENCHMARKS.md's walker sessions are: the mean action, half of each
+        // minibatch from the newest transitions.
+        Run {
+            extra: &["deterministic:=true", "recent_fraction:=0.5"],
+            ..Run::new(2, "adapted", "obs_noise=0.5", true)
+        },
     ];
     let children: Vec<(&str, Child)> = runs
         .iter()
-        .map(|&run| (run.1, session(dir, &checkpoint, run)))
+        .map(|&run| (run.name, session(dir, &checkpoint, run)))
         .collect();
     for (name, mut child) in children {
         let status = child.wait().unwrap();
         let log = std::fs::read_to_string(dir.join(format!("{name}.log"))).unwrap_or_default();
         assert!(status.success(), "{name} session failed:\n{log}");
     }
+    // The policy the learning session ended with, served with learning off.
+    let online = dir.join("adapted-online");
+    let frozen_run = Run {
+        extra: &["deterministic:=true"],
+        ..Run::new(3, "frozen", "obs_noise=0.5", false)
+    };
+    let status = session(dir, &online, frozen_run).wait().unwrap();
+    let log = std::fs::read_to_string(dir.join("frozen.log")).unwrap_or_default();
+    assert!(status.success(), "frozen session failed:\n{log}");
 
     let adapted = dir.join("adapted");
     let eval = egtqc_json(&["bag", "eval", adapted.to_str().unwrap(), "--json"]);
@@ -109,6 +154,7 @@ fn an_adaptation_session_is_recorded_evaluated_and_compared() {
 
     let shifted = dir.join("shifted");
     let nominal = dir.join("nominal");
+    let frozen = dir.join("frozen");
     let out = dir.join("compare");
     let result = egtqc_json(&[
         "bag",
@@ -119,6 +165,8 @@ fn an_adaptation_session_is_recorded_evaluated_and_compared() {
         shifted.to_str().unwrap(),
         "--adapted",
         adapted.to_str().unwrap(),
+        "--frozen",
+        frozen.to_str().unwrap(),
         "--window",
         "2",
         "--out",
@@ -127,7 +175,9 @@ fn an_adaptation_session_is_recorded_evaluated_and_compared() {
     ]);
     assert_eq!(result["score"], "return");
     let sessions = result["sessions"].as_array().unwrap();
-    assert_eq!(sessions.len(), 3, "{result}");
+    assert_eq!(sessions.len(), 4, "{result}");
+    assert_eq!(sessions[3]["role"], "frozen", "{result}");
+    assert!(result["frozen_recovered"].is_f64(), "{result}");
     let nominal_mean = result["nominal"].as_f64().unwrap();
     let loss = result["loss"].as_f64().unwrap();
     assert!(

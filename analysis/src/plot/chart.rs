@@ -85,8 +85,9 @@ pub(crate) fn fit_text(s: &str, size: f64, max: u32) -> String {
     "…".into()
 }
 
-/// Series colours (matplotlib's "tab10" order, red first as in the paper's figures).
-pub(crate) const PALETTE: [RGBColor; 8] = [
+/// Series colours (matplotlib's "tab10", red first as in the paper's figures; all ten, so
+/// that a figure of three seeds in three roles plus its reference lines repeats none).
+pub(crate) const PALETTE: [RGBColor; 10] = [
     RGBColor(0xd6, 0x27, 0x28),
     RGBColor(0x1f, 0x77, 0xb4),
     RGBColor(0x2c, 0xa0, 0x2c),
@@ -95,6 +96,8 @@ pub(crate) const PALETTE: [RGBColor; 8] = [
     RGBColor(0x8c, 0x56, 0x4b),
     RGBColor(0xe3, 0x77, 0xc2),
     RGBColor(0x17, 0xbe, 0xcf),
+    RGBColor(0x7f, 0x7f, 0x7f),
+    RGBColor(0xbc, 0xbd, 0x22),
 ];
 
 /// The colour of series `i`.
