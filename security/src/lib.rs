@@ -460,24 +460,11 @@ fn validity_of(cert: &X509) -> Result<(String, String)> {
     Ok((secs(cert.not_before())?, secs(cert.not_after())?))
 }
 
-/// `YYYY-MM-DDTHH:MM:SS` (UTC) of a Unix time (Howard Hinnant's civil-from-days).
+/// `YYYY-MM-DDTHH:MM:SS` (UTC) of a Unix time; times chrono cannot represent (beyond
+/// ±262,000 years, which no certificate has) print as the epoch.
 fn iso8601(unix: i64) -> String {
-    let (days, rem) = (unix.div_euclid(86_400), unix.rem_euclid(86_400));
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
+    let t = chrono::DateTime::from_timestamp(unix, 0).unwrap_or_default();
+    t.format("%Y-%m-%dT%H:%M:%S").to_string()
 }
 
 fn unix_now() -> i64 {

@@ -5,7 +5,6 @@
 //! so they are looked up in the target folder next to the test executable; `cargo xtask
 //! test` builds them first (`cargo build --release --workspace --bins`).
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -48,10 +47,19 @@ pub fn binary(name: &str) -> PathBuf {
 
 /// A node process with its stdout (the summary JSON) and stderr (logs) captured in files.
 pub struct NodeProcess {
-    name: String,
-    child: Option<Child>,
-    stdout: PathBuf,
-    stderr: PathBuf,
+    pub(crate) name: String,
+    pub(crate) child: Option<Child>,
+    pub(crate) stdout: PathBuf,
+    pub(crate) stderr: PathBuf,
+}
+
+/// What a new process does with log files already in its log folder.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Logs {
+    /// Starts them afresh.
+    Truncate,
+    /// Writes after them, so that the logs of successive processes stay.
+    Append,
 }
 
 /// How a node process ended.
@@ -84,9 +92,34 @@ impl NodeProcess {
         domain_id: u16,
         log_dir: &Path,
     ) -> Self {
+        Self::start(name, args, env, domain_id, log_dir, Logs::Truncate)
+    }
+
+    /// Starts `binary(name) args` with `env` on ROS domain `domain_id`, logging (at the
+    /// binary's default level: `RUST_LOG` is removed) to `log_dir/<name>.{stdout,stderr}`.
+    ///
+    /// # Panics
+    /// When it cannot be started.
+    pub(crate) fn start(
+        name: &str,
+        args: &[&str],
+        env: &[(&str, &str)],
+        domain_id: u16,
+        log_dir: &Path,
+        logs: Logs,
+    ) -> Self {
         std::fs::create_dir_all(log_dir).expect("log dir");
         let stdout = log_dir.join(format!("{name}.stdout"));
         let stderr = log_dir.join(format!("{name}.stderr"));
+        let open = |p: &Path| {
+            let mut options = std::fs::OpenOptions::new();
+            options.create(true);
+            match logs {
+                Logs::Truncate => options.write(true).truncate(true),
+                Logs::Append => options.append(true),
+            };
+            options.open(p).expect("log file")
+        };
         let child = Command::new(binary(name))
             .args(args)
             .envs(env.iter().copied())
@@ -94,8 +127,8 @@ impl NodeProcess {
             .env("ROS_DISTRO", "kilted")
             .env_remove("RUST_LOG")
             .stdin(Stdio::null())
-            .stdout(File::create(&stdout).expect("stdout file"))
-            .stderr(File::create(&stderr).expect("stderr file"))
+            .stdout(open(&stdout))
+            .stderr(open(&stderr))
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
         Self {

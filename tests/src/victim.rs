@@ -3,17 +3,15 @@
 //! killed with SIGKILL, the way a crash or the OOM killer ends a process.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
-use crate::nodes::{binary, read, train_checkpoint};
+use crate::nodes::{read, train_checkpoint, Logs, NodeProcess};
 
-/// A running binary whose stdout and stderr go to files in its log folder.
+/// A running binary whose stdout and stderr go to files in its log folder (a
+/// [`NodeProcess`] whose logs are appended to, with the fault tests' ways of ending it).
 pub struct Victim {
-    name: String,
-    child: Option<Child>,
-    stdout: PathBuf,
-    stderr: PathBuf,
+    process: NodeProcess,
 }
 
 impl Victim {
@@ -30,48 +28,23 @@ impl Victim {
         domain_id: u16,
         log_dir: &Path,
     ) -> Self {
-        std::fs::create_dir_all(log_dir).expect("log dir");
-        let stdout = log_dir.join(format!("{name}.stdout"));
-        let stderr = log_dir.join(format!("{name}.stderr"));
-        let append = |p: &Path| {
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(p)
-                .expect("log file")
-        };
-        let child = Command::new(binary(name))
-            .args(args)
-            .envs(env.iter().copied())
-            .env("ROS_DOMAIN_ID", domain_id.to_string())
-            .env("ROS_DISTRO", "kilted")
-            .env_remove("RUST_LOG")
-            .stdin(Stdio::null())
-            .stdout(append(&stdout))
-            .stderr(append(&stderr))
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-        Self {
-            name: name.to_string(),
-            child: Some(child),
-            stdout,
-            stderr,
-        }
+        let process = NodeProcess::start(name, args, env, domain_id, log_dir, Logs::Append);
+        Self { process }
     }
 
     /// Its process id.
     pub fn pid(&self) -> u32 {
-        self.child.as_ref().expect("running").id()
+        self.process.child.as_ref().expect("running").id()
     }
 
     /// The stderr so far.
     pub fn logs(&self) -> String {
-        read(&self.stderr)
+        self.process.logs()
     }
 
     /// The stdout so far.
     pub fn stdout(&self) -> String {
-        read(&self.stdout)
+        read(&self.process.stdout)
     }
 
     /// Waits up to `limit` for a line of its stderr containing `text` written after byte
@@ -98,9 +71,7 @@ impl Victim {
 
     /// Whether it is still running.
     pub fn running(&mut self) -> bool {
-        self.child
-            .as_mut()
-            .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+        self.process.running()
     }
 
     /// Its resident memory (`VmRSS` of /proc/<pid>/status), in KiB.
@@ -110,14 +81,14 @@ impl Victim {
 
     /// SIGKILL, then reaped; returns how it ended.
     pub fn kill(mut self) -> ExitStatus {
-        let mut child = self.child.take().expect("running");
+        let mut child = self.process.child.take().expect("running");
         let _ = child.kill();
         child.wait().expect("wait after SIGKILL")
     }
 
     /// SIGTERM and up to `limit` for a clean exit (SIGKILL after, and a panic).
     pub fn terminate(mut self, limit: Duration) -> ExitStatus {
-        let mut child = self.child.take().expect("running");
+        let mut child = self.process.child.take().expect("running");
         let pid = nix::unistd::Pid::from_raw(child.id() as i32);
         let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
         let started = Instant::now();
@@ -130,20 +101,11 @@ impl Victim {
                 let _ = child.wait();
                 panic!(
                     "{} did not exit within {limit:?} of SIGTERM\nstderr:\n{}",
-                    self.name,
-                    read(&self.stderr)
+                    self.process.name,
+                    self.process.logs()
                 );
             }
             std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-impl Drop for Victim {
-    fn drop(&mut self) {
-        if let Some(mut child) = self.child.take() {
-            let _ = child.kill();
-            let _ = child.wait();
         }
     }
 }

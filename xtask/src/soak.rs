@@ -1025,7 +1025,9 @@ impl Report {
     }
 }
 
-/// `20261216T194628Z`: the run folder's name, sortable, from the UTC time.
+/// `20261216T194628Z`: the run folder's name, sortable, from the UTC time. Written out here
+/// because xtask has no dependencies (it builds in seconds, before anything else); the
+/// libraries use chrono for the same.
 fn utc_stamp(t: SystemTime) -> String {
     let secs = t
         .duration_since(SystemTime::UNIX_EPOCH)
