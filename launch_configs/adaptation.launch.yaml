@@ -27,7 +27,7 @@ launch:
   - arg:
       name: deterministic
       default: "false"
-      description: Serve the policy's mean action tanh(μ(s)) instead of a sample (learning still runs on what was served).
+      description: Serve the policy's mean action tanh(μ(s)) instead of a sample (learning still runs on what was served, and adapts less from mean actions alone; serve the saved online checkpoint with it, learning off).
   - arg:
       name: updates_per_step
       default: "1"

@@ -306,8 +306,10 @@ impl Adaptation {
         md
     }
 
-    /// Moving means of the control and adapted sessions against transitions, with the nominal
-    /// level, the recovery target and the frozen sessions' mean (if any) as flat lines.
+    /// Moving means against transitions in two panels, the control sessions (learning off)
+    /// and the adapted ones (learning on), each with the nominal level and the recovery
+    /// target as flat lines, the adapted panel with the frozen sessions' level (if any) too.
+    /// One panel per role keeps each panel's colours distinct for up to seven sessions.
     pub fn figure(&self, title: &str) -> Figure {
         let end = self
             .curves
@@ -319,38 +321,44 @@ impl Adaptation {
             points: vec![(0.0, y), (end, y)],
             mark: Mark::Line,
         };
-        let mut series = Vec::new();
-        for role in [Role::Shifted, Role::Adapted] {
+        // The frozen line sits where `frozen_recovered` is measured (the mean of each frozen
+        // session's last window), so that the figure and the table agree.
+        let frozen: Vec<f64> = self
+            .sessions
+            .iter()
+            .filter(|s| s.role == Role::Frozen)
+            .map(|s| s.last)
+            .collect();
+        let panel = |role: Role| {
+            // The flat lines first, so that they have the same colours in both panels.
+            let mut series = vec![
+                flat("nominal level".into(), self.nominal),
+                flat(
+                    format!("{:.0} % recovered", 100.0 * self.target),
+                    self.shifted + self.target * self.loss,
+                ),
+            ];
+            if role == Role::Adapted && !frozen.is_empty() {
+                let label = format!("adapted policy, frozen: last {} episodes", self.window);
+                series.push(flat(label, mean(&frozen)));
+            }
             let of_role = self.curves.iter().filter(|c| c.role == role);
             series.extend(of_role.enumerate().map(|(i, c)| Series {
-                label: format!("{} #{}", role.name(), i + 1),
+                label: format!("session #{}", i + 1),
                 points: c.moving(self.window),
                 mark: Mark::Line,
             }));
-        }
-        series.push(flat("nominal level".into(), self.nominal));
-        let frozen: Vec<f64> = self
-            .curves
-            .iter()
-            .filter(|c| c.role == Role::Frozen)
-            .flat_map(Curve::scores)
-            .collect();
-        if !frozen.is_empty() {
-            series.push(flat("adapted policy, frozen: mean".into(), mean(&frozen)));
-        }
-        series.push(flat(
-            format!("{:.0} % recovered", 100.0 * self.target),
-            self.shifted + self.target * self.loss,
-        ));
-        Figure {
-            title: title.into(),
-            panels: vec![XyPanel {
-                title: format!("{} (moving mean of {} episodes)", self.score, self.window),
+            XyPanel {
+                title: role.name().into(),
                 xlabel: "transitions on the shifted robot".into(),
-                ylabel: self.score.into(),
+                ylabel: format!("{} (moving mean of {} episodes)", self.score, self.window),
                 series,
                 diagonal: false,
-            }],
+            }
+        };
+        Figure {
+            title: title.into(),
+            panels: vec![panel(Role::Shifted), panel(Role::Adapted)],
         }
     }
 }
@@ -430,8 +438,27 @@ mod tests {
         let md = a.markdown();
         assert!(md.contains("| 60 % | 0 % | 80 % |"), "{md}");
         assert!(md.contains("adapted, then frozen (learning off)"), "{md}");
-        let svg = a.figure("t").svg().unwrap();
-        assert!(svg.contains("adapted policy, frozen: mean"));
+        // Its line is at that last window's 0.9, not at the mean of all four episodes (0.925).
+        let figure = a.figure("t");
+        assert_eq!(figure.panels.len(), 2, "control and adapted panels");
+        let control = &figure.panels[0].series;
+        assert!(control.iter().all(|s| !s.label.contains("frozen")));
+        assert_eq!(
+            control
+                .iter()
+                .filter(|s| s.label.starts_with("session"))
+                .count(),
+            1
+        );
+        let series = &figure.panels[1].series;
+        let frozen = series
+            .iter()
+            .find(|s| s.label.starts_with("adapted policy, frozen"));
+        assert_eq!(frozen.unwrap().points[0].1, 0.9);
+        assert!(figure
+            .svg()
+            .unwrap()
+            .contains("adapted policy, frozen: last 2 episodes"));
     }
 
     #[test]

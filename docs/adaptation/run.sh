@@ -14,21 +14,26 @@
 # session per seed, `frozen-sK`: the policy learn-sK ended with (its saved online checkpoint)
 # served for S seconds on the shifted robot with learning off, compared with `--frozen`:
 # what was recovered by the end of the budget, without the lag of the moving mean.
+# LEARN_ARGS adds launch arguments to the learning sessions only, after LAUNCH_ARGS (the last
+# value of an argument wins): e.g. LAUNCH_ARGS="deterministic:=true" LEARN_ARGS="deterministic:=false"
+# scores the nominal, control and frozen sessions on the mean action while learn-sK explores.
 set -eu
 out=$1; ckpt=$2; task=$3; dyn=$4; dur=$5; shift 5
 B=${EGTQC:-target/release}
 L=$(dirname "$0")/../../launch_configs/adaptation.launch.yaml
 mkdir -p "$out"
-session() { # name dynamics learning seconds domain seed checkpoint
-  ROS_DOMAIN_ID=$5 "$B/egtqc" launch "$L" checkpoint:="$7" task:="$task" dynamics:="$2" \
-    learning:="$3" seed:="$6" record:="$out/$1" duration:="$4" save_directory:="$out/$1-online" \
-    real_time_factor:="${RTF:-1.0}" ${LAUNCH_ARGS:-} > "$out/$1.log" 2>&1
+session() { # name dynamics learning seconds domain seed checkpoint [launch arguments...]
+  local name=$1 dyn=$2 learning=$3 seconds=$4 domain=$5 seed=$6 checkpoint=$7; shift 7
+  ROS_DOMAIN_ID=$domain "$B/egtqc" launch "$L" checkpoint:="$checkpoint" task:="$task" \
+    dynamics:="$dyn" learning:="$learning" seed:="$seed" record:="$out/$name" \
+    duration:="$seconds" save_directory:="$out/$name-online" real_time_factor:="${RTF:-1.0}" \
+    ${LAUNCH_ARGS:-} "$@" > "$out/$name.log" 2>&1
 }
 for seed in "$@"; do
   rm -rf "$out"/{nominal,control,learn,frozen}-s"$seed"{,-online}
   session "nominal-s$seed" none false $((dur / 5 + 30)) $((190 + seed)) "$seed" "$ckpt"
   session "control-s$seed" "$dyn" false "$dur" $((170 + seed)) "$seed" "$ckpt" &
-  session "learn-s$seed" "$dyn" true "$dur" $((150 + seed)) "$seed" "$ckpt"
+  session "learn-s$seed" "$dyn" true "$dur" $((150 + seed)) "$seed" "$ckpt" ${LEARN_ARGS:-}
   wait
   if [ "${FROZEN:-0}" -gt 0 ]; then
     session "frozen-s$seed" "$dyn" false "$FROZEN" $((210 + seed)) "$seed" "$out/learn-s$seed-online"
