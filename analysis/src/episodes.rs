@@ -19,7 +19,7 @@ use egtqc_core::trainer::{SourceError, TransitionSource};
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
     /// A bag of the session failed to open or decode.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Bag {
         /// The bag.
         path: PathBuf,

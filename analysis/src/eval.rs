@@ -32,10 +32,10 @@ pub enum EvalError {
     #[error(transparent)]
     Session(#[from] SessionError),
     /// The task named by `--task` or the checkpoint.
-    #[error("task: {0}")]
+    #[error("task")]
     Env(#[from] EnvError),
     /// The checkpoint.
-    #[error("checkpoint {path}: {source}")]
+    #[error("checkpoint {path}")]
     Checkpoint {
         /// Checkpoint directory.
         path: PathBuf,

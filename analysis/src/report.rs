@@ -12,7 +12,7 @@ use crate::plot::{Figure, Mark, PlotError, Series, XyPanel};
 #[derive(Debug, Error)]
 pub enum ReportError {
     /// The output folder or `report.md`.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// File or folder.
         path: PathBuf,

@@ -44,7 +44,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use egtqc_core::metrics::{read_records, Record};
-use egtqc_core::run_config::{Algo, RunConfig, ShippedRunFile};
+use egtqc_core::run_config::{Algo, RunConfig, RunConfigError, ShippedRunFile};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -105,8 +105,11 @@ pub enum StudyError {
     /// A different grid than the one the sweep folder was started with.
     #[error("the sweep folder was started with another grid: {0} (only seeds, steps, tasks and variants may be extended; use another --out)")]
     Changed(String),
+    /// A run file that is not a valid run (its own error names the file).
+    #[error(transparent)]
+    RunConfig(#[from] RunConfigError),
     /// A file of the sweep folder.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// File.
         path: PathBuf,
@@ -431,7 +434,7 @@ impl BaseRunFile {
             origin: origin.clone(),
             message,
         };
-        RunConfig::parse(&text, &origin).map_err(|e| fail(e.to_string()))?;
+        RunConfig::parse(&text, &origin)?;
         let table = toml::from_str(&text).map_err(|e| fail(e.to_string()))?;
         Ok(Self { origin, table })
     }
@@ -543,7 +546,7 @@ pub fn run_file_text(config: &RunConfig, origin: &str) -> Result<String, StudyEr
         message,
     };
     let text = toml::to_string(config).map_err(|e| fail(e.to_string()))?;
-    let back = RunConfig::parse(&text, origin).map_err(|e| fail(e.to_string()))?;
+    let back = RunConfig::parse(&text, origin)?;
     if back != *config {
         return Err(fail("the configuration does not survive TOML".into()));
     }

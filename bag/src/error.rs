@@ -9,7 +9,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {
     /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file (or `stdout`).
         path: PathBuf,
@@ -32,10 +32,10 @@ pub enum BagError {
         reason: String,
     },
     /// The mcap crate failed (writing, mostly: reading reports damage as warnings).
-    #[error("MCAP: {0}")]
+    #[error("MCAP")]
     Mcap(#[from] mcap::McapError),
     /// A type's `ros2msg` definition is not shipped or does not parse.
-    #[error("schema of `{type_name}`: {source}")]
+    #[error("schema of `{type_name}`")]
     Schema {
         /// `pkg/msg/Name`.
         type_name: String,

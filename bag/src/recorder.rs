@@ -277,7 +277,7 @@ fn failure_text(folder: &Path, e: &BagError) -> String {
     let mut source = std::error::Error::source(e);
     while let Some(s) = source {
         let s_text = s.to_string();
-        // A variant that already prints its source would otherwise say it twice.
+        // A foreign error that prints its own source would otherwise say it twice.
         if !text.ends_with(&s_text) {
             text.push_str(": ");
             text.push_str(&s_text);

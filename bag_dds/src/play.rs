@@ -263,7 +263,11 @@ impl TopicWriters {
         let raw = match RawCdr::from_payload(data) {
             Ok(raw) => raw,
             Err(e) => {
-                tracing::warn!("{}: skipped a message: {e}", self.name);
+                tracing::warn!(
+                    "{}: skipped a message: {}",
+                    self.name,
+                    egtqc_ros::with_causes(&e)
+                );
                 return false;
             }
         };

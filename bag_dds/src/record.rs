@@ -240,7 +240,7 @@ impl Recorder<'_> {
                     }
                     Ok(None) => break,
                     Err(e) => {
-                        tracing::warn!("{name}: dropped a sample: {e}");
+                        tracing::warn!("{name}: dropped a sample: {}", egtqc_ros::with_causes(&e));
                         break;
                     }
                 }

@@ -271,6 +271,26 @@ fn bad_input_gets_a_clear_message_and_a_failure_code() {
     assert!(stdout(&o).lines().any(|l| l == "pendulum"));
 }
 
+/// Every cause of an error is printed once: error types print their own message and return
+/// the cause from `source()`, and the binary prints the chain.
+#[test]
+fn each_cause_of_an_error_is_printed_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run").to_string_lossy().into_owned();
+    for args in [
+        &["eval", "/nonexistent/run"][..],
+        &["launch", "/nonexistent/demo.launch.yaml"],
+        &["train", "--config", "/nonexistent/run.toml", "--out", &out],
+    ] {
+        let o = egtqc(args);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        let err = stderr(&o);
+        // The operating system's reason (Linux's text of ENOENT).
+        let count = err.matches("No such file or directory").count();
+        assert_eq!(count, 1, "{args:?}: {err}");
+    }
+}
+
 /// A checkpoint saved before checkpoints recorded their task (here: a fresh one with `task`
 /// removed from meta.json) gets its interface from `checkpoint upgrade`; `checkpoint info`
 /// shows it; a second upgrade leaves it alone.

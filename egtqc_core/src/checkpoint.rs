@@ -72,7 +72,7 @@ pub const META_FILE: &str = "meta.json";
 #[derive(Debug, Error)]
 pub enum CheckpointError {
     /// File system error.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// Path involved.
         path: PathBuf,
@@ -130,10 +130,10 @@ pub enum CheckpointError {
         expected: String,
     },
     /// The tensors do not form a valid learner.
-    #[error("checkpoint does not fit its configuration: {0}")]
+    #[error("checkpoint does not fit its configuration")]
     Learner(#[from] crate::tqc::LearnerError),
     /// Invalid configuration inside the sidecar.
-    #[error("checkpoint configuration is invalid: {0}")]
+    #[error("checkpoint configuration is invalid")]
     Config(#[from] crate::run_config::RunConfigError),
     /// The task interface does not fit the networks (or the hindsight buffer) it is saved
     /// with.

@@ -13,10 +13,10 @@ use crate::tqc::Batch;
 #[derive(Debug, Error)]
 pub enum MemoryError {
     /// Plain replay.
-    #[error("replay buffer: {0}")]
+    #[error("replay buffer")]
     Replay(#[from] ReplayError),
     /// Hindsight replay.
-    #[error("HER buffer: {0}")]
+    #[error("HER buffer")]
     Her(#[from] HerError),
     /// A sampling scheme the storage kind does not have.
     #[error("{0} is not available with hindsight replay")]

@@ -14,7 +14,7 @@ use crate::replay::RecentMix;
 #[derive(Debug, Error)]
 pub enum RunConfigError {
     /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Io {
         /// File.
         path: String,
@@ -22,7 +22,7 @@ pub enum RunConfigError {
         source: std::io::Error,
     },
     /// The file is not valid TOML for a run.
-    #[error("invalid run configuration {path}: {source}")]
+    #[error("invalid run configuration {path}")]
     Parse {
         /// File.
         path: String,

@@ -58,7 +58,7 @@ pub enum TrainError {
     #[error(transparent)]
     Replay(#[from] MemoryError),
     /// Output files.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// File.
         path: PathBuf,

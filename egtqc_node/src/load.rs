@@ -12,7 +12,7 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum LoadError {
     /// Unreadable or corrupt, or its task interface does not fit its networks.
-    #[error("loading checkpoint {dir}: {source}")]
+    #[error("loading checkpoint {dir}")]
     Checkpoint {
         /// Checkpoint folder.
         dir: PathBuf,

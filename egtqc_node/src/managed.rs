@@ -97,20 +97,6 @@ pub struct Session {
     now: Instant,
 }
 
-/// `error` and its causes, as one line.
-fn with_causes(error: &dyn std::error::Error) -> String {
-    let mut text = error.to_string();
-    let mut source = error.source();
-    while let Some(cause) = source {
-        let cause_text = cause.to_string();
-        if !text.contains(&cause_text) {
-            text = format!("{text}: {cause_text}");
-        }
-        source = cause.source();
-    }
-    text
-}
-
 impl Session {
     /// A session not configured yet, with the node's parameters at start. `preloaded` is a
     /// checkpoint already loaded from `params.checkpoint` (the `autostart` path loads it
@@ -287,7 +273,7 @@ impl Callbacks for Session {
                 Outcome::Success
             }
             Err(e) => {
-                let text = format!("configure failed: {}", with_causes(&e));
+                let text = format!("configure failed: {}", egtqc_ros::with_causes(&e));
                 tracing::error!("{text}");
                 self.report.failed(text);
                 self.failure = Some(e);

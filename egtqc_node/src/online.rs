@@ -449,7 +449,7 @@ impl Worker {
             }
             Ok(()) => owed.updates -= 1,
             Err(e) => {
-                tracing::warn!("cannot sample a batch: {e}");
+                tracing::warn!("cannot sample a batch: {}", egtqc_ros::with_causes(&e));
                 *owed = Owed::default();
             }
         }
@@ -474,7 +474,10 @@ impl Worker {
             }
             // Cannot happen with the learner's own snapshots; the node then keeps serving the
             // best weights (it drops snapshots of the old epoch) while this is in the log.
-            Err(e) => tracing::error!("the learner cannot roll back: {e}"),
+            Err(e) => tracing::error!(
+                "the learner cannot roll back: {}",
+                egtqc_ros::with_causes(&e)
+            ),
         }
     }
 
@@ -546,7 +549,9 @@ impl Worker {
                             owed.extra = (MAX_UPDATES_PER_STEP as u64).saturating_sub(per);
                         }
                     }
-                    Err(e) => tracing::warn!("transition not stored: {e}"),
+                    Err(e) => {
+                        tracing::warn!("transition not stored: {}", egtqc_ros::with_causes(&e))
+                    }
                 },
                 Event::Gap => {
                     stats.gaps += 1;
@@ -555,7 +560,10 @@ impl Worker {
                 Event::Start => {}
             },
             Command::Save { dir, reply } => {
-                let result = self.save(&dir).map(|()| dir).map_err(|e| e.to_string());
+                let result = self
+                    .save(&dir)
+                    .map(|()| dir)
+                    .map_err(|e| egtqc_ros::with_causes(&e));
                 let _ = reply.send(result);
             }
         }

@@ -316,7 +316,10 @@ impl Serving {
                 self.episodes.forget();
                 self.counters.rejected_observations += 1;
                 if let Some(k) = self.warn.allow(now) {
-                    tracing::warn!("rejected observation ({k} more suppressed): {e}");
+                    tracing::warn!(
+                        "rejected observation ({k} more suppressed): {}",
+                        egtqc_ros::with_causes(&e)
+                    );
                 }
                 return;
             }
@@ -338,7 +341,10 @@ impl Serving {
             }
             Err(e) => {
                 if let Some(k) = self.warn.allow(now) {
-                    tracing::warn!("no action for observation ({k} more suppressed): {e}");
+                    tracing::warn!(
+                        "no action for observation ({k} more suppressed): {}",
+                        egtqc_ros::with_causes(&e)
+                    );
                 }
             }
         }
@@ -477,7 +483,7 @@ impl Serving {
             },
             Err(e) => {
                 self.counters.rejected_requests += 1;
-                GetActionResponse::rejected(e.to_string(), self.policy.version())
+                GetActionResponse::rejected(egtqc_ros::with_causes(&e), self.policy.version())
             }
         }
     }

@@ -40,6 +40,27 @@ pub use setup::node_setup;
 pub use stop::Stop;
 pub use throttle::Throttle;
 
+/// `error` and what caused it, as one line: `cannot create /x: permission denied`.
+///
+/// Errors in this workspace print only their own message and return their cause from
+/// [`std::error::Error::source`] (the Rust API guidelines' rule, so that anyhow's `{:#}` and
+/// tracing print each cause once). A node's log line, service reply or status text is where
+/// the whole chain is wanted, and this writes it. A cause whose text the message already
+/// ends with (a foreign error that prints its own source) is not repeated.
+pub fn with_causes(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut source = error.source();
+    while let Some(cause) = source {
+        let cause_text = cause.to_string();
+        if !text.ends_with(&cause_text) {
+            text.push_str(": ");
+            text.push_str(&cause_text);
+        }
+        source = cause.source();
+    }
+    text
+}
+
 /// Errors of setting up ROS 2 entities.
 #[derive(Debug, thiserror::Error)]
 pub enum RosError {
@@ -72,7 +93,7 @@ pub enum RosError {
     #[error("`{0}` is not a fully qualified ROS type name like pkg/msg/Name")]
     TypeName(String),
     /// ros2-client refused to create an entity.
-    #[error("cannot create {what}: {source}")]
+    #[error("cannot create {what}")]
     Create {
         /// The entity (topic or service name).
         what: String,
@@ -95,10 +116,10 @@ pub enum RosError {
     #[error("bad parameter: {0}")]
     Param(String),
     /// SIGINT/SIGTERM handlers could not be registered.
-    #[error("cannot install the signal handler: {0}")]
+    #[error("cannot install the signal handler")]
     Signal(#[from] std::io::Error),
     /// A thread could not be started.
-    #[error("cannot start {what}: {source}")]
+    #[error("cannot start {what}")]
     Thread {
         /// Which thread.
         what: &'static str,
@@ -106,4 +127,25 @@ pub enum RosError {
         #[source]
         source: std::io::Error,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn with_causes_prints_the_chain_once() {
+        let io = std::io::Error::other("disk full");
+        let e = RosError::Thread {
+            what: "the learner",
+            source: io,
+        };
+        assert_eq!(with_causes(&e), "cannot start the learner: disk full");
+        // A cause the message already ends with (a foreign error printing its own source).
+        #[derive(Debug, thiserror::Error)]
+        #[error("outer: disk full")]
+        struct Repeats(#[source] std::io::Error);
+        let e = Repeats(std::io::Error::other("disk full"));
+        assert_eq!(with_causes(&e), "outer: disk full");
+    }
 }

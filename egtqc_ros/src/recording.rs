@@ -18,7 +18,7 @@ use crate::Throttle;
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
     /// The bag folder or its writer could not be created.
-    #[error("creating the bag {dir}: {source}")]
+    #[error("creating the bag {dir}")]
     Create {
         /// Bag folder.
         dir: PathBuf,
@@ -27,7 +27,7 @@ pub enum RecordingError {
         source: Box<BagError>,
     },
     /// A topic could not be added.
-    #[error("adding {topic} to the bag {dir}: {source}")]
+    #[error("adding {topic} to the bag {dir}")]
     Topic {
         /// Bag folder.
         dir: PathBuf,
@@ -38,7 +38,7 @@ pub enum RecordingError {
         source: Box<BagError>,
     },
     /// The writer failed while finishing (summary, `metadata.yaml`).
-    #[error("finishing the bag {dir}: {source}")]
+    #[error("finishing the bag {dir}")]
     Finish {
         /// Bag folder.
         dir: PathBuf,
@@ -138,7 +138,10 @@ impl Recording {
     pub fn record<T: RosType>(&mut self, topic: BagTopic<T>, msg: &T) {
         if let Err(e) = self.recorder.record(topic.id, Time::now().as_nanos(), msg) {
             if let Some(n) = self.errors.allow(Instant::now()) {
-                tracing::error!("recording failed ({n} more suppressed): {e}");
+                tracing::error!(
+                    "recording failed ({n} more suppressed): {}",
+                    crate::with_causes(&e)
+                );
             }
         }
     }

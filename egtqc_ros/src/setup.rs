@@ -20,7 +20,7 @@ pub fn node_setup(
 ) -> Result<NodeSetup, RosError> {
     let overrides = ros
         .parameters(default_name)
-        .map_err(|e| RosError::Param(e.to_string()))?;
+        .map_err(|e| RosError::Param(crate::with_causes(&e)))?;
     for (name, value) in overrides {
         match params.iter_mut().find(|p| p.name == name) {
             Some(spec) => spec

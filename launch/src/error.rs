@@ -6,7 +6,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
     /// A launch file (the top one or an include) cannot be read from disk.
-    #[error("cannot read launch file {path}: {source}")]
+    #[error("cannot read launch file {path}")]
     Read {
         /// The file that was opened.
         path: PathBuf,
@@ -77,7 +77,7 @@ pub enum LaunchError {
         searched: String,
     },
     /// The operating system refused to start a node's process.
-    #[error("cannot start node `{node}` ({program}): {source}")]
+    #[error("cannot start node `{node}` ({program})")]
     Spawn {
         /// The node's label.
         node: String,

@@ -76,7 +76,7 @@ pub enum RosArgsError {
         text: String,
     },
     /// The value of a `-p` has no parameter type (bad YAML, mixed or empty list, nesting).
-    #[error("`-p {name}:={text}`: {source}")]
+    #[error("`-p {name}:={text}`")]
     BadValue {
         /// The parameter's name.
         name: String,
@@ -89,7 +89,7 @@ pub enum RosArgsError {
     #[error("unknown ROS argument `{0}`")]
     Unknown(String),
     /// A `--params-file` cannot be read.
-    #[error("cannot read params file {path}: {source}")]
+    #[error("cannot read params file {path}")]
     ReadParamsFile {
         /// The file as given.
         path: PathBuf,

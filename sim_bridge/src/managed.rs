@@ -69,17 +69,6 @@ impl Sim {
     }
 }
 
-/// `error` and its causes, as one line.
-fn with_causes(error: &dyn std::error::Error) -> String {
-    let mut text = error.to_string();
-    let mut source = error.source();
-    while let Some(cause) = source {
-        text = format!("{text}: {cause}");
-        source = cause.source();
-    }
-    text
-}
-
 /// The bridge's lifecycle side.
 pub struct Managed {
     task: String,
@@ -163,7 +152,7 @@ impl Callbacks for Managed {
                 Outcome::Success
             }
             Err(e) => {
-                let text = format!("configure failed: {}", with_causes(&e));
+                let text = format!("configure failed: {}", egtqc_ros::with_causes(&e));
                 tracing::error!("{text}");
                 self.report.failed(text);
                 self.failure = Some(e);

@@ -211,7 +211,10 @@ fn scene_feed(task: &str) -> Option<SceneFeed> {
             None
         }
         Err(e) => {
-            tracing::warn!("no /tf or markers for task {task}: {e}");
+            tracing::warn!(
+                "no /tf or markers for task {task}: {}",
+                egtqc_ros::with_causes(&e)
+            );
             None
         }
     }
@@ -380,7 +383,10 @@ impl Shell {
                     }
                     if let Err(e) = bridge.offer_command(&msg.data, now) {
                         if let Some(n) = self.command_warn.allow(now) {
-                            tracing::warn!("rejected command ({n} more suppressed): {e}");
+                            tracing::warn!(
+                                "rejected command ({n} more suppressed): {}",
+                                egtqc_ros::with_causes(&e)
+                            );
                         }
                     }
                 }
@@ -424,7 +430,10 @@ impl Shell {
         match bridge.step(now, timeout) {
             Ok(observations) => self.publish_step(bridge, observations),
             Err(e) => {
-                tracing::error!("task step failed, starting a new episode: {e}");
+                tracing::error!(
+                    "task step failed, starting a new episode: {}",
+                    egtqc_ros::with_causes(&e)
+                );
                 let first = bridge.reset();
                 self.publish_step(bridge, vec![first]);
             }
@@ -465,7 +474,10 @@ impl Shell {
             Ok(out) => out,
             Err(e) => {
                 if let Some(n) = self.publish_warn.allow(Instant::now()) {
-                    tracing::warn!("no /tf for this state ({n} more suppressed): {e}");
+                    tracing::warn!(
+                        "no /tf for this state ({n} more suppressed): {}",
+                        egtqc_ros::with_causes(&e)
+                    );
                 }
                 return;
             }

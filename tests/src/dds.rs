@@ -11,7 +11,7 @@ use rustdds::DomainParticipantBuilder;
 /// Why a test-side participant or spinner could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum DdsError {
-    #[error("could not create the DDS participant on domain {domain_id}: {source:?}")]
+    #[error("could not create the DDS participant on domain {domain_id}")]
     Participant {
         domain_id: u16,
         source: rustdds::dds::CreateError,

@@ -23,7 +23,7 @@ pub enum PeerError {
     BadPath(String),
     #[error("could not create a folder for rclpy's logs: {0}")]
     LogDir(std::io::Error),
-    #[error("could not start `peer.py {args}`: {source}")]
+    #[error("could not start `peer.py {args}`")]
     Spawn {
         args: String,
         source: std::io::Error,

@@ -14,6 +14,7 @@ mod provision;
 mod ros;
 mod soak;
 mod table;
+mod tidy;
 mod util;
 
 use std::process::ExitCode;

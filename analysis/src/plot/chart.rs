@@ -25,7 +25,7 @@ pub enum PlotError {
     #[error("PNG encoding: {0}")]
     Encode(String),
     /// Writing a file failed.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// File.
         path: std::path::PathBuf,

@@ -149,7 +149,8 @@ fn plan(
             if let RunState::Resume { .. } = state {
                 // A save cut short leaves tensors that the sidecar's checksums do not match.
                 if let Err(e) = egtqc_core::checkpoint::load(&dir.join("checkpoint")) {
-                    note = Some(format!("checkpoint unreadable ({e}); starting over"));
+                    let e = anyhow::Error::from(e);
+                    note = Some(format!("checkpoint unreadable ({e:#}); starting over"));
                     state = RunState::New;
                 }
             }

@@ -31,7 +31,7 @@ use shard::{Nets, Shard};
 #[derive(Debug, Error)]
 pub enum LearnerError {
     /// The configuration is inconsistent.
-    #[error("invalid learner configuration: {0}")]
+    #[error("invalid learner configuration")]
     Config(#[from] ConfigError),
     /// A state buffer of the wrong size.
     #[error("{what} has {got} values, the configuration needs {expected}")]
