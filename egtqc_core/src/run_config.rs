@@ -397,7 +397,13 @@ mod tests {
             "x.toml",
         )
         .unwrap_err();
+        // The message names the file; its cause, the TOML error, names the key.
         let msg = err.to_string();
-        assert!(msg.contains("x.toml") && msg.contains("stpes"), "{msg}");
+        let cause = std::error::Error::source(&err).map(ToString::to_string);
+        assert!(msg.contains("x.toml"), "{msg}");
+        assert!(
+            cause.as_deref().is_some_and(|c| c.contains("stpes")),
+            "{cause:?}"
+        );
     }
 }
