@@ -53,6 +53,10 @@ launch:
       default: "10"
       description: Episodes in each moving mean of the rollback guard.
   - arg:
+      name: sync_interval
+      default: "50"
+      description: Updates between two publications of the learner's weights to the serving core (the policy that acts is at most this many updates old; 1 made the heavier walker adapt better, BENCHMARKS.md).
+  - arg:
       name: learner_threads
       default: "1"
       description: Threads of the online learner's matrix products.
@@ -92,7 +96,7 @@ launch:
       exec: egtqc_node
       name: egtqc_policy
       output: screen
-      args: "--task $(var task) --checkpoint $(var checkpoint) --seed $(var seed) --learner-threads $(var learner_threads) --record '$(var record)' --duration $(var duration)"
+      args: "--task $(var task) --checkpoint $(var checkpoint) --seed $(var seed) --learner-threads $(var learner_threads) --sync-interval $(var sync_interval) --record '$(var record)' --duration $(var duration)"
       param:
         - name: learning
           value: $(var learning)

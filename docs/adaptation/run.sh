@@ -17,6 +17,9 @@
 # LEARN_ARGS adds launch arguments to the learning sessions only, after LAUNCH_ARGS (the last
 # value of an argument wins): e.g. LAUNCH_ARGS="deterministic:=true" LEARN_ARGS="deterministic:=false"
 # scores the nominal, control and frozen sessions on the mean action while learn-sK explores.
+# Last, eval-saved.sh scores the policy each learning session saved over 100 deterministic
+# episodes offline (the frozen sessions' 11 episodes are too few to count rare falls), into
+# OUT/compare/saved.csv.
 set -eu
 out=$1; ckpt=$2; task=$3; dyn=$4; dur=$5; shift 5
 B=${EGTQC:-target/release}
@@ -46,3 +49,5 @@ for role in $roles; do
   args+=("--$flag"); for seed in "$@"; do args+=("$out/$role-s$seed"); done
 done
 "$B/egtqc" bag adaptation --task "$task" "${args[@]}" --window "${WINDOW:-20}" --out "$out/compare"
+saved=(); for seed in "$@"; do saved+=("$out/learn-s$seed-online"); done
+EGTQC=$B "$(dirname "$0")/eval-saved.sh" "$ckpt" "$dyn" "${saved[@]}" > "$out/compare/saved.csv"
