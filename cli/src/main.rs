@@ -80,14 +80,15 @@ fn exit_quietly_on_closed_pipe() {
 
 fn main() -> Result<()> {
     exit_quietly_on_closed_pipe();
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
         .with_writer(std::io::stderr)
         // Colour codes only for a terminal: logs redirected to files (a sweep's train.log)
         // stay plain text.
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .finish()
+        .with(egtqc_launch::logging::filter_from_env("info"))
         .init();
     match Cli::parse().command {
         Command::Train(args) => train::run(args),

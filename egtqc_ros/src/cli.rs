@@ -61,10 +61,8 @@ pub const LOG_FILTER: &str = "info,rustdds=error,rustdds::network::udp_listener=
 pub fn init_logging() {
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
-    let filter =
-        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| LOG_FILTER.into());
     tracing_subscriber::registry()
-        .with(filter)
+        .with(egtqc_launch::logging::filter_from_env(LOG_FILTER))
         .with(KnownNoise)
         .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
         .init();

@@ -422,10 +422,14 @@ mod tests {
     fn parameter_changes_arrive_and_shutdown_is_clean() {
         let logs = Captured::default();
         // The binaries' filter, so what is checked is what users would see.
+        use tracing_subscriber::layer::SubscriberExt;
+        use tracing_subscriber::util::SubscriberInitExt;
+        let filter: tracing_subscriber::filter::Targets = crate::cli::LOG_FILTER.parse().unwrap();
         let installed = tracing_subscriber::fmt()
-            .with_env_filter(crate::cli::LOG_FILTER)
             .with_writer(logs.clone())
             .with_ansi(false)
+            .finish()
+            .with(filter)
             .try_init()
             .is_ok();
         let domain = 150 + (std::process::id() % 50) as u16;

@@ -8,6 +8,7 @@ pub mod cli;
 pub mod command;
 pub mod error;
 pub mod file;
+pub mod logging;
 pub mod params;
 pub mod resolve;
 pub mod ros_args;

@@ -9,7 +9,8 @@
 use gemm_common::Parallelism;
 use num_traits::Float;
 
-/// The element types with a GEMM kernel: f32 (the learner) and f64 (gradient checks).
+/// The element types with a GEMM kernel: f32 (the learner) and, with the `f64-kernels`
+/// feature, f64 (the gradient checks).
 ///
 /// The kernels come from `gemm-f32` / `gemm-f64` directly rather than through the `gemm`
 /// façade, which would also compile the f16 and complex kernels nobody here uses (a large
@@ -86,6 +87,7 @@ macro_rules! element {
     };
 }
 element!(f32, gemm_f32);
+#[cfg(feature = "f64-kernels")]
 element!(f64, gemm_f64);
 
 /// A read-only `rows × cols` matrix inside a slice: element (i, j) is `data[i*rs + j*cs]`.

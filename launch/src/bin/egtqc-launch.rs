@@ -14,11 +14,12 @@ struct Cli {
 }
 
 fn main() {
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
         .with_writer(std::io::stderr)
+        .finish()
+        .with(egtqc_launch::logging::filter_from_env("info"))
         .init();
     let cli = Cli::parse();
     match egtqc_launch::cli::run(&cli.launch) {
