@@ -84,9 +84,11 @@ fn main() -> Result<()> {
     use tracing_subscriber::util::SubscriberInitExt;
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
-        // Colour codes only for a terminal: logs redirected to files (a sweep's train.log)
-        // stay plain text.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        // Colour codes only for a terminal (or RCUTILS_COLORIZED_OUTPUT=1): logs redirected
+        // to files (a sweep's train.log) stay plain text.
+        .with_ansi(egtqc_launch::logging::colour(
+            std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        ))
         .finish()
         .with(egtqc_launch::logging::filter_from_env("info"))
         .init();

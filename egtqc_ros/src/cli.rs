@@ -56,15 +56,24 @@ impl SessionArgs {
 pub const LOG_FILTER: &str = "info,rustdds=error,rustdds::network::udp_listener=off,\
                               ros2_client=warn,ros2_client::distributions=error";
 
-/// Logs to stderr through `tracing`, filtered by `RUST_LOG` or [`LOG_FILTER`], without the
-/// one known, harmless RustDDS error of [`is_known_noise`].
+/// Logs to stderr through `tracing`, filtered by `RUST_LOG` or [`LOG_FILTER`], coloured as
+/// `egtqc_launch::logging::colour` decides, without the one known, harmless RustDDS error of
+/// [`is_known_noise`].
 pub fn init_logging() {
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
     tracing_subscriber::registry()
         .with(egtqc_launch::logging::filter_from_env(LOG_FILTER))
         .with(KnownNoise)
-        .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                // Under a launcher stderr is a pipe; the launcher says through
+                // RCUTILS_COLORIZED_OUTPUT whether its own output is a terminal.
+                .with_ansi(egtqc_launch::logging::colour(
+                    std::io::IsTerminal::is_terminal(&std::io::stderr()),
+                )),
+        )
         .init();
 }
 

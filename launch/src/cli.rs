@@ -67,7 +67,13 @@ pub fn run(args: &LaunchArgs) -> Result<i32> {
     drop(stdout);
     let grace = Duration::try_from_secs_f64(args.grace)
         .with_context(|| format!("--grace {}: not a number of seconds", args.grace))?;
+    // The children's lines come out on our stdout: colour them when that is a terminal.
+    let colour = crate::logging::colour(std::io::IsTerminal::is_terminal(&std::io::stdout()));
+    let options = SupervisorOptions {
+        grace,
+        colour: Some(colour),
+    };
     let out: Output = Arc::new(Mutex::new(Box::new(std::io::stdout())));
-    let outcome = supervisor::run(&plan.nodes, &SupervisorOptions { grace }, out)?;
+    let outcome = supervisor::run(&plan.nodes, &options, out)?;
     Ok(outcome.code)
 }

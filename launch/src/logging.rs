@@ -1,5 +1,5 @@
-//! The log filter of every egtqc binary (`egtqc`, `egtqc-launch`, the two nodes): `RUST_LOG`
-//! when it is set, else the binary's default.
+//! The log filter and colour choice of every egtqc binary (`egtqc`, `egtqc-launch`, the two
+//! nodes): `RUST_LOG` when it is set, else the binary's default; colour only for a terminal.
 //!
 //! `RUST_LOG` takes comma-separated `target=level` directives and at most one bare default
 //! level, e.g. `info,egtqc_core=debug,rustdds=off` (levels `trace` … `error`, `off`), read by
@@ -9,6 +9,28 @@
 //! filter lives here because this is the one crate below all four binaries.
 
 use tracing_subscriber::filter::{LevelFilter, Targets};
+
+/// rcutils' switch for coloured console logs (`1` on, `0` off), which ROS 2 users already set;
+/// the launcher passes its own choice to the nodes it starts, whose output is a pipe.
+pub const COLOUR_VAR: &str = "RCUTILS_COLORIZED_OUTPUT";
+
+/// Whether log lines to a stream carry ANSI colours: as [`COLOUR_VAR`] says when it is `1` or
+/// `0`, else only when the stream is a terminal, so that logs redirected to files (a sweep's
+/// `train.log`, a launch captured by CI) stay plain text.
+pub fn colour(stream_is_terminal: bool) -> bool {
+    colour_from(
+        std::env::var(COLOUR_VAR).ok().as_deref(),
+        stream_is_terminal,
+    )
+}
+
+fn colour_from(var: Option<&str>, stream_is_terminal: bool) -> bool {
+    match var.map(str::trim) {
+        Some("1") => true,
+        Some("0") => false,
+        _ => stream_is_terminal,
+    }
+}
 
 /// The filter `RUST_LOG` asks for, or `default` when it is unset or blank.
 ///
@@ -58,6 +80,14 @@ mod tests {
         assert!(t.would_enable("rustdds::dds", &Level::ERROR));
         assert!(!t.would_enable("rustdds::dds", &Level::WARN));
         assert!(!t.would_enable("rustdds::network::udp_listener", &Level::ERROR));
+    }
+
+    #[test]
+    fn colour_follows_rcutils_switch_then_the_terminal() {
+        assert!(colour_from(Some("1"), false));
+        assert!(!colour_from(Some("0"), true));
+        assert!(colour_from(None, true));
+        assert!(!colour_from(Some("auto"), false));
     }
 
     #[test]

@@ -30,6 +30,7 @@ use tracing::{info, warn};
 
 use crate::command::NodeCommand;
 use crate::error::LaunchError;
+use crate::logging::COLOUR_VAR;
 
 /// The shared output stream that children's lines go to.
 pub type Output = Arc<Mutex<Box<dyn Write + Send>>>;
@@ -49,12 +50,16 @@ const DRAIN: Duration = Duration::from_secs(1);
 pub struct SupervisorOptions {
     /// Time the children get between SIGINT and SIGKILL when the launch stops.
     pub grace: Duration,
+    /// Colour for the children's logs, passed as [`crate::logging::COLOUR_VAR`] unless a
+    /// node's `env` sets it; `None` leaves their environment as it is.
+    pub colour: Option<bool>,
 }
 
 impl Default for SupervisorOptions {
     fn default() -> Self {
         SupervisorOptions {
             grace: DEFAULT_GRACE,
+            colour: None,
         }
     }
 }
@@ -130,7 +135,7 @@ fn supervise(
     signals: &Receiver<i32>,
 ) -> Result<Outcome, LaunchError> {
     let (done_tx, done_rx) = mpsc::channel::<()>();
-    let mut sup = Supervision::new(nodes, options.grace, out, done_tx);
+    let mut sup = Supervision::new(nodes, options, out, done_tx);
     sup.spawn_all();
     loop {
         match signals.recv_timeout(POLL) {
@@ -152,6 +157,7 @@ fn supervise(
 struct Supervision<'a> {
     slots: Vec<Slot<'a>>,
     grace: Duration,
+    colour: Option<bool>,
     out: Output,
     /// Cloned into every output reader, which signals on it when its stream ends.
     done_tx: Sender<()>,
@@ -163,7 +169,12 @@ struct Supervision<'a> {
 }
 
 impl<'a> Supervision<'a> {
-    fn new(nodes: &'a [NodeCommand], grace: Duration, out: Output, done_tx: Sender<()>) -> Self {
+    fn new(
+        nodes: &'a [NodeCommand],
+        options: &SupervisorOptions,
+        out: Output,
+        done_tx: Sender<()>,
+    ) -> Self {
         let slots = nodes
             .iter()
             .zip(unique_labels(nodes))
@@ -178,7 +189,8 @@ impl<'a> Supervision<'a> {
             .collect();
         Supervision {
             slots,
-            grace,
+            grace: options.grace,
+            colour: options.colour,
             out,
             done_tx,
             readers: 0,
@@ -191,7 +203,7 @@ impl<'a> Supervision<'a> {
     /// ones are not started).
     fn spawn_all(&mut self) {
         for slot in &mut self.slots {
-            match spawn(slot, &self.out, &self.done_tx) {
+            match spawn(slot, self.colour, &self.out, &self.done_tx) {
                 Ok(n) => self.readers += n,
                 Err(e) => {
                     self.spawn_error = Some(e);
@@ -262,7 +274,7 @@ impl<'a> Supervision<'a> {
             if slot.respawn_at.is_some_and(|t| t <= now) && self.stopping.is_none() {
                 slot.respawn_at = None;
                 info!("[{}] respawning", slot.label);
-                match spawn(slot, &self.out, &self.done_tx) {
+                match spawn(slot, self.colour, &self.out, &self.done_tx) {
                     Ok(n) => self.readers += n,
                     Err(e) => {
                         self.spawn_error = Some(e);
@@ -360,10 +372,20 @@ fn unique_labels(nodes: &[NodeCommand]) -> Vec<String> {
 
 /// Starts a slot's process in its own process group, with readers that prefix its lines.
 /// Returns the number of reader threads started.
-fn spawn(slot: &mut Slot, out: &Output, done: &Sender<()>) -> Result<usize, LaunchError> {
+fn spawn(
+    slot: &mut Slot,
+    colour: Option<bool>,
+    out: &Output,
+    done: &Sender<()>,
+) -> Result<usize, LaunchError> {
     let node = slot.node;
-    let mut child = Command::new(&node.program)
+    let mut command = Command::new(&node.program);
+    if let Some(on) = colour {
+        command.env(COLOUR_VAR, if on { "1" } else { "0" });
+    }
+    let mut child = command
         .args(&node.args)
+        // A node's own `env` comes last, so a launch file can still set COLOUR_VAR.
         .envs(node.env.iter().map(|(k, v)| (k, v)))
         // Python nodes would otherwise hold their output in a block buffer.
         .env("PYTHONUNBUFFERED", "1")

@@ -58,6 +58,8 @@ fn start(args: &[&str]) -> (Child, Receiver<String>) {
     let mut child = Command::new(LAUNCHER)
         .args(args)
         .env_remove("AMENT_PREFIX_PATH")
+        // Whether children colour their logs follows the launcher's stdout (a pipe here).
+        .env_remove("RCUTILS_COLORIZED_OUTPUT")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -238,6 +240,31 @@ fn children_exiting_zero_do_not_stop_others() {
     );
     assert!(
         lines.contains(&"[slow] slow-done".to_string()),
+        "{lines:#?}"
+    );
+}
+
+/// The launcher's stdout is a pipe here, so the nodes it starts are told to log without ANSI
+/// colours (their stderr is a pipe to the launcher either way); a node's `env` still wins.
+#[test]
+fn children_are_told_whether_to_colour_their_logs() {
+    let s = Scratch::new("colour");
+    s.script("show.sh", "echo \"colour=$RCUTILS_COLORIZED_OUTPUT\"");
+    let forced = "      env:\n        - {name: RCUTILS_COLORIZED_OUTPUT, value: '1'}\n";
+    let file = s.launch_file(&format!(
+        "launch:\n{}{}",
+        node("plain", "show.sh", ""),
+        node("forced", "show.sh", forced)
+    ));
+    let (child, rx) = start(&[file.to_str().unwrap()]);
+    let (code, lines, stderr) = finish(child, rx, Vec::new(), Duration::from_secs(20));
+    assert_eq!(code, 0, "{lines:#?} {stderr}");
+    assert!(
+        lines.contains(&"[plain] colour=0".to_string()),
+        "{lines:#?}"
+    );
+    assert!(
+        lines.contains(&"[forced] colour=1".to_string()),
         "{lines:#?}"
     );
 }

@@ -18,6 +18,9 @@ fn main() {
     use tracing_subscriber::util::SubscriberInitExt;
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(egtqc_launch::logging::colour(
+            std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        ))
         .finish()
         .with(egtqc_launch::logging::filter_from_env("info"))
         .init();
