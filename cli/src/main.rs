@@ -79,9 +79,9 @@ fn exit_quietly_on_closed_pipe() {
 }
 
 fn main() -> Result<()> {
-    exit_quietly_on_closed_pipe();
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
+    exit_quietly_on_closed_pipe();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         // Colour codes only for a terminal (or RCUTILS_COLORIZED_OUTPUT=1): logs redirected

@@ -420,10 +420,10 @@ mod tests {
 
     #[test]
     fn parameter_changes_arrive_and_shutdown_is_clean() {
-        let logs = Captured::default();
-        // The binaries' filter, so what is checked is what users would see.
         use tracing_subscriber::layer::SubscriberExt;
         use tracing_subscriber::util::SubscriberInitExt;
+        let logs = Captured::default();
+        // The binaries' filter, so what is checked is what users would see.
         let filter: tracing_subscriber::filter::Targets = crate::cli::LOG_FILTER.parse().unwrap();
         let installed = tracing_subscriber::fmt()
             .with_writer(logs.clone())

@@ -1,12 +1,13 @@
-//! The log filter and colour choice of every egtqc binary (`egtqc`, `egtqc-launch`, the two
-//! nodes): `RUST_LOG` when it is set, else the binary's default; colour only for a terminal.
+//! The log filter and colour choice of every egtqc binary (`egtqc`, `egtqc-launch`, the nodes,
+//! `egtqc-bag-dds`): `RUST_LOG` when it is set, else the binary's default; colour only for a
+//! terminal.
 //!
 //! `RUST_LOG` takes comma-separated `target=level` directives and at most one bare default
 //! level, e.g. `info,egtqc_core=debug,rustdds=off` (levels `trace` … `error`, `off`), read by
 //! `tracing_subscriber`'s `Targets`. Not its `EnvFilter`: the span and field filters that
 //! only `EnvFilter` understands pull in the `regex` crates, ≈20 s of CPU in a 2-core release
-//! build (3 % of the demo's first build, issue 13), for a syntax none of our logs needs. The
-//! filter lives here because this is the one crate below all four binaries.
+//! build (3 % of the demo's first build, issue 13), for a syntax none of our logs needs. This
+//! lives here because every binary's crate depends on this one.
 
 use tracing_subscriber::filter::{LevelFilter, Targets};
 
