@@ -226,21 +226,28 @@ fn children_exiting_zero_do_not_stop_others() {
     let s = Scratch::new("zero");
     s.script("quick.sh", "echo quick-done");
     s.script("slow.sh", "sleep 0.5\necho slow-done");
-    let file = s.launch_file(&format!(
-        "launch:\n{}{}",
-        node("quick", "quick.sh", ""),
-        node("slow", "slow.sh", "")
-    ));
+    let lines = launch_to_success(
+        &s,
+        &[node("quick", "quick.sh", ""), node("slow", "slow.sh", "")],
+    );
+    assert_has_line(&lines, "[quick] quick-done");
+    assert_has_line(&lines, "[slow] slow-done");
+}
+
+/// Launches `nodes` from a file in `s`, waits for the launch to end, asserts it exited 0 and
+/// returns its stdout lines.
+fn launch_to_success(s: &Scratch, nodes: &[String]) -> Vec<String> {
+    let file = s.launch_file(&format!("launch:\n{}", nodes.concat()));
     let (child, rx) = start(&[file.to_str().unwrap()]);
     let (code, lines, stderr) = finish(child, rx, Vec::new(), Duration::from_secs(20));
     assert_eq!(code, 0, "{lines:#?} {stderr}");
+    lines
+}
+
+fn assert_has_line(lines: &[String], wanted: &str) {
     assert!(
-        lines.contains(&"[quick] quick-done".to_string()),
-        "{lines:#?}"
-    );
-    assert!(
-        lines.contains(&"[slow] slow-done".to_string()),
-        "{lines:#?}"
+        lines.iter().any(|l| l == wanted),
+        "{wanted:?} not in {lines:#?}"
     );
 }
 
@@ -251,22 +258,15 @@ fn children_are_told_whether_to_colour_their_logs() {
     let s = Scratch::new("colour");
     s.script("show.sh", "echo \"colour=$RCUTILS_COLORIZED_OUTPUT\"");
     let forced = "      env:\n        - {name: RCUTILS_COLORIZED_OUTPUT, value: '1'}\n";
-    let file = s.launch_file(&format!(
-        "launch:\n{}{}",
-        node("plain", "show.sh", ""),
-        node("forced", "show.sh", forced)
-    ));
-    let (child, rx) = start(&[file.to_str().unwrap()]);
-    let (code, lines, stderr) = finish(child, rx, Vec::new(), Duration::from_secs(20));
-    assert_eq!(code, 0, "{lines:#?} {stderr}");
-    assert!(
-        lines.contains(&"[plain] colour=0".to_string()),
-        "{lines:#?}"
+    let lines = launch_to_success(
+        &s,
+        &[
+            node("plain", "show.sh", ""),
+            node("forced", "show.sh", forced),
+        ],
     );
-    assert!(
-        lines.contains(&"[forced] colour=1".to_string()),
-        "{lines:#?}"
-    );
+    assert_has_line(&lines, "[plain] colour=0");
+    assert_has_line(&lines, "[forced] colour=1");
 }
 
 #[test]
