@@ -4,6 +4,7 @@
 pub mod adam;
 pub mod ensemble;
 pub mod matmul;
+pub mod packed;
 
 pub use adam::{Adam, AdamConfig};
 pub use ensemble::{Ensemble, EnsembleShape, Workspace};
