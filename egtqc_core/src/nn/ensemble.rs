@@ -9,12 +9,10 @@
 //! into PyTorch unchanged.
 
 use std::ops::Range;
-use std::sync::RwLock;
 
 use num_traits::Float;
 
 use super::matmul::{matmul, Element, View, ViewMut};
-use super::packed::{self, PackedMatrix, Rows};
 use crate::rng::Rng;
 
 /// Layer sizes of every member: `sizes = [input, hidden.., output]`.
@@ -175,32 +173,10 @@ impl<T: Float> Workspace<T> {
 }
 
 /// An ensemble of MLPs: shape plus its flat parameter buffer.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct Ensemble<T> {
     shape: EnsembleShape,
     params: Vec<T>,
-    /// The forward pass's weight matrices packed for `nn::packed`, rebuilt in place by the
-    /// first forward pass that needs them after a change and shared by every shard;
-    /// [`Ensemble::params_mut`] marks them stale.
-    packed: RwLock<Packed>,
-}
-
-/// The packed weights (layer 0 stacked, deeper layers per member) and whether they are
-/// those of the current parameters.
-#[derive(Debug, Default)]
-struct Packed {
-    current: bool,
-    layers: Vec<Vec<PackedMatrix>>,
-}
-
-impl<T: Clone> Clone for Ensemble<T> {
-    fn clone(&self) -> Self {
-        Self {
-            shape: self.shape.clone(),
-            params: self.params.clone(),
-            packed: RwLock::default(),
-        }
-    }
 }
 
 impl<T: Element> Ensemble<T> {
@@ -215,7 +191,7 @@ impl<T: Element> Ensemble<T> {
                 }
             }
         }
-        Self::from_params(shape, params)
+        Self { shape, params }
     }
 
     /// An ensemble with the given parameters. Panics if the count does not match the shape.
@@ -225,11 +201,7 @@ impl<T: Element> Ensemble<T> {
             shape.param_count(),
             "parameter count mismatch"
         );
-        Self {
-            shape,
-            params,
-            packed: RwLock::default(),
-        }
+        Self { shape, params }
     }
 
     /// The shape.
@@ -242,116 +214,9 @@ impl<T: Element> Ensemble<T> {
         &self.params
     }
 
-    /// Mutable flat parameters (drops the packed copy the next forward pass rebuilds).
+    /// Mutable flat parameters.
     pub fn params_mut(&mut self) -> &mut [T] {
-        self.packed
-            .get_mut()
-            .unwrap_or_else(|poisoned| poisoned.into_inner())
-            .current = false;
         &mut self.params
-    }
-
-    /// Layer `l` of every member through `nn::packed` — the weights packed once, the bias
-    /// and ReLU applied as the tiles are stored — when the element type is f32 and the shape
-    /// is one it takes (its results are then the `gemm` path's, bit for bit). Returns false,
-    /// having done nothing, otherwise.
-    fn forward_packed(&self, l: usize, rows: usize, prev: &[T], out: &mut [T]) -> bool {
-        let shape = &self.shape;
-        let n = shape.members();
-        let (fan_in, fan_out) = (shape.sizes()[l], shape.sizes()[l + 1]);
-        let product_out = if l == 0 { n * fan_out } else { fan_out };
-        if !packed::applies(rows, product_out, fan_in) {
-            return false;
-        }
-        let (Some(params), Some(prev), Some(out)) =
-            (T::as_f32(&self.params), T::as_f32(prev), T::as_f32_mut(out))
-        else {
-            return false;
-        };
-        let weights = self.packed_weights(params);
-        let weights = &weights.layers;
-        let relu = l + 1 < shape.layers();
-        let width = n * fan_out;
-        let bias = &params[shape.stacked_bias_range(l)];
-        let out_rows = Rows {
-            rows,
-            stride: width,
-        };
-        if l == 0 {
-            let x_rows = Rows {
-                rows,
-                stride: fan_in,
-            };
-            packed::linear(prev, x_rows, &weights[0][0], bias, relu, out, out_rows);
-            return true;
-        }
-        let x_rows = Rows {
-            rows,
-            stride: n * fan_in,
-        };
-        for (c, w) in weights[l].iter().enumerate() {
-            packed::linear(
-                &prev[c * fan_in..],
-                x_rows,
-                w,
-                &bias[c * fan_out..(c + 1) * fan_out],
-                relu,
-                &mut out[c * fan_out..],
-                out_rows,
-            );
-        }
-        true
-    }
-
-    /// The packed weights of the current parameters, packing them first if they are stale
-    /// (one shard packs, the others wait for it and then share the copy).
-    fn packed_weights(&self, params: &[f32]) -> std::sync::RwLockReadGuard<'_, Packed> {
-        let read = || self.packed.read().unwrap_or_else(|p| p.into_inner());
-        let guard = read();
-        if guard.current {
-            return guard;
-        }
-        drop(guard);
-        {
-            let mut packed = self.packed.write().unwrap_or_else(|p| p.into_inner());
-            if !packed.current {
-                self.pack_into(&mut packed.layers, params);
-                packed.current = true;
-            }
-        }
-        read()
-    }
-
-    /// Packs every forward weight matrix into `layers` (allocated on first use): layer 0 as
-    /// one stacked matrix, deeper layers per member.
-    fn pack_into(&self, layers: &mut Vec<Vec<PackedMatrix>>, params: &[f32]) {
-        let shape = &self.shape;
-        let sizes = shape.sizes();
-        let matrices = |l: usize| -> Vec<(std::ops::Range<usize>, usize)> {
-            if l == 0 {
-                vec![(shape.stacked_weight_range(0), shape.members() * sizes[1])]
-            } else {
-                (0..shape.members())
-                    .map(|c| (shape.weight_range(l, c), sizes[l + 1]))
-                    .collect()
-            }
-        };
-        if layers.is_empty() {
-            *layers = (0..shape.layers())
-                .map(|l| {
-                    let pack = |(r, out): (Range<usize>, usize)| {
-                        PackedMatrix::pack(&params[r], out, sizes[l])
-                    };
-                    matrices(l).into_iter().map(pack).collect()
-                })
-                .collect();
-            return;
-        }
-        for (l, packed) in layers.iter_mut().enumerate() {
-            for (p, (r, _)) in packed.iter_mut().zip(matrices(l)) {
-                p.repack(&params[r]);
-            }
-        }
     }
 
     /// Runs `rows` inputs (already in `ws.input_mut()`) through every member.
@@ -367,10 +232,6 @@ impl<T: Element> Ensemble<T> {
             let width = n * fan_out;
             let (before, rest) = ws.outs.split_at_mut(l);
             let out = &mut rest[0];
-            let prev = if l == 0 { &ws.input } else { &before[l - 1] };
-            if self.forward_packed(l, rows, prev, out) {
-                continue;
-            }
             if l == 0 {
                 // One product for all members: X (rows × in) · W_allᵀ (in × N·out).
                 let w = View::row_major(&self.params[shape.stacked_weight_range(0)], width, fan_in);

@@ -38,26 +38,11 @@ pub trait Element: Float + 'static {
         rhs_cs: isize,
         rhs_rs: isize,
     );
-
-    /// The slice as f32 when the element type is f32: the learner's fused forward kernels
-    /// (`nn::packed`) exist for f32 only.
-    fn as_f32(s: &[Self]) -> Option<&[f32]>;
-
-    /// The mutable slice as f32 when the element type is f32.
-    fn as_f32_mut(s: &mut [Self]) -> Option<&mut [f32]>;
 }
 
 macro_rules! element {
-    ($t:ident, $krate:ident, $as_f32:expr, $as_f32_mut:expr) => {
+    ($t:ident, $krate:ident) => {
         impl Element for $t {
-            fn as_f32(s: &[Self]) -> Option<&[f32]> {
-                $as_f32(s)
-            }
-
-            fn as_f32_mut(s: &mut [Self]) -> Option<&mut [f32]> {
-                $as_f32_mut(s)
-            }
-
             unsafe fn kernel(
                 m: usize,
                 n: usize,
@@ -101,9 +86,9 @@ macro_rules! element {
         }
     };
 }
-element!(f32, gemm_f32, Some, Some);
+element!(f32, gemm_f32);
 #[cfg(feature = "f64-kernels")]
-element!(f64, gemm_f64, |_| None, |_| None);
+element!(f64, gemm_f64);
 
 /// A read-only `rows × cols` matrix inside a slice: element (i, j) is `data[i*rs + j*cs]`.
 #[derive(Debug)]

@@ -4,7 +4,6 @@
 pub mod adam;
 pub mod ensemble;
 pub mod matmul;
-pub mod packed;
 
 pub use adam::{Adam, AdamConfig};
 pub use ensemble::{Ensemble, EnsembleShape, Workspace};
