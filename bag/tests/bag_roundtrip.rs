@@ -147,21 +147,7 @@ fn every_type_round_trips_typed_and_dynamic() {
     assert!(dir.join(format!("{name}_0.mcap")).is_file());
 
     let r = BagReader::open(&dir).unwrap();
-    assert!(r.warnings().is_empty(), "{:?}", r.warnings());
-    assert!(r.is_indexed());
-    assert_eq!(r.message_count(), 12);
-    assert_eq!(r.time_range(), (t, t + 11));
-    assert_eq!(r.profile().0, "ros2");
-    assert!(r.compression().contains("zstd"));
-    let meta = r.metadata().unwrap();
-    assert_eq!(meta.version, 8);
-    assert_eq!(meta.message_count, 12);
-    assert_eq!(meta.topics_with_message_count.len(), 12);
-    let js_topic = r.topic("/joint_states").unwrap();
-    assert_eq!(js_topic.type_name, "sensor_msgs/msg/JointState");
-    assert_eq!(js_topic.schema_encoding, "ros2msg");
-    assert_eq!(js_topic.message_encoding, "cdr");
-    assert_eq!(js_topic.qos, QosSummary::default().to_yaml());
+    check_index_and_metadata(&r, t);
 
     let msgs: Vec<_> = r.messages(&[]).collect();
     assert_eq!(msgs.len(), 12);
@@ -183,7 +169,31 @@ fn every_type_round_trips_typed_and_dynamic() {
         Err(egtqc_bag::BagError::TypeMismatch { .. })
     ));
 
-    // Dynamic decoding agrees with the typed values.
+    dynamic_decoding_agrees(&r);
+}
+
+/// The index, time range, profile, compression, `metadata.yaml` and one topic's description
+/// (what `ros2 bag info` shows) of a bag of 12 messages, one per type, logged at t … t + 11.
+fn check_index_and_metadata(r: &BagReader, t: u64) {
+    assert!(r.warnings().is_empty(), "{:?}", r.warnings());
+    assert!(r.is_indexed());
+    assert_eq!(r.message_count(), 12);
+    assert_eq!(r.time_range(), (t, t + 11));
+    assert_eq!(r.profile().0, "ros2");
+    assert!(r.compression().contains("zstd"));
+    let meta = r.metadata().unwrap();
+    assert_eq!(meta.version, 8);
+    assert_eq!(meta.message_count, 12);
+    assert_eq!(meta.topics_with_message_count.len(), 12);
+    let js_topic = r.topic("/joint_states").unwrap();
+    assert_eq!(js_topic.type_name, "sensor_msgs/msg/JointState");
+    assert_eq!(js_topic.schema_encoding, "ros2msg");
+    assert_eq!(js_topic.message_encoding, "cdr");
+    assert_eq!(js_topic.qos, QosSummary::default().to_yaml());
+}
+
+/// Dynamic decoding (by the schema in the bag, no Rust type) agrees with the typed values.
+fn dynamic_decoding_agrees(r: &BagReader) {
     let decoded = r.decode_all(&[]).unwrap();
     assert_eq!(decoded.len(), 12);
     let json = decoded[1].2.to_json();

@@ -401,8 +401,19 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
     fs::write(&grid, GRID.as_str()).unwrap();
     let out = tmp.path().join("out");
 
-    // The script, not submitted.
-    let o = sweep(&cluster, &grid, &out, &["--slurm", "--dry-run"]);
+    dry_run_prints_the_script(&cluster, &grid, &out);
+    let job = both_runs_as_one_array(&cluster, &grid, &out);
+    markers_of_other_hosts(&cluster, &grid, &out, &job);
+    let longer = tmp.path().join("longer.toml");
+    fs::write(&longer, GRID.replace("steps = 300", "steps = 400")).unwrap();
+    more_steps_resume_through_slurm(&cluster, &longer, &out, &job);
+    nothing_left_to_submit(&cluster, &longer, &out);
+    eprintln!("test done in {:.1} s", started.elapsed().as_secs_f64());
+}
+
+/// `--slurm --dry-run` prints the array script and submits nothing.
+fn dry_run_prints_the_script(cluster: &Cluster, grid: &Path, out: &Path) {
+    let o = sweep(cluster, grid, out, &["--slurm", "--dry-run"]);
     let script = text(&o.stdout);
     assert!(o.status.success(), "{}", text(&o.stderr));
     for line in [
@@ -414,10 +425,12 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
         assert!(script.contains(line), "{line:?} not in\n{script}");
     }
     assert!(!out.join("slurm").exists(), "a dry run submits nothing");
+}
 
-    // Both runs as one array.
-    let job = submit(&cluster, &grid, &out, &[]);
-    let status = wait_done(&cluster, &grid, &out, Duration::from_secs(240));
+/// Both runs as one array; returns its job id.
+fn both_runs_as_one_array(cluster: &Cluster, grid: &Path, out: &Path) -> String {
+    let job = submit(cluster, grid, out, &[]);
+    let status = wait_done(cluster, grid, out, Duration::from_secs(240));
     assert_eq!(
         (status["running"].as_u64(), status["left"].as_u64()),
         (Some(0), Some(0))
@@ -439,7 +452,7 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
         );
     }
     assert!(out.join(format!("slurm/array-{job}.sh")).is_file());
-    let o = sweep(&cluster, &grid, &out, &["--status"]);
+    let o = sweep(cluster, grid, out, &["--status"]);
     let text_status = text(&o.stdout);
     assert!(
         text_status.contains("2 runs: 2 done, 0 running, 0 left"),
@@ -449,9 +462,12 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
         text_status.contains(&format!("slurm: array jobs {job}: none queued or running")),
         "{text_status}"
     );
+    job
+}
 
-    // A marker of another host: its Slurm job is over, so the run is done; without a job
-    // nothing here can tell, so it is running, and a submission refuses to start it again.
+/// A marker of another host: its Slurm job is over, so the run is done; without a job
+/// nothing here can tell, so it is running, and a submission refuses to start it again.
+fn markers_of_other_hosts(cluster: &Cluster, grid: &Path, out: &Path, job: &str) {
     let marker = out.join(RUNS[0]).join("sweep.pid");
     fs::write(
         &marker,
@@ -465,7 +481,7 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
         .output()
         .unwrap();
     assert!(other.status.success(), "{}", text(&other.stderr));
-    let s = status_json(&cluster, &grid, &out);
+    let s = status_json(cluster, grid, out);
     assert_eq!(
         (s["done"].as_u64(), s["slurm"]["active_tasks"].as_u64()),
         (Some(2), Some(0))
@@ -477,13 +493,13 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
         .unwrap();
     assert!(o.status.success(), "{}", text(&o.stderr));
     fs::write(&marker, "pid = 1\nhost = \"node-elsewhere\"\n").unwrap();
-    let s = status_json(&cluster, &grid, &out);
+    let s = status_json(cluster, grid, out);
     assert_eq!(
         (s["running"].as_u64(), s["done"].as_u64()),
         (Some(1), Some(1))
     );
     assert_eq!(s["runs"][0]["host"], "node-elsewhere");
-    let o = sweep(&cluster, &grid, &out, &["--slurm"]);
+    let o = sweep(cluster, grid, out, &["--slurm"]);
     assert!(!o.status.success());
     assert!(
         text(&o.stderr).contains("is being trained by another process"),
@@ -491,28 +507,28 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
         text(&o.stderr)
     );
     fs::remove_file(&marker).unwrap();
+}
 
-    // More steps: both runs resume from their checkpoints at step 300, through Slurm.
-    let longer = tmp.path().join("longer.toml");
-    fs::write(&longer, GRID.replace("steps = 300", "steps = 400")).unwrap();
-    // Held in the queue, the array keeps a local sweep and another submission from starting.
-    let second = submit(&cluster, &longer, &out, &["--slurm-arg", "hold"]);
+/// More steps (`longer`): both runs resume from their checkpoints at step 300, through Slurm;
+/// held in the queue, the array keeps a local sweep and another submission from starting.
+fn more_steps_resume_through_slurm(cluster: &Cluster, longer: &Path, out: &Path, job: &str) {
+    let second = submit(cluster, longer, out, &["--slurm-arg", "hold"]);
     assert_ne!(second, job);
-    let o = sweep(&cluster, &longer, &out, &[]);
+    let o = sweep(cluster, longer, out, &[]);
     assert!(!o.status.success());
     assert!(
         text(&o.stderr).contains("Slurm still has 2 tasks"),
         "{}",
         text(&o.stderr)
     );
-    let o = sweep(&cluster, &longer, &out, &["--slurm"]);
+    let o = sweep(cluster, longer, out, &["--slurm"]);
     assert!(!o.status.success(), "{}", text(&o.stdout));
     assert!(
         text(&o.stderr).contains("Slurm still has 2 tasks"),
         "{}",
         text(&o.stderr)
     );
-    let o = sweep(&cluster, &longer, &out, &["--status"]);
+    let o = sweep(cluster, longer, out, &["--status"]);
     assert!(
         text(&o.stdout).contains("2 tasks queued or running"),
         "{}",
@@ -524,7 +540,7 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", text(&o.stderr));
-    wait_done(&cluster, &longer, &out, Duration::from_secs(240));
+    wait_done(cluster, longer, out, Duration::from_secs(240));
     for run in RUNS {
         let dir = out.join(run);
         assert_eq!(summary_steps(&dir), 400, "{run}");
@@ -534,9 +550,11 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
             "{log}"
         );
     }
+}
 
-    // Everything is done: nothing is submitted.
-    let o = sweep(&cluster, &longer, &out, &["--slurm"]);
+/// Everything is done: nothing is submitted.
+fn nothing_left_to_submit(cluster: &Cluster, longer: &Path, out: &Path) {
+    let o = sweep(cluster, longer, out, &["--slurm"]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     assert!(
         text(&o.stdout).contains("all 2 runs of") && text(&o.stdout).contains("nothing to submit"),
@@ -553,7 +571,6 @@ fn a_grid_runs_as_a_slurm_array_and_resumes() {
     assert_eq!(scripts, 2, "no third array was submitted");
     let q = cluster.command("squeue").args(["-h"]).output().unwrap();
     assert_eq!(text(&q.stdout).trim(), "", "nothing is queued");
-    eprintln!("test done in {:.1} s", started.elapsed().as_secs_f64());
 }
 
 #[test]

@@ -13,7 +13,7 @@ use egtqc_core::critic::critic_shape;
 use egtqc_core::discount::{DiscountConfig, EntropyGuidedConfig};
 use egtqc_core::naming::{actor_tensors, critic_tensors, NamedRange};
 use egtqc_core::nn::{Adam, AdamConfig};
-use egtqc_core::{Batch, Learner, LearnerConfig, LearnerState};
+use egtqc_core::{Batch, Learner, LearnerConfig, LearnerState, UpdateStats};
 use safetensors::{Dtype, SafeTensors};
 
 const FIXTURE: &[u8] = include_bytes!("fixtures/tqc_golden.safetensors");
@@ -88,60 +88,86 @@ fn by_name(names: &[NamedRange], flat: &[f32]) -> HashMap<String, Vec<f64>> {
         .collect()
 }
 
-#[test]
-fn three_updates_match_pytorch() {
-    let fx = Fixture(SafeTensors::deserialize(FIXTURE).expect("fixture parses"));
+/// The reference run's settings, read from `fixtures/tqc_golden.json`.
+struct Setup {
+    config: LearnerConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    hidden: Vec<usize>,
+    steps: usize,
+}
+
+fn setup() -> Setup {
     let meta: serde_json::Value =
         serde_json::from_str(include_str!("fixtures/tqc_golden.json")).unwrap();
     let c = &meta["config"];
-    let (obs_dim, act_dim) = (
-        c["obs_dim"].as_u64().unwrap() as usize,
-        c["act_dim"].as_u64().unwrap() as usize,
-    );
+    let int = |k: &str| c[k].as_u64().unwrap_or_else(|| panic!("config.{k}")) as usize;
+    let float = |k: &str| c[k].as_f64().unwrap_or_else(|| panic!("config.{k}"));
     let hidden: Vec<usize> = c["hidden"]
         .as_array()
         .unwrap()
         .iter()
         .map(|v| v.as_u64().unwrap() as usize)
         .collect();
-    let rows = c["batch_size"].as_u64().unwrap() as usize;
-    let steps = c["steps"].as_u64().unwrap() as usize;
     let config = LearnerConfig {
         actor_hidden: hidden.clone(),
         critic_hidden: hidden.clone(),
-        critics: c["n_critics"].as_u64().unwrap() as usize,
-        atoms: c["n_atoms"].as_u64().unwrap() as usize,
-        drop_per_net: c["top_atoms_dropped_per_net"].as_u64().unwrap() as usize,
-        batch_size: rows,
-        actor_lr: c["lr_actor"].as_f64().unwrap() as f32,
-        critic_lr: c["lr_critic"].as_f64().unwrap() as f32,
-        alpha_lr: c["lr_alpha"].as_f64().unwrap() as f32,
-        tau: c["tau"].as_f64().unwrap() as f32,
+        critics: int("n_critics"),
+        atoms: int("n_atoms"),
+        drop_per_net: int("top_atoms_dropped_per_net"),
+        batch_size: int("batch_size"),
+        actor_lr: float("lr_actor") as f32,
+        critic_lr: float("lr_critic") as f32,
+        alpha_lr: float("lr_alpha") as f32,
+        tau: float("tau") as f32,
         initial_alpha: 1.0,
-        target_entropy: Some(c["target_entropy"].as_f64().unwrap() as f32),
+        target_entropy: Some(float("target_entropy") as f32),
         discount: DiscountConfig::EntropyGuided(EntropyGuidedConfig {
-            gamma_min: c["gamma_min"].as_f64().unwrap(),
-            gamma_max: c["gamma_max"].as_f64().unwrap(),
+            gamma_min: float("gamma_min"),
+            gamma_max: float("gamma_max"),
             initial: None,
-            omega: c["omega"].as_f64().unwrap(),
-            eta: c["eta"].as_f64().unwrap(),
+            omega: float("omega"),
+            eta: float("eta"),
         }),
     };
-    assert_eq!(
-        config.kept_atoms(),
-        c["n_target_atoms_kept"].as_u64().unwrap() as usize
-    );
+    assert_eq!(config.kept_atoms(), int("n_target_atoms_kept"));
+    Setup {
+        config,
+        obs_dim: int("obs_dim"),
+        act_dim: int("act_dim"),
+        hidden,
+        steps: int("steps"),
+    }
+}
 
-    let actor_shape = Actor::shape(obs_dim, act_dim, &hidden);
-    let cshape = critic_shape(obs_dim, act_dim, &hidden, config.critics, config.atoms);
-    let actor_names = actor_tensors(&actor_shape, "actor");
-    let critic_names = critic_tensors(&cshape, "critic");
-    let target_names = critic_tensors(&cshape, "critic_target");
+/// The names of every parameter tensor, as the PyTorch reference calls them.
+struct Names {
+    actor: Vec<NamedRange>,
+    critic: Vec<NamedRange>,
+    target: Vec<NamedRange>,
+}
+
+/// The learner at the reference's initial weights, α and discount, with fresh Adam states.
+fn initial_learner(fx: &Fixture<'_>, setup: &Setup) -> (Learner, Names) {
+    let Setup {
+        config,
+        obs_dim,
+        act_dim,
+        hidden,
+        ..
+    } = setup;
+    let actor_shape = Actor::shape(*obs_dim, *act_dim, hidden);
+    let cshape = critic_shape(*obs_dim, *act_dim, hidden, config.critics, config.atoms);
+    let names = Names {
+        actor: actor_tensors(&actor_shape, "actor"),
+        critic: critic_tensors(&cshape, "critic"),
+        target: critic_tensors(&cshape, "critic_target"),
+    };
     let adam = |lr: f32, n: usize| Adam::new(AdamConfig::with_lr(lr), n);
     let state = LearnerState {
-        actor: fx.flat(&actor_names, "", actor_shape.param_count()),
-        critic: fx.flat(&critic_names, "", cshape.param_count()),
-        critic_target: fx.flat(&target_names, "", cshape.param_count()),
+        actor: fx.flat(&names.actor, "", actor_shape.param_count()),
+        critic: fx.flat(&names.critic, "", cshape.param_count()),
+        critic_target: fx.flat(&names.target, "", cshape.param_count()),
         actor_adam: adam(config.actor_lr, actor_shape.param_count()),
         critic_adam: adam(config.critic_lr, cshape.param_count()),
         alpha_adam: adam(config.alpha_lr, 1),
@@ -150,105 +176,80 @@ fn three_updates_match_pytorch() {
         velocity: fx.scalar("velocity"),
         updates: 0,
     };
-    let mut learner = Learner::from_state(config, obs_dim, act_dim, state)
+    let learner = Learner::from_state(config.clone(), *obs_dim, *act_dim, state)
         .expect("fixture fits the configuration");
+    (learner, names)
+}
 
-    for t in 0..steps {
-        let batch = Batch {
-            rows,
-            obs: fx.get_f32(&format!("batch.{t}.obs")),
-            action: fx.get_f32(&format!("batch.{t}.action")),
-            reward: fx.get_f32(&format!("batch.{t}.reward")),
-            next_obs: fx.get_f32(&format!("batch.{t}.next_obs")),
-            terminated: fx.get_f32(&format!("batch.{t}.terminated")),
-        };
-        let stats = learner.update_with_noise(
-            &batch,
-            &fx.get_f32(&format!("noise.{t}.pi")),
-            &fx.get_f32(&format!("noise.{t}.next")),
-        );
-        let o = |k: &str| fx.get(&format!("out.{t}.{k}"));
-        assert_close(
-            &format!("step {t} alpha_loss"),
-            &[stats.alpha_loss],
-            &o("alpha_loss"),
-        );
-        assert_close(
-            &format!("step {t} critic_loss"),
-            &[stats.critic_loss],
-            &o("critic_loss"),
-        );
-        assert_close(
-            &format!("step {t} actor_loss"),
-            &[stats.actor_loss],
-            &o("actor_loss"),
-        );
-        assert_close(
-            &format!("step {t} entropy"),
-            &[stats.entropy],
-            &o("entropy"),
-        );
-        assert_close(
-            &format!("step {t} gamma"),
-            &[stats.discount.gamma],
-            &o("gamma"),
-        );
-        assert_close(
-            &format!("step {t} velocity"),
-            &[stats.discount.velocity],
-            &o("velocity"),
-        );
-        assert_close(
-            &format!("step {t} log_alpha"),
-            &[learner.temperature().log_alpha as f64],
-            &o("log_alpha"),
-        );
-        let samples = learner.last_samples();
-        assert_close(
-            &format!("step {t} log_prob"),
-            &to64(&samples.log_prob[..rows]),
-            &o("log_prob"),
-        );
-        assert_close(
-            &format!("step {t} next_log_prob"),
-            &to64(&samples.next_log_prob[..rows]),
-            &o("next_log_prob"),
-        );
-        assert_close(
-            &format!("step {t} action_pi"),
-            &to64(&samples.actions[..rows * act_dim]),
-            &o("action_pi"),
-        );
-        assert_close(
-            &format!("step {t} target"),
-            &to64(&samples.target[..rows * learner.config().kept_atoms()]),
-            &o("target"),
-        );
+/// Update `t` on the reference's batch and noise.
+fn reference_update(fx: &Fixture<'_>, learner: &mut Learner, t: usize) -> UpdateStats {
+    let batch = Batch {
+        rows: learner.config().batch_size,
+        obs: fx.get_f32(&format!("batch.{t}.obs")),
+        action: fx.get_f32(&format!("batch.{t}.action")),
+        reward: fx.get_f32(&format!("batch.{t}.reward")),
+        next_obs: fx.get_f32(&format!("batch.{t}.next_obs")),
+        terminated: fx.get_f32(&format!("batch.{t}.terminated")),
+    };
+    learner.update_with_noise(
+        &batch,
+        &fx.get_f32(&format!("noise.{t}.pi")),
+        &fx.get_f32(&format!("noise.{t}.next")),
+    )
+}
 
-        if t == 0 {
-            let (critic_grads, actor_grads) = learner.last_gradients();
-            for (name, got) in by_name(&critic_names, critic_grads) {
-                assert_close(
-                    &format!("grad {name}"),
-                    &got,
-                    &fx.get(&format!("grad.0.{name}")),
-                );
-            }
-            for (name, got) in by_name(&actor_names, actor_grads) {
-                assert_close(
-                    &format!("grad {name}"),
-                    &got,
-                    &fx.get(&format!("grad.0.{name}")),
-                );
-            }
+/// The losses, temperature, discount, samples and targets of update `t`.
+fn check_step(fx: &Fixture<'_>, learner: &Learner, stats: &UpdateStats, t: usize) {
+    let want = |k: &str| fx.get(&format!("out.{t}.{k}"));
+    let scalars = [
+        ("alpha_loss", stats.alpha_loss),
+        ("critic_loss", stats.critic_loss),
+        ("actor_loss", stats.actor_loss),
+        ("entropy", stats.entropy),
+        ("gamma", stats.discount.gamma),
+        ("velocity", stats.discount.velocity),
+        ("log_alpha", learner.temperature().log_alpha as f64),
+    ];
+    for (name, got) in scalars {
+        assert_close(&format!("step {t} {name}"), &[got], &want(name));
+    }
+    let rows = learner.config().batch_size;
+    let samples = learner.last_samples();
+    let tensors = [
+        ("log_prob", &samples.log_prob[..rows]),
+        ("next_log_prob", &samples.next_log_prob[..rows]),
+        ("action_pi", &samples.actions[..rows * learner.act_dim()]),
+        (
+            "target",
+            &samples.target[..rows * learner.config().kept_atoms()],
+        ),
+    ];
+    for (name, got) in tensors {
+        assert_close(&format!("step {t} {name}"), &to64(got), &want(name));
+    }
+}
+
+/// Every gradient of the first update, tensor by tensor.
+fn check_first_gradients(fx: &Fixture<'_>, learner: &Learner, names: &Names) {
+    let (critic_grads, actor_grads) = learner.last_gradients();
+    for (names, grads) in [(&names.critic, critic_grads), (&names.actor, actor_grads)] {
+        for (name, got) in by_name(names, grads) {
+            assert_close(
+                &format!("grad {name}"),
+                &got,
+                &fx.get(&format!("grad.0.{name}")),
+            );
         }
     }
+}
 
-    // Final weights of actor and critics, compared as the change from the initial weights: the
-    // change is what the optimiser computed, and its scale (~1e-3) is far below the weights' own.
+/// Weights, Adam moments, discount and temperature after the last update.
+fn check_final(fx: &Fixture<'_>, learner: &Learner, names: &Names) {
+    // Actor and critics are compared as the change from the initial weights: the change is
+    // what the optimiser computed, and its scale (~1e-3) is far below the weights' own.
     let groups = [
-        (&actor_names, learner.actor().net().params()),
-        (&critic_names, learner.critic().params()),
+        (&names.actor, learner.actor().net().params()),
+        (&names.critic, learner.critic().params()),
     ];
     for (names, params) in groups {
         for (name, got) in by_name(names, params) {
@@ -265,7 +266,7 @@ fn three_updates_match_pytorch() {
     }
     // Target critics move by τ·(online − target) ≈ 5e-4 per step, close to the f32 spacing of
     // the weights themselves, so they are compared as values.
-    for (name, got) in by_name(&target_names, learner.critic_target().params()) {
+    for (name, got) in by_name(&names.target, learner.critic_target().params()) {
         assert_close(
             &format!("final {name}"),
             &got,
@@ -273,7 +274,8 @@ fn three_updates_match_pytorch() {
         );
     }
     let (_, critic_adam) = learner.optimizers();
-    let w = critic_names
+    let w = names
+        .critic
         .iter()
         .find(|t| t.name == "critic.0.l1.weight")
         .unwrap();
@@ -287,19 +289,31 @@ fn three_updates_match_pytorch() {
         &to64(&critic_adam.v[w.range.clone()]),
         &fx.get("final.adam.critic.0.l1.weight.v"),
     );
-    assert_close(
-        "final gamma",
-        &[learner.discount().gamma()],
-        &fx.get("final.gamma"),
-    );
-    assert_close(
-        "final velocity",
-        &[learner.discount().velocity()],
-        &fx.get("final.velocity"),
-    );
-    assert_close(
-        "final log_alpha",
-        &[learner.temperature().log_alpha as f64],
-        &fx.get("final.log_alpha"),
-    );
+    let scalars = [
+        ("gamma", learner.discount().gamma()),
+        ("velocity", learner.discount().velocity()),
+        ("log_alpha", learner.temperature().log_alpha as f64),
+    ];
+    for (name, got) in scalars {
+        assert_close(
+            &format!("final {name}"),
+            &[got],
+            &fx.get(&format!("final.{name}")),
+        );
+    }
+}
+
+#[test]
+fn three_updates_match_pytorch() {
+    let fx = Fixture(SafeTensors::deserialize(FIXTURE).expect("fixture parses"));
+    let setup = setup();
+    let (mut learner, names) = initial_learner(&fx, &setup);
+    for t in 0..setup.steps {
+        let stats = reference_update(&fx, &mut learner, t);
+        check_step(&fx, &learner, &stats, t);
+        if t == 0 {
+            check_first_gradients(&fx, &learner, &names);
+        }
+    }
+    check_final(&fx, &learner, &names);
 }

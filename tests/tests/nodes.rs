@@ -6,6 +6,7 @@
 //! Needs `cargo xtask provision` (rclpy venv, egtqc_msgs build) and the workspace binaries
 //! (`cargo build --release --workspace --bins`); `cargo xtask test` does both.
 
+use std::path::Path;
 use std::time::Duration;
 
 use egtqc_tests::nodes::{scratch, tiny_checkpoint, NodeProcess};
@@ -35,7 +36,33 @@ fn sim_bridge_behaves_like_a_robot_driver() {
     );
     let peer = RosPeer::for_test(domain);
 
-    // `ros2 node list` / `ros2 topic list -t` / `ros2 service list -t`.
+    bridge_graph(&peer, &bridge);
+    bridge_joint_states(&peer);
+    bridge_applies_commands(&peer);
+    bridge_rejects_wrong_lengths(&peer);
+    bridge_parameters(&peer);
+    bridge_reset(&peer);
+
+    // SIGTERM: a clean exit with the run summary.
+    let exit = bridge.terminate(Duration::from_secs(10));
+    assert!(exit.status.success(), "{exit:?}");
+    let summary = exit.summary.expect("summary line");
+    assert!(
+        summary["commands_accepted"].as_u64().unwrap() >= 30,
+        "{summary}"
+    );
+    assert!(
+        summary["commands_rejected"].as_u64().unwrap() >= 1,
+        "{summary}"
+    );
+    assert!(
+        summary["episodes"].as_u64().unwrap() >= 1,
+        "the reset started an episode: {summary}"
+    );
+}
+
+/// `ros2 node list`, `ros2 topic list -t`, `ros2 service list -t` against the bridge.
+fn bridge_graph(peer: &RosPeer, bridge: &NodeProcess) {
     let graph = peer
         .graph(
             &["/sim_bridge"],
@@ -51,8 +78,10 @@ fn sim_bridge_behaves_like_a_robot_driver() {
         )
         .unwrap_or_else(|e| panic!("{e}\nbridge log:\n{}", bridge.logs()));
     assert!(graph["nodes"].to_string().contains("sim_bridge"), "{graph}");
+}
 
-    // `ros2 topic echo /joint_states`: the pendulum's one joint, at the control rate.
+/// `ros2 topic echo /joint_states`: the pendulum's one joint, at the control rate.
+fn bridge_joint_states(peer: &RosPeer) {
     let echo = peer
         .start_echo("/joint_states", "sensor_msgs/msg/JointState", 3, DISCOVERY)
         .unwrap();
@@ -60,8 +89,10 @@ fn sim_bridge_behaves_like_a_robot_driver() {
     assert_eq!(joints.len(), 3);
     assert_eq!(joints[0]["name"], json!(["pendulum"]));
     assert_eq!(joints[0]["position"].as_array().unwrap().len(), 1);
+}
 
-    // `ros2 topic pub /sim_bridge/commands ...`: the command shows up as the applied action.
+/// `ros2 topic pub /sim_bridge/commands ...`: the command shows up as the applied action.
+fn bridge_applies_commands(peer: &RosPeer) {
     let echo = peer
         .start_echo(
             "/sim_bridge/observation",
@@ -93,8 +124,10 @@ fn sim_bridge_behaves_like_a_robot_driver() {
     assert!(observations
         .iter()
         .all(|o| o["observation"].as_array().unwrap().len() == 3));
+}
 
-    // Wrong-length commands are rejected and counted in /diagnostics.
+/// Wrong-length commands are rejected and counted in /diagnostics.
+fn bridge_rejects_wrong_lengths(peer: &RosPeer) {
     peer.publish(
         "/sim_bridge/commands",
         "std_msgs/msg/Float64MultiArray",
@@ -125,8 +158,10 @@ fn sim_bridge_behaves_like_a_robot_driver() {
         *level == json!([1]) || *level == json!(1),
         "WARN after rejected commands: {last}"
     );
+}
 
-    // `ros2 param get/set`.
+/// `ros2 param get/set`, a value of the wrong type refused.
+fn bridge_parameters(peer: &RosPeer) {
     let realtime = peer
         .param_get("/sim_bridge", "realtime", DISCOVERY)
         .unwrap();
@@ -159,8 +194,10 @@ fn sim_bridge_behaves_like_a_robot_driver() {
         .param_get("/sim_bridge", "command_timeout", DISCOVERY)
         .unwrap();
     assert_eq!(got["value"], json!(2.0), "{got}");
+}
 
-    // `ros2 service call /sim_bridge/reset std_srvs/srv/Trigger`.
+/// `ros2 service call /sim_bridge/reset std_srvs/srv/Trigger`.
+fn bridge_reset(peer: &RosPeer) {
     let reset = peer
         .call(
             "/sim_bridge/reset",
@@ -176,23 +213,6 @@ fn sim_bridge_behaves_like_a_robot_driver() {
             .unwrap()
             .contains("episode"),
         "{reset}"
-    );
-
-    // SIGTERM: a clean exit with the run summary.
-    let exit = bridge.terminate(Duration::from_secs(10));
-    assert!(exit.status.success(), "{exit:?}");
-    let summary = exit.summary.expect("summary line");
-    assert!(
-        summary["commands_accepted"].as_u64().unwrap() >= 30,
-        "{summary}"
-    );
-    assert!(
-        summary["commands_rejected"].as_u64().unwrap() >= 1,
-        "{summary}"
-    );
-    assert!(
-        summary["episodes"].as_u64().unwrap() >= 1,
-        "the reset started an episode: {summary}"
     );
 }
 
@@ -219,6 +239,33 @@ fn policy_node_serves_actions_and_parameters() {
     );
     let peer = RosPeer::for_test(domain);
 
+    policy_graph(&peer, &node);
+    policy_get_action(&peer);
+    policy_parameters(&peer);
+    policy_saves_checkpoint(&peer, &checkpoint);
+
+    let exit = node.terminate(Duration::from_secs(10));
+    assert!(exit.status.success(), "{exit:?}");
+    let summary = exit.summary.expect("summary line");
+    assert_eq!(summary["rejected_requests"], json!(1), "{summary}");
+    // No simulator was running: the watchdog noticed and commanded zeros, and the bag holds
+    // every one of them (a bag shows each command the robot was sent, the policy's or not).
+    assert!(
+        summary["watchdog_events"].as_u64().unwrap() >= 1,
+        "{summary}"
+    );
+    let zeros = summary["safe_commands"].as_u64().unwrap();
+    assert!(zeros >= 1, "{summary}");
+    assert_eq!(summary["commands"], json!(0), "{summary}");
+    let bag = egtqc_bag::BagReader::open(record.join("egtqc_policy")).unwrap();
+    let recorded = bag
+        .topic("/sim_bridge/commands")
+        .map_or(0, |t| t.message_count);
+    assert_eq!(recorded, zeros, "{summary}");
+}
+
+/// The node's topics and services as `ros2 topic list -t` / `ros2 service list -t` show them.
+fn policy_graph(peer: &RosPeer, node: &NodeProcess) {
     peer.graph(
         &["/egtqc_policy"],
         &[
@@ -234,9 +281,13 @@ fn policy_node_serves_actions_and_parameters() {
         DISCOVERY,
     )
     .unwrap_or_else(|e| panic!("{e}\nnode log:\n{}", node.logs()));
+}
 
-    // A valid request: an action inside Pendulum's torque bounds and the truncated return
-    // distribution (N·(M − d) = 2·(25 − 2) = 46 atoms with the default learner), sorted.
+/// `get_action`: a valid request gets an action inside Pendulum's torque bounds and the
+/// truncated return distribution (N·(M − d) = 2·(25 − 2) = 46 atoms with the default learner),
+/// sorted; deterministic twice gives the same action; a malformed request gets an error
+/// response, and the node keeps serving.
+fn policy_get_action(peer: &RosPeer) {
     let request =
         json!({"observation": [1.0, 0.0, 0.0], "desired_goal": [], "deterministic": true});
     let r = peer
@@ -290,8 +341,11 @@ fn policy_node_serves_actions_and_parameters() {
         r["data"]["message"].as_str().unwrap().contains("expects 3"),
         "{r}"
     );
+}
 
-    // Parameters: learning can be switched; the checkpoint path is read-only.
+/// Parameters: learning can be switched (and the pause shows in status); the checkpoint path
+/// is read-only; a fraction above 1 is refused; every parameter is listed.
+fn policy_parameters(peer: &RosPeer) {
     let set = peer
         .param_set("/egtqc_policy", "learning", &json!(false), None, DISCOVERY)
         .unwrap();
@@ -356,8 +410,10 @@ fn policy_node_serves_actions_and_parameters() {
         json!(0),
         "{status:?}"
     );
+}
 
-    // save_checkpoint writes a loadable checkpoint next to the served one.
+/// `save_checkpoint` writes a loadable checkpoint next to the served one.
+fn policy_saves_checkpoint(peer: &RosPeer, checkpoint: &Path) {
     let saved = peer
         .call(
             "/egtqc_policy/save_checkpoint",
@@ -369,25 +425,6 @@ fn policy_node_serves_actions_and_parameters() {
     assert_eq!(saved["data"]["success"], json!(true), "{saved}");
     let online = checkpoint.with_file_name("checkpoint-online");
     assert!(online.join("meta.json").is_file() && online.join("model.safetensors").is_file());
-
-    let exit = node.terminate(Duration::from_secs(10));
-    assert!(exit.status.success(), "{exit:?}");
-    let summary = exit.summary.expect("summary line");
-    assert_eq!(summary["rejected_requests"], json!(1), "{summary}");
-    // No simulator was running: the watchdog noticed and commanded zeros, and the bag holds
-    // every one of them (a bag shows each command the robot was sent, the policy's or not).
-    assert!(
-        summary["watchdog_events"].as_u64().unwrap() >= 1,
-        "{summary}"
-    );
-    let zeros = summary["safe_commands"].as_u64().unwrap();
-    assert!(zeros >= 1, "{summary}");
-    assert_eq!(summary["commands"], json!(0), "{summary}");
-    let bag = egtqc_bag::BagReader::open(record.join("egtqc_policy")).unwrap();
-    let recorded = bag
-        .topic("/sim_bridge/commands")
-        .map_or(0, |t| t.message_count);
-    assert_eq!(recorded, zeros, "{summary}");
 }
 
 #[test]
