@@ -64,6 +64,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 "returns": result.returns,
                 "updates": learner.updates(),
                 "gamma": learner.discount().gamma(),
+                "normalized_inputs": learner.normalizer().is_some(),
             })
         );
     } else {

@@ -380,3 +380,43 @@ fn checkpoint_upgrade_records_the_interface_and_info_shows_it() {
 
     fails_with(&["checkpoint", "info", "/nonexistent/run"], "meta.json");
 }
+
+/// A run file with `[train.normalize]`: training saves the statistics and `eval` acts with
+/// them (and says so); a bad clip is refused, naming the setting.
+#[test]
+fn a_normalizing_run_file_trains_evaluates_and_bad_settings_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../egtqc_core/configs/pendulum.toml"),
+    )
+    .unwrap();
+    let with = |extra: &str| {
+        let path = tmp.path().join(format!("run-{}.toml", extra.len()));
+        std::fs::write(&path, format!("{shipped}\n{extra}\n")).unwrap();
+        path.to_string_lossy().into_owned()
+    };
+    let good = with("[train.normalize]\nclip = 5.0");
+    let out = tmp.path().join("run").to_string_lossy().into_owned();
+    let o = egtqc(&[
+        "train",
+        "--config",
+        &good,
+        "--steps",
+        "300",
+        "--out",
+        &out,
+        "--no-progress",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = egtqc(&["eval", &out, "--episodes", "1", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(report["normalized_inputs"], true);
+
+    let bad = with("[train.normalize]\nclip = -1.0");
+    fails_with(
+        &["train", "--config", &bad, "--steps", "10", "--out", &out],
+        "normalize needs a positive clip",
+    );
+}

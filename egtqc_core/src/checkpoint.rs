@@ -54,6 +54,7 @@ use crate::her::{HerReplayBuffer, HerSnapshot};
 use crate::memory::Memory;
 use crate::naming::{actor_tensors, critic_tensors, NamedRange};
 use crate::nn::{Adam, AdamConfig};
+use crate::normalize::{NormalizeError, ObsNormalizer};
 use crate::replay::ReplayBuffer;
 use crate::rng::Rng;
 use crate::run_config::RunConfig;
@@ -128,6 +129,26 @@ pub enum CheckpointError {
         found: String,
         /// What was expected.
         expected: String,
+    },
+    /// Observation-normalization statistics that cannot be used (wrong length, NaN, a
+    /// negative variance), or a normalizer without `[train.normalize]` (or the reverse).
+    #[error("{path}: observation normalization")]
+    Normalize {
+        /// File.
+        path: PathBuf,
+        /// What is wrong, naming the tensor.
+        source: NormalizeError,
+    },
+    /// The learner normalizes its inputs and the run file has no `[train.normalize]`, or the
+    /// reverse: the saved policy would act on other inputs than it was trained on.
+    #[error(
+        "the learner {} its inputs but the run file {} [train.normalize]",
+        if *learner { "normalizes" } else { "does not normalize" },
+        if *learner { "has no" } else { "has" }
+    )]
+    NormalizerConfig {
+        /// Whether the learner has statistics.
+        learner: bool,
     },
     /// The tensors do not form a valid learner.
     #[error("checkpoint does not fit its configuration")]
@@ -519,7 +540,46 @@ fn model_entries(learner: &Learner, state: &LearnerState) -> Vec<Entry> {
     for (name, x) in [("gamma", state.gamma), ("velocity", state.velocity)] {
         entries.push((name.into(), Dtype::F64, vec![1], f64_bytes(&[x])));
     }
+    for t in learner
+        .normalizer()
+        .map(ObsNormalizer::tensors)
+        .unwrap_or_default()
+    {
+        let shape = vec![t.values.len()];
+        entries.push((t.name, Dtype::F64, shape, f64_bytes(&t.values)));
+    }
     entries
+}
+
+/// The observation-normalization statistics a checkpoint's `[train.normalize]` asks for.
+fn load_normalizer(
+    r: &Reader<'_>,
+    meta: &CheckpointMeta,
+) -> Result<Option<ObsNormalizer>, CheckpointError> {
+    let Some(config) = meta.config.train.normalize else {
+        return Ok(None);
+    };
+    let goal_dim = meta.task.as_ref().and_then(TaskInterface::goal_dim);
+    let obs_dim = meta.obs_dim.saturating_sub(goal_dim.unwrap_or(0));
+    let mut failed = None;
+    let read = |name: &str| match r.f64_vector(name) {
+        Ok(v) => Some(v),
+        Err(CheckpointError::MissingTensor { .. }) => None,
+        Err(e) => {
+            failed.get_or_insert(e);
+            None
+        }
+    };
+    let normalizer = ObsNormalizer::from_tensors(config, obs_dim, goal_dim, read);
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    normalizer
+        .map(Some)
+        .map_err(|source| CheckpointError::Normalize {
+            path: r.path.to_path_buf(),
+            source,
+        })
 }
 
 /// The live rows of a hindsight buffer as tensors ([`HER_COLUMNS`]), and its bookkeeping.
@@ -878,6 +938,12 @@ fn save_until(
         _ => None,
     };
     check_interface(task, learner.obs_dim(), learner.act_dim(), her_dims)?;
+    let normalizes = learner.normalizer().is_some();
+    if normalizes != config.train.normalize.is_some() {
+        return Err(CheckpointError::NormalizerConfig {
+            learner: normalizes,
+        });
+    }
     let stops = Stops {
         stop,
         pause: fault::save_pause(dir, progress.as_ref().map(|p| p.step)),
@@ -1190,6 +1256,19 @@ impl Reader<'_> {
             .collect())
     }
 
+    /// A one-dimensional F64 tensor of any length.
+    fn f64_vector(&self, name: &str) -> Result<Vec<f64>, CheckpointError> {
+        let len = match self.tensors.tensor(name) {
+            Ok(t) if t.shape().len() == 1 => t.shape()[0],
+            _ => 0,
+        };
+        let data = self.raw(name, Dtype::F64, &[len])?;
+        Ok(data
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+            .collect())
+    }
+
     fn f64_scalar(&self, name: &str) -> Result<f64, CheckpointError> {
         let data = self.raw(name, Dtype::F64, &[1])?;
         Ok(f64::from_le_bytes(data.try_into().expect("8 bytes")))
@@ -1384,7 +1463,8 @@ pub fn load(dir: &Path) -> Result<Checkpoint, CheckpointError> {
         velocity: r.f64_scalar("velocity")?,
         updates: meta.updates,
     };
-    let learner = Learner::from_state(lc.clone(), o, a, state)?;
+    let mut learner = Learner::from_state(lc.clone(), o, a, state)?;
+    learner.set_normalizer(load_normalizer(&r, &meta)?)?;
 
     let replay =
         if meta.replay_len > 0 {

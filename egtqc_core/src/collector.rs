@@ -116,9 +116,21 @@ struct Slot {
     pending: PendingEpisode,
 }
 
+/// What one copy's policy is shown when it chooses an action.
+#[derive(Clone, Copy, Debug)]
+pub struct Seen<'a> {
+    /// Which copy of the task.
+    pub copy: usize,
+    /// The raw policy input: the observation, then the desired goal for goal tasks.
+    pub input: &'a [f32],
+    /// The goal achieved at this observation (goal tasks): what, with the desired goal,
+    /// updates the goal statistic of observation normalization.
+    pub achieved_goal: Option<&'a [f32]>,
+}
+
 /// A uniformly random action in [−1, 1] (the warm-up policy), in the shape
 /// [`Collector::step`]'s `choose` takes.
-pub fn uniform_action(_copy: usize, _input: &[f32], unit: &mut [f32], rng: &mut Rng) {
+pub fn uniform_action(_seen: Seen<'_>, unit: &mut [f32], rng: &mut Rng) {
     for u in unit {
         *u = rng.uniform_range(-1.0, 1.0) as f32;
     }
@@ -242,7 +254,7 @@ impl Collector {
         &mut self,
         k: usize,
         rng: &mut Rng,
-        mut choose: impl FnMut(usize, &[f32], &mut [f32], &mut Rng),
+        mut choose: impl FnMut(Seen<'_>, &mut [f32], &mut Rng),
         memory: &mut Memory,
     ) -> Result<Vec<f64>, CollectError> {
         let k = k.min(self.slots.len());
@@ -277,7 +289,12 @@ impl Collector {
                 *d = *s as f32;
             }
             slot.input[obs_dim..].copy_from_slice(&slot.desired);
-            choose(i, &slot.input, &mut slot.unit, rng);
+            let seen = Seen {
+                copy: i,
+                input: &slot.input,
+                achieved_goal: self.goal_dim.map(|_| &slot.achieved[..]),
+            };
+            choose(seen, &mut slot.unit, rng);
             self.spec.scale_action(&slot.unit, &mut slot.action);
         }
 

@@ -23,6 +23,7 @@ pub mod memory;
 pub mod metrics;
 pub mod naming;
 pub mod nn;
+pub mod normalize;
 pub mod quantile;
 pub mod replay;
 pub mod rng;

@@ -186,6 +186,30 @@ impl Memory {
         }
     }
 
+    /// Calls `f(input, achieved_goal)` for every stored step, oldest first, with the policy
+    /// input it was acted on (`concat(obs, desired goal)` for goal tasks) and the goal it had
+    /// achieved: what observation normalization learns its statistics from when a run starts
+    /// with recorded experience.
+    pub fn for_each_seen(&self, mut f: impl FnMut(&[f32], Option<&[f32]>)) {
+        match self {
+            Self::Plain(r) => {
+                for t in (0..r.len()).filter_map(|i| r.get(i)) {
+                    f(t.obs, None);
+                }
+            }
+            Self::Her(h) => {
+                let snap = h.snapshot();
+                let (o, g, _) = h.dims();
+                let mut input = vec![0.0f32; o + g];
+                for k in 0..snap.rows() {
+                    input[..o].copy_from_slice(&snap.obs[k * o..(k + 1) * o]);
+                    input[o..].copy_from_slice(&snap.desired_goal[k * g..(k + 1) * g]);
+                    f(&input, Some(&snap.achieved_goal[k * g..(k + 1) * g]));
+                }
+            }
+        }
+    }
+
     /// The plain replay buffer, when that is the storage kind.
     pub fn plain(&self) -> Option<&ReplayBuffer> {
         match self {

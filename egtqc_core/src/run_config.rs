@@ -8,6 +8,7 @@ use thiserror::Error;
 use crate::config::{ConfigError, LearnerConfig};
 use crate::discount::{DiscountConfig, EntropyGuidedConfig};
 use crate::env::dynamics::Dynamics;
+use crate::normalize::NormalizeConfig;
 use crate::replay::RecentMix;
 
 /// Problems reading or combining run settings.
@@ -156,6 +157,11 @@ pub struct TrainConfig {
     /// every row uniform over the whole buffer).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recent_mix: Option<RecentMix>,
+    /// Normalize the policy's input with running statistics (`[train.normalize]`, see
+    /// [`crate::normalize`]); absent: raw inputs, and run files and checkpoints without it
+    /// read and compare exactly as before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normalize: Option<NormalizeConfig>,
 }
 
 /// The trained policy a fine-tuning run starts from (`[train.init]`, `train --init`).
@@ -225,6 +231,11 @@ impl RunConfig {
                 "buffer_size, eval_episodes, eval_interval, log_interval, threads and envs must \
                  be positive"
                     .into(),
+            ));
+        }
+        if t.normalize.is_some_and(|n| !n.is_valid()) {
+            return Err(RunConfigError::Train(
+                "normalize needs a positive clip and a non-negative epsilon".into(),
             ));
         }
         if t.recent_mix.is_some_and(|m| !m.is_valid()) {

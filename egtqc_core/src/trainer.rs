@@ -35,6 +35,7 @@ use crate::env::{Env, EnvError, EnvSpec, GoalReward, ShiftedTasks, TaskInterface
 use crate::eval::evaluate;
 use crate::memory::{Memory, MemoryError};
 use crate::metrics::{EvalRecord, MetricsWriter, Record, TrainRecord};
+use crate::normalize::ObsNormalizer;
 use crate::rng::Rng;
 use crate::run_config::{Init, RunConfig, TrainConfig};
 use crate::tqc::{Batch, Learner, LearnerError, UpdateStats};
@@ -310,9 +311,14 @@ impl Start {
         let tc = &config.train;
         let mut rng = Rng::seed_from_u64(tc.seed);
         let input = obs_dim + goal_dim.unwrap_or(0);
+        let mut learner = Learner::new(config.learner.clone(), input, act_dim, &mut rng)?
+            .with_threads(tc.threads);
+        let normalizer = tc
+            .normalize
+            .map(|n| ObsNormalizer::new(n, obs_dim, goal_dim));
+        learner.set_normalizer(normalizer)?;
         Ok(Self {
-            learner: Learner::new(config.learner.clone(), input, act_dim, &mut rng)?
-                .with_threads(tc.threads),
+            learner,
             replay: Memory::new(
                 tc.buffer_size,
                 obs_dim,
@@ -344,6 +350,13 @@ impl Start {
             return Err(unfit(
                 "its [learner] table differs from the run's (leave out --config to use the \
                  checkpoint's, or copy it)"
+                    .into(),
+            ));
+        }
+        if ckpt.meta.config.train.normalize != config.train.normalize {
+            return Err(unfit(
+                "its [train.normalize] differs from the run's (a policy acts only on inputs \
+                 normalized as in its training)"
                     .into(),
             ));
         }
@@ -534,6 +547,11 @@ impl Run {
             }
             None => None,
         };
+        let mut learner = start.learner;
+        if let (Some(n), Some(_)) = (learner.normalizer_mut(), prefilled) {
+            // Recorded steps teach the statistics as collected ones would.
+            replay.for_each_seen(|input, achieved| n.observe(input, achieved));
+        }
         let offline = prefill.is_some_and(|p| p.offline);
         if offline && !replay.ready() {
             return Err(TrainError::Unsupported(
@@ -567,7 +585,7 @@ impl Run {
             collector,
             task: TaskInterface::of(eval_env.as_ref()),
             eval_env,
-            learner: start.learner,
+            learner,
             replay,
             rng: start.rng,
             step: start.step,
@@ -639,11 +657,14 @@ impl Run {
         let finished = self.collector.step(
             k,
             &mut self.rng,
-            |i, input, unit, rng| {
-                if before + (i as u64) < random_steps {
-                    uniform_action(i, input, unit, rng);
+            |seen, unit, rng| {
+                if let Some(n) = learner.normalizer_mut() {
+                    n.observe(seen.input, seen.achieved_goal);
+                }
+                if before + (seen.copy as u64) < random_steps {
+                    uniform_action(seen, unit, rng);
                 } else {
-                    learner.act(input, false, rng, unit);
+                    learner.act(seen.input, false, rng, unit);
                 }
             },
             &mut self.replay,
@@ -665,6 +686,7 @@ impl Run {
                     self.tc.recent_mix,
                     &mut self.rng,
                 )?;
+                self.learner.normalize_batch(&mut self.batch);
                 self.window
                     .add(self.learner.update(&self.batch, &mut self.rng));
             }

@@ -8,6 +8,7 @@ use egtqc_core::env::pendulum::Pendulum;
 use egtqc_core::env::{GoalRewardKind, GoalRule, TaskInterface};
 use egtqc_core::her::{HerConfig, HerReplayBuffer, HerStep};
 use egtqc_core::memory::Memory;
+use egtqc_core::normalize::{NormalizeConfig, ObsNormalizer};
 use egtqc_core::replay::{ReplayBuffer, Transition};
 use egtqc_core::rng::Rng;
 use egtqc_core::run_config::{RunConfig, PENDULUM_TOML};
@@ -445,4 +446,122 @@ fn recording_an_interface_rewrites_only_the_sidecar() {
     assert_eq!(ckpt.her.take().unwrap().snapshot(), her.snapshot());
     let (_, changed) = checkpoint::record_task_interface(&dir, &goal_task()).unwrap();
     assert!(!changed, "a recorded interface is left alone");
+}
+
+/// A goal-task learner with observation normalization whose statistics have seen a few steps,
+/// saved without replay (as the zoo saves).
+fn normalized_saved(name: &str) -> (CkptDir, Learner) {
+    let mut config = small_config();
+    config.train.normalize = Some(NormalizeConfig::default());
+    let mut rng = Rng::seed_from_u64(5);
+    let mut learner = Learner::new(config.learner.clone(), 5, 1, &mut rng).unwrap();
+    let mut n = ObsNormalizer::new(NormalizeConfig::default(), 2, Some(3));
+    for k in 0..10 {
+        let x = k as f32;
+        n.observe(&[x, 2.0 * x, 0.5, 0.5, x], Some(&[x, 0.0, 1.0]));
+    }
+    learner.set_normalizer(Some(n)).unwrap();
+    let dir = CkptDir::new(name);
+    checkpoint::save(&dir, &config, &goal_task(), &learner, None, None).unwrap();
+    (dir, learner)
+}
+
+/// Rewrites one F64 tensor of `model.safetensors` (and the sidecar's checksum), as a damaged
+/// or hand-edited checkpoint would have it.
+fn replace_f64_tensor(dir: &Path, name: &str, values: &[f64]) {
+    use safetensors::tensor::{Dtype, TensorView};
+    let path = dir.join(checkpoint::MODEL_FILE);
+    let bytes = std::fs::read(&path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let new: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let mut owned: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(n, t)| (n, t.dtype(), t.shape().to_vec(), t.data().to_vec()))
+        .collect();
+    for t in &mut owned {
+        if t.0 == name {
+            t.2 = vec![values.len()];
+            t.3 = new.clone();
+        }
+    }
+    let views: Vec<(String, TensorView<'_>)> = owned
+        .iter()
+        .map(|(n, d, s, b)| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap()))
+        .collect();
+    let out = safetensors::serialize(views, None).unwrap();
+    std::fs::write(&path, &out).unwrap();
+    let meta = dir.join(checkpoint::META_FILE);
+    let mut json = read_json(&meta);
+    json["model_checksum"] = serde_json::Value::String(fnv1a(&out));
+    write_json(&meta, &json);
+}
+
+/// The statistics live in the checkpoint and come back exactly; the loaded policy acts as the
+/// saved one (it normalizes its input the same way).
+#[test]
+fn normalization_statistics_round_trip_and_the_policy_acts_alike() {
+    let (dir, mut learner) = normalized_saved("normalize");
+    let mut ckpt = checkpoint::load(&dir).unwrap();
+    assert_eq!(ckpt.learner.normalizer(), learner.normalizer());
+    let input = [3.0f32, 1.0, 0.2, 0.9, 4.0];
+    let (mut a, mut b) = ([0.0f32], [0.0f32]);
+    let mut rng = Rng::seed_from_u64(0);
+    learner.act(&input, true, &mut rng, &mut a);
+    ckpt.learner.act(&input, true, &mut rng, &mut b);
+    assert_eq!(a, b);
+    // …and differently from the raw networks: the statistics are applied.
+    learner.set_normalizer(None).unwrap();
+    learner.act(&input, true, &mut rng, &mut b);
+    assert_ne!(a, b);
+}
+
+/// Statistics of the wrong length, with NaN or a negative variance are refused, naming the
+/// tensor; so is a learner whose normalizer the run file does not declare.
+#[test]
+fn bad_normalization_statistics_are_refused_by_name() {
+    for (tensor, values, want) in [
+        (
+            "normalize.obs.mean",
+            vec![0.0; 3],
+            "normalize.obs.mean has 3 values, expected 2",
+        ),
+        (
+            "normalize.goal.var",
+            vec![1.0, f64::NAN, 1.0],
+            "normalize.goal.var holds a non-finite",
+        ),
+        (
+            "normalize.obs.var",
+            vec![1.0, -0.5],
+            "normalize.obs.var holds a negative",
+        ),
+    ] {
+        let (dir, _) = normalized_saved("normalize-bad");
+        replace_f64_tensor(&dir, tensor, &values);
+        let err = checkpoint::load(&dir).unwrap_err();
+        assert!(matches!(err, CheckpointError::Normalize { .. }), "{err:?}");
+        let chain = anyhow_chain(&err);
+        assert!(chain.contains(want), "{chain}");
+    }
+    let (_, learner) = normalized_saved("normalize-undeclared");
+    let dir = CkptDir::new("normalize-undeclared-2");
+    let err =
+        checkpoint::save(&dir, &small_config(), &goal_task(), &learner, None, None).unwrap_err();
+    assert!(
+        matches!(err, CheckpointError::NormalizerConfig { learner: true }),
+        "{err}"
+    );
+}
+
+/// The error and its causes, joined as the binaries print them.
+fn anyhow_chain(err: &dyn std::error::Error) -> String {
+    let mut out = err.to_string();
+    let mut cause = err.source();
+    while let Some(c) = cause {
+        out.push_str(": ");
+        out.push_str(&c.to_string());
+        cause = c.source();
+    }
+    out
 }

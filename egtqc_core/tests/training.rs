@@ -5,6 +5,7 @@ use std::path::Path;
 use egtqc_core::checkpoint;
 use egtqc_core::env::BuiltinTasks as Registry;
 use egtqc_core::metrics::EvalRecord;
+use egtqc_core::normalize::NormalizeConfig;
 use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
 use egtqc_core::trainer::{train, RoundInfo, TrainCallback, TrainOptions, TrainSummary};
 use tempfile::TempDir;
@@ -58,9 +59,35 @@ fn resumed_training_with_parallel_envs_continues_bit_for_bit() {
     resume_matches_straight_run(3, 1_300, 600);
 }
 
-/// Trains `steps` steps with `envs` copies straight through, and again stopped at `split`
-/// and resumed; both must end with identical learners and buffers.
-fn resume_matches_straight_run(envs: usize, steps: u64, split_at: u64) {
+/// With observation normalization the statistics are part of what resumes: the resumed run
+/// ends with the same networks, buffer and statistics (all in `model.safetensors`), and the
+/// statistics moved away from their start (they were learned, and saved).
+#[test]
+fn resumed_training_with_normalization_continues_bit_for_bit() {
+    let mut config = small(1, 1_000);
+    config.train.normalize = Some(NormalizeConfig::default());
+    resume_matches_straight_run_with(config, 600);
+    // A run without the key computes what it did before normalization existed; with it the
+    // checkpoint holds the statistics and the policy acts on normalized inputs.
+    let dir = tempdir("normalized");
+    let mut short = small(1, 300);
+    short.train.normalize = Some(NormalizeConfig {
+        clip: 5.0,
+        epsilon: 1e-8,
+    });
+    train(short, &opts(&dir, false), &Registry, &mut ()).unwrap();
+    let ck = checkpoint::load(&dir.path().join("checkpoint")).unwrap();
+    let n = ck
+        .learner
+        .normalizer()
+        .expect("statistics saved and loaded");
+    assert_eq!(n.obs().count, 300.0 + egtqc_core::normalize::INITIAL_COUNT);
+    assert_ne!(n.obs().mean, vec![0.0; 3]);
+    assert_eq!(n.config().clip, 5.0);
+}
+
+/// The resume test's run: `envs` copies, `steps` steps, small networks.
+fn small(envs: usize, steps: u64) -> RunConfig {
     let mut config = pendulum().with_algo(Algo::EgTqc, None).unwrap();
     config.train.envs = envs;
     config.learner.actor_hidden = vec![32, 32];
@@ -72,7 +99,17 @@ fn resume_matches_straight_run(envs: usize, steps: u64, split_at: u64) {
     config.train.eval_episodes = 2;
     config.train.checkpoint_interval = 400;
     config.train.buffer_size = 700; // the ring wraps before the end
+    config
+}
 
+/// Trains `steps` steps with `envs` copies straight through, and again stopped at `split`
+/// and resumed; both must end with identical learners and buffers.
+fn resume_matches_straight_run(envs: usize, steps: u64, split_at: u64) {
+    resume_matches_straight_run_with(small(envs, steps), split_at);
+}
+
+fn resume_matches_straight_run_with(config: RunConfig, split_at: u64) {
+    let (envs, steps) = (config.train.envs, config.train.steps);
     let straight = tempdir(&format!("straight-{envs}"));
     let summary = train(config.clone(), &opts(&straight, false), &Registry, &mut ()).unwrap();
     assert_eq!(summary.steps, steps);

@@ -4,8 +4,9 @@
 //!
 //! - [`load`]: the checkpoint and its task interface;
 //! - [`params`]: the node's parameters as one typed value;
-//! - [`policy`]: the serving copy of actor and critic, request validation, the return
-//!   distribution of an action;
+//! - [`policy`]: the serving copy of actor and critic (and the input statistics of a policy
+//!   trained with observation normalization), request validation, the return distribution of
+//!   an action;
 //! - [`transitions`]: turns the observation stream and the applied actions into replay
 //!   transitions;
 //! - [`serving`]: the node without I/O — observations, requests, parameter changes, learner

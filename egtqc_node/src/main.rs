@@ -41,6 +41,7 @@ ROS parameters (--ros-args -p NAME:=VALUE, or `ros2 param set`):
   adaptive_updates    run extra updates while the learner waits for transitions
   recent_fraction     part of each minibatch from the newest recent_window transitions (0: off)
   recent_window
+  freeze_normalization  stop updating the input statistics (inputs stay normalized)
   watchdog_timeout    seconds without observations before a zero command
   action_low          command bounds (empty: the checkpoint's, filled in by configure)
   action_high

@@ -368,6 +368,7 @@ fn start(
         updates_per_step: params.updates_per_step,
         adaptive: params.adaptive_updates,
         recent_mix: params.recent_mix(),
+        freeze_normalization: params.freeze_normalization,
         sync_interval: opts.sync_interval,
         threads: opts.learner_threads,
         channel: 4096,
@@ -405,4 +406,156 @@ fn finish(serving: &Serving, learner: OnlineLearner) -> RunSummary {
     }
     learner.stop();
     summary
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use egtqc_core::checkpoint::{self, CheckpointError};
+    use egtqc_core::env::{GoalRewardKind, GoalRule, TaskInterface};
+    use egtqc_core::inference::Inference;
+    use egtqc_core::normalize::{NormalizeConfig, ObsNormalizer};
+    use egtqc_core::rng::Rng;
+    use egtqc_core::run_config::{RunConfig, PENDULUM_TOML};
+    use egtqc_core::Learner;
+    use egtqc_msgs::GetActionRequest;
+
+    /// A goal task without a simulator: 3 observations, 2-value goals, 2 actions in ±2.
+    fn goal_task() -> TaskInterface {
+        TaskInterface {
+            name: "test:goal".into(),
+            obs_dim: 3,
+            action_low: vec![-2.0, -2.0],
+            action_high: vec![2.0, 2.0],
+            max_episode_steps: 5,
+            control_timestep: 0.04,
+            goal: Some(GoalRule {
+                goal_dim: 2,
+                distance_threshold: 0.05,
+                reward: GoalRewardKind::Sparse,
+            }),
+        }
+    }
+
+    /// Saves, in `dir`, a small goal-task checkpoint trained with `[train.normalize]` whose
+    /// statistics have seen inputs far from (0, 1); with `poison` one observation carried NaN
+    /// (what a damaged checkpoint holds), so its statistics cannot be loaded.
+    fn normalized_checkpoint(dir: &Path, poison: bool) {
+        let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        config.learner.actor_hidden = vec![16];
+        config.learner.critic_hidden = vec![16];
+        config.train.normalize = Some(NormalizeConfig::default());
+        let mut rng = Rng::seed_from_u64(7);
+        let mut learner = Learner::new(config.learner.clone(), 5, 2, &mut rng).unwrap();
+        let mut n = ObsNormalizer::new(NormalizeConfig::default(), 3, Some(2));
+        for k in 0..30 {
+            let x = (k % 7) as f32 * 0.2;
+            let obs0 = if poison && k == 3 { f32::NAN } else { 5.0 + x };
+            n.observe(
+                &[obs0, -4.0 - x, 0.1 * x, 2.0 + x, 2.0],
+                Some(&[2.0 - x, 2.5]),
+            );
+        }
+        learner.set_normalizer(Some(n)).unwrap();
+        checkpoint::save(dir, &config, &goal_task(), &learner, None, None).unwrap();
+    }
+
+    /// A session on `dir` that does not save on exit.
+    fn session(dir: &Path) -> Session {
+        let options = SessionOptions {
+            task: None,
+            seed: 0,
+            learner_threads: 1,
+            sync_interval: 50,
+        };
+        let params = PolicyParams {
+            checkpoint: dir.display().to_string(),
+            save_on_exit: false,
+            ..PolicyParams::default()
+        };
+        Session::new(options, params, None, Instant::now())
+    }
+
+    /// What the node serves for a checkpoint with statistics is what `egtqc eval` computes
+    /// with that checkpoint (`Learner::act(input, true, …)`, which normalizes), to the bit,
+    /// return atoms included; and it is not what the raw networks would do.
+    #[test]
+    fn served_mean_actions_with_statistics_are_what_eval_computes() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("normalized");
+        normalized_checkpoint(&dir, false);
+        let mut eval = checkpoint::load(&dir).unwrap().learner;
+        assert!(eval.normalizer().is_some(), "the statistics were saved");
+        let mut s = session(&dir);
+        assert_eq!(s.on_configure(), Outcome::Success);
+        assert_eq!(s.on_activate(), Outcome::Success);
+        let spec = goal_task().spec();
+        let kept = eval.config().kept_atoms();
+        let mut raw = Inference::new(eval.actor(), eval.critic());
+        let mut rng = Rng::seed_from_u64(0);
+        for (obs, goal) in [
+            ([5.3, -4.4, 0.2], [2.1, 2.5]),
+            ([4.0, -3.0, 1.0], [1.0, 3.0]),
+            ([0.0, 0.0, 0.0], [0.0, 0.0]),
+        ] {
+            let live = s.live_mut().unwrap();
+            let served = live.serving.get_action(&GetActionRequest {
+                observation: obs.to_vec(),
+                desired_goal: goal.to_vec(),
+                deterministic: true,
+            });
+            assert!(served.success, "{}", served.message);
+            let input: Vec<f32> = obs.iter().chain(&goal).map(|&x| x as f32).collect();
+            let mut unit = [0.0f32; 2];
+            eval.act(&input, true, &mut rng, &mut unit);
+            let mut action = vec![0.0; 2];
+            spec.scale_action(&unit, &mut action);
+            let action = live.serving.params().clip(action);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&served.action), bits(&action), "{obs:?}");
+            let mut normalized = input.clone();
+            eval.normalizer().unwrap().normalize(&mut normalized);
+            let atoms: Vec<f64> = raw
+                .return_atoms(eval.critic(), &normalized, &unit, kept)
+                .iter()
+                .map(|&z| f64::from(z))
+                .collect();
+            assert_eq!(bits(&served.return_atoms), bits(&atoms), "{obs:?}");
+            // The raw networks on the raw input act otherwise.
+            let mut unnormalized = [0.0f32; 2];
+            raw.act(eval.actor(), &input, true, &mut rng, &mut unnormalized);
+            assert_ne!(unnormalized, unit, "{obs:?}");
+        }
+        s.finish();
+    }
+
+    /// Statistics that do not load (here NaN in the observation mean) make `configure` fail
+    /// with the loader's error naming the tensor, and leave the node unconfigured: no panic.
+    #[test]
+    fn a_checkpoint_with_bad_statistics_fails_configure_with_the_loader_error() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("poisoned");
+        normalized_checkpoint(&dir, true);
+        let mut s = session(&dir);
+        assert_eq!(s.on_configure(), Outcome::Error);
+        assert!(s.live_mut().is_none(), "nothing is loaded");
+        let err = s.take_failure().expect("the failure is kept");
+        let ConfigureError::Load(LoadError::Checkpoint { source, .. }) = &err else {
+            panic!("{err:?}")
+        };
+        assert!(
+            matches!(source, CheckpointError::Normalize { .. }),
+            "{source:?}"
+        );
+        let text = egtqc_ros::with_causes(&err);
+        assert!(
+            text.contains("normalize.obs.mean holds a non-finite value"),
+            "{text}"
+        );
+        // The node can be configured again once the checkpoint is fixed.
+        assert_eq!(s.on_error(State::Configuring), Outcome::Success);
+        normalized_checkpoint(&dir, false);
+        assert_eq!(s.on_configure(), Outcome::Success);
+        s.finish();
+    }
 }

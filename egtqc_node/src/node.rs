@@ -464,6 +464,10 @@ impl Shell {
                 }
                 Output::RollBack(order) => learner.rollback(order.snapshot, order.epoch),
                 Output::RecentMix(mix) => learner.shared().set_recent_mix(mix),
+                Output::FreezeNormalization(frozen) => learner
+                    .shared()
+                    .freeze_normalization
+                    .store(frozen, Ordering::Relaxed),
             }
         }
         serving.commands_published(published);

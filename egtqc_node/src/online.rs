@@ -20,6 +20,19 @@
 //! the gradient scale, which a restart at zero would turn into full-size first steps, and
 //! the first moments fade within ~10 updates); the update count keeps counting; the replay
 //! buffer is kept whole (it is data, not policy). Snapshots it made before are discarded.
+//! The input statistics come back with the snapshot too: the weights were trained on inputs
+//! scaled by those, not by what the statistics have drifted to since.
+//!
+//! A learner trained with observation normalization (`[train.normalize]`) owns its input
+//! statistics ([`egtqc_core::normalize`]); replay keeps raw observations. Every stored
+//! transition updates the statistics with the input its action was chosen on (observation
+//! and desired goal, and for goal tasks the goal achieved then), as the trainer updates them
+//! with every collected step, unless `freeze_normalization` holds them still; every sampled
+//! minibatch is normalized before the update; the snapshots published carry the statistics
+//! of their moment, so serving normalizes as the learner did; a checkpoint saved here stores
+//! them (the learner owns them, and the run configuration is the checkpoint's, whose
+//! `[train.normalize]` is the one they were made with). Without statistics all of this is a
+//! no-op and the numbers are those of a node that never heard of normalization.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -90,6 +103,8 @@ pub struct Shared {
     pub updates_per_step: AtomicU64,
     /// Whether idle time goes into extra updates (see the module docs).
     pub adaptive: AtomicBool,
+    /// Whether stored transitions leave the input statistics alone (`freeze_normalization`).
+    pub freeze_normalization: AtomicBool,
     /// `recent_fraction` as f64 bits (0: uniform minibatches) and `recent_window`.
     recent_fraction: AtomicU64,
     recent_window: AtomicU64,
@@ -147,6 +162,8 @@ pub struct OnlineOptions {
     pub adaptive: bool,
     /// The minibatch mix at start (`recent_fraction`, `recent_window`).
     pub recent_mix: Option<RecentMix>,
+    /// Whether the input statistics start frozen (`freeze_normalization`).
+    pub freeze_normalization: bool,
 }
 
 /// Orders that bypass the bounded transition queue (they must never be dropped).
@@ -189,6 +206,7 @@ impl OnlineLearner {
             learning: AtomicBool::new(learning),
             updates_per_step: AtomicU64::new(updates_per_step),
             adaptive: AtomicBool::new(opts.adaptive),
+            freeze_normalization: AtomicBool::new(opts.freeze_normalization),
             recent_fraction: AtomicU64::new(0),
             recent_window: AtomicU64::new(1),
             stats: Mutex::new(LearnerStats::default()),
@@ -213,6 +231,7 @@ impl OnlineLearner {
                     version: initial_version,
                     epoch: 0,
                     rng: Rng::seed_from_u64(opts.seed),
+                    seen: Vec::new(),
                     control: control_rx,
                     opts,
                 };
@@ -365,6 +384,9 @@ struct Worker {
     version: u64,
     epoch: u64,
     rng: Rng,
+    /// The policy input of the transition being stored (observation, desired goal), for the
+    /// input statistics; reused so storing allocates nothing for it.
+    seen: Vec<f32>,
     control: Receiver<Control>,
     opts: OnlineOptions,
 }
@@ -481,8 +503,8 @@ impl Worker {
         }
     }
 
-    /// A learner with `snapshot`'s networks and controllers and this one's optimiser state
-    /// and update count (see the module docs).
+    /// A learner with `snapshot`'s networks, controllers and input statistics and this one's
+    /// optimiser state and update count (see the module docs).
     fn restore(&self, snapshot: &Snapshot) -> Result<Learner, egtqc_core::tqc::LearnerError> {
         let current = self.learner.export_state();
         let state = LearnerState {
@@ -494,16 +516,18 @@ impl Worker {
             velocity: snapshot.velocity,
             ..current
         };
-        let learner = Learner::from_state(
+        let mut learner = Learner::from_state(
             self.learner.config().clone(),
             self.learner.obs_dim(),
             self.learner.act_dim(),
             state,
         )?;
+        learner.set_normalizer(snapshot.normalizer.clone())?;
         Ok(learner.with_threads(self.opts.threads.max(1)))
     }
 
-    /// One update on a fresh minibatch (relabelled with the goal rule on goal tasks); every
+    /// One update on a fresh minibatch (relabelled with the goal rule on goal tasks, then
+    /// normalized with the input statistics, if any: replay holds raw observations); every
     /// `sync_interval` updates the new weights are published.
     fn update(
         &mut self,
@@ -515,6 +539,7 @@ impl Worker {
         let mix = self.shared.recent_mix();
         self.memory
             .sample_mixed_into(batch, goal, mix, &mut self.rng)?;
+        self.learner.normalize_batch(batch);
         let u = self.learner.update(batch, &mut self.rng);
         stats.gamma_h = u.discount.gamma;
         stats.gamma_velocity = u.discount.velocity;
@@ -540,6 +565,9 @@ impl Worker {
                 Event::Transition(t) => match self.store(&t) {
                     Ok(()) => {
                         stats.transitions += 1;
+                        if !self.shared.freeze_normalization.load(Ordering::Relaxed) {
+                            self.observe(&t);
+                        }
                         if self.shared.learning.load(Ordering::Relaxed) {
                             let per = self.shared.updates_per_step.load(Ordering::Relaxed);
                             let want = owed.updates + per;
@@ -570,7 +598,10 @@ impl Worker {
     }
 
     /// A resumable checkpoint of the current learner and experience, with the task
-    /// interface, so the online checkpoint is served the way the trained one was.
+    /// interface, so the online checkpoint is served the way the trained one was. The input
+    /// statistics go with the learner; `self.config` is the served checkpoint's, whose
+    /// `[train.normalize]` is there exactly when the learner has statistics (the loader
+    /// builds them from it), as `checkpoint::save` requires.
     fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
         checkpoint::save(
             dir,
@@ -586,6 +617,36 @@ impl Worker {
         self.shared.learning.load(Ordering::Relaxed)
             && self.memory.ready()
             && self.memory.len() >= self.config.learner.batch_size
+    }
+
+    /// Adds a stored transition's first observation to the input statistics, if the learner
+    /// has any: the input its action was chosen on (observation, desired goal) and, for goal
+    /// tasks, the goal achieved then. Sizes were checked when the transition was built and
+    /// stored; one that still does not fit the statistics is skipped with a warning rather
+    /// than let the learner thread panic.
+    fn observe(&mut self, t: &Transition) {
+        let Some(n) = self.learner.normalizer_mut() else {
+            return;
+        };
+        let (desired, achieved) = match &t.goals {
+            Some([achieved, desired, _]) => (&desired[..], Some(&achieved[..])),
+            None => (&[][..], None),
+        };
+        self.seen.clear();
+        self.seen.extend_from_slice(&t.obs);
+        self.seen.extend_from_slice(desired);
+        let fits =
+            self.seen.len() == n.input_dim() && achieved.map_or(0, <[f32]>::len) == n.goal_dim();
+        if fits {
+            n.observe(&self.seen, achieved);
+        } else {
+            tracing::warn!(
+                "a transition of {} + {} values does not fit input statistics of {}; not counted",
+                t.obs.len(),
+                desired.len(),
+                n.input_dim()
+            );
+        }
     }
 
     fn store(&mut self, t: &Transition) -> Result<(), egtqc_core::memory::MemoryError> {
@@ -613,6 +674,7 @@ impl Worker {
 mod tests {
     use super::*;
     use egtqc_core::env::{GoalRewardKind, GoalRule};
+    use egtqc_core::normalize::{NormalizeConfig, ObsNormalizer, INITIAL_COUNT};
     use egtqc_core::run_config::PENDULUM_TOML;
     use std::time::Instant;
 
@@ -666,6 +728,7 @@ mod tests {
             updates_per_step: 1,
             adaptive: false,
             recent_mix: None,
+            freeze_normalization: false,
         };
         let online = OnlineLearner::spawn(learner, memory, config, task.clone(), opts).unwrap();
         for _ in 0..4 {
@@ -695,6 +758,225 @@ mod tests {
         online.stop();
         let meta = checkpoint::load_meta(&saved).unwrap();
         assert_eq!(meta.task_interface(), Some(&task));
+    }
+
+    /// A goal-task learner thread with fresh input statistics (`[train.normalize]`), updating
+    /// every transition and publishing every 2 updates; `frozen` is `freeze_normalization` at
+    /// start.
+    fn normalizing_learner(frozen: bool) -> OnlineLearner {
+        let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        config.learner.actor_hidden = vec![8];
+        config.learner.critic_hidden = vec![8];
+        config.learner.batch_size = 8;
+        let normalize = NormalizeConfig::default();
+        config.train.normalize = Some(normalize);
+        let mut rng = Rng::seed_from_u64(2);
+        let mut learner = Learner::new(config.learner.clone(), 4, 1, &mut rng).unwrap();
+        learner
+            .set_normalizer(Some(ObsNormalizer::new(normalize, 2, Some(2))))
+            .unwrap();
+        let memory = Memory::new(256, 2, 1, Some(2), Default::default());
+        let opts = OnlineOptions {
+            sync_interval: 2,
+            threads: 1,
+            channel: 64,
+            seed: 0,
+            initial_version: 1,
+            learning: true,
+            updates_per_step: 1,
+            adaptive: false,
+            recent_mix: None,
+            freeze_normalization: frozen,
+        };
+        OnlineLearner::spawn(learner, memory, config, goal_task(), opts).unwrap()
+    }
+
+    /// The input statistics of a checkpoint the learner saves now: the save is queued behind
+    /// every transition offered before, so they count all of those.
+    fn saved_statistics(online: &OnlineLearner, dir: &Path) -> ObsNormalizer {
+        let saved = online
+            .request_save(dir)
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap()
+            .unwrap();
+        let ckpt = checkpoint::load(&saved).unwrap();
+        ckpt.learner
+            .normalizer()
+            .cloned()
+            .expect("saved with the learner")
+    }
+
+    /// Statistics fed what the node stores for `transition(t)`, t in `range`: the observation
+    /// the action was chosen on with its desired goal, and the goal achieved then.
+    fn expected_statistics(mut n: ObsNormalizer, range: std::ops::Range<usize>) -> ObsNormalizer {
+        for t in range {
+            let t = transition(t);
+            let [achieved, desired, _] = t.goals.unwrap();
+            let input: Vec<f32> = t.obs.iter().chain(&desired).copied().collect();
+            n.observe(&input, Some(&achieved));
+        }
+        n
+    }
+
+    /// Stored transitions update the statistics exactly as the trainer's per-step update
+    /// would; `freeze_normalization` (at start and switched at run time) holds them still
+    /// while the learner keeps updating on normalized minibatches, and the snapshots it
+    /// publishes carry the statistics of their moment.
+    #[test]
+    fn stored_transitions_update_the_statistics_unless_frozen() {
+        let dir = tempfile::tempdir().unwrap();
+        let online = normalizing_learner(true);
+        let fresh = ObsNormalizer::new(NormalizeConfig::default(), 2, Some(2));
+        for t in 0..10 {
+            assert!(online.offer(Event::Transition(transition(t % 5))));
+        }
+        let s = wait_for(&online, |s| s.updates == 10);
+        assert_eq!(s.updates, 10, "learning goes on while frozen: {s:?}");
+        let frozen = saved_statistics(&online, &dir.path().join("frozen"));
+        assert_eq!(frozen, fresh, "frozen from the start");
+
+        let shared = online.shared();
+        shared.freeze_normalization.store(false, Ordering::Relaxed);
+        for t in 0..6 {
+            assert!(online.offer(Event::Transition(transition(t))));
+        }
+        let learned = saved_statistics(&online, &dir.path().join("learned"));
+        assert_eq!(learned, expected_statistics(fresh, 0..6));
+        assert_eq!(learned.obs().count, 6.0 + INITIAL_COUNT);
+        let goal_rows = learned.goal().unwrap().count;
+        assert_eq!(goal_rows, 12.0 + INITIAL_COUNT, "achieved and desired");
+        // Update 16 needs all 16 transitions stored, and it publishes (every 2 updates).
+        let s = wait_for(&online, |s| s.updates == 16);
+        assert!(s.critic_loss.is_finite(), "{s:?}");
+        let published = online.take_snapshot().expect("published at update 16");
+        assert_eq!(published.normalizer.as_ref(), Some(&learned));
+
+        shared.freeze_normalization.store(true, Ordering::Relaxed);
+        for t in 0..5 {
+            assert!(online.offer(Event::Transition(transition(t))));
+        }
+        let again = saved_statistics(&online, &dir.path().join("frozen-again"));
+        assert_eq!(again, learned, "frozen at run time");
+        let s = wait_for(&online, |s| s.transitions == 21);
+        assert_eq!(s.transitions, 21);
+        online.stop();
+    }
+
+    /// A rollback takes the snapshot's statistics back with its weights: what the learner
+    /// saves afterwards has them, not the ones it had moved on to, and the transitions
+    /// stored next update them from there.
+    #[test]
+    fn a_rollback_takes_the_snapshots_statistics_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let online = normalizing_learner(false);
+        for t in 0..10 {
+            assert!(online.offer(Event::Transition(transition(t % 5))));
+        }
+        // Update 10 (published) needs all ten transitions stored.
+        wait_for(&online, |s| s.updates == 10);
+        let best = online.take_snapshot().expect("published at update 10");
+        let kept = best.normalizer.clone().expect("published with statistics");
+        let fresh = ObsNormalizer::new(NormalizeConfig::default(), 2, Some(2));
+        let mut ten = expected_statistics(fresh, 0..5);
+        ten = expected_statistics(ten, 0..5);
+        assert_eq!(kept, ten);
+        online.shared().learning.store(false, Ordering::Relaxed);
+        for t in 0..5 {
+            assert!(online.offer(Event::Transition(transition(t))));
+        }
+        let moved = saved_statistics(&online, &dir.path().join("moved"));
+        assert_ne!(moved, kept, "the statistics moved on");
+        online.rollback(Arc::new(best), 1);
+        wait_for(&online, |s| s.rollbacks == 1);
+        let back = saved_statistics(&online, &dir.path().join("rolled-back"));
+        assert_eq!(back, kept, "the snapshot's statistics are back");
+        assert!(online.offer(Event::Transition(transition(0))));
+        let next = saved_statistics(&online, &dir.path().join("next"));
+        assert_eq!(next, expected_statistics(kept, 0..1));
+        online.stop();
+    }
+
+    /// The update the learner thread runs is the trainer's: a minibatch sampled from raw
+    /// replay, normalized with the current statistics, then the update, with the thread's
+    /// seeded draws; repeated here by hand, its weights come out bit for bit. Without
+    /// statistics the same holds on raw minibatches, and the two differ.
+    #[test]
+    fn updates_learn_on_normalized_minibatches() {
+        let mut actors = Vec::new();
+        for normalize in [None, Some(NormalizeConfig::default())] {
+            let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+            config.learner.actor_hidden = vec![8];
+            config.learner.critic_hidden = vec![8];
+            config.learner.batch_size = 8;
+            config.train.normalize = normalize;
+            let fresh = || {
+                let mut rng = Rng::seed_from_u64(5);
+                let mut l = Learner::new(config.learner.clone(), 2, 1, &mut rng).unwrap();
+                l.set_normalizer(normalize.map(|n| ObsNormalizer::new(n, 2, None)))
+                    .unwrap();
+                l.with_threads(1)
+            };
+            let memory = || Memory::new(1024, 2, 1, None, Default::default());
+            let opts = OnlineOptions {
+                sync_interval: 1000,
+                threads: 1,
+                channel: 64,
+                seed: 9,
+                initial_version: 1,
+                learning: false,
+                updates_per_step: 1,
+                adaptive: false,
+                recent_mix: None,
+                freeze_normalization: false,
+            };
+            let online =
+                OnlineLearner::spawn(fresh(), memory(), config.clone(), plain_task(), opts)
+                    .unwrap();
+            // Ten stored while paused, then one owed update on all eleven.
+            offer(&online, 0..10);
+            wait_for(&online, |s| s.transitions == 10);
+            online.shared().learning.store(true, Ordering::Relaxed);
+            offer(&online, 10..11);
+            assert_eq!(wait_for(&online, |s| s.updates == 1).updates, 1);
+            let dir = tempfile::tempdir().unwrap();
+            let saved = online
+                .request_save(&dir.path().join("online"))
+                .recv_timeout(Duration::from_secs(30))
+                .unwrap()
+                .unwrap();
+            online.stop();
+            let online_learner = checkpoint::load(&saved).unwrap().learner;
+
+            let (mut learner, mut replay) = (fresh(), memory());
+            for t in (0..11).map(plain_transition) {
+                if let Some(n) = learner.normalizer_mut() {
+                    n.observe(&t.obs, None);
+                }
+                let (o, a, r, n) = (&t.obs, &t.action, t.reward, &t.next_obs);
+                replay
+                    .push(o, a, r, n, t.terminated, t.truncated, None)
+                    .unwrap();
+            }
+            let mut rng = Rng::seed_from_u64(9);
+            let mut batch = Batch::zeros(8, 2, 1);
+            replay
+                .sample_mixed_into(&mut batch, None, None, &mut rng)
+                .unwrap();
+            learner.normalize_batch(&mut batch);
+            learner.update(&batch, &mut rng);
+            assert_eq!(online_learner.normalizer(), learner.normalizer());
+            let bits = |l: &Learner| -> Vec<u32> {
+                let critic = l.critic().params().iter();
+                let actor = l.actor().net().params().iter();
+                actor.chain(critic).map(|x| x.to_bits()).collect()
+            };
+            assert_eq!(bits(&online_learner), bits(&learner), "{normalize:?}");
+            actors.push(bits(&learner));
+        }
+        assert_ne!(
+            actors[0], actors[1],
+            "normalized minibatches teach otherwise"
+        );
     }
 
     /// A plain task without a simulator: 2 observations, 1 action.
@@ -732,6 +1014,7 @@ mod tests {
             updates_per_step: 1,
             adaptive,
             recent_mix: None,
+            freeze_normalization: false,
         };
         OnlineLearner::spawn(learner, memory, config, plain_task(), opts).unwrap()
     }

@@ -67,6 +67,12 @@ pub struct PolicyParams {
     pub recent_fraction: f64,
     /// How many of the newest transitions `recent_fraction` draws from, ≥ 1.
     pub recent_window: u64,
+    /// Keep the observation-normalization statistics as they are (checkpoints trained with
+    /// `[train.normalize]`): stored transitions no longer update them, while served and
+    /// learned-on inputs are still normalized with them. Lets a robot that sees a narrow
+    /// or shifted slice of the state space adapt its weights without dragging the input
+    /// scale the policy was trained with along; no effect on checkpoints without statistics.
+    pub freeze_normalization: bool,
 }
 
 impl Default for PolicyParams {
@@ -90,6 +96,7 @@ impl Default for PolicyParams {
             adaptive_updates: false,
             recent_fraction: 0.0,
             recent_window: 20_000,
+            freeze_normalization: false,
         }
     }
 }
@@ -199,6 +206,10 @@ impl PolicyParams {
                 ParameterValue::Integer(d.recent_window as i64),
             )
             .with_check(recent_window_range),
+            ParamSpec::new(
+                "freeze_normalization",
+                ParameterValue::Boolean(d.freeze_normalization),
+            ),
         ]
     }
 
@@ -274,6 +285,7 @@ impl TypedParams for PolicyParams {
                 recent_window_range(value)?;
                 self.recent_window = params::as_u64(value)?;
             }
+            "freeze_normalization" => self.freeze_normalization = params::as_bool(value)?,
             other => return Err(format!("`{other}` is not a parameter of egtqc_policy")),
         }
         Ok(())
@@ -342,6 +354,32 @@ mod tests {
         p.set("save_directory", &ParameterValue::String(String::new()))
             .unwrap();
         assert_eq!(p.save_dir(Path::new("a/ck")), PathBuf::from("a/ck-online"));
+    }
+
+    /// `freeze_normalization` is off unless asked for, takes booleans only, and is declared,
+    /// so it can be set at launch (`-p`) and with `ros2 param set`.
+    #[test]
+    fn freeze_normalization_is_a_boolean_off_by_default() {
+        let mut p = declared();
+        assert!(!p.freeze_normalization);
+        p.set("freeze_normalization", &ParameterValue::Boolean(true))
+            .unwrap();
+        assert!(p.freeze_normalization);
+        assert!(p
+            .set("freeze_normalization", &ParameterValue::Integer(0))
+            .is_err());
+        assert!(p.freeze_normalization, "a refused value changes nothing");
+        let mut specs = PolicyParams::declare("ck", &[], &[]);
+        let spec = specs
+            .iter_mut()
+            .find(|s| s.name == "freeze_normalization")
+            .expect("declared");
+        spec.value = ParameterValue::Boolean(true);
+        assert!(
+            PolicyParams::from_specs(&specs)
+                .unwrap()
+                .freeze_normalization
+        );
     }
 
     #[test]

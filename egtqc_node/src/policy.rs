@@ -4,6 +4,12 @@
 //! Snapshots are shared (`Arc`): the serving core keeps the one that began each episode and
 //! the best one served so far without copying weights, and a rollback hands the best one back
 //! to the learner thread.
+//!
+//! A policy trained with observation normalization (`[train.normalize]`) only makes sense on
+//! normalized inputs: its snapshot carries the statistics of the moment it was made, and
+//! [`Policy::decide`] rescales a copy of each request's input with them before actor and
+//! critic see it, exactly as [`Learner::act`] does, so the node serves what `egtqc eval`
+//! computes. Without statistics the raw input goes in, as before normalization existed.
 
 use std::sync::Arc;
 
@@ -11,6 +17,7 @@ use egtqc_core::actor::Actor;
 use egtqc_core::env::EnvSpec;
 use egtqc_core::inference::Inference;
 use egtqc_core::nn::Ensemble;
+use egtqc_core::normalize::ObsNormalizer;
 use egtqc_core::rng::Rng;
 use egtqc_core::Learner;
 use thiserror::Error;
@@ -67,10 +74,14 @@ pub struct Snapshot {
     /// Rollbacks the learner had applied when it made this snapshot: the serving core drops
     /// snapshots of an older epoch, made from weights it has just rolled back from.
     pub epoch: u64,
+    /// The learner's input statistics when it made this snapshot (`None`: it acts on raw
+    /// inputs). Serving normalizes with them; a rollback hands them back to the learner, so
+    /// weights and the inputs they were trained on stay together.
+    pub normalizer: Option<ObsNormalizer>,
 }
 
 impl Snapshot {
-    /// Copies the learner's current networks and controllers (epoch 0).
+    /// Copies the learner's current networks, controllers and input statistics (epoch 0).
     pub fn of(learner: &Learner, version: u64) -> Self {
         Self {
             actor: learner.actor().clone(),
@@ -81,6 +92,7 @@ impl Snapshot {
             velocity: learner.discount().velocity(),
             version,
             epoch: 0,
+            normalizer: learner.normalizer().cloned(),
         }
     }
 
@@ -115,7 +127,11 @@ pub struct Policy {
     goal_dim: usize,
     kept_atoms_per_row: usize,
     buffers: Inference,
+    /// The request's raw input: observation, then desired goal.
     input: Vec<f32>,
+    /// The same input normalized with the snapshot's statistics (unused without them); kept
+    /// here so that a request allocates nothing for it.
+    normalized: Vec<f32>,
     unit: Vec<f32>,
 }
 
@@ -131,6 +147,7 @@ impl Policy {
             goal_dim,
             kept_atoms_per_row: kept_atoms,
             buffers,
+            normalized: input.clone(),
             input,
             unit,
         }
@@ -197,7 +214,8 @@ impl Policy {
 
     /// The action for one observation (the mean action when `deterministic`, else a
     /// sample), clipped to `[low, high]` when limits are given, with the critic's truncated
-    /// return distribution for it.
+    /// return distribution for it. Actor and critic see the input normalized with the
+    /// snapshot's statistics when it has them (see the module docs).
     ///
     /// # Errors
     /// [`PolicyError`] for a malformed observation or goal.
@@ -216,9 +234,17 @@ impl Policy {
         {
             *d = *s as f32;
         }
+        let input = match &self.snapshot.normalizer {
+            Some(n) => {
+                self.normalized.copy_from_slice(&self.input);
+                n.normalize(&mut self.normalized);
+                &self.normalized
+            }
+            None => &self.input,
+        };
         self.buffers.act(
             &self.snapshot.actor,
-            &self.input,
+            input,
             deterministic,
             rng,
             &mut self.unit,
@@ -229,7 +255,7 @@ impl Policy {
             .buffers
             .return_atoms(
                 &self.snapshot.critic,
-                &self.input,
+                input,
                 &self.unit,
                 self.kept_atoms_per_row,
             )
@@ -298,6 +324,66 @@ mod tests {
         let mean = d.atoms.iter().sum::<f64>() / d.atoms.len() as f64;
         assert!((d.return_mean - mean).abs() < 1e-12);
         assert!(d.return_std >= 0.0);
+    }
+
+    /// Statistics of a 3-value observation and 2-value goals far from the identity (means ≈ 3
+    /// and ≈ −1, small variances), so that normalized and raw inputs act clearly differently.
+    fn statistics() -> ObsNormalizer {
+        use egtqc_core::normalize::NormalizeConfig;
+        let mut n = ObsNormalizer::new(NormalizeConfig::default(), 3, Some(2));
+        for k in 0..20 {
+            let x = (k % 5) as f32 * 0.1;
+            n.observe(
+                &[3.0 + x, 3.0 - x, 3.0, -1.0 + x, -1.0 - x],
+                Some(&[-1.0 + x, -1.0]),
+            );
+        }
+        n
+    }
+
+    /// A snapshot with statistics normalizes what actor and critic see, as `Learner::act`
+    /// does (to the bit), and the critic's atoms are those of the normalized input.
+    #[test]
+    fn a_snapshot_with_statistics_normalizes_actor_and_critic_inputs() {
+        let (_, mut learner) = policy(2);
+        learner.set_normalizer(Some(statistics())).unwrap();
+        let config = learner.config().clone();
+        let spec = EnvSpec {
+            name: "t".into(),
+            obs_dim: 3,
+            action_low: vec![-2.0],
+            action_high: vec![2.0],
+            max_episode_steps: 10,
+        };
+        let mut p = Policy::new(
+            Snapshot::of(&learner, 1),
+            spec.clone(),
+            2,
+            config.kept_atoms(),
+        );
+        assert_eq!(p.snapshot().normalizer.as_ref(), learner.normalizer());
+        let mut raw = Snapshot::of(&learner, 1);
+        raw.normalizer = None;
+        let mut unnormalized = Policy::new(raw, spec, 2, config.kept_atoms());
+        let mut rng = Rng::seed_from_u64(0);
+        let (obs, goal) = ([3.2, 2.9, 3.0], [-1.1, -0.9]);
+        let input = [3.2f32, 2.9, 3.0, -1.1, -0.9];
+        let d = p.decide(&obs, &goal, true, &mut rng).unwrap();
+        let mut unit = [0.0f32];
+        learner.act(&input, true, &mut rng, &mut unit);
+        assert_eq!(d.unit_action[0].to_bits(), unit[0].to_bits());
+        let mut normalized = input;
+        learner.normalizer().unwrap().normalize(&mut normalized);
+        let mut buffers = Inference::new(learner.actor(), learner.critic());
+        let atoms: Vec<f64> = buffers
+            .return_atoms(learner.critic(), &normalized, &unit, config.kept_atoms())
+            .iter()
+            .map(|&z| f64::from(z))
+            .collect();
+        assert_eq!(d.atoms, atoms);
+        let r = unnormalized.decide(&obs, &goal, true, &mut rng).unwrap();
+        assert_ne!(r.unit_action, d.unit_action, "the statistics are applied");
+        assert_ne!(r.atoms, d.atoms);
     }
 
     #[test]

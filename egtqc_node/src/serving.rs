@@ -63,6 +63,9 @@ pub enum Output {
     RollBack(RollbackOrder),
     /// `recent_fraction` / `recent_window` changed: the learner's minibatch mix from now on.
     RecentMix(Option<RecentMix>),
+    /// `freeze_normalization` changed: whether the learner's input statistics stay as they
+    /// are from the next stored transition on (inputs are normalized with them either way).
+    FreezeNormalization(bool),
 }
 
 /// The weights a rollback returned to, for the learner thread.
@@ -495,7 +498,7 @@ impl Serving {
     pub fn set_parameter(&mut self, name: &str, value: &ParameterValue) -> Result<(), String> {
         let p = &self.params;
         let before = (p.learning, p.updates_per_step, p.adaptive_updates);
-        let mix_before = p.recent_mix();
+        let (mix_before, frozen_before) = (p.recent_mix(), p.freeze_normalization);
         if name == "recent_fraction"
             && self.goal_task
             && params::as_f64(value).is_ok_and(|f| f != 0.0)
@@ -505,6 +508,11 @@ impl Serving {
         self.params.set(name, value)?;
         if self.params.recent_mix() != mix_before {
             self.out.push(Output::RecentMix(self.params.recent_mix()));
+        }
+        if self.params.freeze_normalization != frozen_before {
+            self.out.push(Output::FreezeNormalization(
+                self.params.freeze_normalization,
+            ));
         }
         let p = &self.params;
         let after = (p.learning, p.updates_per_step, p.adaptive_updates);
@@ -1388,6 +1396,20 @@ mod tests {
         assert!(s
             .drain()
             .any(|o| matches!(o, Output::Switches { adaptive: true, .. })));
+        // So is freeze_normalization, told once per change and apart from the switches.
+        s.set_parameter("freeze_normalization", &ParameterValue::Boolean(true))
+            .unwrap();
+        assert_eq!(
+            s.drain().collect::<Vec<_>>(),
+            [Output::FreezeNormalization(true)]
+        );
+        s.set_parameter("freeze_normalization", &ParameterValue::Boolean(true))
+            .unwrap();
+        assert_eq!(s.drain().count(), 0, "no change, nothing to tell");
+        assert!(s
+            .set_parameter("freeze_normalization", &ParameterValue::Integer(1))
+            .is_err());
+        assert!(s.params().freeze_normalization);
     }
 
     /// `recent_fraction` / `recent_window` reach the learner as the mix in force, only when

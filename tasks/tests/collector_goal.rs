@@ -1,7 +1,7 @@
 //! The collector on a goal task (fetch:reach, from `egtqc_tasks`): hindsight episodes stay whole
 //! across copies, and a refused step stores nothing.
 
-use egtqc_core::collector::{uniform_action, CollectError, Collector};
+use egtqc_core::collector::{uniform_action, CollectError, Collector, Seen};
 use egtqc_core::her::HerConfig;
 use egtqc_core::memory::Memory;
 use egtqc_core::rng::Rng;
@@ -58,8 +58,8 @@ fn a_refused_step_stores_nothing_and_the_copy_starts_over() {
     for _ in 0..20 {
         c.step(2, &mut rng, uniform_action, &mut memory).unwrap();
     }
-    let nan = |i: usize, _: &[f32], unit: &mut [f32], _: &mut Rng| {
-        unit.fill(if i == 1 { f32::NAN } else { 0.0 });
+    let nan = |seen: Seen<'_>, unit: &mut [f32], _: &mut Rng| {
+        unit.fill(if seen.copy == 1 { f32::NAN } else { 0.0 });
     };
     let err = c.step(2, &mut rng, nan, &mut memory).unwrap_err();
     assert!(matches!(err, CollectError::Env(_)), "{err}");

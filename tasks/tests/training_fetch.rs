@@ -45,3 +45,58 @@ fn eg_tqc_with_her_solves_fetch_reach_within_20k_steps() {
         .expect("goal tasks checkpoint their hindsight buffer");
     assert_eq!(her.len(), 20_000, "every step of the 400 complete episodes");
 }
+
+/// Observation normalization on a goal task: the goal statistic learns from the achieved and
+/// the desired goal of every collected step (two rows per step), the observation statistic
+/// from every observation acted on, and a run stopped at a checkpoint and resumed ends with
+/// the same networks, statistics and hindsight buffer as the uninterrupted one.
+#[test]
+fn normalized_her_training_resumes_bit_for_bit() {
+    let mut config = RunConfig::parse(egtqc_core::run_config::FETCH_TOML, "fetch.toml").unwrap();
+    config.train.steps = 1_500;
+    config.train.learning_starts = 200;
+    config.train.eval_interval = 1_500;
+    config.train.eval_episodes = 2;
+    config.train.checkpoint_interval = 500;
+    config.train.threads = 1;
+    config.learner.actor_hidden = vec![32, 32];
+    config.learner.critic_hidden = vec![32, 32];
+    config.learner.batch_size = 32;
+    config.train.normalize = Some(egtqc_core::normalize::NormalizeConfig {
+        clip: 5.0,
+        epsilon: 1e-8,
+    });
+    let straight = tempfile::tempdir().unwrap();
+    train(
+        config.clone(),
+        &opts(straight.path(), false),
+        &Registry,
+        &mut (),
+    )
+    .unwrap();
+    let split = tempfile::tempdir().unwrap();
+    let mut first = config.clone();
+    first.train.steps = 1_000;
+    train(first, &opts(split.path(), false), &Registry, &mut ()).unwrap();
+    train(config, &opts(split.path(), true), &Registry, &mut ()).unwrap();
+    for file in [checkpoint::MODEL_FILE, checkpoint::REPLAY_FILE] {
+        let a = std::fs::read(straight.path().join("checkpoint").join(file)).unwrap();
+        let b = std::fs::read(split.path().join("checkpoint").join(file)).unwrap();
+        assert!(a == b, "{file} differs after the resume");
+    }
+    let ckpt = checkpoint::load(&straight.path().join("checkpoint")).unwrap();
+    let n = ckpt.learner.normalizer().expect("saved with the policy");
+    let start = egtqc_core::normalize::INITIAL_COUNT;
+    assert_eq!(n.obs().count, 1_500.0 + start);
+    assert_eq!(
+        n.goal().unwrap().count,
+        3_000.0 + start,
+        "achieved and desired per step"
+    );
+    // Fetch reach's gripper sits near (1.34, 0.75, 0.53): the statistics found it.
+    assert!(
+        (n.goal().unwrap().mean[0] - 1.34).abs() < 0.1,
+        "{:?}",
+        n.goal()
+    );
+}

@@ -386,6 +386,7 @@ fn policy_parameters(peer: &RosPeer) {
         "adaptive_updates",
         "recent_fraction",
         "recent_window",
+        "freeze_normalization",
     ] {
         assert!(names.iter().any(|n| n == p), "{p} missing from {names:?}");
     }

@@ -25,14 +25,17 @@ const USAGE: &str = "\
 usage: cargo xtask <command> [options]
 
 commands:
-  provision [--demo | --bench] fill the ignored cache .cache/ (needs python3 with pip): libmujoco
+  provision [--demo | --bench | --learning]
+                               fill the ignored cache .cache/ (needs python3 with pip): libmujoco
                                3.17.0 and the dm_control / Fetch model assets from PyPI wheels,
                                the rclpy venv and egtqc_msgs interfaces, the colcon venv, the
                                bag-reader venv and the reference-environment venv (dm_control,
                                gymnasium-robotics);
                                with --demo only libmujoco and the model assets (what the demo
                                needs); with --bench also the benchmark venv (torch +
-                               sb3-contrib, sbx + JAX)
+                               sb3-contrib, sbx + JAX); with --learning the demo's parts and the
+                               learning-parity venv (sb3-contrib + HER on gymnasium-robotics,
+                               bench/learning/)
   test                         provision, then cargo fmt --check, clippy -D warnings, build the
                                binaries and cargo test (all --release)
   demo [--task T] [--train-steps N] [--online-seconds S] [--reuse] [--out DIR] [--seed S]

@@ -1,4 +1,4 @@
-//! `cargo xtask provision [--demo | --bench]`: prepares the ignored cache `.cache/`.
+//! `cargo xtask provision [--demo | --bench | --learning]`: prepares the ignored cache `.cache/`.
 //!
 //! What it provisions is a [`Parts`]. `--demo` ([`Parts::Demo`], what `cargo xtask demo`
 //! uses) provisions only what building and running the binaries needs:
@@ -127,7 +127,23 @@ pub fn parse(args: &[String]) -> Result<Parts> {
     }
 }
 
+/// `cargo xtask provision [--demo | --bench | --learning]`; `--learning` is what the
+/// learning-parity runs need (`bench/learning/parity.sh`): the demo's parts and the venv of
+/// sb3-contrib + Gymnasium-Robotics, nothing of the tests.
 pub fn run_cli(args: &[String]) -> Result<()> {
+    if args.iter().any(|a| a == "--learning") {
+        if args.len() > 1 {
+            return Err(Error::usage(
+                "provision: --learning takes no other option (it provisions the demo's parts \
+                 and the learning-parity venv)",
+            ));
+        }
+        run(Parts::Demo)?;
+        util::header("provision: learning-parity venv (sb3-contrib + HER, gymnasium-robotics)");
+        let python = ensure_learning_venv()?;
+        println!("python: {}", util::rel(&python));
+        return Ok(());
+    }
     run(parse(args)?)
 }
 
@@ -689,6 +705,18 @@ pub fn ensure_parity_venv() -> Result<PathBuf> {
         .join("requirements.txt");
     let requirements = util::read_to_string(&req_path)?;
     ensure_venv(&parity_venv_dir(), &requirements)
+}
+
+/// Creates `.cache/venvs/learning` with `bench/learning/requirements.txt`: sb3-contrib's TQC
+/// with stable-baselines3's `HerReplayBuffer` on Gymnasium-Robotics 1.4.2 and MuJoCo 3.17.0,
+/// the reference of the learning-parity runs.
+pub fn ensure_learning_venv() -> Result<PathBuf> {
+    let path = util::root()
+        .join("bench")
+        .join("learning")
+        .join("requirements.txt");
+    let requirements = util::read_to_string(&path)?;
+    ensure_venv(&cache_dir().join("venvs").join("learning"), &requirements)
 }
 
 /// Creates `.cache/venvs/torch` if missing and installs `bench/requirements.txt` into it.

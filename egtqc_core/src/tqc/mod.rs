@@ -11,6 +11,11 @@
 //!
 //! All buffers are allocated when the learner is built; an update allocates nothing. Updates
 //! are data-parallel over minibatch rows ([`Learner::with_threads`]).
+//!
+//! A learner may own an [`ObsNormalizer`] (run files with `[train.normalize]`): then
+//! [`Learner::act`] rescales its input with it, and whoever samples a minibatch passes it
+//! through [`Learner::normalize_batch`] before [`Learner::update`]. The update itself never
+//! looks at raw observations, so it is the same code, golden-tested, either way.
 
 mod shard;
 
@@ -23,6 +28,7 @@ use crate::critic::critic_shape;
 use crate::discount::{Discount, DiscountTrace};
 use crate::nn::adam::polyak_update;
 use crate::nn::{Adam, AdamConfig, Ensemble, EnsembleShape};
+use crate::normalize::ObsNormalizer;
 use crate::rng::Rng;
 use crate::temperature::Temperature;
 use shard::{Nets, Shard};
@@ -52,6 +58,14 @@ pub enum LearnerError {
     /// NaN or infinity in restored parameters.
     #[error("restored parameters contain NaN or infinity")]
     NonFinite,
+    /// Normalization statistics for another input size.
+    #[error("the normalizer is for inputs of {normalizer} values, the networks take {networks}")]
+    NormalizerSize {
+        /// The normalizer's input size.
+        normalizer: usize,
+        /// The networks' input size.
+        networks: usize,
+    },
     /// Zero-sized observation or action space.
     #[error("observation and action dimensions must be positive (got {obs_dim}, {act_dim})")]
     Dimensions {
@@ -117,6 +131,8 @@ struct Scratch {
     noise_pi: Vec<f32>,
     noise_next: Vec<f32>,
     single: ActorPass,
+    /// One normalized input of [`Learner::act`].
+    input: Vec<f32>,
     actor_grads: Vec<f32>,
     critic_grads: Vec<f32>,
 }
@@ -209,6 +225,8 @@ pub struct Learner {
     temperature: Temperature,
     discount: Discount,
     updates: u64,
+    /// Input statistics applied when acting and to sampled minibatches (`None`: raw inputs).
+    normalizer: Option<ObsNormalizer>,
     scratch: Scratch,
     threads: usize,
 }
@@ -256,6 +274,7 @@ impl Learner {
             noise_pi: vec![0.0; b * act_dim],
             noise_next: vec![0.0; b * act_dim],
             single: actor.pass(1),
+            input: vec![0.0; obs_dim],
             actor_grads: vec![0.0; actor.net().params().len()],
             critic_grads: vec![0.0; critic.params().len()],
         };
@@ -273,6 +292,7 @@ impl Learner {
             ),
             discount: Discount::new(config.discount).map_err(ConfigError::from)?,
             updates: 0,
+            normalizer: None,
             obs_dim,
             act_dim,
             actor,
@@ -578,8 +598,55 @@ impl Learner {
         out
     }
 
-    /// One action for one observation: stochastic (exploration) or `tanh(μ)` (evaluation).
+    /// The input statistics, when this learner normalizes.
+    pub fn normalizer(&self) -> Option<&ObsNormalizer> {
+        self.normalizer.as_ref()
+    }
+
+    /// The input statistics, to update them.
+    pub fn normalizer_mut(&mut self) -> Option<&mut ObsNormalizer> {
+        self.normalizer.as_mut()
+    }
+
+    /// Sets (or, with `None`, removes) the input statistics.
+    ///
+    /// # Errors
+    /// [`LearnerError::NormalizerSize`] when they are for another input size.
+    pub fn set_normalizer(
+        &mut self,
+        normalizer: Option<ObsNormalizer>,
+    ) -> Result<(), LearnerError> {
+        if let Some(n) = &normalizer {
+            if n.input_dim() != self.obs_dim {
+                return Err(LearnerError::NormalizerSize {
+                    normalizer: n.input_dim(),
+                    networks: self.obs_dim,
+                });
+            }
+        }
+        self.normalizer = normalizer;
+        Ok(())
+    }
+
+    /// Rescales a sampled minibatch's observations with the input statistics (a no-op for a
+    /// learner without them); call it between sampling and [`Learner::update`].
+    pub fn normalize_batch(&self, batch: &mut Batch) {
+        if let Some(n) = &self.normalizer {
+            n.normalize_batch(batch);
+        }
+    }
+
+    /// One action for one raw input (observation, then goal): stochastic (exploration) or
+    /// `tanh(μ)` (evaluation); the input is normalized first when the learner normalizes.
     pub fn act(&mut self, obs: &[f32], deterministic: bool, rng: &mut Rng, action: &mut [f32]) {
+        let obs = match &self.normalizer {
+            Some(n) => {
+                self.scratch.input.copy_from_slice(obs);
+                n.normalize(&mut self.scratch.input);
+                &self.scratch.input[..]
+            }
+            None => obs,
+        };
         let pass = &mut self.scratch.single;
         if deterministic {
             self.actor.act_deterministic(pass, obs, action);
