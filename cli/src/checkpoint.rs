@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use egtqc_core::checkpoint::{self, Checkpoint};
 use egtqc_core::env::{GoalRewardKind, TaskInterface};
+use egtqc_tasks::TaskId;
 use serde_json::json;
 
 use crate::eval::checkpoint_dir;
@@ -69,8 +70,10 @@ fn export(dir: &Path, out: &Path) -> Result<()> {
     // `walker-walk` for `dmc:walker-walk` (the node reads them so); the export records the
     // registry name, so the copy needs no such reading.
     let mut task = task.clone();
-    if meta.config.train.task.strip_prefix("dmc:") == Some(task.name.as_str()) {
-        task.name = meta.config.train.task.clone();
+    if let Ok(TaskId::Dmc(id)) = TaskId::parse(&meta.config.train.task) {
+        if id.suite_name() == task.name {
+            task.name = meta.config.train.task.clone();
+        }
     }
     checkpoint::save(
         out,

@@ -192,9 +192,16 @@ impl Phases {
     }
 }
 
+/// The demo's run of `task`: the shipped run file of its family, Fetch's shortened to 10 000
+/// steps (enough for `fetch:reach` to learn in a few minutes on 2 cores).
+///
+/// The shortening follows the run file it shortens rather than a parsed
+/// [`egtqc_tasks::TaskId`]: a misspelt `fetch:` task gets Fetch's run file, so its phase header
+/// says 10 000 steps as it always did before training refuses the name.
 fn config_for(task: &str) -> Result<RunConfig> {
-    let mut config = ShippedRunFile::for_task(task).config_for(task)?;
-    if task.starts_with("fetch:") {
+    let file = ShippedRunFile::for_task(task);
+    let mut config = file.config_for(task)?;
+    if file.name == "fetch" {
         config.train.steps = 10_000;
     }
     Ok(config)
@@ -440,6 +447,29 @@ mod tests {
         for bad in ["build", "=3", "build=x", "build=-1", "build=inf"] {
             assert!(parse_phase(bad).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn only_fetch_runs_are_shortened() {
+        let shipped = |name: &str| {
+            ShippedRunFile::by_name(name)
+                .unwrap()
+                .config_for("t")
+                .unwrap()
+                .train
+                .steps
+        };
+        for task in ["fetch:reach", "fetch:slide", "fetch:misspelt"] {
+            assert_eq!(config_for(task).unwrap().train.steps, 10_000, "{task}");
+        }
+        assert_eq!(
+            config_for("dmc:walker-walk").unwrap().train.steps,
+            shipped("dmc")
+        );
+        assert_eq!(
+            config_for("pendulum").unwrap().train.steps,
+            shipped("pendulum")
+        );
     }
 
     #[test]

@@ -46,7 +46,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let ckpt =
         checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
     let task = ckpt.meta.config.train.task.clone();
-    let mut env = egtqc_tasks::dynamics::make_shifted(&task, &args.dynamics)
+    let mut env = egtqc_tasks::make_shifted(&task, &args.dynamics)
         .with_context(|| format!("making {task} with dynamics {}", args.dynamics))?;
     let mut learner = ckpt.learner;
     let result = evaluate(&mut learner, env.as_mut(), args.episodes, args.seed)?;

@@ -17,11 +17,10 @@ use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use egtqc_core::checkpoint::fault::{self, Target};
-use egtqc_core::env::{
-    Env, EnvError, EnvSpec, GoalEnv, JointReadout, SimState, StepResult, TaskRegistry,
-};
+use egtqc_core::env::{Env, EnvError, StepResult, TaskRegistry};
 use egtqc_core::metrics::EvalRecord;
 use egtqc_core::trainer::{RoundInfo, TrainCallback, TrainSummary};
+use egtqc_tasks::wrapper::{Layer, Wrapped};
 
 /// `EGTQC_FAULT_EVAL_PAUSE`, see the module doc.
 const EVAL_PAUSE: &str = "EGTQC_FAULT_EVAL_PAUSE";
@@ -89,12 +88,14 @@ impl TaskRegistry for HookedTasks<'_> {
         let env = self.inner.make_shifted(name, dynamics)?;
         let copy = self.made.fetch_add(1, Ordering::Relaxed);
         Ok(match self.eval_pause {
-            Some(at) if copy == self.eval_copy => Box::new(PausingEnv {
-                inner: env,
-                at,
-                episode: 0,
-                step: 0,
-            }),
+            Some(at) if copy == self.eval_copy => Box::new(Wrapped::around(
+                env,
+                PauseAt {
+                    at,
+                    episode: 0,
+                    step: 0,
+                },
+            )),
             _ => env,
         })
     }
@@ -104,52 +105,28 @@ impl TaskRegistry for HookedTasks<'_> {
     }
 }
 
-/// A task that waits forever before step `at.1` of its episode `at.0`.
-struct PausingEnv {
-    inner: Box<dyn Env>,
+/// What makes a task wait forever before step `at.1` of its episode `at.0`; everything else
+/// is the task's ([`Wrapped`] forwards it).
+struct PauseAt {
     at: (u64, u64),
     episode: u64,
     step: u64,
 }
 
-impl Env for PausingEnv {
-    fn spec(&self) -> &EnvSpec {
-        self.inner.spec()
-    }
-
-    fn reset(&mut self, seed: u64) -> Vec<f64> {
+impl Layer for PauseAt {
+    fn reset(&mut self, inner: &mut dyn Env, seed: u64) -> Vec<f64> {
         self.episode += 1;
         self.step = 0;
-        self.inner.reset(seed)
+        inner.reset(seed)
     }
 
-    fn step(&mut self, action: &[f64]) -> Result<StepResult, EnvError> {
+    fn step(&mut self, inner: &mut dyn Env, action: &[f64]) -> Result<StepResult, EnvError> {
         self.step += 1;
         if (self.episode, self.step) == self.at {
             let (e, s) = self.at;
             fault::pause(&format!("evaluation episode {e} step {s}"));
         }
-        self.inner.step(action)
-    }
-
-    fn as_goal_env(&self) -> Option<&dyn GoalEnv> {
-        self.inner.as_goal_env()
-    }
-
-    fn control_timestep(&self) -> f64 {
-        self.inner.control_timestep()
-    }
-
-    fn joint_states(&self) -> JointReadout {
-        self.inner.joint_states()
-    }
-
-    fn snapshot(&self) -> Option<SimState> {
-        self.inner.snapshot()
-    }
-
-    fn restore(&mut self, state: &SimState) -> Result<Vec<f64>, EnvError> {
-        self.inner.restore(state)
+        inner.step(action)
     }
 }
 

@@ -8,6 +8,7 @@
 //! - [`params`]: the bridge's parameters as one typed value;
 //! - [`report`]: `/diagnostics` and the exit summary;
 //! - [`scene`]: `/tf` and the scene's markers (a robot you can see in RViz or Foxglove);
+//! - [`task`]: building the task (with its dynamics shift), and the bridge's error;
 //! - [`timing`]: the real-time loop's lateness.
 //!
 //! [`node`] is the thin DDS shell around them.
@@ -21,4 +22,5 @@ pub mod pacing;
 pub mod params;
 pub mod report;
 pub mod scene;
+pub mod task;
 pub mod timing;

@@ -13,9 +13,9 @@ use egtqc_ros::lifecycle::{Callbacks, LifecycleReport, Outcome, State};
 use egtqc_tasks::dynamics::Dynamics;
 
 use crate::bridge::Bridge;
-use crate::node::{make_task, BridgeError};
 use crate::pacing::Pacer;
 use crate::report::RunSummary;
+use crate::task::{make_task, BridgeError};
 
 /// A configured simulation: the task and its schedule.
 pub struct Sim {

@@ -1,6 +1,6 @@
 //! The DDS shell of the bridge: entities, the loop that feeds commands and resets to the
-//! [`Bridge`] and steps it when the [`Pacer`] says so, publishing (and recording) what comes
-//! out.
+//! [`Bridge`] and steps it when the [`Pacer`](crate::pacing::Pacer) says so, publishing (and
+//! recording) what comes out.
 //!
 //! Shutdown order: the bag is finished, then the DDS entities are dropped, then the node
 //! (whose spinner is joined), then the participant, so RustDDS removes every reader and
@@ -10,7 +10,6 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime};
 
 use egtqc_bag::QosSummary;
-use egtqc_core::env::{Env, EnvError};
 use egtqc_msgs::scene::{MarkerArray, TFMessage};
 use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
@@ -23,11 +22,10 @@ use egtqc_ros::params::{ParamSpec, TypedParams};
 use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
 use egtqc_ros::{
     diagnostics, open_context_in, topics, BagTopic, Network, NodeSetup, Recording, RecordingError,
-    RosError, RosNode, Stop, Throttle,
+    RosNode, Stop, Throttle,
 };
-use egtqc_tasks::dynamics::{make_shifted, Dynamics, ShiftError};
+use egtqc_tasks::dynamics::Dynamics;
 use ros2_client::{Publisher, Server, Subscription};
-use thiserror::Error;
 
 use crate::bridge::Bridge;
 use crate::managed::{Managed, Sim};
@@ -35,6 +33,7 @@ use crate::pacing::Demand;
 use crate::params::{self, BridgeParams};
 use crate::report::{diagnostics_message, RunSummary};
 use crate::scene::{SceneFeed, MARKERS_TOPIC, TF_TOPIC};
+use crate::task::BridgeError;
 
 /// How the bridge is started.
 #[derive(Clone, Debug)]
@@ -53,71 +52,9 @@ pub struct BridgeOptions {
     pub record: Option<PathBuf>,
 }
 
-/// Why the bridge could not run.
-#[derive(Debug, Error)]
-pub enum BridgeError {
-    /// The task cannot be built. (The cause is the error's source, which `{:#}` prints after
-    /// this message: naming it here too printed it twice.)
-    #[error("task {task}")]
-    Task {
-        /// Task name.
-        task: String,
-        /// Why.
-        #[source]
-        source: EnvError,
-    },
-    /// The dynamics shift does not fit the task (a model shift of Pendulum, say).
-    #[error("dynamics {dynamics} on task {task}")]
-    Dynamics {
-        /// Task name.
-        task: String,
-        /// The shift asked for.
-        dynamics: Dynamics,
-        /// Why.
-        #[source]
-        source: Box<ShiftError>,
-    },
-    /// The task's control period is not a usable duration.
-    #[error("task {task} has control period {seconds} s")]
-    Period {
-        /// Task name.
-        task: String,
-        /// The period it reports.
-        seconds: f64,
-    },
-    /// DDS, names, parameters or signals.
-    #[error(transparent)]
-    Ros(#[from] RosError),
-    /// The session bag.
-    #[error(transparent)]
-    Recording(#[from] RecordingError),
-    /// `autostart` could not activate the bridge.
-    #[error("autostart could not activate sim_bridge")]
-    Activate,
-}
-
 /// The parameters `ros2 param` sees, with their defaults (see [`BridgeParams::declare`]).
 pub fn parameters(realtime: bool, dynamics: &Dynamics) -> Vec<ParamSpec> {
     BridgeParams::declare(realtime, dynamics)
-}
-
-/// Builds `task` with the dynamics shift `dynamics` applied (none for the identity).
-///
-/// # Errors
-/// [`BridgeError::Task`] when the task cannot be built, [`BridgeError::Dynamics`] when the
-/// shift does not apply to it.
-pub fn make_task(task: &str, dynamics: &Dynamics) -> Result<Box<dyn Env>, BridgeError> {
-    make_shifted(task, dynamics).map_err(|e| match e {
-        ShiftError::Env(source) => BridgeError::Task {
-            task: task.to_string(),
-            source,
-        },
-        source => BridgeError::Dynamics {
-            task: task.to_string(),
-            dynamics: *dynamics,
-            source: Box::new(source),
-        },
-    })
 }
 
 /// Runs the bridge until SIGINT/SIGTERM or the end of `opts.duration`.
@@ -550,21 +487,5 @@ mod tests {
             assert_eq!(custom["dynamics"], want);
             assert_eq!(custom["dynamics"].parse::<Dynamics>().unwrap(), dynamics);
         }
-    }
-
-    #[test]
-    fn tasks_are_built_with_their_shift_and_bad_shifts_are_named() {
-        let d: Dynamics = "action_delay=1".parse().unwrap();
-        assert!(make_task("pendulum", &d).is_ok());
-        let err = make_task("pendulum", &"mass=2".parse().unwrap())
-            .err()
-            .unwrap();
-        assert!(matches!(err, BridgeError::Dynamics { .. }), "{err}");
-        let msg = err.to_string();
-        assert!(msg.contains("mass") && msg.contains("pendulum"), "{msg}");
-        assert!(matches!(
-            make_task("walker-fly", &d).err().unwrap(),
-            BridgeError::Task { .. }
-        ));
     }
 }

@@ -1,5 +1,6 @@
-//! Dynamics shifts applied to the tasks: [`make_shifted`] builds a task whose physics or
-//! signals differ from the original's as a [`Dynamics`] says (`sim_bridge --dynamics`).
+//! Dynamics shifts applied to the tasks: [`crate::make_shifted`] builds a task whose physics
+//! or signals differ from the original's as a [`Dynamics`] says (`sim_bridge --dynamics`),
+//! with the pieces defined here.
 //!
 //! The shift has two halves, applied in two places:
 //!
@@ -16,13 +17,18 @@
 //!   (subtree masses, inverse weights, `actuator_acc0`, ...), as compiling the scaled model
 //!   would.
 //! - **The signals** (`action_delay`, `obs_noise`), by the [`ShiftedEnv`] wrapper around any
-//!   [`Env`] (Pendulum too). They sit on the task's side of the interface, like a robot's
-//!   actuation latency and sensor noise: the caller (sim_bridge) still reports the command it
-//!   passed in as the step's applied action, and the learner is not told that it takes
-//!   effect later or that what it sees is noisy. Rewards, goals and joint states stay exact.
+//!   [`Env`] (Pendulum too; a [`Wrapped`] task behind the [`SignalShift`] layer). They sit on
+//!   the task's side of the interface, like a robot's actuation latency and sensor noise: the
+//!   caller (sim_bridge) still reports the command it passed in as the step's applied action,
+//!   and the learner is not told that it takes effect later or that what it sees is noisy.
+//!   Rewards, goals and joint states stay exact.
 //!
-//! [`Dynamics::default`] is never applied: [`make_shifted`] returns the plain
+//! [`Dynamics::default`] is never applied: [`crate::make_shifted`] returns the plain
 //! [`crate::make`] task for it, and the tasks' own constructors take the unshifted path.
+//!
+//! This module knows no task: the registry ([`crate::make_shifted`]) picks the task and
+//! the DMC and Fetch modules apply [`ModelShift`] to their models, so they depend on it and
+//! not it on them.
 
 use std::collections::VecDeque;
 
@@ -30,13 +36,13 @@ use mujoco_rs::prelude::MjData;
 use thiserror::Error;
 
 use crate::mujoco::MjModel;
-use crate::{dmc, fetch};
-use egtqc_core::env::{Env, EnvError, EnvSpec, GoalEnv, JointReadout, SimState, StepResult};
+use crate::wrapper::{Layer, Wrapped};
+use egtqc_core::env::{Env, EnvError, EnvSpec, SimState, StepResult};
 use egtqc_core::rng::Rng;
 
 pub use egtqc_core::env::dynamics::{Dynamics, DynamicsError};
 
-/// Why a shifted task could not be built.
+/// Why a shifted task could not be built ([`crate::make_shifted`]).
 #[derive(Debug, Error)]
 pub enum ShiftError {
     /// The task itself: an unknown name, or a model that does not load.
@@ -56,69 +62,6 @@ pub enum ShiftError {
         /// The first model key that was given.
         key: &'static str,
     },
-}
-
-/// Builds the task `name` with `dynamics` applied (see the module docs); the identity gives
-/// exactly [`crate::make`]'s task.
-///
-/// # Errors
-/// [`ShiftError::Invalid`] for a value out of range, [`ShiftError::Env`] when the task is
-/// unknown or its model does not load, [`ShiftError::Unsupported`] for a model shift of
-/// Pendulum.
-pub fn make_shifted(name: &str, dynamics: &Dynamics) -> Result<Box<dyn Env>, ShiftError> {
-    dynamics.validate()?;
-    if dynamics.is_identity() {
-        return Ok(crate::make(name)?);
-    }
-    let env: Box<dyn Env> = if dynamics.shifts_model() {
-        match name.strip_prefix("dmc:") {
-            Some(task) if dmc::TASKS.contains(&task) => {
-                Box::new(dmc::DmcTask::new_shifted(task, dynamics).map_err(dmc_error)?)
-            }
-            _ if fetch::TASKS.contains(&name) => {
-                Box::new(fetch::make_shifted(name, dynamics).map_err(fetch_error)?)
-            }
-            _ => {
-                // An unknown name is reported as such; a known one has no model.
-                crate::make(name)?;
-                return Err(ShiftError::Unsupported {
-                    task: name.to_string(),
-                    key: first_model_key(dynamics),
-                });
-            }
-        }
-    } else {
-        crate::make(name)?
-    };
-    Ok(if dynamics.shifts_signals() {
-        Box::new(ShiftedEnv::new(env, dynamics))
-    } else {
-        env
-    })
-}
-
-fn first_model_key(d: &Dynamics) -> &'static str {
-    if d.actuator_gain != 1.0 {
-        "actuator_gain"
-    } else if d.mass != 1.0 {
-        "mass"
-    } else {
-        "friction"
-    }
-}
-
-fn dmc_error(e: dmc::DmcError) -> ShiftError {
-    match e {
-        dmc::DmcError::Env(e) => e.into(),
-        dmc::DmcError::Mujoco(e) => EnvError::Model(e.to_string()).into(),
-    }
-}
-
-fn fetch_error(e: fetch::FetchError) -> ShiftError {
-    match e {
-        fetch::FetchError::Env(e) => e.into(),
-        e => EnvError::Model(e.to_string()).into(),
-    }
 }
 
 /// The scale factors [`ModelShift::apply`] multiplies into a loaded model.
@@ -200,7 +143,11 @@ const NOISE_STREAM: u64 = 0x6f62_735f_6e6f_6973; // "obs_nois"
 
 /// An [`Env`] whose commands take effect `action_delay` control steps late and whose
 /// observations carry Gaussian noise of standard deviation `obs_noise` (the signal half of a
-/// [`Dynamics`]; its model half is ignored here, see [`make_shifted`]).
+/// [`Dynamics`]; its model half is ignored here, see [`crate::make_shifted`]): the task
+/// behind a [`SignalShift`], which says how.
+pub type ShiftedEnv = Wrapped<SignalShift>;
+
+/// The [`Layer`] of a [`ShiftedEnv`]:
 ///
 /// - **Delay**: a queue of `action_delay` pending commands, filled at every episode start
 ///   with the neutral command (zeros, clamped into the bounds); each step applies the oldest
@@ -212,8 +159,7 @@ const NOISE_STREAM: u64 = 0x6f62_735f_6e6f_6973; // "obs_nois"
 ///   `obs_noise · N(0, 1)` added, drawn from a generator reseeded at each reset from the
 ///   episode's seed: the same seeds give the same noise. Goals, rewards, joint states and the
 ///   snapshot (which holds no queued commands) are the task's own.
-pub struct ShiftedEnv {
-    inner: Box<dyn Env>,
+pub struct SignalShift {
     delay: usize,
     noise: f64,
     neutral: Vec<f64>,
@@ -224,9 +170,9 @@ pub struct ShiftedEnv {
 impl std::fmt::Debug for ShiftedEnv {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ShiftedEnv")
-            .field("task", &self.inner.spec().name)
-            .field("action_delay", &self.delay)
-            .field("obs_noise", &self.noise)
+            .field("task", &self.inner().spec().name)
+            .field("action_delay", &self.layer().delay)
+            .field("obs_noise", &self.layer().noise)
             .finish_non_exhaustive()
     }
 }
@@ -234,33 +180,35 @@ impl std::fmt::Debug for ShiftedEnv {
 impl ShiftedEnv {
     /// Wraps `inner` with the `action_delay` and `obs_noise` of `dynamics`.
     pub fn new(inner: Box<dyn Env>, dynamics: &Dynamics) -> Self {
-        let spec = inner.spec();
+        let layer = SignalShift::new(inner.spec(), dynamics);
+        Self::around(inner, layer)
+    }
+
+    /// The commands waiting to take effect, oldest first.
+    pub fn pending(&self) -> impl Iterator<Item = &[f64]> {
+        self.layer().pending.iter().map(Vec::as_slice)
+    }
+}
+
+impl SignalShift {
+    /// The signal half of `dynamics` for a task of `spec`, its queue filled as at an episode
+    /// start.
+    fn new(spec: &EnvSpec, dynamics: &Dynamics) -> Self {
         let neutral = spec
             .action_low
             .iter()
             .zip(&spec.action_high)
             .map(|(&lo, &hi)| 0.0f64.clamp(lo, hi))
             .collect();
-        let mut env = Self {
-            inner,
+        let mut shift = Self {
             delay: dynamics.action_delay as usize,
             noise: dynamics.obs_noise,
             neutral,
             pending: VecDeque::new(),
             rng: Rng::seed_from_u64(NOISE_STREAM),
         };
-        env.refill();
-        env
-    }
-
-    /// The wrapped task.
-    pub fn inner(&self) -> &dyn Env {
-        self.inner.as_ref()
-    }
-
-    /// The commands waiting to take effect, oldest first.
-    pub fn pending(&self) -> impl Iterator<Item = &[f64]> {
-        self.pending.iter().map(Vec::as_slice)
+        shift.refill();
+        shift
     }
 
     fn refill(&mut self) {
@@ -278,25 +226,23 @@ impl ShiftedEnv {
     }
 }
 
-impl Env for ShiftedEnv {
-    fn spec(&self) -> &EnvSpec {
-        self.inner.spec()
-    }
-
-    fn reset(&mut self, seed: u64) -> Vec<f64> {
-        let mut obs = self.inner.reset(seed);
+/// Everything reachable through a shared reference (goals, rewards, joint states, the
+/// snapshot) is the wrapped task's own, exact: the noise is on the observations only.
+impl Layer for SignalShift {
+    fn reset(&mut self, inner: &mut dyn Env, seed: u64) -> Vec<f64> {
+        let mut obs = inner.reset(seed);
         self.rng = Rng::seed_from_u64(seed ^ NOISE_STREAM);
         self.refill();
         self.add_noise(&mut obs);
         obs
     }
 
-    fn step(&mut self, action: &[f64]) -> Result<StepResult, EnvError> {
-        self.inner.spec().check_action(action)?;
+    fn step(&mut self, inner: &mut dyn Env, action: &[f64]) -> Result<StepResult, EnvError> {
+        inner.spec().check_action(action)?;
         let mut result = match self.pending.front() {
-            None => self.inner.step(action)?,
+            None => inner.step(action)?,
             Some(oldest) => {
-                let result = self.inner.step(oldest)?;
+                let result = inner.step(oldest)?;
                 self.pending.pop_front();
                 self.pending.push_back(action.to_vec());
                 result
@@ -306,28 +252,10 @@ impl Env for ShiftedEnv {
         Ok(result)
     }
 
-    /// The wrapped task's own view: goals, rewards and everything else reachable through a
-    /// shared reference are the task's, exact (the noise is on the observations only).
-    fn as_goal_env(&self) -> Option<&dyn GoalEnv> {
-        self.inner.as_goal_env()
-    }
-
-    fn control_timestep(&self) -> f64 {
-        self.inner.control_timestep()
-    }
-
-    fn joint_states(&self) -> JointReadout {
-        self.inner.joint_states()
-    }
-
-    fn snapshot(&self) -> Option<SimState> {
-        self.inner.snapshot()
-    }
-
     /// Restores the task, starts the delay queue afresh and adds noise to the observation
     /// (from the generator as it stands: a restore does not reseed it).
-    fn restore(&mut self, state: &SimState) -> Result<Vec<f64>, EnvError> {
-        let mut obs = self.inner.restore(state)?;
+    fn restore(&mut self, inner: &mut dyn Env, state: &SimState) -> Result<Vec<f64>, EnvError> {
+        let mut obs = inner.restore(state)?;
         self.refill();
         self.add_noise(&mut obs);
         Ok(obs)

@@ -3,9 +3,10 @@
 
 use egtqc_core::env::{Env, EnvError};
 use egtqc_tasks::dmc::DmcTask;
-use egtqc_tasks::dynamics::{make_shifted, Dynamics, ShiftError, ShiftedEnv};
+use egtqc_tasks::dynamics::{Dynamics, ShiftError, ShiftedEnv};
 use egtqc_tasks::fetch;
 use egtqc_tasks::mujoco::MjModel;
+use egtqc_tasks::{make_shifted, TaskId};
 use mujoco_rs::prelude::MjtBias;
 
 fn shift(text: &str) -> Dynamics {
@@ -332,12 +333,13 @@ fn the_identity_leaves_every_task_bit_identical() {
         let mut shifted = make_shifted(&name, &identity).unwrap();
         assert_eq!(trace(shifted.as_mut(), 7, 60), want, "{name}");
         // The tasks' own shifted constructors with an identity shift load the same model.
-        let mut direct: Option<Box<dyn Env>> = None;
-        if let Some(task) = name.strip_prefix("dmc:") {
-            direct = Some(Box::new(DmcTask::new_shifted(task, &identity).unwrap()));
-        } else if fetch::TASKS.contains(&name.as_str()) {
-            direct = Some(Box::new(fetch::make_shifted(&name, &identity).unwrap()));
-        }
+        let direct: Option<Box<dyn Env>> = match TaskId::parse(&name).unwrap() {
+            TaskId::Dmc(id) => Some(Box::new(
+                DmcTask::new_shifted(id.suite_name(), &identity).unwrap(),
+            )),
+            TaskId::Fetch(_) => Some(Box::new(fetch::make_shifted(&name, &identity).unwrap())),
+            TaskId::Pendulum => None,
+        };
         if let Some(mut env) = direct {
             assert_eq!(trace(env.as_mut(), 7, 60), want, "{name}");
         }

@@ -32,20 +32,13 @@ use thiserror::Error;
 use crate::dynamics::{Dynamics, ModelShift};
 use crate::joints::read_joints;
 use crate::mujoco::{load_model, MujocoError};
+use crate::task_id::{self, DmcId, TaskId};
 use egtqc_core::env::{Env, EnvError, EnvSpec, JointReadout, SimState, StepResult};
 use egtqc_core::rng::Rng;
 
-/// The task names [`make`] knows.
-pub const TASKS: &[&str] = &[
-    "hopper-stand",
-    "hopper-hop",
-    "walker-stand",
-    "walker-walk",
-    "walker-run",
-    "humanoid-stand",
-    "humanoid-walk",
-    "humanoid-run",
-];
+/// The task names [`make`] knows: the suite names of [`DmcId::ALL`] (the registry knows them
+/// as `dmc:<name>`, see [`crate::task_id`]).
+pub const TASKS: &[&str] = &DmcId::SUITE_NAMES;
 
 /// Errors of building a task.
 #[derive(Debug, Error)]
@@ -272,44 +265,39 @@ pub struct DmcTask {
     needs_reset: bool,
 }
 
-/// The suite task of a name (one of [`TASKS`]; a `dmc:` prefix is accepted) and the name
-/// without the prefix.
-fn suite_task(name: &str) -> Result<(&str, Box<dyn Task>), DmcError> {
-    let short = name.strip_prefix("dmc:").unwrap_or(name);
-    let task: Box<dyn Task> = match short {
-        "hopper-stand" => Box::new(hopper::Hopper::new(false)),
-        "hopper-hop" => Box::new(hopper::Hopper::new(true)),
-        "walker-stand" => Box::new(walker::PlanarWalker::new(0.0)),
-        "walker-walk" => Box::new(walker::PlanarWalker::new(walker::WALK_SPEED)),
-        "walker-run" => Box::new(walker::PlanarWalker::new(walker::RUN_SPEED)),
-        "humanoid-stand" => Box::new(humanoid::Humanoid::new(0.0)),
-        "humanoid-walk" => Box::new(humanoid::Humanoid::new(humanoid::WALK_SPEED)),
-        "humanoid-run" => Box::new(humanoid::Humanoid::new(humanoid::RUN_SPEED)),
-        _ => {
-            return Err(EnvError::UnknownTask {
-                name: name.to_string(),
-                known: TASKS.join(", "),
-            }
-            .into())
+/// The suite task of a name (one of [`TASKS`]; a `dmc:` prefix is accepted).
+///
+/// # Errors
+/// [`EnvError::UnknownTask`] listing [`TASKS`] (the suite names: this is the `dmc` module's
+/// own list, not the registry's) for other names.
+fn dmc_id(name: &str) -> Result<DmcId, DmcError> {
+    DmcId::from_name(name).ok_or_else(|| {
+        EnvError::UnknownTask {
+            name: name.to_string(),
+            known: TASKS.join(", "),
         }
-    };
-    Ok((short, task))
+        .into()
+    })
 }
 
-/// The model file (below the assets folder) of a suite task (one of [`TASKS`], with or without
-/// the `dmc:` prefix); `None` for other names. What [`crate::mujoco::scene`] loads.
-pub fn model_path(name: &str) -> Option<&'static str> {
-    suite_task(name).ok().map(|(_, task)| task.model_path())
-}
-
-/// `dmc:<task>`, the name the task registry knows a suite task by (given with or without the
-/// prefix).
-fn registry_name(name: &str) -> String {
-    if name.starts_with("dmc:") {
-        name.to_string()
-    } else {
-        format!("dmc:{name}")
+/// The logic of a suite task, as dm_control's `suite.load` picks it.
+fn suite_task(id: DmcId) -> Box<dyn Task> {
+    match id {
+        DmcId::HopperStand => Box::new(hopper::Hopper::new(false)),
+        DmcId::HopperHop => Box::new(hopper::Hopper::new(true)),
+        DmcId::WalkerStand => Box::new(walker::PlanarWalker::new(0.0)),
+        DmcId::WalkerWalk => Box::new(walker::PlanarWalker::new(walker::WALK_SPEED)),
+        DmcId::WalkerRun => Box::new(walker::PlanarWalker::new(walker::RUN_SPEED)),
+        DmcId::HumanoidStand => Box::new(humanoid::Humanoid::new(0.0)),
+        DmcId::HumanoidWalk => Box::new(humanoid::Humanoid::new(humanoid::WALK_SPEED)),
+        DmcId::HumanoidRun => Box::new(humanoid::Humanoid::new(humanoid::RUN_SPEED)),
     }
+}
+
+/// The model file (below the assets folder) of a suite task. What [`crate::mujoco::scene`]
+/// loads.
+pub fn model_path(id: DmcId) -> &'static str {
+    suite_task(id).model_path()
 }
 
 /// dm_control's `control.compute_n_steps`.
@@ -332,8 +320,7 @@ impl DmcTask {
     /// # Errors
     /// Unknown name, or the model does not load.
     pub fn new(name: &str) -> Result<Self, DmcError> {
-        let (short, task) = suite_task(name)?;
-        Self::with_task(short, task)
+        Self::build(dmc_id(name)?, &Dynamics::default())
     }
 
     /// [`DmcTask::new`] with the model half of `dynamics` applied after loading
@@ -344,28 +331,39 @@ impl DmcTask {
     /// # Errors
     /// Unknown name, or the model does not load.
     pub fn new_shifted(name: &str, dynamics: &Dynamics) -> Result<Self, DmcError> {
-        let (short, task) = suite_task(name)?;
+        Self::build(dmc_id(name)?, dynamics)
+    }
+
+    /// The task `id` with the model half of `dynamics` applied (see [`DmcTask::new_shifted`];
+    /// the identity is [`DmcTask::new`]'s task): what the registry builds.
+    ///
+    /// # Errors
+    /// The model does not load.
+    pub fn build(id: DmcId, dynamics: &Dynamics) -> Result<Self, DmcError> {
+        let task = suite_task(id);
         let shift = ModelShift::dmc(dynamics);
         let physics = if shift.is_identity() {
             Physics::load(task.model_path())?
         } else {
             Physics::load_shifted(task.model_path(), &shift)?
         };
-        Self::with_physics(short, task, physics)
+        Self::with_physics(TaskId::Dmc(id).to_string(), task, physics)
     }
 
-    /// Wraps a task.
+    /// Wraps a task, which reports itself as `dmc:<name>` (`name` given with or without the
+    /// prefix).
     ///
     /// # Errors
     /// The task's model does not load.
     pub fn with_task(name: &str, task: Box<dyn Task>) -> Result<Self, DmcError> {
         let physics = Physics::load(task.model_path())?;
-        Self::with_physics(name, task, physics)
+        Self::with_physics(task_id::dmc_registry_name(name), task, physics)
     }
 
-    /// Wraps a task around its loaded physics.
+    /// Wraps a task around its loaded physics; `name` is the registry's name of it, which
+    /// checkpoints record and nodes check `--task` against.
     fn with_physics(
-        name: &str,
+        name: String,
         mut task: Box<dyn Task>,
         mut physics: Physics,
     ) -> Result<Self, DmcError> {
@@ -390,8 +388,7 @@ impl DmcTask {
         let mut obs = Vec::new();
         task.observation(&physics, &mut obs);
         let spec = EnvSpec {
-            // The registry's name, which checkpoints record and nodes check `--task` against.
-            name: registry_name(name),
+            name,
             obs_dim: obs.len(),
             action_low,
             action_high,

@@ -37,19 +37,16 @@ use thiserror::Error;
 use crate::dynamics::{Dynamics, ModelShift};
 use crate::joints::read_joints;
 use crate::mujoco::{load_model, MjData, MjModel, MujocoError};
+use crate::task_id::FetchId;
 use egtqc_core::env::{
     Env, EnvError, EnvSpec, GoalEnv, GoalReward, GoalRewardKind, GoalRule, JointReadout, SimState,
     StepResult,
 };
 use egtqc_core::rng::Rng;
 
-/// Registry names of the Fetch tasks [`make`] builds.
-pub const TASKS: &[&str] = &[
-    "fetch:reach",
-    "fetch:push",
-    "fetch:pick-and-place",
-    "fetch:slide",
-];
+/// Registry names of the Fetch tasks [`make`] builds (those of [`FetchId::ALL`], see
+/// [`crate::task_id`]).
+pub const TASKS: &[&str] = &FetchId::REGISTRY_NAMES;
 
 /// Size of achieved and desired goals (a Cartesian position).
 pub const GOAL_DIM: usize = 3;
@@ -117,7 +114,7 @@ pub struct StateError {
 /// The constructor arguments of one task (`reach.py`, `push.py`, ...).
 #[derive(Debug)]
 struct TaskConfig {
-    name: &'static str,
+    id: FetchId,
     xml: &'static str,
     has_object: bool,
     block_gripper: bool,
@@ -132,7 +129,7 @@ struct TaskConfig {
 const OBJECT_QPOS: &[f64] = &[1.25, 0.53, 0.4, 1.0, 0.0, 0.0, 0.0];
 
 const REACH: TaskConfig = TaskConfig {
-    name: "fetch:reach",
+    id: FetchId::Reach,
     xml: "gymnasium_robotics/envs/assets/fetch/reach.xml",
     has_object: false,
     block_gripper: true,
@@ -149,7 +146,7 @@ const REACH: TaskConfig = TaskConfig {
 };
 
 const PUSH: TaskConfig = TaskConfig {
-    name: "fetch:push",
+    id: FetchId::Push,
     xml: "gymnasium_robotics/envs/assets/fetch/push.xml",
     has_object: true,
     block_gripper: true,
@@ -167,7 +164,7 @@ const PUSH: TaskConfig = TaskConfig {
 };
 
 const PICK_AND_PLACE: TaskConfig = TaskConfig {
-    name: "fetch:pick-and-place",
+    id: FetchId::PickAndPlace,
     xml: "gymnasium_robotics/envs/assets/fetch/pick_and_place.xml",
     has_object: true,
     block_gripper: false,
@@ -185,7 +182,7 @@ const PICK_AND_PLACE: TaskConfig = TaskConfig {
 };
 
 const SLIDE: TaskConfig = TaskConfig {
-    name: "fetch:slide",
+    id: FetchId::Slide,
     xml: "gymnasium_robotics/envs/assets/fetch/slide.xml",
     has_object: true,
     block_gripper: true,
@@ -202,20 +199,33 @@ const SLIDE: TaskConfig = TaskConfig {
     ],
 };
 
-fn config(name: &str) -> Option<&'static TaskConfig> {
-    match name {
-        "fetch:reach" | "FetchReach-v4" => Some(&REACH),
-        "fetch:push" | "FetchPush-v4" => Some(&PUSH),
-        "fetch:pick-and-place" | "FetchPickAndPlace-v4" => Some(&PICK_AND_PLACE),
-        "fetch:slide" | "FetchSlide-v4" => Some(&SLIDE),
-        _ => None,
+fn config(id: FetchId) -> &'static TaskConfig {
+    match id {
+        FetchId::Reach => &REACH,
+        FetchId::Push => &PUSH,
+        FetchId::PickAndPlace => &PICK_AND_PLACE,
+        FetchId::Slide => &SLIDE,
     }
 }
 
-/// The model file (below the assets folder) of a Fetch task by name; `None` for other names.
-/// What [`crate::mujoco::scene`] loads.
-pub fn model_path(name: &str) -> Option<&'static str> {
-    config(name).map(|cfg| cfg.xml)
+/// The task of a name the constructors take (`fetch:reach` or `FetchReach-v4`, and so on).
+///
+/// # Errors
+/// [`EnvError::UnknownTask`] listing [`TASKS`] for other names.
+fn fetch_id(name: &str) -> Result<FetchId, FetchError> {
+    FetchId::from_name(name).ok_or_else(|| {
+        EnvError::UnknownTask {
+            name: name.to_string(),
+            known: TASKS.join(", "),
+        }
+        .into()
+    })
+}
+
+/// The model file (below the assets folder) of a Fetch task. What [`crate::mujoco::scene`]
+/// loads.
+pub fn model_path(id: FetchId) -> &'static str {
+    config(id).xml
 }
 
 /// Builds a Fetch task by name (`fetch:reach` or `FetchReach-v4`, and so on).
@@ -224,11 +234,7 @@ pub fn model_path(name: &str) -> Option<&'static str> {
 /// [`FetchError::Env`] with [`EnvError::UnknownTask`] for other names; [`FetchError::Mujoco`]
 /// when the model cannot be loaded.
 pub fn make(name: &str) -> Result<FetchTask, FetchError> {
-    let cfg = config(name).ok_or_else(|| EnvError::UnknownTask {
-        name: name.to_string(),
-        known: TASKS.join(", "),
-    })?;
-    FetchTask::new(cfg, &Dynamics::default())
+    build(fetch_id(name)?, &Dynamics::default())
 }
 
 /// [`make`] with the Fetch part of `dynamics`: `mass` and `friction` scale the model after
@@ -240,11 +246,17 @@ pub fn make(name: &str) -> Result<FetchTask, FetchError> {
 /// # Errors
 /// As [`make`].
 pub fn make_shifted(name: &str, dynamics: &Dynamics) -> Result<FetchTask, FetchError> {
-    let cfg = config(name).ok_or_else(|| EnvError::UnknownTask {
-        name: name.to_string(),
-        known: TASKS.join(", "),
-    })?;
-    FetchTask::new(cfg, dynamics)
+    build(fetch_id(name)?, dynamics)
+}
+
+/// The task `id` with the Fetch part of `dynamics` (see [`make_shifted`]; the identity is
+/// [`make`]'s task): what the registry builds.
+///
+/// # Errors
+/// [`FetchError::Mujoco`] when the model cannot be loaded, [`FetchError::MissingName`] when
+/// it lacks what the task needs.
+pub fn build(id: FetchId, dynamics: &Dynamics) -> Result<FetchTask, FetchError> {
+    FetchTask::new(config(id), dynamics)
 }
 
 /// The sparse Fetch reward: −1 when `‖achieved − desired‖ > 0.05`, else 0 ([`GOAL_RULE`], the
@@ -335,7 +347,7 @@ pub struct FetchTask {
 impl std::fmt::Debug for FetchTask {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("FetchTask")
-            .field("name", &self.cfg.name)
+            .field("name", &self.cfg.id.registry_name())
             .field("steps", &self.steps)
             .field("goal", &self.goal)
             .finish_non_exhaustive()
@@ -409,7 +421,7 @@ impl FetchTask {
 
         let obs_dim = if cfg.has_object { 25 } else { 10 };
         let spec = EnvSpec {
-            name: cfg.name.to_string(),
+            name: cfg.id.registry_name().to_string(),
             obs_dim,
             action_low: vec![-1.0; ACT_DIM],
             action_high: vec![1.0; ACT_DIM],
@@ -528,7 +540,7 @@ impl FetchTask {
 
     /// The registry name (`fetch:reach`, ...).
     pub fn name(&self) -> &'static str {
-        self.cfg.name
+        self.cfg.id.registry_name()
     }
 
     /// Seconds per step: `n_substeps · timestep` (0.04).

@@ -20,6 +20,7 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use thiserror::Error;
 
 use super::{load_model, MujocoError};
+use crate::task_id::{FetchId, TaskId};
 use crate::{dmc, fetch};
 use egtqc_core::env::SimState;
 
@@ -169,15 +170,16 @@ impl std::fmt::Debug for Scene {
 const DEFAULT_RGBA: [f32; 4] = [0.5, 0.5, 0.5, 1.0];
 
 impl Scene {
-    /// The scene of a registry task (`dmc:walker-walk`, `fetch:reach`, ...), or `None` for a
-    /// task without a MuJoCo model (Pendulum) or an unknown name.
+    /// The scene of a registry task (`dmc:walker-walk`, `fetch:reach`, ...) or of a Fetch
+    /// task's Gymnasium id (`FetchReach-v4`, which the `fetch` module also builds), or `None`
+    /// for a task without a MuJoCo model (Pendulum) or an unknown name.
     ///
     /// # Errors
     /// [`SceneError::Mujoco`] when the model does not load.
     pub fn for_task(name: &str) -> Result<Option<Self>, SceneError> {
-        let path = match name.strip_prefix("dmc:") {
-            Some(_) => dmc::model_path(name),
-            None => fetch::model_path(name),
+        let path = match TaskId::parse(name) {
+            Ok(TaskId::Dmc(id)) => Some(dmc::model_path(id)),
+            _ => FetchId::from_name(name).map(fetch::model_path),
         };
         match path {
             Some(path) => Ok(Some(Self::load(path)?)),
@@ -506,6 +508,12 @@ mod tests {
         );
         assert!(Scene::for_task("pendulum").unwrap().is_none());
         assert!(Scene::for_task("dmc:walker-fly").unwrap().is_none());
+        // The spellings it took before TaskId: a DMC task needs its prefix, while Fetch's
+        // Gymnasium ids name their models.
+        assert!(Scene::for_task("walker-walk").unwrap().is_none());
+        let gym = Scene::for_task("FetchReach-v4").unwrap().unwrap();
+        let reach = Scene::for_task("fetch:reach").unwrap().unwrap();
+        assert_eq!(gym.bodies().len(), reach.bodies().len());
     }
 
     #[test]
