@@ -9,6 +9,7 @@ mod checkpoint;
 mod demo;
 mod env;
 mod eval;
+mod export;
 mod fault;
 mod plot;
 mod progress;
@@ -65,6 +66,9 @@ enum Command {
     /// DDS Security: SROS2-layout keystores and enclaves (feature `security`).
     #[command(subcommand)]
     Security(security::SecurityCommand),
+    /// A checkpoint's policy for other runtimes (ONNX).
+    #[command(subcommand)]
+    Export(export::ExportCommand),
 }
 
 /// Lets a closed stdout end the process quietly, as it ends any Unix tool (`egtqc … | head`):
@@ -105,5 +109,6 @@ fn main() -> Result<()> {
         Command::Sweep(args) => sweep::run(args),
         Command::Report(args) => report::run(args),
         Command::Security(cmd) => security::run(cmd),
+        Command::Export(cmd) => export::run(cmd),
     }
 }

@@ -184,6 +184,10 @@ pub fn run(parts: impl Into<Parts>) -> Result<()> {
         util::header("provision: rliable venv (the reference of `egtqc report`'s statistics)");
         let python = ensure_rliable_venv()?;
         println!("python: {}", util::rel(&python));
+
+        util::header("provision: onnx venv (onnx + onnxruntime, the peer of `egtqc export onnx`)");
+        let python = ensure_onnx_venv()?;
+        println!("python: {}", util::rel(&python));
     }
 
     if parts >= Parts::Bench {
@@ -742,6 +746,17 @@ pub fn ensure_rliable_venv() -> Result<PathBuf> {
         .join("requirements.txt");
     let requirements = util::read_to_string(&req_path)?;
     ensure_venv(&cache_dir().join("venvs").join("rliable"), &requirements)
+}
+
+/// Creates `.cache/venvs/onnx` with `tools/onnx_check/requirements.txt`: onnx 1.24.0 and
+/// onnxruntime 1.32.0, which `onnx/tests/onnxruntime.rs` runs exported policies in.
+pub fn ensure_onnx_venv() -> Result<PathBuf> {
+    let req_path = util::root()
+        .join("tools")
+        .join("onnx_check")
+        .join("requirements.txt");
+    let requirements = util::read_to_string(&req_path)?;
+    ensure_venv(&cache_dir().join("venvs").join("onnx"), &requirements)
 }
 
 /// Creates `.cache/venvs/bag` with `tools/bag_check/requirements.txt`: the Python bag readers
