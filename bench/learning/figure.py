@@ -102,7 +102,8 @@ def interval(xs):
         return (m, math.nan, math.nan)
     sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (n - 1))
     h = T95.get(n - 1, 1.96) * sd / math.sqrt(n)
-    return (m, m - h, m + h)
+    # Success rates and their means live in [0, 1]; so does the interval.
+    return (m, max(m - h, 0.0), min(m + h, 1.0))
 
 
 def summarise(data, folder):

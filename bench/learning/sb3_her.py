@@ -34,8 +34,6 @@ import sys
 import time
 
 import gymnasium as gym
-import gymnasium_robotics
-import mujoco
 import numpy as np
 import torch as th
 from sb3_contrib import TQC
@@ -43,29 +41,10 @@ from sb3_contrib.common.wrappers import TimeFeatureWrapper
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from gymnasium_robotics.utils import mujoco_utils
 
-
-class _JointTypes:
-    """mujoco 3.17's `mjtJoint` members as plain ints: gymnasium-robotics 1.4.2 tests
-    `joint_type in (mjJNT_HINGE, mjJNT_SLIDE)`, which the enum objects fail against the
-    `numpy.int32` of `model.jnt_type` (tools/parity/fetch/reference.py has the whole story)."""
-
-    mjJNT_FREE = int(mujoco.mjtJoint.mjJNT_FREE)
-    mjJNT_BALL = int(mujoco.mjtJoint.mjJNT_BALL)
-    mjJNT_SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
-    mjJNT_HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
-
-
-class _MujocoProxy:
-    mjtJoint = _JointTypes
-
-    def __getattr__(self, name):
-        return getattr(mujoco, name)
-
-
-mujoco_utils.mujoco = _MujocoProxy()
-gym.register_envs(gymnasium_robotics)
+# Gymnasium-Robotics 1.4.2 on MuJoCo 3.17 needs one workaround (the parity reference's).
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tools", "parity", "fetch"))
+import mujoco317  # noqa: E402,F401  (patches gymnasium-robotics, registers the tasks)
 
 
 class ObservationAndGoal(BaseFeaturesExtractor):

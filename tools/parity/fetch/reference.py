@@ -12,43 +12,20 @@ is_success. Floats are written with Python's repr (round-trip exact).
 By hand, in the venv `cargo xtask provision` creates from `tools/parity/requirements.txt`:
     .cache/venvs/parity/bin/python tools/parity/fetch/reference.py --out DIR [TASK ...]
 
-Workaround for mujoco 3.17: the bindings' `mjtJoint` members are now enum objects whose
-`__eq__` does not accept the `numpy.int32` in `model.jnt_type`, so
-`joint_type in (mjtJoint.mjJNT_HINGE, mjtJoint.mjJNT_SLIDE)` (tuple membership compares
-`member == value`) is False and `mujoco_utils.set_joint_qpos` fails its assertion while
-`_env_setup` sets the initial slide joints. (`value == member`, with numpy on the left, still
-works.) We hand `mujoco_utils` a proxy of the `mujoco` module whose `mjtJoint` holds plain
-ints; everything else is delegated unchanged, so the simulation is untouched.
+The MuJoCo 3.17 workaround Gymnasium-Robotics 1.4.2 needs is in `mujoco317.py` beside this
+file (imported first).
 """
 
 import argparse
 import json
 import os
 
-import mujoco
 import numpy as np
 
+import mujoco317  # noqa: F401  (patches gymnasium-robotics, registers the tasks)
 import gymnasium as gym
 import gymnasium_robotics
-from gymnasium_robotics.utils import mujoco_utils
-
-
-class _JointTypes:
-    mjJNT_FREE = int(mujoco.mjtJoint.mjJNT_FREE)
-    mjJNT_BALL = int(mujoco.mjtJoint.mjJNT_BALL)
-    mjJNT_SLIDE = int(mujoco.mjtJoint.mjJNT_SLIDE)
-    mjJNT_HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
-
-
-class _MujocoProxy:
-    mjtJoint = _JointTypes
-
-    def __getattr__(self, name):
-        return getattr(mujoco, name)
-
-
-mujoco_utils.mujoco = _MujocoProxy()
-gym.register_envs(gymnasium_robotics)
+import mujoco
 
 TASKS = {
     "reach": ("FetchReach-v4", 11),
