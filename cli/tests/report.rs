@@ -16,10 +16,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use egtqc_analysis::results::{self, ResultRow};
+use egtqc_core::metrics::{EvalRecord, Record};
+use egtqc_core::trainer::TrainSummary;
 use serde_json::{json, Value};
 
 mod common;
-use common::egtqc;
+use common::{egtqc, text};
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -101,17 +104,26 @@ fn variants() -> Vec<Variant> {
     ]
 }
 
-/// results.csv of the variants: one evaluation per run at step 1000.
-fn results_csv(variants: &[Variant]) -> String {
-    let mut csv = String::from("task,algo,gamma,seed,step,score,variant\n");
+/// results.csv of the variants: one evaluation per run at step 1000, written with the rows
+/// the report reads.
+fn results_csv(variants: &[Variant]) -> Vec<u8> {
+    let mut rows = Vec::new();
     for v in variants {
         for (seed, run) in v.returns.iter().enumerate() {
-            for (task, r) in TASKS.iter().zip(run) {
-                csv += &format!("{task},{},,{seed},1000,{r},{}\n", v.algo, v.name);
+            for (task, &score) in TASKS.iter().zip(run) {
+                rows.push(ResultRow {
+                    task: task.to_string(),
+                    algo: v.algo.into(),
+                    gamma: None,
+                    seed: seed as u64,
+                    step: 1000,
+                    score,
+                    variant: Some(v.name.into()),
+                });
             }
         }
     }
-    csv
+    results::to_bytes(&rows)
 }
 
 /// The rliable interpreter, or None (with a message) where the venv is absent outside CI.
@@ -352,5 +364,126 @@ fn report_writes_tables_figures_and_json_from_a_results_csv() {
         dir.join("bad").to_str().unwrap(),
     ]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("needs the columns"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bad.csv") && err.contains("no column algo, gamma, step"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_quoted_field_is_read_and_written_back_quoted() {
+    let dir = scratch("quoted");
+    let csv = dir.join("results.csv");
+    std::fs::write(
+        &csv,
+        "task,algo,gamma,seed,step,score,variant\n\
+         dmc:walker-walk,eg-tqc,,0,1000,500,\"eg-tqc, lr 3e-4\"\n\
+         dmc:walker-walk,tqc,0.99,0,1000,400,\"say \"\"γ\"\"\"\n",
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let a = report_json(&[&csv], &out, &[]);
+    let variants: Vec<&str> = a["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["variant"].as_str().unwrap())
+        .collect();
+    assert_eq!(variants, ["eg-tqc, lr 3e-4", "say \"γ\""]);
+    // Written back quoted, so the report reads its own results.csv to the same runs.
+    let written = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert!(written.ends_with(",400,\"say \"\"γ\"\"\"\n"), "{written}");
+    let b = report_json(&[&out.join("results.csv")], &dir.join("again"), &[]);
+    assert_eq!(a["runs"], b["runs"]);
+}
+
+/// A pendulum TQC run's summary, as the trainer writes it.
+fn summary() -> Value {
+    serde_json::to_value(TrainSummary {
+        task: "pendulum".into(),
+        algo: "tqc".into(),
+        seed: 4,
+        steps: 2000,
+        updates: 1900,
+        wall_s: 1.5,
+        final_eval_mean_return: -300.0,
+        final_success_rate: None,
+        best_eval_mean_return: -300.0,
+        final_gamma: 0.98,
+        prefilled: None,
+        final_alpha: 0.1,
+    })
+    .unwrap()
+}
+
+/// A run folder outside a sweep, with neither run.toml nor a checkpoint (so the summary says
+/// what the run was): two evaluations in metrics.jsonl and `summary` as summary.json.
+fn run_folder(dir: &Path, summary: &str) {
+    std::fs::create_dir_all(dir).unwrap();
+    let metrics: String = [(1000, -900.0), (2000, -300.0)]
+        .map(|(step, mean_return)| {
+            let eval = Record::Eval(EvalRecord {
+                step,
+                mean_return,
+                episodes: 1,
+                gamma: 0.98,
+                ..EvalRecord::default()
+            });
+            serde_json::to_string(&eval).unwrap() + "\n"
+        })
+        .concat();
+    std::fs::write(dir.join("metrics.jsonl"), metrics).unwrap();
+    std::fs::write(dir.join("summary.json"), summary).unwrap();
+}
+
+#[test]
+fn run_summaries_are_read_as_the_trainers_type() {
+    let dir = scratch("summary");
+    let good = dir.join("good");
+    run_folder(&good, &serde_json::to_string_pretty(&summary()).unwrap());
+    // A summary cut short is a run caught writing it: left out, not an error.
+    let torn = dir.join("torn");
+    let text_of_good = serde_json::to_string_pretty(&summary()).unwrap();
+    run_folder(&torn, &text_of_good[..text_of_good.len() / 2]);
+    let a = report_json(&[&good, &torn], &dir.join("out"), &[]);
+    let run = &a["runs"][0];
+    assert_eq!(
+        (&run["task"], &run["variant"], &run["seed"]),
+        (&json!("pendulum"), &json!("tqc-0.98"), &json!(4))
+    );
+    // (−900 + 1500) / 1500 and (−300 + 1500) / 1500, averaged.
+    assert!(
+        (run["score"].as_f64().unwrap() - 0.6).abs() < 1e-12,
+        "{run}"
+    );
+    assert_eq!(
+        a["left_out"],
+        json!([{"run": torn.display().to_string(), "why": "not finished (summary.json is incomplete)"}])
+    );
+
+    for (case, key) in [("missing", "steps"), ("renamed", "final_gamma")] {
+        let mut s = summary();
+        let fields = s.as_object_mut().unwrap();
+        let value = fields.remove(key).unwrap();
+        if case == "renamed" {
+            fields.insert("gamma_final".into(), value);
+        }
+        let run = dir.join(case);
+        run_folder(&run, &s.to_string());
+        let out = dir.join(format!("{case}-out"));
+        let o = egtqc(&[
+            "report",
+            run.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(!o.status.success(), "{case}");
+        let err = text(&o.stderr);
+        let file = run.join("summary.json").display().to_string();
+        assert!(
+            err.contains(&file) && err.contains(&format!("missing field `{key}`")),
+            "{case}: {err}"
+        );
+    }
 }
