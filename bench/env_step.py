@@ -12,6 +12,8 @@ bounds; the episode is reset on `time_step.last()` (dm_control) or on terminated
 
 `--json` prints exactly one JSON object on stdout:
     {"impl": "dm_control"|"gymnasium-robotics", "task": ..., "steps": ..., "steps_per_s": ...}
+`steps_per_s` is null if the timer measured no time: JSON has no Infinity, and `cargo xtask
+bench` reads this with serde_json (null shows as n/a).
 """
 
 import argparse
@@ -114,13 +116,15 @@ def main():
         "impl": impl,
         "task": args.task,
         "steps": args.steps,
-        "steps_per_s": args.steps / timed if timed > 0 else float("inf"),
+        "steps_per_s": args.steps / timed if timed > 0 else None,
         "resets": resets,
     }
     if args.json:
-        print(json.dumps(out))
+        # allow_nan=False: a NaN or infinity must fail here, not print a token that is not JSON.
+        print(json.dumps(out, allow_nan=False))
     else:
-        print(f"{impl} {args.task}: {out['steps_per_s']:.0f} env steps/s over {args.steps} steps ({resets} resets)")
+        rate = "n/a" if out["steps_per_s"] is None else f"{out['steps_per_s']:.0f}"
+        print(f"{impl} {args.task}: {rate} env steps/s over {args.steps} steps ({resets} resets)")
     sys.stdout.flush()
 
 

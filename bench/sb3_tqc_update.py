@@ -127,7 +127,9 @@ def main(argv=None):
     }
     logdir.cleanup()
     if args.json:
-        print(json.dumps(result))
+        # allow_nan=False: a NaN or infinity must fail here, not print a token that is not
+        # JSON (`cargo xtask bench` reads this with serde_json).
+        print(json.dumps(result, allow_nan=False))
     else:
         print(f"sb3-contrib {result['sb3_contrib']} (torch {result['torch']}): TQC.train, "
               f"critics={args.critics} threads={args.threads} batch={BATCH}: "

@@ -164,7 +164,9 @@ def main(argv=None):
     }
     logdir.cleanup()
     if args.json:
-        print(json.dumps(result))
+        # allow_nan=False: a NaN or infinity must fail here, not print a token that is not
+        # JSON (`cargo xtask bench` reads this with serde_json).
+        print(json.dumps(result, allow_nan=False))
     else:
         print(f"sbx {result['sbx']} (jax {result['jax']}): TQC.train, critics={args.critics} "
               f"threads={args.threads} batch={BATCH}: {args.updates} updates in {elapsed:.2f} s "

@@ -72,7 +72,9 @@ def main(argv=None):
         result[f"sgemm_peak_gflops_{t}t"] = max(per.values())
     result["gflops"] = table
     if args.json:
-        print(json.dumps(result))
+        # allow_nan=False: a NaN or infinity must fail here, not print a token that is not
+        # JSON (`cargo xtask bench` reads this with serde_json).
+        print(json.dumps(result, allow_nan=False))
     else:
         for t, per in table.items():
             sizes = ", ".join(f"{m}: {g:.1f}" for m, g in per.items())

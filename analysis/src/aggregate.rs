@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use egtqc_core::metrics::Record;
+use egtqc_core::trainer::Provenance;
 use serde::Serialize;
 use thiserror::Error;
 
@@ -68,6 +69,9 @@ pub struct RawRun {
     pub evals: Vec<(u64, f64)>,
     /// Evaluations record a success rate (the run is a goal task's).
     pub success: bool,
+    /// Where the run was trained (its summary's, or its results.csv rows'); `None` for runs
+    /// recorded before it was.
+    pub provenance: Option<Provenance>,
 }
 
 impl RawRun {
@@ -126,8 +130,8 @@ pub fn evaluations(records: impl IntoIterator<Item = Record>) -> (Vec<(u64, f64)
 }
 
 /// The runs of a results.csv's rows, sorted by (task, variant, seed). A row without a variant
-/// gets [`default_variant`]; a run's algorithm and γ are its first row's; of rows repeating a
-/// step the first counts.
+/// gets [`default_variant`]; a run's algorithm, γ and provenance are its first row's; of rows
+/// repeating a step the first counts.
 pub fn runs_from_rows(rows: impl IntoIterator<Item = ResultRow>) -> Vec<RawRun> {
     let mut runs: BTreeMap<(String, String, u64), RawRun> = BTreeMap::new();
     for row in rows {
@@ -145,6 +149,7 @@ pub fn runs_from_rows(rows: impl IntoIterator<Item = ResultRow>) -> Vec<RawRun> 
                 seed: row.seed,
                 evals: Vec::new(),
                 success: false,
+                provenance: row.provenance,
             });
         run.evals.push((row.step, row.score));
     }
@@ -169,6 +174,7 @@ pub fn rows_of(runs: &[RawRun]) -> Vec<ResultRow> {
                 step,
                 score,
                 variant: Some(r.variant.clone()),
+                provenance: r.provenance.clone(),
             })
         })
         .collect()
@@ -176,8 +182,8 @@ pub fn rows_of(runs: &[RawRun]) -> Vec<ResultRow> {
 
 /// `runs` sorted by (task, variant, seed), each once: a run given twice with the same
 /// evaluations (in a results.csv and as its folder, when new runs are merged into a committed
-/// CSV) counts once, not as two seeds; two different runs under one name are an error rather
-/// than a silent pick.
+/// CSV) counts once, not as two seeds, with the first provenance either of them records; two
+/// different runs under one name are an error rather than a silent pick.
 ///
 /// # Errors
 /// [`AggregateError::Conflict`].
@@ -185,7 +191,7 @@ pub fn merge_duplicates(mut runs: Vec<RawRun>) -> Result<Vec<RawRun>, AggregateE
     runs.sort_by(|a, b| (&a.task, &a.variant, a.seed).cmp(&(&b.task, &b.variant, b.seed)));
     let mut out: Vec<RawRun> = Vec::with_capacity(runs.len());
     for run in runs {
-        if let Some(last) = out.last() {
+        if let Some(last) = out.last_mut() {
             if (&last.task, &last.variant, last.seed) == (&run.task, &run.variant, run.seed) {
                 if last.evals != run.evals {
                     return Err(AggregateError::Conflict {
@@ -196,12 +202,26 @@ pub fn merge_duplicates(mut runs: Vec<RawRun>) -> Result<Vec<RawRun>, AggregateE
                         seed: run.seed,
                     });
                 }
+                if last.provenance.is_none() {
+                    last.provenance = run.provenance;
+                }
                 continue;
             }
         }
         out.push(run);
     }
     Ok(out)
+}
+
+/// The runs of one CPU class: the micro-kernel class and CPU model that trained them.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CpuClass {
+    /// [`Provenance::kernels`].
+    pub kernels: String,
+    /// [`Provenance::cpu`].
+    pub cpu: String,
+    /// Runs of the report from it.
+    pub runs: usize,
 }
 
 /// The report's settings, as `--json` echoes them.
@@ -288,6 +308,62 @@ impl Report {
     /// results.csv's rows: every evaluation of the runs used.
     pub fn rows(&self) -> Vec<ResultRow> {
         rows_of(&self.runs)
+    }
+
+    /// The CPU classes of the runs used, by (kernels, CPU model), with their run counts, and
+    /// how many runs record none.
+    pub fn cpu_classes(&self) -> (Vec<CpuClass>, usize) {
+        let mut classes: BTreeMap<(&str, &str), usize> = BTreeMap::new();
+        let mut unrecorded = 0;
+        for run in &self.runs {
+            match &run.provenance {
+                Some(p) => *classes.entry((&p.kernels, &p.cpu)).or_default() += 1,
+                None => unrecorded += 1,
+            }
+        }
+        let classes = classes
+            .into_iter()
+            .map(|((kernels, cpu), runs)| CpuClass {
+                kernels: kernels.into(),
+                cpu: cpu.into(),
+                runs,
+            })
+            .collect();
+        (classes, unrecorded)
+    }
+
+    /// When the runs record more than one kernel class or CPU model: which class trained how
+    /// many runs, and that such runs are not bit-comparable while the statistics pool them
+    /// (report.md says it; the CLI warns). `None` for one class, or none recorded: a report of
+    /// older runs reads as before.
+    pub fn mixed_cpu_classes(&self) -> Option<String> {
+        let (classes, unrecorded) = self.cpu_classes();
+        if classes.len() < 2 {
+            return None;
+        }
+        let runs = |n: usize| {
+            if n == 1 {
+                "1 run".to_string()
+            } else {
+                format!("{n} runs")
+            }
+        };
+        let listed: Vec<String> = classes
+            .iter()
+            .map(|c| format!("{} on {} ({})", runs(c.runs), c.kernels, c.cpu))
+            .collect();
+        let unrecorded = match unrecorded {
+            0 => String::new(),
+            n => format!("; {} without a record of their CPU", runs(n)),
+        };
+        Some(format!(
+            "the runs come from {} CPU classes: {}{unrecorded}. Runs of different classes are \
+             not bit-comparable (another kernel class sums in another order, another CPU model \
+             may block the products differently), so each repeats only on its own; the \
+             statistics still pool them.",
+            classes.len(),
+            listed.join(", "),
+        ))
     }
 
     /// The `--json` object.
@@ -377,6 +453,9 @@ impl Report {
             s.reps,
             s.seed
         );
+        if let Some(mixed) = self.mixed_cpu_classes() {
+            let _ = writeln!(md, "**Mixed CPU classes:** {mixed}\n");
+        }
         md += "## Aggregates over all tasks\n\n";
         md += &self.tables();
         md += "\n## Per task (normalised score, mean ± std over seeds)\n\n| task | normalisation | variant | runs | score |\n|---|---|---|---|---|\n";
@@ -548,6 +627,7 @@ mod tests {
             seed,
             evals: vec![(10_000, 30.5), (20_000, score)],
             success: false,
+            provenance: None,
         }
     }
 
@@ -557,6 +637,69 @@ mod tests {
         assert_eq!(merged, [run(0, 27.5), run(1, 40.0)]);
         let e = merge_duplicates(vec![run(0, 27.5), run(0, 28.0)]).unwrap_err();
         assert!(e.to_string().contains("seed 0 is given twice"), "{e}");
+    }
+
+    fn provenance(kernels: &str, cpu: &str) -> Provenance {
+        Provenance {
+            cpu: cpu.into(),
+            kernels: kernels.into(),
+            threads: 1,
+            commit: "a9caf74d0e1f".into(),
+            run_file_hash: "85944171f73967e8".into(),
+        }
+    }
+
+    #[test]
+    fn a_twin_with_a_provenance_lends_it_to_one_without() {
+        let recorded = RawRun {
+            provenance: Some(provenance("x86-64-v3 (AVX2, FMA)", "AMD EPYC")),
+            ..run(0, 27.5)
+        };
+        let merged = merge_duplicates(vec![run(0, 27.5), recorded.clone()]).unwrap();
+        assert_eq!(merged, [recorded]);
+    }
+
+    #[test]
+    fn mixed_cpu_classes_are_named_with_their_runs() {
+        let settings = ReportSettings {
+            last: 1,
+            reps: 10,
+            seed: 0,
+            confidence: 0.95,
+        };
+        let v3 = Some(provenance("x86-64-v3 (AVX2, FMA)", "AMD EPYC"));
+        let v4 = Some(provenance("x86-64-v4 (AVX-512)", "Intel Xeon"));
+        let with = |seed, provenance: &Option<Provenance>| RawRun {
+            provenance: provenance.clone(),
+            ..run(seed, 30.0 + seed as f64)
+        };
+        let one_class = vec![with(0, &v3), with(1, &v3), with(2, &None)];
+        let report = Report::new(one_class, Vec::new(), settings).unwrap();
+        assert_eq!(report.mixed_cpu_classes(), None);
+        assert!(!report.markdown().contains("Mixed CPU classes"));
+
+        let mixed = vec![with(0, &v3), with(1, &v4), with(2, &v3), with(3, &None)];
+        let report = Report::new(mixed, Vec::new(), settings).unwrap();
+        let (classes, unrecorded) = report.cpu_classes();
+        assert_eq!(
+            (
+                classes.iter().map(|c| c.runs).collect::<Vec<_>>(),
+                unrecorded
+            ),
+            (vec![2, 1], 1)
+        );
+        let line = report.mixed_cpu_classes().unwrap();
+        assert!(
+            line.starts_with(
+                "the runs come from 2 CPU classes: 2 runs on x86-64-v3 (AVX2, FMA) (AMD EPYC), \
+                 1 run on x86-64-v4 (AVX-512) (Intel Xeon); 1 run without a record of their CPU. \
+                 Runs of different classes are not bit-comparable"
+            ),
+            "{line}"
+        );
+        assert!(report
+            .markdown()
+            .contains(&format!("**Mixed CPU classes:** {line}\n")));
     }
 
     #[test]
@@ -584,6 +727,7 @@ mod tests {
             step,
             score,
             variant: variant.map(str::to_string),
+            provenance: None,
         };
         let runs = runs_from_rows([
             row(None, Some(0.98), 2000, -300.0),

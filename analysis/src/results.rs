@@ -1,52 +1,159 @@
 //! `results.csv`: one row per evaluation of a run, the file `egtqc report` reads (a study's
 //! committed results, `docs/study/results.csv`) and writes (`<out>/results.csv`, so a report
-//! can be redone from it).
+//! can be redone from it), and that `egtqc sweep` appends each finished run to.
 //!
 //! Reader and writer share [`ResultRow`], so the two cannot drift apart, and both go through
 //! the `csv` crate: quoted fields (a task name with a comma) read back as written, and a
 //! header without a needed column is an error naming it rather than rows of empty fields.
 //!
+//! After `variant` come the provenance columns `cpu, kernels, threads, commit,
+//! run_file_hash` (the trainer's [`Provenance`]: a run repeats bit for bit only on the same
+//! kernel class with the same thread count). They are written only when at least one row has
+//! a provenance, so a table of older runs (the committed study files) is written exactly as
+//! before they existed; read, they may be absent or empty (older files), but a row has either
+//! all five or none.
+//!
 //! The written bytes are those of the hand-rolled writer this replaced, so committed files
 //! regenerate unchanged: numbers in Rust's `Display` form (shortest round-trip, `1000` not
-//! `1000.0`), an empty `gamma` for EG-TQC, `\n` line ends, fields quoted only when they hold
-//! a comma, a quote or a line break.
+//! `1000.0`, so that a score reads back bit for bit), an empty `gamma` for EG-TQC, `\n` line
+//! ends, fields quoted only when they hold a comma, a quote or a line break.
 
 use std::io::{Read, Write};
 
-use serde::{Deserialize, Serialize, Serializer};
+use egtqc_core::trainer::Provenance;
+use serde::Deserialize;
 use thiserror::Error;
 
 /// One evaluation of one run: a row of `results.csv`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ResultRow {
     /// Task registry name.
     pub task: String,
     /// `eg-tqc` or `tqc` (or another learner's name).
     pub algo: String,
     /// The fixed discount of a TQC run; empty for EG-TQC (γ_H is learned).
-    #[serde(serialize_with = "display_opt")]
     pub gamma: Option<f64>,
     /// Run seed.
     pub seed: u64,
     /// Environment step of the evaluation.
     pub step: u64,
     /// Raw evaluation score: the success rate for goal tasks, else the mean return.
-    #[serde(serialize_with = "display")]
     pub score: f64,
     /// The variant's name in its sweep. Optional when reading (older files lack the column,
     /// and an empty field means the same): the reader of runs names it from `algo` and
     /// `gamma` then; always written.
-    #[serde(default)]
     pub variant: Option<String>,
+    /// Where the run was trained (the columns [`ResultRow::PROVENANCE`]); `None` for runs
+    /// recorded before it was.
+    pub provenance: Option<Provenance>,
 }
 
 impl ResultRow {
-    /// The header, in the order of the fields (a test checks it against serde's).
+    /// The header of a table without provenance, in the order of the fields.
     pub const COLUMNS: [&'static str; 7] =
         ["task", "algo", "gamma", "seed", "step", "score", "variant"];
 
-    /// The columns a file must have; `variant` may be absent.
+    /// The provenance columns, written after [`ResultRow::COLUMNS`] when a row has one.
+    pub const PROVENANCE: [&'static str; 5] =
+        ["cpu", "kernels", "threads", "commit", "run_file_hash"];
+
+    /// The columns a file must have; `variant` and the provenance may be absent.
     pub const REQUIRED: [&'static str; 6] = ["task", "algo", "gamma", "seed", "step", "score"];
+
+    /// The row's fields as written: the first 7 of [`ResultRow::COLUMNS`], then the 5 of
+    /// [`ResultRow::PROVENANCE`] (empty without one).
+    fn fields(&self) -> [String; 12] {
+        let opt = |v: Option<String>| v.unwrap_or_default();
+        let p = self.provenance.as_ref();
+        [
+            self.task.clone(),
+            self.algo.clone(),
+            opt(self.gamma.map(|g| g.to_string())),
+            self.seed.to_string(),
+            self.step.to_string(),
+            self.score.to_string(),
+            opt(self.variant.clone()),
+            opt(p.map(|p| p.cpu.clone())),
+            opt(p.map(|p| p.kernels.clone())),
+            opt(p.map(|p| p.threads.to_string())),
+            opt(p.map(|p| p.commit.clone())),
+            opt(p.map(|p| p.run_file_hash.clone())),
+        ]
+    }
+}
+
+/// A row as serde reads it from the csv crate, by header name: every column but the required
+/// ones may be absent or empty. [`read_rows`] checks the provenance columns go together.
+#[derive(Deserialize)]
+struct Fields {
+    task: String,
+    algo: String,
+    gamma: Option<f64>,
+    seed: u64,
+    step: u64,
+    score: f64,
+    #[serde(default)]
+    variant: Option<String>,
+    #[serde(default)]
+    cpu: Option<String>,
+    #[serde(default)]
+    kernels: Option<String>,
+    #[serde(default)]
+    threads: Option<usize>,
+    #[serde(default)]
+    commit: Option<String>,
+    #[serde(default)]
+    run_file_hash: Option<String>,
+}
+
+impl Fields {
+    /// The row, or the provenance columns that are empty while others are not.
+    fn into_row(self) -> Result<ResultRow, Vec<&'static str>> {
+        let provenance = match (
+            self.cpu,
+            self.kernels,
+            self.threads,
+            self.commit,
+            self.run_file_hash,
+        ) {
+            (None, None, None, None, None) => None,
+            (Some(cpu), Some(kernels), Some(threads), Some(commit), Some(run_file_hash)) => {
+                Some(Provenance {
+                    cpu,
+                    kernels,
+                    threads,
+                    commit,
+                    run_file_hash,
+                })
+            }
+            (cpu, kernels, threads, commit, hash) => {
+                let present = [
+                    cpu.is_some(),
+                    kernels.is_some(),
+                    threads.is_some(),
+                    commit.is_some(),
+                    hash.is_some(),
+                ];
+                let missing = ResultRow::PROVENANCE
+                    .into_iter()
+                    .zip(present)
+                    .filter(|(_, p)| !p)
+                    .map(|(c, _)| c)
+                    .collect();
+                return Err(missing);
+            }
+        };
+        Ok(ResultRow {
+            task: self.task,
+            algo: self.algo,
+            gamma: self.gamma,
+            seed: self.seed,
+            step: self.step,
+            score: self.score,
+            variant: self.variant,
+            provenance,
+        })
+    }
 }
 
 /// Why a results.csv could not be read or written. The caller names the file.
@@ -55,7 +162,7 @@ pub enum ResultsError {
     /// The header lacks columns the rows need.
     #[error(
         "no column {} (a results.csv has the columns task, algo, gamma, seed, step, score and \
-         optionally variant)",
+         optionally variant, cpu, kernels, threads, commit, run_file_hash)",
         .missing.join(", ")
     )]
     MissingColumns {
@@ -72,23 +179,22 @@ pub enum ResultsError {
         /// What is wrong with the field.
         reason: String,
     },
+    /// A row with some provenance columns filled and others empty: half a record of where a
+    /// run came from would pass for a whole one.
+    #[error(
+        "line {line}: no {} (the provenance columns cpu, kernels, threads, commit and \
+         run_file_hash are filled together or left empty together)",
+        .missing.join(", ")
+    )]
+    PartialProvenance {
+        /// 1-based line of the row.
+        line: u64,
+        /// The empty ones, in [`ResultRow::PROVENANCE`]'s order.
+        missing: Vec<&'static str>,
+    },
     /// Reading or writing the CSV itself (I/O, invalid UTF-8).
     #[error("malformed CSV")]
     Csv(#[source] csv::Error),
-}
-
-/// Serialises a number as `Display` writes it (the `csv` crate's own float format, ryu's,
-/// writes `1000.0` where the committed files have `1000`).
-fn display<S: Serializer>(value: &f64, s: S) -> Result<S::Ok, S::Error> {
-    s.collect_str(value)
-}
-
-/// [`display`] of a present value; an absent one is an empty field.
-fn display_opt<S: Serializer>(value: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
-    match value {
-        Some(v) => s.collect_str(v),
-        None => s.serialize_none(),
-    }
 }
 
 /// The rows of a results.csv, in file order.
@@ -99,7 +205,8 @@ fn display_opt<S: Serializer>(value: &Option<f64>, s: S) -> Result<S::Ok, S::Err
 /// up to the header's length.
 ///
 /// # Errors
-/// A needed column is missing, a field does not parse, or the bytes are not CSV.
+/// A needed column is missing, a field does not parse, a row has part of a provenance, or
+/// the bytes are not CSV.
 pub fn read_rows(input: impl Read) -> Result<Vec<ResultRow>, ResultsError> {
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
@@ -123,9 +230,10 @@ pub fn read_rows(input: impl Read) -> Result<Vec<ResultRow>, ResultsError> {
         for _ in record.len()..headers.len() {
             record.push_field("");
         }
-        let row = record.deserialize(Some(&headers)).map_err(|e| {
-            let line = record.position().map_or(0, csv::Position::line);
-            match e.kind() {
+        let line = record.position().map_or(0, csv::Position::line);
+        let fields: Fields = record
+            .deserialize(Some(&headers))
+            .map_err(|e| match e.kind() {
                 csv::ErrorKind::Deserialize { err, .. } => ResultsError::Field {
                     line,
                     column: err
@@ -136,28 +244,45 @@ pub fn read_rows(input: impl Read) -> Result<Vec<ResultRow>, ResultsError> {
                     reason: err.kind().to_string(),
                 },
                 _ => ResultsError::Csv(e),
-            }
-        })?;
+            })?;
+        let row = fields
+            .into_row()
+            .map_err(|missing| ResultsError::PartialProvenance { line, missing })?;
         rows.push(row);
     }
     Ok(rows)
 }
 
-/// Writes `rows` with the header [`ResultRow::COLUMNS`] (also when there are none).
+/// Whether [`write_rows`] writes the provenance columns for `rows`: when one of them has a
+/// provenance.
+pub fn has_provenance(rows: &[ResultRow]) -> bool {
+    rows.iter().any(|r| r.provenance.is_some())
+}
+
+/// Writes `rows` with the header [`ResultRow::COLUMNS`] (also when there are none), followed
+/// by [`ResultRow::PROVENANCE`] when [`has_provenance`].
 ///
 /// # Errors
 /// Writing to `out` fails.
 pub fn write_rows(out: impl Write, rows: &[ResultRow]) -> Result<(), ResultsError> {
-    // The header is written by hand so that an empty table still has one; serde would write
-    // it only with the first row.
+    let width = if has_provenance(rows) {
+        ResultRow::COLUMNS.len() + ResultRow::PROVENANCE.len()
+    } else {
+        ResultRow::COLUMNS.len()
+    };
+    // Records are written field by field rather than through serde, whose rows could not
+    // leave out the provenance columns of a table that has none.
     let mut writer = csv::WriterBuilder::new()
         .has_headers(false)
         .from_writer(out);
+    let header = ResultRow::COLUMNS.into_iter().chain(ResultRow::PROVENANCE);
     writer
-        .write_record(ResultRow::COLUMNS)
+        .write_record(header.take(width))
         .map_err(ResultsError::Csv)?;
     for row in rows {
-        writer.serialize(row).map_err(ResultsError::Csv)?;
+        writer
+            .write_record(&row.fields()[..width])
+            .map_err(ResultsError::Csv)?;
     }
     writer
         .flush()
@@ -184,6 +309,17 @@ mod tests {
             step: 20_000,
             score,
             variant: Some(variant.into()),
+            provenance: None,
+        }
+    }
+
+    fn provenance(kernels: &str) -> Provenance {
+        Provenance {
+            cpu: "AMD EPYC 9R14, 96-Core".into(),
+            kernels: kernels.into(),
+            threads: 1,
+            commit: "a9caf74d0e1f-dirty".into(),
+            run_file_hash: "85944171f73967e8".into(),
         }
     }
 
@@ -206,16 +342,53 @@ mod tests {
     }
 
     #[test]
-    fn the_header_is_serdes_field_order() {
-        let mut w = csv::Writer::from_writer(Vec::new());
-        w.serialize(row("t", None, 1.0, "v")).unwrap();
-        let bytes = w.into_inner().unwrap();
-        let header = String::from_utf8(bytes).unwrap();
+    fn provenance_columns_are_written_only_for_tables_that_have_one() {
+        let old = row("pendulum", None, -150.5, "eg-tqc");
+        let new = ResultRow {
+            provenance: Some(provenance("x86-64-v3 (AVX2, FMA)")),
+            ..row("pendulum", Some(0.98), -120.25, "tqc-0.98")
+        };
+        let rows = [old.clone(), new.clone()];
+        let text = String::from_utf8(to_bytes(&rows)).unwrap();
         assert_eq!(
-            header.lines().next(),
-            Some(ResultRow::COLUMNS.join(",").as_str())
+            text,
+            "task,algo,gamma,seed,step,score,variant,cpu,kernels,threads,commit,run_file_hash\n\
+             pendulum,eg-tqc,,3,20000,-150.5,eg-tqc,,,,,\n\
+             pendulum,tqc,0.98,3,20000,-120.25,tqc-0.98,\"AMD EPYC 9R14, 96-Core\",\
+             \"x86-64-v3 (AVX2, FMA)\",1,a9caf74d0e1f-dirty,85944171f73967e8\n"
         );
-        assert!(ResultRow::COLUMNS.starts_with(&ResultRow::REQUIRED));
+        assert_eq!(read_rows(text.as_bytes()).unwrap(), rows);
+        assert!(has_provenance(&rows) && !has_provenance(std::slice::from_ref(&old)));
+        assert_eq!(
+            to_bytes(&[old]),
+            b"task,algo,gamma,seed,step,score,variant\npendulum,eg-tqc,,3,20000,-150.5,eg-tqc\n"
+        );
+        // A score reads back bit for bit (what `egtqc sweep --rerun` compares).
+        let exact = ResultRow {
+            score: 0.1 + 0.2,
+            ..new
+        };
+        let back = read_rows(&to_bytes(std::slice::from_ref(&exact))[..]).unwrap();
+        assert_eq!(back[0].score.to_bits(), exact.score.to_bits());
+    }
+
+    #[test]
+    fn half_a_provenance_is_refused() {
+        let text =
+            "task,algo,gamma,seed,step,score,variant,cpu,kernels,threads,commit,run_file_hash\n\
+                    pendulum,eg-tqc,,0,200,-1,eg-tqc,AMD EPYC,x86-64-v4 (AVX-512),,,abc\n";
+        let e = read_rows(text.as_bytes()).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "line 2: no threads, commit (the provenance columns cpu, kernels, threads, commit \
+             and run_file_hash are filled together or left empty together)"
+        );
+        let e = read_rows("task,algo,gamma,seed,step,score,threads\nx,tqc,,0,1,1,two\n".as_bytes())
+            .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "line 2, column threads: invalid digit found in string"
+        );
     }
 
     #[test]
@@ -243,7 +416,8 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "no column algo, gamma, step (a results.csv has the columns task, algo, gamma, \
-             seed, step, score and optionally variant)"
+             seed, step, score and optionally variant, cpu, kernels, threads, commit, \
+             run_file_hash)"
         );
         assert!(matches!(
             read_rows(&b""[..]),

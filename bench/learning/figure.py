@@ -160,7 +160,7 @@ def draw(data, setting, path, title):
             mean = [sum(col) / len(col) for col in cols]
             se = [math.sqrt(sum((x - m) ** 2 for x in col) / max(len(col) - 1, 1) / len(col))
                   for col, m in zip(cols, mean)]
-            ax.plot(steps, mean, color=color, lw=2, label=f"{IMPLS.get(impl, impl)} ({len(finished)} seeds)")
+            ax.plot(steps, mean, color=color, lw=2, label=f"{IMPLS.get(impl, impl)} ({len(finished)} seed{'' if len(finished) == 1 else 's'})")
             ax.fill_between(steps, [m - s for m, s in zip(mean, se)], [m + s for m, s in zip(mean, se)],
                             color=color, alpha=0.2)
     ax.set_xlabel("environment steps")

@@ -91,6 +91,7 @@ pub fn bench_train(
     let opts = TrainOptions {
         out: scratch.to_path_buf(),
         resume: false,
+        host: Default::default(),
     };
     let mut clock = Clock {
         warmup,

@@ -6,9 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
-use egtqc_core::checkpoint::{self, Checkpoint};
+use egtqc_core::checkpoint::{self, Checkpoint, Save};
 use egtqc_core::env::{GoalRewardKind, TaskInterface};
-use egtqc_tasks::TaskId;
 use serde_json::json;
 
 use crate::eval::checkpoint_dir;
@@ -66,24 +65,13 @@ fn export(dir: &Path, out: &Path) -> Result<()> {
         );
     };
     let meta = &ckpt.meta;
-    // DMC checkpoints saved before the interface carried the registry name record
-    // `walker-walk` for `dmc:walker-walk` (the node reads them so); the export records the
-    // registry name, so the copy needs no such reading.
-    let mut task = task.clone();
-    if let Ok(TaskId::Dmc(id)) = TaskId::parse(&meta.config.train.task) {
-        if id.suite_name() == task.name {
-            task.name = meta.config.train.task.clone();
-        }
-    }
-    checkpoint::save(
-        out,
-        &meta.config,
-        &task,
-        &ckpt.learner,
-        None,
-        meta.progress.clone(),
-    )
-    .with_context(|| format!("writing {}", out.display()))?;
+    // A DMC checkpoint saved before interfaces carried the registry name (`walker-walk`) is
+    // loaded as `dmc:walker-walk`, so the copy records the registry name.
+    let save = Save {
+        progress: meta.progress.clone(),
+        ..Save::new(out, &meta.config, task, &ckpt.learner)
+    };
+    checkpoint::save(save).with_context(|| format!("writing {}", out.display()))?;
     let exported = checkpoint::load_meta(out)?;
     if exported.model_checksum != meta.model_checksum {
         bail!(

@@ -332,6 +332,7 @@ fn train_policy(config: RunConfig, train_dir: &Path) -> Result<()> {
     let opts = TrainOptions {
         out: train_dir.to_path_buf(),
         resume: false,
+        host: crate::provenance::host(),
     };
     let mut bar = crate::progress::ProgressBarCallback::new(true);
     let s = train(config, &opts, &egtqc_tasks::Registry, &mut bar)

@@ -8,15 +8,19 @@
 //!   that is, in the middle of an evaluation.
 //! - `EGTQC_FAULT_ROUND_MARK=<step>[@<path part>]`: logs when the round that reaches `<step>`
 //!   is over, so the test can kill the run a moment later, while it collects and updates.
+//! - `EGTQC_FAULT_SAVE_PAUSE=<stage>[:<n>][@<path part>]`: the `n`-th checkpoint save waits
+//!   forever after `<stage>` ([`fault::SavePause`], handed to the trainer's saves through
+//!   [`TrainCallback::save_hook`]).
 //!
-//! `@<path part>` limits a hook to runs whose `--out` contains it (one run of a sweep). Both
-//! log [`fault::MARKER`]; the checkpoint's own stages are `EGTQC_FAULT_SAVE_PAUSE` (see
-//! [`egtqc_core::checkpoint::fault`]).
+//! `@<path part>` limits a hook to runs whose `--out` (a save: whose checkpoint folder)
+//! contains it (one run of a sweep). All log [`fault::MARKER`]. The variables are read here,
+//! in the binary: the library only parses what they say ([`egtqc_core::checkpoint::fault`]).
 
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use egtqc_core::checkpoint::fault::{self, Target};
+use egtqc_core::checkpoint::fault::{self, SavePause, Target};
+use egtqc_core::checkpoint::SaveHook;
 use egtqc_core::env::{Env, EnvError, StepResult, TaskRegistry};
 use egtqc_core::metrics::EvalRecord;
 use egtqc_core::trainer::{RoundInfo, TrainCallback, TrainSummary};
@@ -28,26 +32,38 @@ const EVAL_PAUSE: &str = "EGTQC_FAULT_EVAL_PAUSE";
 const ROUND_MARK: &str = "EGTQC_FAULT_ROUND_MARK";
 
 /// The hooks set for one run.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Debug, Default)]
 pub struct Hooks {
     /// Pause before step `.1` of evaluation episode `.0` (both from 1).
     eval_pause: Option<(u64, u64)>,
     /// Log after the round that reaches this step.
     round_mark: Option<u64>,
+    /// Hold a checkpoint save after a stage.
+    save_pause: Option<SavePause>,
+}
+
+/// The target the variable `var` names, if it is set.
+fn target(var: &str) -> Option<Target> {
+    Target::parse(&std::env::var(var).ok()?)
 }
 
 impl Hooks {
     /// The hooks the environment sets for a run into `out`.
     pub fn from_env(out: &Path) -> Self {
-        let target = |var: &str| Target::from_env(var).filter(|t| t.applies_to(out));
+        let target = |var: &str| target(var).filter(|t| t.applies_to(out));
         let eval_pause = target(EVAL_PAUSE).and_then(|t| {
             let (e, s) = t.what.split_once(':')?;
             Some((e.parse().ok()?, s.parse().ok()?))
         });
         let round_mark = target(ROUND_MARK).and_then(|t| t.what.parse().ok());
+        // Matched against each save's folder by the hook itself.
+        let save_pause = std::env::var(fault::SAVE_PAUSE)
+            .ok()
+            .and_then(|text| SavePause::parse(&text));
         Self {
             eval_pause,
             round_mark,
+            save_pause,
         }
     }
 }
@@ -65,7 +81,7 @@ pub struct HookedTasks<'a> {
 
 impl<'a> HookedTasks<'a> {
     /// `inner`'s tasks for a run with `envs` collection copies.
-    pub fn new(inner: &'a dyn TaskRegistry, envs: usize, hooks: Hooks) -> Self {
+    pub fn new(inner: &'a dyn TaskRegistry, envs: usize, hooks: &Hooks) -> Self {
         Self {
             inner,
             eval_copy: envs,
@@ -130,18 +146,21 @@ impl Layer for PauseAt {
     }
 }
 
-/// A callback that passes everything on to `inner` and logs the marked round.
+/// A callback that passes everything on to `inner`, logs the marked round and holds the
+/// saves [`Hooks`] names.
 pub struct MarkedRounds<'a> {
     inner: &'a mut dyn TrainCallback,
     mark: Option<u64>,
+    save_pause: Option<SavePause>,
 }
 
 impl<'a> MarkedRounds<'a> {
-    /// `inner`, marking the round of [`Hooks`].
+    /// `inner`, with the round mark and save pause of `hooks`.
     pub fn new(inner: &'a mut dyn TrainCallback, hooks: Hooks) -> Self {
         Self {
             inner,
             mark: hooks.round_mark,
+            save_pause: hooks.save_pause,
         }
     }
 }
@@ -168,5 +187,12 @@ impl TrainCallback for MarkedRounds<'_> {
 
     fn on_end(&mut self, summary: &TrainSummary) {
         self.inner.on_end(summary);
+    }
+
+    fn save_hook(&self) -> Option<&dyn SaveHook> {
+        match &self.save_pause {
+            Some(p) => Some(p),
+            None => self.inner.save_hook(),
+        }
     }
 }

@@ -13,6 +13,7 @@ mod export;
 mod fault;
 mod plot;
 mod progress;
+mod provenance;
 mod report;
 mod security;
 mod sweep;

@@ -3,8 +3,10 @@
 //!
 //! Inputs are sweep folders, run folders (or any folder holding run folders), and
 //! `results.csv` files ([`egtqc_analysis::results`]) with the columns `task, algo, gamma,
-//! seed, step, score` and an optional `variant` (default: `eg-tqc`, or `tqc-<gamma>` for tqc).
+//! seed, step, score`, an optional `variant` (default: `eg-tqc`, or `tqc-<gamma>` for tqc)
+//! and the optional provenance columns `cpu, kernels, threads, commit, run_file_hash`.
 //! `score` is the raw evaluation score: the success rate for goal tasks, else the mean return.
+//! A run folder's provenance is its summary's.
 //!
 //! A run's final score is the mean of its last K (`--last`, default 3) evaluations, each
 //! normalised per task: DMC (`dmc:*`) return ÷ 1000, goal tasks (`fetch:*`, or any task whose
@@ -18,6 +20,10 @@
 //! be redone from it), and figures as SVG and PNG: `aggregates` (IQM, median, mean and
 //! optimality gap with their intervals), `profiles` (performance profiles) and `iqm_curves`
 //! (IQM vs environment steps).
+//!
+//! Runs of more than one CPU class (kernel class or CPU model, from their provenance) are
+//! still pooled, with a warning on stderr and a line in report.md saying which class trained
+//! how many runs: they are not bit-comparable (ARCHITECTURE.md, invariants).
 //!
 //! This module only finds and reads the inputs and writes the outputs; what is computed from
 //! them is [`egtqc_analysis::aggregate`], without I/O.
@@ -97,7 +103,7 @@ fn run_folders(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
 /// a run caught while writing it). Anything else that does not read as a [`TrainSummary`] —
 /// a key missing or renamed, a value of the wrong type — is an error naming the file and the
 /// key: read with defaults it would pass as a run of 0 steps or of task "?".
-fn read_summary(dir: &Path) -> Result<std::result::Result<TrainSummary, String>> {
+pub(crate) fn read_summary(dir: &Path) -> Result<std::result::Result<TrainSummary, String>> {
     let path = dir.join("summary.json");
     let text = match std::fs::read_to_string(&path) {
         Ok(text) => text,
@@ -113,17 +119,25 @@ fn read_summary(dir: &Path) -> Result<std::result::Result<TrainSummary, String>>
     }
 }
 
-/// A run folder's identity and evaluations; `Err` says why it is left out.
-fn load_run(dir: &Path) -> Result<std::result::Result<RawRun, String>> {
+/// A run folder's identity, evaluations and provenance; `Err` says why it is left out.
+pub(crate) fn load_run(dir: &Path) -> Result<std::result::Result<RawRun, String>> {
+    match read_summary(dir)? {
+        Ok(summary) => run_of(dir, summary),
+        Err(why) => Ok(Err(why)),
+    }
+}
+
+/// [`load_run`] of a folder whose summary was read already.
+pub(crate) fn run_of(
+    dir: &Path,
+    summary: TrainSummary,
+) -> Result<std::result::Result<RawRun, String>> {
     let config = RunConfig::load(&dir.join(RUN_FILE)).ok().or_else(|| {
         egtqc_core::checkpoint::load_meta(&dir.join("checkpoint"))
             .ok()
             .map(|m| m.config)
     });
-    let summary = match read_summary(dir)? {
-        Ok(summary) => summary,
-        Err(why) => return Ok(Err(why)),
-    };
+    let provenance = summary.provenance.clone();
     let (task, algo, seed, gamma) = match config {
         Some(c) if c.train.steps > summary.steps => {
             return Ok(Err(format!(
@@ -165,6 +179,7 @@ fn load_run(dir: &Path) -> Result<std::result::Result<RawRun, String>> {
         seed,
         evals,
         success,
+        provenance,
     }))
 }
 
@@ -220,6 +235,9 @@ pub fn run(args: ReportArgs) -> Result<()> {
         confidence: args.confidence,
     };
     let report = Report::new(loaded.runs, loaded.left_out, settings)?;
+    if let Some(mixed) = report.mixed_cpu_classes() {
+        eprintln!("warning: {mixed}");
+    }
     let out = match (&args.out, &args.inputs[..]) {
         (Some(o), _) => o.clone(),
         (None, [one]) if one.join(GRID_FILE).is_file() => one.join("report"),

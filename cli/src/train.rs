@@ -182,12 +182,13 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let opts = TrainOptions {
         out: args.out.clone(),
         resume: args.resume,
+        host: crate::provenance::host(),
     };
     tracing::info!(task = %config.train.task, algo = config.algo().name(), seed = config.train.seed, steps = config.train.steps, "training");
     let mut bar = ProgressBarCallback::new(!args.no_progress);
     // Inert unless a fault-injection test sets its variables (see `fault`).
     let hooks = fault::Hooks::from_env(&args.out);
-    let tasks = fault::HookedTasks::new(&egtqc_tasks::Registry, config.train.envs, hooks);
+    let tasks = fault::HookedTasks::new(&egtqc_tasks::Registry, config.train.envs, &hooks);
     let mut callback = fault::MarkedRounds::new(&mut bar, hooks);
     let summary = train_with(config, &opts, &tasks, prefill, &mut callback)
         .with_context(|| format!("training into {}", args.out.display()))?;

@@ -119,6 +119,7 @@ fn results_csv(variants: &[Variant]) -> Vec<u8> {
                     step: 1000,
                     score,
                     variant: Some(v.name.into()),
+                    provenance: None,
                 });
             }
         }
@@ -413,6 +414,8 @@ fn summary() -> Value {
         final_gamma: 0.98,
         prefilled: None,
         final_alpha: 0.1,
+        // As a summary written before runs recorded where they trained: it still reads.
+        provenance: None,
     })
     .unwrap()
 }

@@ -1,7 +1,10 @@
 //! `egtqc sweep` on a tiny pendulum grid (2 variants × 2 seeds, 800 steps, small networks):
 //! every run is trained, a rerun skips them all, a run killed mid-way is resumed with
 //! `--resume` and ends with the same checkpoint bytes as the uninterrupted run, and
-//! `--dry-run`, `--status` and `egtqc report` read the folder.
+//! `--dry-run`, `--status` and `egtqc report` read the folder. On a second grid (300 steps):
+//! each run's provenance in its summary and its rows appended to the sweep's results.csv as
+//! it finishes, `--rerun` repeating a run bit for bit from its folder or its rows, and the
+//! report's line on runs of mixed CPU classes.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -15,6 +18,10 @@ use common::text;
 static GRID: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
     common::tiny_grid("A tiny sweep for the tests.", "[0, 1]", 800, 200, 64)
 });
+
+/// The header of a results.csv of runs that record their provenance.
+const HEADER: &str =
+    "task,algo,gamma,seed,step,score,variant,cpu,kernels,threads,commit,run_file_hash\n";
 
 const RUNS: [&str; 4] = [
     "pendulum/eg-tqc/seed0",
@@ -97,6 +104,10 @@ fn a_sweep_trains_every_run_then_skips_them() {
     let run_toml = std::fs::read_to_string(out.join(RUNS[1]).join("run.toml")).unwrap();
     assert!(run_toml.contains("mode = \"fixed\"") && run_toml.contains("gamma = 0.98"));
     assert!(run_toml.contains("threads = 1") && run_toml.contains("eval_interval = 200"));
+    // Every finished run's evaluations, in results.csv: 4 runs × 4 evaluations.
+    let results = std::fs::read(out.join("results.csv")).unwrap();
+    assert!(text(&results).starts_with(HEADER), "{}", text(&results));
+    assert_eq!(text(&results).lines().count(), 1 + 4 * 4);
 
     let before: Vec<Vec<u8>> = RUNS
         .iter()
@@ -112,6 +123,7 @@ fn a_sweep_trains_every_run_then_skips_them() {
     for (r, b) in RUNS.iter().zip(&before) {
         assert_eq!(&std::fs::read(out.join(r).join("summary.json")).unwrap(), b);
     }
+    assert_eq!(std::fs::read(out.join("results.csv")).unwrap(), results);
 
     let o = sweep(grid, out, &["--dry-run"]);
     let plan = text(&o.stdout);
@@ -364,10 +376,8 @@ fn report_reads_the_sweep_and_its_results_csv() {
         assert!(first.join(file).is_file(), "{file}");
     }
     let csv = std::fs::read_to_string(first.join("results.csv")).unwrap();
-    assert!(
-        csv.starts_with("task,algo,gamma,seed,step,score,variant\n"),
-        "{csv}"
-    );
+    // The runs record their provenance, so the report's copy has its columns.
+    assert!(csv.starts_with(HEADER), "{csv}");
     assert!(csv.contains("pendulum,tqc,0.98,1,800,"), "{csv}");
     assert_eq!(csv.lines().count(), 1 + 4 * 4);
 
@@ -401,4 +411,169 @@ fn report_reads_the_sweep_and_its_results_csv() {
     assert!(o.status.success(), "{}", text(&o.stderr));
     let one: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(one["runs"][0]["variant"], "tqc-0.98");
+}
+
+/// `egtqc sweep GRID --out OUT --rerun NAME`, its temporary folders under `tmp`: (success,
+/// stdout, stderr).
+fn rerun(grid: &Path, out: &Path, name: &str, tmp: &Path) -> (bool, String, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_egtqc"))
+        .args([
+            "sweep",
+            grid.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(["--rerun", name])
+        .env("RUST_LOG", "warn")
+        .env("TMPDIR", tmp)
+        .output()
+        .unwrap();
+    (o.status.success(), text(&o.stdout), text(&o.stderr))
+}
+
+/// Replaces every `from` by `to` in the lines of `path` that contain `line_has`.
+fn edit_lines(path: &Path, line_has: &str, from: &str, to: &str) {
+    let csv = std::fs::read_to_string(path).unwrap();
+    let edited: String = csv
+        .lines()
+        .map(|l| {
+            let l = if l.contains(line_has) {
+                l.replace(from, to)
+            } else {
+                l.to_string()
+            };
+            l + "\n"
+        })
+        .collect();
+    assert_ne!(edited, csv, "no line has {line_has:?} and {from:?}");
+    std::fs::write(path, edited).unwrap();
+}
+
+#[test]
+fn runs_record_their_provenance_at_once_and_rerun_bit_for_bit() {
+    // Batches of 32 give the learner at most 2 shards: --threads 3 is clamped to 2.
+    let grid_text = common::tiny_grid("Provenance and reruns.", "[0]", 300, 100, 32);
+    let dir = scratch("provenance");
+    let grid = write_grid(&dir, "grid.toml", &grid_text);
+    let out = dir.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let (eg, tqc) = ("pendulum/eg-tqc/seed0", "pendulum/tqc-0.98/seed0");
+
+    // One run alone (as a Slurm array task runs it): its rows are in results.csv at once.
+    let o = sweep(&grid, &out, &["--threads", "3", "--run", eg]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let csv_path = out.join("results.csv");
+    let first = std::fs::read_to_string(&csv_path).unwrap();
+    assert!(first.starts_with(HEADER), "{first}");
+    assert_eq!(first.lines().count(), 1 + 3, "{first}");
+    assert!(first.contains("pendulum,eg-tqc,,0,300,"), "{first}");
+
+    let summary = summary(&out.join(eg));
+    let p = &summary["provenance"];
+    assert_eq!(p["threads"], 2, "{summary}");
+    let hash = p["run_file_hash"].as_str().unwrap();
+    assert!(
+        hash.len() == 16 && hash.bytes().all(|b| b.is_ascii_hexdigit()),
+        "{hash}"
+    );
+    let run_file = egtqc_core::run_config::RunConfig::load(&out.join(eg).join("run.toml")).unwrap();
+    assert_eq!(run_file.train.threads, 3);
+    assert_eq!(run_file.file_hash().as_deref(), Some(hash));
+    assert_eq!(p["kernels"], egtqc_core::nn::matmul::kernel_class());
+    for key in ["cpu", "commit"] {
+        assert!(!p[key].as_str().unwrap().is_empty(), "{summary}");
+    }
+    let kernels = p["kernels"].as_str().unwrap().to_string();
+    let rows = egtqc_analysis::results::read_rows(first.as_bytes()).unwrap();
+    for row in &rows {
+        let recorded = row.provenance.as_ref().unwrap();
+        assert_eq!((recorded.threads, &recorded.kernels), (2, &kernels));
+        assert_eq!(recorded.run_file_hash, hash);
+    }
+
+    // The whole grid: the other run is appended, the first one's rows stay as they were.
+    let o = sweep(&grid, &out, &["--threads", "3"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let both = std::fs::read_to_string(&csv_path).unwrap();
+    assert!(both.starts_with(&first), "{both}");
+    assert_eq!(both.lines().count(), 1 + 2 * 3, "{both}");
+
+    // A rerun from the run folder, then from results.csv alone (the folder lost).
+    let (ok, stdout, stderr) = rerun(&grid, &out, eg, &dir);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.starts_with("identical: all 3 evaluations"),
+        "{stdout}"
+    );
+    assert!(stderr.contains("with 3 thread(s)"), "{stderr}");
+    assert!(!stderr.contains("warning"), "{stderr}");
+    let kept = dir.join("lost");
+    std::fs::rename(out.join("pendulum"), &kept).unwrap();
+    let (ok, stdout, stderr) = rerun(&grid, &out, eg, &dir);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.starts_with("identical: all 3 evaluations"),
+        "{stdout}"
+    );
+    // The run file's 3 threads are found through the recorded hash, not the learner's 2.
+    assert!(stderr.contains("with 3 thread(s)"), "{stderr}");
+    assert!(!stderr.contains("warning"), "{stderr}");
+
+    // A record edited by one digit: the first differing step and both values.
+    let line = both
+        .lines()
+        .find(|l| l.contains("pendulum,eg-tqc,,0,200,"))
+        .unwrap();
+    let score = line.split(',').nth(5).unwrap().to_string();
+    let other = format!("{}", score.parse::<f64>().unwrap() + 0.5);
+    edit_lines(&csv_path, "pendulum,eg-tqc,,0,200,", &score, &other);
+    let (ok, stdout, stderr) = rerun(&grid, &out, eg, &dir);
+    assert!(!ok);
+    assert!(
+        stdout.contains(&format!(
+            "differs at step 200: recorded {other}, rerun {score} (1 evaluation(s) identical"
+        )),
+        "{stdout}"
+    );
+    assert!(stderr.contains("differs from"), "{stderr}");
+    std::fs::write(&csv_path, &both).unwrap();
+
+    // Rows of another kernel class: the rerun warns first, the report names both classes.
+    edit_lines(&csv_path, "tqc-0.98", &kernels, "x86-64-v2 (SSE4.2)");
+    let (ok, stdout, stderr) = rerun(&grid, &out, tqc, &dir);
+    assert!(ok, "{stderr}");
+    assert!(stdout.starts_with("identical"), "{stdout}");
+    assert!(
+        stderr.contains("was trained on x86-64-v2 (SSE4.2)")
+            && stderr.contains("differences are expected"),
+        "{stderr}"
+    );
+    let report = dir.join("report");
+    let o = egtqc(&[
+        "report",
+        csv_path.to_str().unwrap(),
+        "--out",
+        report.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("warning: the runs come from 2 CPU classes"),
+        "{}",
+        text(&o.stderr)
+    );
+    let md = std::fs::read_to_string(report.join("report.md")).unwrap();
+    let line = md
+        .lines()
+        .find(|l| l.starts_with("**Mixed CPU classes:**"))
+        .unwrap_or_else(|| panic!("{md}"));
+    assert!(
+        line.contains(&format!("1 run on {kernels} ("))
+            && line.contains("1 run on x86-64-v2 (SSE4.2) (")
+            && line.contains("not bit-comparable")
+            && line.contains("the statistics still pool them"),
+        "{line}"
+    );
+    // The report's own results.csv keeps the provenance it read.
+    let written = std::fs::read_to_string(report.join("results.csv")).unwrap();
+    assert!(written.starts_with(HEADER) && written.contains("x86-64-v2 (SSE4.2)"));
 }

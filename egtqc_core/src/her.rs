@@ -46,10 +46,23 @@
 //! terminated) plus 16 bytes of episode bookkeeping (`u64` episode id, `u32` index and `u32`
 //! length); see [`HerReplayBuffer::storage_bytes`]. Fetch (`obs 25, goal 3, act 4`) at 10⁶
 //! slots is 10⁶ · (4 · 69 + 16) B ≈ 292 MB.
+//!
+//! # In a checkpoint
+//!
+//! `replay.safetensors` holds the live rows in ring order from `head` as the tensors `her.*`
+//! (`HerReplayBuffer::write_tensors`: F32 columns, U64 episode ids, U32 steps and lengths;
+//! checkpoints written before stored those as F64 and still load), the bookkeeping in the
+//! sidecar's [`HerMeta`], so goal-task runs resume and online learning continues on the
+//! trained data.
+
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::checkpoint::{
+    check_capacity, CheckpointError, CheckpointMeta, HerMeta, TensorReader, TensorWriter,
+};
 use crate::rng::Rng;
 use crate::tqc::Batch;
 
@@ -592,6 +605,143 @@ impl HerReplayBuffer {
             batch.terminated[r] = self.terminated[i];
         }
         Ok(relabelled)
+    }
+}
+
+/// How many values a row of a hindsight column holds.
+#[derive(Clone, Copy, Debug)]
+enum Width {
+    Obs,
+    Goal,
+    Action,
+    One,
+}
+
+impl Width {
+    /// The column's tensor shape for `rows` rows of a buffer with `(obs, goal, action)` sizes.
+    fn shape(self, rows: usize, (o, g, a): (usize, usize, usize)) -> Vec<usize> {
+        match self {
+            Width::Obs => vec![rows, o],
+            Width::Goal => vec![rows, g],
+            Width::Action => vec![rows, a],
+            Width::One => vec![rows],
+        }
+    }
+}
+
+/// One column of a [`HerSnapshot`], by element type.
+enum Column<'a> {
+    F32(&'a mut Vec<f32>),
+    U64(&'a mut Vec<u64>),
+    U32(&'a mut Vec<u32>),
+}
+
+/// A hindsight column: tensor name, row width, and the snapshot field it holds.
+type HerColumn = (&'static str, Width, fn(&mut HerSnapshot) -> Column<'_>);
+
+/// The tensors of a saved hindsight buffer, in file order. Saving and loading both walk this
+/// table; each tensor has its field's element type (F32, U64 episode ids, U32 steps and
+/// lengths).
+const HER_COLUMNS: [HerColumn; 11] = [
+    ("her.obs", Width::Obs, |s| Column::F32(&mut s.obs)),
+    ("her.achieved_goal", Width::Goal, |s| {
+        Column::F32(&mut s.achieved_goal)
+    }),
+    ("her.desired_goal", Width::Goal, |s| {
+        Column::F32(&mut s.desired_goal)
+    }),
+    ("her.action", Width::Action, |s| Column::F32(&mut s.action)),
+    ("her.reward", Width::One, |s| Column::F32(&mut s.reward)),
+    ("her.next_obs", Width::Obs, |s| Column::F32(&mut s.next_obs)),
+    ("her.next_achieved_goal", Width::Goal, |s| {
+        Column::F32(&mut s.next_achieved_goal)
+    }),
+    ("her.terminated", Width::One, |s| {
+        Column::F32(&mut s.terminated)
+    }),
+    ("her.episode_id", Width::One, |s| Column::U64(&mut s.ep_id)),
+    ("her.episode_step", Width::One, |s| Column::U32(&mut s.ep_t)),
+    ("her.episode_length", Width::One, |s| {
+        Column::U32(&mut s.ep_len)
+    }),
+];
+
+/// The hindsight buffer's part of a checkpoint (see the module doc).
+impl HerReplayBuffer {
+    /// Adds the live rows to `w` ([`HER_COLUMNS`]); returns the bookkeeping the sidecar
+    /// records.
+    pub(crate) fn write_tensors(&self, w: &mut TensorWriter) -> HerMeta {
+        let mut snap = self.snapshot();
+        let (rows, dims) = (snap.rows(), self.dims());
+        for &(name, width, field) in &HER_COLUMNS {
+            let shape = width.shape(rows, dims);
+            match field(&mut snap) {
+                Column::F32(v) => w.f32s(name, shape, v),
+                Column::U64(v) => w.u64s(name, shape, v),
+                Column::U32(v) => w.u32s(name, shape, v),
+            }
+        }
+        HerMeta {
+            obs_dim: dims.0,
+            goal_dim: dims.1,
+            head: snap.head,
+            n_complete: snap.n_complete,
+            n_episodes: snap.n_episodes,
+            cur_len: snap.cur_len,
+            cur_id: snap.cur_id,
+        }
+    }
+
+    /// The buffer [`HerReplayBuffer::write_tensors`] wrote into `r`, with the bookkeeping `h`
+    /// and the action size, capacity and relabelling of the sidecar `meta` (the file
+    /// `sidecar`).
+    ///
+    /// # Errors
+    /// Step counts that overflow or cannot be allocated, a missing or misshapen column, or
+    /// rows that do not form a buffer.
+    pub(crate) fn read_tensors(
+        r: &TensorReader<'_>,
+        meta: &CheckpointMeta,
+        h: &HerMeta,
+        sidecar: &Path,
+    ) -> Result<Self, CheckpointError> {
+        let n = h
+            .n_complete
+            .checked_add(h.cur_len)
+            .ok_or_else(|| CheckpointError::Meta {
+                path: sidecar.to_path_buf(),
+                message: "the hindsight step counts overflow".into(),
+            })?;
+        let dims = (h.obs_dim, h.goal_dim, meta.act_dim);
+        let mut snap = HerSnapshot {
+            head: h.head,
+            n_complete: h.n_complete,
+            n_episodes: h.n_episodes,
+            cur_len: h.cur_len,
+            cur_id: h.cur_id,
+            ..HerSnapshot::default()
+        };
+        for &(name, width, field) in &HER_COLUMNS {
+            match field(&mut snap) {
+                Column::F32(v) => *v = r.f32s(name, &width.shape(n, dims))?,
+                Column::U64(v) => *v = r.u64s(name, n)?,
+                Column::U32(v) => *v = r.u32s(name, n)?,
+            }
+        }
+        let capacity = meta.config.train.buffer_size.max(n);
+        let config = meta.config.train.her.unwrap_or_default();
+        let (o, g, a) = dims;
+        let row = [o, o, g, g, g, a, 2]
+            .iter()
+            .try_fold(16usize, |b, &f| b.checked_add(f.checked_mul(4)?));
+        let row = row.unwrap_or(usize::MAX);
+        check_capacity(capacity, row, "replay buffer", sidecar)?;
+        Self::from_snapshot(capacity, o, g, a, config, &snap).map_err(|e| {
+            CheckpointError::Tensors {
+                path: r.path().to_path_buf(),
+                message: e.to_string(),
+            }
+        })
     }
 }
 

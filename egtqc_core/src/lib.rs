@@ -17,6 +17,7 @@ pub mod critic;
 pub mod discount;
 pub mod env;
 pub mod eval;
+pub mod hash;
 pub mod her;
 pub mod inference;
 pub mod memory;

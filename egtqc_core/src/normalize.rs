@@ -19,14 +19,17 @@
 //! (before its action is chosen, as `VecNormalize.step` updates and then returns the
 //! normalized observation) and applied to every minibatch when it is sampled and to every
 //! input when an action is chosen ([`crate::Learner`] owns the normalizer, so whatever acts
-//! through a learner applies it). They are part of the checkpoint ([`ObsNormalizer::tensors`]
-//! and [`ObsNormalizer::from_tensors`]), so a resumed run continues bit-exactly and a deployed
-//! policy sees what it was trained on. Off unless a run file has `[train.normalize]`: a run
-//! without it computes exactly what it did before the module existed.
+//! through a learner applies it). They are part of the checkpoint's model file, written and
+//! read here ([`ObsNormalizer::tensors`] and [`ObsNormalizer::from_tensors`], as the F64
+//! tensors `normalize.{obs,goal}.{mean,var,count}`), so a resumed run continues bit-exactly
+//! and a deployed policy sees what it was trained on. Off unless a run file has
+//! `[train.normalize]`: a run without it computes exactly what it did before the module
+//! existed.
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::checkpoint::{CheckpointError, TensorReader, TensorWriter};
 use crate::tqc::Batch;
 
 /// sb3's `RunningMeanStd(epsilon=1e-4)`: the count a fresh statistic starts with, so that the
@@ -389,6 +392,48 @@ impl ObsNormalizer {
             None => None,
         };
         Ok(Self { config, obs, goal })
+    }
+}
+
+/// The normalizer's part of a checkpoint (its model file, beside the learner's tensors).
+impl ObsNormalizer {
+    /// Adds [`ObsNormalizer::tensors`] to `w`, as one-dimensional F64 tensors.
+    pub(crate) fn write_tensors(&self, w: &mut TensorWriter) {
+        for t in self.tensors() {
+            w.f64s(t.name, vec![t.values.len()], &t.values);
+        }
+    }
+
+    /// The statistics [`ObsNormalizer::write_tensors`] wrote into `r`, for a run normalizing
+    /// with `config` an observation of `obs_dim` and goals of `goal_dim`.
+    ///
+    /// # Errors
+    /// A stored tensor that is not a one-dimensional F64 one, or
+    /// [`CheckpointError::Normalize`] naming a missing tensor or unusable statistics.
+    pub(crate) fn read_tensors(
+        r: &TensorReader<'_>,
+        config: NormalizeConfig,
+        obs_dim: usize,
+        goal_dim: Option<usize>,
+    ) -> Result<Self, CheckpointError> {
+        // A missing tensor is the normalizer's to name; any other fault, the reader's.
+        let mut failed = None;
+        let read = |name: &str| match r.f64_vector(name) {
+            Ok(v) => Some(v),
+            Err(CheckpointError::MissingTensor { .. }) => None,
+            Err(e) => {
+                failed.get_or_insert(e);
+                None
+            }
+        };
+        let normalizer = Self::from_tensors(config, obs_dim, goal_dim, read);
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        normalizer.map_err(|source| CheckpointError::Normalize {
+            path: r.path().to_path_buf(),
+            source,
+        })
     }
 }
 

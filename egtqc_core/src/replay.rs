@@ -3,10 +3,19 @@
 //! Columns are stored separately (structure of arrays) and sized at construction, so memory is
 //! the raw transition bytes and nothing more; `vec![0.0; n]` maps zero pages lazily, so a
 //! 1e6-transition buffer only becomes resident as it fills.
+//!
+//! A checkpoint's `replay.safetensors` holds a plain buffer's slots as the F32 columns
+//! `obs`, `action`, `reward`, `next_obs`, `terminated` (`ReplayBuffer::write_tensors`), its
+//! length and cursor in the sidecar, so a resumed run samples the same slots.
+
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use crate::checkpoint::{
+    check_capacity, CheckpointError, CheckpointMeta, TensorReader, TensorWriter,
+};
 use crate::rng::Rng;
 use crate::tqc::Batch;
 
@@ -314,6 +323,67 @@ impl ReplayBuffer {
         buf.len = n;
         buf.next = next;
         Ok(buf)
+    }
+}
+
+/// The columns' tensor names in a replay file, in [`ReplayBuffer::columns`]' order.
+const TENSORS: [&str; 5] = ["obs", "action", "reward", "next_obs", "terminated"];
+
+/// The plain buffer's part of a checkpoint.
+impl ReplayBuffer {
+    /// Adds the stored slots' columns to `w` (see the module doc); returns the length and
+    /// the write cursor the sidecar records.
+    pub(crate) fn write_tensors(&self, w: &mut TensorWriter) -> (usize, usize) {
+        let ((o, a), n) = (self.dims(), self.len());
+        let (cols, cursor) = self.columns();
+        let shapes = [vec![n, o], vec![n, a], vec![n], vec![n, o], vec![n]];
+        for ((name, shape), col) in TENSORS.iter().zip(shapes).zip(cols) {
+            w.f32s(*name, shape, col);
+        }
+        (n, cursor)
+    }
+
+    /// The buffer [`ReplayBuffer::write_tensors`] wrote into `r`, with the length, cursor,
+    /// sizes and configured capacity of the sidecar `meta` (the file `sidecar`).
+    ///
+    /// # Errors
+    /// A missing or misshapen column, a capacity that cannot be allocated, or columns that
+    /// do not form a buffer.
+    pub(crate) fn read_tensors(
+        r: &TensorReader<'_>,
+        meta: &CheckpointMeta,
+        sidecar: &Path,
+    ) -> Result<Self, CheckpointError> {
+        let (n, o, a) = (meta.replay_len, meta.obs_dim, meta.act_dim);
+        let shapes = [vec![n, o], vec![n, a], vec![n], vec![n, o], vec![n]];
+        let mut cols = Vec::with_capacity(TENSORS.len());
+        for (name, shape) in TENSORS.iter().zip(&shapes) {
+            cols.push(r.f32s(name, shape)?);
+        }
+        let capacity = meta.config.train.buffer_size.max(n);
+        Self::check_capacity(capacity, o, a, sidecar)?;
+        let cols = [&cols[0][..], &cols[1], &cols[2], &cols[3], &cols[4]];
+        Self::from_columns(capacity, o, a, cols, meta.replay_cursor).map_err(|e| {
+            CheckpointError::Tensors {
+                path: r.path().to_path_buf(),
+                message: e.to_string(),
+            }
+        })
+    }
+
+    /// Whether a buffer of `rows` slots of `obs_dim` / `act_dim` can be allocated, probed
+    /// before a sidecar's sizes are trusted (see [`check_capacity`]).
+    ///
+    /// # Errors
+    /// [`CheckpointError::Meta`] on `sidecar`.
+    pub(crate) fn check_capacity(
+        rows: usize,
+        obs_dim: usize,
+        act_dim: usize,
+        sidecar: &Path,
+    ) -> Result<(), CheckpointError> {
+        let row = (2 * obs_dim + act_dim + 2) * 4;
+        check_capacity(rows, row, "replay buffer", sidecar)
     }
 }
 

@@ -213,6 +213,18 @@ impl RunConfig {
         Ok(cfg)
     }
 
+    /// The fingerprint of this configuration as a run file: FNV-1a 64 ([`crate::hash`]), in
+    /// hex, of `toml::to_string(self)`, the text `egtqc sweep` writes into a run's `run.toml`.
+    /// Run summaries record it, so that two runs (or a run and its rerun) can be seen to have
+    /// trained with the same settings without comparing files. `None` if the TOML writer
+    /// refuses the configuration (it has no such case for one that validates, but it is
+    /// fallible, and a run should not fail over its fingerprint).
+    pub fn file_hash(&self) -> Option<String> {
+        toml::to_string(self)
+            .ok()
+            .map(|text| crate::hash::fnv1a_hex(text.as_bytes()))
+    }
+
     /// Checks every setting.
     ///
     /// # Errors
@@ -399,6 +411,21 @@ mod tests {
             cfg.learner.discount,
             DiscountConfig::EntropyGuided(EntropyGuidedConfig::fetch())
         );
+    }
+
+    #[test]
+    fn the_file_hash_fingerprints_the_run_file_text() {
+        let cfg = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        let hash = cfg.file_hash().unwrap();
+        assert_eq!(hash.len(), 16);
+        assert!(hash.bytes().all(|b| b.is_ascii_hexdigit()), "{hash}");
+        assert_eq!(
+            hash,
+            crate::hash::fnv1a_hex(toml::to_string(&cfg).unwrap().as_bytes())
+        );
+        let mut other = cfg.clone();
+        other.train.seed += 1;
+        assert_ne!(other.file_hash(), Some(hash));
     }
 
     #[test]

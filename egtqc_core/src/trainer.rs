@@ -29,12 +29,13 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::checkpoint::{self, CheckpointError, TrainerProgress};
+use crate::checkpoint::{self, CheckpointError, Save, SaveHook, TrainerProgress};
 use crate::collector::{uniform_action, CollectError, Collector};
 use crate::env::{Env, EnvError, EnvSpec, GoalReward, ShiftedTasks, TaskInterface, TaskRegistry};
 use crate::eval::evaluate;
 use crate::memory::{Memory, MemoryError};
 use crate::metrics::{EvalRecord, MetricsWriter, Record, TrainRecord};
+use crate::nn::matmul::kernel_class;
 use crate::normalize::ObsNormalizer;
 use crate::rng::Rng;
 use crate::run_config::{Init, RunConfig, TrainConfig};
@@ -131,6 +132,47 @@ pub struct TrainOptions {
     pub out: PathBuf,
     /// Continue from `out/checkpoint`.
     pub resume: bool,
+    /// What the caller knows of the machine and the binary, for the summary's
+    /// [`Provenance`]; the default knows neither.
+    pub host: HostInfo,
+}
+
+/// What only the program around the learner knows about where a run trains: the library
+/// reads neither `/proc` nor git, so the CLI fills these in (`egtqc train`, and with it
+/// `egtqc sweep`'s runs) and tests and benches may leave them out. They only describe the
+/// run; no number of it depends on them.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct HostInfo {
+    /// The CPU model (`model name` of `/proc/cpuinfo`).
+    pub cpu: Option<String>,
+    /// The commit the binary was built from (`git rev-parse --short=12 HEAD`, `-dirty` when
+    /// tracked files differed from it).
+    pub commit: Option<String>,
+}
+
+/// Where a run came from, as far as repeating it bit for bit goes: a run is bit-reproducible
+/// with the same micro-kernel class and learner thread count (ARCHITECTURE.md, invariants),
+/// from the same code and run file. Recorded in `summary.json`, and from there in a study's
+/// `results.csv`, so that results say which machine made them and `egtqc sweep --rerun`
+/// knows what to repeat.
+///
+/// It describes the invocation that finished the run: a run resumed on another machine
+/// records that machine only.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// CPU model ([`HostInfo::cpu`]), `unknown` where the caller did not say.
+    pub cpu: String,
+    /// The class of `gemm` micro-kernels the matrix products ran on
+    /// ([`crate::nn::matmul::kernel_class`]).
+    pub kernels: String,
+    /// The learner's thread count (minibatch shards) as it used it, after clamping to the
+    /// batch ([`Learner::threads`]); not the run file's `train.threads` where that was larger.
+    pub threads: usize,
+    /// The binary's commit ([`HostInfo::commit`]), `unknown` where the caller did not say.
+    pub commit: String,
+    /// [`RunConfig::file_hash`] of the effective configuration (run file and overrides),
+    /// `unknown` where the TOML writer refused it.
+    pub run_file_hash: String,
 }
 
 /// Where a run stands after one round of collection and updates.
@@ -162,6 +204,12 @@ pub trait TrainCallback: Send {
     fn on_checkpoint(&mut self, _step: u64, _dir: &Path) {}
     /// When the run has ended and `summary.json` is written.
     fn on_end(&mut self, _summary: &TrainSummary) {}
+    /// What the run's checkpoint saves tell of their stages: the fault tests' hook
+    /// (`egtqc train` holds a save there to be killed); none by default. It may hold the
+    /// save, never change it.
+    fn save_hook(&self) -> Option<&dyn SaveHook> {
+        None
+    }
 }
 
 /// The callback that watches nothing.
@@ -181,21 +229,36 @@ pub struct TrainSummary {
     /// Gradient steps.
     pub updates: u64,
     /// Seconds of this invocation.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub wall_s: f64,
     /// Mean return of the last evaluation.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub final_eval_mean_return: f64,
     /// Success rate of the last evaluation (goal tasks).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub final_success_rate: Option<f64>,
     /// Best evaluation mean return.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub best_eval_mean_return: f64,
     /// γ_H at the end.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub final_gamma: f64,
     /// Transitions loaded from recordings before training (`--from-bag`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prefilled: Option<u64>,
     /// α at the end.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub final_alpha: f64,
+    /// Where the run was trained (absent in summaries written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
+}
+
+/// An `f64` of a summary that may be NaN (a run resumed at its last step has no evaluation of
+/// its own): serde_json writes NaN as `null`, and `null` reads back as NaN, so a summary always
+/// reads back as what was written.
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Running means of update statistics over one logging window.
@@ -489,6 +552,8 @@ struct Run {
     episodes: u64,
     best: Option<f64>,
     prefilled: Option<u64>,
+    /// The caller's part of the summary's provenance.
+    host: HostInfo,
     offline: bool,
     learning_starts: u64,
     /// Steps acted uniformly at random (`learning_starts`, or none for a trained policy).
@@ -592,6 +657,7 @@ impl Run {
             episodes: start.episodes,
             best: start.best,
             prefilled,
+            host: opts.host.clone(),
             offline,
             learning_starts,
             random_steps,
@@ -630,13 +696,13 @@ impl Run {
             }
             if self.checkpoint_due && self.collector.between_episodes() && self.step < self.tc.steps
             {
-                self.save_checkpoint()?;
+                self.save_checkpoint(callback.save_hook())?;
                 callback.on_checkpoint(self.step, &self.out.join("checkpoint"));
                 self.checkpoint_due = false;
             }
         }
         // The final checkpoint; if it falls mid-episode a resumed run starts a fresh episode.
-        self.save_checkpoint()?;
+        self.save_checkpoint(callback.save_hook())?;
         let summary = self.summary();
         let summary_path = self.out.join("summary.json");
         let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
@@ -753,21 +819,21 @@ impl Run {
         self.metrics.write(record).map_err(io(&path))
     }
 
-    fn save_checkpoint(&self) -> Result<(), TrainError> {
+    fn save_checkpoint(&self, hook: Option<&dyn SaveHook>) -> Result<(), TrainError> {
         let progress = TrainerProgress {
             step: self.step,
             episodes: self.episodes,
             rng: self.rng.clone(),
             best_eval_return: self.best,
         };
-        checkpoint::save(
-            &self.out.join("checkpoint"),
-            &self.config,
-            &self.task,
-            &self.learner,
-            Some(&self.replay),
-            Some(progress),
-        )?;
+        let dir = self.out.join("checkpoint");
+        let save = Save {
+            hook,
+            ..Save::new(&dir, &self.config, &self.task, &self.learner)
+                .with_memory(&self.replay)
+                .with_progress(progress)
+        };
+        checkpoint::save(save)?;
         Ok(())
     }
 
@@ -785,6 +851,76 @@ impl Run {
             final_gamma: self.learner.discount().gamma(),
             final_alpha: self.learner.temperature().alpha() as f64,
             prefilled: self.prefilled,
+            provenance: Some(self.provenance()),
         }
+    }
+
+    fn provenance(&self) -> Provenance {
+        let unknown = || "unknown".to_string();
+        Provenance {
+            cpu: self.host.cpu.clone().unwrap_or_else(unknown),
+            kernels: kernel_class().to_string(),
+            threads: self.learner.threads(),
+            commit: self.host.commit.clone().unwrap_or_else(unknown),
+            run_file_hash: self.config.file_hash().unwrap_or_else(unknown),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(provenance: Option<Provenance>) -> TrainSummary {
+        TrainSummary {
+            task: "pendulum".into(),
+            algo: "eg-tqc".into(),
+            seed: 0,
+            steps: 400,
+            updates: 300,
+            wall_s: 1.0,
+            final_eval_mean_return: -150.0,
+            final_success_rate: None,
+            best_eval_mean_return: -150.0,
+            final_gamma: 0.99,
+            prefilled: None,
+            final_alpha: 0.1,
+            provenance,
+        }
+    }
+
+    #[test]
+    fn summaries_without_provenance_still_read_and_new_ones_carry_it() {
+        let old = serde_json::to_value(summary(None)).unwrap();
+        assert!(old.get("provenance").is_none(), "{old}");
+        let back: TrainSummary = serde_json::from_value(old).unwrap();
+        assert_eq!(back, summary(None));
+
+        let p = Provenance {
+            cpu: "AMD EPYC".into(),
+            kernels: kernel_class().into(),
+            threads: 2,
+            commit: "0123456789ab-dirty".into(),
+            run_file_hash: "cbf29ce484222325".into(),
+        };
+        let new = serde_json::to_value(summary(Some(p.clone()))).unwrap();
+        assert_eq!(new["provenance"]["threads"], 2);
+        assert_eq!(new["provenance"]["kernels"], kernel_class());
+        let back: TrainSummary = serde_json::from_value(new).unwrap();
+        assert_eq!(back.provenance, Some(p));
+    }
+
+    /// A run resumed at its last step has no evaluation of its own: its NaN return is written
+    /// as `null` and must read back (as NaN), or whoever reads the summary fails on it.
+    #[test]
+    fn a_summary_with_nan_reads_back() {
+        let mut s = summary(None);
+        s.final_eval_mean_return = f64::NAN;
+        s.best_eval_mean_return = f64::NAN;
+        let text = serde_json::to_string(&s).unwrap();
+        assert!(text.contains("\"final_eval_mean_return\":null"), "{text}");
+        let back: TrainSummary = serde_json::from_str(&text).unwrap();
+        assert!(back.final_eval_mean_return.is_nan() && back.best_eval_mean_return.is_nan());
+        assert_eq!(back.final_gamma, s.final_gamma);
     }
 }

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use egtqc_core::checkpoint::{self, CheckpointError, SaveStage, TrainerProgress};
+use egtqc_core::checkpoint::{self, CheckpointError, Save, SaveStage, TrainerProgress};
 use egtqc_core::env::pendulum::Pendulum;
 use egtqc_core::env::{BuiltinTasks, TaskInterface};
 use egtqc_core::memory::Memory;
@@ -74,23 +74,21 @@ impl State {
 
     fn save(&self, dir: &Path) {
         let (config, task, memory) = (small_config(), pendulum(), Some(&self.memory));
-        checkpoint::save(
-            dir,
-            &config,
-            &task,
-            &self.learner,
+        checkpoint::save(Save {
             memory,
-            Some(self.progress()),
-        )
+            ..Save::new(dir, &config, &task, &self.learner).with_progress(self.progress())
+        })
         .unwrap();
     }
 
     /// What a save of this state killed right after `stage` leaves behind.
     fn save_killed_after(&self, dir: &Path, stage: SaveStage) {
         let (config, task, memory) = (small_config(), pendulum(), Some(&self.memory));
-        let progress = Some(self.progress());
-        checkpoint::save_interrupted(dir, &config, &task, &self.learner, memory, progress, stage)
-            .unwrap();
+        let save = Save {
+            memory,
+            ..Save::new(dir, &config, &task, &self.learner).with_progress(self.progress())
+        };
+        checkpoint::save_interrupted(save, stage).unwrap();
     }
 
     /// `dir` loads (every checksum verified) as exactly this state.
@@ -201,7 +199,7 @@ fn a_folder_with_other_files_is_not_replaced() {
     std::fs::write(dir.join("notes.txt"), b"keep me").unwrap();
     let state = State::new(1, 20, 10);
     let (config, task) = (small_config(), pendulum());
-    let err = checkpoint::save(&dir, &config, &task, &state.learner, None, None).unwrap_err();
+    let err = checkpoint::save(Save::new(&dir, &config, &task, &state.learner)).unwrap_err();
     assert!(
         matches!(&err, CheckpointError::NotACheckpoint { entry, .. } if entry == "notes.txt"),
         "{err}"
@@ -233,6 +231,7 @@ fn resume_after_a_killed_save_continues_from_the_previous_checkpoint() {
     let opts = |out: &Path, resume| TrainOptions {
         out: out.to_path_buf(),
         resume,
+        host: Default::default(),
     };
     let run = |dir: &Path, steps, resume| {
         let mut c = config.clone();
@@ -252,16 +251,11 @@ fn resume_after_a_killed_save_continues_from_the_previous_checkpoint() {
     progress.step += 1;
     let memory = ckpt.take_memory();
     let task = ckpt.task_interface().unwrap().clone();
-    checkpoint::save_interrupted(
-        &ckpt_dir,
-        &ckpt.meta.config,
-        &task,
-        &ckpt.learner,
-        memory.as_ref(),
-        Some(progress),
-        SaveStage::OldSetAside,
-    )
-    .unwrap();
+    let save = Save {
+        memory: memory.as_ref(),
+        ..Save::new(&ckpt_dir, &ckpt.meta.config, &task, &ckpt.learner).with_progress(progress)
+    };
+    checkpoint::save_interrupted(save, SaveStage::OldSetAside).unwrap();
     assert!(!ckpt_dir.exists());
 
     let step = |dir: &Path| checkpoint::load_meta(dir).unwrap().progress.unwrap().step;

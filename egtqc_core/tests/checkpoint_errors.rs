@@ -3,7 +3,7 @@
 use std::ops::Deref;
 use std::path::{Path, PathBuf};
 
-use egtqc_core::checkpoint::{self, CheckpointError};
+use egtqc_core::checkpoint::{self, CheckpointError, Save};
 use egtqc_core::env::pendulum::Pendulum;
 use egtqc_core::env::{GoalRewardKind, GoalRule, TaskInterface};
 use egtqc_core::her::{HerConfig, HerReplayBuffer, HerStep};
@@ -80,7 +80,7 @@ fn saved(name: &str) -> (CkptDir, RunConfig, Learner, ReplayBuffer) {
     }
     let dir = CkptDir::new(name);
     let memory = Memory::Plain(replay.clone());
-    checkpoint::save(&dir, &config, &pendulum(), &learner, Some(&memory), None).unwrap();
+    checkpoint::save(Save::new(&dir, &config, &pendulum(), &learner).with_memory(&memory)).unwrap();
     (dir, config, learner, replay)
 }
 
@@ -225,7 +225,8 @@ fn her_saved(name: &str) -> (CkptDir, HerReplayBuffer) {
     );
     let dir = CkptDir::new(name);
     let memory = Memory::Her(her.clone());
-    checkpoint::save(&dir, &config, &goal_task(), &learner, Some(&memory), None).unwrap();
+    checkpoint::save(Save::new(&dir, &config, &goal_task(), &learner).with_memory(&memory))
+        .unwrap();
     (dir, her)
 }
 
@@ -407,7 +408,7 @@ fn an_interface_that_does_not_fit_the_networks_is_refused() {
     let mut wide = pendulum();
     wide.action_low.push(-1.0);
     wide.action_high.push(1.0);
-    let err = checkpoint::save(&other, &config, &wide, &learner, None, None).unwrap_err();
+    let err = checkpoint::save(Save::new(&other, &config, &wide, &learner)).unwrap_err();
     assert!(
         matches!(
             &err,
@@ -448,6 +449,39 @@ fn recording_an_interface_rewrites_only_the_sidecar() {
     assert!(!changed, "a recorded interface is left alone");
 }
 
+/// A DMC checkpoint saved before interfaces carried the registry name records `walker-walk`
+/// beside a run file that says `dmc:walker-walk`: every reader sees the registry name (so the
+/// node's `--task` check and `egtqc checkpoint export` need no reading of their own), a copy
+/// records it, and a name the run file does not confirm is left for the task checks.
+#[test]
+fn a_legacy_dmc_interface_name_is_read_as_the_registry_name() {
+    let (dir, _, _, _) = saved("legacy-name");
+    let name_as = |interface: &str| {
+        let path = dir.join(checkpoint::META_FILE);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let mut meta: serde_json::Value = serde_json::from_str(&text).unwrap();
+        meta["config"]["train"]["task"] = "dmc:walker-walk".into();
+        meta["task"]["name"] = interface.into();
+        std::fs::write(&path, serde_json::to_vec_pretty(&meta).unwrap()).unwrap();
+    };
+    let name = |meta: &checkpoint::CheckpointMeta| meta.task.as_ref().unwrap().name.clone();
+    name_as("walker-walk");
+    assert_eq!(
+        name(&checkpoint::load_meta(&dir).unwrap()),
+        "dmc:walker-walk"
+    );
+    let ckpt = checkpoint::load(&dir).unwrap();
+    assert_eq!(name(&ckpt.meta), "dmc:walker-walk");
+    let copy = CkptDir::new("legacy-name-copy");
+    let task = ckpt.task_interface().unwrap();
+    checkpoint::save(Save::new(&copy, &ckpt.meta.config, task, &ckpt.learner)).unwrap();
+    let saved = std::fs::read_to_string(copy.join(checkpoint::META_FILE)).unwrap();
+    assert!(saved.contains(r#""name": "dmc:walker-walk""#), "{saved}");
+
+    name_as("hopper-hop");
+    assert_eq!(name(&checkpoint::load_meta(&dir).unwrap()), "hopper-hop");
+}
+
 /// A goal-task learner with observation normalization whose statistics have seen a few steps,
 /// saved without replay (as the zoo saves).
 fn normalized_saved(name: &str) -> (CkptDir, Learner) {
@@ -462,7 +496,7 @@ fn normalized_saved(name: &str) -> (CkptDir, Learner) {
     }
     learner.set_normalizer(Some(n)).unwrap();
     let dir = CkptDir::new(name);
-    checkpoint::save(&dir, &config, &goal_task(), &learner, None, None).unwrap();
+    checkpoint::save(Save::new(&dir, &config, &goal_task(), &learner)).unwrap();
     (dir, learner)
 }
 
@@ -547,7 +581,7 @@ fn bad_normalization_statistics_are_refused_by_name() {
     let (_, learner) = normalized_saved("normalize-undeclared");
     let dir = CkptDir::new("normalize-undeclared-2");
     let err =
-        checkpoint::save(&dir, &small_config(), &goal_task(), &learner, None, None).unwrap_err();
+        checkpoint::save(Save::new(&dir, &small_config(), &goal_task(), &learner)).unwrap_err();
     assert!(
         matches!(err, CheckpointError::NormalizerConfig { learner: true }),
         "{err}"

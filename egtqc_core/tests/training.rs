@@ -18,6 +18,7 @@ fn opts(out: &TempDir, resume: bool) -> TrainOptions {
     TrainOptions {
         out: out.path().to_path_buf(),
         resume,
+        host: Default::default(),
     }
 }
 

@@ -17,7 +17,8 @@
 //! - [`managed`]: the lifecycle (managed node) callbacks: `configure` loads the checkpoint,
 //!   `activate`/`deactivate` start and stop commanding and learning, `cleanup` unloads;
 //! - [`node`]: the DDS shell around [`managed`], [`serving`] and [`online`];
-//! - [`summary`]: the JSON line printed on exit.
+//! - [`summary`]: the JSON line printed on exit ([`summary::PolicySummary`], the type its
+//!   readers deserialize).
 
 #![warn(missing_docs)]
 

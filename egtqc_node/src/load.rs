@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use egtqc_core::checkpoint::{self, Checkpoint, CheckpointError, CheckpointMeta};
+use egtqc_core::checkpoint::{self, Checkpoint, CheckpointError};
 use egtqc_core::env::{EnvSpec, TaskInterface};
 use thiserror::Error;
 
@@ -64,19 +64,9 @@ impl Loaded {
     }
 }
 
-/// The interface a checkpoint records, if it records one. Checkpoints of DMC tasks saved
-/// before the interface carried the registry name record `walker-walk` for `dmc:walker-walk`;
-/// their run configuration names the task in full, and that name is the one kept.
-fn recorded_interface(meta: &CheckpointMeta) -> Option<TaskInterface> {
-    let mut interface = meta.task_interface().cloned()?;
-    let configured = &meta.config.train.task;
-    if configured.strip_prefix("dmc:") == Some(interface.name.as_str()) {
-        interface.name = configured.clone();
-    }
-    Some(interface)
-}
-
-/// Loads the checkpoint in `dir` and checks it against `expected_task`.
+/// Loads the checkpoint in `dir` and checks it against `expected_task`. A DMC checkpoint
+/// saved before interfaces carried the registry name (`walker-walk`) is read as
+/// `dmc:walker-walk` by the checkpoint loader itself.
 ///
 /// # Errors
 /// [`LoadError`]: an unreadable or corrupt checkpoint, one without a task interface, an
@@ -88,9 +78,12 @@ pub fn load(dir: &Path, expected_task: Option<&str>) -> Result<Loaded, LoadError
     };
     let checkpoint = checkpoint::load(dir).map_err(checkpoint_error)?;
     let interface =
-        recorded_interface(&checkpoint.meta).ok_or_else(|| LoadError::NoTaskInterface {
-            dir: dir.to_path_buf(),
-        })?;
+        checkpoint
+            .task_interface()
+            .cloned()
+            .ok_or_else(|| LoadError::NoTaskInterface {
+                dir: dir.to_path_buf(),
+            })?;
     if let Some(expected) = expected_task {
         if expected != interface.name {
             return Err(LoadError::TaskMismatch {
@@ -121,6 +114,7 @@ pub fn load(dir: &Path, expected_task: Option<&str>) -> Result<Loaded, LoadError
 #[cfg(test)]
 mod tests {
     use super::*;
+    use egtqc_core::checkpoint::Save;
     use egtqc_core::env::pendulum::Pendulum;
     use egtqc_core::rng::Rng;
     use egtqc_core::run_config::{RunConfig, PENDULUM_TOML};
@@ -134,7 +128,7 @@ mod tests {
         let mut rng = Rng::seed_from_u64(1);
         let learner = Learner::new(config.learner.clone(), 3, 1, &mut rng).unwrap();
         let task = TaskInterface::of(&Pendulum::new());
-        checkpoint::save(dir, &config, &task, &learner, None, None).unwrap();
+        checkpoint::save(Save::new(dir, &config, &task, &learner)).unwrap();
     }
 
     #[test]
@@ -155,19 +149,37 @@ mod tests {
         assert!(matches!(err, LoadError::Checkpoint { .. }), "{err}");
     }
 
+    /// Rewrites the sidecar of the checkpoint `dir` as `edit` says (it has no checksum).
+    fn edit_meta(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+        let meta_path = dir.join("meta.json");
+        let mut meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&meta_path).unwrap()).unwrap();
+        edit(&mut meta);
+        std::fs::write(&meta_path, meta.to_string()).unwrap();
+    }
+
     #[test]
     fn an_old_dmc_interface_name_is_read_as_the_registry_name() {
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("checkpoint");
         saved(&dir);
-        let mut meta = checkpoint::load(&dir).unwrap().meta;
         // A DMC checkpoint saved before the interface carried the `dmc:` prefix.
-        meta.config.train.task = "dmc:walker-walk".into();
-        meta.task.as_mut().unwrap().name = "walker-walk".into();
-        assert_eq!(recorded_interface(&meta).unwrap().name, "dmc:walker-walk");
+        let named = |interface: &'static str| {
+            move |meta: &mut serde_json::Value| {
+                meta["config"]["train"]["task"] = "dmc:walker-walk".into();
+                meta["task"]["name"] = interface.into();
+            }
+        };
+        edit_meta(&dir, named("walker-walk"));
+        let loaded = load(&dir, Some("dmc:walker-walk")).unwrap();
+        assert_eq!(loaded.task(), "dmc:walker-walk");
         // Any other disagreement is left for the task check to report.
-        meta.task.as_mut().unwrap().name = "hopper-hop".into();
-        assert_eq!(recorded_interface(&meta).unwrap().name, "hopper-hop");
+        edit_meta(&dir, named("hopper-hop"));
+        let err = load(&dir, Some("dmc:walker-walk")).err().unwrap();
+        assert!(
+            matches!(&err, LoadError::TaskMismatch { found, .. } if found == "hopper-hop"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -176,11 +188,9 @@ mod tests {
         let dir = tmp.path().join("old");
         saved(&dir);
         // What checkpoints saved before the interface was recorded look like.
-        let meta_path = dir.join("meta.json");
-        let mut meta: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&meta_path).unwrap()).unwrap();
-        assert!(meta.as_object_mut().unwrap().remove("task").is_some());
-        std::fs::write(&meta_path, meta.to_string()).unwrap();
+        edit_meta(&dir, |meta| {
+            assert!(meta.as_object_mut().unwrap().remove("task").is_some());
+        });
         let err = load(&dir, None).err().unwrap();
         assert!(matches!(err, LoadError::NoTaskInterface { .. }), "{err}");
         let message = err.to_string();

@@ -12,12 +12,15 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use egtqc_core::checkpoint::{fault, SaveHook};
 use egtqc_launch::ros_args::RosArgs;
 use egtqc_node::node::{run, PolicyOptions};
 use egtqc_node::params::PolicyParams;
+use egtqc_node::summary::Summary;
 use egtqc_ros::cli::SessionArgs;
 use egtqc_ros::{node_setup, topics};
 
@@ -99,10 +102,18 @@ fn real_main() -> Result<()> {
         seed: cli.seed,
         learner_threads: cli.learner_threads.max(1),
         sync_interval: cli.sync_interval.max(1),
+        save_hook: save_pause(),
     };
     let summary = run(&opts, setup)?;
     println!("{}", summary.to_json());
     Ok(())
+}
+
+/// The fault tests' hold on the online checkpoint's saves (`tests/tests/faults.rs`): a
+/// binary reads `EGTQC_FAULT_SAVE_PAUSE`, the library does not. Inert unless it is set.
+fn save_pause() -> Option<Arc<dyn SaveHook>> {
+    let text = std::env::var(fault::SAVE_PAUSE).ok()?;
+    fault::SavePause::parse(&text).map(|p| Arc::new(p) as Arc<dyn SaveHook>)
 }
 
 #[cfg(test)]

@@ -14,8 +14,10 @@
 //! `checkpoint`, filling in the action bounds) are [`ParamEffect`]s for the shell.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use egtqc_core::checkpoint::SaveHook;
 use egtqc_core::memory::Memory;
 use egtqc_ros::lifecycle::{Callbacks, LifecycleReport, Outcome, State};
 use ros2_client::ParameterValue;
@@ -25,7 +27,7 @@ use crate::online::{OnlineLearner, OnlineOptions};
 use crate::params::{PolicyParams, CHECKPOINT_LOCKED};
 use crate::policy::{Policy, Snapshot};
 use crate::serving::{Serving, ServingConfig};
-use crate::summary::RunSummary;
+use crate::summary::PolicySummary;
 use crate::transitions::TransitionBuilder;
 
 /// How long ending a session waits for the learner to write the online checkpoint.
@@ -42,6 +44,9 @@ pub struct SessionOptions {
     pub learner_threads: usize,
     /// New actor weights are served every this many updates.
     pub sync_interval: u64,
+    /// Told of each stage of the online checkpoint's saves (fault injection; see
+    /// [`OnlineOptions::save_hook`]).
+    pub save_hook: Option<Arc<dyn SaveHook>>,
 }
 
 /// Why `configure` failed.
@@ -91,7 +96,7 @@ pub struct Session {
     live: Option<Live>,
     report: LifecycleReport,
     effects: Vec<ParamEffect>,
-    summary: RunSummary,
+    summary: PolicySummary,
     failure: Option<ConfigureError>,
     /// The node's clock now (simulated under `use_sim_time`), set by the shell.
     now: Instant,
@@ -115,7 +120,7 @@ impl Session {
             live: None,
             report: LifecycleReport::new("egtqc_policy", &hardware, now),
             effects: Vec::new(),
-            summary: RunSummary::default(),
+            summary: PolicySummary::default(),
             failure: None,
             now,
         }
@@ -181,7 +186,7 @@ impl Session {
     }
 
     /// The summary of the run: the live session is ended first (saving as on exit).
-    pub fn finish(mut self) -> RunSummary {
+    pub fn finish(mut self) -> PolicySummary {
         self.end();
         self.summary
     }
@@ -373,6 +378,7 @@ fn start(
         threads: opts.learner_threads,
         channel: 4096,
         seed: opts.seed ^ 0x5eed,
+        save_hook: opts.save_hook.clone(),
     };
     let (task, goal) = (interface.name.clone(), interface.goal);
     let learner = OnlineLearner::spawn(ckpt.learner, memory, config, interface, online)
@@ -390,11 +396,12 @@ fn start(
 }
 
 /// The summary, after the save (see [`Serving::exit_save_dir`]); stops the learner.
-fn finish(serving: &Serving, learner: OnlineLearner) -> RunSummary {
+fn finish(serving: &Serving, learner: OnlineLearner) -> PolicySummary {
     let stats = learner.shared().stats();
-    let mut summary = RunSummary::new(serving.counters(), serving.policy_version(), stats);
+    let mut summary =
+        PolicySummary::new(serving.counters(), serving.policy_version(), stats.totals());
     // What was learned online is worth keeping: save it when the session ends cleanly.
-    if let Some(dir) = serving.exit_save_dir(summary.stats.updates) {
+    if let Some(dir) = serving.exit_save_dir(summary.learner.updates) {
         match learner.request_save(&dir).recv_timeout(SAVE_LIMIT) {
             Ok(Ok(dir)) => {
                 tracing::info!("saved the online checkpoint to {}", dir.display());
@@ -411,7 +418,7 @@ fn finish(serving: &Serving, learner: OnlineLearner) -> RunSummary {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use egtqc_core::checkpoint::{self, CheckpointError};
+    use egtqc_core::checkpoint::{self, CheckpointError, Save};
     use egtqc_core::env::{GoalRewardKind, GoalRule, TaskInterface};
     use egtqc_core::inference::Inference;
     use egtqc_core::normalize::{NormalizeConfig, ObsNormalizer};
@@ -457,7 +464,7 @@ mod tests {
             );
         }
         learner.set_normalizer(Some(n)).unwrap();
-        checkpoint::save(dir, &config, &goal_task(), &learner, None, None).unwrap();
+        checkpoint::save(Save::new(dir, &config, &goal_task(), &learner)).unwrap();
     }
 
     /// A session on `dir` that does not save on exit.
@@ -467,6 +474,7 @@ mod tests {
             seed: 0,
             learner_threads: 1,
             sync_interval: 50,
+            save_hook: None,
         };
         let params = PolicyParams {
             checkpoint: dir.display().to_string(),

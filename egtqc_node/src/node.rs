@@ -15,8 +15,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, TryRecvError};
+use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 
+use egtqc_core::checkpoint::SaveHook;
 use egtqc_msgs::srv::{GetAction, Trigger};
 use egtqc_msgs::{
     Clock, DiagnosticArray, Float64MultiArray, GetActionRequest, GetActionResponse, LearnerStatus,
@@ -38,7 +40,7 @@ use crate::managed::{ConfigureError, ParamEffect, Session, SessionOptions};
 use crate::online::OnlineLearner;
 use crate::params::{PolicyParams, AUTOSTART_LOCKED};
 use crate::serving::{Output, Serving};
-use crate::summary::RunSummary;
+use crate::summary::PolicySummary;
 
 pub use crate::load::load;
 pub use crate::params::default_save_dir;
@@ -65,6 +67,9 @@ pub struct PolicyOptions {
     pub learner_threads: usize,
     /// New actor weights are served every this many updates.
     pub sync_interval: u64,
+    /// Told of each stage of the online checkpoint's saves: the fault tests' hook, which
+    /// `main` builds from `EGTQC_FAULT_SAVE_PAUSE`; `None` in normal use.
+    pub save_hook: Option<Arc<dyn SaveHook>>,
 }
 
 /// Why the node could not run.
@@ -105,7 +110,7 @@ pub fn parameters(
 /// # Errors
 /// [`NodeError`]: bad parameters, DDS setup, the bag, or (with `autostart`) a checkpoint
 /// that cannot be served.
-pub fn run(opts: &PolicyOptions, setup: NodeSetup) -> Result<RunSummary, NodeError> {
+pub fn run(opts: &PolicyOptions, setup: NodeSetup) -> Result<PolicySummary, NodeError> {
     let stop = Stop::install(opts.duration)?;
     let params = PolicyParams::from_specs(&setup.params)?;
     let autostart = params.autostart;
@@ -119,6 +124,7 @@ pub fn run(opts: &PolicyOptions, setup: NodeSetup) -> Result<RunSummary, NodeErr
         seed: opts.seed,
         learner_threads: opts.learner_threads,
         sync_interval: opts.sync_interval,
+        save_hook: opts.save_hook.clone(),
     };
     let mut session = Session::new(session_options, params, preloaded, Instant::now());
     // Declared before the shell: the participant outlives the entities (see the module docs).

@@ -41,7 +41,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use egtqc_core::checkpoint::{self, CheckpointError};
+use egtqc_core::checkpoint::{self, CheckpointError, Save, SaveHook};
 use egtqc_core::env::{GoalReward, TaskInterface};
 use egtqc_core::memory::{Memory, StepGoals};
 use egtqc_core::replay::RecentMix;
@@ -164,6 +164,9 @@ pub struct OnlineOptions {
     pub recent_mix: Option<RecentMix>,
     /// Whether the input statistics start frozen (`freeze_normalization`).
     pub freeze_normalization: bool,
+    /// Told of each stage of the online checkpoint's saves: the fault tests' hook, which
+    /// the binary builds from `EGTQC_FAULT_SAVE_PAUSE`; `None` in normal use.
+    pub save_hook: Option<Arc<dyn SaveHook>>,
 }
 
 /// Orders that bypass the bounded transition queue (they must never be dropped).
@@ -603,14 +606,11 @@ impl Worker {
     /// `[train.normalize]` is there exactly when the learner has statistics (the loader
     /// builds them from it), as `checkpoint::save` requires.
     fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
-        checkpoint::save(
-            dir,
-            &self.config,
-            &self.task,
-            &self.learner,
-            Some(&self.memory),
-            None,
-        )
+        let save = Save {
+            hook: self.opts.save_hook.as_deref(),
+            ..Save::new(dir, &self.config, &self.task, &self.learner).with_memory(&self.memory)
+        };
+        checkpoint::save(save)
     }
 
     fn can_update(&self) -> bool {
@@ -729,6 +729,7 @@ mod tests {
             adaptive: false,
             recent_mix: None,
             freeze_normalization: false,
+            save_hook: None,
         };
         let online = OnlineLearner::spawn(learner, memory, config, task.clone(), opts).unwrap();
         for _ in 0..4 {
@@ -787,6 +788,7 @@ mod tests {
             adaptive: false,
             recent_mix: None,
             freeze_normalization: frozen,
+            save_hook: None,
         };
         OnlineLearner::spawn(learner, memory, config, goal_task(), opts).unwrap()
     }
@@ -928,6 +930,7 @@ mod tests {
                 adaptive: false,
                 recent_mix: None,
                 freeze_normalization: false,
+                save_hook: None,
             };
             let online =
                 OnlineLearner::spawn(fresh(), memory(), config.clone(), plain_task(), opts)
@@ -1015,6 +1018,7 @@ mod tests {
             adaptive,
             recent_mix: None,
             freeze_normalization: false,
+            save_hook: None,
         };
         OnlineLearner::spawn(learner, memory, config, plain_task(), opts).unwrap()
     }

@@ -92,30 +92,9 @@ impl std::fmt::Debug for RollbackOrder {
     }
 }
 
-/// Counts of what the node saw and did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct Counters {
-    /// Observations received (decodable ones).
-    pub observations: u64,
-    /// Observations refused: undecodable or not fitting the task.
-    pub rejected_observations: u64,
-    /// Policy commands published.
-    pub commands: u64,
-    /// Zero commands published (watchdog, deactivate): recorded beside the policy's commands.
-    pub safe_commands: u64,
-    /// `get_action` requests.
-    pub requests: u64,
-    /// `get_action` requests answered with an error.
-    pub rejected_requests: u64,
-    /// Times the observations went stale.
-    pub watchdog_events: u64,
-    /// Rollbacks to the best policy.
-    pub rollbacks: u64,
-    /// Times `learning` was switched off.
-    pub pauses: u64,
-    /// Commands the action-rate limit changed.
-    pub rate_limited: u64,
-}
+/// Counts of what the node saw and did: the run summary's type, so the summary embeds
+/// them as they are (see [`crate::summary`]).
+pub use egtqc_summary::Counters;
 
 /// Something a person next to the robot should hear about: in `/diagnostics` at once.
 #[derive(Clone, Debug, PartialEq)]

@@ -1,94 +1,67 @@
-//! The run summary the node prints as one JSON line when it exits.
+//! The run summary printed as one JSON line on exit: [`PolicySummary`], defined in
+//! `egtqc_summary` so that its readers (`cargo xtask soak`, the cross-crate tests) deserialize
+//! the very type written here, and a renamed or missing key fails there instead of reading
+//! as 0. It embeds the serving core's [`Counters`] as they are and the learner's
+//! [`LearnerTotals`].
 
-use std::path::PathBuf;
+pub use egtqc_summary::{Counters, LearnerTotals, PolicySummary, Summary};
 
 use crate::online::LearnerStats;
-use crate::serving::Counters;
 
-/// What a run did, printed as JSON when the node exits.
-#[derive(Clone, Debug, Default)]
-pub struct RunSummary {
-    /// Observations received.
-    pub observations: u64,
-    /// Observations refused (undecodable or not fitting the task).
-    pub rejected_observations: u64,
-    /// Policy commands published.
-    pub commands: u64,
-    /// Zero commands published (watchdog, deactivate); the bag holds them with the commands.
-    pub safe_commands: u64,
-    /// `get_action` requests.
-    pub requests: u64,
-    /// `get_action` requests answered with an error.
-    pub rejected_requests: u64,
-    /// Times the observations went stale.
-    pub watchdog_events: u64,
-    /// Rollbacks to the best policy.
-    pub rollbacks: u64,
-    /// Times learning was paused.
-    pub pauses: u64,
-    /// Version of the weights served last.
-    pub policy_version: u64,
-    /// Messages in the node's bag.
-    pub recorded_messages: u64,
-    /// Where the online checkpoint was saved on exit.
-    pub saved_checkpoint: Option<PathBuf>,
-    /// The learner's numbers at the end.
-    pub stats: LearnerStats,
-}
-
-impl RunSummary {
-    /// The summary of a run with these counts, served weights and learner numbers.
-    pub fn new(counters: Counters, policy_version: u64, stats: LearnerStats) -> Self {
-        Self {
-            observations: counters.observations,
-            rejected_observations: counters.rejected_observations,
-            commands: counters.commands,
-            safe_commands: counters.safe_commands,
-            requests: counters.requests,
-            rejected_requests: counters.rejected_requests,
-            watchdog_events: counters.watchdog_events,
-            rollbacks: counters.rollbacks,
-            pauses: counters.pauses,
-            policy_version,
-            recorded_messages: 0,
-            saved_checkpoint: None,
-            stats,
+impl LearnerStats {
+    /// The part of these numbers a run summary prints: totals and the learned γ_H and α (the
+    /// losses and rates of the last update are the status topic's).
+    pub fn totals(&self) -> LearnerTotals {
+        LearnerTotals {
+            updates: self.updates,
+            buffer_size: self.buffer_size,
+            transitions: self.transitions,
+            dropped_transitions: self.dropped_transitions,
+            skipped_updates: self.skipped_updates,
+            extra_updates: self.extra_updates,
+            gamma_h: self.gamma_h,
+            alpha: self.alpha,
         }
     }
+}
 
-    /// One JSON object on one line.
-    pub fn to_json(&self) -> String {
-        let s = &self.stats;
-        format!(
-            "{{\"node\":\"egtqc_policy\",\"observations\":{},\"rejected_observations\":{},\
-             \"commands\":{},\"safe_commands\":{},\"requests\":{},\"rejected_requests\":{},\"watchdog_events\":{},\
-             \"policy_version\":{},\"updates\":{},\"buffer_size\":{},\"transitions\":{},\
-             \"dropped_transitions\":{},\"skipped_updates\":{},\"extra_updates\":{},\
-             \"rollbacks\":{},\"pauses\":{},\"recorded_messages\":{},\"saved_checkpoint\":{},\
-             \"gamma_h\":{},\"alpha\":{}}}",
-            self.observations,
-            self.rejected_observations,
-            self.commands,
-            self.safe_commands,
-            self.requests,
-            self.rejected_requests,
-            self.watchdog_events,
-            self.policy_version,
-            s.updates,
-            s.buffer_size,
-            s.transitions,
-            s.dropped_transitions,
-            s.skipped_updates,
-            s.extra_updates,
-            self.rollbacks,
-            self.pauses,
-            self.recorded_messages,
-            match &self.saved_checkpoint {
-                Some(p) => format!("{:?}", p.display().to_string()),
-                None => "null".to_string(),
-            },
-            s.gamma_h,
-            s.alpha
-        )
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_prints_the_learner_totals_under_their_old_keys() {
+        let stats = LearnerStats {
+            updates: 12,
+            buffer_size: 30,
+            transitions: 31,
+            dropped_transitions: 1,
+            skipped_updates: 2,
+            extra_updates: 3,
+            gamma_h: 0.98,
+            alpha: 0.2,
+            // Not a total: not in the summary.
+            critic_loss: 5.0,
+            ..LearnerStats::default()
+        };
+        let counters = Counters {
+            safe_commands: 4,
+            ..Counters::default()
+        };
+        let line = PolicySummary::new(counters, 9, stats.totals()).to_json();
+        assert!(
+            line.ends_with(
+                "\"policy_version\":9,\"updates\":12,\"buffer_size\":30,\"transitions\":31,\
+                 \"dropped_transitions\":1,\"skipped_updates\":2,\"extra_updates\":3,\
+                 \"gamma_h\":0.98,\"alpha\":0.2,\"recorded_messages\":0,\"saved_checkpoint\":null}"
+            ),
+            "{line}"
+        );
+        assert!(line.contains("\"safe_commands\":4,"), "{line}");
+        assert!(!line.contains("critic_loss"), "{line}");
+        assert_eq!(
+            PolicySummary::from_json(&line).unwrap().learner,
+            stats.totals()
+        );
     }
 }

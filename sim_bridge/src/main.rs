@@ -17,6 +17,7 @@ use egtqc_ros::{node_setup, topics};
 use egtqc_tasks::dynamics::Dynamics;
 use sim_bridge::node::{parameters, run, BridgeOptions};
 use sim_bridge::params::BridgeParams;
+use sim_bridge::report::Summary;
 
 /// What `--help` adds after the options: the lifecycle and the ROS parameters, which clap
 /// does not see (they come after `--ros-args`).

@@ -14,7 +14,7 @@ use egtqc_tasks::dynamics::Dynamics;
 
 use crate::bridge::Bridge;
 use crate::pacing::Pacer;
-use crate::report::RunSummary;
+use crate::report::{run_summary, BridgeSummary};
 use crate::task::{make_task, BridgeError};
 
 /// A configured simulation: the task and its schedule.
@@ -64,8 +64,8 @@ impl Sim {
     }
 
     /// The summary of this simulation (publish failures and the bag are the shell's).
-    fn summary(&self) -> RunSummary {
-        RunSummary::new(&self.bridge, 0, self.pacer.timing(), None)
+    fn summary(&self) -> BridgeSummary {
+        run_summary(&self.bridge, 0, self.pacer.timing(), None)
     }
 }
 
@@ -77,7 +77,7 @@ pub struct Managed {
     preloaded: Option<Sim>,
     sim: Option<Sim>,
     report: LifecycleReport,
-    summary: RunSummary,
+    summary: BridgeSummary,
     failure: Option<BridgeError>,
 }
 
@@ -91,7 +91,7 @@ impl Managed {
             preloaded: None,
             sim: None,
             report: LifecycleReport::new("sim_bridge", task, now),
-            summary: RunSummary::default(),
+            summary: BridgeSummary::default(),
             failure: None,
         }
     }
@@ -127,7 +127,7 @@ impl Managed {
     }
 
     /// The summary of the last simulation (the live one, if any).
-    pub fn finish(mut self) -> RunSummary {
+    pub fn finish(mut self) -> BridgeSummary {
         self.end();
         self.summary
     }

@@ -31,7 +31,7 @@ use crate::bridge::Bridge;
 use crate::managed::{Managed, Sim};
 use crate::pacing::Demand;
 use crate::params::{self, BridgeParams};
-use crate::report::{diagnostics_message, RunSummary};
+use crate::report::{diagnostics_message, BridgeSummary};
 use crate::scene::{SceneFeed, MARKERS_TOPIC, TF_TOPIC};
 use crate::task::BridgeError;
 
@@ -66,7 +66,7 @@ pub fn parameters(realtime: bool, dynamics: &Dynamics) -> Vec<ParamSpec> {
 ///
 /// # Errors
 /// [`BridgeError`]: the task, the dynamics, the DDS entities, a bad parameter or the bag.
-pub fn run(opts: &BridgeOptions, mut setup: NodeSetup) -> Result<RunSummary, BridgeError> {
+pub fn run(opts: &BridgeOptions, mut setup: NodeSetup) -> Result<BridgeSummary, BridgeError> {
     let mut params = BridgeParams::from_specs(&setup.params)?;
     params::freeze(&mut setup.params);
     let dynamics = params.dynamics;

@@ -3,82 +3,36 @@
 use egtqc_bag::RecordStats;
 use egtqc_msgs::{DiagnosticArray, DiagnosticLevel, KeyValue};
 use egtqc_ros::diagnostics;
+use egtqc_summary::bridge::BridgeNode;
 use egtqc_tasks::dynamics::Dynamics;
 
 use crate::bridge::Bridge;
-use crate::timing::{LoopTiming, TimingSummary};
+use crate::timing::LoopTiming;
 
-/// What a run did, printed as JSON when the bridge exits.
-#[derive(Clone, Debug, Default)]
-pub struct RunSummary {
-    /// Control steps taken.
-    pub steps: u64,
-    /// Episodes started after the first.
-    pub episodes: u64,
-    /// Valid commands taken.
-    pub commands_accepted: u64,
-    /// Commands refused (wrong length or non-finite).
-    pub commands_rejected: u64,
-    /// Steps that applied zeros for lack of a fresh command.
-    pub watchdog_steps: u64,
-    /// Undecodable messages on the command topic.
-    pub malformed: u64,
-    /// Publishes that failed.
-    pub publish_failures: u64,
-    /// Messages in the bridge's bag.
-    pub recorded_messages: u64,
-    /// Messages the recorder dropped (queue full).
-    pub recording_dropped: u64,
-    /// Real-time loop lateness.
-    pub timing: TimingSummary,
-}
+pub use egtqc_summary::{BridgeSummary, Summary};
 
-impl RunSummary {
-    /// The summary of `bridge`'s run with `publish_failures`, `timing` and the bag's
-    /// `recorded` stats.
-    pub fn new(
-        bridge: &Bridge,
-        publish_failures: u64,
-        timing: &LoopTiming,
-        recorded: Option<&RecordStats>,
-    ) -> Self {
-        let c = bridge.counters();
-        Self {
-            steps: c.steps,
-            episodes: c.episodes,
-            commands_accepted: c.commands_accepted,
-            commands_rejected: c.commands_wrong_length + c.commands_non_finite,
-            watchdog_steps: c.watchdog_steps,
-            malformed: c.malformed,
-            publish_failures,
-            recorded_messages: recorded.map_or(0, |s| s.bag.message_count),
-            recording_dropped: recorded.map_or(0, |s| s.dropped),
-            timing: timing.summary(),
-        }
-    }
-
-    /// One JSON object (hand-written: the bridge has no JSON dependency to spare).
-    pub fn to_json(&self) -> String {
-        format!(
-            "{{\"node\":\"sim_bridge\",\"steps\":{},\"episodes\":{},\"commands_accepted\":{},\
-             \"commands_rejected\":{},\"watchdog_steps\":{},\"malformed\":{},\
-             \"publish_failures\":{},\"recorded_messages\":{},\"recording_dropped\":{},\"ticks\":{},\"late_p50_us\":{:.1},\"late_p99_us\":{:.1},\
-             \"late_max_us\":{:.1},\"overruns\":{}}}",
-            self.steps,
-            self.episodes,
-            self.commands_accepted,
-            self.commands_rejected,
-            self.watchdog_steps,
-            self.malformed,
-            self.publish_failures,
-            self.recorded_messages,
-            self.recording_dropped,
-            self.timing.ticks,
-            self.timing.p50_us,
-            self.timing.p99_us,
-            self.timing.max_us,
-            self.timing.overruns
-        )
+/// The summary of `bridge`'s run with `publish_failures`, `timing` and the bag's `recorded`
+/// stats: [`BridgeSummary`], defined in `egtqc_summary` so that its readers (`cargo xtask
+/// soak`, the cross-crate tests, `ros_bench`) deserialize the very type printed here.
+pub fn run_summary(
+    bridge: &Bridge,
+    publish_failures: u64,
+    timing: &LoopTiming,
+    recorded: Option<&RecordStats>,
+) -> BridgeSummary {
+    let c = bridge.counters();
+    BridgeSummary {
+        node: BridgeNode::SimBridge,
+        steps: c.steps,
+        episodes: c.episodes,
+        commands_accepted: c.commands_accepted,
+        commands_rejected: c.commands_wrong_length + c.commands_non_finite,
+        watchdog_steps: c.watchdog_steps,
+        malformed: c.malformed,
+        publish_failures,
+        recorded_messages: recorded.map_or(0, |s| s.bag.message_count),
+        recording_dropped: recorded.map_or(0, |s| s.dropped),
+        timing: timing.summary(),
     }
 }
 
@@ -165,13 +119,16 @@ mod tests {
         let warn = diagnostics_message(&bridge, "pendulum", &timing, 0, true, &none);
         assert_eq!(warn.status[0].level, DiagnosticLevel::Warn as u8);
         assert_eq!(warn.status[0].message, "1 commands rejected");
-        let summary = RunSummary::new(&bridge, 2, &timing, None);
+        let summary = run_summary(&bridge, 2, &timing, None);
         assert_eq!(
             (summary.commands_rejected, summary.publish_failures),
             (1, 2)
         );
-        assert!(summary
-            .to_json()
-            .starts_with("{\"node\":\"sim_bridge\",\"steps\":0,"));
+        let line = summary.to_json();
+        assert!(
+            line.starts_with("{\"node\":\"sim_bridge\",\"steps\":0,"),
+            "{line}"
+        );
+        assert_eq!(BridgeSummary::from_json(&line).unwrap(), summary);
     }
 }

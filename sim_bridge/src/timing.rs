@@ -10,20 +10,8 @@ pub struct LoopTiming {
     overruns: u64,
 }
 
-/// Percentiles of lateness, in microseconds.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct TimingSummary {
-    /// Ticks measured.
-    pub ticks: usize,
-    /// Median lateness.
-    pub p50_us: f64,
-    /// 99th percentile of lateness.
-    pub p99_us: f64,
-    /// Largest lateness.
-    pub max_us: f64,
-    /// Ticks that started more than one period late (the schedule was then re-based).
-    pub overruns: u64,
-}
+/// Percentiles of lateness, in microseconds: the run summary's type, which prints them.
+pub use egtqc_summary::TimingSummary;
 
 impl LoopTiming {
     /// Records one tick that started `late` after its scheduled time.

@@ -11,6 +11,7 @@ fn opts(out: &Path, resume: bool) -> TrainOptions {
     TrainOptions {
         out: out.to_path_buf(),
         resume,
+        host: Default::default(),
     }
 }
 

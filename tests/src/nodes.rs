@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use serde_json::Value;
+use egtqc_summary::{BridgeSummary, PolicySummary, Summary};
 use tempfile::TempDir;
 
 /// A temporary folder for one test's logs, checkpoints and bags, deleted when dropped (also
@@ -66,10 +66,43 @@ pub(crate) enum Logs {
 #[derive(Debug)]
 pub struct NodeExit {
     pub status: ExitStatus,
-    /// The last stdout line as JSON (the nodes print their run summary there).
-    pub summary: Option<Value>,
+    /// Where the nodes print their run summary, as its last line.
     pub stdout: String,
     pub stderr: String,
+}
+
+impl NodeExit {
+    /// The run summary the node printed, read as the type the node wrote it from, so a key
+    /// renamed or missing fails here by name instead of reading as 0.
+    ///
+    /// # Panics
+    /// When stdout holds no such summary (with why, and the logs).
+    pub fn summary<S: Summary>(&self) -> S {
+        S::from_output(&self.stdout).unwrap_or_else(|e| {
+            let cause = std::error::Error::source(&e).map(ToString::to_string);
+            panic!(
+                "{e} ({})\nstderr:\n{}",
+                cause.unwrap_or_default(),
+                self.stderr
+            )
+        })
+    }
+
+    /// egtqc_node's run summary (see [`NodeExit::summary`]).
+    ///
+    /// # Panics
+    /// As [`NodeExit::summary`].
+    pub fn policy_summary(&self) -> PolicySummary {
+        self.summary()
+    }
+
+    /// sim_bridge's run summary (see [`NodeExit::summary`]).
+    ///
+    /// # Panics
+    /// As [`NodeExit::summary`].
+    pub fn bridge_summary(&self) -> BridgeSummary {
+        self.summary()
+    }
 }
 
 impl NodeProcess {
@@ -179,15 +212,9 @@ impl NodeProcess {
             }
             std::thread::sleep(Duration::from_millis(50));
         };
-        let stdout = read(&self.stdout);
-        let summary = stdout
-            .lines()
-            .rev()
-            .find_map(|l| serde_json::from_str(l).ok());
         NodeExit {
             status,
-            summary,
-            stdout,
+            stdout: read(&self.stdout),
             stderr: read(&self.stderr),
         }
     }

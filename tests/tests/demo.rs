@@ -8,6 +8,7 @@ use std::process::Command;
 use egtqc_bag::BagReader;
 use egtqc_core::checkpoint;
 use egtqc_msgs::Observation;
+use egtqc_summary::{BridgeSummary, PolicySummary, Summary};
 use egtqc_tests::nodes::{binary, scratch, tiny_checkpoint};
 use egtqc_tests::test_domain_id;
 
@@ -151,15 +152,19 @@ fn system_launch_file_runs_with_its_defaults() {
         run.status.success(),
         "launch failed\nstdout:\n{stdout}\nstderr:\n{stderr}"
     );
-    // Each node prints its JSON summary on a clean exit, behind the launcher's prefix.
-    for node in ["[sim_bridge]", "[egtqc_policy]"] {
-        assert!(
-            stdout
-                .lines()
-                .any(|l| l.starts_with(node) && l.contains('{')),
-            "no summary from {node}:\n{stdout}"
-        );
-    }
+    // Each node prints its JSON summary on a clean exit, behind the launcher's prefix, and
+    // it reads as the node's summary type.
+    let summary = |node: &str| {
+        stdout
+            .lines()
+            .rev()
+            .filter(|l| l.starts_with(&format!("[{node}]")))
+            .find_map(|l| l.find('{').map(|at| &l[at..]))
+            .unwrap_or_else(|| panic!("no summary from {node}:\n{stdout}"))
+            .to_string()
+    };
+    BridgeSummary::from_json(&summary("sim_bridge")).expect("sim_bridge's summary");
+    PolicySummary::from_json(&summary("egtqc_policy")).expect("egtqc_policy's summary");
     let entries: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
         .flatten()

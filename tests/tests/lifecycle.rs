@@ -304,9 +304,9 @@ fn both_nodes_follow_the_lifecycle_from_rclpy() {
     let bridge = bridge.terminate(Duration::from_secs(10));
     assert!(policy.status.success(), "{policy:?}");
     assert!(bridge.status.success(), "{bridge:?}");
-    let p = policy.summary.expect("policy summary");
-    assert!(p["commands"].as_u64().unwrap() >= 1, "{p}");
-    let b = bridge.summary.expect("bridge summary");
-    assert!(b["steps"].as_u64().unwrap() >= 5, "{b}");
+    let p = policy.policy_summary();
+    assert!(p.counters.commands >= 1, "{p:?}");
+    let b = bridge.bridge_summary();
+    assert!(b.steps >= 5, "{b:?}");
     eprintln!("lifecycle test: {:.1} s", t0.elapsed().as_secs_f64());
 }

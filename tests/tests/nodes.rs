@@ -46,18 +46,12 @@ fn sim_bridge_behaves_like_a_robot_driver() {
     // SIGTERM: a clean exit with the run summary.
     let exit = bridge.terminate(Duration::from_secs(10));
     assert!(exit.status.success(), "{exit:?}");
-    let summary = exit.summary.expect("summary line");
+    let summary = exit.bridge_summary();
+    assert!(summary.commands_accepted >= 30, "{summary:?}");
+    assert!(summary.commands_rejected >= 1, "{summary:?}");
     assert!(
-        summary["commands_accepted"].as_u64().unwrap() >= 30,
-        "{summary}"
-    );
-    assert!(
-        summary["commands_rejected"].as_u64().unwrap() >= 1,
-        "{summary}"
-    );
-    assert!(
-        summary["episodes"].as_u64().unwrap() >= 1,
-        "the reset started an episode: {summary}"
+        summary.episodes >= 1,
+        "the reset started an episode: {summary:?}"
     );
 }
 
@@ -246,22 +240,19 @@ fn policy_node_serves_actions_and_parameters() {
 
     let exit = node.terminate(Duration::from_secs(10));
     assert!(exit.status.success(), "{exit:?}");
-    let summary = exit.summary.expect("summary line");
-    assert_eq!(summary["rejected_requests"], json!(1), "{summary}");
+    let summary = exit.policy_summary().counters;
+    assert_eq!(summary.rejected_requests, 1, "{summary:?}");
     // No simulator was running: the watchdog noticed and commanded zeros, and the bag holds
     // every one of them (a bag shows each command the robot was sent, the policy's or not).
-    assert!(
-        summary["watchdog_events"].as_u64().unwrap() >= 1,
-        "{summary}"
-    );
-    let zeros = summary["safe_commands"].as_u64().unwrap();
-    assert!(zeros >= 1, "{summary}");
-    assert_eq!(summary["commands"], json!(0), "{summary}");
+    assert!(summary.watchdog_events >= 1, "{summary:?}");
+    let zeros = summary.safe_commands;
+    assert!(zeros >= 1, "{summary:?}");
+    assert_eq!(summary.commands, 0, "{summary:?}");
     let bag = egtqc_bag::BagReader::open(record.join("egtqc_policy")).unwrap();
     let recorded = bag
         .topic("/sim_bridge/commands")
         .map_or(0, |t| t.message_count);
-    assert_eq!(recorded, zeros, "{summary}");
+    assert_eq!(recorded, zeros, "{summary:?}");
 }
 
 /// The node's topics and services as `ros2 topic list -t` / `ros2 service list -t` show them.
@@ -484,12 +475,12 @@ fn closed_loop_learns_online_and_records() {
         bridge.status.success() && node.status.success(),
         "{bridge:?}\n{node:?}"
     );
-    let (b, n) = (bridge.summary.unwrap(), node.summary.unwrap());
+    let (b, n) = (bridge.bridge_summary(), node.policy_summary());
 
     // Actions kept flowing: the bridge applied the node's commands on most steps.
-    let steps = b["steps"].as_u64().unwrap();
-    assert!(steps > 200, "{b}");
-    assert!(b["commands_accepted"].as_u64().unwrap() * 2 > steps, "{b}");
+    let steps = b.steps;
+    assert!(steps > 200, "{b:?}");
+    assert!(b.commands_accepted * 2 > steps, "{b:?}");
     // And the learner learned from them: updates grew while serving, new weights went live.
     let updates: Vec<u64> = status
         .iter()
@@ -499,15 +490,15 @@ fn closed_loop_learns_online_and_records() {
         updates.last() > updates.first(),
         "updates did not grow: {updates:?}"
     );
-    assert!(n["policy_version"].as_u64().unwrap() > 1, "{n}");
+    assert!(n.policy_version > 1, "{n:?}");
     // The node scored the episodes it saw, from the observation stream.
     let episodes = status.last().unwrap()["episodes"].as_u64().unwrap();
     assert!(episodes >= 1, "{:?}", status.last());
-    assert!(n["transitions"].as_u64().unwrap() > 100, "{n}");
+    assert!(n.learner.transitions > 100, "{n:?}");
 
     // Both sessions were recorded into bags in the record folder.
-    assert!(b["recorded_messages"].as_u64().unwrap() > steps, "{b}");
-    assert!(n["recorded_messages"].as_u64().unwrap() > 10, "{n}");
+    assert!(b.recorded_messages > steps, "{b:?}");
+    assert!(n.recorded_messages > 10, "{n:?}");
     for sub in ["sim_bridge", "egtqc_policy"] {
         assert!(
             record.join(sub).join("metadata.yaml").is_file(),

@@ -367,14 +367,10 @@ fn secured_nodes_serve_secured_peers_only() {
     let bridge = bridge.terminate(Duration::from_secs(10));
     assert!(policy.status.success(), "{policy:?}");
     assert!(bridge.status.success(), "{bridge:?}");
-    let accepted = bridge
-        .summary
-        .as_ref()
-        .and_then(|s| s["commands_accepted"].as_u64());
+    let summary = bridge.bridge_summary();
     assert!(
-        accepted.is_some_and(|a| a > 0),
-        "the bridge took no command from the secured policy: {:?}",
-        bridge.summary
+        summary.commands_accepted > 0,
+        "the bridge took no command from the secured policy: {summary:?}"
     );
     for log in [&policy.stderr, &bridge.stderr] {
         assert!(log.contains("DDS Security: enclave"), "{log}");

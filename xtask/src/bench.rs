@@ -15,8 +15,10 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::demo::{self, PENDULUM_CONFIG};
-use crate::json::{self, Json};
+use serde::Serialize;
+
+use crate::demo::{self, TrainSummary, PENDULUM_CONFIG};
+use crate::object::{self, Object};
 use crate::provision;
 use crate::table;
 use crate::util::{self, Arg, Args, Error, Result};
@@ -157,16 +159,16 @@ pub fn run(opts: Options) -> Result<()> {
 #[derive(Debug, Clone)]
 pub struct UpdateRow {
     pub critics: u32,
-    pub egtqc: Json,
+    pub egtqc: Object,
     /// sb3-contrib's `TQC.train` on PyTorch ([`SB3_SCRIPT`]).
-    pub sb3: Json,
+    pub sb3: Object,
     /// sbx's jitted `TQC.train` on JAX/XLA ([`SBX_SCRIPT`]); `None` where sbx cannot run
     /// this critic count (see [`SBX_CRITICS`]).
-    pub sbx: Option<Json>,
+    pub sbx: Option<Object>,
 }
 
 /// `a[key] / b[key]`, if both are numbers and the divisor is not 0.
-fn ratio_of(a: &Json, b: &Json, key: &str) -> Option<f64> {
+fn ratio_of(a: &Object, b: &Object, key: &str) -> Option<f64> {
     let (a, b) = (a.num(key)?, b.num(key)?);
     (b != 0.0).then(|| a / b)
 }
@@ -183,7 +185,7 @@ impl UpdateRow {
     }
 
     /// The implementations of this row, by name.
-    fn impls(&self) -> Vec<(&'static str, &Json)> {
+    fn impls(&self) -> Vec<(&'static str, &Object)> {
         let mut v = vec![("egtqc", &self.egtqc), ("sb3-contrib", &self.sb3)];
         if let Some(sbx) = &self.sbx {
             v.push(("sbx", sbx));
@@ -206,9 +208,9 @@ fn update_flags(critics: u32, quick: bool) -> Vec<String> {
     a
 }
 
-fn run_json(c: &mut std::process::Command) -> Result<Json> {
+fn run_json(c: &mut std::process::Command) -> Result<Object> {
     let stdout = util::run_stdout(c)?;
-    let v = json::extract_object(&stdout)
+    let v = Object::from_stdout(&stdout)
         .map_err(|e| Error::new(format!("{}: {e}", util::display(c))))?;
     println!("{v}");
     Ok(v)
@@ -275,7 +277,7 @@ fn run_update(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
     let md_path = out_dir.join("update.md");
     util::write(
         &json_path,
-        format!("{:#}\n", update_json(&rows, &torch_sgemm, quick)),
+        object::pretty(&update_json(&rows, &torch_sgemm, quick)),
     )?;
     util::write(&md_path, &md)?;
     println!(
@@ -301,13 +303,13 @@ fn run_update(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
 }
 
 /// `torch_sgemm_peak.py`'s best GFLOP/s with `threads` threads.
-fn torch_peak(torch_sgemm: &Json, threads: u32) -> Option<f64> {
+fn torch_peak(torch_sgemm: &Object, threads: u32) -> Option<f64> {
     torch_sgemm.num(&format!("sgemm_peak_gflops_{threads}t"))
 }
 
 /// The side-by-side table: one row per critic count, both peers' updates/s and egtqc's
 /// speed-up over each, peak RSS, and the SGEMM ceilings (egtqc's `gemm`, torch's BLAS).
-pub fn update_table(rows: &[UpdateRow], torch_sgemm: &Json) -> String {
+pub fn update_table(rows: &[UpdateRow], torch_sgemm: &Object) -> String {
     let headers = [
         "critics",
         "egtqc updates/s",
@@ -357,7 +359,7 @@ fn extra_numeric_keys(rows: &[UpdateRow]) -> Vec<String> {
     for r in rows {
         for (_, v) in r.impls() {
             for (k, field) in v.fields() {
-                let numeric = matches!(field, Json::Number(_));
+                let numeric = field.is_number();
                 if numeric && !UPDATE_FIXED_KEYS.contains(&k.as_str()) && !keys.contains(k) {
                     keys.push(k.clone());
                 }
@@ -394,14 +396,14 @@ pub fn update_details_table(rows: &[UpdateRow]) -> String {
 }
 
 /// What a peer ran on, from the version fields of its JSON (`key=value, ...`).
-fn versions(v: &Json, keys: &[&str]) -> String {
+fn versions(v: &Object, keys: &[&str]) -> String {
     keys.iter()
         .filter_map(|k| v.text(k).map(|t| format!("{k} {t}")))
         .collect::<Vec<_>>()
         .join(", ")
 }
 
-fn update_markdown(rows: &[UpdateRow], torch_sgemm: &Json, quick: bool) -> String {
+fn update_markdown(rows: &[UpdateRow], torch_sgemm: &Object, quick: bool) -> String {
     let mode = if quick {
         format!(", quick ({QUICK_UPDATES} updates)")
     } else {
@@ -429,36 +431,56 @@ fn update_markdown(rows: &[UpdateRow], torch_sgemm: &Json, quick: bool) -> Strin
     )
 }
 
-pub fn update_json(rows: &[UpdateRow], torch_sgemm: &Json, quick: bool) -> Json {
-    let ratio = |r: Option<f64>| r.map_or(Json::Null, Json::Number);
-    let items = rows
+/// `update.json`: the raw results of every peer, as printed, and egtqc's ratios to them (null
+/// where there is none). A struct, so the file's keys keep this order.
+#[derive(Debug, Serialize)]
+pub struct UpdateJson<'a> {
+    threads: u32,
+    quick: bool,
+    torch_sgemm: &'a Object,
+    rows: Vec<UpdateJsonRow<'a>>,
+}
+
+/// One critic count of [`UpdateJson`].
+#[derive(Debug, Serialize)]
+struct UpdateJsonRow<'a> {
+    critics: u32,
+    egtqc: &'a Object,
+    sb3: &'a Object,
+    sbx: Option<&'a Object>,
+    ratio_updates_per_s_sb3: Option<f64>,
+    ratio_updates_per_s_sbx: Option<f64>,
+    ratio_peak_rss_mb_sb3: Option<f64>,
+    ratio_peak_rss_mb_sbx: Option<f64>,
+}
+
+pub fn update_json<'a>(
+    rows: &'a [UpdateRow],
+    torch_sgemm: &'a Object,
+    quick: bool,
+) -> UpdateJson<'a> {
+    let rows = rows
         .iter()
-        .map(|r| {
-            let sbx_rss = r
+        .map(|r| UpdateJsonRow {
+            critics: r.critics,
+            egtqc: &r.egtqc,
+            sb3: &r.sb3,
+            sbx: r.sbx.as_ref(),
+            ratio_updates_per_s_sb3: r.speed_ratio_sb3(),
+            ratio_updates_per_s_sbx: r.speed_ratio_sbx(),
+            ratio_peak_rss_mb_sb3: ratio_of(&r.egtqc, &r.sb3, "peak_rss_mb"),
+            ratio_peak_rss_mb_sbx: r
                 .sbx
                 .as_ref()
-                .and_then(|s| ratio_of(&r.egtqc, s, "peak_rss_mb"));
-            Json::Object(vec![
-                ("critics".into(), Json::Number(r.critics.into())),
-                ("egtqc".into(), r.egtqc.clone()),
-                ("sb3".into(), r.sb3.clone()),
-                ("sbx".into(), r.sbx.clone().unwrap_or(Json::Null)),
-                ("ratio_updates_per_s_sb3".into(), ratio(r.speed_ratio_sb3())),
-                ("ratio_updates_per_s_sbx".into(), ratio(r.speed_ratio_sbx())),
-                (
-                    "ratio_peak_rss_mb_sb3".into(),
-                    ratio(ratio_of(&r.egtqc, &r.sb3, "peak_rss_mb")),
-                ),
-                ("ratio_peak_rss_mb_sbx".into(), ratio(sbx_rss)),
-            ])
+                .and_then(|s| ratio_of(&r.egtqc, s, "peak_rss_mb")),
         })
         .collect();
-    Json::Object(vec![
-        ("threads".into(), Json::Number(THREADS.into())),
-        ("quick".into(), Json::Bool(quick)),
-        ("torch_sgemm".into(), torch_sgemm.clone()),
-        ("rows".into(), Json::Array(items)),
-    ])
+    UpdateJson {
+        threads: THREADS,
+        quick,
+        torch_sgemm,
+        rows,
+    }
 }
 
 // -------------------------------------------------------------- learning ---
@@ -473,13 +495,13 @@ pub struct LearningRow {
 }
 
 impl LearningRow {
-    pub fn from_summary(algo: &str, seed: u64, summary: &Json) -> Self {
+    pub fn from_summary(algo: &str, seed: u64, summary: &TrainSummary) -> Self {
         LearningRow {
             algo: algo.to_string(),
             seed,
-            final_return: summary.num("final_eval_mean_return"),
-            best_return: summary.num("best_eval_mean_return"),
-            wall_s: summary.num("wall_s"),
+            final_return: summary.final_eval_mean_return,
+            best_return: summary.best_eval_mean_return,
+            wall_s: summary.wall_s,
         }
     }
 
@@ -610,8 +632,8 @@ fn learning_markdown(rows: &[LearningRow], quick: bool) -> String {
 #[derive(Debug, Clone)]
 pub struct EnvPair {
     pub task: String,
-    pub egtqc: Json,
-    pub python: Json,
+    pub egtqc: Object,
+    pub python: Object,
 }
 
 impl EnvPair {
@@ -713,14 +735,17 @@ fn run_env(bin: &Path, out_dir: &Path, quick: bool) -> Result<()> {
     let md_path = out_dir.join("env.md");
     let json_path = out_dir.join("env.json");
     util::write(&md_path, &md)?;
-    let json = Json::Object(vec![
-        ("python_comparison".into(), env_json(&pairs)),
-        (
-            "collection".into(),
-            Json::Array(collect.iter().flat_map(|c| c.runs.clone()).collect()),
-        ),
-    ]);
-    util::write(&json_path, format!("{json:#}\n"))?;
+    /// `env.json`, keys in this order.
+    #[derive(Serialize)]
+    struct EnvFile<'a> {
+        python_comparison: Vec<EnvJson<'a>>,
+        collection: Vec<&'a Object>,
+    }
+    let json = EnvFile {
+        python_comparison: env_json(&pairs),
+        collection: collect.iter().flat_map(|c| &c.runs).collect(),
+    };
+    util::write(&json_path, object::pretty(&json))?;
     println!(
         "wrote {} and {}",
         util::rel(&md_path),
@@ -765,7 +790,7 @@ fn env_markdown(pairs: &[EnvPair], steps: &str) -> String {
 #[derive(Debug, Clone)]
 pub struct CollectRow {
     pub task: String,
-    pub runs: Vec<Json>,
+    pub runs: Vec<Object>,
 }
 
 pub fn collect_table(rows: &[CollectRow]) -> String {
@@ -804,23 +829,25 @@ fn collect_markdown(rows: &[CollectRow]) -> String {
     )
 }
 
-fn env_json(pairs: &[EnvPair]) -> Json {
-    Json::Array(
-        pairs
-            .iter()
-            .map(|p| {
-                Json::Object(vec![
-                    ("task".into(), Json::String(p.task.clone())),
-                    ("egtqc".into(), p.egtqc.clone()),
-                    ("python".into(), p.python.clone()),
-                    (
-                        "ratio_steps_per_s".into(),
-                        p.ratio().map_or(Json::Null, Json::Number),
-                    ),
-                ])
-            })
-            .collect(),
-    )
+/// One task of `env.json`'s `python_comparison`: both raw results and their ratio.
+#[derive(Debug, Serialize)]
+struct EnvJson<'a> {
+    task: &'a str,
+    egtqc: &'a Object,
+    python: &'a Object,
+    ratio_steps_per_s: Option<f64>,
+}
+
+fn env_json(pairs: &[EnvPair]) -> Vec<EnvJson<'_>> {
+    pairs
+        .iter()
+        .map(|p| EnvJson {
+            task: &p.task,
+            egtqc: &p.egtqc,
+            python: &p.python,
+            ratio_steps_per_s: p.ratio(),
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -862,9 +889,9 @@ mod tests {
     fn row(critics: u32, egtqc: &str, sb3: &str, sbx: Option<&str>) -> UpdateRow {
         UpdateRow {
             critics,
-            egtqc: json::extract_object(egtqc).unwrap(),
-            sb3: json::extract_object(sb3).unwrap(),
-            sbx: sbx.map(|s| json::extract_object(s).unwrap()),
+            egtqc: Object::from_stdout(egtqc).unwrap(),
+            sb3: Object::from_stdout(sb3).unwrap(),
+            sbx: sbx.map(|s| Object::from_stdout(s).unwrap()),
         }
     }
 
@@ -894,8 +921,8 @@ mod tests {
         ]
     }
 
-    fn torch_sgemm() -> Json {
-        json::extract_object(
+    fn torch_sgemm() -> Object {
+        Object::from_stdout(
             r#"{"impl": "torch", "blas": "mkl", "sgemm_peak_gflops_2t": 150.04, "sgemm_peak_gflops_1t": 80.0}"#,
         )
         .unwrap()
@@ -961,7 +988,7 @@ mod tests {
             ]
         );
         // Without the torch ceiling the cells say so.
-        let t = update_table(&rows[1..], &Json::Object(vec![]));
+        let t = update_table(&rows[1..], &Object::default());
         assert!(t.contains("| n/a / n/a "), "{t}");
     }
 
@@ -998,30 +1025,29 @@ mod tests {
     #[test]
     fn update_json_has_both_peers() {
         let rows = update_rows();
-        let j = update_json(&rows, &torch_sgemm(), true);
-        assert_eq!(j.get("quick"), Some(&Json::Bool(true)));
-        assert_eq!(
-            j.get("torch_sgemm")
-                .and_then(|t| t.num("sgemm_peak_gflops_2t")),
-            Some(150.04)
+        let torch = torch_sgemm();
+        let text = object::pretty(&update_json(&rows, &torch, true));
+        // The file's keys in the order written, the peers' fields in the order printed.
+        let top = Object::parse(&text).unwrap();
+        let keys: Vec<&str> = top.fields().iter().map(|(k, _)| k.as_str()).collect();
+        assert_eq!(keys, ["threads", "quick", "torch_sgemm", "rows"]);
+        assert!(
+            text.contains(
+                "\"egtqc\": {\n        \"updates_per_s\": 900.0,\n        \"peak_rss_mb\""
+            ),
+            "{text}"
         );
-        let Some(Json::Array(items)) = j.get("rows") else {
-            panic!("no rows in {j}")
-        };
+        let j: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(j["quick"], true);
+        assert_eq!(j["torch_sgemm"]["sgemm_peak_gflops_2t"], 150.04);
+        let items = j["rows"].as_array().expect("rows");
         assert_eq!(items.len(), 2);
-        assert_eq!(items[0].num("ratio_updates_per_s_sb3"), Some(3.0));
-        assert_eq!(items[0].num("ratio_updates_per_s_sbx"), Some(2.0));
-        assert_eq!(items[0].num("ratio_peak_rss_mb_sbx"), Some(40.25 / 800.04));
-        assert_eq!(items[1].get("ratio_updates_per_s_sb3"), Some(&Json::Null));
-        assert_eq!(items[1].get("sbx"), Some(&Json::Null));
-        assert_eq!(
-            items[0]
-                .get("egtqc")
-                .and_then(|e| e.num("sgemm_peak_gflops")),
-            Some(110.5)
-        );
-        // What we write parses back to the same thing.
-        assert_eq!(Json::parse(&format!("{j:#}")).unwrap(), j);
+        assert_eq!(items[0]["ratio_updates_per_s_sb3"], 3.0);
+        assert_eq!(items[0]["ratio_updates_per_s_sbx"], 2.0);
+        assert_eq!(items[0]["ratio_peak_rss_mb_sbx"], 40.25 / 800.04);
+        assert!(items[1]["ratio_updates_per_s_sb3"].is_null());
+        assert!(items[1]["sbx"].is_null());
+        assert_eq!(items[0]["egtqc"]["sgemm_peak_gflops"], 110.5);
     }
 
     #[test]
@@ -1033,15 +1059,23 @@ mod tests {
 
     #[test]
     fn learning_rows_from_summaries() {
-        let s0 = Json::parse(
+        let s0 = TrainSummary::parse(
             r#"{"algo": "eg-tqc", "seed": 0, "steps": 15000, "wall_s": 312.4,
                 "final_eval_mean_return": -160.27, "best_eval_mean_return": -140.0}"#,
         )
         .unwrap();
-        let s1 = Json::parse(
-            r#"{"algo": "tqc", "seed": 1, "steps": 15000, "wall_s": 300, "final_eval_mean_return": -900.5}"#,
+        // No best evaluation: the trainer writes its NaN as null.
+        let s1 = TrainSummary::parse(
+            r#"{"algo": "tqc", "seed": 1, "steps": 15000, "wall_s": 300,
+                "final_eval_mean_return": -900.5, "best_eval_mean_return": null}"#,
         )
         .unwrap();
+        // A key renamed (or left out) is refused by name, not shown as n/a.
+        let e = TrainSummary::parse(
+            r#"{"wall_s": 300, "final_return": -900.5, "best_eval_mean_return": null}"#,
+        )
+        .unwrap_err();
+        assert!(e.contains("missing field `final_eval_mean_return`"), "{e}");
         let rows = vec![
             LearningRow::from_summary("eg-tqc", 0, &s0),
             LearningRow::from_summary("tqc", 1, &s1),
@@ -1075,19 +1109,19 @@ mod tests {
         let pairs = vec![
             EnvPair {
                 task: "dmc:hopper-hop".into(),
-                egtqc: json::extract_object(
+                egtqc: Object::from_stdout(
                     r#"{"impl": "egtqc", "task": "dmc:hopper-hop", "steps": 20000, "steps_per_s": 30000.4, "resets": 20}"#,
                 )
                 .unwrap(),
-                python: json::extract_object(
+                python: Object::from_stdout(
                     "warning: noise\n{\"impl\": \"dm_control\", \"steps_per_s\": 6000}",
                 )
                 .unwrap(),
             },
             EnvPair {
                 task: "fetch:reach".into(),
-                egtqc: json::extract_object(r#"{"steps_per_s": 5000}"#).unwrap(),
-                python: json::extract_object(r#"{"impl": "gymnasium-robotics", "steps_per_s": 0}"#)
+                egtqc: Object::from_stdout(r#"{"steps_per_s": 5000}"#).unwrap(),
+                python: Object::from_stdout(r#"{"impl": "gymnasium-robotics", "steps_per_s": 0}"#)
                     .unwrap(),
             },
         ];
@@ -1116,15 +1150,24 @@ mod tests {
         let md = env_markdown(&pairs, "20000");
         assert!(md.starts_with("# Env-step throughput"));
         assert!(md.ends_with(&t));
-        let j = env_json(&pairs);
-        assert_eq!(Json::parse(&format!("{j:#}")).unwrap(), j);
+        let text = object::pretty(&env_json(&pairs));
+        let j: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(j[0]["task"], "dmc:hopper-hop");
+        assert_eq!(j[0]["python"]["impl"], "dm_control");
+        assert!(j[1]["ratio_steps_per_s"].is_null(), "{text}");
+        // A Python peer that timed nothing reports null steps/s (not Infinity): n/a.
+        let untimed = EnvPair {
+            python: Object::parse(r#"{"impl": "dm_control", "steps_per_s": null}"#).unwrap(),
+            ..pairs[0].clone()
+        };
+        assert_eq!(untimed.ratio(), None);
     }
 
     #[test]
     fn collect_table_shows_speed_ups() {
         let runs = ["1000", "1800", "2000"]
             .iter()
-            .map(|r| json::extract_object(&format!("{{\"steps_per_s\": {r}}}")).unwrap())
+            .map(|r| Object::parse(&format!("{{\"steps_per_s\": {r}}}")).unwrap())
             .collect();
         let t = collect_table(&[CollectRow {
             task: "dmc:walker-walk".into(),

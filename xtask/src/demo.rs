@@ -16,7 +16,8 @@
 
 use std::path::Path;
 
-use crate::json::Json;
+use serde::Deserialize;
+
 use crate::provision;
 use crate::util::{self, Error, Result};
 
@@ -122,11 +123,35 @@ pub fn run(args: &[String]) -> Result<()> {
     util::run(&mut c)
 }
 
+/// What the learning benchmark reads of a training run's `summary.json` (egtqc_core's
+/// `TrainSummary`, which xtask does not build). Each key must be there, so a renamed one fails
+/// the read instead of showing as n/a; its value may be null, which is how the trainer's NaN
+/// (no evaluation yet) is written.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct TrainSummary {
+    /// Seconds of the training invocation.
+    #[serde(deserialize_with = "Option::deserialize")]
+    pub wall_s: Option<f64>,
+    /// Mean return of the last evaluation.
+    #[serde(deserialize_with = "Option::deserialize")]
+    pub final_eval_mean_return: Option<f64>,
+    /// Best evaluation mean return.
+    #[serde(deserialize_with = "Option::deserialize")]
+    pub best_eval_mean_return: Option<f64>,
+}
+
+impl TrainSummary {
+    /// Parses the text of a `summary.json`.
+    pub fn parse(text: &str) -> std::result::Result<TrainSummary, String> {
+        serde_json::from_str(text).map_err(|e| e.to_string())
+    }
+}
+
 /// Reads and parses `<dir>/summary.json`.
-pub fn read_summary(dir: &Path) -> Result<Json> {
+pub fn read_summary(dir: &Path) -> Result<TrainSummary> {
     let path = dir.join("summary.json");
     let text = util::read_to_string(&path)?;
-    Json::parse(&text).map_err(|e| Error::new(format!("{}: {e}", util::rel(&path))))
+    TrainSummary::parse(&text).map_err(|e| Error::new(format!("{}: {e}", util::rel(&path))))
 }
 
 #[cfg(test)]

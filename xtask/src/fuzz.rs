@@ -6,7 +6,8 @@
 
 use std::time::Instant;
 
-use crate::json::Json;
+use serde::Deserialize;
+
 use crate::table;
 use crate::util::{self, Error, Result};
 
@@ -80,34 +81,29 @@ fn run(cases: u64, seed: Option<&str>, filter: Option<&str>) -> Result<()> {
     result
 }
 
-/// One target's report line, as the fuzz runner writes it.
+/// One target's report line, as the fuzz runner (`egtqc_fuzz`'s `run.rs`) writes it. Every
+/// field must be there: a key renamed on the runner's side fails the read instead of showing
+/// as 0 in the table.
+#[derive(Debug, Deserialize)]
 struct Row {
     target: String,
     cases: f64,
     ok: f64,
     rejected: f64,
     failures: f64,
+    #[serde(rename = "largest_alloc")]
     largest: f64,
+    #[serde(rename = "peak_alloc")]
     peak: f64,
     seconds: f64,
 }
 
 fn rows(text: &str) -> Result<Vec<Row>> {
-    let mut out = Vec::new();
+    let mut out: Vec<Row> = Vec::new();
     for line in text.lines().filter(|l| !l.trim().is_empty()) {
-        let j =
-            Json::parse(line).map_err(|e| Error::new(format!("fuzz report line {line:?}: {e}")))?;
-        let n = |k: &str| j.num(k).unwrap_or(0.0);
-        out.push(Row {
-            target: j.text("target").unwrap_or_default(),
-            cases: n("cases"),
-            ok: n("ok"),
-            rejected: n("rejected"),
-            failures: n("failures"),
-            largest: n("largest_alloc"),
-            peak: n("peak_alloc"),
-            seconds: n("seconds"),
-        });
+        let row = serde_json::from_str(line)
+            .map_err(|e| Error::new(format!("fuzz report line {line:?}: {e}")))?;
+        out.push(row);
     }
     out.sort_by(|a, b| a.target.cmp(&b.target));
     Ok(out)
@@ -170,5 +166,8 @@ mod tests {
         assert!(md.contains("| cdr/x "), "{md}");
         assert!(md.contains("1 targets, 10 cases"), "{md}");
         assert!(rows("not json").is_err());
+        let renamed = text.replace("\"peak_alloc\"", "\"peak\"");
+        let e = rows(&renamed).err().unwrap().msg;
+        assert!(e.contains("missing field `peak_alloc`"), "{e}");
     }
 }

@@ -1,6 +1,7 @@
 //! `cargo xtask <command>`: workspace automation for egtqc.
 //!
-//! Plain `std::process::Command` orchestration, no third-party dependencies.
+//! Plain `std::process::Command` orchestration; serde_json (and the nodes' summary types,
+//! `egtqc_summary`) for the JSON it reads and writes, no other third-party dependency.
 //! Every external command is echoed before it runs; a failing command is
 //! reported with its full command line and its exit status is propagated.
 
@@ -9,7 +10,7 @@ mod ci;
 mod colcon;
 mod demo;
 mod fuzz;
-mod json;
+mod object;
 mod provision;
 mod ros;
 mod soak;

@@ -22,7 +22,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant, SystemTime};
 
-use crate::json::Json;
+use egtqc_summary::{BridgeSummary, PolicySummary, Summary};
+use serde::{Deserialize, Serialize, Serializer};
+
+use crate::object;
 use crate::table;
 use crate::util::{self, Error, Result};
 use crate::{demo, provision};
@@ -153,7 +156,7 @@ fn run(o: &Options) -> Result<()> {
         out: out.clone(),
     };
     let md = report.markdown();
-    let json = format!("{:#}\n", report.json());
+    let json = object::pretty(&report.json());
     print!("\n{md}");
     for dir in [&soak_dir, &out] {
         util::write(&dir.join("report.md"), &md)?;
@@ -175,12 +178,13 @@ fn run(o: &Options) -> Result<()> {
 /// `train.task` of the checkpoint's `meta.json` (the node checks it too; the bridge needs it).
 fn checkpoint_task(checkpoint: &Path) -> Result<String> {
     let path = checkpoint.join("meta.json");
-    let meta = Json::parse(&util::read_to_string(&path)?)
+    let meta: serde_json::Value = serde_json::from_str(&util::read_to_string(&path)?)
         .map_err(|e| Error::new(format!("{}: {e}", util::rel(&path))))?;
     // `config.train.task` is the name; the top-level `task` is the interface object.
-    meta.get("config")
-        .and_then(|c| c.get("train")?.text("task"))
-        .or_else(|| meta.get("task")?.text("name"))
+    meta["config"]["train"]["task"]
+        .as_str()
+        .or_else(|| meta["task"]["name"].as_str())
+        .map(str::to_string)
         .ok_or_else(|| Error::new(format!("{} names no task; pass --task", util::rel(&path))))
 }
 
@@ -268,8 +272,9 @@ impl Node {
     }
 
     /// SIGINT (what Ctrl-C sends: the nodes finish their bags and print their summary),
-    /// then waits up to `limit`; SIGKILL after that, and an error.
-    fn interrupt(mut self, limit: Duration) -> Result<Finished> {
+    /// then waits up to `limit`; SIGKILL after that, and an error. The summary is read as
+    /// the node's own type `S`: a key renamed or missing fails the soak here, by name.
+    fn interrupt<S: Summary>(mut self, limit: Duration) -> Result<Finished<S>> {
         let mut kill = Command::new("kill");
         kill.args(["-INT", &self.pid().to_string()]);
         util::run(&mut kill)?;
@@ -292,9 +297,11 @@ impl Node {
         };
         let exit_s = start.elapsed().as_secs_f64();
         let stdout = util::read_to_string(&self.stdout)?;
-        let summary = crate::json::extract_object(&stdout).map_err(|e| {
+        let summary = S::from_output(&stdout).map_err(|e| {
+            let cause =
+                std::error::Error::source(&e).map_or_else(String::new, |c| format!(": {c}"));
             Error::new(format!(
-                "{}: no run summary ({e}); exit {status}",
+                "{}: no run summary ({e}{cause}); exit {status}",
                 self.name
             ))
         })?;
@@ -317,14 +324,14 @@ impl Drop for Node {
     }
 }
 
-/// How a node ended.
+/// How a node ended, with its run summary `S`.
 #[derive(Debug, Clone)]
-struct Finished {
+struct Finished<S> {
     success: bool,
     status: String,
     /// Seconds from SIGINT to exit.
     exit_s: f64,
-    summary: Json,
+    summary: S,
 }
 
 /// One RSS sample of both nodes, KiB.
@@ -343,8 +350,8 @@ struct Run {
     samples: Vec<Sample>,
     /// `VmHWM` (peak RSS) of each just before SIGINT, KiB.
     hwm: (Option<u64>, Option<u64>),
-    bridge: Finished,
-    policy: Finished,
+    bridge: Finished<BridgeSummary>,
+    policy: Finished<PolicySummary>,
 }
 
 /// The policy starts first (so it listens when the bridge's first observation goes out),
@@ -467,32 +474,36 @@ impl BagCounts {
 fn bag_counts(egtqc: &Path, bag: &Path) -> Result<BagCounts> {
     let mut c = util::cmd(egtqc);
     c.args(["bag", "info", "--json"]).arg(bag);
-    let info = crate::json::extract_object(&util::run_stdout(&mut c)?)
-        .map_err(|e| Error::new(format!("egtqc bag info {}: {e}", util::rel(bag))))?;
-    parse_bag_info(&info).ok_or_else(|| {
-        Error::new(format!(
-            "egtqc bag info {}: unexpected JSON",
-            util::rel(bag)
-        ))
-    })
+    parse_bag_info(&util::run_stdout(&mut c)?)
+        .map_err(|e| Error::new(format!("egtqc bag info {}: {e}", util::rel(bag))))
 }
 
-fn parse_bag_info(info: &Json) -> Option<BagCounts> {
-    let topics = match info.get("topics")? {
-        Json::Array(items) => items
-            .iter()
-            .map(|t| Some((t.text("name")?, t.num("message_count")? as u64)))
-            .collect::<Option<Vec<_>>>()?,
-        _ => return None,
-    };
-    let warnings = match info.get("warnings") {
-        Some(Json::Array(w)) => w.len(),
-        _ => 0,
-    };
-    Some(BagCounts {
-        total: info.num("message_count")? as u64,
-        topics,
-        warnings,
+/// The fields of `egtqc bag info --json` (egtqc_bag's `BagInfo`) the soak counts with; each
+/// must be there.
+#[derive(Deserialize)]
+struct BagInfoJson {
+    message_count: u64,
+    topics: Vec<TopicJson>,
+    warnings: Vec<serde_json::Value>,
+}
+
+/// A topic of [`BagInfoJson`].
+#[derive(Deserialize)]
+struct TopicJson {
+    name: String,
+    message_count: u64,
+}
+
+fn parse_bag_info(stdout: &str) -> std::result::Result<BagCounts, serde_json::Error> {
+    let info: BagInfoJson = serde_json::from_str(stdout.trim())?;
+    Ok(BagCounts {
+        total: info.message_count,
+        topics: info
+            .topics
+            .into_iter()
+            .map(|t| (t.name, t.message_count))
+            .collect(),
+        warnings: info.warnings.len(),
     })
 }
 
@@ -508,9 +519,14 @@ fn clocks_before_first_command(egtqc: &Path, bag: &Path) -> Option<u64> {
 }
 
 fn count_until_command(echo: &str) -> Option<u64> {
+    /// The one field of an echoed message the count needs.
+    #[derive(Deserialize)]
+    struct Echoed {
+        topic: String,
+    }
     let mut clocks = 0;
     for line in echo.lines().filter(|l| l.starts_with('{')) {
-        match Json::parse(line).ok()?.text("topic")?.as_str() {
+        match serde_json::from_str::<Echoed>(line).ok()?.topic.as_str() {
             "/clock" => clocks += 1,
             COMMANDS => return Some(clocks),
             _ => {}
@@ -593,13 +609,17 @@ impl Delivery {
     }
 }
 
-/// One node's memory over the run (KiB).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One node's memory over the run (KiB), in `report.json` by the names given.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 struct Memory {
+    #[serde(rename = "start_kib")]
     start: u64,
+    #[serde(rename = "peak_kib")]
     peak: u64,
+    #[serde(rename = "end_kib")]
     end: u64,
     /// Least-squares slope after the warm-up, KiB per minute.
+    #[serde(rename = "steady_kib_per_min")]
     slope_per_min: f64,
 }
 
@@ -650,16 +670,18 @@ struct Check {
 }
 
 impl Report {
-    fn b(&self, key: &str) -> u64 {
-        self.run.bridge.summary.num(key).unwrap_or(0.0) as u64
+    /// The bridge's run summary.
+    fn b(&self) -> &BridgeSummary {
+        &self.run.bridge.summary
     }
 
-    fn p(&self, key: &str) -> u64 {
-        self.run.policy.summary.num(key).unwrap_or(0.0) as u64
+    /// The policy's run summary.
+    fn p(&self) -> &PolicySummary {
+        &self.run.policy.summary
     }
 
     fn steps_per_s(&self) -> f64 {
-        self.b("steps") as f64 / self.run.seconds.max(1e-9)
+        self.b().steps as f64 / self.run.seconds.max(1e-9)
     }
 
     /// Every message a node published is in its own bag: its summary's counts against the
@@ -667,7 +689,7 @@ impl Report {
     /// observation (and the next episode's first at an episode's end) and one each of
     /// `PER_STEP`; it records every command that arrives.
     fn bag_checks(&self) -> Vec<Check> {
-        let (steps, episodes) = (self.b("steps"), self.b("episodes"));
+        let (steps, episodes) = (self.b().steps, self.b().episodes);
         let (bb, pb) = (&self.bridge_bag, &self.policy_bag);
         let mut checks = vec![
             Check {
@@ -677,27 +699,27 @@ impl Report {
             },
             Check {
                 what: format!("sim_bridge bag {COMMANDS} = commands accepted + rejected"),
-                expected: self.b("commands_accepted") + self.b("commands_rejected"),
+                expected: self.b().commands_accepted + self.b().commands_rejected,
                 found: bb.topic(COMMANDS),
             },
             Check {
                 what: "sim_bridge bag total = recorded_messages".into(),
-                expected: self.b("recorded_messages"),
+                expected: self.b().recorded_messages,
                 found: bb.total,
             },
             Check {
                 what: "sim_bridge recorder drops".into(),
                 expected: 0,
-                found: self.b("recording_dropped"),
+                found: self.b().recording_dropped,
             },
             Check {
                 what: format!("egtqc_policy bag {COMMANDS} = commands + zero commands published"),
-                expected: self.p("commands") + self.p("safe_commands"),
+                expected: self.p().counters.commands + self.p().counters.safe_commands,
                 found: pb.topic(COMMANDS),
             },
             Check {
                 what: "egtqc_policy bag total = recorded_messages".into(),
-                expected: self.p("recorded_messages"),
+                expected: self.p().recorded_messages,
                 found: pb.total,
             },
         ];
@@ -720,12 +742,12 @@ impl Report {
             .map(|c| c.saturating_sub(1));
         Delivery {
             obs_published: self.bridge_bag.topic(OBSERVATION),
-            obs_received: self.p("observations") + self.p("rejected_observations"),
+            obs_received: self.p().counters.observations + self.p().counters.rejected_observations,
             free_run_steps,
-            stalls: free_run_steps.map(|f| self.b("watchdog_steps").saturating_sub(f)),
-            cmd_published: self.p("commands") + self.p("safe_commands"),
+            stalls: free_run_steps.map(|f| self.b().watchdog_steps.saturating_sub(f)),
+            cmd_published: self.p().counters.commands + self.p().counters.safe_commands,
             cmd_received: self.bridge_bag.topic(COMMANDS),
-            safe_commands: self.p("safe_commands"),
+            safe_commands: self.p().counters.safe_commands,
         }
     }
 
@@ -745,9 +767,13 @@ impl Report {
             .map(|c| format!("{}: expected {}, found {}", c.what, c.expected, c.found))
             .collect();
         f.extend(self.delivery().failures());
-        for (name, fin) in [(BRIDGE, &self.run.bridge), (POLICY, &self.run.policy)] {
-            if !fin.success {
-                f.push(format!("{name} exited with {}", fin.status));
+        let (bridge, policy) = (&self.run.bridge, &self.run.policy);
+        for (name, success, status) in [
+            (BRIDGE, bridge.success, &bridge.status),
+            (POLICY, policy.success, &policy.status),
+        ] {
+            if !success {
+                f.push(format!("{name} exited with {status}"));
             }
         }
         if self.bridge_bag.warnings + self.policy_bag.warnings > 0 {
@@ -776,11 +802,11 @@ impl Report {
             ],
             &[vec![
                 util::format_duration(self.run.seconds),
-                self.b("steps").to_string(),
+                self.b().steps.to_string(),
                 format!("{:.1}", self.steps_per_s()),
-                self.b("episodes").to_string(),
-                self.p("updates").to_string(),
-                self.p("policy_version").to_string(),
+                self.b().episodes.to_string(),
+                self.p().learner.updates.to_string(),
+                self.p().policy_version.to_string(),
             ]],
         );
         s += "\n## Messages per topic\n\n";
@@ -902,7 +928,7 @@ impl Report {
     fn memory_table(&self) -> String {
         let (b, p) = self.memory();
         let minutes = self.run.seconds / 60.0;
-        let transitions = self.p("buffer_size");
+        let transitions = self.p().learner.buffer_size;
         let row = |name: &str, m: Option<Memory>, hwm: Option<u64>, per: Option<u64>| {
             let Some(m) = m else {
                 return vec![name.to_string(), "no samples".into()];
@@ -949,85 +975,101 @@ impl Report {
         s
     }
 
-    fn json(&self) -> Json {
-        let n = |v: f64| Json::Number(v);
-        let u = |v: u64| Json::Number(v as f64);
+    /// `report.json`: the run, both summaries as the nodes printed them, the bags' counts,
+    /// the delivery, memory and the verdict (keys in this order).
+    fn json(&self) -> ReportJson<'_> {
         let d = self.delivery();
-        let opt = |v: Option<u64>| v.map_or(Json::Null, |v| Json::Number(v as f64));
-        let mem = |m: Option<Memory>| match m {
-            Some(m) => Json::Object(vec![
-                ("start_kib".into(), u(m.start)),
-                ("peak_kib".into(), u(m.peak)),
-                ("end_kib".into(), u(m.end)),
-                ("steady_kib_per_min".into(), n(m.slope_per_min)),
-            ]),
-            None => Json::Null,
-        };
-        let (bm, pm) = self.memory();
-        let counts = |b: &BagCounts| {
-            Json::Object(
-                b.topics
-                    .iter()
-                    .map(|(t, c)| (t.clone(), u(*c)))
-                    .chain([("total".to_string(), u(b.total))])
-                    .collect(),
-            )
-        };
+        let (bridge_rss, policy_rss) = self.memory();
         let failures = self.failures();
-        Json::Object(vec![
-            ("task".into(), Json::String(self.task.clone())),
-            ("minutes".into(), n(self.minutes)),
-            ("seconds".into(), n(self.run.seconds)),
-            ("steps_per_s".into(), n(self.steps_per_s())),
-            ("load".into(), Json::String(self.load.clone())),
-            ("out".into(), Json::String(util::rel(&self.out))),
-            ("sim_bridge_summary".into(), self.run.bridge.summary.clone()),
-            (
-                "egtqc_policy_summary".into(),
-                self.run.policy.summary.clone(),
-            ),
-            ("sim_bridge_exit_s".into(), n(self.run.bridge.exit_s)),
-            ("egtqc_policy_exit_s".into(), n(self.run.policy.exit_s)),
-            ("sim_bridge_bag".into(), counts(&self.bridge_bag)),
-            ("egtqc_policy_bag".into(), counts(&self.policy_bag)),
-            (
-                "delivery".into(),
-                Json::Object(vec![
-                    ("obs_published".into(), u(d.obs_published)),
-                    ("obs_received".into(), u(d.obs_received)),
-                    ("obs_missed_at_startup".into(), u(d.obs_missed())),
-                    ("free_run_steps".into(), opt(d.free_run_steps)),
-                    ("cmd_published".into(), u(d.cmd_published)),
-                    ("cmd_received".into(), u(d.cmd_received)),
-                    ("cmd_missed_at_shutdown".into(), u(d.cmd_missed())),
-                    ("lost_loop_stalls".into(), opt(d.stalls)),
-                    ("safe_commands".into(), u(d.safe_commands)),
-                ]),
-            ),
-            ("sim_bridge_rss".into(), mem(bm)),
-            ("egtqc_policy_rss".into(), mem(pm)),
-            (
-                "rss_samples".into(),
-                Json::Array(
-                    self.run
-                        .samples
-                        .iter()
-                        .map(|s| Json::Array(vec![n(s.t), u(s.bridge), u(s.policy)]))
-                        .collect(),
-                ),
-            ),
-            ("pass".into(), Json::Bool(failures.is_empty())),
-            (
-                "failures".into(),
-                Json::Array(failures.into_iter().map(Json::String).collect()),
-            ),
-        ])
+        ReportJson {
+            task: &self.task,
+            minutes: self.minutes,
+            seconds: self.run.seconds,
+            steps_per_s: self.steps_per_s(),
+            load: &self.load,
+            out: util::rel(&self.out),
+            sim_bridge_summary: self.b(),
+            egtqc_policy_summary: self.p(),
+            sim_bridge_exit_s: self.run.bridge.exit_s,
+            egtqc_policy_exit_s: self.run.policy.exit_s,
+            sim_bridge_bag: BagJson(&self.bridge_bag),
+            egtqc_policy_bag: BagJson(&self.policy_bag),
+            delivery: DeliveryJson {
+                obs_published: d.obs_published,
+                obs_received: d.obs_received,
+                obs_missed_at_startup: d.obs_missed(),
+                free_run_steps: d.free_run_steps,
+                cmd_published: d.cmd_published,
+                cmd_received: d.cmd_received,
+                cmd_missed_at_shutdown: d.cmd_missed(),
+                lost_loop_stalls: d.stalls,
+                safe_commands: d.safe_commands,
+            },
+            sim_bridge_rss: bridge_rss,
+            egtqc_policy_rss: policy_rss,
+            rss_samples: self
+                .run
+                .samples
+                .iter()
+                .map(|s| (s.t, s.bridge, s.policy))
+                .collect(),
+            pass: failures.is_empty(),
+            failures,
+        }
     }
 }
 
+/// What `report.json` holds; a struct, so its keys keep this order.
+#[derive(Serialize)]
+struct ReportJson<'a> {
+    task: &'a str,
+    minutes: f64,
+    seconds: f64,
+    steps_per_s: f64,
+    load: &'a str,
+    out: String,
+    sim_bridge_summary: &'a BridgeSummary,
+    egtqc_policy_summary: &'a PolicySummary,
+    sim_bridge_exit_s: f64,
+    egtqc_policy_exit_s: f64,
+    sim_bridge_bag: BagJson<'a>,
+    egtqc_policy_bag: BagJson<'a>,
+    delivery: DeliveryJson,
+    sim_bridge_rss: Option<Memory>,
+    egtqc_policy_rss: Option<Memory>,
+    /// `[seconds, sim_bridge KiB, egtqc_policy KiB]` per sample.
+    rss_samples: Vec<(f64, u64, u64)>,
+    pass: bool,
+    failures: Vec<String>,
+}
+
+/// A bag's counts as one object: each topic in the bag's order, then `total`.
+struct BagJson<'a>(&'a BagCounts);
+
+impl Serialize for BagJson<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        let topics = self.0.topics.iter().map(|(t, c)| (t.as_str(), *c));
+        s.collect_map(topics.chain([("total", self.0.total)]))
+    }
+}
+
+/// [`Delivery`] with what it derives, for `report.json`.
+#[derive(Serialize)]
+struct DeliveryJson {
+    obs_published: u64,
+    obs_received: u64,
+    obs_missed_at_startup: u64,
+    free_run_steps: Option<u64>,
+    cmd_published: u64,
+    cmd_received: u64,
+    cmd_missed_at_shutdown: u64,
+    lost_loop_stalls: Option<u64>,
+    safe_commands: u64,
+}
+
 /// `20261216T194628Z`: the run folder's name, sortable, from the UTC time. Written out here
-/// because xtask has no dependencies (it builds in seconds, before anything else); the
-/// libraries use chrono for the same.
+/// because xtask keeps to serde for dependencies (it builds in seconds, before anything
+/// else); the libraries use chrono for the same.
 fn utc_stamp(t: SystemTime) -> String {
     let secs = t
         .duration_since(SystemTime::UNIX_EPOCH)
@@ -1105,16 +1147,16 @@ mod tests {
 
     #[test]
     fn reads_bag_info_and_the_head_of_an_echo() {
-        let info = Json::parse(
-            r#"{"message_count":5,"topics":[{"name":"/a","message_count":2},
-                {"name":"/b","message_count":3}],"warnings":[]}"#,
-        )
-        .unwrap();
-        let c = parse_bag_info(&info).unwrap();
+        let info = r#"{"message_count":5,"topics":[{"name":"/a","message_count":2},
+                {"name":"/b","message_count":3}],"warnings":[]}"#;
+        let c = parse_bag_info(info).unwrap();
         assert_eq!(
             (c.total, c.topic("/a"), c.topic("/b"), c.topic("/c")),
             (5, 2, 3, 0)
         );
+        // A field the counts need, renamed, fails by name.
+        let e = parse_bag_info(&info.replace("\"warnings\"", "\"repairs\"")).unwrap_err();
+        assert!(e.to_string().contains("missing field `warnings`"), "{e}");
         let echo = format!(
             "{{\"topic\":\"/clock\"}}\n{{\"topic\":\"/clock\"}}\n{{\"topic\":\"{COMMANDS}\"}}\n\
              {{\"topic\":\"/clock\"}}\n"

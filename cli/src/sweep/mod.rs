@@ -12,9 +12,18 @@
 //! metrics.jsonl is cut back to the checkpoint's step so that the resumed run appends exactly
 //! what it recomputes; any other run starts fresh. A resumed run keeps the thread count in its
 //! `run.toml`. A Slurm array task runs the same pool on its one run (the hidden `--run NAME`).
+//!
+//! Each run that finishes has its evaluations written into `DIR/results.csv` at once
+//! ([`record`]: the rows `egtqc report` would write for it, with where it was trained — CPU,
+//! kernel class, threads, commit, run file hash — from its summary), so that committing that
+//! one file keeps a study's results when the machine and its run folders are lost; done runs
+//! the file lacks are added when a sweep starts. `--rerun NAME` ([`rerun`]) trains one run
+//! again and checks that it repeats its record bit for bit.
 
 mod live;
 mod pool;
+mod record;
+mod rerun;
 mod slurm;
 mod status;
 
@@ -84,6 +93,15 @@ pub struct SweepArgs {
     /// pool: what each Slurm array task runs.
     #[arg(long, value_name = "NAME", hide = true, conflicts_with_all = ["status", "dry_run", "slurm"])]
     run: Option<String>,
+    /// Train the run NAME (`<task>/<variant>/seed<k>`) again in a fresh temporary folder,
+    /// with the thread count of its record (the one that gives its recorded run file hash,
+    /// else its run.toml's or its provenance's; --threads where none says), and compare every evaluation score with the record in --out (the run
+    /// folder if finished, else the run's rows of DIR/results.csv): prints "identical" when
+    /// all match bit for bit, else the first differing step with both values, and fails.
+    /// Warns first when this machine's kernel class differs from the recorded one (then
+    /// differences are expected). Writes nothing into --out.
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["status", "dry_run", "slurm", "run", "workers"])]
+    rerun: Option<String>,
 }
 
 /// One run of the plan.
@@ -199,6 +217,9 @@ pub fn run(args: SweepArgs) -> Result<()> {
     if let Some(name) = &args.run {
         return run_one(&args, &grid, &base, name);
     }
+    if let Some(name) = &args.rerun {
+        return rerun::rerun(&args, &grid, &base, name);
+    }
     if args.slurm {
         return slurm::submit(&args, &grid, &base, &text);
     }
@@ -218,7 +239,8 @@ pub fn run(args: SweepArgs) -> Result<()> {
     let plan = plan(&grid, &base, &out, args.threads, grid.points(), &alive)?;
     refuse_running(&plan)?;
     fs::write(out.join(GRID_FILE), text)?;
-    pool::execute(&plan, args.workers.unwrap_or(1))?;
+    let results = out.join(record::RESULTS_FILE);
+    pool::execute(&plan, args.workers.unwrap_or(1), Some(&results))?;
     println!(
         "sweep: all {} runs of {} are done",
         plan.len(),
@@ -232,11 +254,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
 fn run_one(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, name: &str) -> Result<()> {
     let out = fs::canonicalize(&args.out)
         .with_context(|| format!("the sweep folder {}", args.out.display()))?;
-    let point = grid
-        .points()
-        .into_iter()
-        .find(|p| p.name() == name)
-        .ok_or_else(|| anyhow!("the grid {} has no run {name}", args.grid.display()))?;
+    let point = point_named(grid, &args.grid, name)?;
     let live = live::Liveness::here();
     // A marker of this very Slurm task is left from its earlier attempt (a requeued task).
     let own = live::slurm_job_of_env(|k| std::env::var(k).ok().filter(|v| !v.is_empty()));
@@ -245,7 +263,17 @@ fn run_one(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, name: &str) -> Res
     };
     let plan = plan(grid, base, &out, args.threads, vec![point], &alive)?;
     refuse_running(&plan)?;
-    pool::execute(&plan, 1)
+    pool::execute(&plan, 1, Some(&out.join(record::RESULTS_FILE)))
+}
+
+/// The point of `grid` (read from `grid_path`) whose name is `name`: its folder's
+/// (`dmc_walker-walk/eg-tqc/seed0`) or, as `egtqc report` names runs, with the task's own name
+/// (`dmc:walker-walk/eg-tqc/seed0`).
+fn point_named(grid: &Grid, grid_path: &Path, name: &str) -> Result<Point> {
+    grid.points()
+        .into_iter()
+        .find(|p| p.name() == name || format!("{}/{}/seed{}", p.task, p.variant, p.seed) == name)
+        .ok_or_else(|| anyhow!("the grid {} has no run {name}", grid_path.display()))
 }
 
 fn state_text(state: RunState) -> String {

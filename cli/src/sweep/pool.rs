@@ -1,6 +1,7 @@
 //! The local pool: `egtqc train` child processes, `workers` at a time, each writing into its
-//! run folder (`run.toml`, `train.log`, the `sweep.pid` marker while it trains). A Slurm
-//! array task runs this same pool on its one run.
+//! run folder (`run.toml`, `train.log`, the `sweep.pid` marker while it trains), and each
+//! finished run's evaluations recorded in the sweep's `results.csv` at once ([`record`]). A
+//! Slurm array task runs this same pool on its one run.
 
 use std::collections::VecDeque;
 use std::fs;
@@ -9,11 +10,13 @@ use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use egtqc_analysis::study::{self, RunState, PID_FILE, RUN_FILE};
+use egtqc_core::trainer::TrainSummary;
 
-use super::live;
-use super::{state_text, Planned};
+use super::record::{self, Existing};
+use super::{live, state_text, Planned};
+use crate::report::{read_summary, run_of};
 
 /// A run being trained.
 struct Active<'a> {
@@ -29,15 +32,20 @@ struct Tally {
     started: usize,
     finished: usize,
     failed: Vec<String>,
+    /// Finished runs whose rows could not be written into results.csv.
+    unrecorded: Vec<String>,
 }
 
-/// Trains every run that is not done, `workers` at a time.
-pub fn execute(plan: &[Planned], workers: usize) -> Result<()> {
+/// Trains every run that is not done, `workers` at a time, and writes each finished run's
+/// evaluations into `results` (a sweep's `results.csv`; none for a rerun) as it finishes.
+/// Done runs that the file lacks (finished before it was kept) are written into it first.
+pub fn execute(plan: &[Planned], workers: usize, results: Option<&Path>) -> Result<()> {
+    let mut tally = Tally::default();
+    if let Some(path) = results {
+        record_done(plan, path, &mut tally);
+    }
     let mut todo: VecDeque<&Planned> = plan.iter().filter(|p| p.state != RunState::Done).collect();
-    let mut tally = Tally {
-        total: todo.len(),
-        ..Tally::default()
-    };
+    tally.total = todo.len();
     eprintln!(
         "sweep: {} runs, {} done already, {} to train ({} at a time)",
         plan.len(),
@@ -74,7 +82,7 @@ pub fn execute(plan: &[Planned], workers: usize) -> Result<()> {
         let mut i = 0;
         while i < active.len() {
             match active[i].child.try_wait()? {
-                Some(status) => finish(active.swap_remove(i), status, &mut tally),
+                Some(status) => finish(active.swap_remove(i), status, &mut tally, results),
                 None => i += 1,
             }
         }
@@ -87,7 +95,62 @@ pub fn execute(plan: &[Planned], workers: usize) -> Result<()> {
             tally.failed.join("\n  ")
         );
     }
+    if !tally.unrecorded.is_empty() {
+        bail!(
+            "{} finished run(s) are not in results.csv; run the same command again to add \
+             them:\n  {}",
+            tally.unrecorded.len(),
+            tally.unrecorded.join("\n  ")
+        );
+    }
     Ok(())
+}
+
+/// Writes the done runs of `plan` that `path` has no rows of into it.
+fn record_done(plan: &[Planned], path: &Path, tally: &mut Tally) {
+    let mut runs = Vec::new();
+    for job in plan.iter().filter(|p| p.state == RunState::Done) {
+        match crate::report::load_run(&job.dir) {
+            Ok(Ok(run)) => runs.push(run),
+            Ok(Err(why)) => unrecorded(tally, job, &why),
+            Err(e) => unrecorded(tally, job, &format!("{e:#}")),
+        }
+    }
+    if runs.is_empty() {
+        return;
+    }
+    match record::record(path, &runs, Existing::Keep) {
+        Ok(0) => {}
+        Ok(n) => eprintln!(
+            "sweep: {n} done run(s) added to {} (finished before it was kept)",
+            path.display()
+        ),
+        Err(e) => {
+            for run in &runs {
+                tally.unrecorded.push(format!("{}: {e:#}", run.name()));
+            }
+            eprintln!("[warning] {e:#}");
+        }
+    }
+}
+
+fn unrecorded(tally: &mut Tally, job: &Planned, why: &str) {
+    eprintln!(
+        "[warning] {}: not written into results.csv: {why}",
+        job.point.name()
+    );
+    tally
+        .unrecorded
+        .push(format!("{}: {why}", job.point.name()));
+}
+
+/// Trains `job` alone, as one worker of the pool would, and waits for it; nothing is
+/// recorded beyond its folder (`egtqc sweep --rerun`).
+pub fn train_alone(job: &Planned) -> Result<TrainSummary> {
+    let mut active = start(job)?;
+    let status = active.child.wait().context("waiting for egtqc train")?;
+    let _ = fs::remove_file(job.dir.join(PID_FILE));
+    finished(job, status).map_err(|why| anyhow!(why))
 }
 
 fn fail(tally: &mut Tally, job: &Planned, why: &str) {
@@ -142,32 +205,56 @@ fn start(job: &Planned) -> Result<Active<'_>> {
     })
 }
 
-/// Records a run that ended.
-fn finish(a: Active<'_>, status: ExitStatus, tally: &mut Tally) {
+/// The summary of a run whose `egtqc train` ended with `status`, if it trained all its steps;
+/// else why not.
+fn finished(job: &Planned, status: ExitStatus) -> std::result::Result<TrainSummary, String> {
+    let log = job.dir.join("train.log");
+    if !status.success() {
+        return Err(format!(
+            "egtqc train ended with {status} (log: {})",
+            log.display()
+        ));
+    }
+    match read_summary(&job.dir) {
+        Ok(Ok(s)) if s.steps == job.config.train.steps => Ok(s),
+        Ok(Ok(s)) => Err(format!(
+            "egtqc train ended after {} of {} steps (log: {})",
+            s.steps,
+            job.config.train.steps,
+            log.display()
+        )),
+        Ok(Err(why)) => Err(format!("{why} (log: {})", log.display())),
+        Err(e) => Err(format!("{e:#}")),
+    }
+}
+
+/// Records a run that ended: the tally, and its evaluations in `results`.
+fn finish(a: Active<'_>, status: ExitStatus, tally: &mut Tally, results: Option<&Path>) {
     let job = a.job;
     let _ = fs::remove_file(job.dir.join(PID_FILE));
-    let log = job.dir.join("train.log");
-    let summary = fs::read_to_string(job.dir.join("summary.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok());
-    let steps = summary.as_ref().and_then(|s| s["steps"].as_u64());
-    if !status.success() || steps != Some(job.config.train.steps) {
-        let why = format!("egtqc train ended with {status} (log: {})", log.display());
-        fail(tally, job, &why);
-        return;
-    }
+    let summary = match finished(job, status) {
+        Ok(summary) => summary,
+        Err(why) => return fail(tally, job, &why),
+    };
     tally.finished += 1;
-    let eval = summary
-        .as_ref()
-        .and_then(|s| s["final_eval_mean_return"].as_f64())
-        .unwrap_or(f64::NAN);
     eprintln!(
-        "[{}/{} finished] {} in {:.1} s: final evaluation return {eval:.2}",
+        "[{}/{} finished] {} in {:.1} s: final evaluation return {:.2}",
         tally.finished,
         tally.total,
         job.point.name(),
-        a.started.elapsed().as_secs_f64()
+        a.started.elapsed().as_secs_f64(),
+        summary.final_eval_mean_return
     );
+    let Some(path) = results else { return };
+    match run_of(&job.dir, summary) {
+        Ok(Ok(run)) => {
+            if let Err(e) = record::record(path, &[run], Existing::Replace) {
+                unrecorded(tally, job, &format!("{e:#}"));
+            }
+        }
+        Ok(Err(why)) => unrecorded(tally, job, &why),
+        Err(e) => unrecorded(tally, job, &format!("{e:#}")),
+    }
 }
 
 /// What [`trim_metrics`] reads of a metrics line: its step, nothing else. A window without

@@ -90,6 +90,53 @@ element!(f32, gemm_f32);
 #[cfg(feature = "f64-kernels")]
 element!(f64, gemm_f64);
 
+/// The class of `gemm` micro-kernels the matrix products run on here: runs are bit-identical
+/// only within one class (the kernels sum in different orders), so run summaries record it.
+///
+/// It repeats the dispatch of gemm-common 0.19's `init_gemm_fn` (built with its `x86-v4`
+/// feature, see the workspace's Cargo.toml): on x86 the AVX-512 kernels when the CPU has
+/// `avx512f`, else the `fma` module — which runs on pulp's `V3`, x86-64-v3's AVX2 and FMA —
+/// when it has `fma`, else the scalar ones; NEON on aarch64, simd128 on wasm32. (`gemm` also
+/// picks its cache blocking from the CPU's caches, which this does not name; the summary's CPU
+/// model does.)
+pub fn kernel_class() -> &'static str {
+    #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            "x86-64-v4 (AVX-512)"
+        } else if std::arch::is_x86_feature_detected!("fma") {
+            "x86-64-v3 (AVX2, FMA)"
+        } else {
+            "scalar"
+        }
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        if std::arch::is_aarch64_feature_detected!("neon") {
+            "aarch64 (NEON)"
+        } else {
+            "scalar"
+        }
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        if cfg!(target_feature = "simd128") {
+            "wasm32 (simd128)"
+        } else {
+            "scalar"
+        }
+    }
+    #[cfg(not(any(
+        target_arch = "x86",
+        target_arch = "x86_64",
+        target_arch = "aarch64",
+        target_arch = "wasm32"
+    )))]
+    {
+        "scalar"
+    }
+}
+
 /// A read-only `rows × cols` matrix inside a slice: element (i, j) is `data[i*rs + j*cs]`.
 #[derive(Debug)]
 pub struct View<'a, T = f32> {
@@ -249,6 +296,23 @@ fn gemm_single<T: Element>(dst: ViewMut<'_, T>, a: View<'_, T>, b: View<'_, T>, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_kernel_class_follows_the_cpu() {
+        let class = kernel_class();
+        #[cfg(target_arch = "x86_64")]
+        assert_eq!(
+            class,
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                "x86-64-v4 (AVX-512)"
+            } else if std::arch::is_x86_feature_detected!("fma") {
+                "x86-64-v3 (AVX2, FMA)"
+            } else {
+                "scalar"
+            }
+        );
+        assert!(!class.is_empty());
+    }
 
     fn naive(a: View<'_>, b: View<'_>) -> Vec<f32> {
         let mut out = vec![0.0; a.rows * b.cols];

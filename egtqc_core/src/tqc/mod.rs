@@ -17,6 +17,7 @@
 //! through [`Learner::normalize_batch`] before [`Learner::update`]. The update itself never
 //! looks at raw observations, so it is the same code, golden-tested, either way.
 
+mod checkpoint;
 mod shard;
 
 use rayon::prelude::*;

@@ -8,7 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
-use egtqc_core::checkpoint::{self, CheckpointError, META_FILE, MODEL_FILE, REPLAY_FILE};
+use egtqc_core::checkpoint::{self, CheckpointError, Save, META_FILE, MODEL_FILE, REPLAY_FILE};
 use egtqc_core::env::{BuiltinTasks, GoalRewardKind, GoalRule, TaskInterface};
 use egtqc_core::her::HerConfig;
 use egtqc_core::memory::{Memory, StepGoals};
@@ -39,6 +39,7 @@ fn trained(dir: &Path) -> PathBuf {
     let opts = TrainOptions {
         out: out.clone(),
         resume: false,
+        host: Default::default(),
     };
     train(tiny_config(), &opts, &BuiltinTasks, &mut ()).unwrap();
     out.join("checkpoint")
@@ -88,7 +89,7 @@ fn with_her(dir: &Path) -> PathBuf {
         }),
     };
     let out = dir.join("her");
-    checkpoint::save(&out, &config, &task, &learner, Some(&memory), None).unwrap();
+    checkpoint::save(Save::new(&out, &config, &task, &learner).with_memory(&memory)).unwrap();
     out
 }
 

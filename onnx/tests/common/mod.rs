@@ -138,7 +138,8 @@ pub fn save(name: &str, task: &TaskInterface, normalizer: Option<ObsNormalizer>)
         .tempdir()
         .expect("temporary folder");
     let dir = tmp.path().join("checkpoint");
-    checkpoint::save(&dir, &config, task, &learner, None, None).expect("checkpoint saved");
+    checkpoint::save(checkpoint::Save::new(&dir, &config, task, &learner))
+        .expect("checkpoint saved");
     Saved { _tmp: tmp, dir }
 }
 

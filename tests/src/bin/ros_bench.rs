@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 use egtqc_core::rng::Rng;
 use egtqc_msgs::{GetActionRequest, GetActionResponse};
 use egtqc_node::policy::{Policy, Snapshot};
+use egtqc_summary::BridgeSummary;
 use egtqc_tests::nodes::{scratch, tiny_checkpoint, NodeProcess};
 use egtqc_tests::{loopback_context, spawn_spinner, test_domain_id, RosPeer};
 use ros2_client::qos::{Durability, History, WhenFull};
@@ -148,7 +149,7 @@ fn bridge_timing(
     seconds: u64,
     record: Option<&Path>,
     logs: &Path,
-) -> Value {
+) -> BridgeSummary {
     let duration = seconds.to_string();
     let mut args = vec!["--task", task, "--duration", &duration];
     let rec;
@@ -159,7 +160,7 @@ fn bridge_timing(
     let bridge = NodeProcess::spawn("sim_bridge", &args, domain, logs);
     let exit = bridge.wait(Duration::from_secs(seconds + 30));
     assert!(exit.status.success(), "{exit:?}");
-    exit.summary.expect("bridge summary")
+    exit.bridge_summary()
 }
 
 fn main() {
@@ -244,8 +245,15 @@ fn main() {
             v["max"]
                 .as_f64()
                 .or(v["max_ms"].as_f64())
-                .or(v["late_max_us"].as_f64())
                 .unwrap_or(f64::NAN)
+        )
+    };
+    // The bridge's lateness from its summary's fields, not looked up by key.
+    let lateness = |name: &str, s: &BridgeSummary| {
+        let t = &s.timing;
+        format!(
+            "| {name} | {:.3} µs | {:.3} µs | {:.3} µs |",
+            t.p50_us, t.p99_us, t.max_us
         )
     };
     let table = [
@@ -272,27 +280,14 @@ fn main() {
             "p50_ms",
             "p99_ms",
         ),
-        row(
-            "sim_bridge tick lateness, no recording",
-            &results["bridge_plain"],
-            "µs",
-            "late_p50_us",
-            "late_p99_us",
-        ),
-        row(
-            "sim_bridge tick lateness, recording",
-            &results["bridge_recording"],
-            "µs",
-            "late_p50_us",
-            "late_p99_us",
-        ),
+        lateness("sim_bridge tick lateness, no recording", &plain),
+        lateness("sim_bridge tick lateness, recording", &recorded),
     ]
     .join("\n");
     println!("\n{table}\n");
     println!(
         "recorded {} messages while stepping ({} dropped)",
-        results["bridge_recording"]["recorded_messages"],
-        results["bridge_recording"]["recording_dropped"]
+        recorded.recorded_messages, recorded.recording_dropped
     );
     std::fs::create_dir_all(&opts.out).expect("out dir");
     std::fs::write(

@@ -1,0 +1,104 @@
+//! The policy node's (egtqc_node) run summary and the counters it is made of.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::fields::{lossy_path, nan_if_null};
+
+/// The `node` value of a policy summary: only `"egtqc_policy"` reads as one, so a bridge
+/// summary handed to a policy reader is refused rather than read as zeros.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PolicyNode {
+    /// egtqc_node's node name.
+    #[default]
+    #[serde(rename = "egtqc_policy")]
+    EgtqcPolicy,
+}
+
+/// Counts of what the policy node saw and did: kept by its serving core (the node's
+/// `serving::Counters`), shown in `/diagnostics` and printed as they are in the run summary.
+/// Defined here so the summary embeds them instead of copying them field by field.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Counters {
+    /// Observations received (decodable ones).
+    pub observations: u64,
+    /// Observations refused: undecodable or not fitting the task.
+    pub rejected_observations: u64,
+    /// Policy commands published.
+    pub commands: u64,
+    /// Zero commands published (watchdog, deactivate): recorded beside the policy's commands.
+    pub safe_commands: u64,
+    /// `get_action` requests.
+    pub requests: u64,
+    /// `get_action` requests answered with an error.
+    pub rejected_requests: u64,
+    /// Times the observations went stale.
+    pub watchdog_events: u64,
+    /// Rollbacks to the best policy.
+    pub rollbacks: u64,
+    /// Times `learning` was switched off.
+    pub pauses: u64,
+    /// Commands the action-rate limit changed (named as in `/diagnostics`).
+    #[serde(rename = "rate_limited_commands")]
+    pub rate_limited: u64,
+}
+
+/// The online learner's numbers at the end of a run: the part of the node's `LearnerStats`
+/// the summary prints (its losses and rates are the status topic's, not a run's totals).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LearnerTotals {
+    /// Gradient steps taken (including the checkpoint's).
+    pub updates: u64,
+    /// Transitions in the replay buffer.
+    pub buffer_size: u64,
+    /// Transitions stored since the start.
+    pub transitions: u64,
+    /// Transitions dropped because the channel was full.
+    pub dropped_transitions: u64,
+    /// Updates owed beyond the backlog cap, never run.
+    pub skipped_updates: u64,
+    /// Updates `adaptive_updates` ran beyond `updates_per_step`.
+    pub extra_updates: u64,
+    /// The learned discount γ_H (`null` in the JSON, NaN here, if it diverged).
+    #[serde(deserialize_with = "nan_if_null")]
+    pub gamma_h: f64,
+    /// The entropy temperature α (`null`/NaN likewise).
+    #[serde(deserialize_with = "nan_if_null")]
+    pub alpha: f64,
+}
+
+/// What a run of the policy node did: printed as one flat JSON object when it exits.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PolicySummary {
+    /// Always `egtqc_policy`.
+    pub node: PolicyNode,
+    /// The serving core's counts at the end.
+    #[serde(flatten)]
+    pub counters: Counters,
+    /// Version of the weights served last.
+    pub policy_version: u64,
+    /// The learner's numbers at the end.
+    #[serde(flatten)]
+    pub learner: LearnerTotals,
+    /// Messages in the node's bag (0 without `--record`).
+    pub recorded_messages: u64,
+    /// Where the online checkpoint was saved on exit, if it was.
+    #[serde(serialize_with = "lossy_path")]
+    pub saved_checkpoint: Option<PathBuf>,
+}
+
+impl PolicySummary {
+    /// The summary of a run with these counts, served weights and learner numbers; the bag and
+    /// the saved checkpoint are filled in when they are known.
+    pub fn new(counters: Counters, policy_version: u64, learner: LearnerTotals) -> Self {
+        Self {
+            node: PolicyNode::EgtqcPolicy,
+            counters,
+            policy_version,
+            learner,
+            recorded_messages: 0,
+            saved_checkpoint: None,
+        }
+    }
+}
