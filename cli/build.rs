@@ -12,8 +12,8 @@
 //! rather than only commits. Edits elsewhere in the working tree (another package, a doc) mark
 //! the binary dirty only once its own sources change or HEAD moves.
 //!
-//! **Run-time search path.** What `tasks/build.rs` does for every other package that links
-//! MuJoCo (a package has one build script, so this one repeats it; see there for why).
+//! **Run-time search path.** `tasks/build_rpath.rs`, included: what every package that links
+//! MuJoCo embeds.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -48,6 +48,7 @@ fn commit(manifest: &Path) {
         );
     }
     println!("cargo::rerun-if-changed=build.rs");
+    println!("cargo::rerun-if-changed=../tasks/build_rpath.rs");
     let Some(head) = git(manifest, &["rev-parse", "--short=12", "HEAD"]) else {
         return;
     };
@@ -94,30 +95,4 @@ fn sources(manifest: &Path) -> BTreeSet<PathBuf> {
     seen
 }
 
-/// mujoco-rs links against `$MUJOCO_DYNAMIC_LINK_DIR/libmujoco.so` but adds no rpath; embed
-/// that folder (`.cargo/config.toml` points it at `<root>/.cache/mujoco/3.17.0/lib`, filled by
-/// `cargo xtask provision`; the fallback is the same folder).
-fn rpath(manifest: &Path) {
-    println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
-    let dir = match std::env::var_os("MUJOCO_DYNAMIC_LINK_DIR") {
-        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
-        _ => manifest
-            .parent()
-            .expect("cli/ lives one level below the workspace root")
-            .join(".cache/mujoco/3.17.0/lib"),
-    };
-    if std::env::var("CARGO_CFG_TARGET_OS").unwrap_or_default() == "linux" {
-        println!(
-            "cargo::rerun-if-changed={}",
-            dir.join("libmujoco.so").display()
-        );
-        if !dir.join("libmujoco.so").is_file() {
-            panic!(
-                "{} has no libmujoco.so: run `cargo xtask provision` (it downloads MuJoCo \
-                 3.17.0 into .cache/), or point MUJOCO_DYNAMIC_LINK_DIR at a MuJoCo 3.17.0 lib/ folder",
-                dir.display()
-            );
-        }
-        println!("cargo::rustc-link-arg=-Wl,-rpath,{}", dir.display());
-    }
-}
+include!("../tasks/build_rpath.rs");

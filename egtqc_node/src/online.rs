@@ -678,6 +678,24 @@ mod tests {
     use egtqc_core::run_config::PENDULUM_TOML;
     use std::time::Instant;
 
+    /// The options most tests run the learner thread with: publish every 2 updates, one
+    /// thread, learning, no mix, no hooks; each test states what it changes.
+    fn test_options() -> OnlineOptions {
+        OnlineOptions {
+            sync_interval: 2,
+            threads: 1,
+            channel: 64,
+            seed: 0,
+            initial_version: 1,
+            learning: true,
+            updates_per_step: 1,
+            adaptive: false,
+            recent_mix: None,
+            freeze_normalization: false,
+            save_hook: None,
+        }
+    }
+
     /// A goal task without a simulator: 2 observations, 2-value goals, 1 action.
     fn goal_task() -> TaskInterface {
         TaskInterface {
@@ -718,19 +736,7 @@ mod tests {
         let mut rng = Rng::seed_from_u64(2);
         let learner = Learner::new(config.learner.clone(), 4, 1, &mut rng).unwrap();
         let memory = Memory::new(256, 2, 1, Some(2), Default::default());
-        let opts = OnlineOptions {
-            sync_interval: 2,
-            threads: 1,
-            channel: 64,
-            seed: 0,
-            initial_version: 1,
-            learning: true,
-            updates_per_step: 1,
-            adaptive: false,
-            recent_mix: None,
-            freeze_normalization: false,
-            save_hook: None,
-        };
+        let opts = OnlineOptions { ..test_options() };
         let online = OnlineLearner::spawn(learner, memory, config, task.clone(), opts).unwrap();
         for _ in 0..4 {
             for t in 0..5 {
@@ -778,17 +784,8 @@ mod tests {
             .unwrap();
         let memory = Memory::new(256, 2, 1, Some(2), Default::default());
         let opts = OnlineOptions {
-            sync_interval: 2,
-            threads: 1,
-            channel: 64,
-            seed: 0,
-            initial_version: 1,
-            learning: true,
-            updates_per_step: 1,
-            adaptive: false,
-            recent_mix: None,
             freeze_normalization: frozen,
-            save_hook: None,
+            ..test_options()
         };
         OnlineLearner::spawn(learner, memory, config, goal_task(), opts).unwrap()
     }
@@ -921,16 +918,9 @@ mod tests {
             let memory = || Memory::new(1024, 2, 1, None, Default::default());
             let opts = OnlineOptions {
                 sync_interval: 1000,
-                threads: 1,
-                channel: 64,
                 seed: 9,
-                initial_version: 1,
                 learning: false,
-                updates_per_step: 1,
-                adaptive: false,
-                recent_mix: None,
-                freeze_normalization: false,
-                save_hook: None,
+                ..test_options()
             };
             let online =
                 OnlineLearner::spawn(fresh(), memory(), config.clone(), plain_task(), opts)
@@ -1009,16 +999,9 @@ mod tests {
         let memory = Memory::new(1024, 2, 1, None, Default::default());
         let opts = OnlineOptions {
             sync_interval,
-            threads: 1,
-            channel: 64,
             seed: 1,
-            initial_version: 1,
-            learning: true,
-            updates_per_step: 1,
             adaptive,
-            recent_mix: None,
-            freeze_normalization: false,
-            save_hook: None,
+            ..test_options()
         };
         OnlineLearner::spawn(learner, memory, config, plain_task(), opts).unwrap()
     }

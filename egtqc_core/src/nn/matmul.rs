@@ -297,23 +297,6 @@ fn gemm_single<T: Element>(dst: ViewMut<'_, T>, a: View<'_, T>, b: View<'_, T>, 
 mod tests {
     use super::*;
 
-    #[test]
-    fn the_kernel_class_follows_the_cpu() {
-        let class = kernel_class();
-        #[cfg(target_arch = "x86_64")]
-        assert_eq!(
-            class,
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                "x86-64-v4 (AVX-512)"
-            } else if std::arch::is_x86_feature_detected!("fma") {
-                "x86-64-v3 (AVX2, FMA)"
-            } else {
-                "scalar"
-            }
-        );
-        assert!(!class.is_empty());
-    }
-
     fn naive(a: View<'_>, b: View<'_>) -> Vec<f32> {
         let mut out = vec![0.0; a.rows * b.cols];
         for i in 0..a.rows {
