@@ -682,10 +682,12 @@ impl RunProbe {
 /// Reads a run folder (missing files are absent facts); `alive` tells whether the process
 /// of the folder's `sweep.pid` marker is a live training process of this folder.
 pub fn probe_run(dir: &Path, alive: impl Fn(&RunMarker, &Path) -> bool) -> RunProbe {
+    // Read as the trainer's type: a summary that does not read (cut off mid-write, or of
+    // another shape) is no finished run.
     let summary_steps = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
-        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
-        .and_then(|v| v["steps"].as_u64());
+        .and_then(|s| serde_json::from_str::<egtqc_core::trainer::TrainSummary>(&s).ok())
+        .map(|summary| summary.steps);
     let checkpoint_step = egtqc_core::checkpoint::load_meta(&dir.join("checkpoint"))
         .ok()
         .and_then(|m| m.progress)

@@ -14,6 +14,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use egtqc_core::metrics::{read_records, Record};
+use egtqc_core::trainer::TrainSummary;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -34,29 +35,36 @@ pub struct RunCurves {
 
 /// The legend group of a run from its `summary.json`: the algorithm, and for TQC its fixed γ
 /// (runs with different fixed discounts are different curves, as in the paper's Figure 3).
-fn run_label(summary: &serde_json::Value) -> Option<String> {
-    let algo = summary["algo"].as_str()?;
-    match (algo, summary["final_gamma"].as_f64()) {
-        ("tqc", Some(gamma)) => Some(format!("tqc γ={gamma}")),
-        _ => Some(algo.to_string()),
+fn run_label(summary: &TrainSummary) -> String {
+    match summary.algo.as_str() {
+        "tqc" => format!("tqc γ={}", summary.final_gamma),
+        algo => algo.to_string(),
     }
 }
 
-/// Reads a run directory's `metrics.jsonl` and its legend group from `summary.json` (falling
-/// back to the directory name).
+/// Reads a run directory's `metrics.jsonl` and its legend group from `summary.json`, read as
+/// the trainer's [`TrainSummary`] (falling back to the directory name for a run without one,
+/// still training, and, with a warning, for a summary that does not read).
 ///
 /// # Errors
 /// The metrics file cannot be read.
 pub fn load_run(dir: &Path) -> std::io::Result<RunCurves> {
     let (records, _) = read_records(&dir.join("metrics.jsonl"))?;
-    let label = std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
-        .and_then(|v| run_label(&v))
-        .unwrap_or_else(|| {
-            dir.file_name()
-                .map_or("run".into(), |n| n.to_string_lossy().into_owned())
-        });
+    let path = dir.join("summary.json");
+    let summary = std::fs::read_to_string(&path).ok().and_then(|s| {
+        serde_json::from_str::<TrainSummary>(&s)
+            .map_err(|e| {
+                tracing::warn!(
+                    "{}: not a run summary ({e}); labelled by its folder",
+                    path.display()
+                )
+            })
+            .ok()
+    });
+    let label = summary.as_ref().map(run_label).unwrap_or_else(|| {
+        dir.file_name()
+            .map_or("run".into(), |n| n.to_string_lossy().into_owned())
+    });
     let mut curves = RunCurves {
         label,
         ..RunCurves::default()
@@ -383,13 +391,32 @@ pub(crate) mod tests {
         assert_eq!(s, vec![(0.0, 2.0, 1.0), (10.0, 3.0, 0.0)]);
     }
 
+    /// A summary as the trainer writes it (only `algo` and `final_gamma` matter here).
+    fn summary(algo: &str, final_gamma: f64) -> TrainSummary {
+        let json = serde_json::json!({
+            "task": "pendulum", "algo": algo, "seed": 0, "steps": 100, "updates": 0,
+            "wall_s": 1.0, "final_eval_mean_return": -1.0, "best_eval_mean_return": -1.0,
+            "final_gamma": final_gamma, "final_alpha": 0.1,
+        });
+        serde_json::from_value(json).expect("a trainer's summary")
+    }
+
     #[test]
     fn tqc_runs_are_grouped_by_their_fixed_gamma() {
-        let tqc = serde_json::json!({"algo": "tqc", "final_gamma": 0.97});
-        let eg = serde_json::json!({"algo": "eg-tqc", "final_gamma": 0.9712});
-        assert_eq!(run_label(&tqc).as_deref(), Some("tqc γ=0.97"));
-        assert_eq!(run_label(&eg).as_deref(), Some("eg-tqc"));
-        assert_eq!(run_label(&serde_json::json!({})), None);
+        assert_eq!(run_label(&summary("tqc", 0.97)), "tqc γ=0.97");
+        assert_eq!(run_label(&summary("eg-tqc", 0.9712)), "eg-tqc");
+    }
+
+    /// A run folder whose summary.json is not the trainer's (a key missing) is labelled by its
+    /// folder, as one still training is.
+    #[test]
+    fn a_summary_that_does_not_read_falls_back_to_the_folder() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("my-run");
+        std::fs::create_dir(&dir).unwrap();
+        std::fs::write(dir.join("metrics.jsonl"), "").unwrap();
+        std::fs::write(dir.join("summary.json"), r#"{"algo": "tqc"}"#).unwrap();
+        assert_eq!(load_run(&dir).unwrap().label, "my-run");
     }
 
     #[test]
