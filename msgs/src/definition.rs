@@ -160,6 +160,42 @@ const DEFINITIONS: &[(&str, &str)] = &[
         include_str!("../definitions/visualization_msgs/msg/MarkerArray.msg"),
     ),
     (
+        "sensor_msgs/msg/Imu",
+        include_str!("../definitions/sensor_msgs/msg/Imu.msg"),
+    ),
+    (
+        "geometry_msgs/msg/Twist",
+        include_str!("../definitions/geometry_msgs/msg/Twist.msg"),
+    ),
+    (
+        "geometry_msgs/msg/TwistStamped",
+        include_str!("../definitions/geometry_msgs/msg/TwistStamped.msg"),
+    ),
+    (
+        "geometry_msgs/msg/PointStamped",
+        include_str!("../definitions/geometry_msgs/msg/PointStamped.msg"),
+    ),
+    (
+        "geometry_msgs/msg/PoseWithCovariance",
+        include_str!("../definitions/geometry_msgs/msg/PoseWithCovariance.msg"),
+    ),
+    (
+        "geometry_msgs/msg/TwistWithCovariance",
+        include_str!("../definitions/geometry_msgs/msg/TwistWithCovariance.msg"),
+    ),
+    (
+        "nav_msgs/msg/Odometry",
+        include_str!("../definitions/nav_msgs/msg/Odometry.msg"),
+    ),
+    (
+        "trajectory_msgs/msg/JointTrajectoryPoint",
+        include_str!("../definitions/trajectory_msgs/msg/JointTrajectoryPoint.msg"),
+    ),
+    (
+        "trajectory_msgs/msg/JointTrajectory",
+        include_str!("../definitions/trajectory_msgs/msg/JointTrajectory.msg"),
+    ),
+    (
         "egtqc_msgs/msg/Observation",
         include_str!("../msg/Observation.msg"),
     ),

@@ -113,4 +113,5 @@ ros_types! {
 // Declared after `ros_types!` (macro_rules are in scope only below their definition), so the
 // module lists its own types.
 pub mod lifecycle;
+pub mod robot;
 pub mod scene;

@@ -7,6 +7,10 @@ use egtqc_msgs::lifecycle::{
     GetAvailableTransitionsRequest, GetAvailableTransitionsResponse, GetStateRequest,
     GetStateResponse, State, Transition, TransitionDescription, TransitionEvent,
 };
+use egtqc_msgs::robot::{
+    Imu, JointTrajectory, JointTrajectoryPoint, Odometry, PointStamped, PoseWithCovariance, Twist,
+    TwistStamped, TwistWithCovariance,
+};
 use egtqc_msgs::scene::{
     ColorRGBA, CompressedImage, Duration, Marker, MarkerArray, MeshFile, Point, Pose, Quaternion,
     TFMessage, Transform, TransformStamped, UVCoordinate, Vector3,
@@ -72,6 +76,15 @@ const TYPES: &[(&str, &str)] = &[
     ("MeshFile", MeshFile::TYPE_NAME),
     ("Marker", Marker::TYPE_NAME),
     ("MarkerArray", MarkerArray::TYPE_NAME),
+    ("Imu", Imu::TYPE_NAME),
+    ("Twist", Twist::TYPE_NAME),
+    ("TwistStamped", TwistStamped::TYPE_NAME),
+    ("PointStamped", PointStamped::TYPE_NAME),
+    ("PoseWithCovariance", PoseWithCovariance::TYPE_NAME),
+    ("TwistWithCovariance", TwistWithCovariance::TYPE_NAME),
+    ("Odometry", Odometry::TYPE_NAME),
+    ("JointTrajectoryPoint", JointTrajectoryPoint::TYPE_NAME),
+    ("JointTrajectory", JointTrajectory::TYPE_NAME),
 ];
 
 fn ros_name(rust: &str) -> &'static str {
@@ -98,6 +111,7 @@ fn wire_type(format: &Format) -> String {
         Format::F64 => "float64".into(),
         Format::Str => "string".into(),
         Format::Seq(inner) => format!("{}[]", wire_type(inner)),
+        Format::TupleArray { content, size } => format!("{}[{size}]", wire_type(content)),
         Format::TypeName(name) => ros_name(name).to_string(),
         other => panic!("no ROS wire type for {other:?}"),
     }
@@ -165,7 +179,16 @@ fn trace_all() -> serde_reflection::Registry {
         UVCoordinate,
         MeshFile,
         Marker,
-        MarkerArray
+        MarkerArray,
+        Imu,
+        Twist,
+        TwistStamped,
+        PointStamped,
+        PoseWithCovariance,
+        TwistWithCovariance,
+        Odometry,
+        JointTrajectoryPoint,
+        JointTrajectory
     );
     tracer.registry().expect("complete registry")
 }
@@ -244,4 +267,23 @@ fn cdr_layout_of_a_joint_state_is_the_ros_one() {
 
 mod byteorder_le {
     pub type LE = byteorder::LittleEndian;
+}
+
+#[test]
+fn fixed_size_arrays_are_cdr_tuples_without_a_length() {
+    // Imu: header (sec, nanosec, "" as length 1 + NUL, padded to 16 bytes), then 3 × (a
+    // quaternion or vector, 9 float64 of covariance) with no sequence length in between.
+    let mut msg = Imu::default();
+    msg.orientation_covariance[8] = -1.0;
+    msg.linear_acceleration.z = 9.81;
+    let bytes = cdr_encoding::to_vec::<_, byteorder_le::LE>(&msg).unwrap();
+    assert_eq!(bytes.len(), 16 + 32 + 72 + 24 + 72 + 24 + 72);
+    assert_eq!(&bytes[16 + 32 + 64..16 + 32 + 72], &(-1.0f64).to_le_bytes());
+    let (back, _) = cdr_encoding::from_bytes::<Imu, byteorder_le::LE>(&bytes).unwrap();
+    assert_eq!(back, msg);
+    let mut odom = Odometry::default();
+    odom.twist.covariance[35] = 2.5;
+    let bytes = cdr_encoding::to_vec::<_, byteorder_le::LE>(&odom).unwrap();
+    let (back, _) = cdr_encoding::from_bytes::<Odometry, byteorder_le::LE>(&bytes).unwrap();
+    assert_eq!(back, odom);
 }
