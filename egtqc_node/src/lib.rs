@@ -13,7 +13,9 @@
 //!   events and clock ticks in; commands, status, diagnostics and replies out;
 //! - [`safety`]: safety while learning — episode scores, the rollback rule, the
 //!   action-rate limit;
-//! - [`online`]: the learner thread (updates, hot-swapped actor snapshots, checkpoints);
+//! - [`online`]: the learner thread (updates, hot-swapped actor snapshots, checkpoints),
+//!   driven by one ordered channel of events and [`online::Control`] orders, around an
+//!   update budget without threads ([`online::budget`]);
 //! - [`managed`]: the lifecycle (managed node) callbacks: `configure` loads the checkpoint,
 //!   `activate`/`deactivate` start and stop commanding and learning, `cleanup` unloads;
 //! - [`node`]: the DDS shell around [`managed`], [`serving`] and [`online`];

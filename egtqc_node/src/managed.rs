@@ -397,7 +397,7 @@ fn start(
 
 /// The summary, after the save (see [`Serving::exit_save_dir`]); stops the learner.
 fn finish(serving: &Serving, learner: OnlineLearner) -> PolicySummary {
-    let stats = learner.shared().stats();
+    let stats = learner.stats();
     let mut summary =
         PolicySummary::new(serving.counters(), serving.policy_version(), stats.totals());
     // What was learned online is worth keeping: save it when the session ends cleanly.

@@ -13,7 +13,6 @@
 //! removes every reader and writer while its event loop still runs.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
@@ -37,7 +36,7 @@ use rustdds::mio1::{Events, Interest, Poll, Token};
 use thiserror::Error;
 
 use crate::managed::{ConfigureError, ParamEffect, Session, SessionOptions};
-use crate::online::OnlineLearner;
+use crate::online::{Control, OnlineLearner, Switches};
 use crate::params::{PolicyParams, AUTOSTART_LOCKED};
 use crate::serving::{Output, Serving};
 use crate::summary::PolicySummary;
@@ -281,7 +280,7 @@ impl Shell {
                     self.apply(serving, learner);
                     self.answer_requests(serving);
                     self.take_saves(serving, learner);
-                    serving.tick_at(now, stamp, || learner.shared().stats());
+                    serving.tick_at(now, stamp, || learner.stats());
                     self.apply(serving, learner);
                 }
                 None => self.unloaded(),
@@ -461,19 +460,24 @@ impl Shell {
                     updates_per_step,
                     adaptive,
                 } => {
-                    let shared = learner.shared();
-                    shared.learning.store(learning, Ordering::Relaxed);
-                    shared
-                        .updates_per_step
-                        .store(updates_per_step, Ordering::Relaxed);
-                    shared.adaptive.store(adaptive, Ordering::Relaxed);
+                    learner.control(Control::Switches(Switches {
+                        learning,
+                        updates_per_step,
+                        adaptive,
+                    }));
                 }
-                Output::RollBack(order) => learner.rollback(order.snapshot, order.epoch),
-                Output::RecentMix(mix) => learner.shared().set_recent_mix(mix),
-                Output::FreezeNormalization(frozen) => learner
-                    .shared()
-                    .freeze_normalization
-                    .store(frozen, Ordering::Relaxed),
+                Output::RollBack(order) => {
+                    learner.control(Control::RollBack {
+                        snapshot: order.snapshot,
+                        epoch: order.epoch,
+                    });
+                }
+                Output::RecentMix(mix) => {
+                    learner.control(Control::RecentMix(mix));
+                }
+                Output::FreezeNormalization(frozen) => {
+                    learner.control(Control::FreezeNormalization(frozen));
+                }
             }
         }
         serving.commands_published(published);
