@@ -240,15 +240,6 @@ pub struct EvalReport {
     pub warnings: Vec<String>,
 }
 
-/// A checkpoint argument: the checkpoint folder itself or a run folder with `checkpoint/`.
-pub fn checkpoint_dir(path: &Path) -> PathBuf {
-    if path.join(checkpoint::META_FILE).exists() {
-        path.to_path_buf()
-    } else {
-        path.join("checkpoint")
-    }
-}
-
 fn mean_std(v: &[f64]) -> (f64, f64) {
     if v.is_empty() {
         return (f64::NAN, f64::NAN);
@@ -507,7 +498,7 @@ fn load_checkpoint(policy: Option<&Path>) -> Result<Option<(PathBuf, Checkpoint)
     let Some(p) = policy else {
         return Ok(None);
     };
-    let dir = checkpoint_dir(p);
+    let dir = checkpoint::locate(p);
     let c = checkpoint::load(&dir).map_err(|source| EvalError::Checkpoint {
         path: dir.clone(),
         source,

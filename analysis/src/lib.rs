@@ -15,4 +15,3 @@ pub mod plot;
 pub mod report;
 pub mod results;
 pub mod stats;
-pub mod study;

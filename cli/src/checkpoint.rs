@@ -10,8 +10,6 @@ use egtqc_core::checkpoint::{self, Checkpoint, Save};
 use egtqc_core::env::{GoalRewardKind, TaskInterface};
 use serde_json::json;
 
-use crate::eval::checkpoint_dir;
-
 /// Subcommands of `egtqc checkpoint`.
 #[derive(Subcommand)]
 pub enum CheckpointCommand {
@@ -47,9 +45,9 @@ pub enum CheckpointCommand {
 /// Runs `egtqc checkpoint`.
 pub fn run(cmd: CheckpointCommand) -> Result<()> {
     match cmd {
-        CheckpointCommand::Upgrade { dir } => upgrade(&checkpoint_dir(&dir)),
-        CheckpointCommand::Export { dir, out } => export(&checkpoint_dir(&dir), &out),
-        CheckpointCommand::Info { dir, json } => info(&checkpoint_dir(&dir), json),
+        CheckpointCommand::Upgrade { dir } => upgrade(&checkpoint::locate(&dir)),
+        CheckpointCommand::Export { dir, out } => export(&checkpoint::locate(&dir), &out),
+        CheckpointCommand::Info { dir, json } => info(&checkpoint::locate(&dir), json),
     }
 }
 

@@ -26,6 +26,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use egtqc_core::run_config::{RunConfig, ShippedRunFile};
 use egtqc_core::trainer::{train, TrainOptions};
+use egtqc_summary::RunDir;
 
 use crate::zoo::Policy;
 
@@ -235,12 +236,12 @@ pub fn run(args: DemoArgs) -> Result<()> {
         Some(path) => {
             let policy = Policy::resolve(path, args.task.as_deref())?;
             let task = policy.task.clone();
-            let checkpoint = args.out.join("policy").join("checkpoint");
+            let checkpoint = RunDir::new(args.out.join("policy")).checkpoint();
             (Source::Given(policy), task, checkpoint)
         }
         None => {
             let train_dir = args.out.join("train");
-            let checkpoint = train_dir.join("checkpoint");
+            let checkpoint = RunDir::new(&train_dir).checkpoint();
             let task = args.task.clone().unwrap_or_else(|| DEFAULT_TASK.into());
             (Source::Trained { train_dir }, task, checkpoint)
         }
@@ -409,7 +410,7 @@ fn print_outputs(source: &Source, checkpoint: &Path, session: &Path, report: &Pa
             println!("checkpoint (after online): {}", online.display());
             println!(
                 "training metrics:          {}",
-                train_dir.join("metrics.jsonl").display()
+                RunDir::new(train_dir).metrics().display()
             );
         }
         Source::Given(policy) => {

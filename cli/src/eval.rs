@@ -31,18 +31,9 @@ pub struct EvalArgs {
     json: bool,
 }
 
-/// A run directory's `checkpoint/`, or `path` itself when it is a checkpoint.
-pub fn checkpoint_dir(path: &std::path::Path) -> PathBuf {
-    if path.join(checkpoint::META_FILE).exists() {
-        path.to_path_buf()
-    } else {
-        path.join("checkpoint")
-    }
-}
-
 /// Runs `egtqc eval`.
 pub fn run(args: EvalArgs) -> Result<()> {
-    let dir = checkpoint_dir(&args.checkpoint);
+    let dir = checkpoint::locate(&args.checkpoint);
     let ckpt =
         checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
     let task = ckpt.meta.config.train.task.clone();

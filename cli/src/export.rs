@@ -9,8 +9,6 @@ use clap::{Args, Subcommand};
 use egtqc_core::checkpoint;
 use egtqc_onnx::ExportOptions;
 
-use crate::eval::checkpoint_dir;
-
 /// Subcommands of `egtqc export`.
 #[derive(Subcommand)]
 pub enum ExportCommand {
@@ -42,7 +40,7 @@ pub fn run(cmd: ExportCommand) -> Result<()> {
 }
 
 fn onnx(args: &OnnxArgs) -> Result<()> {
-    let dir = checkpoint_dir(&args.checkpoint);
+    let dir = checkpoint::locate(&args.checkpoint);
     let ckpt =
         checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
     let options = ExportOptions {

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use egtqc_analysis::plot;
+use egtqc_summary::RunDir;
 
 /// Arguments of `egtqc plot`.
 #[derive(Args)]
@@ -42,7 +43,7 @@ pub fn run(args: PlotArgs) -> Result<()> {
                     Some(step) => c.until(step as f64),
                     None => c,
                 })
-                .with_context(|| format!("reading {}", r.join("metrics.jsonl").display()))
+                .with_context(|| format!("reading {}", RunDir::new(r).metrics().display()))
         })
         .collect::<Result<Vec<_>>>()?;
     plot::write_learning_curves(&curves, &args.title, out)

@@ -34,12 +34,13 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use egtqc_analysis::aggregate::{self, LeftOut, RawRun, Report, ReportSettings};
 use egtqc_analysis::results;
-use egtqc_analysis::study::{GRID_FILE, RUN_FILE};
 use egtqc_core::discount::DiscountConfig;
 use egtqc_core::metrics::read_records;
 use egtqc_core::run_config::RunConfig;
 use egtqc_core::trainer::TrainSummary;
+use egtqc_summary::RunDir;
 
+use crate::sweep::layout::{GRID_FILE, RUN_FILE};
 use crate::train::positive_usize;
 
 /// Arguments of `egtqc report`.
@@ -78,7 +79,7 @@ struct Loaded {
 
 /// Collects every run folder (one with metrics.jsonl) at or below `dir`.
 fn run_folders(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
-    if dir.join("metrics.jsonl").is_file() {
+    if RunDir::new(dir).metrics().is_file() {
         out.push(dir.to_path_buf());
         return Ok(());
     }
@@ -104,7 +105,7 @@ fn run_folders(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<()> {
 /// a key missing or renamed, a value of the wrong type — is an error naming the file and the
 /// key: read with defaults it would pass as a run of 0 steps or of task "?".
 pub(crate) fn read_summary(dir: &Path) -> Result<std::result::Result<TrainSummary, String>> {
-    let path = dir.join("summary.json");
+    let path = RunDir::new(dir).summary();
     let text = match std::fs::read_to_string(&path) {
         Ok(text) => text,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -132,8 +133,9 @@ pub(crate) fn run_of(
     dir: &Path,
     summary: TrainSummary,
 ) -> Result<std::result::Result<RawRun, String>> {
+    let run = RunDir::new(dir);
     let config = RunConfig::load(&dir.join(RUN_FILE)).ok().or_else(|| {
-        egtqc_core::checkpoint::load_meta(&dir.join("checkpoint"))
+        egtqc_core::checkpoint::load_meta(&run.checkpoint())
             .ok()
             .map(|m| m.config)
     });
@@ -159,7 +161,7 @@ pub(crate) fn run_of(
             (summary.task, summary.algo, summary.seed, gamma)
         }
     };
-    let path = dir.join("metrics.jsonl");
+    let path = run.metrics();
     let (records, _) =
         read_records(&path).with_context(|| format!("reading {}", path.display()))?;
     let (evals, success) = aggregate::evaluations(records);

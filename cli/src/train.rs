@@ -10,8 +10,8 @@ use egtqc_core::checkpoint;
 use egtqc_core::env::dynamics::Dynamics;
 use egtqc_core::run_config::{Algo, Init, RunConfig, ShippedRunFile};
 use egtqc_core::trainer::{train_with, Prefill, TrainOptions, TrainSummary};
+use egtqc_summary::RunDir;
 
-use crate::eval::checkpoint_dir;
 use crate::fault;
 use crate::progress::ProgressBarCallback;
 
@@ -103,7 +103,7 @@ pub fn positive_usize(s: &str) -> Result<usize, String> {
 
 /// The run file and the overrides, validated.
 fn config(args: &TrainArgs) -> Result<RunConfig> {
-    let init = args.init.as_deref().map(checkpoint_dir);
+    let init = args.init.as_deref().map(checkpoint::locate);
     let mut config = match (&args.config, &init) {
         (Some(path), _) => RunConfig::load(path)?,
         (None, Some(dir)) => {
@@ -220,6 +220,7 @@ fn print_summary(args: &TrainArgs, summary: &TrainSummary) {
     if let Some(rate) = summary.final_success_rate {
         println!("final evaluation success rate: {rate:.3}");
     }
-    println!("metrics: {}", args.out.join("metrics.jsonl").display());
-    println!("checkpoint: {}", args.out.join("checkpoint").display());
+    let run = RunDir::new(&args.out);
+    println!("metrics: {}", run.metrics().display());
+    println!("checkpoint: {}", run.checkpoint().display());
 }

@@ -7,8 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use egtqc_core::checkpoint::{self, META_FILE, MODEL_FILE, REPLAY_FILE};
-
-use crate::eval::checkpoint_dir;
+use egtqc_summary::RunDir;
 
 /// The repository's `zoo/` folder (what `--policy zoo/<task>` refers to when run from the
 /// repository).
@@ -22,7 +21,7 @@ fn zoo_entries(zoo: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(zoo)
         .map(|d| {
             d.filter_map(|e| e.ok())
-                .filter(|e| e.path().join("checkpoint").join(META_FILE).is_file())
+                .filter(|e| RunDir::new(e.path()).checkpoint().join(META_FILE).is_file())
                 .map(|e| e.file_name().to_string_lossy().into_owned())
                 .collect()
         })
@@ -72,13 +71,13 @@ impl Policy {
         if !path.is_dir() {
             bail!("--policy {}: no such folder; {}", path.display(), hint());
         }
-        let dir = checkpoint_dir(path);
+        let dir = checkpoint::locate(path);
         if !dir.join(META_FILE).is_file() {
             bail!(
                 "--policy {} is not a checkpoint: neither {} nor {} exists; {}",
                 path.display(),
                 path.join(META_FILE).display(),
-                path.join("checkpoint").join(META_FILE).display(),
+                RunDir::new(path).checkpoint().join(META_FILE).display(),
                 hint()
             );
         }

@@ -26,6 +26,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use egtqc_summary::RunDir;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -128,7 +129,7 @@ pub struct Prefill<'a> {
 /// Options that are not part of the run configuration.
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
-    /// Run directory (metrics.jsonl, summary.json, checkpoint/).
+    /// Run directory (metrics.jsonl, summary.json, checkpoint/: its [`RunDir`]).
     pub out: PathBuf,
     /// Continue from `out/checkpoint`.
     pub resume: bool,
@@ -540,7 +541,7 @@ fn kept_memory(memory: Option<Memory>, goal_dim: Option<usize>) -> Result<Memory
 struct Run {
     config: RunConfig,
     tc: TrainConfig,
-    out: PathBuf,
+    out: RunDir,
     collector: Collector,
     eval_env: Box<dyn Env>,
     /// The task's interface, recorded in every checkpoint.
@@ -593,8 +594,9 @@ impl Run {
             ));
         }
         std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
+        let out = RunDir::new(&opts.out);
         let start = if opts.resume {
-            Start::resume(&config, &opts.out.join("checkpoint"), goal_dim)?
+            Start::resume(&config, &out.checkpoint(), goal_dim)?
         } else if let Some(init) = &config.train.init {
             Start::init(&config, init, spec.obs_dim, spec.act_dim(), goal_dim)?
         } else {
@@ -638,7 +640,7 @@ impl Run {
         } else {
             learning_starts
         };
-        let metrics_path = opts.out.join("metrics.jsonl");
+        let metrics_path = out.metrics();
         let metrics = MetricsWriter::open(&metrics_path, opts.resume).map_err(io(&metrics_path))?;
         let input = spec.obs_dim + goal_dim.unwrap_or(0);
         Ok(Self {
@@ -646,7 +648,7 @@ impl Run {
             window: Window::starting_at(start.step, UpdateStats::default()),
             config,
             tc,
-            out: opts.out.clone(),
+            out,
             collector,
             task: TaskInterface::of(eval_env.as_ref()),
             eval_env,
@@ -697,14 +699,14 @@ impl Run {
             if self.checkpoint_due && self.collector.between_episodes() && self.step < self.tc.steps
             {
                 self.save_checkpoint(callback.save_hook())?;
-                callback.on_checkpoint(self.step, &self.out.join("checkpoint"));
+                callback.on_checkpoint(self.step, &self.out.checkpoint());
                 self.checkpoint_due = false;
             }
         }
         // The final checkpoint; if it falls mid-episode a resumed run starts a fresh episode.
         self.save_checkpoint(callback.save_hook())?;
         let summary = self.summary();
-        let summary_path = self.out.join("summary.json");
+        let summary_path = self.out.summary();
         let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
         std::fs::write(&summary_path, json).map_err(io(&summary_path))?;
         callback.on_end(&summary);
@@ -815,7 +817,7 @@ impl Run {
     }
 
     fn write(&mut self, record: &Record) -> Result<(), TrainError> {
-        let path = self.out.join("metrics.jsonl");
+        let path = self.out.metrics();
         self.metrics.write(record).map_err(io(&path))
     }
 
@@ -826,7 +828,7 @@ impl Run {
             rng: self.rng.clone(),
             best_eval_return: self.best,
         };
-        let dir = self.out.join("checkpoint");
+        let dir = self.out.checkpoint();
         let save = Save {
             hook,
             ..Save::new(&dir, &self.config, &self.task, &self.learner)

@@ -151,7 +151,7 @@ mod tests {
 
     /// Rewrites the sidecar of the checkpoint `dir` as `edit` says (it has no checksum).
     fn edit_meta(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
-        let meta_path = dir.join("meta.json");
+        let meta_path = dir.join(checkpoint::META_FILE);
         let mut meta: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&meta_path).unwrap()).unwrap();
         edit(&mut meta);

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use egtqc_core::replay::RecentMix;
 use egtqc_ros::params::{self, ParamSpec, TypedParams};
+use egtqc_summary::RunDir;
 use ros2_client::ParameterValue;
 
 /// Most learner updates per stored transition `updates_per_step` accepts, and the most
@@ -292,11 +293,14 @@ impl TypedParams for PolicyParams {
     }
 }
 
-/// Where `save_checkpoint` writes by default: next to the served checkpoint, never over it.
+/// Where `save_checkpoint` writes by default: next to the served checkpoint, never over it
+/// (a run's `checkpoint/` saves to `checkpoint-online/` beside it).
 pub fn default_save_dir(checkpoint: &Path) -> PathBuf {
     let name = checkpoint
         .file_name()
-        .map_or("checkpoint".into(), |n| n.to_string_lossy().into_owned());
+        .map_or(RunDir::CHECKPOINT.into(), |n| {
+            n.to_string_lossy().into_owned()
+        });
     checkpoint.with_file_name(format!("{name}-online"))
 }
 

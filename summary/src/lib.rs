@@ -12,14 +12,21 @@
 //! Why a crate of its own: xtask reads the summaries but is built before anything is
 //! provisioned (sim_bridge links libmujoco), and the tests crate does not depend on sim_bridge;
 //! both depend on this crate, which needs only serde.
+//!
+//! For the same reason it holds [`RunDir`], the names inside a training run's folder
+//! (`summary.json`, `metrics.jsonl`, `checkpoint/`): the trainer in egtqc_core writes them, and
+//! the CLI, the analysis, the policy node and xtask read them, so this is the one crate all of
+//! them can depend on without pulling in the learner or MuJoCo.
 
 mod fields;
 
 pub mod bridge;
 pub mod policy;
+mod run_dir;
 
 pub use bridge::{BridgeSummary, TimingSummary};
 pub use policy::{Counters, LearnerTotals, PolicySummary};
+pub use run_dir::RunDir;
 
 use serde::de::DeserializeOwned;
 use serde::Serialize;

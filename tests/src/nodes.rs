@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use egtqc_summary::{BridgeSummary, PolicySummary, Summary};
+use egtqc_summary::{BridgeSummary, PolicySummary, RunDir, Summary};
 use tempfile::TempDir;
 
 /// A temporary folder for one test's logs, checkpoints and bags, deleted when dropped (also
@@ -254,7 +254,7 @@ pub fn train_checkpoint(dir: &Path, args: &[&std::ffi::OsStr]) -> PathBuf {
         "egtqc train failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    dir.join("checkpoint")
+    RunDir::new(dir).checkpoint()
 }
 
 /// Trains a small Pendulum checkpoint with `egtqc train` into `dir/checkpoint` (a few

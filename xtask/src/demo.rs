@@ -16,6 +16,7 @@
 
 use std::path::Path;
 
+use egtqc_summary::RunDir;
 use serde::Deserialize;
 
 use crate::provision;
@@ -149,7 +150,7 @@ impl TrainSummary {
 
 /// Reads and parses `<dir>/summary.json`.
 pub fn read_summary(dir: &Path) -> Result<TrainSummary> {
-    let path = dir.join("summary.json");
+    let path = RunDir::new(dir).summary();
     let text = util::read_to_string(&path)?;
     TrainSummary::parse(&text).map_err(|e| Error::new(format!("{}: {e}", util::rel(&path))))
 }

@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant, SystemTime};
 
-use egtqc_summary::{BridgeSummary, PolicySummary, Summary};
+use egtqc_summary::{BridgeSummary, PolicySummary, RunDir, Summary};
 use serde::{Deserialize, Serialize, Serializer};
 
 use crate::object;
@@ -30,8 +30,9 @@ use crate::table;
 use crate::util::{self, Error, Result};
 use crate::{demo, provision};
 
-/// The default policy: committed, trained, and loads without a replay buffer.
-const DEFAULT_CHECKPOINT: &str = "zoo/fetch-reach/checkpoint";
+/// The zoo entry (a run folder) whose checkpoint is the default policy: committed, trained,
+/// and loads without a replay buffer.
+const DEFAULT_POLICY: &str = "zoo/fetch-reach";
 /// Outside the 1..=100 the tests draw from (`test_domain_id`) and the demo's 42.
 const DEFAULT_DOMAIN: u16 = 177;
 const BRIDGE: &str = "sim_bridge";
@@ -55,7 +56,7 @@ pub fn parse(args: &[String]) -> Result<Options> {
     let mut o = Options {
         minutes: 10.0,
         task: None,
-        checkpoint: util::root().join(DEFAULT_CHECKPOINT),
+        checkpoint: RunDir::new(util::root().join(DEFAULT_POLICY)).checkpoint(),
         interval: 5.0,
         domain: DEFAULT_DOMAIN,
     };
@@ -1105,7 +1106,7 @@ mod tests {
     fn parses_flags_and_defaults() {
         let o = parse(&[]).unwrap();
         assert_eq!(o.minutes, 10.0);
-        assert!(o.checkpoint.ends_with(DEFAULT_CHECKPOINT));
+        assert!(o.checkpoint.ends_with("zoo/fetch-reach/checkpoint"));
         assert_eq!((o.task, o.domain), (None, DEFAULT_DOMAIN));
         let o = parse(&args(&[
             "--minutes",

@@ -15,6 +15,7 @@ use std::path::Path;
 
 use egtqc_core::metrics::{read_records, Record};
 use egtqc_core::trainer::TrainSummary;
+use egtqc_summary::RunDir;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -49,8 +50,9 @@ fn run_label(summary: &TrainSummary) -> String {
 /// # Errors
 /// The metrics file cannot be read.
 pub fn load_run(dir: &Path) -> std::io::Result<RunCurves> {
-    let (records, _) = read_records(&dir.join("metrics.jsonl"))?;
-    let path = dir.join("summary.json");
+    let run = RunDir::new(dir);
+    let (records, _) = read_records(&run.metrics())?;
+    let path = run.summary();
     let summary = std::fs::read_to_string(&path).ok().and_then(|s| {
         serde_json::from_str::<TrainSummary>(&s)
             .map_err(|e| {
@@ -414,8 +416,9 @@ pub(crate) mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("my-run");
         std::fs::create_dir(&dir).unwrap();
-        std::fs::write(dir.join("metrics.jsonl"), "").unwrap();
-        std::fs::write(dir.join("summary.json"), r#"{"algo": "tqc"}"#).unwrap();
+        let run = RunDir::new(&dir);
+        std::fs::write(run.metrics(), "").unwrap();
+        std::fs::write(run.summary(), r#"{"algo": "tqc"}"#).unwrap();
         assert_eq!(load_run(&dir).unwrap().label, "my-run");
     }
 

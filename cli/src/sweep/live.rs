@@ -9,8 +9,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::Path;
 
-use egtqc_analysis::study::RunMarker;
-
+use super::layout::RunMarker;
 use super::slurm;
 
 /// This host's name (the kernel's; `HOSTNAME` elsewhere), as markers record it.

@@ -1,5 +1,5 @@
-//! `egtqc sweep`: every run of a grid (tasks × variants × seeds, see
-//! [`egtqc_analysis::study`]) on a local pool of `egtqc train` processes or, with `--slurm`,
+//! `egtqc sweep`: every run of a grid (tasks × variants × seeds, see [`grid`]; the sweep
+//! folder's layout in [`layout`]) on a local pool of `egtqc train` processes or, with `--slurm`,
 //! as one Slurm job array ([`slurm`]); resumable either way.
 //!
 //! Each run is a child process — `egtqc train --config <run>/run.toml --out <run> --no-progress
@@ -20,6 +20,8 @@
 //! the file lacks are added when a sweep starts. `--rerun NAME` ([`rerun`]) trains one run
 //! again and checks that it repeats its record bit for bit.
 
+mod grid;
+pub(crate) mod layout;
 mod live;
 mod pool;
 mod record;
@@ -32,10 +34,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
-use egtqc_analysis::study::{
-    self, BaseRunFile, Grid, Point, RunMarker, RunState, GRID_FILE, PID_FILE, RUN_FILE,
-};
 use egtqc_core::run_config::RunConfig;
+use egtqc_summary::RunDir;
+
+use grid::{same_run, BaseRunFile, Grid, Point};
+use layout::{
+    probe_run, RunMarker, RunState, GRID_FILE, LOCK_FILE, PID_FILE, RESULTS_FILE, RUN_FILE,
+};
 
 use crate::train::positive_usize;
 
@@ -158,7 +163,7 @@ fn plan(
         .into_iter()
         .map(|point| {
             let dir = out.join(point.rel_dir());
-            let probe = study::probe_run(&dir, alive);
+            let probe = probe_run(&dir, alive);
             let mut config = grid.config(base, &point, threads)?;
             let mut state = probe
                 .state(config.train.steps)
@@ -166,14 +171,14 @@ fn plan(
             let mut note = None;
             if let RunState::Resume { .. } = state {
                 // A save cut short leaves tensors that the sidecar's checksums do not match.
-                if let Err(e) = egtqc_core::checkpoint::load(&dir.join("checkpoint")) {
+                if let Err(e) = egtqc_core::checkpoint::load(&RunDir::new(&dir).checkpoint()) {
                     let e = anyhow::Error::from(e);
                     note = Some(format!("checkpoint unreadable ({e:#}); starting over"));
                     state = RunState::New;
                 }
             }
             if let Some(stored) = &probe.run_file {
-                if !study::same_run(stored, &config) {
+                if !same_run(stored, &config) {
                     bail!(
                         "{}: its {RUN_FILE} differs from what the grid and the run file give \
                          now (was the run file edited?); use another --out",
@@ -239,7 +244,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
     let plan = plan(&grid, &base, &out, args.threads, grid.points(), &alive)?;
     refuse_running(&plan)?;
     fs::write(out.join(GRID_FILE), text)?;
-    let results = out.join(record::RESULTS_FILE);
+    let results = out.join(RESULTS_FILE);
     pool::execute(&plan, args.workers.unwrap_or(1), Some(&results))?;
     println!(
         "sweep: all {} runs of {} are done",
@@ -263,7 +268,7 @@ fn run_one(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, name: &str) -> Res
     };
     let plan = plan(grid, base, &out, args.threads, vec![point], &alive)?;
     refuse_running(&plan)?;
-    pool::execute(&plan, 1, Some(&out.join(record::RESULTS_FILE)))
+    pool::execute(&plan, 1, Some(&out.join(RESULTS_FILE)))
 }
 
 /// The point of `grid` (read from `grid_path`) whose name is `name`: its folder's
@@ -314,7 +319,7 @@ struct Lock(PathBuf);
 
 impl Lock {
     fn take(out: &Path) -> Result<Self> {
-        let path = out.join("sweep.lock");
+        let path = out.join(LOCK_FILE);
         if let Some(pid) = fs::read_to_string(&path)
             .ok()
             .and_then(|s| s.trim().parse::<u32>().ok())

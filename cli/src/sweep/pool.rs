@@ -11,9 +11,11 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
-use egtqc_analysis::study::{self, RunState, PID_FILE, RUN_FILE};
 use egtqc_core::trainer::TrainSummary;
+use egtqc_summary::RunDir;
 
+use super::grid::run_file_text;
+use super::layout::{RunState, LOG_FILE, PID_FILE, RUN_FILE};
 use super::record::{self, Existing};
 use super::{live, state_text, Planned};
 use crate::report::{read_summary, run_of};
@@ -161,18 +163,19 @@ fn fail(tally: &mut Tally, job: &Planned, why: &str) {
 /// Prepares the run folder and starts `egtqc train` on it.
 fn start(job: &Planned) -> Result<Active<'_>> {
     let dir = &job.dir;
+    let run = RunDir::new(dir);
     fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     // A summary of fewer steps (the grid's steps were raised) no longer describes the run.
-    let _ = fs::remove_file(dir.join("summary.json"));
+    let _ = fs::remove_file(run.summary());
     if let RunState::Resume { from } = job.state {
-        trim_metrics(&dir.join("metrics.jsonl"), from)?;
+        trim_metrics(&run.metrics(), from)?;
     }
     let run_file = dir.join(RUN_FILE);
     fs::write(
         &run_file,
-        study::run_file_text(&job.config, &run_file.display().to_string())?,
+        run_file_text(&job.config, &run_file.display().to_string())?,
     )?;
-    let log_path = dir.join("train.log");
+    let log_path = dir.join(LOG_FILE);
     let mut log = fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -208,7 +211,7 @@ fn start(job: &Planned) -> Result<Active<'_>> {
 /// The summary of a run whose `egtqc train` ended with `status`, if it trained all its steps;
 /// else why not.
 fn finished(job: &Planned, status: ExitStatus) -> std::result::Result<TrainSummary, String> {
-    let log = job.dir.join("train.log");
+    let log = job.dir.join(LOG_FILE);
     if !status.success() {
         return Err(format!(
             "egtqc train ended with {status} (log: {})",
@@ -289,7 +292,7 @@ mod tests {
     #[test]
     fn metrics_are_cut_back_to_the_checkpoint() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("metrics.jsonl");
+        let path = RunDir::new(dir.path()).metrics();
         let line = |kind: &str, step: u64| {
             let r = match kind {
                 "eval" => Record::Eval(egtqc_core::metrics::EvalRecord {

@@ -16,9 +16,6 @@ use anyhow::{Context, Result};
 use egtqc_analysis::aggregate::{default_variant, rows_of, RawRun};
 use egtqc_analysis::results::{self, ResultRow};
 
-/// The file name in the sweep folder.
-pub const RESULTS_FILE: &str = "results.csv";
-
 /// What to do with a run that already has rows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Existing {
@@ -82,6 +79,7 @@ pub fn record(path: &Path, runs: &[RawRun], existing: Existing) -> Result<usize>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sweep::layout::RESULTS_FILE;
     use egtqc_core::trainer::Provenance;
 
     fn run(variant: &str, seed: u64, evals: &[(u64, f64)]) -> RawRun {

@@ -15,11 +15,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
 use egtqc_analysis::aggregate::{runs_from_rows, RawRun};
-use egtqc_analysis::study::{BaseRunFile, Grid, Point, RunState, RUN_FILE};
 use egtqc_core::nn::matmul::kernel_class;
 use egtqc_core::run_config::RunConfig;
+use egtqc_summary::RunDir;
 
-use super::record::{self, RESULTS_FILE};
+use super::grid::{BaseRunFile, Grid, Point};
+use super::layout::{RunState, RESULTS_FILE, RUN_FILE};
+use super::record;
 use super::{point_named, pool, Planned, SweepArgs};
 use crate::provenance;
 
@@ -36,7 +38,7 @@ impl Record {
     /// rows of `out/results.csv`.
     fn find(out: &Path, point: &Point) -> Result<Self> {
         let dir = out.join(point.rel_dir());
-        if dir.join("summary.json").is_file() {
+        if RunDir::new(&dir).summary().is_file() {
             if let Ok(run) = crate::report::load_run(&dir)? {
                 let run_file_threads = RunConfig::load(&dir.join(RUN_FILE))
                     .ok()

@@ -20,8 +20,9 @@ use std::process::Command;
 use std::str::FromStr;
 
 use anyhow::{bail, Context, Result};
-use egtqc_analysis::study::{BaseRunFile, Grid, RunState, GRID_FILE, SLURM_DIR};
 
+use super::grid::{BaseRunFile, Grid};
+use super::layout::{RunState, GRID_FILE, SLURM_DIR};
 use super::live::Liveness;
 use super::{plan, refuse_running, Lock, SweepArgs};
 

@@ -1,13 +1,127 @@
 //! `egtqc sweep --status`: where the runs of a grid stand, read from their folders wherever
-//! they were trained (a local pool or Slurm array tasks on other hosts).
+//! they were trained (a local pool or Slurm array tasks on other hosts), with an estimate of
+//! the time left. [`summarize`] counts the runs without I/O; [`print`] probes the folders and
+//! prints.
 
 use std::path::Path;
 
 use anyhow::Result;
-use egtqc_analysis::study::{self, BaseRunFile, Grid, SweepStatus};
+use serde::Serialize;
 
+use super::grid::{BaseRunFile, Grid};
+use super::layout::{probe_run, RunProbe, RunState};
 use super::live::Liveness;
 use super::slurm;
+
+/// One run in a [`SweepStatus`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunStatus {
+    /// Run name (`<task>/<variant>/seed<k>`).
+    pub name: String,
+    /// `done`, `running`, `resume` or `new`.
+    pub state: String,
+    /// Steps done.
+    pub step: u64,
+    /// Steps the grid asks for.
+    pub target: u64,
+    /// While running: the host of its training process, when the marker names one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub host: Option<String>,
+    /// While running under Slurm: its job (`<array job>_<task>`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub slurm_job: Option<String>,
+}
+
+/// Where a sweep stands, with an estimate of the time left.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SweepStatus {
+    /// Runs in the grid.
+    pub total: usize,
+    /// Finished runs.
+    pub done: usize,
+    /// Runs being trained now.
+    pub running: usize,
+    /// Runs not finished and not running (`resumable` of them from a checkpoint).
+    pub left: usize,
+    /// Of `left`, runs with a checkpoint.
+    pub resumable: usize,
+    /// Environment steps done, over all runs.
+    pub steps_done: u64,
+    /// Environment steps of the whole grid.
+    pub steps_total: u64,
+    /// Median over the runs with metrics of their last window's steps/s (one run's speed).
+    pub steps_per_s: Option<f64>,
+    /// Seconds left: steps left ÷ (`steps_per_s` × max(running, 1)).
+    pub eta_s: Option<f64>,
+    /// Every run, in grid order.
+    pub runs: Vec<RunStatus>,
+}
+
+/// The median of finite values (None when there are none).
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+/// Aggregates runs `(name, probe, target steps)` into a [`SweepStatus`]; a run whose state
+/// cannot be told counts as left.
+pub fn summarize(runs: &[(String, RunProbe, u64)]) -> SweepStatus {
+    let mut status = SweepStatus {
+        total: runs.len(),
+        done: 0,
+        running: 0,
+        left: 0,
+        resumable: 0,
+        steps_done: 0,
+        steps_total: 0,
+        steps_per_s: median(runs.iter().filter_map(|r| r.1.steps_per_s).collect()),
+        eta_s: None,
+        runs: Vec::with_capacity(runs.len()),
+    };
+    for (name, probe, target) in runs {
+        let state = probe.state(*target).unwrap_or(RunState::New);
+        match state {
+            RunState::Done => status.done += 1,
+            RunState::Running => status.running += 1,
+            RunState::Resume { .. } => {
+                status.left += 1;
+                status.resumable += 1;
+            }
+            RunState::New => status.left += 1,
+        }
+        let step = probe.progress(state, *target);
+        status.steps_done += step;
+        status.steps_total += target;
+        let marker = probe
+            .running
+            .as_ref()
+            .filter(|_| state == RunState::Running);
+        status.runs.push(RunStatus {
+            name: name.clone(),
+            state: state.label().to_string(),
+            step,
+            target: *target,
+            host: marker.and_then(|m| m.host.clone()),
+            slurm_job: marker.and_then(|m| m.slurm_job.clone()),
+        });
+    }
+    let remaining = status.steps_total - status.steps_done;
+    status.eta_s = match status.steps_per_s {
+        _ if remaining == 0 => Some(0.0),
+        Some(rate) if rate > 0.0 => Some(remaining as f64 / (rate * status.running.max(1) as f64)),
+        _ => None,
+    };
+    status
+}
 
 /// Prints how many runs of `grid` are done, running and left in `out` (text, or one JSON
 /// object); `threads` is the sweep's `--threads` (it does not change a run's steps).
@@ -24,11 +138,11 @@ pub fn print(
         .into_iter()
         .map(|point| {
             let target = grid.config(base, &point, threads)?.train.steps;
-            let probe = study::probe_run(&out.join(point.rel_dir()), |m, d| live.alive(m, d));
+            let probe = probe_run(&out.join(point.rel_dir()), |m, d| live.alive(m, d));
             Ok((point.name(), probe, target))
         })
         .collect::<Result<Vec<_>>>()?;
-    let status = study::summarize(&runs);
+    let status = summarize(&runs);
     let queue = slurm::Queue::of(out);
     if json {
         let mut value = serde_json::to_value(&status)?;
@@ -98,7 +212,7 @@ fn text(out: &Path, s: &SweepStatus) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use egtqc_analysis::study::{RunMarker, RunProbe};
+    use crate::sweep::layout::RunMarker;
 
     #[test]
     fn durations_read_naturally() {
@@ -126,7 +240,7 @@ mod tests {
             ),
             ("b".to_string(), running(None, None), 100),
         ];
-        let t = text(Path::new("out"), &study::summarize(&runs));
+        let t = text(Path::new("out"), &summarize(&runs));
         assert!(
             t.starts_with("out: 2 runs: 0 done, 2 running, 0 left"),
             "{t}"
@@ -136,5 +250,55 @@ mod tests {
             "{t}"
         );
         assert!(t.contains("running  b  50/100\n"), "{t}");
+    }
+
+    #[test]
+    fn status_counts_runs_and_estimates_the_time_left() {
+        let p = |summary, ckpt, pid: Option<u32>, latest, rate| RunProbe {
+            summary_steps: summary,
+            checkpoint_step: ckpt,
+            running: pid.map(|pid| RunMarker {
+                pid,
+                host: Some("node07".into()),
+                slurm_job: Some("4711_3".into()),
+            }),
+            latest_step: latest,
+            steps_per_s: rate,
+            run_file: None,
+        };
+        let runs = vec![
+            (
+                "a".into(),
+                p(Some(100), Some(100), None, Some(100), Some(10.0)),
+                100,
+            ),
+            (
+                "b".into(),
+                p(None, Some(40), Some(9), Some(60), Some(30.0)),
+                100,
+            ),
+            (
+                "c".into(),
+                p(None, Some(20), None, Some(30), Some(20.0)),
+                100,
+            ),
+            ("d".into(), p(None, None, None, None, None), 100),
+        ];
+        let s = summarize(&runs);
+        assert_eq!(
+            (s.total, s.done, s.running, s.left, s.resumable),
+            (4, 1, 1, 2, 1)
+        );
+        assert_eq!((s.steps_done, s.steps_total), (100 + 60 + 20, 400));
+        assert_eq!(s.steps_per_s, Some(20.0));
+        // 220 steps left at 20 steps/s on one running run.
+        assert_eq!(s.eta_s, Some(11.0));
+        assert_eq!(s.runs[2].state, "resume");
+        assert_eq!(
+            (s.runs[1].host.as_deref(), s.runs[1].slurm_job.as_deref()),
+            (Some("node07"), Some("4711_3"))
+        );
+        assert_eq!((&s.runs[2].host, &s.runs[2].slurm_job), (&None, &None));
+        assert_eq!(summarize(&runs[..1]).eta_s, Some(0.0));
     }
 }

@@ -16,8 +16,9 @@
 //! (names, checksums, the sidecar's fields) is this module's.
 
 use std::fs;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
+use egtqc_summary::RunDir;
 use serde::{Deserialize, Serialize};
 
 use super::error::{io_err, CheckpointError};
@@ -33,6 +34,17 @@ pub const MODEL_FILE: &str = "model.safetensors";
 pub const REPLAY_FILE: &str = "replay.safetensors";
 /// Sidecar of a checkpoint directory.
 pub const META_FILE: &str = "meta.json";
+
+/// The checkpoint folder a path given by a user names: `path` itself when it holds a sidecar,
+/// else the checkpoint of the run folder `path` ([`RunDir::checkpoint`]). Every command that
+/// takes a checkpoint takes either, so `egtqc eval runs/x` loads `runs/x/checkpoint`.
+pub fn locate(path: &Path) -> PathBuf {
+    if path.join(META_FILE).exists() {
+        path.to_path_buf()
+    } else {
+        RunDir::new(path).checkpoint()
+    }
+}
 
 /// What may be in a checkpoint folder: its files, and what saves before the folder swap left
 /// when interrupted (`<stem>.tmp`). Anything else makes a save refuse to replace the folder.

@@ -30,7 +30,7 @@ use std::path::Path;
 pub use error::CheckpointError;
 pub use hooks::{AfterStage, SaveHook, SaveStage};
 pub use layout::{
-    legacy_task_name, CheckpointMeta, HerMeta, TrainerProgress, FORMAT_VERSION, META_FILE,
+    legacy_task_name, locate, CheckpointMeta, HerMeta, TrainerProgress, FORMAT_VERSION, META_FILE,
     MODEL_FILE, REPLAY_FILE,
 };
 pub(crate) use tensors::{check_capacity, TensorReader, TensorWriter};
