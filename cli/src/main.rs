@@ -15,6 +15,7 @@ mod plot;
 mod progress;
 mod provenance;
 mod report;
+mod robot_config;
 mod security;
 mod sweep;
 mod train;
@@ -67,6 +68,9 @@ enum Command {
     /// DDS Security: SROS2-layout keystores and enclaves (feature `security`).
     #[command(subcommand)]
     Security(security::SecurityCommand),
+    /// The robot file of a task or checkpoint: the policy's input and output through standard
+    /// ROS 2 interfaces (JointState, tf, sensors, odometry; a forward command controller).
+    RobotConfig(robot_config::RobotConfigArgs),
     /// A checkpoint's policy for other runtimes (ONNX).
     #[command(subcommand)]
     Export(export::ExportCommand),
@@ -111,5 +115,6 @@ fn main() -> Result<()> {
         Command::Report(args) => report::run(args),
         Command::Security(cmd) => security::run(cmd),
         Command::Export(cmd) => export::run(cmd),
+        Command::RobotConfig(args) => robot_config::run(args),
     }
 }

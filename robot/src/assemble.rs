@@ -17,7 +17,9 @@ use egtqc_msgs::{Float64MultiArray, JointState, Time};
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 use crate::error::RobotError;
-use crate::file::{FrameQuantity, ImuQuantity, JointField, OdomQuantity, RobotFile, Source, Term};
+use crate::file::{
+    FrameQuantity, Function, ImuQuantity, JointField, OdomQuantity, RobotFile, Source, Term,
+};
 use crate::frames::FrameTree;
 
 /// The input of one control step.
@@ -377,22 +379,19 @@ impl Assembler {
                     pose: None,
                 })
             }
-            Source::Odometry { topic, quantity } => {
+            Source::Odometry {
+                topic,
+                quantity,
+                in_parent,
+            } => {
                 let msg = self
                     .odoms
                     .get(topic)
                     .ok_or_else(|| never(topic, "Odometry"))?;
-                let (p, t) = (&msg.pose.pose, &msg.twist.twist);
-                let raw = match quantity {
-                    OdomQuantity::Position => vec![p.position.x, p.position.y, p.position.z],
-                    OdomQuantity::Orientation => {
-                        let q = &p.orientation;
-                        vec![q.x, q.y, q.z, q.w]
-                    }
-                    OdomQuantity::LinearVelocity => vec![t.linear.x, t.linear.y, t.linear.z],
-                    OdomQuantity::AngularVelocity => vec![t.angular.x, t.angular.y, t.angular.z],
-                };
-                Ok(Raw::stamped(raw, msg.header.stamp))
+                Ok(Raw::stamped(
+                    odom_values(msg, *quantity, *in_parent),
+                    msg.header.stamp,
+                ))
             }
             Source::Point { topic } => {
                 let msg = self
@@ -429,6 +428,24 @@ impl Assembler {
     }
 }
 
+/// A quantity of an odometry message; velocities rotated into the parent's axes on request.
+fn odom_values(msg: &Odometry, quantity: OdomQuantity, in_parent: bool) -> Vec<f64> {
+    let (p, t) = (&msg.pose.pose, &msg.twist.twist);
+    let q = &p.orientation;
+    let body = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z));
+    let velocity = |v: &egtqc_msgs::scene::Vector3| {
+        let v = Vector3::new(v.x, v.y, v.z);
+        let v = if in_parent { body * v } else { v };
+        v.iter().copied().collect()
+    };
+    match quantity {
+        OdomQuantity::Position => vec![p.position.x, p.position.y, p.position.z],
+        OdomQuantity::Orientation => vec![q.x, q.y, q.z, q.w],
+        OdomQuantity::LinearVelocity => velocity(&t.linear),
+        OdomQuantity::AngularVelocity => velocity(&t.angular),
+    }
+}
+
 /// The named joints' values of one field, in the term's order.
 fn joint_values(
     msg: &JointState,
@@ -456,12 +473,15 @@ fn joint_values(
         .collect()
 }
 
-/// `indices`, then `(raw - offset) * scale`.
+/// `indices`, the function, then `(raw - offset) * scale`.
 fn apply(term: &Term, raw: &[f64]) -> Vec<f64> {
-    let kept: Vec<f64> = match &term.indices {
+    let mut kept: Vec<f64> = match &term.indices {
         Some(ix) => ix.iter().map(|&i| raw[i]).collect(),
         None => raw.to_vec(),
     };
+    if term.function == Function::Log1p {
+        kept.iter_mut().for_each(|x| *x = x.ln_1p());
+    }
     let at = |v: &[f64], i: usize| if v.len() == 1 { v[0] } else { v[i] };
     kept.iter()
         .enumerate()

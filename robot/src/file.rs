@@ -64,10 +64,22 @@ pub struct Term {
     pub source: Source,
     /// Components of the source kept, in this order (none: all).
     pub indices: Option<Vec<usize>>,
+    /// Applied to each kept value before offset and scale.
+    pub function: Function,
     /// `(raw - offset) * scale`, one value or one per kept component.
     pub scale: Vec<f64>,
     /// See `scale`.
     pub offset: Vec<f64>,
+}
+
+/// An elementwise function of a term's kept values, before offset and scale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Function {
+    /// The value itself.
+    #[default]
+    Identity,
+    /// `ln(1 + x)`: contact forces as DeepMind Control's hopper observes them.
+    Log1p,
 }
 
 /// Which quantity of a `sensor_msgs/JointState` a joint term reads.
@@ -169,6 +181,9 @@ pub enum Source {
         topic: String,
         /// What to read.
         quantity: OdomQuantity,
+        /// Velocities in the parent frame's axes (`expressed_in: parent`) instead of the body
+        /// frame's, where Odometry keeps them (`child`, the default).
+        in_parent: bool,
     },
     /// A `geometry_msgs/PointStamped` topic (a goal).
     Point {
@@ -614,8 +629,19 @@ fn term(params: &Params, name: &str) -> Result<Term, RobotError> {
             ));
         }
     }
+    let function = match params.string(&key("function"))?.as_deref() {
+        None | Some("identity") => Function::Identity,
+        Some("log1p") => Function::Log1p,
+        Some(other) => {
+            return Err(invalid(
+                &key("function"),
+                format!("`{other}`: identity or log1p"),
+            ))
+        }
+    };
     let term = Term {
         name: name.to_string(),
+        function,
         scale: params.numbers(&key("scale"), 1.0)?,
         offset: params.numbers(&key("offset"), 0.0)?,
         source,
@@ -654,9 +680,28 @@ fn source(params: &Params, name: &str, kind: &str) -> Result<Source, RobotError>
         })
     };
     let odom = |quantity| -> Result<Source, RobotError> {
+        let velocity = matches!(
+            quantity,
+            OdomQuantity::LinearVelocity | OdomQuantity::AngularVelocity
+        );
+        let in_parent = if velocity {
+            match params.string_or(&key("expressed_in"), "child")?.as_str() {
+                "child" => false,
+                "parent" => true,
+                other => {
+                    return Err(invalid(
+                        &key("expressed_in"),
+                        format!("`{other}`: child (the body frame) or parent"),
+                    ))
+                }
+            }
+        } else {
+            false
+        };
         Ok(Source::Odometry {
             topic: params.string_or(&key("topic"), "/odom")?,
             quantity,
+            in_parent,
         })
     };
     match kind {

@@ -133,7 +133,7 @@ fn mistakes_are_refused_naming_the_key() {
     };
     check(
         vec![("robot.q.jionts", list(&["a"]))],
-        "`robot.q.jionts` is not a key of the robot file (`jionts`; this table reads indices, \
+        "`robot.q.jionts` is not a key of the robot file (`jionts`; this table reads function, indices, \
          joints, offset, scale, topic, type)",
     );
     check(

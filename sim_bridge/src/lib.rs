@@ -22,5 +22,6 @@ pub mod pacing;
 pub mod params;
 pub mod report;
 pub mod scene;
+pub mod standard;
 pub mod task;
 pub mod timing;

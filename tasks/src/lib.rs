@@ -17,6 +17,7 @@ pub mod fetch;
 pub mod joints;
 pub mod mujoco;
 mod registry;
+pub mod robot_file;
 pub mod task_id;
 pub mod wrapper;
 

@@ -14,7 +14,9 @@
 //! view, so no [`GoalEnv`] method needs forwarding: goals, rewards and success stay the
 //! task's. (A wrapper that must change what those report implements [`Env`] itself.)
 
-use egtqc_core::env::{Env, EnvError, EnvSpec, GoalEnv, JointReadout, SimState, StepResult};
+use egtqc_core::env::{
+    BaseReadout, Env, EnvError, EnvSpec, GoalEnv, JointReadout, SensorReadout, SimState, StepResult,
+};
 
 /// What a [`Wrapped`] task does differently from the task it wraps. Each method gets the
 /// wrapped task and does its work through it; the defaults pass straight through.
@@ -88,6 +90,14 @@ impl<L: Layer> Env for Wrapped<L> {
 
     fn joint_states(&self) -> JointReadout {
         self.inner.joint_states()
+    }
+
+    fn sensors(&self) -> Vec<SensorReadout> {
+        self.inner.sensors()
+    }
+
+    fn floating_base(&self) -> Option<BaseReadout> {
+        self.inner.floating_base()
     }
 
     fn snapshot(&self) -> Option<SimState> {

@@ -75,6 +75,33 @@ pub struct JointReadout {
     pub effort: Vec<f64>,
 }
 
+/// One sensor of the model as its driver would publish it: the sensor's name and its values
+/// (a touch sensor's normal force, a subtree velocity's three components, ...).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SensorReadout {
+    /// MJCF `name` (or `sensor<i>` when unnamed).
+    pub name: String,
+    /// Its `sensordata` entries.
+    pub values: Vec<f64>,
+}
+
+/// The floating base of a model (the body of its free joint) as a state estimator reports it
+/// in `nav_msgs/Odometry`: MuJoCo keeps the linear velocity of a free joint in world axes and
+/// the angular one in body axes, and both are given as MuJoCo has them.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BaseReadout {
+    /// The body's name.
+    pub body: String,
+    /// Position in the world, m.
+    pub position: [f64; 3],
+    /// Orientation in the world, `w, x, y, z` (MuJoCo's order).
+    pub quaternion_wxyz: [f64; 4],
+    /// Linear velocity in world axes (`qvel[0..3]` of the free joint), m/s.
+    pub linear_velocity_world: [f64; 3],
+    /// Angular velocity in body axes (`qvel[3..6]`), rad/s.
+    pub angular_velocity_body: [f64; 3],
+}
+
 /// Static facts about a task.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EnvSpec {
@@ -411,6 +438,16 @@ pub trait Env: Send {
     /// The scalar joints' positions, velocities and efforts, as a robot driver would publish
     /// them.
     fn joint_states(&self) -> JointReadout;
+
+    /// Every sensor of the model, in model order (none for tasks without a model).
+    fn sensors(&self) -> Vec<SensorReadout> {
+        Vec::new()
+    }
+
+    /// The floating base, for models whose root moves freely (none otherwise).
+    fn floating_base(&self) -> Option<BaseReadout> {
+        None
+    }
 
     /// The current state, where the task can be restored to it.
     fn snapshot(&self) -> Option<SimState> {

@@ -30,10 +30,12 @@ use mujoco_rs::prelude::{MjData, MjModel, MjtJoint, MjtObjBase};
 use thiserror::Error;
 
 use crate::dynamics::{Dynamics, ModelShift};
-use crate::joints::read_joints;
+use crate::joints::{read_floating_base, read_joints, read_sensors};
 use crate::mujoco::{load_model, MujocoError};
 use crate::task_id::{self, DmcId, TaskId};
-use egtqc_core::env::{Env, EnvError, EnvSpec, JointReadout, SimState, StepResult};
+use egtqc_core::env::{
+    BaseReadout, Env, EnvError, EnvSpec, JointReadout, SensorReadout, SimState, StepResult,
+};
 use egtqc_core::rng::Rng;
 
 /// The task names [`make`] knows: the suite names of [`DmcId::ALL`] (the registry knows them
@@ -457,6 +459,16 @@ impl Env for DmcTask {
     fn joint_states(&self) -> JointReadout {
         let d = self.physics.data();
         read_joints(d.model(), d.qpos(), d.qvel(), d.qfrc_actuator())
+    }
+
+    fn sensors(&self) -> Vec<SensorReadout> {
+        let d = self.physics.data();
+        read_sensors(d.model(), d.sensordata())
+    }
+
+    fn floating_base(&self) -> Option<BaseReadout> {
+        let d = self.physics.data();
+        read_floating_base(d.model(), d.qpos(), d.qvel())
     }
 
     fn reset(&mut self, seed: u64) -> Vec<f64> {

@@ -35,12 +35,12 @@ use mujoco_rs::mujoco_c::{_mjtObjBase, mjtBias, mjtEq};
 use thiserror::Error;
 
 use crate::dynamics::{Dynamics, ModelShift};
-use crate::joints::read_joints;
+use crate::joints::{read_floating_base, read_joints, read_sensors};
 use crate::mujoco::{load_model, MjData, MjModel, MujocoError};
 use crate::task_id::FetchId;
 use egtqc_core::env::{
-    Env, EnvError, EnvSpec, GoalEnv, GoalReward, GoalRewardKind, GoalRule, JointReadout, SimState,
-    StepResult,
+    BaseReadout, Env, EnvError, EnvSpec, GoalEnv, GoalReward, GoalRewardKind, GoalRule,
+    JointReadout, SensorReadout, SimState, StepResult,
 };
 use egtqc_core::rng::Rng;
 
@@ -778,6 +778,15 @@ impl Env for FetchTask {
     fn joint_states(&self) -> JointReadout {
         let d = &self.data;
         read_joints(d.model(), d.qpos(), d.qvel(), d.qfrc_actuator())
+    }
+
+    fn sensors(&self) -> Vec<SensorReadout> {
+        read_sensors(self.data.model(), self.data.sensordata())
+    }
+
+    fn floating_base(&self) -> Option<BaseReadout> {
+        let d = &self.data;
+        read_floating_base(d.model(), d.qpos(), d.qvel())
     }
 
     fn spec(&self) -> &EnvSpec {

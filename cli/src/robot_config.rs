@@ -1,0 +1,74 @@
+//! `egtqc robot-config`: the robot file of a shipped task (or of a checkpoint's task), so a
+//! user deploying on a robot with standard interfaces starts from a file that runs and edits
+//! the topics, joints and frames to their robot's. The file's terms come from
+//! `egtqc_tasks::robot_file`; this module checks them against the policy's sizes and writes.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use egtqc_core::checkpoint;
+use egtqc_robot::RobotFile;
+
+/// Arguments of `egtqc robot-config`.
+#[derive(Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["task", "checkpoint"])))]
+pub struct RobotConfigArgs {
+    /// A registry task (`dmc:walker-walk`).
+    #[arg(long)]
+    task: Option<String>,
+    /// A checkpoint directory (or its run folder): its task, and its input and action sizes
+    /// checked against the file.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Write the file here instead of printing it.
+    #[arg(short, long)]
+    out: Option<PathBuf>,
+}
+
+/// Runs `egtqc robot-config`.
+pub fn run(args: RobotConfigArgs) -> Result<()> {
+    let (task, sizes) = match (&args.task, &args.checkpoint) {
+        (Some(task), _) => (task.clone(), None),
+        (None, Some(path)) => {
+            let dir = checkpoint::locate(path);
+            let meta = checkpoint::load_meta(&dir)
+                .with_context(|| format!("reading checkpoint {}", dir.display()))?;
+            // The task interface holds the observation without the goal; old checkpoints
+            // without one have the learner's input size.
+            let sizes = meta
+                .task
+                .as_ref()
+                .map_or((meta.obs_dim, 0, meta.act_dim), |t| {
+                    (t.obs_dim, t.goal_dim().unwrap_or(0), t.action_low.len())
+                });
+            (meta.config.train.task.clone(), Some(sizes))
+        }
+        (None, None) => unreachable!("clap requires --task or --checkpoint"),
+    };
+    let text = egtqc_tasks::robot_file::robot_file(&task)?;
+    // Read back what was written, as the node will: a file that does not parse or add up is
+    // never handed out.
+    let dir = tempfile::tempdir()?;
+    let probe = dir.path().join("robot.yaml");
+    std::fs::write(&probe, &text)?;
+    let robot = RobotFile::load(&probe, "/egtqc_policy").context("the generated robot file")?;
+    if let Some((obs, goal, act)) = sizes {
+        robot
+            .check_sizes(obs, goal, act)
+            .context("the checkpoint's sizes")?;
+    }
+    match &args.out {
+        Some(out) => {
+            std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
+            eprintln!(
+                "wrote {} ({} observation terms, {} outputs) for {task}",
+                out.display(),
+                robot.observation.len(),
+                robot.outputs.len()
+            );
+        }
+        None => print!("{text}"),
+    }
+    Ok(())
+}

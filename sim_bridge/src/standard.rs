@@ -1,0 +1,92 @@
+//! The task as a robot that speaks only standard interfaces, without I/O: what
+//! `--interfaces standard` publishes besides `/joint_states` and `/tf` (which the bridge
+//! publishes in either mode): every MuJoCo sensor as a `std_msgs/Float64MultiArray` on
+//! `/sensors/<name>`, and a floating base as `nav_msgs/Odometry` on [`ODOM_TOPIC`].
+//!
+//! Odometry keeps ROS's convention: the pose in [`crate::scene::WORLD_FRAME`], the twist in
+//! the base body's axes (`child_frame_id`). MuJoCo keeps a free joint's linear velocity in
+//! world axes, so it is rotated into the body's here; a robot file that wants the world-axes
+//! value (DeepMind Control's humanoid observes `qvel`) says `expressed_in: parent`.
+//! `egtqc_tasks::robot_file` writes the robot file that rebuilds each task's observation from
+//! these topics.
+
+use egtqc_core::env::Env;
+use egtqc_msgs::robot::{Odometry, PoseWithCovariance, Twist, TwistWithCovariance};
+use egtqc_msgs::scene::{Point, Pose, Quaternion, Vector3};
+use egtqc_msgs::{Float64MultiArray, Header, JointState, Time};
+use egtqc_tasks::robot_file::SENSOR_TOPIC_PREFIX;
+use nalgebra::{UnitQuaternion, Vector3 as V3};
+
+use crate::scene::WORLD_FRAME;
+
+/// Topic of the floating base's odometry.
+pub const ODOM_TOPIC: &str = "/odom";
+
+/// One step's standard messages (see the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StandardMessages {
+    /// `/joint_states`.
+    pub joint_state: JointState,
+    /// `(topic, array)` per sensor, in model order.
+    pub sensors: Vec<(String, Float64MultiArray)>,
+    /// The floating base, for models with a free joint.
+    pub odometry: Option<Odometry>,
+}
+
+/// The standard messages of the task's current state, stamped `stamp`.
+pub fn standard_messages(env: &dyn Env, stamp: Time) -> StandardMessages {
+    let j = env.joint_states();
+    let joint_state = JointState {
+        header: Header::new(stamp, ""),
+        name: j.name,
+        position: j.position,
+        velocity: j.velocity,
+        effort: j.effort,
+    };
+    let sensors = env
+        .sensors()
+        .into_iter()
+        .map(|s| {
+            let data = Float64MultiArray {
+                data: s.values,
+                ..Default::default()
+            };
+            (format!("{SENSOR_TOPIC_PREFIX}{}", s.name), data)
+        })
+        .collect();
+    let odometry = env.floating_base().map(|base| {
+        let [w, x, y, z] = base.quaternion_wxyz;
+        let rotation = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        let [vx, vy, vz] = base.linear_velocity_world;
+        let linear = rotation.inverse() * V3::new(vx, vy, vz);
+        let [ax, ay, az] = base.angular_velocity_body;
+        let [px, py, pz] = base.position;
+        Odometry {
+            header: Header::new(stamp, WORLD_FRAME),
+            child_frame_id: base.body,
+            pose: PoseWithCovariance {
+                pose: Pose {
+                    position: Point {
+                        x: px,
+                        y: py,
+                        z: pz,
+                    },
+                    orientation: Quaternion { x, y, z, w },
+                },
+                ..Default::default()
+            },
+            twist: TwistWithCovariance {
+                twist: Twist {
+                    linear: Vector3::new(linear.x, linear.y, linear.z),
+                    angular: Vector3::new(ax, ay, az),
+                },
+                ..Default::default()
+            },
+        }
+    });
+    StandardMessages {
+        joint_state,
+        sensors,
+        odometry,
+    }
+}
