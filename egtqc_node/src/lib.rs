@@ -30,6 +30,8 @@ pub mod node;
 pub mod online;
 pub mod params;
 pub mod policy;
+pub mod robot;
+pub mod robot_io;
 pub mod safety;
 pub mod serving;
 pub mod summary;

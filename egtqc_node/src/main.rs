@@ -21,8 +21,9 @@ use egtqc_launch::ros_args::RosArgs;
 use egtqc_node::node::{run, PolicyOptions};
 use egtqc_node::params::PolicyParams;
 use egtqc_node::summary::Summary;
+use egtqc_robot::RobotFile;
 use egtqc_ros::cli::SessionArgs;
-use egtqc_ros::{node_setup, topics};
+use egtqc_ros::{node_setup_claiming, topics};
 
 /// What `--help` adds after the options: the lifecycle and the ROS parameters, which clap
 /// does not see (they come after `--ros-args`).
@@ -51,9 +52,20 @@ ROS parameters (--ros-args -p NAME:=VALUE, or `ros2 param set`):
   max_action_rate     largest command change per control step (0: off)
   save_directory      where save_checkpoint and the exit save write (empty: CHECKPOINT-online)
   save_on_exit        save the online checkpoint on a clean exit and at cleanup
+  autosave_dir        where the learner checkpoints itself (empty: CHECKPOINT-autosave)
+  autosave_transitions  autosave every N stored transitions (0: off, the default)
+  autosave_seconds    autosave every S seconds when something changed (0: off; default 60)
+  resume              configure from the autosave of this checkpoint's session, if valid
   rollback            return to the best policy served when the current one falls behind
   rollback_fraction
-  rollback_window";
+  rollback_window
+
+A robot that speaks only standard interfaces: give its robot file, the `robot.…` parameters
+(`egtqc robot-config --checkpoint CK -o robot.yaml` writes one for a shipped task), with
+`--ros-args --params-file robot.yaml`. The node then assembles the observation from the
+JointState, Imu, /tf, Odometry, PointStamped and Float64MultiArray topics it names (each
+/joint_states message closes a control step) and sends commands to its controllers
+(Float64MultiArray, JointTrajectory, TwistStamped) instead of Observation and /egtqc/commands.";
 
 /// ROS 2 node serving an EG-TQC policy that keeps learning online.
 #[derive(Parser, Debug)]
@@ -92,7 +104,13 @@ fn real_main() -> Result<()> {
     // The action bounds are declared empty: `configure` fills them in from the checkpoint.
     let checkpoint = cli.checkpoint.map(|c| c.display().to_string());
     let params = PolicyParams::declare(checkpoint.as_deref().unwrap_or(""), &[], &[]);
-    let setup = node_setup(topics::POLICY_NODE, &ros, params)?;
+    let (setup, robot) = node_setup_claiming(topics::POLICY_NODE, &ros, params, Some("robot"))?;
+    // `robot.…` parameters (a robot file given with --params-file): standard interfaces.
+    let robot = if robot.is_empty() {
+        None
+    } else {
+        Some(RobotFile::from_params(&robot).context("the robot file (robot.… parameters)")?)
+    };
     let opts = PolicyOptions {
         task: cli.task,
         domain_id: session.domain_id,
@@ -103,6 +121,7 @@ fn real_main() -> Result<()> {
         learner_threads: cli.learner_threads.max(1),
         sync_interval: cli.sync_interval.max(1),
         save_hook: save_pause(),
+        robot,
     };
     let summary = run(&opts, setup)?;
     println!("{}", summary.to_json());

@@ -23,6 +23,7 @@ use egtqc_msgs::{
     Clock, DiagnosticArray, Float64MultiArray, GetActionRequest, GetActionResponse, LearnerStatus,
     Observation, Time, TriggerRequest, TriggerResponse,
 };
+use egtqc_robot::RobotFile;
 use egtqc_ros::clock::{NodeClock, USE_SIM_TIME};
 use egtqc_ros::lifecycle::{self, LifecycleServer, State};
 use egtqc_ros::params::TypedParams;
@@ -38,6 +39,7 @@ use thiserror::Error;
 use crate::managed::{ConfigureError, ParamEffect, Session, SessionOptions};
 use crate::online::{Control, OnlineLearner, Switches};
 use crate::params::{PolicyParams, AUTOSTART_LOCKED};
+use crate::robot_io::RobotShell;
 use crate::serving::{Output, Serving};
 use crate::summary::PolicySummary;
 
@@ -69,6 +71,9 @@ pub struct PolicyOptions {
     /// Told of each stage of the online checkpoint's saves: the fault tests' hook, which
     /// `main` builds from `EGTQC_FAULT_SAVE_PAUSE`; `None` in normal use.
     pub save_hook: Option<Arc<dyn SaveHook>>,
+    /// A robot file (`robot.…` parameters): the robot is read and commanded through the
+    /// standard interfaces it names instead of `Observation` and `/egtqc/commands`.
+    pub robot: Option<RobotFile>,
 }
 
 /// Why the node could not run.
@@ -186,6 +191,7 @@ struct PendingSave {
 const OBSERVATIONS: Token = Token(0);
 const GET_ACTION: Token = Token(1);
 const SAVE: Token = Token(2);
+const ROBOT: Token = Token(3);
 
 /// The node's DDS entities. Field order is drop order: entities, then the node.
 struct Shell {
@@ -203,6 +209,8 @@ struct Shell {
     events: Events,
     pending: Vec<PendingSave>,
     bag: Option<PolicyBag>,
+    /// The robot of a robot file, in place of `Observation` and `/egtqc/commands`.
+    robot: Option<RobotShell>,
     node: RosNode,
 }
 
@@ -230,6 +238,15 @@ impl Shell {
         };
         let poll = Poll::new().map_err(NodeError::Poll)?;
         let registry = poll.registry();
+        let robot = match &opts.robot {
+            Some(file) => Some(RobotShell::create(
+                &mut node,
+                file.clone(),
+                registry,
+                ROBOT,
+            )?),
+            None => None,
+        };
         registry
             .register(&mut observations, OBSERVATIONS, Interest::READABLE)
             .and_then(|()| registry.register(&mut get_action, GET_ACTION, Interest::READABLE))
@@ -249,6 +266,7 @@ impl Shell {
             events: Events::with_capacity(64),
             pending: Vec::new(),
             bag,
+            robot,
             node,
         })
     }
@@ -276,7 +294,14 @@ impl Shell {
                     if let Some(snapshot) = learner.take_snapshot() {
                         serving.new_weights(snapshot);
                     }
-                    self.take_observations(serving, now);
+                    match &mut self.robot {
+                        Some(robot) => {
+                            // `Observation`s are not this robot's: dropped.
+                            while let Ok(Some(_)) | Err(_) = self.observations.take() {}
+                            robot.take(serving, now);
+                        }
+                        None => self.take_observations(serving, now),
+                    }
                     self.apply(serving, learner);
                     self.answer_requests(serving);
                     self.take_saves(serving, learner);
@@ -431,14 +456,14 @@ impl Shell {
                     if let Some(bag) = &mut self.bag {
                         bag.rec.record(bag.commands, &command);
                     }
-                    published += u64::from(self.commands.publish(command).is_ok());
+                    published += u64::from(self.send(command));
                 }
                 // Recorded like the policy's commands: a bag shows every command the robot got.
                 Output::SafeCommand(zero) => {
                     if let Some(bag) = &mut self.bag {
                         bag.rec.record(bag.commands, &zero);
                     }
-                    safe += u64::from(self.commands.publish(zero).is_ok());
+                    safe += u64::from(self.send(zero));
                 }
                 Output::Status(status) => {
                     if let Some(bag) = &mut self.bag {
@@ -482,6 +507,19 @@ impl Shell {
         }
         serving.commands_published(published);
         serving.safe_commands_published(safe);
+    }
+
+    /// A command (task units) to the robot: through the robot file's outputs when there is
+    /// one, else on `/egtqc/commands`. Returns whether it was published.
+    fn send(&mut self, command: Float64MultiArray) -> bool {
+        match &mut self.robot {
+            Some(robot) => robot.publish(
+                &command,
+                self.clock.stamp(SystemTime::now()),
+                Instant::now(),
+            ),
+            None => self.commands.publish(command).is_ok(),
+        }
     }
 
     /// Finishes the bag, then drops the entities and the node in order; returns the number

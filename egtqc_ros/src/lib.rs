@@ -36,7 +36,7 @@ pub mod topics;
 pub use context::{domain_id_from_env, open_context, open_context_in, Network};
 pub use node::{NodeSetup, ParamChange, RosNode};
 pub use recording::{BagTopic, Recording, RecordingError};
-pub use setup::node_setup;
+pub use setup::{node_setup, node_setup_claiming};
 pub use stop::Stop;
 pub use throttle::Throttle;
 

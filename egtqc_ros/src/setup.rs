@@ -1,6 +1,8 @@
 //! From a command line's `--ros-args` section to a [`NodeSetup`]: the node's name and
 //! namespace, remaps, and parameter overrides applied to the declared parameters.
 
+use std::collections::BTreeMap;
+
 use egtqc_launch::params::ParamValue;
 use egtqc_launch::ros_args::RosArgs;
 use ros2_client::ParameterValue;
@@ -16,20 +18,43 @@ use crate::{NodeSetup, RosError};
 pub fn node_setup(
     default_name: &str,
     ros: &RosArgs,
-    mut params: Vec<ParamSpec>,
+    params: Vec<ParamSpec>,
 ) -> Result<NodeSetup, RosError> {
+    node_setup_claiming(default_name, ros, params, None).map(|(setup, _)| setup)
+}
+
+/// As [`node_setup`], and the overrides named `<prefix>.…` returned as given instead of
+/// warned about: a table of parameters the node reads as a whole (the policy node's robot
+/// file, `robot.…`) rather than declaring each.
+///
+/// # Errors
+/// As [`node_setup`].
+pub fn node_setup_claiming(
+    default_name: &str,
+    ros: &RosArgs,
+    mut params: Vec<ParamSpec>,
+    prefix: Option<&str>,
+) -> Result<(NodeSetup, BTreeMap<String, ParamValue>), RosError> {
     let overrides = ros
         .parameters(default_name)
         .map_err(|e| RosError::Param(crate::with_causes(&e)))?;
+    let mut claimed = BTreeMap::new();
     for (name, value) in overrides {
+        let is_claimed = prefix.is_some_and(|p| {
+            name.strip_prefix(p)
+                .is_some_and(|rest| rest.starts_with('.'))
+        });
         match params.iter_mut().find(|p| p.name == name) {
             Some(spec) => spec
                 .set_override(to_ros(value))
                 .map_err(|e| RosError::Param(format!("-p {name}: {e}")))?,
+            None if is_claimed => {
+                claimed.insert(name, value);
+            }
             None => tracing::warn!("ignoring override of undeclared parameter `{name}`"),
         }
     }
-    Ok(NodeSetup {
+    let setup = NodeSetup {
         name: ros.node_name_or(default_name).to_string(),
         namespace: ros.namespace(),
         remaps: ros
@@ -43,7 +68,8 @@ pub fn node_setup(
             .map(|r| (r.from.clone(), r.to.clone()))
             .collect(),
         params,
-    })
+    };
+    Ok((setup, claimed))
 }
 
 fn to_ros(value: ParamValue) -> ParameterValue {
@@ -106,5 +132,31 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("realtime") && err.contains("bool"), "{err}");
+    }
+
+    #[test]
+    fn a_claimed_table_is_handed_back_and_not_declared() {
+        let argv = [
+            "--ros-args",
+            "-p",
+            "robot.observation:=[q]",
+            "-p",
+            "robotic:=1",
+            "-p",
+            "realtime:=false",
+        ];
+        let (_, ros) = RosArgs::from_argv(&argv).unwrap();
+        let params = vec![ParamSpec::new("realtime", ParameterValue::Boolean(true))];
+        let (setup, claimed) =
+            node_setup_claiming("egtqc_policy", &ros, params, Some("robot")).unwrap();
+        assert!(matches!(
+            setup.params[0].value,
+            ParameterValue::Boolean(false)
+        ));
+        assert_eq!(claimed.len(), 1, "robotic is not robot.…: {claimed:?}");
+        assert_eq!(
+            claimed["robot.observation"],
+            ParamValue::StringArray(vec!["q".into()])
+        );
     }
 }

@@ -257,6 +257,21 @@ impl Assembler {
         }
     }
 
+    /// Whether every stamped source has delivered a message of `stamp` or later: the robot
+    /// has published all of the step that a message stamped `stamp` (the pacing topic's)
+    /// belongs to. DDS orders messages per topic, not across them, so a step is assembled
+    /// once the others have caught up with its pacing message (or a deadline passed: the
+    /// caller's choice). Unstamped sources (arrays, the action history) do not wait.
+    pub fn caught_up(&self, stamp: Time) -> bool {
+        self.file
+            .terms()
+            .enumerate()
+            .all(|(index, term)| match self.raw(term, index) {
+                Ok(raw) => raw.stamp.is_none_or(|s| s >= stamp),
+                Err(_) => false,
+            })
+    }
+
     /// The input of this control step at time `now` (for `robot.max_age`).
     ///
     /// # Errors

@@ -286,3 +286,25 @@ fn trajectory_and_twist_outputs_split_the_action() {
     assert_eq!(twist.twist.angular.z, 0.3);
     assert_eq!(twist.twist.linear.x, 0.0);
 }
+
+#[test]
+fn a_step_is_caught_up_once_every_stamped_source_has_reached_it() {
+    let mut asm = Assembler::new(leg(), 15, 0, 2, 0.02).unwrap();
+    let t = at(7, 0);
+    asm.on_joint_state(
+        "/joint_states",
+        joints(t, &["hip", "knee"], &[0.0, 0.0], &[0.0, 0.0]),
+    );
+    asm.on_imu(
+        "/imu",
+        Imu {
+            header: Header::new(t, "imu"),
+            ..Default::default()
+        },
+    );
+    assert!(!asm.caught_up(t), "no tf yet");
+    asm.on_tf(&tf(at(6, 0), "world", "torso", [0.0; 3], 0.0), false);
+    assert!(!asm.caught_up(t), "tf of the step before");
+    asm.on_tf(&tf(t, "world", "torso", [0.0; 3], 0.0), false);
+    assert!(asm.caught_up(t));
+}

@@ -18,6 +18,7 @@ use egtqc_tasks::dynamics::Dynamics;
 use sim_bridge::node::{parameters, run, BridgeOptions};
 use sim_bridge::params::BridgeParams;
 use sim_bridge::report::Summary;
+use sim_bridge::standard::Interfaces;
 
 /// What `--help` adds after the options: the lifecycle and the ROS parameters, which clap
 /// does not see (they come after `--ros-args`).
@@ -56,6 +57,12 @@ struct Cli {
     /// read-only parameter `dynamics` (`-p dynamics:=...` at start-up).
     #[arg(long, default_value = "none", value_name = "KEY=VALUE,...")]
     dynamics: Dynamics,
+    /// `egtqc`: publish `egtqc_msgs/Observation` and take `/egtqc/commands`; `standard`: act
+    /// as a ros2_control robot with only standard interfaces (`/joint_states`, `/tf`,
+    /// `/sensors/<name>`, `/odom`; commands on `/effort_controller/commands`), for the policy
+    /// node's robot files (`egtqc robot-config`).
+    #[arg(long, value_enum, default_value = "egtqc")]
+    interfaces: Interfaces,
     #[command(flatten)]
     session: SessionArgs,
 }
@@ -89,6 +96,7 @@ fn real_main() -> Result<()> {
         network: session.network,
         duration: session.duration,
         record: session.record,
+        interfaces: cli.interfaces,
     };
     let summary = run(&opts, setup)?;
     println!("{}", summary.to_json());

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime};
 
 use egtqc_bag::QosSummary;
+use egtqc_msgs::robot::Odometry;
 use egtqc_msgs::scene::{MarkerArray, TFMessage};
 use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
@@ -33,6 +34,7 @@ use crate::pacing::Demand;
 use crate::params::{self, BridgeParams};
 use crate::report::{diagnostics_message, BridgeSummary};
 use crate::scene::{SceneFeed, MARKERS_TOPIC, TF_TOPIC};
+use crate::standard::{command_topic, standard_messages, Interfaces, ODOM_TOPIC};
 use crate::task::BridgeError;
 
 /// How the bridge is started.
@@ -50,6 +52,8 @@ pub struct BridgeOptions {
     pub duration: Option<Duration>,
     /// Record the session into `DIR/sim_bridge`.
     pub record: Option<PathBuf>,
+    /// egtqc's interfaces or only standard ones ([`Interfaces`]).
+    pub interfaces: Interfaces,
 }
 
 /// The parameters `ros2 param` sees, with their defaults (see [`BridgeParams::declare`]).
@@ -207,7 +211,17 @@ struct Shell {
     command_warn: Throttle,
     /// The lifecycle services and `~/transition_event`.
     lifecycle: LifecycleServer,
+    /// With standard interfaces: the sensors' and the floating base's publishers, created
+    /// at their first message; `None` with egtqc's.
+    standard: Option<StandardPublishers>,
     node: RosNode,
+}
+
+/// What only `--interfaces standard` publishes.
+#[derive(Default)]
+struct StandardPublishers {
+    sensors: std::collections::BTreeMap<String, Publisher<Float64MultiArray>>,
+    odometry: Option<Publisher<Odometry>>,
 }
 
 impl Shell {
@@ -223,7 +237,10 @@ impl Shell {
             observation: node.publisher(topics::OBSERVATION, control_loop_profile())?,
             clock: node.publisher(topics::CLOCK, control_loop_profile())?,
             diagnostics: node.publisher(topics::DIAGNOSTICS, default_profile())?,
-            commands: node.subscription(topics::COMMANDS, default_profile())?,
+            commands: match opts.interfaces {
+                Interfaces::Egtqc => node.subscription(topics::COMMANDS, default_profile())?,
+                Interfaces::Standard => node.subscription(&command_topic(), default_profile())?,
+            },
             reset: node.server::<Trigger>(topics::RESET, default_profile())?,
             tf: node.publisher(TF_TOPIC, control_loop_profile())?,
             markers: node.publisher(MARKERS_TOPIC, latched_profile())?,
@@ -239,6 +256,7 @@ impl Shell {
             publish_warn: Throttle::new(Duration::from_secs(1)),
             command_warn: Throttle::new(Duration::from_secs(1)),
             lifecycle: LifecycleServer::create(&mut node)?,
+            standard: (opts.interfaces == Interfaces::Standard).then(StandardPublishers::default),
             node,
         };
         shell.node.start_spinner()?;
@@ -377,7 +395,8 @@ impl Shell {
         }
     }
 
-    /// The observations of a step, then `/joint_states` and `/clock` of the state after it.
+    /// The observations of a step, then `/joint_states` and `/clock` of the state after it
+    /// (with standard interfaces: the sensors, odometry and `/tf` first, `/joint_states` last).
     fn publish_step(&mut self, bridge: &Bridge, observations: Vec<Observation>) {
         let joints = bridge.joint_state();
         let clock = bridge.clock();
@@ -388,9 +407,17 @@ impl Shell {
             bag.rec.record(bag.joint_states, &joints);
             bag.rec.record(bag.clock, &clock);
         }
-        for obs in observations {
-            let r = self.observation.publish(obs).map_err(|e| format!("{e:?}"));
-            self.check(r, topics::OBSERVATION);
+        let standard = self.standard.is_some();
+        if standard {
+            // A robot's step is closed by its `/joint_states` (what the policy node's robot
+            // file paces on): everything else of the step goes out first.
+            self.publish_standard(bridge, clock.clock);
+            self.publish_scene(bridge, clock.clock);
+        } else {
+            for obs in observations {
+                let r = self.observation.publish(obs).map_err(|e| format!("{e:?}"));
+                self.check(r, topics::OBSERVATION);
+            }
         }
         let r = self
             .joint_states
@@ -399,7 +426,51 @@ impl Shell {
         self.check(r, topics::JOINT_STATES);
         let r = self.clock.publish(clock).map_err(|e| format!("{e:?}"));
         self.check(r, topics::CLOCK);
-        self.publish_scene(bridge, clock.clock);
+        if !standard {
+            self.publish_scene(bridge, clock.clock);
+        }
+    }
+
+    /// With standard interfaces: every sensor on `/sensors/<name>` and the floating base on
+    /// `/odom`, of the state after the step (stamped like `/clock`).
+    fn publish_standard(&mut self, bridge: &Bridge, stamp: egtqc_msgs::Time) {
+        let Some(standard) = &mut self.standard else {
+            return;
+        };
+        let messages = standard_messages(bridge.env(), stamp);
+        let mut results = Vec::new();
+        for (topic, array) in messages.sensors {
+            if !standard.sensors.contains_key(&topic) {
+                match self.node.publisher(&topic, control_loop_profile()) {
+                    Ok(p) => {
+                        standard.sensors.insert(topic.clone(), p);
+                    }
+                    Err(e) => {
+                        results.push((topic, Err(e.to_string())));
+                        continue;
+                    }
+                }
+            }
+            let r = standard.sensors[&topic]
+                .publish(array)
+                .map_err(|e| format!("{e:?}"));
+            results.push((topic, r));
+        }
+        if let Some(odometry) = messages.odometry {
+            if standard.odometry.is_none() {
+                match self.node.publisher(ODOM_TOPIC, control_loop_profile()) {
+                    Ok(p) => standard.odometry = Some(p),
+                    Err(e) => results.push((ODOM_TOPIC.into(), Err(e.to_string()))),
+                }
+            }
+            if let Some(p) = &standard.odometry {
+                let r = p.publish(odometry).map_err(|e| format!("{e:?}"));
+                results.push((ODOM_TOPIC.into(), r));
+            }
+        }
+        for (topic, r) in results {
+            self.check(r, &topic);
+        }
     }
 
     /// `/tf` of the state after a step (stamped like `/clock`), and the markers when due.

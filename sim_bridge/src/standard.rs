@@ -22,6 +22,24 @@ use crate::scene::WORLD_FRAME;
 /// Topic of the floating base's odometry.
 pub const ODOM_TOPIC: &str = "/odom";
 
+/// The topic commands arrive on with standard interfaces: a ros2_control forward command
+/// controller's, the action in actuator order.
+pub fn command_topic() -> String {
+    format!("/{}/commands", egtqc_tasks::robot_file::CONTROLLER)
+}
+
+/// Which interfaces the bridge speaks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Interfaces {
+    /// egtqc's own: `egtqc_msgs/Observation` out, commands on `/egtqc/commands` (and the
+    /// standard `/joint_states`, `/tf`, `/clock` beside them).
+    #[default]
+    Egtqc,
+    /// Only standard ones, as a ros2_control robot: `/joint_states`, `/tf`,
+    /// `/sensors/<name>`, `/odom`, `/clock`, commands on `/effort_controller/commands`.
+    Standard,
+}
+
 /// One step's standard messages (see the module docs).
 #[derive(Debug, Clone, PartialEq)]
 pub struct StandardMessages {

@@ -1,0 +1,346 @@
+//! A robot described by a robot file (standard interfaces) as the serving core sees it,
+//! without I/O: every message of the robot's pacing topic (its `/joint_states`, which a
+//! ros2_control robot publishes once per control cycle) closes one control step, whose input
+//! [`RobotInput::observe`] assembles into the same `egtqc_msgs/Observation` that sim_bridge
+//! publishes on the custom path. From there on nothing differs: the serving core decides,
+//! limits and guards the command, and [`RobotInput::commands`] turns it into the messages of
+//! the robot's controllers.
+//!
+//! Episodes follow the task's time limit: a robot that runs the task resets after
+//! `max_episode_steps` commands (sim_bridge does), so the step after the last one opens the
+//! next episode. What the robot file cannot give yet is a reward for tasks without a goal
+//! rule: their steps carry reward 0, so online learning is locked off for them (the node says
+//! so at start); a goal task's reward is its goal rule's, as in the node's hindsight replay.
+
+use std::time::{Duration, Instant};
+
+use egtqc_core::env::{GoalReward, TaskInterface};
+use egtqc_msgs::{Float64MultiArray, Header, Observation, Time};
+use egtqc_robot::{commands, Addressed, Assembler, RobotError, RobotFile};
+
+/// The pacing topic and its step bookkeeping; see the module docs.
+#[derive(Debug)]
+pub struct RobotInput {
+    assembler: Assembler,
+    interface: TaskInterface,
+    trigger: String,
+    episode: u32,
+    /// The step the next observation has (0: the first of an episode).
+    step: u32,
+    /// The command sent after the previous observation (empty before the episode's first).
+    applied: Vec<f64>,
+    /// A pacing message whose step waits for the other topics: its stamp, and when it came.
+    pending: Option<(Time, Instant)>,
+    /// Steps assembled at the deadline, before every stamped source had caught up.
+    pub late_steps: u64,
+    /// Pacing messages overtaken by the next before their step could be assembled.
+    pub skipped_steps: u64,
+}
+
+impl RobotInput {
+    /// The robot of `file` serving a policy of `interface`.
+    ///
+    /// # Errors
+    /// [`RobotError`]: terms or outputs that do not add up to the policy's sizes, or a file
+    /// without a `joint_*` term (its JointState topic paces the steps).
+    pub fn new(file: RobotFile, interface: &TaskInterface) -> Result<Self, RobotError> {
+        let trigger = file
+            .terms()
+            .find_map(|t| match &t.source {
+                egtqc_robot::file::Source::Joints { topic, .. } => Some(topic.clone()),
+                _ => None,
+            })
+            .ok_or_else(|| RobotError::Missing {
+                key: "robot.observation".into(),
+                hint: ": a joint_position/velocity/effort term, whose JointState topic paces \
+                       the control steps"
+                    .into(),
+            })?;
+        let goal = interface.goal_dim().unwrap_or(0);
+        let assembler = Assembler::new(
+            file,
+            interface.obs_dim,
+            goal,
+            interface.action_low.len(),
+            interface.control_timestep,
+        )?;
+        Ok(Self {
+            assembler,
+            interface: interface.clone(),
+            trigger,
+            episode: 0,
+            step: 0,
+            applied: Vec::new(),
+            pending: None,
+            late_steps: 0,
+            skipped_steps: 0,
+        })
+    }
+
+    /// The topic whose messages close a control step.
+    pub fn trigger(&self) -> &str {
+        &self.trigger
+    }
+
+    /// Where the robot's messages go between steps.
+    pub fn assembler_mut(&mut self) -> &mut Assembler {
+        &mut self.assembler
+    }
+
+    /// The robot file.
+    pub fn file(&self) -> &RobotFile {
+        self.assembler.file()
+    }
+
+    /// Whether the task has a reward the node can compute (a goal rule).
+    pub fn has_reward(&self) -> bool {
+        self.interface.goal.is_some()
+    }
+
+    /// A message of the pacing topic, stamped `stamp`, arrived at `now` (after it was given
+    /// to the assembler): its step is assembled by [`RobotInput::poll`] once the other
+    /// topics have caught up with it.
+    pub fn paced(&mut self, stamp: Time, now: Instant) {
+        if self.pending.replace((stamp, now)).is_some() {
+            self.skipped_steps += 1;
+        }
+    }
+
+    /// The observation of the pending step, once every stamped source has caught up with its
+    /// pacing message, or one control period after it came (then counted as late); `None`
+    /// while it waits or when no step is pending.
+    pub fn poll(&mut self, now: Instant) -> Option<Result<Observation, RobotError>> {
+        let (stamp, since) = self.pending?;
+        let caught_up = self.assembler.caught_up(stamp);
+        let deadline = Duration::from_secs_f64(self.interface.control_timestep);
+        if !caught_up && now.saturating_duration_since(since) < deadline {
+            return None;
+        }
+        self.late_steps += u64::from(!caught_up);
+        self.pending = None;
+        Some(self.observe(stamp))
+    }
+
+    /// The observation of the control step that the pacing message just closed, at `now`.
+    ///
+    /// # Errors
+    /// [`RobotError::NotReady`]/[`RobotError::Stale`] naming the term; the step is not
+    /// counted then (no command is owed for it).
+    pub fn observe(&mut self, now: Time) -> Result<Observation, RobotError> {
+        if self.step as usize >= self.interface.max_episode_steps {
+            self.episode = self.episode.wrapping_add(1);
+            self.step = 0;
+            self.applied.clear();
+            self.assembler.reset();
+        }
+        let inputs = self.assembler.assemble(now)?;
+        let reward = match (&self.interface.goal, self.step) {
+            (Some(rule), s) if s > 0 => {
+                rule.compute_reward(&inputs.achieved_goal, &inputs.desired_goal)
+            }
+            _ => 0.0,
+        };
+        let msg = Observation {
+            header: Header::new(now, ""),
+            observation: inputs.observation,
+            achieved_goal: inputs.achieved_goal,
+            desired_goal: inputs.desired_goal,
+            applied_action: std::mem::take(&mut self.applied),
+            reward,
+            terminated: false,
+            truncated: false,
+            episode: self.episode,
+            step: self.step,
+        };
+        self.step += 1;
+        Ok(msg)
+    }
+
+    /// The controllers' messages for a command in the task's units (what the serving core
+    /// sent), remembered as the next observation's applied action and the action history.
+    ///
+    /// # Errors
+    /// [`RobotError::Action`] for a command of the wrong length or not finite.
+    pub fn commands(
+        &mut self,
+        command: &Float64MultiArray,
+        stamp: Time,
+    ) -> Result<Vec<Addressed>, RobotError> {
+        let out = commands(
+            self.assembler.file(),
+            &command.data,
+            stamp,
+            self.interface.control_timestep,
+        )?;
+        self.assembler.sent(&command.data)?;
+        self.applied = command.data.clone();
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use egtqc_launch::ParamValue;
+    use egtqc_msgs::JointState;
+    use egtqc_robot::Command;
+    use std::collections::BTreeMap;
+
+    fn interface(max_episode_steps: usize) -> TaskInterface {
+        TaskInterface {
+            name: "test".into(),
+            obs_dim: 3,
+            action_low: vec![-1.0],
+            action_high: vec![1.0],
+            max_episode_steps,
+            control_timestep: 0.02,
+            goal: None,
+        }
+    }
+
+    fn file() -> RobotFile {
+        let s = |v: &str| ParamValue::String(v.into());
+        let list = |v: &[&str]| ParamValue::StringArray(v.iter().map(|x| x.to_string()).collect());
+        let params: BTreeMap<String, ParamValue> = [
+            ("robot.observation", list(&["q", "last"])),
+            ("robot.q.type", s("joint_position")),
+            ("robot.q.joints", list(&["a", "b"])),
+            ("robot.last.type", s("action_history")),
+            ("robot.last.length", ParamValue::Integer(1)),
+            ("robot.outputs", list(&["motor"])),
+            ("robot.motor.type", s("forward_command")),
+            ("robot.motor.controller", s("c")),
+            ("robot.motor.joints", list(&["a"])),
+            ("robot.motor.scale", ParamValue::Double(10.0)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        RobotFile::from_params(&params).unwrap()
+    }
+
+    fn joints(x: f64) -> JointState {
+        JointState {
+            name: vec!["b".into(), "a".into()],
+            position: vec![x, -x],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn steps_pair_with_commands_and_episodes_follow_the_time_limit() {
+        let mut robot = RobotInput::new(file(), &interface(2)).unwrap();
+        assert_eq!(robot.trigger(), "/joint_states");
+        robot
+            .assembler_mut()
+            .on_joint_state("/joint_states", joints(0.5));
+        let first = robot.observe(Time::default()).unwrap();
+        assert_eq!((first.episode, first.step), (0, 0));
+        assert_eq!(first.observation, [-0.5, 0.5, 0.0]);
+        assert!(first.applied_action.is_empty());
+        let out = robot
+            .commands(&Float64MultiArray::from_vec(vec![0.25]), Time::default())
+            .unwrap();
+        let Command::Forward(msg) = &out[0].command else {
+            panic!("{out:?}")
+        };
+        assert_eq!(
+            (out[0].topic.as_str(), msg.data.as_slice()),
+            ("/c/commands", &[2.5][..])
+        );
+        let second = robot.observe(Time::default()).unwrap();
+        assert_eq!(
+            (second.step, second.applied_action.as_slice()),
+            (1, &[0.25][..])
+        );
+        assert_eq!(second.observation[2], 0.25, "the action history term");
+        let third = robot.observe(Time::default()).unwrap();
+        assert_eq!(
+            (third.episode, third.step),
+            (1, 0),
+            "after max_episode_steps"
+        );
+        assert_eq!(third.observation[2], 0.0, "a new episode has no history");
+    }
+
+    #[test]
+    fn a_file_without_joint_terms_or_of_the_wrong_size_is_refused() {
+        assert!(matches!(
+            RobotInput::new(
+                file(),
+                &TaskInterface {
+                    obs_dim: 4,
+                    ..interface(5)
+                }
+            ),
+            Err(RobotError::Size { .. })
+        ));
+        let s = |v: &str| ParamValue::String(v.into());
+        let params: BTreeMap<String, ParamValue> = [
+            (
+                "robot.observation",
+                ParamValue::StringArray(vec!["up".into()]),
+            ),
+            ("robot.up.type", s("imu_gravity")),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let no_joints = RobotFile::from_params(&params).unwrap();
+        let err = RobotInput::new(no_joints, &interface(5)).unwrap_err();
+        assert!(err.to_string().contains("paces the control steps"), "{err}");
+    }
+
+    #[test]
+    fn a_paced_step_waits_for_the_other_topics_until_its_deadline() {
+        let s = |v: &str| ParamValue::String(v.into());
+        let list = |v: &[&str]| ParamValue::StringArray(v.iter().map(|x| x.to_string()).collect());
+        let params: BTreeMap<String, ParamValue> = [
+            ("robot.observation", list(&["q", "torso"])),
+            ("robot.q.type", s("joint_position")),
+            ("robot.q.joints", list(&["a", "b"])),
+            ("robot.torso.type", s("tf_position")),
+            ("robot.torso.frame", s("torso")),
+            ("robot.torso.indices", ParamValue::IntegerArray(vec![2])),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let mut robot =
+            RobotInput::new(RobotFile::from_params(&params).unwrap(), &interface(10)).unwrap();
+        let t0 = Instant::now();
+        let stamp = Time { sec: 1, nanosec: 0 };
+        let mut js = joints(0.5);
+        js.header.stamp = stamp;
+        robot.assembler_mut().on_joint_state("/joint_states", js);
+        robot.paced(stamp, t0);
+        assert!(robot.poll(t0).is_none(), "no tf of this step yet");
+        let tf = |z: f64| egtqc_msgs::scene::TFMessage {
+            transforms: vec![egtqc_msgs::scene::TransformStamped {
+                header: Header::new(stamp, "world"),
+                child_frame_id: "torso".into(),
+                transform: egtqc_msgs::scene::Transform {
+                    translation: egtqc_msgs::scene::Vector3::new(0.0, 0.0, z),
+                    ..Default::default()
+                },
+            }],
+        };
+        robot.assembler_mut().on_tf(&tf(1.25), false);
+        let obs = robot.poll(t0).unwrap().unwrap();
+        assert_eq!(obs.observation, [-0.5, 0.5, 1.25]);
+        assert_eq!(robot.late_steps, 0);
+        // The next step's tf never comes: assembled at the deadline (one 20 ms period) from
+        // what there is, and counted.
+        let mut js = joints(0.5);
+        js.header.stamp = Time {
+            sec: 1,
+            nanosec: 20_000_000,
+        };
+        let next = js.header.stamp;
+        robot.assembler_mut().on_joint_state("/joint_states", js);
+        robot.paced(next, t0);
+        assert!(robot.poll(t0 + Duration::from_millis(5)).is_none());
+        assert!(robot.poll(t0 + Duration::from_millis(25)).is_some());
+        assert_eq!(robot.late_steps, 1);
+    }
+}
