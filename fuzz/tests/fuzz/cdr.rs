@@ -449,3 +449,63 @@ fn scene_messages() {
     typed(&markers);
     dynamic(&markers);
 }
+
+/// What a robot that speaks only standard interfaces sends the policy node (robot files),
+/// and what the node sends its controllers.
+#[test]
+fn robot_messages() {
+    use egtqc_msgs::robot::*;
+    use egtqc_msgs::scene::{Duration, Point, Quaternion, Vector3};
+    let mut imu = Imu {
+        header: header(3),
+        orientation: Quaternion::default(),
+        angular_velocity: Vector3::new(0.1, -0.2, 0.3),
+        linear_acceleration: Vector3::new(0.0, 0.0, 9.81),
+        ..Default::default()
+    };
+    imu.orientation_covariance[0] = -1.0;
+    typed(&[imu.clone()]);
+    dynamic(&[imu]);
+    let mut odom = Odometry {
+        header: header(4),
+        child_frame_id: "base_link".into(),
+        ..Default::default()
+    };
+    odom.pose.covariance[35] = 0.5;
+    odom.twist.twist.linear.x = 1.5;
+    typed(&[odom.clone()]);
+    dynamic(&[odom]);
+    let point = PointStamped {
+        header: header(5),
+        point: Point {
+            x: 1.0,
+            y: 2.0,
+            z: 3.0,
+        },
+    };
+    typed(&[point.clone()]);
+    dynamic(&[point]);
+    let twist = TwistStamped {
+        header: header(6),
+        twist: Twist {
+            linear: Vector3::new(0.05, 0.0, -0.05),
+            angular: Vector3::default(),
+        },
+    };
+    typed(&[twist.clone()]);
+    dynamic(&[twist]);
+    let trajectory = JointTrajectory {
+        header: header(7),
+        joint_names: vec!["shoulder".into(), "elbow".into()],
+        points: vec![JointTrajectoryPoint {
+            positions: vec![0.1, 0.2],
+            time_from_start: Duration {
+                sec: 0,
+                nanosec: 25_000_000,
+            },
+            ..Default::default()
+        }],
+    };
+    typed(&[trajectory.clone()]);
+    dynamic(&[trajectory]);
+}

@@ -2,7 +2,7 @@
 //! `egtqc_fuzz` crate docs for the engine): CDR of every message and service half the nodes
 //! and the bag tools decode, typed and schema-driven; MCAP records, chunks and whole bags
 //! (indexed and recovered); rosbag2 metadata.yaml; checkpoints (meta.json and both
-//! safetensors files); TOML run files; launch YAML, `--ros-args` and params files; the
+//! safetensors files); TOML run files; launch YAML, `--ros-args` and params files; robot files; the
 //! init-state and action files of `egtqc env rollout`.
 //!
 //! Each target runs `EGTQC_FUZZ_CASES` cases (default 10 000) and fails on a panic, or on a
@@ -17,6 +17,7 @@ mod cdr;
 mod checkpoint;
 mod env;
 mod launch;
+mod robot;
 mod run_config;
 
 /// A scratch folder on tmpfs when there is one: the file-based targets write every case.
