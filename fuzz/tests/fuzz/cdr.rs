@@ -464,8 +464,9 @@ fn robot_messages() {
         ..Default::default()
     };
     imu.orientation_covariance[0] = -1.0;
-    typed(&[imu.clone()]);
-    dynamic(&[imu]);
+    let imu = [imu];
+    typed(&imu);
+    dynamic(&imu);
     let mut odom = Odometry {
         header: header(4),
         child_frame_id: "base_link".into(),
@@ -473,8 +474,9 @@ fn robot_messages() {
     };
     odom.pose.covariance[35] = 0.5;
     odom.twist.twist.linear.x = 1.5;
-    typed(&[odom.clone()]);
-    dynamic(&[odom]);
+    let odom = [odom];
+    typed(&odom);
+    dynamic(&odom);
     let point = PointStamped {
         header: header(5),
         point: Point {
@@ -483,8 +485,9 @@ fn robot_messages() {
             z: 3.0,
         },
     };
-    typed(&[point.clone()]);
-    dynamic(&[point]);
+    let point = [point];
+    typed(&point);
+    dynamic(&point);
     let twist = TwistStamped {
         header: header(6),
         twist: Twist {
@@ -492,8 +495,9 @@ fn robot_messages() {
             angular: Vector3::default(),
         },
     };
-    typed(&[twist.clone()]);
-    dynamic(&[twist]);
+    let twist = [twist];
+    typed(&twist);
+    dynamic(&twist);
     let trajectory = JointTrajectory {
         header: header(7),
         joint_names: vec!["shoulder".into(), "elbow".into()],
@@ -506,6 +510,7 @@ fn robot_messages() {
             ..Default::default()
         }],
     };
-    typed(&[trajectory.clone()]);
-    dynamic(&[trajectory]);
+    let trajectory = [trajectory];
+    typed(&trajectory);
+    dynamic(&trajectory);
 }
