@@ -94,6 +94,27 @@ fn save_then_load_gives_back_the_same_state() {
     assert_eq!(ckpt.meta.updates, 5);
 }
 
+/// The online learner's record goes into the sidecar and back; a save without one (the
+/// trainer's) writes no `online` key, so its sidecar is what it was before the key existed.
+#[test]
+fn the_online_record_round_trips_and_is_absent_otherwise() {
+    use egtqc_core::checkpoint::OnlineProgress;
+    let (dir, config, learner, _) = saved("online");
+    let meta = checkpoint::load_meta(&dir).unwrap();
+    assert_eq!(meta.online, None);
+    let text = std::fs::read_to_string(dir.join(checkpoint::META_FILE)).unwrap();
+    assert!(!text.contains("\"online\""), "{text}");
+    let online = OnlineProgress {
+        transitions: 120,
+        session_transitions: 20,
+        origin: meta.model_checksum.clone(),
+    };
+    let task = pendulum();
+    let save = Save::new(&dir, &config, &task, &learner).with_online(online.clone());
+    checkpoint::save(save).unwrap();
+    assert_eq!(checkpoint::load(&dir).unwrap().meta.online, Some(online));
+}
+
 #[test]
 fn tensor_names_follow_pytorch_modules() {
     let (dir, ..) = saved("names");

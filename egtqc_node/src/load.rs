@@ -1,10 +1,17 @@
 //! The checkpoint the node serves, with the task interface it was saved with: sizes, action
 //! bounds and, for goal tasks, the goal rule HER relabels with. The node needs nothing else of
 //! the task, so it runs without the simulator (and without linking MuJoCo).
+//!
+//! With `resume` the node continues from its autosave instead ([`resume`]): a checkpoint the
+//! node itself saved, whose sidecar records the online session it belongs to
+//! ([`OnlineProgress`]). Only an autosave of a session that started from the very checkpoint
+//! the node is told to serve is taken; anything else (unreadable, of another task or
+//! interface, of another checkpoint's session, a checkpoint that is no autosave) is refused
+//! with a [`ResumeError`] that says which, and the node starts from its checkpoint.
 
 use std::path::{Path, PathBuf};
 
-use egtqc_core::checkpoint::{self, Checkpoint, CheckpointError};
+use egtqc_core::checkpoint::{self, Checkpoint, CheckpointError, OnlineProgress};
 use egtqc_core::env::{EnvSpec, TaskInterface};
 use thiserror::Error;
 
@@ -39,12 +46,85 @@ pub enum LoadError {
     },
 }
 
+/// Why an autosave is not resumed from (the node then starts from its checkpoint).
+#[derive(Debug, Error)]
+pub enum ResumeError {
+    /// The checkpoint the autosave would be checked against cannot be read.
+    #[error("the checkpoint to check the autosave against cannot be read")]
+    Served(#[source] Box<LoadError>),
+    /// The autosave does not load: missing or damaged files, checksums that disagree.
+    #[error("autosave {dir} is unreadable or damaged")]
+    Unreadable {
+        /// The autosave folder.
+        dir: PathBuf,
+        /// What the loader said.
+        #[source]
+        source: Box<LoadError>,
+    },
+    /// A checkpoint without an online record: saved by the trainer or by an older node, so
+    /// which session it belongs to and how far it got is unknown.
+    #[error(
+        "{dir} is a checkpoint but no autosave (its meta.json has no `online` record of the \
+         session that saved it)"
+    )]
+    NotAnAutosave {
+        /// The folder.
+        dir: PathBuf,
+    },
+    /// The autosave is of another task than the checkpoint.
+    #[error("autosave {dir} is of task {autosave}, the checkpoint of task {checkpoint}")]
+    OtherTask {
+        /// The autosave folder.
+        dir: PathBuf,
+        /// The autosave's task.
+        autosave: String,
+        /// The checkpoint's task.
+        checkpoint: String,
+    },
+    /// Same task name, another interface (sizes, action bounds, control period, goal rule).
+    #[error(
+        "autosave {dir} has another interface of task {task} than the checkpoint (sizes, \
+         action bounds, control period or goal rule differ)"
+    )]
+    OtherInterface {
+        /// The autosave folder.
+        dir: PathBuf,
+        /// The task both name.
+        task: String,
+    },
+    /// The autosave's session started from another checkpoint.
+    #[error(
+        "autosave {dir} continues a session that started from another checkpoint (model \
+         checksum {origin}, the checkpoint's is {checkpoint})"
+    )]
+    OtherCheckpoint {
+        /// The autosave folder.
+        dir: PathBuf,
+        /// The model checksum of the checkpoint its session started from.
+        origin: String,
+        /// The checkpoint's model checksum.
+        checkpoint: String,
+    },
+}
+
 /// A checkpoint ready to serve.
 pub struct Loaded {
     /// Networks, configuration and (if saved) experience.
     pub checkpoint: Checkpoint,
     /// What the node knows of the task.
     pub interface: TaskInterface,
+    /// The online session it continues, when it is an autosave taken by [`resume`] (`None`:
+    /// a checkpoint served afresh, whose online record, if any, is not continued).
+    pub resumed: Option<Resumed>,
+}
+
+/// An autosave [`resume`] took.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Resumed {
+    /// Its folder.
+    pub dir: PathBuf,
+    /// The session it records.
+    pub online: OnlineProgress,
 }
 
 impl Loaded {
@@ -108,6 +188,90 @@ pub fn load(dir: &Path, expected_task: Option<&str>) -> Result<Loaded, LoadError
     Ok(Loaded {
         checkpoint,
         interface,
+        resumed: None,
+    })
+}
+
+/// Loads the autosave in `autosave` if it holds one of the online session that started
+/// from `served` (checked against `expected_task` too); `Ok(None)` when there is none yet.
+/// Only the served checkpoint's sidecar is read, so nothing is loaded twice.
+///
+/// # Errors
+/// [`ResumeError`]: an unreadable served checkpoint or autosave, a checkpoint without an
+/// online record, one of another task, interface or session.
+pub fn resume(
+    autosave: &Path,
+    served: &Path,
+    expected_task: Option<&str>,
+) -> Result<Option<Loaded>, ResumeError> {
+    if !exists(autosave) {
+        return Ok(None);
+    }
+    let served_meta = checkpoint::load_meta(served).map_err(|source| {
+        ResumeError::Served(Box::new(LoadError::Checkpoint {
+            dir: served.to_path_buf(),
+            source,
+        }))
+    })?;
+    let served_task = served_meta
+        .task_interface()
+        .ok_or_else(|| {
+            ResumeError::Served(Box::new(LoadError::NoTaskInterface {
+                dir: served.to_path_buf(),
+            }))
+        })?
+        .clone();
+    let dir = autosave.to_path_buf();
+    let mut loaded = load(autosave, expected_task).map_err(|source| ResumeError::Unreadable {
+        dir: dir.clone(),
+        source: Box::new(source),
+    })?;
+    let Some(online) = loaded.checkpoint.meta.online.clone() else {
+        return Err(ResumeError::NotAnAutosave { dir });
+    };
+    if loaded.interface.name != served_task.name {
+        return Err(ResumeError::OtherTask {
+            dir,
+            autosave: loaded.interface.name.clone(),
+            checkpoint: served_task.name,
+        });
+    }
+    if loaded.interface != served_task {
+        return Err(ResumeError::OtherInterface {
+            dir,
+            task: served_task.name,
+        });
+    }
+    if online.origin != served_meta.model_checksum {
+        return Err(ResumeError::OtherCheckpoint {
+            dir,
+            origin: online.origin,
+            checkpoint: served_meta.model_checksum,
+        });
+    }
+    loaded.resumed = Some(Resumed { dir, online });
+    Ok(Some(loaded))
+}
+
+/// Whether the checkpoint folder `dir` is there to read: the folder itself, or the previous
+/// checkpoint an interrupted save set aside as `<name>.old-<pid>` (which the loader reads).
+fn exists(dir: &Path) -> bool {
+    if dir.exists() {
+        return true;
+    }
+    let (Some(parent), Some(name)) = (dir.parent(), dir.file_name()) else {
+        return false;
+    };
+    let parent = if parent.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        parent
+    };
+    let prefix = format!("{}.old-", name.to_string_lossy());
+    std::fs::read_dir(parent).is_ok_and(|entries| {
+        entries
+            .flatten()
+            .any(|e| e.file_name().to_string_lossy().starts_with(&prefix))
     })
 }
 
@@ -180,6 +344,99 @@ mod tests {
             matches!(&err, LoadError::TaskMismatch { found, .. } if found == "hopper-hop"),
             "{err}"
         );
+    }
+
+    /// An autosave of `task` in `dir` (a learner like [`saved`]'s), recording a session
+    /// started from the checkpoint whose model checksum is `origin` (`None`: no record).
+    fn autosaved(dir: &Path, task: &TaskInterface, origin: Option<&str>) {
+        let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        config.learner.actor_hidden = vec![8];
+        config.learner.critic_hidden = vec![8];
+        let mut rng = Rng::seed_from_u64(1);
+        let learner = Learner::new(config.learner.clone(), 3, 1, &mut rng).unwrap();
+        let mut save = Save::new(dir, &config, task, &learner);
+        if let Some(origin) = origin {
+            save = save.with_online(OnlineProgress {
+                transitions: 30,
+                session_transitions: 10,
+                origin: origin.into(),
+            });
+        }
+        checkpoint::save(save).unwrap();
+    }
+
+    /// What `resume` takes and what it refuses, each refusal by its own error.
+    #[test]
+    fn resume_takes_only_an_autosave_of_this_checkpoints_session() {
+        let tmp = tempfile::tempdir().unwrap();
+        let served = tmp.path().join("checkpoint");
+        saved(&served);
+        let origin = checkpoint::load_meta(&served).unwrap().model_checksum;
+        let auto = tmp.path().join("checkpoint-autosave");
+        assert!(resume(&auto, &served, None).unwrap().is_none(), "none yet");
+
+        let pendulum = TaskInterface::of(&Pendulum::new());
+        autosaved(&auto, &pendulum, Some(&origin));
+        let loaded = resume(&auto, &served, Some("pendulum")).unwrap().unwrap();
+        let resumed = loaded.resumed.expect("an autosave");
+        assert_eq!(
+            (resumed.dir, resumed.online.transitions),
+            (auto.clone(), 30)
+        );
+        assert_eq!(resumed.online.session_transitions, 10);
+
+        let refusal = |task: &TaskInterface, origin: Option<&str>| {
+            autosaved(&auto, task, origin);
+            resume(&auto, &served, None).err().expect("refused")
+        };
+        let e = refusal(&pendulum, None);
+        assert!(matches!(e, ResumeError::NotAnAutosave { .. }), "{e}");
+        let e = refusal(&pendulum, Some("0123456789abcdef"));
+        assert!(matches!(e, ResumeError::OtherCheckpoint { .. }), "{e}");
+        assert!(e.to_string().contains(&origin), "{e}");
+        let other = TaskInterface {
+            name: "test:other".into(),
+            ..pendulum.clone()
+        };
+        let e = refusal(&other, Some(&origin));
+        assert!(
+            matches!(&e, ResumeError::OtherTask { autosave, .. } if autosave == "test:other"),
+            "{e}"
+        );
+        let weaker = TaskInterface {
+            action_low: vec![-1.0],
+            action_high: vec![1.0],
+            ..pendulum.clone()
+        };
+        let e = refusal(&weaker, Some(&origin));
+        assert!(matches!(e, ResumeError::OtherInterface { .. }), "{e}");
+
+        // Damaged: a flipped byte in the model.
+        autosaved(&auto, &pendulum, Some(&origin));
+        let model = auto.join(checkpoint::MODEL_FILE);
+        let mut bytes = std::fs::read(&model).unwrap();
+        let at = bytes.len() - 3;
+        bytes[at] ^= 0x40;
+        std::fs::write(&model, bytes).unwrap();
+        let e = resume(&auto, &served, None).err().unwrap();
+        let ResumeError::Unreadable { source, .. } = &e else {
+            panic!("{e}")
+        };
+        assert!(
+            matches!(
+                source.as_ref(),
+                LoadError::Checkpoint {
+                    source: CheckpointError::Checksum { .. },
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        // The checkpoint it would be checked against is missing.
+        let e = resume(&auto, &tmp.path().join("missing"), None)
+            .err()
+            .unwrap();
+        assert!(matches!(e, ResumeError::Served(_)), "{e}");
     }
 
     #[test]

@@ -1,10 +1,14 @@
 //! The policy node's lifecycle ([`Session`], the machine's callbacks): what `configure`,
 //! `activate`, `deactivate`, `cleanup`, `shutdown` and error processing do.
 //!
-//! - `configure` loads and checks the checkpoint named by the `checkpoint` parameter,
-//!   starts the learner (paused) and the serving core (inactive); a checkpoint that does not
-//!   load is an error: logged, named in `/diagnostics`, and the node returns to
-//!   `unconfigured` through error processing, ready to be configured again;
+//! - `configure` loads and checks the checkpoint named by the `checkpoint` parameter (with
+//!   `resume`, the autosave of its online session when there is a valid one: see
+//!   [`crate::load::resume`]; a refused autosave is logged, set aside as
+//!   `<autosave>.refused-<unix seconds>` so the autosaves that follow do not overwrite it, and
+//!   the checkpoint is loaded), starts the learner (paused, autosaving as the `autosave_*`
+//!   parameters say) and the serving core (inactive); a checkpoint that does not load is an
+//!   error: logged, named in `/diagnostics`, and the node returns to `unconfigured` through
+//!   error processing, ready to be configured again;
 //! - `activate` starts commanding and learning; `deactivate` sends one zero command, stops
 //!   commanding and pauses learning;
 //! - `cleanup` (and `shutdown`) end the session as an exit does (the online checkpoint is
@@ -22,8 +26,8 @@ use egtqc_core::memory::Memory;
 use egtqc_ros::lifecycle::{Callbacks, LifecycleReport, Outcome, State};
 use ros2_client::ParameterValue;
 
-use crate::load::{load, LoadError, Loaded};
-use crate::online::{OnlineLearner, OnlineOptions};
+use crate::load::{load, resume, LoadError, Loaded, ResumeError};
+use crate::online::{AutosavePlan, Control, Lineage, OnlineLearner, OnlineOptions};
 use crate::params::{PolicyParams, CHECKPOINT_LOCKED};
 use crate::policy::{Policy, Snapshot};
 use crate::serving::{Serving, ServingConfig};
@@ -136,15 +140,35 @@ impl Session {
         self.params.use_sim_time
     }
 
-    /// Loads the checkpoint the parameters name, checked against `--task`.
+    /// Loads the checkpoint the parameters name, checked against `--task`; with `resume`,
+    /// the autosave of its online session instead when there is a valid one (a refused one
+    /// is logged and set aside, see the module docs). Logs which it loaded, with its counts.
     ///
     /// # Errors
-    /// [`ConfigureError::NoCheckpoint`] or the loader's error.
+    /// [`ConfigureError::NoCheckpoint`] or the loader's error (of the checkpoint: an autosave
+    /// that does not load is refused, not an error).
     pub fn load(params: &PolicyParams, task: Option<&str>) -> Result<Loaded, ConfigureError> {
         if params.checkpoint.is_empty() {
             return Err(ConfigureError::NoCheckpoint);
         }
-        Ok(load(Path::new(&params.checkpoint), task)?)
+        let checkpoint = Path::new(&params.checkpoint);
+        if params.resume {
+            let autosave = params.autosave_folder(checkpoint);
+            match resume(&autosave, checkpoint, task) {
+                Ok(Some(loaded)) => {
+                    log_loaded("resuming from the autosave", &autosave, &loaded);
+                    return Ok(loaded);
+                }
+                Ok(None) => tracing::info!(
+                    "resume: no autosave in {} yet; starting from the checkpoint",
+                    autosave.display()
+                ),
+                Err(e) => refuse(&autosave, &e),
+            }
+        }
+        let loaded = load(checkpoint, task)?;
+        log_loaded("starting from the checkpoint", checkpoint, &loaded);
+        Ok(loaded)
     }
 
     /// The loaded session, between `configure` and `cleanup`.
@@ -179,10 +203,15 @@ impl Session {
     pub fn set_parameter(&mut self, name: &str, value: &ParameterValue) -> Result<(), String> {
         use egtqc_ros::params::TypedParams;
         self.params.set(name, value)?;
-        match &mut self.live {
-            Some(live) => live.serving.set_parameter(name, value),
-            None => Ok(()),
+        let Some(live) = &mut self.live else {
+            return Ok(());
+        };
+        live.serving.set_parameter(name, value)?;
+        if name.starts_with("autosave_") {
+            let plan = autosave_plan(&self.params, live.serving.checkpoint());
+            live.learner.control(Control::Autosave(plan));
         }
+        Ok(())
     }
 
     /// The summary of the run: the live session is ended first (saving as on exit).
@@ -336,6 +365,7 @@ fn start(
     let Loaded {
         checkpoint: mut ckpt,
         interface,
+        resumed,
     } = loaded;
     let (spec, goal_dim) = (interface.spec(), interface.goal_dim().unwrap_or(0));
     if goal_dim > 0 && params.recent_mix().is_some() {
@@ -366,7 +396,21 @@ fn start(
         "online learning starts with {} stored transitions",
         memory.len()
     );
+    // A fresh start begins a session of its own, even from a checkpoint a node saved.
+    let lineage = match resumed {
+        Some(r) => Lineage {
+            origin: r.online.origin,
+            transitions: r.online.transitions,
+        },
+        None => Lineage {
+            origin: ckpt.meta.model_checksum.clone(),
+            transitions: 0,
+        },
+    };
+    let autosave = autosave_plan(&params, &checkpoint);
     let online = OnlineOptions {
+        autosave,
+        lineage,
         initial_version: 1,
         // Paused until `activate`.
         learning: false,
@@ -393,6 +437,98 @@ fn start(
         seed: opts.seed,
     };
     Ok((Serving::new(serving, Instant::now()), learner))
+}
+
+/// The autosave plan the parameters give for the served `checkpoint`: off when it would
+/// write over the served checkpoint itself (a save replaces its folder whole).
+fn autosave_plan(params: &PolicyParams, checkpoint: &Path) -> AutosavePlan {
+    let dir = params.autosave_folder(checkpoint);
+    let plan = AutosavePlan {
+        dir,
+        every_transitions: params.autosave_transitions,
+        every: params.autosave_period(),
+    };
+    if plan.is_on() && same_folder(&plan.dir, checkpoint) {
+        tracing::error!(
+            "autosave_dir {} is the served checkpoint: autosave is off (give another folder)",
+            plan.dir.display()
+        );
+        return AutosavePlan::off();
+    }
+    if plan.is_on() {
+        tracing::info!(
+            "autosave to {} every {}{}{}",
+            plan.dir.display(),
+            plan.every
+                .map_or(String::new(), |p| format!("{:.1} s", p.as_secs_f64())),
+            if plan.every.is_some() && plan.every_transitions > 0 {
+                " and every "
+            } else {
+                ""
+            },
+            match plan.every_transitions {
+                0 => String::new(),
+                n => format!("{n} transitions"),
+            }
+        );
+    }
+    plan
+}
+
+/// Whether `a` and `b` name the same folder (as they are, or once resolved when both exist).
+fn same_folder(a: &Path, b: &Path) -> bool {
+    a == b
+        || matches!(
+            (a.canonicalize(), b.canonicalize()),
+            (Ok(a), Ok(b)) if a == b
+        )
+}
+
+/// Logs what `configure` starts from: `what` in `dir`, with its counts.
+fn log_loaded(what: &str, dir: &Path, loaded: &Loaded) {
+    let meta = &loaded.checkpoint.meta;
+    let buffer = meta.her.as_ref().map_or(meta.replay_len, |h| h.n_complete);
+    match &loaded.resumed {
+        Some(r) => tracing::info!(
+            "{what} {}: {} updates, {buffer} transitions in the buffer, {} transitions stored \
+             in the online session ({} by the process that saved it)",
+            dir.display(),
+            meta.updates,
+            r.online.transitions,
+            r.online.session_transitions
+        ),
+        None => tracing::info!(
+            "{what} {}: {} updates, {buffer} transitions in the buffer",
+            dir.display(),
+            meta.updates
+        ),
+    }
+}
+
+/// Logs why the autosave in `dir` is not resumed from, and sets it aside (unless the fault
+/// is the served checkpoint's), so the autosaves of this session do not replace it.
+fn refuse(dir: &Path, e: &ResumeError) {
+    tracing::error!(
+        "resume: refusing the autosave: {}; starting from the checkpoint",
+        egtqc_ros::with_causes(e)
+    );
+    if matches!(e, ResumeError::Served(_)) || !dir.exists() {
+        return;
+    }
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let name = dir
+        .file_name()
+        .map_or_else(|| "autosave".into(), |n| n.to_string_lossy().into_owned());
+    let aside = dir.with_file_name(format!("{name}.refused-{secs}"));
+    match std::fs::rename(dir, &aside) {
+        Ok(()) => tracing::warn!("the refused autosave is kept as {}", aside.display()),
+        Err(e) => tracing::warn!(
+            "could not set the refused autosave {} aside ({e}): the next autosave replaces it",
+            dir.display()
+        ),
+    }
 }
 
 /// The summary, after the save (see [`Serving::exit_save_dir`]); stops the learner.
@@ -534,6 +670,133 @@ mod tests {
             raw.act(eval.actor(), &input, true, &mut rng, &mut unnormalized);
             assert_ne!(unnormalized, unit, "{obs:?}");
         }
+        s.finish();
+    }
+
+    /// A session on `dir` that autosaves every 5 transitions beside it, resuming or not.
+    fn autosaving(dir: &Path, resume: bool) -> Session {
+        let mut s = session(dir);
+        s.params.autosave_transitions = 5;
+        s.params.autosave_seconds = 0.0;
+        s.params.resume = resume;
+        s
+    }
+
+    /// The session's learner stats once it is at rest.
+    fn settled(s: &mut Session) -> crate::online::LearnerStats {
+        let live = s.live_mut().unwrap();
+        live.learner
+            .settle()
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap()
+    }
+
+    /// Offers one 5-step episode of the goal task to the session's learner and returns the
+    /// learner's stats once it is at rest.
+    fn episode(s: &mut Session) -> crate::online::LearnerStats {
+        use crate::transitions::{Event, Transition};
+        let live = s.live_mut().unwrap();
+        for t in 0..5 {
+            let x = t as f32 * 0.1;
+            live.learner.offer(Event::Transition(Transition {
+                obs: vec![x, 1.0, -x],
+                action: vec![0.5, -0.5],
+                reward: -1.0,
+                next_obs: vec![x + 0.1, 1.0, -x],
+                terminated: false,
+                truncated: t == 4,
+                goals: Some([vec![x, 0.0], vec![1.0, 1.0], vec![x + 0.1, 0.0]]),
+            }));
+        }
+        settled(s)
+    }
+
+    /// `resume` configures from the autosave of this checkpoint's session and continues
+    /// its counts; a damaged autosave is refused and set aside, and the node starts from its
+    /// checkpoint (and autosaves afresh).
+    #[test]
+    fn resume_continues_from_the_autosave_and_a_damaged_one_is_refused() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("checkpoint");
+        normalized_checkpoint(&dir, false);
+        let auto = crate::params::default_autosave_dir(&dir);
+        let mut first = autosaving(&dir, false);
+        assert_eq!(first.on_configure(), Outcome::Success);
+        assert_eq!(episode(&mut first).autosave.autosaves, 1);
+        // What a SIGKILL leaves: the autosave (the summary's exit save is off anyway).
+        drop(first);
+        let saved = checkpoint::load_meta(&auto).unwrap();
+        assert_eq!(saved.online.as_ref().map(|o| o.transitions), Some(5));
+
+        let mut second = autosaving(&dir, true);
+        assert_eq!(second.on_configure(), Outcome::Success);
+        let s = settled(&mut second);
+        assert_eq!(
+            (s.updates, s.buffer_size),
+            (saved.updates, 5),
+            "the autosave's learner and buffer"
+        );
+        let s = episode(&mut second);
+        assert_eq!((s.buffer_size, s.transitions), (10, 5));
+        let again = checkpoint::load_meta(&auto).unwrap().online.unwrap();
+        assert_eq!((again.transitions, again.session_transitions), (10, 5));
+        second.finish();
+
+        let model = auto.join(checkpoint::MODEL_FILE);
+        let mut bytes = std::fs::read(&model).unwrap();
+        bytes[100] ^= 1;
+        std::fs::write(&model, bytes).unwrap();
+        let mut third = autosaving(&dir, true);
+        assert_eq!(third.on_configure(), Outcome::Success);
+        assert_eq!(
+            settled(&mut third).buffer_size,
+            0,
+            "the checkpoint's (empty) buffer"
+        );
+        let aside: Vec<_> = std::fs::read_dir(tmp.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with("checkpoint-autosave.refused-"))
+            .collect();
+        assert_eq!(aside.len(), 1, "set aside: {aside:?}");
+        assert!(!auto.exists());
+        let s = episode(&mut third);
+        assert_eq!(s.autosave.autosaves, 1);
+        let fresh = checkpoint::load_meta(&auto).unwrap().online.unwrap();
+        assert_eq!(fresh.transitions, 5, "a session of its own");
+        third.finish();
+    }
+
+    /// The autosave parameters are live: set while configured, they reach the learner.
+    #[test]
+    fn autosave_parameters_set_while_configured_reach_the_learner() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("checkpoint");
+        normalized_checkpoint(&dir, false);
+        let mut s = session(&dir);
+        s.params.autosave_seconds = 0.0;
+        assert_eq!(s.on_configure(), Outcome::Success);
+        assert_eq!(episode(&mut s).autosave.autosaves, 0, "off");
+        let auto = tmp.path().join("elsewhere");
+        let text = ParameterValue::String(auto.display().to_string());
+        s.set_parameter("autosave_dir", &text).unwrap();
+        s.set_parameter("autosave_transitions", &ParameterValue::Integer(5))
+            .unwrap();
+        // Counted from the start (no autosave yet): due at the 6th transition, inside the
+        // second episode, whose first step the autosave holds as the episode in progress.
+        let a = episode(&mut s).autosave;
+        assert_eq!((a.autosaves, a.last_autosave_transitions), (1, 6));
+        let her = checkpoint::load_meta(&auto).unwrap().her.unwrap();
+        assert_eq!((her.n_complete, her.cur_len), (5, 1));
+        // Over the served checkpoint: refused, autosave off, the checkpoint untouched.
+        let served = ParameterValue::String(dir.display().to_string());
+        s.set_parameter("autosave_dir", &served).unwrap();
+        let before = std::fs::read(dir.join(checkpoint::META_FILE)).unwrap();
+        assert_eq!(episode(&mut s).autosave.autosaves, 1);
+        assert_eq!(
+            std::fs::read(dir.join(checkpoint::META_FILE)).unwrap(),
+            before
+        );
         s.finish();
     }
 

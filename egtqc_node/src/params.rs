@@ -17,6 +17,11 @@ pub const MAX_UPDATES_PER_STEP: i64 = 64;
 pub const MAX_ROLLBACK_WINDOW: i64 = 10_000;
 /// Largest `recent_window` (transitions) accepted: the replay capacity of the shipped run files.
 pub const MAX_RECENT_WINDOW: i64 = 1_000_000;
+/// `autosave_seconds` by default: once a minute (see [`crate::online::autosave`] for what a
+/// save costs the learner; serving never waits on it).
+pub const DEFAULT_AUTOSAVE_SECONDS: f64 = 60.0;
+/// Longest `autosave_seconds` accepted: a week.
+pub const MAX_AUTOSAVE_SECONDS: f64 = 7.0 * 24.0 * 3600.0;
 /// Why `recent_fraction` cannot be set on a goal task.
 pub const RECENT_MIX_HER: &str =
     "recent_fraction must stay 0 on a goal task: hindsight replay samples whole episodes";
@@ -48,6 +53,15 @@ pub struct PolicyParams {
     pub save_directory: Option<PathBuf>,
     /// Save the online checkpoint on a clean shutdown (when the learner made updates).
     pub save_on_exit: bool,
+    /// The autosave's folder (`None`: [`default_autosave_dir`], beside the checkpoint); live.
+    pub autosave_dir: Option<PathBuf>,
+    /// Autosave every this many stored transitions; 0 is off; live.
+    pub autosave_transitions: u64,
+    /// Autosave every this many seconds (when something changed); 0 is off; live.
+    pub autosave_seconds: f64,
+    /// `configure` continues from the autosave when it holds one of this checkpoint's online
+    /// session, else from `checkpoint` (see [`crate::load::resume`]).
+    pub resume: bool,
     /// Roll back to the best policy served so far when the current one falls behind it
     /// (see [`crate::safety`]).
     pub rollback: bool,
@@ -90,6 +104,10 @@ impl Default for PolicyParams {
             action_high: Vec::new(),
             save_directory: None,
             save_on_exit: true,
+            autosave_dir: None,
+            autosave_transitions: 0,
+            autosave_seconds: DEFAULT_AUTOSAVE_SECONDS,
+            resume: false,
             rollback: false,
             rollback_fraction: 0.8,
             rollback_window: 10,
@@ -143,6 +161,25 @@ fn recent_window_range(value: &ParameterValue) -> Result<(), String> {
     }
 }
 
+fn autosave_transitions_range(value: &ParameterValue) -> Result<(), String> {
+    match value {
+        ParameterValue::Integer(i) if *i >= 0 => Ok(()),
+        other => Err(format!(
+            "must be a number of transitions ≥ 0 (0 turns it off), got {other:?}"
+        )),
+    }
+}
+
+fn autosave_seconds_range(value: &ParameterValue) -> Result<(), String> {
+    match params::as_f64(value) {
+        Ok(x) if (0.0..=MAX_AUTOSAVE_SECONDS).contains(&x) => Ok(()),
+        Ok(x) => Err(format!(
+            "must be a number of seconds in [0, {MAX_AUTOSAVE_SECONDS}] (0 turns it off), got {x}"
+        )),
+        Err(e) => Err(e),
+    }
+}
+
 fn rate_range(value: &ParameterValue) -> Result<(), String> {
     params::non_negative(value)
         .map_err(|e| format!("{e} (action units per control step; 0 turns the limit off)"))
@@ -183,6 +220,18 @@ impl PolicyParams {
             ),
             ParamSpec::new("save_directory", ParameterValue::String(String::new())),
             ParamSpec::new("save_on_exit", ParameterValue::Boolean(d.save_on_exit)),
+            ParamSpec::new("autosave_dir", ParameterValue::String(String::new())),
+            ParamSpec::new(
+                "autosave_transitions",
+                ParameterValue::Integer(d.autosave_transitions as i64),
+            )
+            .with_check(autosave_transitions_range),
+            ParamSpec::new(
+                "autosave_seconds",
+                ParameterValue::Double(d.autosave_seconds),
+            )
+            .with_check(autosave_seconds_range),
+            ParamSpec::new("resume", ParameterValue::Boolean(d.resume)),
             ParamSpec::new("rollback", ParameterValue::Boolean(d.rollback)),
             ParamSpec::new(
                 "rollback_fraction",
@@ -242,6 +291,20 @@ impl PolicyParams {
             .clone()
             .unwrap_or_else(|| default_save_dir(checkpoint))
     }
+
+    /// Where the autosave is: `autosave_dir`, else next to `checkpoint`.
+    pub fn autosave_folder(&self, checkpoint: &Path) -> PathBuf {
+        self.autosave_dir
+            .clone()
+            .unwrap_or_else(|| default_autosave_dir(checkpoint))
+    }
+
+    /// `autosave_seconds` as a period (`None`: off).
+    pub fn autosave_period(&self) -> Option<Duration> {
+        (self.autosave_seconds > 0.0)
+            .then(|| Duration::try_from_secs_f64(self.autosave_seconds).ok())
+            .flatten()
+    }
 }
 
 impl TypedParams for PolicyParams {
@@ -264,6 +327,19 @@ impl TypedParams for PolicyParams {
                 self.save_directory = (!dir.is_empty()).then(|| PathBuf::from(dir));
             }
             "save_on_exit" => self.save_on_exit = params::as_bool(value)?,
+            "autosave_dir" => {
+                let dir = params::as_string(value)?;
+                self.autosave_dir = (!dir.is_empty()).then(|| PathBuf::from(dir));
+            }
+            "autosave_transitions" => {
+                autosave_transitions_range(value)?;
+                self.autosave_transitions = params::as_u64(value)?;
+            }
+            "autosave_seconds" => {
+                autosave_seconds_range(value)?;
+                self.autosave_seconds = params::as_f64(value)?;
+            }
+            "resume" => self.resume = params::as_bool(value)?,
             "rollback" => self.rollback = params::as_bool(value)?,
             "rollback_fraction" => {
                 fraction_range(value)?;
@@ -291,6 +367,18 @@ impl TypedParams for PolicyParams {
         }
         Ok(())
     }
+}
+
+/// Where the autosave goes by default: next to the served checkpoint, never over it (a run's
+/// `checkpoint/` autosaves to `checkpoint-autosave/` beside it, next to the exit save's
+/// `checkpoint-online/`, so an autosave never replaces what `save_checkpoint` wrote).
+pub fn default_autosave_dir(checkpoint: &Path) -> PathBuf {
+    let name = checkpoint
+        .file_name()
+        .map_or(RunDir::CHECKPOINT.into(), |n| {
+            n.to_string_lossy().into_owned()
+        });
+    checkpoint.with_file_name(format!("{name}-autosave"))
 }
 
 /// Where `save_checkpoint` writes by default: next to the served checkpoint, never over it
@@ -384,6 +472,42 @@ mod tests {
                 .unwrap()
                 .freeze_normalization
         );
+    }
+
+    /// The autosave parameters: on once a minute by default, beside the checkpoint; checked
+    /// ranges; `resume` off unless asked for.
+    #[test]
+    fn autosave_parameters_are_checked_and_default_beside_the_checkpoint() {
+        let mut p = declared();
+        assert_eq!(p.autosave_period(), Some(Duration::from_secs(60)));
+        assert_eq!((p.autosave_transitions, p.resume), (0, false));
+        assert_eq!(
+            p.autosave_folder(Path::new("runs/x/checkpoint")),
+            PathBuf::from("runs/x/checkpoint-autosave")
+        );
+        p.set("autosave_dir", &ParameterValue::String("/tmp/a".into()))
+            .unwrap();
+        p.set("autosave_transitions", &ParameterValue::Integer(500))
+            .unwrap();
+        p.set("autosave_seconds", &ParameterValue::Double(0.0))
+            .unwrap();
+        p.set("resume", &ParameterValue::Boolean(true)).unwrap();
+        assert_eq!(p.autosave_folder(Path::new("x")), PathBuf::from("/tmp/a"));
+        assert_eq!((p.autosave_transitions, p.autosave_period()), (500, None));
+        assert!(p.resume);
+        let specs = PolicyParams::declare("ck", &[], &[]);
+        for (name, value) in [
+            ("autosave_transitions", ParameterValue::Integer(-1)),
+            ("autosave_seconds", ParameterValue::Double(-1.0)),
+            ("autosave_seconds", ParameterValue::Double(f64::NAN)),
+            ("autosave_seconds", ParameterValue::Double(1e300)),
+            ("resume", ParameterValue::Integer(1)),
+        ] {
+            assert!(p.set(name, &value).is_err(), "{name}={value:?}");
+            let spec = specs.iter().find(|s| s.name == name).unwrap();
+            assert!(spec.validate(&value).is_err(), "{name}={value:?}");
+        }
+        assert_eq!((p.autosave_transitions, p.autosave_period()), (500, None));
     }
 
     #[test]

@@ -642,7 +642,7 @@ impl Serving {
         let (level, message) = self.diagnostic_message();
         let best = self.monitor.best();
         let mean = self.monitor.current_mean(self.params.rollback_window);
-        let values = vec![
+        let mut values = vec![
             KeyValue::new("task", &self.task),
             KeyValue::new("policy_version", self.policy.version()),
             KeyValue::new("observations", c.observations),
@@ -686,6 +686,7 @@ impl Serving {
                 self.notice.as_ref().map_or("none", |n| n.text.as_str()),
             ),
         ];
+        values.extend(s.autosave_key_values());
         diagnostics::array_at(
             stamp,
             vec![diagnostics::status(

@@ -4,7 +4,9 @@
 //! as 0. It embeds the serving core's [`Counters`] as they are and the learner's
 //! [`LearnerTotals`].
 
-pub use egtqc_summary::{Counters, LearnerTotals, PolicySummary, Summary};
+pub use egtqc_summary::{AutosaveTotals, Counters, LearnerTotals, PolicySummary, Summary};
+
+use egtqc_msgs::KeyValue;
 
 use crate::online::LearnerStats;
 
@@ -21,7 +23,28 @@ impl LearnerStats {
             extra_updates: self.extra_updates,
             gamma_h: self.gamma_h,
             alpha: self.alpha,
+            autosave: self.autosave,
         }
+    }
+}
+
+impl LearnerStats {
+    /// The autosave's numbers for `/diagnostics`, under their summary names.
+    pub fn autosave_key_values(&self) -> Vec<KeyValue> {
+        let a = &self.autosave;
+        vec![
+            KeyValue::new("autosaves", a.autosaves),
+            KeyValue::new("autosave_failures", a.autosave_failures),
+            KeyValue::new(
+                "last_autosave_seconds",
+                format!("{:.3}", a.last_autosave_seconds),
+            ),
+            KeyValue::new(
+                "longest_autosave_seconds",
+                format!("{:.3}", a.longest_autosave_seconds),
+            ),
+            KeyValue::new("last_autosave_transitions", a.last_autosave_transitions),
+        ]
     }
 }
 
@@ -53,7 +76,9 @@ mod tests {
             line.ends_with(
                 "\"policy_version\":9,\"updates\":12,\"buffer_size\":30,\"transitions\":31,\
                  \"dropped_transitions\":1,\"skipped_updates\":2,\"extra_updates\":3,\
-                 \"gamma_h\":0.98,\"alpha\":0.2,\"recorded_messages\":0,\"saved_checkpoint\":null}"
+                 \"gamma_h\":0.98,\"alpha\":0.2,\"autosaves\":0,\"autosave_failures\":0,\
+                 \"last_autosave_seconds\":0.0,\"longest_autosave_seconds\":0.0,\
+                 \"last_autosave_transitions\":0,\"recorded_messages\":0,\"saved_checkpoint\":null}"
             ),
             "{line}"
         );

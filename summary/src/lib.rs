@@ -25,7 +25,7 @@ pub mod policy;
 mod run_dir;
 
 pub use bridge::{BridgeSummary, TimingSummary};
-pub use policy::{Counters, LearnerTotals, PolicySummary};
+pub use policy::{AutosaveTotals, Counters, LearnerTotals, PolicySummary};
 pub use run_dir::RunDir;
 
 use serde::de::DeserializeOwned;
@@ -134,6 +134,13 @@ mod tests {
             extra_updates: 0,
             gamma_h: 0.99,
             alpha: 0.05,
+            autosave: AutosaveTotals {
+                autosaves: 2,
+                autosave_failures: 1,
+                last_autosave_seconds: 0.25,
+                longest_autosave_seconds: 0.5,
+                last_autosave_transitions: 100,
+            },
         };
         let mut s = PolicySummary::new(counters, 7, learner);
         s.recorded_messages = 300;
@@ -166,6 +173,9 @@ mod tests {
             "\"gamma_h\":0.99",
             "\"alpha\":0.05",
             "\"rate_limited_commands\":4",
+            "\"autosaves\":2",
+            "\"autosave_failures\":1",
+            "\"last_autosave_transitions\":100",
             "\"saved_checkpoint\":\"/tmp/online/checkpoint\"",
         ] {
             assert!(line.contains(key), "{key} in {line}");

@@ -66,6 +66,29 @@ pub struct LearnerTotals {
     /// The entropy temperature α (`null`/NaN likewise).
     #[serde(deserialize_with = "nan_if_null")]
     pub alpha: f64,
+    /// What the autosaves did (top-level keys, like the rest).
+    #[serde(flatten)]
+    pub autosave: AutosaveTotals,
+}
+
+/// What the online learner's autosaves did in a run: counted on the learner thread (which
+/// writes them), shown in `/diagnostics` under the same names, printed in the run summary.
+/// A failed autosave is counted here and learning goes on, so a full disk shows up as
+/// `autosave_failures` rather than as a node that stopped.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct AutosaveTotals {
+    /// Autosaves written.
+    pub autosaves: u64,
+    /// Autosaves that failed (full disk, permissions, a folder that is no checkpoint).
+    pub autosave_failures: u64,
+    /// Seconds the last autosave written took (0 before the first): time the learner thread
+    /// did not learn, not time serving waited.
+    pub last_autosave_seconds: f64,
+    /// Seconds the longest autosave of the run took.
+    pub longest_autosave_seconds: f64,
+    /// Transitions the online session had stored when the last autosave was written (what
+    /// its sidecar records as `online.transitions`).
+    pub last_autosave_transitions: u64,
 }
 
 /// What a run of the policy node did: printed as one flat JSON object when it exits.

@@ -179,6 +179,11 @@ impl NodeProcess {
             .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
     }
 
+    /// Its process id, while it has not been waited for.
+    pub fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(Child::id)
+    }
+
     /// The stderr so far (for failure messages).
     pub fn logs(&self) -> String {
         read(&self.stderr)

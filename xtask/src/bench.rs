@@ -10,6 +10,9 @@
 //! * ros: `get_action` round trips from Rust and rclpy, in-process inference, and the
 //!   bridge's control-loop lateness with and without recording (`ros_bench`).
 //! * bag: MCAP write throughput and the recorder's cost on the caller (`egtqc bench bag`).
+//! * autosave: the longest gap between the policy node's commands with and without its
+//!   autosave, walker-walk in real time with a 10⁵- and a 10⁶-transition buffer
+//!   (`autosave_bench`).
 //!
 //! Results are printed as Markdown tables and written under `target/bench/`.
 
@@ -59,6 +62,7 @@ pub enum Which {
     Env,
     Ros,
     Bag,
+    Autosave,
     All,
 }
 
@@ -92,10 +96,11 @@ pub fn parse(args: &[String]) -> Result<Options> {
                     "env" => Which::Env,
                     "ros" => Which::Ros,
                     "bag" => Which::Bag,
+                    "autosave" => Which::Autosave,
                     "all" => Which::All,
                     other => {
                         return Err(Error::usage(format!(
-                            "bench: unknown benchmark `{other}` (expected update, learning, env, ros, bag or all)"
+                            "bench: unknown benchmark `{other}` (expected update, learning, env, ros, bag, autosave or all)"
                         )))
                     }
                 };
@@ -136,6 +141,17 @@ pub fn run(opts: Options) -> Result<()> {
         let mut c =
             std::process::Command::new(util::target_dir().join("release").join("ros_bench"));
         c.arg("--out").arg(out_dir.join("ros"));
+        if opts.quick {
+            c.arg("--quick");
+        }
+        util::run(&mut c)?;
+    }
+    if matches!(opts.which, Which::Autosave | Which::All) {
+        util::header("bench autosave: command gaps with and without the node's autosave");
+        util::run(util::cargo().args(["build", "--release", "--workspace", "--bins"]))?;
+        let exe = util::target_dir().join("release").join("autosave_bench");
+        let mut c = std::process::Command::new(exe);
+        c.arg("--out").arg(out_dir.join("autosave"));
         if opts.quick {
             c.arg("--quick");
         }

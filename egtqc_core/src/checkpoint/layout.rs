@@ -93,6 +93,25 @@ pub struct TrainerProgress {
     pub best_eval_return: Option<f64>,
 }
 
+/// Where the policy node's online learner stood when it saved: what a node resuming from the
+/// checkpoint (its autosave) continues counting from, and where in the stream of the saving
+/// process the checkpoint falls, so the transitions recorded after it can be found again.
+/// Recorded in the sidecar rather than beside the folder so it is swapped in with the
+/// tensors it describes.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct OnlineProgress {
+    /// Transitions the online learner stored since its session started from the served
+    /// checkpoint, over every process that resumed it (the saving process's included).
+    pub transitions: u64,
+    /// Of those, the ones the saving process stored itself, since it was configured: the
+    /// checkpoint holds the first `session_transitions` transitions that process built from
+    /// its input stream (and so from its bag).
+    pub session_transitions: u64,
+    /// `model_checksum` of the checkpoint the online session started from: a checkpoint
+    /// saved by a node resumes only a node that serves that very checkpoint.
+    pub origin: String,
+}
+
 /// The sidecar.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct CheckpointMeta {
@@ -114,6 +133,10 @@ pub struct CheckpointMeta {
     pub adam_steps: [u64; 3],
     /// Trainer progress, absent for checkpoints saved outside the trainer.
     pub progress: Option<TrainerProgress>,
+    /// Where the policy node's online learner stood, in checkpoints the node saved (absent
+    /// in the trainer's, whose sidecars stay byte for byte what they were).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub online: Option<OnlineProgress>,
     /// Transitions in `replay.safetensors` (0: no replay file).
     pub replay_len: usize,
     /// The replay buffer's write cursor (slot of the next insertion).

@@ -11,8 +11,8 @@
 //! the new checkpoint, never a mix).
 //!
 //! - [`save`] takes one [`Save`] value: the folder, the run configuration, the task's
-//!   interface, the learner and optionally its experience, the trainer's progress and a
-//!   [`SaveHook`] (fault injection, see `hooks.rs`).
+//!   interface, the learner and optionally its experience, the trainer's progress (or the
+//!   online learner's) and a [`SaveHook`] (fault injection, see `hooks.rs`).
 //! - [`load`] and [`load_meta`] read a folder (the previous checkpoint when a save of it was
 //!   interrupted with the folder missing), checking checksums, shapes and sizes before
 //!   anything is allocated for them, and read legacy DMC task names as registry names
@@ -30,8 +30,8 @@ use std::path::Path;
 pub use error::CheckpointError;
 pub use hooks::{AfterStage, SaveHook, SaveStage};
 pub use layout::{
-    legacy_task_name, locate, CheckpointMeta, HerMeta, TrainerProgress, FORMAT_VERSION, META_FILE,
-    MODEL_FILE, REPLAY_FILE,
+    legacy_task_name, locate, CheckpointMeta, HerMeta, OnlineProgress, TrainerProgress,
+    FORMAT_VERSION, META_FILE, MODEL_FILE, REPLAY_FILE,
 };
 pub(crate) use tensors::{check_capacity, TensorReader, TensorWriter};
 
@@ -89,6 +89,8 @@ pub struct Save<'a> {
     pub memory: Option<&'a Memory>,
     /// Where the trainer stood, for `--resume`; `None` outside the trainer.
     pub progress: Option<TrainerProgress>,
+    /// Where the node's online learner stood; `None` outside the policy node.
+    pub online: Option<OnlineProgress>,
     /// Told of each stage of the save (fault injection); `None` in normal use.
     pub hook: Option<&'a dyn SaveHook>,
 }
@@ -108,6 +110,7 @@ impl<'a> Save<'a> {
             learner,
             memory: None,
             progress: None,
+            online: None,
             hook: None,
         }
     }
@@ -124,6 +127,14 @@ impl<'a> Save<'a> {
     pub fn with_progress(self, progress: TrainerProgress) -> Self {
         Self {
             progress: Some(progress),
+            ..self
+        }
+    }
+
+    /// Records the online learner's `online` progress too.
+    pub fn with_online(self, online: OnlineProgress) -> Self {
+        Self {
+            online: Some(online),
             ..self
         }
     }
@@ -179,6 +190,7 @@ fn save_until(save: Save<'_>, stop: Option<SaveStage>) -> Result<(), CheckpointE
         learner,
         memory,
         progress,
+        online,
         hook,
     } = save;
     let her_dims = match memory {
@@ -217,6 +229,7 @@ fn save_until(save: Save<'_>, stop: Option<SaveStage>) -> Result<(), CheckpointE
         updates: counters.updates,
         adam_steps: counters.adam_steps,
         progress,
+        online,
         replay_len: replay.len,
         replay_cursor: replay.cursor,
         model_checksum,

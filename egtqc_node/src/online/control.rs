@@ -10,6 +10,7 @@ use std::sync::Arc;
 
 use egtqc_core::replay::RecentMix;
 
+use super::autosave::AutosavePlan;
 use super::budget::Switches;
 use super::handle::LearnerStats;
 use crate::policy::Snapshot;
@@ -23,9 +24,8 @@ pub type SaveReply = Result<PathBuf, String>;
 /// It is applied after every event sent before it and before every event sent after it,
 /// and it is never dropped, however full the event queue is.
 ///
-/// A periodic job of the learner's own (a checkpoint every so many transitions, say) would
-/// be switched on and off by one more variant here and run from the learner's turn, beside
-/// its update (`worker.rs`).
+/// The learner's own periodic job, the autosave, is switched by [`Control::Autosave`] and
+/// run from the learner's turn, beside its update (`worker.rs`, `autosave.rs`).
 #[derive(Debug)]
 pub enum Control {
     /// `learning` (while active), `updates_per_step`, `adaptive_updates`: what the next
@@ -45,6 +45,9 @@ pub enum Control {
         /// Rollbacks so far, this one included.
         epoch: u64,
     },
+    /// `autosave_dir`, `autosave_transitions`, `autosave_seconds`: the autosave plan from now
+    /// on (intervals count from the last autosave, or the start).
+    Autosave(AutosavePlan),
     /// Write a resumable checkpoint of the learner and its experience into `dir`, with
     /// everything sent before stored; answered on `reply` once written.
     Save {

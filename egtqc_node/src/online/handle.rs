@@ -14,7 +14,9 @@ use egtqc_core::memory::Memory;
 use egtqc_core::replay::RecentMix;
 use egtqc_core::run_config::RunConfig;
 use egtqc_core::Learner;
+use egtqc_summary::AutosaveTotals;
 
+use super::autosave::{AutosavePlan, Lineage};
 use super::control::{Control, Message, SaveReply, Slots};
 use super::worker::Worker;
 use crate::policy::Snapshot;
@@ -60,6 +62,8 @@ pub struct LearnerStats {
     pub extra_updates: u64,
     /// Rollbacks the learner applied.
     pub rollbacks: u64,
+    /// What the autosaves did.
+    pub autosave: AutosaveTotals,
 }
 
 /// How the learner thread runs.
@@ -88,6 +92,10 @@ pub struct OnlineOptions {
     /// Told of each stage of the online checkpoint's saves: the fault tests' hook, which
     /// the binary builds from `EGTQC_FAULT_SAVE_PAUSE`; `None` in normal use.
     pub save_hook: Option<Arc<dyn SaveHook>>,
+    /// When the learner checkpoints itself ([`AutosavePlan::off`]: never).
+    pub autosave: AutosavePlan,
+    /// The online session it continues, which its saves record.
+    pub lineage: Lineage,
 }
 
 /// What the learner thread publishes and the node reads, and the two things both sides

@@ -1,11 +1,18 @@
 //! The learner thread: stores transitions, runs EG-TQC updates at a configurable
 //! update-to-data ratio, and hands the serving side new actor/critic snapshots.
 //!
-//! Three parts: [`budget`], the update budget as plain values (how many updates the stored
+//! Four parts: [`budget`], the update budget as plain values (how many updates the stored
 //! transitions owe, the backlog cap, the adaptive extra updates, the effective-rate meter),
-//! tested without threads or clocks; the learner thread (`worker.rs`), which owns the
-//! [`Learner`](egtqc_core::Learner), the replay memory and the random draws and follows the
-//! budget; and the handle ([`OnlineLearner`]) the node holds.
+//! tested without threads or clocks; [`autosave`], when the learner checkpoints itself (every
+//! so many stored transitions and/or seconds), as plain values too; the learner thread
+//! (`worker.rs`), which owns the [`Learner`](egtqc_core::Learner), the replay memory and the
+//! random draws, follows the budget and writes the autosaves; and the handle
+//! ([`OnlineLearner`]) the node holds.
+//!
+//! Every checkpoint the learner writes (autosave, `save_checkpoint`, the exit save) records
+//! the online session in its sidecar ([`egtqc_core::checkpoint::OnlineProgress`]: the
+//! transitions stored, by this process and in all, and the checkpoint the session started
+//! from), so a node started with `resume` can continue from it ([`crate::load::resume`]).
 //!
 //! Everything the node tells the learner travels on one channel, in order: the stream's
 //! events ([`OnlineLearner::offer`]) and the [`Control`] orders (switches, minibatch mix,
@@ -50,11 +57,13 @@
 //! `[train.normalize]` is the one they were made with). Without statistics all of this is a
 //! no-op and the numbers are those of a node that never heard of normalization.
 
+pub mod autosave;
 pub mod budget;
 mod control;
 mod handle;
 mod worker;
 
+pub use autosave::{AutosavePlan, Lineage};
 pub use budget::{Budget, RateMeter, Switches, Update, MAX_BACKLOG, RATE_WINDOW};
 pub use control::{Control, SaveReply};
 pub use handle::{LearnerStats, OnlineLearner, OnlineOptions};

@@ -40,6 +40,8 @@ fn test_options() -> OnlineOptions {
         recent_mix: None,
         freeze_normalization: false,
         save_hook: None,
+        autosave: AutosavePlan::off(),
+        lineage: Lineage::default(),
     }
 }
 
@@ -266,6 +268,7 @@ fn a_rollback_takes_the_snapshots_statistics_back() {
 fn online_and_by_hand(
     normalize: Option<NormalizeConfig>,
     mix: Option<RecentMix>,
+    autosave: AutosavePlan,
 ) -> (Vec<u32>, Vec<u32>) {
     let mut config = tiny_config();
     config.train.normalize = normalize;
@@ -281,6 +284,7 @@ fn online_and_by_hand(
         sync_interval: 1000,
         seed: 9,
         learning: false,
+        autosave,
         ..test_options()
     };
     let online =
@@ -330,7 +334,7 @@ fn online_and_by_hand(
 fn updates_learn_on_normalized_minibatches() {
     let mut actors = Vec::new();
     for normalize in [None, Some(NormalizeConfig::default())] {
-        let (online, by_hand) = online_and_by_hand(normalize, None);
+        let (online, by_hand) = online_and_by_hand(normalize, None, AutosavePlan::off());
         assert_eq!(online, by_hand, "{normalize:?}");
         actors.push(by_hand);
     }
@@ -348,16 +352,154 @@ fn the_minibatch_mix_sent_is_the_one_the_next_updates_sample_with() {
         fraction: 0.25,
         window: 3,
     };
-    let (online, by_hand) = online_and_by_hand(None, Some(mix));
+    let (online, by_hand) = online_and_by_hand(None, Some(mix), AutosavePlan::off());
     assert_eq!(online, by_hand);
-    let (uniform, _) = online_and_by_hand(None, None);
+    let (uniform, _) = online_and_by_hand(None, None, AutosavePlan::off());
     assert_ne!(online, uniform, "the newest transitions weigh more");
     let none = RecentMix {
         fraction: 0.0,
         ..mix
     };
-    let (zero, _) = online_and_by_hand(None, Some(none));
+    let (zero, _) = online_and_by_hand(None, Some(none), AutosavePlan::off());
     assert_eq!(zero, uniform);
+}
+
+/// Autosaving after every transition and every millisecond changes no number: the weights
+/// are still those of the update repeated by hand. (The save reads; it draws nothing.)
+#[test]
+fn autosaves_change_no_number() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = AutosavePlan {
+        dir: dir.path().join("autosave"),
+        every_transitions: 1,
+        every: Some(Duration::from_millis(1)),
+    };
+    let normalize = Some(NormalizeConfig::default());
+    let (online, by_hand) = online_and_by_hand(normalize, None, plan);
+    assert_eq!(online, by_hand);
+    let meta = checkpoint::load_meta(&dir.path().join("autosave")).unwrap();
+    assert_eq!(meta.replay_len, 11, "it autosaved");
+    assert_eq!(meta.online.map(|o| o.session_transitions), Some(11));
+}
+
+/// Waits (at most [`ANSWER`]) until the learner's posted stats satisfy `done`.
+fn wait_for(online: &OnlineLearner, done: impl Fn(&LearnerStats) -> bool) -> LearnerStats {
+    let started = std::time::Instant::now();
+    loop {
+        let s = online.stats();
+        if done(&s) {
+            return s;
+        }
+        assert!(started.elapsed() < ANSWER, "never happened: {s:?}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A count-based autosave falls right after every `every_transitions`-th stored transition
+/// and holds exactly those, with the session's record (the transitions of the processes it
+/// continues included); `save_checkpoint` records the session too.
+#[test]
+fn count_based_autosaves_hold_exact_multiples_of_the_interval() {
+    let dir = tempfile::tempdir().unwrap();
+    let auto = dir.path().join("autosave");
+    let online = plain_learner_with(OnlineOptions {
+        learning: false,
+        autosave: AutosavePlan {
+            dir: auto.clone(),
+            every_transitions: 4,
+            every: None,
+        },
+        lineage: Lineage {
+            origin: "f00d".into(),
+            transitions: 100,
+        },
+        ..test_options()
+    });
+    offer(&online, 0..10);
+    let a = settle(&online).autosave;
+    assert_eq!(
+        (
+            a.autosaves,
+            a.autosave_failures,
+            a.last_autosave_transitions
+        ),
+        (2, 0, 108)
+    );
+    assert!(a.longest_autosave_seconds >= a.last_autosave_seconds);
+    let ckpt = checkpoint::load(&auto).unwrap();
+    assert_eq!(ckpt.meta.replay_len, 8, "the 8th transition's autosave");
+    let record = checkpoint::OnlineProgress {
+        transitions: 108,
+        session_transitions: 8,
+        origin: "f00d".into(),
+    };
+    assert_eq!(ckpt.meta.online, Some(record));
+    let manual = save(&online, &dir.path().join("manual"));
+    let meta = checkpoint::load_meta(&manual).unwrap();
+    assert_eq!(meta.online.map(|o| o.transitions), Some(110));
+    online.stop();
+}
+
+/// A time-based autosave comes once the period has passed, also while the learner idles,
+/// and not again until something changed.
+#[test]
+fn time_based_autosaves_come_when_due_and_only_after_a_change() {
+    let dir = tempfile::tempdir().unwrap();
+    let auto = dir.path().join("autosave");
+    let online = plain_learner_with(OnlineOptions {
+        learning: false,
+        autosave: AutosavePlan {
+            dir: auto.clone(),
+            every_transitions: 0,
+            every: Some(Duration::from_millis(20)),
+        },
+        ..test_options()
+    });
+    offer(&online, 0..3);
+    wait_for(&online, |s| s.autosave.autosaves == 1);
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(
+        online.stats().autosave.autosaves,
+        1,
+        "nothing changed since"
+    );
+    offer(&online, 3..4);
+    wait_for(&online, |s| s.autosave.autosaves == 2);
+    assert_eq!(checkpoint::load_meta(&auto).unwrap().replay_len, 4);
+    online.stop();
+}
+
+/// An autosave that cannot be written (here its folder would be inside a file) is logged
+/// and counted, and learning goes on; a plan sent later is used from then on.
+#[test]
+fn a_failing_autosave_is_counted_and_learning_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "not a folder").unwrap();
+    let online = plain_learner_with(OnlineOptions {
+        autosave: AutosavePlan {
+            dir: file.join("autosave"),
+            every_transitions: 5,
+            every: None,
+        },
+        ..test_options()
+    });
+    offer(&online, 0..12);
+    let s = settle(&online);
+    assert_eq!((s.autosave.autosaves, s.autosave.autosave_failures), (0, 2));
+    assert_eq!((s.transitions, s.updates), (12, 12), "{s:?}");
+    let plan = AutosavePlan {
+        dir: dir.path().join("autosave"),
+        every_transitions: 5,
+        every: None,
+    };
+    assert!(online.control(Control::Autosave(plan)));
+    offer(&online, 12..15);
+    let s = settle(&online);
+    assert_eq!((s.autosave.autosaves, s.autosave.autosave_failures), (1, 2));
+    assert_eq!(s.autosave.last_autosave_transitions, 15);
+    assert!(checkpoint::load(&dir.path().join("autosave")).is_ok());
+    online.stop();
 }
 
 /// A plain task without a simulator: 2 observations, 1 action.

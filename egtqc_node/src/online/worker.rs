@@ -9,6 +9,11 @@
 //! answer the [`Control::Settle`] requests if nothing is left to run. Updates interleave
 //! with arrivals that way, as they always have: a given sequence of messages handled in
 //! the same turns gives the same updates in the same order with the same draws.
+//!
+//! Autosaves ([`Schedule`]) are taken on this thread too: a count-based one right after the
+//! transition that makes it due, a time-based one before the turn's update. A save reads
+//! the learner and the memory and draws nothing, so the numbers are those of a learner that
+//! does not autosave; only the timing of the turns around it changes.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
@@ -24,6 +29,7 @@ use egtqc_core::run_config::RunConfig;
 use egtqc_core::tqc::LearnerError;
 use egtqc_core::{Batch, Learner, LearnerState};
 
+use super::autosave::{Lineage, Progress, Schedule};
 use super::budget::{Budget, RateMeter, Switches};
 use super::control::{Control, Message, SaveReply};
 use super::handle::{Board, LearnerStats, OnlineOptions};
@@ -60,6 +66,10 @@ pub(super) struct Worker {
     seen: Vec<f32>,
     /// [`Control::Settle`] requests waiting for the learner to be at rest.
     settles: Vec<Sender<LearnerStats>>,
+    /// When the next autosave is due.
+    autosave: Schedule,
+    /// What the saves record of the online session.
+    lineage: Lineage,
     opts: OnlineOptions,
 }
 
@@ -85,7 +95,13 @@ impl Worker {
             updates_per_step: opts.updates_per_step,
             adaptive: opts.adaptive,
         });
+        let start = Progress {
+            transitions: 0,
+            updates: learner.updates(),
+        };
         Self {
+            autosave: Schedule::new(opts.autosave.clone(), Instant::now(), start),
+            lineage: opts.lineage.clone(),
             rate: RateMeter::new(Instant::now(), 0, learner.updates()),
             learner,
             memory,
@@ -132,6 +148,9 @@ impl Worker {
                 self.handle(message);
                 next = rx.try_recv().ok();
             }
+            if self.autosave.due_by_time(Instant::now(), self.progress()) {
+                self.autosave();
+            }
             self.step(&mut batch);
             self.post();
         }
@@ -152,6 +171,7 @@ impl Worker {
             Control::Switches(switches) => self.budget.set(switches),
             Control::RecentMix(mix) => self.recent_mix = uniform_unless_mixed(mix),
             Control::FreezeNormalization(frozen) => self.frozen = frozen,
+            Control::Autosave(plan) => self.autosave.set(plan),
             Control::RollBack { snapshot, epoch } => self.roll_back(&snapshot, epoch),
             Control::Save { dir, reply } => {
                 let _ = reply.send(self.save_to(dir));
@@ -169,6 +189,9 @@ impl Worker {
                         self.observe(&t);
                     }
                     self.budget.stored();
+                    if self.autosave.due_by_count(self.progress()) {
+                        self.autosave();
+                    }
                 }
                 Err(e) => {
                     tracing::warn!("transition not stored: {}", egtqc_ros::with_causes(&e))
@@ -300,6 +323,54 @@ impl Worker {
         Ok(())
     }
 
+    /// Where the session stands, for the autosave schedule.
+    fn progress(&self) -> Progress {
+        Progress {
+            transitions: self.stats.transitions,
+            updates: self.learner.updates(),
+        }
+    }
+
+    /// Writes the autosave the plan names, timed and counted; a failure is logged and
+    /// counted, and learning goes on (the next attempt is an interval later).
+    fn autosave(&mut self) {
+        let dir = self.autosave.plan().dir.clone();
+        let progress = self.progress();
+        let started = Instant::now();
+        let saved = self.save(&dir);
+        let seconds = started.elapsed().as_secs_f64();
+        self.autosave.attempted(Instant::now(), progress);
+        let totals = &mut self.stats.autosave;
+        match saved {
+            Ok(()) => {
+                totals.autosaves += 1;
+                totals.last_autosave_seconds = seconds;
+                totals.longest_autosave_seconds = totals.longest_autosave_seconds.max(seconds);
+                totals.last_autosave_transitions =
+                    self.lineage.record(progress.transitions).transitions;
+                tracing::info!(
+                    "autosave {} to {} in {seconds:.3} s: {} transitions stored ({} by this \
+                     process), {} in the buffer, {} updates",
+                    totals.autosaves,
+                    dir.display(),
+                    totals.last_autosave_transitions,
+                    progress.transitions,
+                    self.memory.len(),
+                    progress.updates
+                );
+            }
+            Err(e) => {
+                totals.autosave_failures += 1;
+                tracing::error!(
+                    "autosave to {} failed (failure {}), learning goes on: {}",
+                    dir.display(),
+                    totals.autosave_failures,
+                    egtqc_ros::with_causes(&e)
+                );
+            }
+        }
+    }
+
     /// [`Worker::save`] as a request's answer.
     fn save_to(&self, dir: PathBuf) -> SaveReply {
         self.save(&dir)
@@ -308,14 +379,18 @@ impl Worker {
     }
 
     /// A resumable checkpoint of the current learner and experience, with the task
-    /// interface, so the online checkpoint is served the way the trained one was. The input
-    /// statistics go with the learner; `self.config` is the served checkpoint's, whose
-    /// `[train.normalize]` is there exactly when the learner has statistics (the loader
-    /// builds them from it), as `checkpoint::save` requires.
+    /// interface, so the online checkpoint is served the way the trained one was, and the
+    /// session's online progress, so it can be resumed. The input statistics go with the
+    /// learner; `self.config` is the served checkpoint's, whose `[train.normalize]` is there
+    /// exactly when the learner has statistics (the loader builds them from it), as
+    /// `checkpoint::save` requires.
     fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        let online = self.lineage.record(self.stats.transitions);
         let save = Save {
             hook: self.opts.save_hook.as_deref(),
-            ..Save::new(dir, &self.config, &self.task, &self.learner).with_memory(&self.memory)
+            ..Save::new(dir, &self.config, &self.task, &self.learner)
+                .with_memory(&self.memory)
+                .with_online(online)
         };
         checkpoint::save(save)
     }
