@@ -12,7 +12,7 @@ use egtqc_core::replay::RecentMix;
 
 use super::autosave::AutosavePlan;
 use super::budget::Switches;
-use super::handle::LearnerStats;
+use super::stats::LearnerStats;
 use crate::policy::Snapshot;
 use crate::transitions::Event;
 

@@ -61,12 +61,16 @@ pub mod autosave;
 pub mod budget;
 mod control;
 mod handle;
+mod shared;
+mod stats;
 mod worker;
 
 pub use autosave::{AutosavePlan, Lineage};
 pub use budget::{Budget, RateMeter, Switches, Update, MAX_BACKLOG, RATE_WINDOW};
 pub use control::{Control, SaveReply};
-pub use handle::{LearnerStats, OnlineLearner, OnlineOptions};
+pub use handle::OnlineLearner;
+pub use shared::OnlineOptions;
+pub use stats::LearnerStats;
 
 #[cfg(test)]
 mod tests;

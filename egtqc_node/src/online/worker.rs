@@ -32,7 +32,8 @@ use egtqc_core::{Batch, Learner, LearnerState};
 use super::autosave::{Lineage, Progress, Schedule};
 use super::budget::{Budget, RateMeter, Switches};
 use super::control::{Control, Message, SaveReply};
-use super::handle::{Board, LearnerStats, OnlineOptions};
+use super::shared::{Board, OnlineOptions};
+use super::stats::LearnerStats;
 use crate::policy::Snapshot;
 use crate::transitions::{Event, Transition};
 
