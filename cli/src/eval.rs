@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use egtqc_core::checkpoint;
 use egtqc_core::env::dynamics::Dynamics;
+use egtqc_core::env::{ShiftedTasks, TaskRegistry};
 use egtqc_core::eval::evaluate;
 use serde_json::json;
 
@@ -37,7 +38,15 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let ckpt =
         checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
     let task = ckpt.meta.config.train.task.clone();
-    let mut env = egtqc_tasks::make_shifted(&task, &args.dynamics)
+    // The checkpoint's own `train.action_history`: its policy reads the task's observation
+    // followed by that many past actions, so it is evaluated on the task it was trained on.
+    let tasks = ShiftedTasks {
+        inner: &egtqc_tasks::Registry,
+        dynamics: args.dynamics,
+        action_history: ckpt.meta.config.train.action_history,
+    };
+    let mut env = tasks
+        .make(&task)
         .with_context(|| format!("making {task} with dynamics {}", args.dynamics))?;
     let mut learner = ckpt.learner;
     let result = evaluate(&mut learner, env.as_mut(), args.episodes, args.seed)?;

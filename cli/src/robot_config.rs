@@ -2,6 +2,8 @@
 //! user deploying on a robot with standard interfaces starts from a file that runs and edits
 //! the topics, joints and frames to their robot's. The file's terms come from
 //! `egtqc_tasks::robot_file`; this module checks them against the policy's sizes and writes.
+//! A checkpoint trained with `train.action_history = K` gets the `action_history` term of
+//! length K last, where the trainer appended the past actions.
 
 use std::path::PathBuf;
 
@@ -28,8 +30,8 @@ pub struct RobotConfigArgs {
 
 /// Runs `egtqc robot-config`.
 pub fn run(args: RobotConfigArgs) -> Result<()> {
-    let (task, sizes) = match (&args.task, &args.checkpoint) {
-        (Some(task), _) => (task.clone(), None),
+    let (task, sizes, history) = match (&args.task, &args.checkpoint) {
+        (Some(task), _) => (task.clone(), None, 0),
         (None, Some(path)) => {
             let dir = checkpoint::locate(path);
             let meta = checkpoint::load_meta(&dir)
@@ -42,11 +44,13 @@ pub fn run(args: RobotConfigArgs) -> Result<()> {
                 .map_or((meta.obs_dim, 0, meta.act_dim), |t| {
                     (t.obs_dim, t.goal_dim().unwrap_or(0), t.action_low.len())
                 });
-            (meta.config.train.task.clone(), Some(sizes))
+            // A policy trained with past actions in its input reads them last.
+            let history = meta.config.train.action_history;
+            (meta.config.train.task.clone(), Some(sizes), history)
         }
         (None, None) => unreachable!("clap requires --task or --checkpoint"),
     };
-    let text = egtqc_tasks::robot_file::robot_file(&task)?;
+    let text = egtqc_tasks::robot_file::robot_file_with_history(&task, history)?;
     // Read back what was written, as the node will: a file that does not parse or add up is
     // never handed out.
     let dir = tempfile::tempdir()?;

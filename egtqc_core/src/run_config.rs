@@ -162,6 +162,22 @@ pub struct TrainConfig {
     /// read and compare exactly as before it existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub normalize: Option<NormalizeConfig>,
+    /// Append the last this many actions the task received (task units, newest first, zeros
+    /// after a reset) to every observation ([`crate::env::history::ActionHistory`]): a robot
+    /// whose commands arrive late is not Markov in its observation alone, and with the
+    /// commands still in flight it is again. The robot file's last term is then
+    /// `{type: action_history, length: K}`. 0 (the default) is off and left out of the file,
+    /// so run files and checkpoints without it read and compare exactly as before.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub action_history: usize,
+}
+
+/// The most actions [`TrainConfig::action_history`] keeps (as many as the robot file's term).
+pub const MAX_ACTION_HISTORY: usize = 16;
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's `skip_serializing_if` passes a reference
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// The trained policy a fine-tuning run starts from (`[train.init]`, `train --init`).
@@ -254,6 +270,12 @@ impl RunConfig {
             return Err(RunConfigError::Train(
                 "recent_mix needs fraction in [0, 1] and window ≥ 1".into(),
             ));
+        }
+        if t.action_history > MAX_ACTION_HISTORY {
+            return Err(RunConfigError::Train(format!(
+                "action_history = {} is more than {MAX_ACTION_HISTORY} actions",
+                t.action_history
+            )));
         }
         Ok(())
     }
@@ -426,6 +448,39 @@ mod tests {
         let mut other = cfg.clone();
         other.train.seed += 1;
         assert_ne!(other.file_hash(), Some(hash));
+    }
+
+    #[test]
+    fn action_history_is_left_out_when_off_and_round_trips_when_on() {
+        let cfg = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        assert_eq!(cfg.train.action_history, 0);
+        let text = toml::to_string(&cfg).unwrap();
+        assert!(!text.contains("action_history"), "{text}");
+        // Off, the file (and so the hash a checkpoint records) is what it was before the key.
+        let reread = RunConfig::parse(&text, "x.toml").unwrap();
+        assert_eq!(toml::to_string(&reread).unwrap(), text);
+        let mut on = cfg.clone();
+        on.train.action_history = 2;
+        let text = toml::to_string(&on).unwrap();
+        assert!(text.contains("action_history = 2"), "{text}");
+        assert_eq!(RunConfig::parse(&text, "x.toml").unwrap(), on);
+        assert_ne!(on.file_hash(), cfg.file_hash());
+    }
+
+    #[test]
+    fn too_long_an_action_history_is_refused_by_name() {
+        let text = "[train]\ntask = \"pendulum\"\nsteps = 1\naction_history = 17\n";
+        let err = RunConfig::parse(text, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("action_history = 17"), "{err}");
+        assert!(err.contains("16"), "{err}");
+        let ok = text.replace("17", "16");
+        assert_eq!(
+            RunConfig::parse(&ok, "x.toml")
+                .unwrap()
+                .train
+                .action_history,
+            16
+        );
     }
 
     #[test]

@@ -580,6 +580,7 @@ impl Run {
         let shifted = ShiftedTasks {
             inner: tasks,
             dynamics: tc.dynamics,
+            action_history: tc.action_history,
         };
         let tasks: &dyn TaskRegistry = &shifted;
         let collector = Collector::new(tasks, &tc.task, tc.envs)?;

@@ -68,6 +68,18 @@ pub enum ConfigureError {
     /// Parameters that do not fit the checkpoint's task.
     #[error("{0}")]
     Params(&'static str),
+    /// A policy that reads past commands after the task's observation, on the custom-message
+    /// path, whose `Observation` (what sim_bridge publishes) is the task's alone.
+    #[error(
+        "the checkpoint was trained with train.action_history = {length}: its input ends with \
+         the last {length} commands, which an egtqc_msgs/Observation does not carry; serve it \
+         with a robot file whose last observation term is {{type: action_history, length: \
+         {length}}} (`egtqc robot-config --checkpoint` writes one)"
+    )]
+    ActionHistory {
+        /// The checkpoint's `train.action_history`.
+        length: usize,
+    },
 }
 
 /// A parameter change the node makes on itself (through ros2-client, so `ros2 param` sees
@@ -104,6 +116,9 @@ pub struct Session {
     failure: Option<ConfigureError>,
     /// The node's clock now (simulated under `use_sim_time`), set by the shell.
     now: Instant,
+    /// The robot is read through a robot file (which can assemble an action history), not
+    /// through `Observation` messages; see [`Session::set_robot_file`].
+    robot_file: bool,
 }
 
 impl Session {
@@ -127,7 +142,16 @@ impl Session {
             summary: PolicySummary::default(),
             failure: None,
             now,
+            robot_file: false,
         }
+    }
+
+    /// Whether the robot is read through a robot file (`robot.…` parameters). Without one
+    /// (the default, the custom-message path) `configure` refuses a checkpoint trained with
+    /// `train.action_history`: the `Observation` messages hold the task's observation only,
+    /// and the policy would be fed inputs of the wrong size.
+    pub fn set_robot_file(&mut self, robot_file: bool) {
+        self.robot_file = robot_file;
     }
 
     /// The node's clock reads `now` (call before each round of callbacks).
@@ -280,6 +304,10 @@ impl Session {
             Some(loaded) => loaded,
             None => Self::load(&self.params, self.options.task.as_deref())?,
         };
+        let length = loaded.checkpoint.meta.config.train.action_history;
+        if length > 0 && !self.robot_file {
+            return Err(ConfigureError::ActionHistory { length });
+        }
         let filled = self.fill_bounds(&loaded);
         let checkpoint = PathBuf::from(&self.params.checkpoint);
         tracing::info!(
@@ -670,6 +698,32 @@ mod tests {
             raw.act(eval.actor(), &input, true, &mut rng, &mut unnormalized);
             assert_ne!(unnormalized, unit, "{obs:?}");
         }
+        s.finish();
+    }
+
+    /// A checkpoint trained with an action history is refused on the custom-message path,
+    /// naming the key and the way out, and served through a robot file.
+    #[test]
+    fn an_action_history_checkpoint_needs_a_robot_file() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("history");
+        let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        config.learner.actor_hidden = vec![16];
+        config.learner.critic_hidden = vec![16];
+        config.train.action_history = 2;
+        let mut task = goal_task();
+        task.obs_dim += 2 * 2;
+        let mut rng = Rng::seed_from_u64(7);
+        let learner = Learner::new(config.learner.clone(), 9, 2, &mut rng).unwrap();
+        checkpoint::save(Save::new(&dir, &config, &task, &learner)).unwrap();
+        let mut s = session(&dir);
+        assert_eq!(s.on_configure(), Outcome::Error);
+        let text = egtqc_ros::with_causes(s.failure.as_ref().unwrap());
+        assert!(text.contains("train.action_history = 2"), "{text}");
+        assert!(text.contains("robot file"), "{text}");
+        assert!(s.live.is_none());
+        s.set_robot_file(true);
+        assert_eq!(s.on_configure(), Outcome::Success);
         s.finish();
     }
 

@@ -62,6 +62,19 @@ fn names(list: &[String]) -> String {
 /// # Errors
 /// [`RobotFileError`] for an unknown task or one without standard-interface terms.
 pub fn robot_file(task: &str) -> Result<String, RobotFileError> {
+    robot_file_with_history(task, 0)
+}
+
+/// The name of the action-history term [`robot_file_with_history`] appends.
+pub const HISTORY_TERM: &str = "last_actions";
+
+/// The robot file of `task` for a policy trained with `train.action_history = length`: the
+/// task's terms followed by `{type: action_history, length}` (none for 0), the order in
+/// which the trainer's `ActionHistory` wrapper appends the past actions.
+///
+/// # Errors
+/// As [`robot_file`].
+pub fn robot_file_with_history(task: &str, length: usize) -> Result<String, RobotFileError> {
     let id = TaskId::parse(task).map_err(|_| RobotFileError::Unknown(task.to_string()))?;
     let TaskId::Dmc(dmc) = id else {
         return Err(RobotFileError::Unsupported(task.to_string()));
@@ -182,6 +195,16 @@ pub fn robot_file(task: &str) -> Result<String, RobotFileError> {
             terms
         }
     };
+    let mut terms = terms;
+    if length > 0 {
+        terms.push(term(
+            HISTORY_TERM,
+            &[
+                ("type", "action_history".into()),
+                ("length", length.to_string()),
+            ],
+        ));
+    }
     Ok(render(task, &terms, &actuated_joints(model)))
 }
 

@@ -6,6 +6,7 @@
 //! [`BuiltinTasks`] (Pendulum), so the learner builds and tests without libmujoco.
 
 pub mod dynamics;
+pub mod history;
 pub mod pendulum;
 
 use serde::{Deserialize, Serialize};
@@ -522,18 +523,24 @@ pub trait TaskRegistry: Sync {
     }
 }
 
-/// A registry whose every task is built with one dynamics shift: what the trainer steps and
-/// evaluates when `train.dynamics` is set.
+/// A registry whose every task is built with one dynamics shift and, when
+/// `train.action_history` is set, the last actions appended to its observation: what the
+/// trainer steps and evaluates, and what `egtqc eval` rebuilds from a checkpoint's run file.
 pub struct ShiftedTasks<'a> {
     /// The registry that builds (and shifts) the tasks.
     pub inner: &'a dyn TaskRegistry,
     /// The shift.
     pub dynamics: dynamics::Dynamics,
+    /// Actions appended to the observation ([`history::ActionHistory`]; 0: none). Applied
+    /// outside the shift, so the history holds the actions sent, not the delayed ones the
+    /// shifted robot applies (what a robot file's `action_history` term sees).
+    pub action_history: usize,
 }
 
 impl TaskRegistry for ShiftedTasks<'_> {
     fn make(&self, name: &str) -> Result<Box<dyn Env>, EnvError> {
-        self.inner.make_shifted(name, &self.dynamics)
+        let env = self.inner.make_shifted(name, &self.dynamics)?;
+        Ok(history::ActionHistory::wrap(env, self.action_history))
     }
 
     fn names(&self) -> Vec<String> {
