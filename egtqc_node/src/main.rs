@@ -50,6 +50,10 @@ ROS parameters (--ros-args -p NAME:=VALUE, or `ros2 param set`):
   action_low          command bounds (empty: the checkpoint's, filled in by configure)
   action_high
   max_action_rate     largest command change per control step (0: off)
+  action_filter       low-pass on the commands, in [0, 0.999]: the weight of the previous command,
+                      u = a·u_prev + (1-a)·action, restarted each episode (0: off, the default)
+  intervention_timeout  seconds a ~/intervention message (Float64MultiArray, task units) replaces
+                      the policy's command after it arrived (default 0.5)
   save_directory      where save_checkpoint and the exit save write (empty: CHECKPOINT-online)
   save_on_exit        save the online checkpoint on a clean exit and at cleanup
   autosave_dir        where the learner checkpoints itself (empty: CHECKPOINT-autosave)
@@ -59,6 +63,13 @@ ROS parameters (--ros-args -p NAME:=VALUE, or `ros2 param set`):
   rollback            return to the best policy served when the current one falls behind
   rollback_fraction
   rollback_window
+
+A human can take over: publish the action (task units) on ~/intervention
+(/egtqc_policy/intervention, std_msgs/Float64MultiArray); while messages keep coming, each step
+is commanded with it instead of the policy's, through action_filter, the bounds and
+max_action_rate (in that order), counted as `interventions` (diagnostics, exit summary) and
+recorded in the bag; the transitions are stored as usual. Malformed ones are refused and
+counted (`rejected_interventions`).
 
 A robot that speaks only standard interfaces: give its robot file, the `robot.…` parameters
 (`egtqc robot-config --checkpoint CK -o robot.yaml` writes one for a shipped task), with

@@ -6,7 +6,9 @@
 //! The loop is event-driven (mio): an observation or a request is handled as soon as DDS
 //! delivers it, which is what keeps the `get_action` round trip well under a millisecond.
 //! Periodic work (status, diagnostics, watchdog, picking up new weights, lifecycle requests)
-//! runs on a 10 ms poll timeout.
+//! runs on a 10 ms poll timeout. `~/intervention` (a human's take-over) is read there too,
+//! before the observations: it is not registered with the poll, since a message only matters
+//! at the next control step, which an observation wakes the loop for.
 //!
 //! Shutdown order: the learner saves and stops, the bag is finished, then the DDS entities
 //! are dropped, then the node (whose spinner is joined), then the participant, so RustDDS
@@ -32,6 +34,7 @@ use egtqc_ros::{
     diagnostics, open_context_in, topics, BagTopic, Network, NodeSetup, Recording, RecordingError,
     RosError, RosNode, Stop,
 };
+use ros2_client::QosProfile;
 use ros2_client::{ParameterValue, Publisher, RmwRequestId, Server, Subscription};
 use rustdds::mio1::{Events, Interest, Poll, Token};
 use thiserror::Error;
@@ -48,6 +51,17 @@ pub use crate::params::default_save_dir;
 
 /// Longest wait for DDS between two rounds of periodic work.
 const POLL_PERIOD: Duration = Duration::from_millis(10);
+
+/// A human's commands, in task units, that replace the policy's while they arrive (see
+/// [`crate::serving`]).
+pub const INTERVENTION: &str = "~/intervention";
+
+/// `~/intervention`'s QoS: best effort, so that a reliable publisher (`ros2 topic pub`,
+/// rclpy's default) and a best-effort one (a joystick node) both match; a human who thinks
+/// they have taken over must not be silently unmatched. Only the latest message counts.
+fn intervention_profile() -> QosProfile {
+    default_profile().reliability_best_effort()
+}
 
 /// How the node is started.
 #[derive(Clone, Debug)]
@@ -162,10 +176,13 @@ pub fn run(opts: &PolicyOptions, setup: NodeSetup) -> Result<PolicySummary, Node
 }
 
 /// The node's own bag: the commands it sent, its learner status and diagnostics (the
-/// observations are in the bridge's bag).
+/// observations are in the bridge's bag), and the interventions it took: each marks the
+/// control steps of the next `intervention_timeout` seconds as a human's (the commands
+/// recorded beside them are what was sent).
 struct PolicyBag {
     rec: Recording,
     commands: BagTopic<Float64MultiArray>,
+    interventions: BagTopic<Float64MultiArray>,
     status: BagTopic<LearnerStatus>,
     diagnostics: BagTopic<DiagnosticArray>,
 }
@@ -175,6 +192,7 @@ impl PolicyBag {
         let rec = Recording::create(dir)?;
         Ok(Self {
             commands: rec.topic(topics::COMMANDS)?,
+            interventions: rec.topic(&format!("/{}/intervention", topics::POLICY_NODE))?,
             status: rec.topic(&format!("/{}/status", topics::POLICY_NODE))?,
             diagnostics: rec.topic(topics::DIAGNOSTICS)?,
             rec,
@@ -196,6 +214,7 @@ const ROBOT: Token = Token(3);
 /// The node's DDS entities. Field order is drop order: entities, then the node.
 struct Shell {
     observations: Subscription<Observation>,
+    interventions: Subscription<Float64MultiArray>,
     commands: Publisher<Float64MultiArray>,
     status: Publisher<LearnerStatus>,
     diagnostics: Publisher<DiagnosticArray>,
@@ -224,6 +243,7 @@ impl Shell {
         let mut node = RosNode::create(context, setup)?;
         node.lock_parameter(lifecycle::AUTOSTART, AUTOSTART_LOCKED);
         let mut observations = node.subscription(topics::OBSERVATION, default_profile())?;
+        let interventions = node.subscription(INTERVENTION, intervention_profile())?;
         let commands = node.publisher(topics::COMMANDS, control_loop_profile())?;
         let status = node.publisher(topics::STATUS, default_profile())?;
         let diagnostics = node.publisher(topics::DIAGNOSTICS, default_profile())?;
@@ -254,6 +274,7 @@ impl Shell {
             .map_err(NodeError::Poll)?;
         Ok(Self {
             observations,
+            interventions,
             commands,
             status,
             diagnostics,
@@ -294,6 +315,7 @@ impl Shell {
                     if let Some(snapshot) = learner.take_snapshot() {
                         serving.new_weights(snapshot);
                     }
+                    self.take_interventions(serving, now);
                     match &mut self.robot {
                         Some(robot) => {
                             // `Observation`s are not this robot's: dropped.
@@ -370,6 +392,7 @@ impl Shell {
     /// refused with the reason.
     fn unloaded(&mut self) {
         while let Ok(Some(_)) | Err(_) = self.observations.take() {}
+        while let Ok(Some(_)) | Err(_) = self.interventions.take() {}
         let state = self.lifecycle.state();
         let why = format!("egtqc_policy is {state} (lifecycle): no checkpoint is loaded");
         while let Ok(Some((id, _))) = self.get_action.receive_request() {
@@ -408,6 +431,24 @@ impl Shell {
                 Ok(None) => break,
                 Err(e) if active => serving.undecodable_observation(now, &e),
                 Err(_) => {}
+            }
+        }
+    }
+
+    /// Interventions feed the core (which ignores them while inactive); those it takes are
+    /// recorded.
+    fn take_interventions(&mut self, serving: &mut Serving, now: Instant) {
+        loop {
+            match self.interventions.take() {
+                Ok(Some((msg, _))) => {
+                    if serving.intervention(now, &msg) {
+                        if let Some(bag) = &mut self.bag {
+                            bag.rec.record(bag.interventions, &msg);
+                        }
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => serving.undecodable_intervention(now, &e),
             }
         }
     }

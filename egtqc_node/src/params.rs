@@ -22,6 +22,8 @@ pub const MAX_RECENT_WINDOW: i64 = 1_000_000;
 pub const DEFAULT_AUTOSAVE_SECONDS: f64 = 60.0;
 /// Longest `autosave_seconds` accepted: a week.
 pub const MAX_AUTOSAVE_SECONDS: f64 = 7.0 * 24.0 * 3600.0;
+/// Largest `action_filter` accepted, just below 1: at 1 the command would never move again.
+pub const MAX_ACTION_FILTER: f64 = 0.999;
 /// Why `recent_fraction` cannot be set on a goal task.
 pub const RECENT_MIX_HER: &str =
     "recent_fraction must stay 0 on a goal task: hindsight replay samples whole episodes";
@@ -73,6 +75,14 @@ pub struct PolicyParams {
     /// Most a command component moves from the previous command in one control step, in
     /// action units; 0 is off.
     pub max_action_rate: f64,
+    /// The first-order low-pass on the commands, in [0, [`MAX_ACTION_FILTER`]]: the weight of
+    /// the previous command, `u_t = a·u_{t−1} + (1 − a)·π_t` (see [`crate::safety::low_pass`]
+    /// for why a per-step weight rather than a time constant); 0 (the default) is off, and
+    /// leaves the commands bit for bit as without it.
+    pub action_filter: f64,
+    /// A human's command on `~/intervention` replaces the policy's for this long after it
+    /// arrived (see [`crate::safety::Intervention`]).
+    pub intervention_timeout: Duration,
     /// Run extra updates while the learner would otherwise wait for the next transition, up
     /// to [`MAX_UPDATES_PER_STEP`] per transition.
     pub adaptive_updates: bool,
@@ -112,6 +122,8 @@ impl Default for PolicyParams {
             rollback_fraction: 0.8,
             rollback_window: 10,
             max_action_rate: 0.0,
+            action_filter: 0.0,
+            intervention_timeout: Duration::from_millis(500),
             adaptive_updates: false,
             recent_fraction: 0.0,
             recent_window: 20_000,
@@ -185,6 +197,17 @@ fn rate_range(value: &ParameterValue) -> Result<(), String> {
         .map_err(|e| format!("{e} (action units per control step; 0 turns the limit off)"))
 }
 
+fn filter_range(value: &ParameterValue) -> Result<(), String> {
+    match params::as_f64(value) {
+        Ok(x) if (0.0..=MAX_ACTION_FILTER).contains(&x) => Ok(()),
+        Ok(x) => Err(format!(
+            "must be a weight in [0, {MAX_ACTION_FILTER}] (of the previous command per \
+             control step; 0 turns the filter off), got {x}"
+        )),
+        Err(e) => Err(e),
+    }
+}
+
 impl PolicyParams {
     /// The parameters `ros2 param` sees, with their defaults. Empty action bounds stand for
     /// the task's: `configure` fills them in from the checkpoint (and `cleanup` empties
@@ -245,6 +268,13 @@ impl PolicyParams {
             .with_check(window_range),
             ParamSpec::new("max_action_rate", ParameterValue::Double(d.max_action_rate))
                 .with_check(rate_range),
+            ParamSpec::new("action_filter", ParameterValue::Double(d.action_filter))
+                .with_check(filter_range),
+            ParamSpec::new(
+                "intervention_timeout",
+                ParameterValue::Double(d.intervention_timeout.as_secs_f64()),
+            )
+            .with_check(params::duration_secs),
             ParamSpec::new(
                 "adaptive_updates",
                 ParameterValue::Boolean(d.adaptive_updates),
@@ -353,6 +383,11 @@ impl TypedParams for PolicyParams {
                 rate_range(value)?;
                 self.max_action_rate = params::as_f64(value)?;
             }
+            "action_filter" => {
+                filter_range(value)?;
+                self.action_filter = params::as_f64(value)?;
+            }
+            "intervention_timeout" => self.intervention_timeout = params::as_duration(value)?,
             "adaptive_updates" => self.adaptive_updates = params::as_bool(value)?,
             "recent_fraction" => {
                 fraction_range(value)?;
@@ -535,6 +570,16 @@ mod tests {
         assert!(!p.rollback && !p.adaptive_updates, "off by default");
         assert_eq!((p.rollback_fraction, p.rollback_window), (0.8, 10));
         assert_eq!(p.max_action_rate, 0.0, "no rate limit by default");
+        assert_eq!(p.action_filter, 0.0, "no filter by default");
+        assert_eq!(p.intervention_timeout, Duration::from_millis(500));
+        p.set("action_filter", &ParameterValue::Double(0.7))
+            .unwrap();
+        p.set("intervention_timeout", &ParameterValue::Double(0.25))
+            .unwrap();
+        assert_eq!(
+            (p.action_filter, p.intervention_timeout),
+            (0.7, Duration::from_millis(250))
+        );
         p.set("rollback", &ParameterValue::Boolean(true)).unwrap();
         p.set("rollback_fraction", &ParameterValue::Double(0.5))
             .unwrap();
@@ -584,6 +629,27 @@ mod tests {
             ("rollback", ParameterValue::Integer(1), "bool"),
             ("recent_fraction", ParameterValue::Double(1.01), "[0, 1]"),
             ("recent_window", ParameterValue::Integer(0), "1..=1000000"),
+            (
+                "action_filter",
+                ParameterValue::Double(1.0),
+                "turns the filter off",
+            ),
+            (
+                "action_filter",
+                ParameterValue::Double(-0.1),
+                "turns the filter off",
+            ),
+            (
+                "action_filter",
+                ParameterValue::Double(f64::NAN),
+                "turns the filter off",
+            ),
+            ("intervention_timeout", ParameterValue::Double(0.0), "> 0"),
+            (
+                "intervention_timeout",
+                ParameterValue::Double(f64::INFINITY),
+                "> 0",
+            ),
         ];
         let specs = PolicyParams::declare("ck", &[-1.0], &[1.0]);
         for (name, value, reason) in refused {
@@ -597,6 +663,10 @@ mod tests {
             (p.rollback_fraction, p.rollback_window, p.max_action_rate),
             (0.5, 3, 0.05),
             "refused values change nothing"
+        );
+        assert_eq!(
+            (p.action_filter, p.intervention_timeout),
+            (0.7, Duration::from_millis(250))
         );
     }
 }

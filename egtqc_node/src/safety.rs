@@ -1,5 +1,14 @@
 //! Safety while learning, without I/O: episode scores from the observation stream, the moving
-//! means that decide a rollback to the best policy served so far, and the action-rate limit.
+//! means that decide a rollback to the best policy served so far, the action-rate limit, the
+//! commands' low-pass filter and a human's take-over ([`Intervention`]).
+//!
+//! **Commands.** Each control step's command is made in this order: its source (a fresh
+//! intervention's action, else the policy's), the low-pass [`low_pass`] (`action_filter`),
+//! the bounds (`action_low`/`action_high`), the rate limit [`limit_rate`]
+//! (`max_action_rate`), the bounds again. The filter comes first because the bounds and the
+//! rate limit are the guarantees a person next to the robot relies on: whatever the filter
+//! or a human asks for, what goes out is inside the bounds and within the rate of the last
+//! command (the bounds win where both cannot hold, after the bounds changed).
 //!
 //! **Scores.** An episode runs from its step-0 observation to the one that is `terminated`
 //! or `truncated`, through consecutive steps; one with a gap (a lost message), joined midway
@@ -31,9 +40,11 @@
 
 use std::collections::VecDeque;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use egtqc_core::env::GoalRule;
 use egtqc_msgs::Observation;
+use thiserror::Error;
 
 use crate::policy::Snapshot;
 
@@ -250,6 +261,132 @@ pub fn limit_rate(action: &mut [f64], previous: &[f64], rate: f64) {
     }
 }
 
+/// The first-order low-pass of `action_filter`: `action ← a·previous + (1 − a)·action`,
+/// component by component, where `previous` is the last command sent. `a` ≤ 0 or a length
+/// mismatch leaves `action` alone, bit for bit (nothing is computed).
+///
+/// A per-step weight rather than a time constant: the rate limit next to it is per control
+/// step too, and the node only knows the control period the checkpoint was trained with, not
+/// the one the robot runs at (sim_bridge's pacing, a robot file's /joint_states rate). A time
+/// constant τ at control period Δt is the weight `a = exp(−Δt/τ)` (τ = 0.1 s at 50 Hz:
+/// `a` ≈ 0.82); a step response reaches 63 % after `−1/ln a` steps.
+pub fn low_pass(action: &mut [f64], previous: &[f64], a: f64) {
+    if a > 0.0 && action.len() == previous.len() {
+        for (x, &p) in action.iter_mut().zip(previous) {
+            *x = a * p + (1.0 - a) * *x;
+        }
+    }
+}
+
+/// Why an `~/intervention` message was refused.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum InterventionError {
+    /// Not one value per action component.
+    #[error("an intervention has {got} values, the action {expected}")]
+    Length {
+        /// Values in the message.
+        got: usize,
+        /// The action's size.
+        expected: usize,
+    },
+    /// NaN or infinite.
+    #[error("intervention value {index} is not finite ({value})")]
+    NotFinite {
+        /// Its index.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+}
+
+/// A take-over starting or ending: events for `/diagnostics`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TakeOver {
+    /// The first fresh intervention: the human's commands replace the policy's.
+    Started,
+    /// The latest intervention grew older than `intervention_timeout`: the policy commands
+    /// again.
+    Ended {
+        /// Control steps the human commanded in this take-over.
+        steps: u64,
+    },
+}
+
+/// A human's take-over through `~/intervention`: the latest well-formed message and when it
+/// came. While it is younger than `intervention_timeout`, every control step is commanded
+/// with it instead of the policy's action; a human who stops publishing (or whose joystick
+/// node dies) hands the robot back to the policy after the timeout, never leaving it on a
+/// stale command. Refusing a malformed message keeps the previous one, with its age: a
+/// garbled stream times out like a silent one.
+#[derive(Debug, Default)]
+pub struct Intervention {
+    latest: Option<(Instant, Vec<f64>)>,
+    /// Steps commanded in the take-over in progress (`None`: none in progress).
+    takeover: Option<u64>,
+}
+
+impl Intervention {
+    /// A message arrived at `now`, for an action of `act_dim` values. Returns
+    /// [`TakeOver::Started`] when it starts a take-over.
+    ///
+    /// # Errors
+    /// [`InterventionError`]: the message is refused and changes nothing.
+    pub fn receive(
+        &mut self,
+        now: Instant,
+        data: &[f64],
+        act_dim: usize,
+    ) -> Result<Option<TakeOver>, InterventionError> {
+        if data.len() != act_dim {
+            return Err(InterventionError::Length {
+                got: data.len(),
+                expected: act_dim,
+            });
+        }
+        if let Some((index, &value)) = data.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(InterventionError::NotFinite { index, value });
+        }
+        self.latest = Some((now, data.to_vec()));
+        if self.takeover.is_some() {
+            return Ok(None);
+        }
+        self.takeover = Some(0);
+        Ok(Some(TakeOver::Started))
+    }
+
+    /// Ends the take-over in progress if its latest message is older than `timeout` at `now`.
+    pub fn expire(&mut self, now: Instant, timeout: Duration) -> Option<TakeOver> {
+        let steps = self.takeover?;
+        let (at, _) = self.latest.as_ref()?;
+        if now.saturating_duration_since(*at) <= timeout {
+            return None;
+        }
+        self.takeover = None;
+        self.latest = None;
+        Some(TakeOver::Ended { steps })
+    }
+
+    /// The human's command for this control step (call [`Intervention::expire`] first),
+    /// counted as a step of the take-over; `None`: the policy commands.
+    pub fn command(&mut self) -> Option<Vec<f64>> {
+        let steps = self.takeover.as_mut()?;
+        *steps += 1;
+        self.latest.as_ref().map(|(_, action)| action.clone())
+    }
+
+    /// Whether a take-over is in progress.
+    pub fn active(&self) -> bool {
+        self.takeover.is_some()
+    }
+
+    /// Forgets the take-over (the node deactivated): a human must publish again after it
+    /// comes back. Returns the steps of the take-over it ended, if one was in progress.
+    pub fn reset(&mut self) -> Option<u64> {
+        self.latest = None;
+        self.takeover.take()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -409,5 +546,82 @@ mod tests {
         assert_eq!(b, [1.0], "0 is off");
         limit_rate(&mut b, &[0.0, 0.0], 0.1);
         assert_eq!(b, [1.0], "another length is left alone");
+    }
+
+    #[test]
+    fn the_low_pass_weighs_the_previous_command_and_zero_is_off() {
+        let mut a = [1.0, -1.0];
+        low_pass(&mut a, &[0.0, 1.0], 0.75);
+        assert_eq!(a, [0.25, 0.5]);
+        // A step response: 1 − aⁿ after n steps.
+        let mut u = [0.0];
+        for _ in 0..3 {
+            let mut x = [1.0];
+            low_pass(&mut x, &u, 0.5);
+            u = x;
+        }
+        assert_eq!(u, [0.875]);
+        // Off: every value, −0.0 and NaN included, passes bit for bit.
+        let mut b = [-0.0, f64::NAN, 0.3];
+        low_pass(&mut b, &[1.0, 1.0, 1.0], 0.0);
+        assert!(b[0].to_bits() == (-0.0f64).to_bits() && b[1].is_nan() && b[2] == 0.3);
+        let mut c = [1.0];
+        low_pass(&mut c, &[0.0, 0.0], 0.5);
+        assert_eq!(c, [1.0], "another length is left alone");
+    }
+
+    #[test]
+    fn an_intervention_commands_while_fresh_and_times_out() {
+        let t0 = Instant::now();
+        let timeout = Duration::from_millis(500);
+        let mut h = Intervention::default();
+        assert!(!h.active() && h.command().is_none() && h.expire(t0, timeout).is_none());
+        assert_eq!(h.receive(t0, &[0.5, -0.5], 2), Ok(Some(TakeOver::Started)));
+        assert_eq!(h.receive(t0, &[0.4, -0.4], 2), Ok(None), "one take-over");
+        let t1 = t0 + Duration::from_millis(400);
+        assert_eq!(h.expire(t1, timeout), None);
+        assert_eq!(h.command(), Some(vec![0.4, -0.4]));
+        assert_eq!(
+            h.command(),
+            Some(vec![0.4, -0.4]),
+            "held until it times out"
+        );
+        let t2 = t0 + Duration::from_millis(501);
+        assert_eq!(h.expire(t2, timeout), Some(TakeOver::Ended { steps: 2 }));
+        assert!(!h.active() && h.command().is_none());
+        // A new message starts a new take-over; a reset ends it silently.
+        assert_eq!(h.receive(t2, &[0.0, 0.0], 2), Ok(Some(TakeOver::Started)));
+        assert_eq!(h.command(), Some(vec![0.0, 0.0]));
+        assert_eq!(h.reset(), Some(1));
+        assert!(h.command().is_none() && h.reset().is_none());
+    }
+
+    #[test]
+    fn malformed_interventions_are_refused_and_keep_the_age_of_the_last_good_one() {
+        let t0 = Instant::now();
+        let timeout = Duration::from_millis(500);
+        let mut h = Intervention::default();
+        assert_eq!(
+            h.receive(t0, &[0.5], 2),
+            Err(InterventionError::Length {
+                got: 1,
+                expected: 2
+            })
+        );
+        assert!(h.receive(t0, &[], 2).is_err());
+        let e = h.receive(t0, &[0.5, f64::NAN], 2).unwrap_err();
+        assert!(
+            matches!(e, InterventionError::NotFinite { index: 1, .. }),
+            "{e}"
+        );
+        assert!(h.receive(t0, &[f64::INFINITY, 0.0], 2).is_err());
+        assert!(!h.active(), "refused messages start nothing");
+        h.receive(t0, &[0.1, 0.2], 2).unwrap();
+        let t1 = t0 + Duration::from_millis(300);
+        assert!(h.receive(t1, &[f64::NAN, 0.0], 2).is_err());
+        assert_eq!(h.command(), Some(vec![0.1, 0.2]));
+        // The garbled stream times out from the last good message.
+        let t2 = t0 + Duration::from_millis(600);
+        assert_eq!(h.expire(t2, timeout), Some(TakeOver::Ended { steps: 1 }));
     }
 }

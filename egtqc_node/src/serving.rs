@@ -6,9 +6,18 @@
 //!
 //! Safety while learning lives here too (the rules are in [`crate::safety`]): every
 //! observation feeds the episode scores, a rollback swaps the best snapshot back in and tells
-//! the learner ([`Output::RollBack`]), commands go through the action-rate limit after
-//! clipping, and rollbacks and pauses are events: counted in `~/status`, named in the next
-//! `/diagnostics` message, which is published at once (and so recorded in the bag).
+//! the learner ([`Output::RollBack`]), commands go through the low-pass filter, the bounds and
+//! the action-rate limit (in that order, see [`crate::safety`]), and rollbacks and pauses are
+//! events: counted in `~/status`, named in the next `/diagnostics` message, which is published
+//! at once (and so recorded in the bag).
+//!
+//! **A human can take over** through `~/intervention` ([`Serving::intervention`]): while its
+//! latest message is younger than `intervention_timeout`, each control step is commanded with
+//! the human's action instead of the policy's (through the same filter, bounds and rate
+//! limit, so the hand-over is as smooth and as bounded as the rest). Those steps are counted
+//! (`interventions`), the start and end of a take-over are `/diagnostics` events, and the
+//! transitions are stored as usual: they learn the applied action the robot reports, which is
+//! the human's. Malformed messages are refused and counted (`rejected_interventions`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -28,7 +37,7 @@ use ros2_client::ParameterValue;
 use crate::online::LearnerStats;
 use crate::params::{PolicyParams, RECENT_MIX_HER};
 use crate::policy::{Policy, Snapshot};
-use crate::safety::{self, EpisodeTracker, RollbackMonitor, Verdict};
+use crate::safety::{self, EpisodeTracker, Intervention, RollbackMonitor, TakeOver, Verdict};
 use crate::transitions::{Event, TransitionBuilder};
 
 /// Period of `~/status`.
@@ -177,8 +186,14 @@ pub struct Serving {
     next_diagnostics: Instant,
     warn: Throttle,
     zero: Vec<f64>,
-    /// The last command sent (zeros before the first): what the rate limit moves from.
+    /// The last command sent (zeros before the first): what the rate limit moves from, and
+    /// what the low-pass filter weighs in.
     last_command: Vec<f64>,
+    /// Whether the low-pass filter weighs `last_command` in: not for an episode's first
+    /// command (the robot was reset, the last episode's command says nothing of this one's).
+    filter_primed: bool,
+    /// A human's take-over through `~/intervention`.
+    intervention: Intervention,
     notice: Option<Notice>,
     /// Commanding and learning (lifecycle `active`); otherwise observations and ticks are
     /// ignored and `get_action` is refused.
@@ -210,6 +225,8 @@ impl Serving {
             next_diagnostics: now + DIAGNOSTICS_PERIOD,
             warn: Throttle::new(Duration::from_secs(1)),
             last_command: zero.clone(),
+            filter_primed: false,
+            intervention: Intervention::default(),
             zero,
             notice: None,
             active: true,
@@ -247,6 +264,10 @@ impl Serving {
         self.transitions.forget();
         self.episodes.forget();
         self.last_command.clone_from(&self.zero);
+        self.filter_primed = false;
+        if let Some(steps) = self.intervention.reset() {
+            tracing::info!("take-over of {steps} steps ended: the node is inactive");
+        }
         self.out
             .push(Output::SafeCommand(Float64MultiArray::from_vec(
                 self.zero.clone(),
@@ -307,8 +328,25 @@ impl Serving {
             }
         }
         self.score(msg);
+        if msg.step == 0 {
+            self.filter_primed = false;
+        }
         if msg.terminated || msg.truncated {
             return;
+        }
+        if let Some(action) = self.action_for(now, msg) {
+            let command = Float64MultiArray::from_vec(self.limit(action));
+            self.out.push(Output::Command(command));
+        }
+    }
+
+    /// This control step's action before the filter and limits: a fresh intervention's (the
+    /// policy is then not asked, so its sampling draws nothing), else the policy's.
+    fn action_for(&mut self, now: Instant, msg: &Observation) -> Option<Vec<f64>> {
+        self.expire_intervention(now);
+        if let Some(action) = self.intervention.command() {
+            self.counters.interventions += 1;
+            return Some(action);
         }
         let deterministic = self.params.deterministic;
         match self.policy.decide(
@@ -317,10 +355,7 @@ impl Serving {
             deterministic,
             &mut self.rng,
         ) {
-            Ok(d) => {
-                let command = Float64MultiArray::from_vec(self.limit(d.action));
-                self.out.push(Output::Command(command));
-            }
+            Ok(d) => Some(d.action),
             Err(e) => {
                 if let Some(k) = self.warn.allow(now) {
                     tracing::warn!(
@@ -328,13 +363,72 @@ impl Serving {
                         egtqc_ros::with_causes(&e)
                     );
                 }
+                None
             }
         }
     }
 
-    /// Clips `action`, then moves it at most `max_action_rate` from the last command; the
-    /// bounds win where both cannot hold (bounds changed since the last command).
-    fn limit(&mut self, action: Vec<f64>) -> Vec<f64> {
+    /// An `~/intervention` message arrived at `now` (action in task units). Returns whether
+    /// it was taken (the shell records those in the bag); a malformed one is refused and
+    /// counted, and changes nothing. Ignored while inactive.
+    pub fn intervention(&mut self, now: Instant, msg: &Float64MultiArray) -> bool {
+        if !self.active {
+            return false;
+        }
+        match self.intervention.receive(now, &msg.data, self.zero.len()) {
+            Ok(started) => {
+                if let Some(TakeOver::Started) = started {
+                    let text = "a human took over the commands (~/intervention)".to_string();
+                    tracing::info!("{text}");
+                    self.notify(DiagnosticLevel::Ok, text);
+                }
+                true
+            }
+            Err(e) => {
+                self.counters.rejected_interventions += 1;
+                if let Some(k) = self.warn.allow(now) {
+                    tracing::warn!("refused intervention ({k} more suppressed): {e}");
+                }
+                false
+            }
+        }
+    }
+
+    /// A message on `~/intervention` that did not deserialise: refused and counted.
+    pub fn undecodable_intervention(&mut self, now: Instant, error: &dyn std::fmt::Debug) {
+        if !self.active {
+            return;
+        }
+        self.counters.rejected_interventions += 1;
+        if let Some(k) = self.warn.allow(now) {
+            tracing::warn!("undecodable intervention ({k} more suppressed): {error:?}");
+        }
+    }
+
+    /// Ends a take-over whose latest message timed out at `now`, as an event.
+    fn expire_intervention(&mut self, now: Instant) {
+        let timeout = self.params.intervention_timeout;
+        if let Some(TakeOver::Ended { steps }) = self.intervention.expire(now, timeout) {
+            let text = format!(
+                "the policy commands again: the take-over ended after {steps} steps (no \
+                 intervention for {:.2} s)",
+                timeout.as_secs_f64()
+            );
+            tracing::info!("{text}");
+            self.notify(DiagnosticLevel::Ok, text);
+        }
+    }
+
+    /// Filters `action` (`action_filter`, from the last command, except for an episode's first
+    /// command), clips it, then moves it at most `max_action_rate` from the last command; the
+    /// bounds win where both cannot hold (bounds changed since the last command). With
+    /// `action_filter` 0 nothing is computed for the filter: the commands are bit for bit
+    /// what they were without it.
+    fn limit(&mut self, mut action: Vec<f64>) -> Vec<f64> {
+        if self.filter_primed {
+            safety::low_pass(&mut action, &self.last_command, self.params.action_filter);
+        }
+        self.filter_primed = true;
         let mut action = self.params.clip(action);
         if self.params.max_action_rate > 0.0 {
             let before = action.clone();
@@ -544,6 +638,7 @@ impl Serving {
         if !self.active {
             return;
         }
+        self.expire_intervention(now);
         if let Some((silence, became_stale)) =
             self.watchdog.check(now, self.params.watchdog_timeout)
         {
@@ -623,10 +718,15 @@ impl Serving {
                 DiagnosticLevel::Warn,
                 "observations are stale: commanding zeros",
             )
-        } else if c.rejected_observations + c.rejected_requests > 0 {
+        } else if c.rejected_observations + c.rejected_requests + c.rejected_interventions > 0 {
             (
                 DiagnosticLevel::Warn,
-                "malformed observations or requests were rejected",
+                "malformed observations, requests or interventions were rejected",
+            )
+        } else if self.intervention.active() {
+            (
+                DiagnosticLevel::Ok,
+                "a human is commanding (~/intervention)",
             )
         } else {
             (DiagnosticLevel::Ok, "serving")
@@ -681,6 +781,10 @@ impl Serving {
                 best.map_or("none".into(), |b| format!("{:.4}", b.mean)),
             ),
             KeyValue::new("rate_limited_commands", c.rate_limited),
+            KeyValue::new("action_filter", self.params.action_filter),
+            KeyValue::new("intervening", self.intervention.active()),
+            KeyValue::new("interventions", c.interventions),
+            KeyValue::new("rejected_interventions", c.rejected_interventions),
             KeyValue::new(
                 "last_event",
                 self.notice.as_ref().map_or("none", |n| n.text.as_str()),
@@ -1423,5 +1527,187 @@ mod tests {
         assert!(e.contains("goal task"), "{e}");
         assert_eq!(s.params().recent_fraction, 0.0);
         assert_eq!(s.drain().count(), 0);
+    }
+
+    /// The policy's deterministic action for `obs(step, …)`: what an unfiltered, unlimited
+    /// command is.
+    fn policy_action(s: &mut Serving, step: u32) -> f64 {
+        s.get_action(&GetActionRequest {
+            observation: obs(step, &[]).observation,
+            desired_goal: vec![],
+            deterministic: true,
+        })
+        .action[0]
+    }
+
+    fn command_at(s: &mut Serving, t: Instant, o: &Observation) -> Option<f64> {
+        s.observation(t, o);
+        let out: Vec<Output> = s.drain().collect();
+        commands(&out).first().map(|c| c.data[0])
+    }
+
+    #[test]
+    fn the_low_pass_blends_in_the_last_command_and_restarts_with_each_episode() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        for (name, value) in [
+            ("watchdog_timeout", ParameterValue::Double(1e6)),
+            ("deterministic", ParameterValue::Boolean(true)),
+            ("action_filter", ParameterValue::Double(0.75)),
+        ] {
+            s.set_parameter(name, &value).unwrap();
+        }
+        // An episode's first command is the policy's own: nothing to blend with yet.
+        let first = command_at(&mut s, t0, &obs(0, &[])).unwrap();
+        assert_eq!(first, policy_action(&mut s, 0));
+        let mut last = first;
+        for step in 1..4 {
+            let c = command_at(&mut s, t0, &obs(step, &[last])).unwrap();
+            let pi = policy_action(&mut s, step);
+            assert_eq!(c, 0.75 * last + 0.25 * pi, "step {step}");
+            last = c;
+        }
+        // A new episode: the filter restarts from the policy's action.
+        let mut o = obs(0, &[]);
+        o.episode = 1;
+        assert_eq!(command_at(&mut s, t0, &o), Some(policy_action(&mut s, 0)));
+        // Then the bounds: a filtered command stays inside them.
+        s.set_parameter("action_high", &ParameterValue::DoubleArray(vec![-1.9]))
+            .unwrap();
+        let mut o = obs(1, &[0.0]);
+        o.episode = 1;
+        assert_eq!(command_at(&mut s, t0, &o), Some(-1.9));
+        assert_eq!(s.counters().interventions, 0);
+    }
+
+    #[test]
+    fn a_filter_of_zero_leaves_the_commands_bit_for_bit() {
+        let t0 = Instant::now();
+        let (mut plain, mut zero) = (serving(t0), serving(t0));
+        zero.set_parameter("action_filter", &ParameterValue::Double(0.0))
+            .unwrap();
+        let mut last = Vec::new();
+        for step in 0..5 {
+            let o = obs(step, &last);
+            let (a, b) = (
+                command_at(&mut plain, t0, &o),
+                command_at(&mut zero, t0, &o),
+            );
+            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "step {step}");
+            last = vec![a.unwrap()];
+        }
+    }
+
+    fn intervention(data: &[f64]) -> Float64MultiArray {
+        Float64MultiArray::from_vec(data.to_vec())
+    }
+
+    #[test]
+    fn a_human_takes_over_while_interventions_are_fresh() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        for (name, value) in [
+            ("watchdog_timeout", ParameterValue::Double(1e6)),
+            ("deterministic", ParameterValue::Boolean(true)),
+            ("intervention_timeout", ParameterValue::Double(0.5)),
+        ] {
+            s.set_parameter(name, &value).unwrap();
+        }
+        let policy = command_at(&mut s, t0, &obs(0, &[])).unwrap();
+        assert!(s.intervention(t0, &intervention(&[1.25])));
+        // The human's command goes out instead of the policy's, and the transitions go on.
+        s.observation(t0, &obs(1, &[policy]));
+        let out: Vec<Output> = s.drain().collect();
+        assert!(matches!(&out[0], Output::Learn(Event::Transition(_))));
+        assert_eq!(commands(&out)[0].data, [1.25]);
+        // Still through the bounds.
+        let t1 = t0 + Duration::from_millis(400);
+        assert!(s.intervention(t1, &intervention(&[5.0])));
+        assert_eq!(command_at(&mut s, t1, &obs(2, &[1.25])), Some(2.0));
+        assert_eq!(s.counters().interventions, 2);
+        // Status and diagnostics say who commands.
+        let (_, diag) = status_and_diagnostics(&mut s, t1);
+        assert!(diag.message.contains("took over"), "{diag:?}");
+        assert_eq!(value(&diag, "intervening"), "true");
+        assert_eq!(value(&diag, "interventions"), "2");
+        // Timed out (0.5 s after the last message): the policy commands again.
+        let t2 = t1 + Duration::from_millis(501);
+        let c = command_at(&mut s, t2, &obs(3, &[2.0])).unwrap();
+        assert_eq!(c, policy_action(&mut s, 3));
+        assert_eq!(s.counters().interventions, 2);
+        let (_, diag) = status_and_diagnostics(&mut s, t2 + DIAGNOSTICS_PERIOD);
+        assert!(
+            diag.message.contains("take-over ended after 2 steps"),
+            "{diag:?}"
+        );
+        assert_eq!(value(&diag, "intervening"), "false");
+        // A take-over also ends on the clock alone, between observations.
+        assert!(s.intervention(t2, &intervention(&[0.0])));
+        s.tick(t2 + Duration::from_secs(1), LearnerStats::default);
+        s.drain().for_each(drop);
+        let (_, diag) = status_and_diagnostics(&mut s, t2 + 3 * DIAGNOSTICS_PERIOD);
+        assert_eq!(value(&diag, "intervening"), "false");
+    }
+
+    #[test]
+    fn an_intervention_goes_through_the_rate_limit_and_the_filter() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        for (name, value) in [
+            ("watchdog_timeout", ParameterValue::Double(1e6)),
+            ("max_action_rate", ParameterValue::Double(0.1)),
+            ("action_filter", ParameterValue::Double(0.5)),
+        ] {
+            s.set_parameter(name, &value).unwrap();
+        }
+        assert!(s.intervention(t0, &intervention(&[0.1])));
+        // First of the episode: unfiltered, within the rate of the zeros before it.
+        assert_eq!(command_at(&mut s, t0, &obs(0, &[])), Some(0.1));
+        assert!(s.intervention(t0, &intervention(&[2.0])));
+        // 0.5·0.1 + 0.5·2 = 1.05, then at most 0.1 from 0.1.
+        assert_eq!(command_at(&mut s, t0, &obs(1, &[0.1])), Some(0.2));
+        assert_eq!(s.counters().rate_limited, 1);
+    }
+
+    #[test]
+    fn malformed_interventions_are_refused_and_counted() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        s.set_parameter("watchdog_timeout", &ParameterValue::Double(1e6))
+            .unwrap();
+        s.set_parameter("deterministic", &ParameterValue::Boolean(true))
+            .unwrap();
+        assert!(!s.intervention(t0, &intervention(&[0.5, 0.5])));
+        assert!(!s.intervention(t0, &intervention(&[])));
+        assert!(!s.intervention(t0, &intervention(&[f64::NAN])));
+        assert!(!s.intervention(t0, &intervention(&[f64::NEG_INFINITY])));
+        s.undecodable_intervention(t0, &"truncated CDR");
+        assert_eq!(s.counters().rejected_interventions, 5);
+        // The policy still commands.
+        let c = command_at(&mut s, t0, &obs(0, &[])).unwrap();
+        assert_eq!(c, policy_action(&mut s, 0));
+        assert_eq!(s.counters().interventions, 0);
+        let (_, diag) = status_and_diagnostics(&mut s, t0 + DIAGNOSTICS_PERIOD);
+        assert_eq!(diag.level, DiagnosticLevel::Warn as u8);
+        assert!(diag.message.contains("interventions"), "{diag:?}");
+        assert_eq!(value(&diag, "rejected_interventions"), "5");
+        // Inactive: ignored, not counted.
+        s.deactivate();
+        assert!(!s.intervention(t0, &intervention(&[0.5])));
+        assert_eq!(s.counters().rejected_interventions, 5);
+    }
+
+    #[test]
+    fn deactivating_ends_a_take_over() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        s.set_parameter("deterministic", &ParameterValue::Boolean(true))
+            .unwrap();
+        assert!(s.intervention(t0, &intervention(&[1.0])));
+        s.deactivate();
+        s.activate(t0);
+        s.drain().for_each(drop);
+        let c = command_at(&mut s, t0, &obs(0, &[])).unwrap();
+        assert_eq!(c, policy_action(&mut s, 0), "a human must publish again");
     }
 }

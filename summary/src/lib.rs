@@ -124,6 +124,8 @@ mod tests {
             rollbacks: 0,
             pauses: 1,
             rate_limited: 4,
+            interventions: 5,
+            rejected_interventions: 1,
         };
         let learner = LearnerTotals {
             updates: 40,

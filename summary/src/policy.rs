@@ -42,6 +42,11 @@ pub struct Counters {
     /// Commands the action-rate limit changed (named as in `/diagnostics`).
     #[serde(rename = "rate_limited_commands")]
     pub rate_limited: u64,
+    /// Control steps commanded with a human's action from `~/intervention` instead of the
+    /// policy's (take-overs; the transitions are stored as usual).
+    pub interventions: u64,
+    /// `~/intervention` messages refused: the wrong length, or a value not finite.
+    pub rejected_interventions: u64,
 }
 
 /// The online learner's numbers at the end of a run: the part of the node's `LearnerStats`
