@@ -145,6 +145,9 @@ pub fn run(opts: &PolicyOptions, setup: NodeSetup) -> Result<PolicySummary, Node
         save_hook: opts.save_hook.clone(),
     };
     let mut session = Session::new(session_options, params, preloaded, Instant::now());
+    // A checkpoint trained with `train.action_history` is served only through a robot file,
+    // whose `action_history` term carries the commands an `Observation` does not.
+    session.set_robot_file(opts.robot.is_some());
     // Declared before the shell: the participant outlives the entities (see the module docs).
     let context = open_context_in(opts.domain_id, &opts.network, &setup.fully_qualified_name())?;
     let mut shell = Shell::create(&context, setup, opts, session.use_sim_time())?;
