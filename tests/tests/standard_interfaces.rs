@@ -60,6 +60,11 @@ fn session(
         "learning:=false",
         "-p",
         "deterministic:=true",
+        // Nothing is written next to the zoo's checkpoint (it is part of the source tree).
+        "-p",
+        "save_on_exit:=false",
+        "-p",
+        "autosave_seconds:=0",
     ];
     args.extend_from_slice(node_args);
     let node = NodeProcess::spawn("egtqc_node", &args, domain, dir);
