@@ -84,20 +84,19 @@ impl RobotShell {
             _ => None,
         });
         let joints = Self::subscribe_all(node, joint_topics, registry, token)?;
-        let subs = |pick: fn(&Source) -> Option<&String>| topics(pick);
-        let imus = subs(|s| match s {
+        let imus = topics(|s| match s {
             Source::Imu { topic, .. } => Some(topic),
             _ => None,
         });
-        let odoms = subs(|s| match s {
+        let odoms = topics(|s| match s {
             Source::Odometry { topic, .. } => Some(topic),
             _ => None,
         });
-        let points = subs(|s| match s {
+        let points = topics(|s| match s {
             Source::Point { topic } => Some(topic),
             _ => None,
         });
-        let arrays = subs(|s| match s {
+        let arrays = topics(|s| match s {
             Source::Array { topic, .. } => Some(topic),
             _ => None,
         });
