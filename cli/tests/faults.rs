@@ -254,6 +254,8 @@ impl Victim {
                 if new.lines().any(|l| l.contains(MARKER) && l.contains(text)) {
                     return Ok(());
                 }
+                // The process's own stderr, for the message should it end early.
+                seen.extend(self.lines.try_iter().map(|l| l + "\n"));
                 std::thread::sleep(Duration::from_millis(1));
             } else {
                 match self.lines.recv_timeout(Duration::from_millis(20)) {
@@ -263,6 +265,10 @@ impl Victim {
                 }
             }
             if let Ok(Some(status)) = self.child.try_wait() {
+                // The reader thread ends with the pipe; what it still holds comes first.
+                while let Ok(line) = self.lines.recv_timeout(Duration::from_secs(1)) {
+                    seen.push_str(&(line + "\n"));
+                }
                 return Err(format!("ended ({status}) before `{text}`:\n{seen}"));
             }
         }
@@ -279,6 +285,32 @@ impl Victim {
         assert!(killed.success(), "kill -KILL -- {group}");
         let status = self.child.wait().unwrap();
         assert!(!status.success(), "killed, not exited: {status}");
+        wait_until_gone(self.child.id());
+    }
+}
+
+/// Waits (at most 10 s) until no process of the group `pgid` is still running. The sweep is
+/// reaped by `kill`, but the run it started is not our child: until the kernel has finished
+/// it, its `/proc` entry still names the run folder, and a sweep started at once would take
+/// the run for one another process trains (as it should for a live one).
+fn wait_until_gone(pgid: u32) {
+    let started = Instant::now();
+    let running = || {
+        fs::read_dir("/proc")
+            .into_iter()
+            .flatten()
+            .flatten()
+            .any(|e| {
+                let stat = fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+                // `pid (comm) state ppid pgrp ...`: the fields after the last ')'.
+                let fields: Vec<&str> = stat
+                    .rsplit_once(')')
+                    .map_or(vec![], |(_, rest)| rest.split_whitespace().collect());
+                fields.len() > 2 && fields[2] == pgid.to_string() && fields[0] != "Z"
+            })
+    };
+    while running() && started.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
