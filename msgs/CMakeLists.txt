@@ -9,6 +9,7 @@ find_package(builtin_interfaces REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Observation.msg"
   "msg/LearnerStatus.msg"
+  "msg/Experience.msg"
   "srv/GetAction.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )

@@ -108,6 +108,7 @@ fn the_online_record_round_trips_and_is_absent_otherwise() {
         transitions: 120,
         session_transitions: 20,
         origin: meta.model_checksum.clone(),
+        events: None,
     };
     let task = pendulum();
     let save = Save::new(&dir, &config, &task, &learner).with_online(online.clone());

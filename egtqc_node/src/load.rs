@@ -360,6 +360,7 @@ mod tests {
                 transitions: 30,
                 session_transitions: 10,
                 origin: origin.into(),
+                events: None,
             });
         }
         checkpoint::save(save).unwrap();

@@ -27,6 +27,7 @@ use egtqc_ros::lifecycle::{Callbacks, LifecycleReport, Outcome, State};
 use ros2_client::ParameterValue;
 
 use crate::load::{load, resume, LoadError, Loaded, ResumeError};
+use crate::online::wal::{self, Replay, WalFolder, WalWriter};
 use crate::online::{AutosavePlan, Control, Lineage, OnlineLearner, OnlineOptions};
 use crate::params::{PolicyParams, CHECKPOINT_LOCKED};
 use crate::policy::{Policy, Snapshot};
@@ -408,7 +409,7 @@ fn start(
     );
     // Continue on the experience the checkpoint was trained with (plain or hindsight): a
     // fresh, tiny buffer with updates on every step overfits and undoes the training.
-    let mut memory = ckpt.take_memory().unwrap_or_else(|| {
+    let memory = ckpt.take_memory().unwrap_or_else(|| {
         Memory::new(
             config.train.buffer_size,
             spec.obs_dim,
@@ -417,28 +418,45 @@ fn start(
             config.train.her.unwrap_or_default(),
         )
     });
-    // A checkpoint saved inside an episode holds its first steps; what the node sees next
-    // belongs to other episodes, and relabelling must not join the two.
-    memory.abandon_episode();
+    // The learner thread breaks the episode the checkpoint (or the write-ahead log) ends
+    // inside before it takes anything new (`worker.rs`, `replay`).
     tracing::info!(
         "online learning starts with {} stored transitions",
         memory.len()
     );
-    // A fresh start begins a session of its own, even from a checkpoint a node saved.
-    let lineage = match resumed {
-        Some(r) => Lineage {
-            origin: r.online.origin,
-            transitions: r.online.transitions,
-        },
-        None => Lineage {
-            origin: ckpt.meta.model_checksum.clone(),
-            transitions: 0,
-        },
+    // A fresh start begins a session of its own, even from a checkpoint a node saved. With
+    // `resume` the log is replayed past what the loaded checkpoint holds: an autosave's
+    // count, or nothing of the session when there was none yet (an autosave of a node
+    // without the log holds an unknown part of it: no replay).
+    let (lineage, replay_after) = match resumed {
+        Some(r) => (
+            Lineage {
+                origin: r.online.origin,
+                transitions: r.online.transitions,
+                events: r.online.events.unwrap_or(0),
+            },
+            r.online.events,
+        ),
+        None => (
+            Lineage {
+                origin: ckpt.meta.model_checksum.clone(),
+                transitions: 0,
+                events: 0,
+            },
+            Some(0),
+        ),
     };
     let autosave = autosave_plan(&params, &checkpoint);
+    let (replay, log) = write_ahead_log(
+        &autosave,
+        &lineage.origin,
+        replay_after.filter(|_| params.resume),
+    );
+    let frozen = params.freeze_normalization;
     let online = OnlineOptions {
         autosave,
         lineage,
+        replay,
         initial_version: 1,
         // Paused until `activate`.
         learning: false,
@@ -453,8 +471,11 @@ fn start(
         save_hook: opts.save_hook.clone(),
     };
     let (task, goal) = (interface.name.clone(), interface.goal);
-    let learner = OnlineLearner::spawn(ckpt.learner, memory, config, interface, online)
+    let mut learner = OnlineLearner::spawn(ckpt.learner, memory, config, interface, online)
         .map_err(ConfigureError::Learner)?;
+    if let Some(log) = log {
+        learner = learner.with_log(log, frozen);
+    }
     let serving = ServingConfig {
         task,
         policy,
@@ -465,6 +486,69 @@ fn start(
         seed: opts.seed,
     };
     Ok((Serving::new(serving, Instant::now()), learner))
+}
+
+/// The session's write-ahead log, on with autosave ([`wal`]): what to replay and the
+/// writer of this process's bag. `replay_after` is the count of events the loaded
+/// checkpoint holds when it continues the logged session (`resume`); `None` starts a new
+/// session, whose log replaces the old one. Failures are logged, and the node then learns
+/// without the log (or without replay): a log is a safety net, not a reason not to serve.
+fn write_ahead_log(
+    plan: &AutosavePlan,
+    origin: &str,
+    replay_after: Option<u64>,
+) -> (Replay, Option<WalWriter>) {
+    if !plan.is_on() {
+        return (Replay::default(), None);
+    }
+    let folder = WalFolder::of_autosave(&plan.dir);
+    let replay = match replay_after {
+        Some(after) => match folder.read(origin) {
+            Ok(logged) => {
+                let replay = wal::plan_replay(logged, after);
+                if let Err(e) = folder.prune(after) {
+                    tracing::warn!("write-ahead log: {}", egtqc_ros::with_causes(&e));
+                }
+                if !replay.holes.is_empty() {
+                    tracing::warn!(
+                        "write-ahead log: events {:?} are missing (handed over, not logged, \
+                         before a kill); each is replayed as a gap",
+                        replay.holes
+                    );
+                }
+                replay
+            }
+            Err(e) => {
+                tracing::error!(
+                    "write-ahead log: {}; a new log starts",
+                    egtqc_ros::with_causes(&e)
+                );
+                clear(&folder);
+                Replay::default()
+            }
+        },
+        None => {
+            clear(&folder);
+            Replay::default()
+        }
+    };
+    let next = replay.last.max(replay_after.unwrap_or(0)) + 1;
+    match WalWriter::create(&folder, origin, next) {
+        Ok(writer) => (replay, Some(writer)),
+        Err(e) => {
+            tracing::error!(
+                "write-ahead log off, a kill loses what came after the last autosave: {}",
+                egtqc_ros::with_causes(&e)
+            );
+            (replay, None)
+        }
+    }
+}
+
+fn clear(folder: &WalFolder) {
+    if let Err(e) = folder.clear() {
+        tracing::warn!("write-ahead log: {}", egtqc_ros::with_causes(&e));
+    }
 }
 
 /// The autosave plan the parameters give for the served `checkpoint`: off when it would
@@ -556,6 +640,18 @@ fn refuse(dir: &Path, e: &ResumeError) {
             "could not set the refused autosave {} aside ({e}): the next autosave replaces it",
             dir.display()
         ),
+    }
+    // Its write-ahead log goes with it: replayed onto the checkpoint it would hand over a
+    // session's later part without its start.
+    let log = WalFolder::of_autosave(dir);
+    if log.path().exists() {
+        let aside = WalFolder::of_autosave(&aside);
+        if let Err(e) = std::fs::rename(log.path(), aside.path()) {
+            tracing::warn!(
+                "could not set the write-ahead log {} aside ({e}): a new session replaces it",
+                log.path().display()
+            );
+        }
     }
 }
 
@@ -812,7 +908,8 @@ mod tests {
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .filter(|n| n.starts_with("checkpoint-autosave.refused-"))
             .collect();
-        assert_eq!(aside.len(), 1, "set aside: {aside:?}");
+        assert_eq!(aside.len(), 2, "set aside, with its log: {aside:?}");
+        assert_eq!(aside.iter().filter(|n| n.ends_with(".wal")).count(), 1);
         assert!(!auto.exists());
         let s = episode(&mut third);
         assert_eq!(s.autosave.autosaves, 1);

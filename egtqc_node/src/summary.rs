@@ -78,7 +78,9 @@ mod tests {
                  \"dropped_transitions\":1,\"skipped_updates\":2,\"extra_updates\":3,\
                  \"gamma_h\":0.98,\"alpha\":0.2,\"autosaves\":0,\"autosave_failures\":0,\
                  \"last_autosave_seconds\":0.0,\"longest_autosave_seconds\":0.0,\
-                 \"last_autosave_transitions\":0,\"recorded_messages\":0,\"saved_checkpoint\":null}"
+                 \"last_autosave_transitions\":0,\"replayed_events\":0,\
+                 \"wal_missing_events\":0,\"wal_failures\":0,\"recorded_messages\":0,\
+                 \"saved_checkpoint\":null}"
             ),
             "{line}"
         );

@@ -204,6 +204,10 @@ const DEFINITIONS: &[(&str, &str)] = &[
         include_str!("../msg/LearnerStatus.msg"),
     ),
     (
+        "egtqc_msgs/msg/Experience",
+        include_str!("../msg/Experience.msg"),
+    ),
+    (
         "egtqc_msgs/srv/GetAction",
         include_str!("../srv/GetAction.srv"),
     ),

@@ -28,6 +28,36 @@ pub struct Observation {
     pub step: u32,
 }
 
+/// `egtqc_msgs/msg/Experience`: one event the policy node handed its online learner, the
+/// record of its write-ahead log (see the definition text).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Experience {
+    /// Position in the online session's stream of learner events, from 1.
+    pub sequence: u64,
+    /// The stream broke the episode in progress here; the transition fields are empty.
+    pub gap: bool,
+    /// The transition was added to the input statistics.
+    pub observed: bool,
+    /// Observation before the step.
+    pub observation: Vec<f32>,
+    /// The applied action, in [−1, 1].
+    pub action: Vec<f32>,
+    /// The step's reward.
+    pub reward: f32,
+    /// Observation after the step.
+    pub next_observation: Vec<f32>,
+    /// The episode ended in a terminal state.
+    pub terminated: bool,
+    /// The episode was cut off (time limit).
+    pub truncated: bool,
+    /// Goal tasks: the goal achieved before the step (empty otherwise).
+    pub achieved_goal: Vec<f32>,
+    /// Goal tasks: the desired goal.
+    pub desired_goal: Vec<f32>,
+    /// Goal tasks: the goal achieved after the step.
+    pub next_achieved_goal: Vec<f32>,
+}
+
 /// `egtqc_msgs/msg/LearnerStatus`.
 ///
 /// The state of the online learner, published periodically.

@@ -12,7 +12,7 @@ mod egtqc;
 mod standard;
 
 pub use definition::{definition, parse_fields, schema_text, Field, FieldType, SchemaError};
-pub use egtqc::{GetActionRequest, GetActionResponse, LearnerStatus, Observation};
+pub use egtqc::{Experience, GetActionRequest, GetActionResponse, LearnerStatus, Observation};
 pub use standard::{
     Clock, DiagnosticArray, DiagnosticLevel, DiagnosticStatus, Float64MultiArray, Header,
     JointState, KeyValue, MultiArrayDimension, MultiArrayLayout, SetBoolRequest, SetBoolResponse,
@@ -106,6 +106,7 @@ ros_types! {
     SetBoolResponse => "std_srvs/srv/SetBool_Response",
     Observation => "egtqc_msgs/msg/Observation",
     LearnerStatus => "egtqc_msgs/msg/LearnerStatus",
+    Experience => "egtqc_msgs/msg/Experience",
     GetActionRequest => "egtqc_msgs/srv/GetAction_Request",
     GetActionResponse => "egtqc_msgs/srv/GetAction_Response",
 }

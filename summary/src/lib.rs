@@ -142,6 +142,9 @@ mod tests {
                 last_autosave_seconds: 0.25,
                 longest_autosave_seconds: 0.5,
                 last_autosave_transitions: 100,
+                replayed_events: 12,
+                wal_missing_events: 1,
+                wal_failures: 0,
             },
         };
         let mut s = PolicySummary::new(counters, 7, learner);

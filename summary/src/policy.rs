@@ -94,6 +94,17 @@ pub struct AutosaveTotals {
     /// Transitions the online session had stored when the last autosave was written (what
     /// its sidecar records as `online.transitions`).
     pub last_autosave_transitions: u64,
+    /// Events (transitions and gaps) replayed at the start from the write-ahead log: what
+    /// the processes before this one handed their learner after the checkpoint it resumed.
+    #[serde(default)]
+    pub replayed_events: u64,
+    /// Numbers missing from the write-ahead log at the start (events handed over but not
+    /// logged before a kill); each hole was replayed as a gap.
+    #[serde(default)]
+    pub wal_missing_events: u64,
+    /// Events handed over that could not be appended to the write-ahead log (full disk).
+    #[serde(default)]
+    pub wal_failures: u64,
 }
 
 /// What a run of the policy node did: printed as one flat JSON object when it exits.

@@ -137,7 +137,8 @@ fn autosaves_come_at_the_interval_resume_after_sigkill_and_a_damaged_one_is_refu
     );
 
     // (b) SIGKILL, whenever it falls (mid-save included), then the bridge: no transition
-    // reaches the restarted node, so what it has is what it loaded.
+    // reaches the restarted node, so what it has is what it loaded, and the transitions its
+    // write-ahead log holds past the autosave (tests/write_ahead_log.rs shows those exact).
     std::thread::sleep(Duration::from_millis(150));
     node.kill();
     drop(bridge);
@@ -157,14 +158,21 @@ fn autosaves_come_at_the_interval_resume_after_sigkill_and_a_damaged_one_is_refu
     assert!(saved.updates > served_meta.updates, "it learned");
     let (summary, log) = resumed(&served, &autosave, domain, &dir.join("second"));
     assert!(log.contains("resuming from the autosave"), "{log}");
+    let replayed = summary.learner.transitions;
     assert_eq!(
         (summary.learner.updates, summary.learner.buffer_size),
-        (saved.updates, saved.replay_len as u64),
-        "the autosave's learner and buffer:\n{log}"
+        (saved.updates, saved.replay_len as u64 + replayed),
+        "the autosave's learner, its buffer and the log's transitions:\n{log}"
+    );
+    assert!(summary.learner.autosave.replayed_events >= replayed);
+    assert!(
+        replayed < EVERY,
+        "the log holds less than an interval past the autosave"
     );
     assert_eq!(summary.learner.autosave.autosaves, 0, "nothing new to save");
     eprintln!(
-        "resumed after SIGKILL: {} updates, {} in the buffer, {} transitions stored before",
+        "resumed after SIGKILL: {} updates, {} in the buffer, {} transitions stored before, \
+         {replayed} replayed from the write-ahead log",
         saved.updates, saved.replay_len, online.transitions
     );
 
@@ -189,7 +197,8 @@ fn autosaves_come_at_the_interval_resume_after_sigkill_and_a_damaged_one_is_refu
         .unwrap()
         .filter(|e| {
             let name = e.as_ref().unwrap().file_name();
-            name.to_string_lossy().starts_with("autosave.refused-")
+            let name = name.to_string_lossy();
+            name.starts_with("autosave.refused-") && !name.ends_with(".wal")
         })
         .count();
     if autosave.exists() || aside > 0 {

@@ -29,7 +29,12 @@ from ament_index_python.resources import get_resource
 
 PACKAGES = ["egtqc_msgs", "egtqc_node", "sim_bridge", "egtqc"]
 EXECUTABLES = [("egtqc_node", "egtqc_node"), ("sim_bridge", "sim_bridge"), ("egtqc", "egtqc")]
-INTERFACES = ["msg/Observation.msg", "msg/LearnerStatus.msg", "srv/GetAction.srv"]
+INTERFACES = [
+    "msg/Observation.msg",
+    "msg/LearnerStatus.msg",
+    "msg/Experience.msg",
+    "srv/GetAction.srv",
+]
 LAUNCH_PACKAGE = "egtqc"
 
 

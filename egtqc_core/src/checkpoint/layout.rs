@@ -110,6 +110,12 @@ pub struct OnlineProgress {
     /// `model_checksum` of the checkpoint the online session started from: a checkpoint
     /// saved by a node resumes only a node that serves that very checkpoint.
     pub origin: String,
+    /// Learner events (transitions and gaps) handled over the session, every process's:
+    /// the checkpoint holds the effect of events 1..=`events` of the node's write-ahead log,
+    /// and a resumed node replays the ones after it. Absent in checkpoints of nodes without
+    /// the log, which then resume without replay.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub events: Option<u64>,
 }
 
 /// The sidecar.

@@ -60,15 +60,20 @@ pub struct Lineage {
     pub origin: String,
     /// Transitions stored by the processes before this one (0 unless it resumed).
     pub transitions: u64,
+    /// Learner events the checkpoint this process started from holds (0 unless it
+    /// resumed): where this process's count of events, and its write-ahead log, go on from.
+    pub events: u64,
 }
 
 impl Lineage {
-    /// The record of a save taken when this process has stored `session_transitions`.
-    pub fn record(&self, session_transitions: u64) -> OnlineProgress {
+    /// The record of a save taken when this process has stored `session_transitions` and
+    /// the session counts `events` learner events handled in all.
+    pub fn record(&self, session_transitions: u64, events: u64) -> OnlineProgress {
         OnlineProgress {
             transitions: self.transitions + session_transitions,
             session_transitions,
             origin: self.origin.clone(),
+            events: Some(events),
         }
     }
 }

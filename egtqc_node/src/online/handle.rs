@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{self, Receiver, Sender};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use egtqc_core::env::TaskInterface;
@@ -16,6 +16,7 @@ use egtqc_core::Learner;
 use super::control::{Control, Message, SaveReply};
 use super::shared::{Board, OnlineOptions};
 use super::stats::LearnerStats;
+use super::wal::{self, WalWriter};
 use super::worker::Worker;
 use crate::policy::Snapshot;
 use crate::transitions::Event;
@@ -25,6 +26,15 @@ pub struct OnlineLearner {
     tx: Option<Sender<Message>>,
     board: Arc<Board>,
     handle: Option<JoinHandle<()>>,
+    /// The write-ahead log every event handed over goes to ([`wal`]), if there is one.
+    log: Option<Mutex<Log>>,
+}
+
+/// The write-ahead log as the sending side keeps it: the writer and the normalization
+/// switch in force, which each record carries.
+struct Log {
+    writer: WalWriter,
+    frozen: bool,
 }
 
 impl OnlineLearner {
@@ -58,12 +68,25 @@ impl OnlineLearner {
             tx: Some(tx),
             board,
             handle: Some(handle),
+            log: None,
         })
+    }
+
+    /// Logs every event handed over from now on to `writer` ([`wal`]); `frozen` is
+    /// `freeze_normalization` at start (later changes come through [`Self::control`]).
+    pub fn with_log(mut self, writer: WalWriter, frozen: bool) -> Self {
+        self.log = Some(Mutex::new(Log { writer, frozen }));
+        self
     }
 
     /// Hands over a stream event; never blocks. Returns false when it was dropped (the
     /// queue was full, or the learner stopped), which `dropped_transitions` counts.
     pub fn offer(&self, event: Event) -> bool {
+        // Held across the send, so records are numbered in the order the learner takes them.
+        let mut log = self.log.as_ref().and_then(|l| l.lock().ok());
+        let record = log
+            .as_ref()
+            .and_then(|l| wal::experience(&event, !l.frozen));
         let sent = match &self.tx {
             Some(tx) if self.board.slots.take() => {
                 let sent = tx.send(Message::Event(Box::new(event))).is_ok();
@@ -77,6 +100,18 @@ impl OnlineLearner {
         if !sent {
             self.board.dropped.fetch_add(1, Ordering::Relaxed);
         }
+        if let (true, Some(log), Some(record)) = (sent, log.as_mut(), record) {
+            if let Err(e) = log.writer.append(record) {
+                let failures = self.board.wal_failures.fetch_add(1, Ordering::Relaxed) + 1;
+                if failures.is_power_of_two() {
+                    tracing::error!(
+                        "write-ahead log: {failures} events not logged (learning goes on, a \
+                         kill now loses them): {}",
+                        egtqc_ros::with_causes(&e)
+                    );
+                }
+            }
+        }
         sent
     }
 
@@ -84,6 +119,11 @@ impl OnlineLearner {
     /// [`Control`]). Returns false, and logs why, when the learner has stopped; a reply
     /// channel in the order is then closed unanswered.
     pub fn control(&self, control: Control) -> bool {
+        if let (Control::FreezeNormalization(frozen), Some(Ok(mut log))) =
+            (&control, self.log.as_ref().map(Mutex::lock))
+        {
+            log.frozen = *frozen;
+        }
         let sent = self
             .tx
             .as_ref()
@@ -147,6 +187,15 @@ impl OnlineLearner {
         if let Some(h) = self.handle.take() {
             if h.join().is_err() {
                 tracing::error!("the learner thread panicked");
+            }
+        }
+        let log = self.log.take().map(Mutex::into_inner);
+        if let Some(Ok(log)) = log {
+            if let Err(e) = log.writer.finish() {
+                tracing::warn!(
+                    "write-ahead log not finished cleanly (it reads to its last record): {}",
+                    egtqc_ros::with_causes(&e)
+                );
             }
         }
     }

@@ -12,7 +12,9 @@
 //! Every checkpoint the learner writes (autosave, `save_checkpoint`, the exit save) records
 //! the online session in its sidecar ([`egtqc_core::checkpoint::OnlineProgress`]: the
 //! transitions stored, by this process and in all, and the checkpoint the session started
-//! from), so a node started with `resume` can continue from it ([`crate::load::resume`]).
+//! from, and how many learner events it holds), so a node started with `resume` can
+//! continue from it ([`crate::load::resume`]) and replay what the write-ahead log ([`wal`])
+//! holds past it.
 //!
 //! Everything the node tells the learner travels on one channel, in order: the stream's
 //! events ([`OnlineLearner::offer`]) and the [`Control`] orders (switches, minibatch mix,
@@ -63,6 +65,7 @@ mod control;
 mod handle;
 mod shared;
 mod stats;
+pub mod wal;
 mod worker;
 
 pub use autosave::{AutosavePlan, Lineage};

@@ -11,6 +11,7 @@ use egtqc_core::replay::RecentMix;
 use super::autosave::{AutosavePlan, Lineage};
 use super::control::Slots;
 use super::stats::LearnerStats;
+use super::wal::Replay;
 use crate::policy::Snapshot;
 
 /// How the learner thread runs.
@@ -43,6 +44,9 @@ pub struct OnlineOptions {
     pub autosave: AutosavePlan,
     /// The online session it continues, which its saves record.
     pub lineage: Lineage,
+    /// What the write-ahead log holds past the checkpoint, stored before anything else
+    /// (empty: nothing to replay).
+    pub replay: Replay,
 }
 
 /// What the learner thread publishes and the node reads, and the two things both sides
@@ -55,6 +59,8 @@ pub(super) struct Board {
     pub(super) snapshot: Mutex<Option<Snapshot>>,
     pub(super) slots: Slots,
     pub(super) dropped: AtomicU64,
+    /// Events handed over that the write-ahead log could not take (the sending side logs).
+    pub(super) wal_failures: AtomicU64,
     /// Set when the node shuts down: queued work is abandoned.
     pub(super) stopping: AtomicBool,
 }
@@ -69,13 +75,16 @@ impl Board {
             snapshot: Mutex::new(None),
             slots: Slots::new(capacity),
             dropped: AtomicU64::new(0),
+            wal_failures: AtomicU64::new(0),
             stopping: AtomicBool::new(false),
         }
     }
 
-    /// `stats` with the dropped events, which only the sending side sees.
+    /// `stats` with the dropped events and the log's failures, which only the sending side
+    /// sees.
     pub(super) fn with_dropped(&self, mut stats: LearnerStats) -> LearnerStats {
         stats.dropped_transitions = self.dropped.load(Ordering::Relaxed);
+        stats.autosave.wal_failures = self.wal_failures.load(Ordering::Relaxed);
         stats
     }
 

@@ -18,6 +18,7 @@ use egtqc_core::rng::Rng;
 use egtqc_core::run_config::{RunConfig, PENDULUM_TOML};
 use egtqc_core::{Batch, Learner};
 
+use super::wal::Replay;
 use super::*;
 use crate::params::MAX_UPDATES_PER_STEP;
 use crate::transitions::{Event, Transition};
@@ -42,6 +43,7 @@ fn test_options() -> OnlineOptions {
         save_hook: None,
         autosave: AutosavePlan::off(),
         lineage: Lineage::default(),
+        replay: Replay::default(),
     }
 }
 
@@ -412,6 +414,7 @@ fn count_based_autosaves_hold_exact_multiples_of_the_interval() {
         lineage: Lineage {
             origin: "f00d".into(),
             transitions: 100,
+            events: 50,
         },
         ..test_options()
     });
@@ -432,6 +435,7 @@ fn count_based_autosaves_hold_exact_multiples_of_the_interval() {
         transitions: 108,
         session_transitions: 8,
         origin: "f00d".into(),
+        events: Some(58),
     };
     assert_eq!(ckpt.meta.online, Some(record));
     let manual = save(&online, &dir.path().join("manual"));
@@ -702,4 +706,93 @@ fn a_full_queue_drops_and_counts_events_but_never_an_order() {
         "paused in order: {s:?}"
     );
     online.stop();
+}
+
+/// A learner killed after its last autosave and resumed from that autosave plus the replay
+/// of its write-ahead log holds the buffer of the learner that never stopped: the same
+/// transitions in the same order, the gap in the same place, the same counts recorded.
+#[test]
+fn an_autosave_and_the_log_replayed_give_the_buffer_of_an_uninterrupted_learner() {
+    use super::wal::{plan_replay, WalFolder, WalWriter};
+    let dir = tempfile::tempdir().unwrap();
+    let auto = dir.path().join("autosave");
+    let folder = WalFolder::of_autosave(&auto);
+    let lineage = Lineage {
+        origin: "f00d".into(),
+        transitions: 0,
+        events: 0,
+    };
+    let first = plain_learner_with(OnlineOptions {
+        learning: false,
+        autosave: AutosavePlan {
+            dir: auto.clone(),
+            every_transitions: 7,
+            every: None,
+        },
+        lineage: lineage.clone(),
+        ..test_options()
+    })
+    .with_log(WalWriter::create(&folder, "f00d", 1).unwrap(), false);
+    offer(&first, 0..10);
+    assert!(first.offer(Event::Gap));
+    assert!(first.offer(Event::Start), "not an event of the log");
+    offer(&first, 10..13);
+    settle(&first);
+    let uninterrupted = save(&first, &dir.path().join("uninterrupted"));
+    // Dropped as a kill would leave it, but for the last chunk: every append reached the OS.
+    first.stop();
+
+    let saved = checkpoint::load(&auto).unwrap();
+    let holds = saved.meta.online.clone().unwrap();
+    assert_eq!((holds.transitions, holds.events), (7, Some(7)));
+    let replay = plan_replay(folder.read("f00d").unwrap(), 7);
+    assert_eq!(
+        (replay.events.len(), replay.holes.len(), replay.last),
+        (7, 0, 14),
+        "transitions 8–10, the gap, transitions 11–13"
+    );
+    let mut saved = saved;
+    let memory = saved.take_memory().unwrap();
+    let resumed = OnlineLearner::spawn(
+        saved.learner,
+        memory,
+        tiny_config(),
+        plain_task(),
+        OnlineOptions {
+            learning: false,
+            seed: 1,
+            lineage: Lineage {
+                events: 7,
+                transitions: 7,
+                ..lineage
+            },
+            replay,
+            ..test_options()
+        },
+    )
+    .unwrap();
+    let stats = settle(&resumed);
+    assert_eq!(
+        (
+            stats.autosave.replayed_events,
+            stats.transitions,
+            stats.gaps
+        ),
+        (7, 6, 1)
+    );
+    let again = save(&resumed, &dir.path().join("resumed"));
+    resumed.stop();
+    let read = |d: &Path, f: &str| std::fs::read(d.join(f)).unwrap();
+    assert_eq!(
+        read(&again, "replay.safetensors"),
+        read(&uninterrupted, "replay.safetensors"),
+        "the same buffer, byte for byte"
+    );
+    let (a, b) = (
+        checkpoint::load_meta(&uninterrupted).unwrap().online,
+        checkpoint::load_meta(&again).unwrap().online,
+    );
+    let counts = |o: Option<checkpoint::OnlineProgress>| o.map(|o| (o.transitions, o.events));
+    assert_eq!(counts(a), Some((13, Some(14))));
+    assert_eq!(counts(b), Some((13, Some(14))));
 }

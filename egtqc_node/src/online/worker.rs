@@ -71,6 +71,9 @@ pub(super) struct Worker {
     autosave: Schedule,
     /// What the saves record of the online session.
     lineage: Lineage,
+    /// Learner events (transitions and gaps) of the session handled so far, every
+    /// process's: the number of the last one, as the write-ahead log numbers them.
+    events: u64,
     opts: OnlineOptions,
 }
 
@@ -103,6 +106,7 @@ impl Worker {
         Self {
             autosave: Schedule::new(opts.autosave.clone(), Instant::now(), start),
             lineage: opts.lineage.clone(),
+            events: opts.lineage.events,
             rate: RateMeter::new(Instant::now(), 0, learner.updates()),
             learner,
             memory,
@@ -123,8 +127,42 @@ impl Worker {
         }
     }
 
+    /// Replays what the write-ahead log holds past the checkpoint (each event with the
+    /// normalization switch it was handed over with), then breaks the episode in progress:
+    /// what the node sees next belongs to other episodes (a checkpoint saved, or a process
+    /// killed, inside an episode holds its first steps), and relabelling must not join them.
+    fn replay(&mut self) {
+        let replay = std::mem::take(&mut self.opts.replay);
+        self.stats.autosave.wal_missing_events = replay
+            .holes
+            .iter()
+            .map(|(first, last)| last - first + 1)
+            .sum();
+        let Some(first) = replay.events.first().map(|l| l.sequence) else {
+            self.memory.abandon_episode();
+            return;
+        };
+        let count = replay.events.len();
+        for logged in replay.events {
+            self.frozen = !logged.observed;
+            self.event(logged.event);
+            self.events = logged.sequence;
+        }
+        self.frozen = self.opts.freeze_normalization;
+        self.memory.abandon_episode();
+        self.stats.autosave.replayed_events = count as u64;
+        tracing::info!(
+            "write-ahead log: replayed events {first}..={} ({count} records), {} transitions \
+             in the buffer",
+            self.events,
+            self.memory.len()
+        );
+    }
+
     /// Runs turns until the node stops it or hangs up.
     pub(super) fn run(mut self, rx: Receiver<Message>) {
+        self.replay();
+        self.post();
         let lc = &self.config.learner;
         let mut batch = Batch::zeros(
             lc.batch_size,
@@ -182,6 +220,9 @@ impl Worker {
     }
 
     fn event(&mut self, event: Event) {
+        if !matches!(event, Event::Start) {
+            self.events += 1;
+        }
         match event {
             Event::Transition(t) => match self.store(&t) {
                 Ok(()) => {
@@ -347,8 +388,10 @@ impl Worker {
                 totals.autosaves += 1;
                 totals.last_autosave_seconds = seconds;
                 totals.longest_autosave_seconds = totals.longest_autosave_seconds.max(seconds);
-                totals.last_autosave_transitions =
-                    self.lineage.record(progress.transitions).transitions;
+                totals.last_autosave_transitions = self
+                    .lineage
+                    .record(progress.transitions, self.events)
+                    .transitions;
                 tracing::info!(
                     "autosave {} to {} in {seconds:.3} s: {} transitions stored ({} by this \
                      process), {} in the buffer, {} updates",
@@ -386,7 +429,7 @@ impl Worker {
     /// exactly when the learner has statistics (the loader builds them from it), as
     /// `checkpoint::save` requires.
     fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
-        let online = self.lineage.record(self.stats.transitions);
+        let online = self.lineage.record(self.stats.transitions, self.events);
         let save = Save {
             hook: self.opts.save_hook.as_deref(),
             ..Save::new(dir, &self.config, &self.task, &self.learner)
