@@ -491,8 +491,9 @@ fn start(
 /// The session's write-ahead log, on with autosave ([`wal`]): what to replay and the
 /// writer of this process's bag. `replay_after` is the count of events the loaded
 /// checkpoint holds when it continues the logged session (`resume`); `None` starts a new
-/// session, whose log replaces the old one. Failures are logged, and the node then learns
-/// without the log (or without replay): a log is a safety net, not a reason not to serve.
+/// session, whose log replaces the old one (at its first event). A log that cannot be read
+/// is logged and replaced, and one that cannot be written is counted (`wal_failures`): a log
+/// is a safety net, not a reason not to serve.
 fn write_ahead_log(
     plan: &AutosavePlan,
     origin: &str,
@@ -502,47 +503,41 @@ fn write_ahead_log(
         return (Replay::default(), None);
     }
     let folder = WalFolder::of_autosave(&plan.dir);
-    let replay = match replay_after {
-        Some(after) => match folder.read(origin) {
-            Ok(logged) => {
-                let replay = wal::plan_replay(logged, after);
-                if let Err(e) = folder.prune(after) {
-                    tracing::warn!("write-ahead log: {}", egtqc_ros::with_causes(&e));
-                }
-                if !replay.holes.is_empty() {
-                    tracing::warn!(
-                        "write-ahead log: events {:?} are missing (handed over, not logged, \
-                         before a kill); each is replayed as a gap",
-                        replay.holes
-                    );
-                }
-                replay
-            }
-            Err(e) => {
-                tracing::error!(
-                    "write-ahead log: {}; a new log starts",
-                    egtqc_ros::with_causes(&e)
-                );
-                clear(&folder);
-                Replay::default()
-            }
-        },
-        None => {
-            clear(&folder);
-            Replay::default()
-        }
+    let Some(after) = replay_after else {
+        return (
+            Replay::default(),
+            Some(WalWriter::new(folder, origin, 1, true)),
+        );
     };
-    let next = replay.last.max(replay_after.unwrap_or(0)) + 1;
-    match WalWriter::create(&folder, origin, next) {
-        Ok(writer) => (replay, Some(writer)),
+    let replay = match folder.read(origin) {
+        Ok(logged) => {
+            let replay = wal::plan_replay(logged, after);
+            if let Err(e) = folder.prune(after) {
+                tracing::warn!("write-ahead log: {}", egtqc_ros::with_causes(&e));
+            }
+            if !replay.holes.is_empty() {
+                tracing::warn!(
+                    "write-ahead log: events {:?} are missing (handed over, not logged, \
+                     before a kill); each is replayed as a gap",
+                    replay.holes
+                );
+            }
+            replay
+        }
         Err(e) => {
             tracing::error!(
-                "write-ahead log off, a kill loses what came after the last autosave: {}",
+                "write-ahead log: {}; a new log starts",
                 egtqc_ros::with_causes(&e)
             );
-            (replay, None)
+            clear(&folder);
+            Replay {
+                last: after,
+                ..Replay::default()
+            }
         }
-    }
+    };
+    let next = replay.last + 1;
+    (replay, Some(WalWriter::new(folder, origin, next, false)))
 }
 
 fn clear(folder: &WalFolder) {

@@ -5,8 +5,8 @@
 //!
 //! It builds the three release binaries, starts egtqc_node on the checkpoint (default the
 //! zoo's fetch:reach policy, which loads without a replay buffer; its online checkpoint goes
-//! to `OUT/policy-online`, never into `zoo/`), then sim_bridge, both with `--record OUT` on
-//! loopback DDS and a domain of their own, samples both processes' `VmRSS` every few
+//! to `OUT/policy-online` and its autosave to `OUT/policy-autosave`, never into `zoo/`), then
+//! sim_bridge, both with `--record OUT` on loopback DDS and a domain of their own, samples both processes' `VmRSS` every few
 //! seconds, and stops them with SIGINT: the bridge first, so every observation it published
 //! has reached a policy that is still listening, then the policy.
 //!
@@ -368,6 +368,12 @@ fn soak(o: &Options, task: &str, out: &Path) -> Result<Run> {
         .arg(format!(
             "save_directory:={}",
             out.join("policy-online").display()
+        ))
+        // The autosave and its write-ahead log go beside it too, never into `zoo/`.
+        .arg("-p")
+        .arg(format!(
+            "autosave_dir:={}",
+            out.join("policy-autosave").display()
         ))
         // It waits for the bridge, which starts after it: the default 0.5 s watchdog would
         // send zero commands before the bridge listens, which no one receives and which would

@@ -732,7 +732,7 @@ fn an_autosave_and_the_log_replayed_give_the_buffer_of_an_uninterrupted_learner(
         lineage: lineage.clone(),
         ..test_options()
     })
-    .with_log(WalWriter::create(&folder, "f00d", 1).unwrap(), false);
+    .with_log(WalWriter::new(folder.clone(), "f00d", 1, false), false);
     offer(&first, 0..10);
     assert!(first.offer(Event::Gap));
     assert!(first.offer(Event::Start), "not an event of the log");

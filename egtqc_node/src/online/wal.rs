@@ -308,12 +308,23 @@ fn bag_error(path: &Path, source: BagError) -> WalError {
     }
 }
 
-/// This process's bag of the log, open for appending.
+/// This process's bag of the log. It is opened at the first append, so a node that hands
+/// its learner nothing writes nothing; for a new session (`fresh`) the previous session's log
+/// is removed then too, not before: a node started without `resume` by mistake and stopped
+/// again at once leaves the log it would have resumed from.
 pub struct WalWriter {
+    folder: WalFolder,
+    origin: String,
+    fresh: bool,
+    next: u64,
+    open: Option<Segment>,
+}
+
+/// An open bag of the log.
+struct Segment {
     writer: BagWriter,
     topic: TopicId,
-    next: u64,
-    folder: PathBuf,
+    dir: PathBuf,
 }
 
 impl std::fmt::Debug for WalWriter {
@@ -321,19 +332,63 @@ impl std::fmt::Debug for WalWriter {
         f.debug_struct("WalWriter")
             .field("folder", &self.folder)
             .field("next", &self.next)
+            .field("open", &self.open.as_ref().map(|s| &s.dir))
             .finish()
     }
 }
 
 impl WalWriter {
-    /// Starts this process's bag in `folder` for the session `origin`; its first event is
-    /// numbered `next`.
+    /// This process's bag in `folder` for the session `origin`, whose first event is
+    /// numbered `next`; `fresh` for a new session, whose first append removes the old log.
+    pub fn new(folder: WalFolder, origin: &str, next: u64, fresh: bool) -> Self {
+        Self {
+            folder,
+            origin: origin.into(),
+            fresh,
+            next,
+            open: None,
+        }
+    }
+
+    /// The number the next event gets.
+    pub fn next_sequence(&self) -> u64 {
+        self.next
+    }
+
+    /// Numbers `record` (an event the learner's queue just took) with the next number and
+    /// appends it, handing it to the OS. The number is taken even when the write fails: the
+    /// learner counts the event, and replay then finds a hole there.
     ///
     /// # Errors
-    /// I/O and bag errors.
-    pub fn create(folder: &WalFolder, origin: &str, next: u64) -> Result<Self, WalError> {
+    /// I/O and bag errors (the caller counts them; the event is still learned from).
+    pub fn append(&mut self, mut record: Experience) -> Result<u64, WalError> {
+        record.sequence = self.next;
+        self.next += 1;
+        let now = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
+        let segment = match self.open.take() {
+            Some(segment) => segment,
+            None => self.open_segment()?,
+        };
+        let segment = self.open.insert(segment);
+        segment
+            .writer
+            .write(segment.topic, now, &record)
+            .and_then(|()| segment.writer.close_chunk())
+            .map_err(|e| bag_error(&segment.dir, e))?;
+        Ok(record.sequence)
+    }
+
+    /// Starts this process's bag: the folder (emptied first for a new session), its
+    /// `lineage`, and the next segment number.
+    fn open_segment(&mut self) -> Result<Segment, WalError> {
+        let folder = &self.folder;
+        if std::mem::take(&mut self.fresh) {
+            folder.clear()?;
+        }
         fs::create_dir_all(folder.path()).map_err(|s| folder.io(s))?;
-        fs::write(folder.lineage_file(), format!("{origin}\n")).map_err(|s| folder.io(s))?;
+        fs::write(folder.lineage_file(), format!("{}\n", self.origin)).map_err(|s| folder.io(s))?;
         let number = folder
             .segments()?
             .last()
@@ -350,49 +405,20 @@ impl WalWriter {
         let topic = writer
             .add_topic::<Experience>(TOPIC, QosSummary::default())
             .map_err(|e| bag_error(&dir, e))?;
-        writer.close_chunk().map_err(|e| bag_error(&dir, e))?;
-        Ok(Self {
-            writer,
-            topic,
-            next,
-            folder: dir,
-        })
+        Ok(Segment { writer, topic, dir })
     }
 
-    /// The number the next event gets.
-    pub fn next_sequence(&self) -> u64 {
-        self.next
-    }
-
-    /// Numbers `record` (an event the learner's queue just took) with the next number and
-    /// appends it, handing it to the OS. The number is taken even when the write fails: the
-    /// learner counts the event, and replay then finds a hole there.
-    ///
-    /// # Errors
-    /// Bag errors (the caller counts them; the event is still learned from).
-    pub fn append(&mut self, mut record: Experience) -> Result<u64, WalError> {
-        record.sequence = self.next;
-        self.next += 1;
-        let now = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64);
-        self.writer
-            .write(self.topic, now, &record)
-            .and_then(|()| self.writer.close_chunk())
-            .map_err(|e| bag_error(&self.folder, e))?;
-        Ok(record.sequence)
-    }
-
-    /// Finishes the bag (summary and `metadata.yaml`).
+    /// Finishes the bag, if one was opened (summary and `metadata.yaml`).
     ///
     /// # Errors
     /// Bag errors.
     pub fn finish(self) -> Result<(), WalError> {
-        let folder = self.folder;
-        self.writer
-            .finish()
-            .map(|_| ())
-            .map_err(|e| bag_error(&folder, e))
+        match self.open {
+            Some(Segment { writer, dir, .. }) => {
+                writer.finish().map(|_| ()).map_err(|e| bag_error(&dir, e))
+            }
+            None => Ok(()),
+        }
     }
 }
 
@@ -454,7 +480,7 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let folder = WalFolder::of_autosave(&tmp.path().join("ckpt-autosave"));
         assert_eq!(folder.read("abc").unwrap(), Vec::new(), "no log yet");
-        let mut first = WalWriter::create(&folder, "abc", 1).unwrap();
+        let mut first = WalWriter::new(folder.clone(), "abc", 1, false);
         for s in 1..=3 {
             let event = if s == 2 {
                 Event::Gap
@@ -466,7 +492,7 @@ mod tests {
         assert_eq!(experience(&Event::Start, true), None);
         // Killed: never finished. The next process reads it as it stands.
         drop(first);
-        let mut second = WalWriter::create(&folder, "abc", 4).unwrap();
+        let mut second = WalWriter::new(folder.clone(), "abc", 4, false);
         second
             .append(logged(4, transition(4.0, true)).to_message())
             .unwrap();
@@ -484,7 +510,21 @@ mod tests {
         folder.prune(3).unwrap();
         let left = folder.read("abc").unwrap();
         assert_eq!(left.iter().map(|l| l.sequence).collect::<Vec<_>>(), [4]);
+        // A new session: nothing changes until its first event, which replaces the log.
+        let mut third = WalWriter::new(folder.clone(), "def", 1, true);
+        assert_eq!(folder.read("abc").unwrap().len(), 1);
+        third.append(logged(1, Event::Gap).to_message()).unwrap();
+        third.finish().unwrap();
+        assert!(folder.read("abc").is_err(), "another session's log now");
+        assert_eq!(folder.read("def").unwrap().len(), 1);
         folder.clear().unwrap();
         assert!(!folder.path().exists());
+        WalWriter::new(folder.clone(), "def", 1, true)
+            .finish()
+            .unwrap();
+        assert!(
+            !folder.path().exists(),
+            "nothing handed over, nothing written"
+        );
     }
 }
