@@ -18,6 +18,17 @@
 //! (`interventions`), the start and end of a take-over are `/diagnostics` events, and the
 //! transitions are stored as usual: they learn the applied action the robot reports, which is
 //! the human's. Malformed messages are refused and counted (`rejected_interventions`).
+//!
+//! **When the robot side goes silent** (sim_bridge killed, a robot driver restarting) the
+//! watchdog commands zeros once per `watchdog_timeout` and, on the first of a stale period
+//! after observations had come, cuts the episode in progress (one [`Event::Gap`] for the
+//! learner, and the episode's score is dropped: no transition and no score spans the
+//! silence, however the numbers after it line up), and pauses learning (an
+//! [`Output::Switches`] with `learning` off: nothing new comes to learn from, and what was
+//! owed is dropped rather than run on the eve of a restart). The first observation after it
+//! resumes learning by itself, as the `learning` parameter says. Both are `/diagnostics`
+//! events; `observations_stale` says which holds now. The parameter, and `~/status`'s
+//! `learning`, are not changed by it.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -201,6 +212,8 @@ pub struct Serving {
     out: Vec<Output>,
     /// Goal task (hindsight replay): `recent_fraction` must stay 0.
     goal_task: bool,
+    /// Learning is paused because observations stopped coming: when the last one came.
+    stalled: Option<Instant>,
 }
 
 impl Serving {
@@ -231,6 +244,7 @@ impl Serving {
             notice: None,
             active: true,
             out: Vec::new(),
+            stalled: None,
         }
     }
 
@@ -261,6 +275,7 @@ impl Serving {
     /// sees after the pause does not continue it).
     pub fn deactivate(&mut self) {
         self.active = false;
+        self.stalled = None;
         self.transitions.forget();
         self.episodes.forget();
         self.last_command.clone_from(&self.zero);
@@ -275,11 +290,12 @@ impl Serving {
         self.push_switches();
     }
 
-    /// The learner's switches as they apply now: no learning while inactive.
+    /// The learner's switches as they apply now: no learning while inactive, nor while the
+    /// observations are stale.
     fn push_switches(&mut self) {
         let p = &self.params;
         self.out.push(Output::Switches {
-            learning: p.learning && self.active,
+            learning: p.learning && self.active && self.stalled.is_none(),
             updates_per_step: p.updates_per_step,
             adaptive: p.adaptive_updates,
         });
@@ -313,6 +329,9 @@ impl Serving {
         }
         self.counters.observations += 1;
         self.watchdog.observed(now);
+        if let Some(last) = self.stalled.take() {
+            self.observations_returned(now.duration_since(last));
+        }
         match self.transitions.observe(msg) {
             Ok(event) => self.out.push(Output::Learn(event)),
             Err(e) => {
@@ -338,6 +357,51 @@ impl Serving {
             let command = Float64MultiArray::from_vec(self.limit(action));
             self.out.push(Output::Command(command));
         }
+    }
+
+    /// The first observation after a stale period that paused learning: learning resumes
+    /// (as the `learning` parameter says), as an event.
+    fn observations_returned(&mut self, silence: Duration) {
+        if self.params.learning {
+            self.push_switches();
+        }
+        let text = format!(
+            "observations are back after {:.2} s without: {}",
+            silence.as_secs_f64(),
+            if self.params.learning {
+                "learning resumed"
+            } else {
+                "learning stays paused (parameter)"
+            }
+        );
+        tracing::info!("{text}");
+        self.notify(DiagnosticLevel::Ok, text);
+    }
+
+    /// The first zero command of a stale period: the episode in progress is cut (one gap for
+    /// the learner) and, if observations had come, learning pauses until they come back.
+    fn went_stale(&mut self, silence: Duration) {
+        let mut text = format!(
+            "no observation for {:.2} s: commanding zeros",
+            silence.as_secs_f64()
+        );
+        if self.transitions.interrupt() {
+            self.episodes.forget();
+            self.out.push(Output::Learn(Event::Gap));
+            text.push_str("; the episode in progress is cut");
+        }
+        let Some(last) = self.watchdog.last_observation else {
+            // None ever came: nothing was learned from, nothing to pause or announce.
+            tracing::warn!("{text}");
+            return;
+        };
+        self.stalled = Some(last);
+        if self.params.learning {
+            self.push_switches();
+            text.push_str("; learning paused until observations come back");
+        }
+        tracing::warn!("{text}");
+        self.notify(DiagnosticLevel::Warn, text);
     }
 
     /// This control step's action before the filter and limits: a fresh intervention's (the
@@ -599,7 +663,9 @@ impl Serving {
     }
 
     fn paused_or_resumed(&mut self, learning: bool) {
-        let text = if learning {
+        let text = if learning && self.stalled.is_some() {
+            "learning switched on: it resumes when observations come back".to_string()
+        } else if learning {
             "learning resumed".to_string()
         } else {
             self.counters.pauses += 1;
@@ -644,10 +710,7 @@ impl Serving {
         {
             if became_stale {
                 self.counters.watchdog_events += 1;
-                tracing::warn!(
-                    "no observation for {:.2} s: commanding zeros",
-                    silence.as_secs_f64()
-                );
+                self.went_stale(silence);
             }
             let zero = Float64MultiArray::from_vec(self.zero.clone());
             // The robot holds zeros now: the rate limit ramps up from them.
@@ -713,7 +776,12 @@ impl Serving {
     /// level), then the standing conditions.
     fn diagnostic_message(&self) -> (DiagnosticLevel, String) {
         let c = &self.counters;
-        let (level, message) = if self.watchdog.stale {
+        let (level, message) = if self.watchdog.stale && self.stalled.is_some() {
+            (
+                DiagnosticLevel::Warn,
+                "observations are stale: commanding zeros, learning paused",
+            )
+        } else if self.watchdog.stale {
             (
                 DiagnosticLevel::Warn,
                 "observations are stale: commanding zeros",
@@ -752,6 +820,7 @@ impl Serving {
             KeyValue::new("requests", c.requests),
             KeyValue::new("rejected_requests", c.rejected_requests),
             KeyValue::new("watchdog_events", c.watchdog_events),
+            KeyValue::new("observations_stale", self.watchdog.stale),
             KeyValue::new("updates", s.updates),
             KeyValue::new("buffer_size", s.buffer_size),
             KeyValue::new("dropped_transitions", s.dropped_transitions),
@@ -1494,6 +1563,113 @@ mod tests {
             .set_parameter("freeze_normalization", &ParameterValue::Integer(1))
             .is_err());
         assert!(s.params().freeze_normalization);
+    }
+
+    /// A bridge killed mid-episode and started again: the first zero command of the
+    /// silence cuts the episode (one gap, nothing pairs across it, even an observation
+    /// whose numbers follow the last ones) and pauses learning; the zeros repeat each
+    /// timeout; the first observation after it resumes learning, by itself.
+    #[test]
+    fn a_bridge_restarted_mid_episode_is_cut_paused_and_resumed() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        let ms = |n: u64| Duration::from_millis(n);
+        for step in 0..3 {
+            let action: &[f64] = if step == 0 { &[] } else { &[0.5] };
+            s.observation(t0 + ms(50) * step, &obs(step, action));
+        }
+        s.tick(t0 + ms(100), LearnerStats::default);
+        s.drain().count();
+        let off = Output::Switches {
+            learning: false,
+            updates_per_step: 1,
+            adaptive: false,
+        };
+        let zero = Output::SafeCommand(Float64MultiArray::from_vec(vec![0.0]));
+
+        // Killed after step 2: the first zero command cuts and pauses, at once in diagnostics.
+        let t1 = t0 + ms(100) + TIMEOUT + ms(10);
+        s.tick(t1, LearnerStats::default);
+        let out: Vec<Output> = s.drain().collect();
+        assert_eq!(out[..3], [Output::Learn(Event::Gap), off, zero.clone()]);
+        let Some(Output::Diagnostics(d)) = out.iter().find(|o| matches!(o, Output::Diagnostics(_)))
+        else {
+            panic!("the event goes out at once: {out:?}")
+        };
+        let d = &d.status[0];
+        assert!(
+            d.message.contains("the episode in progress is cut")
+                && d.message.contains("learning paused"),
+            "{d:?}"
+        );
+        assert_eq!(d.level, DiagnosticLevel::Warn as u8);
+        assert_eq!(value(d, "observations_stale"), "true");
+        // Still silent: zeros again, nothing more to cut or pause.
+        s.tick(t1 + TIMEOUT + ms(10), LearnerStats::default);
+        let out: Vec<Output> = s.drain().collect();
+        assert!(out.contains(&zero), "{out:?}");
+        assert!(
+            !out.iter()
+                .any(|o| matches!(o, Output::Learn(_) | Output::Switches { .. })),
+            "{out:?}"
+        );
+        let (_, d) = status_and_diagnostics(&mut s, t1 + 3 * TIMEOUT);
+        assert_eq!(
+            d.message,
+            "observations are stale: commanding zeros, learning paused"
+        );
+        assert_eq!(s.counters().watchdog_events, 1, "one stale period");
+
+        // The restarted bridge's first observation happens to follow the last one seen: it
+        // starts afresh all the same, learning resumes first, and it is answered.
+        let t2 = t1 + 4 * TIMEOUT;
+        s.observation(t2, &obs(3, &[0.5]));
+        let out: Vec<Output> = s.drain().collect();
+        let on = Output::Switches {
+            learning: true,
+            updates_per_step: 1,
+            adaptive: false,
+        };
+        assert_eq!(out[..2], [on, Output::Learn(Event::Start)]);
+        assert_eq!(commands(&out).len(), 1);
+        s.commands_published(1);
+        s.observation(t2 + ms(50), &obs(4, &[0.5]));
+        let out: Vec<Output> = s.drain().collect();
+        assert!(
+            matches!(out[0], Output::Learn(Event::Transition(_))),
+            "{out:?}"
+        );
+        let (_, d) = status_and_diagnostics(&mut s, t2 + ms(60));
+        assert!(
+            d.message.starts_with("observations are back after")
+                && d.message.ends_with("learning resumed"),
+            "{d:?}"
+        );
+        assert_eq!(value(&d, "observations_stale"), "false");
+        assert_eq!(s.counters().watchdog_events, 1);
+    }
+
+    /// Before any observation the watchdog still commands zeros, but there is no episode to
+    /// cut and nothing learned from to pause: no gap, no switches, no event.
+    #[test]
+    fn a_silence_before_the_first_observation_cuts_and_pauses_nothing() {
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        s.tick(
+            t0 + TIMEOUT + Duration::from_millis(10),
+            LearnerStats::default,
+        );
+        let out: Vec<Output> = s.drain().collect();
+        assert!(
+            !out.iter()
+                .any(|o| matches!(o, Output::Learn(_) | Output::Switches { .. })),
+            "{out:?}"
+        );
+        assert_eq!(s.counters().watchdog_events, 1);
+        s.observation(t0 + 2 * TIMEOUT, &obs(0, &[]));
+        let out: Vec<Output> = s.drain().collect();
+        assert_eq!(out[0], Output::Learn(Event::Start));
+        assert!(!out.iter().any(|o| matches!(o, Output::Switches { .. })));
     }
 
     /// `recent_fraction` / `recent_window` reach the learner as the mix in force, only when

@@ -6,6 +6,19 @@
 //! one this node sent keeps the data honest when the bridge clipped a command, held an old
 //! one, or its watchdog substituted zeros. A gap in the step counter (a lost message) breaks
 //! the episode: nothing is stored across it, and goal episodes in progress are abandoned.
+//!
+//! **A bridge that restarts** (killed and started again, its counters back at episode 0,
+//! step 0) breaks the episode in progress too: a step 0 of any episode but the next one
+//! while an episode is in progress is a [`Event::Gap`], not a [`Event::Start`], so the
+//! memory abandons the unfinished episode instead of letting the new one continue it
+//! (hindsight relabelling would otherwise mix the two). The next episode's step 0 is a
+//! start as before: a robot read through a robot file resets on its time limit without
+//! reporting the end ([`crate::robot`]), and so does sim_bridge's `reset` service. Numbers
+//! going back or jumping mid-episode are gaps already, and the same episode number coming
+//! again after a restart cannot pair up unless its step follows the last one seen. A stream
+//! that went silent is cut by the caller ([`TransitionBuilder::interrupt`], when the
+//! watchdog finds it stale), so no transition spans the silence, whatever the numbers after
+//! it say.
 
 use egtqc_core::env::EnvSpec;
 use egtqc_msgs::Observation;
@@ -61,9 +74,11 @@ pub struct Transition {
 pub enum Event {
     /// A complete transition.
     Transition(Transition),
-    /// The stream skipped steps: the episode in progress is broken.
+    /// The stream skipped steps, restarted, or went silent: the episode in progress is
+    /// broken.
     Gap,
-    /// Nothing to store (the first observation of an episode).
+    /// Nothing to store: the first observation of an episode, or the first after a cut
+    /// already reported as a gap ([`TransitionBuilder::interrupt`]).
     Start,
 }
 
@@ -72,6 +87,9 @@ pub struct TransitionBuilder {
     spec: EnvSpec,
     goal_dim: usize,
     prev: Option<Observation>,
+    /// An episode in progress was cut by [`TransitionBuilder::interrupt`] and reported as a
+    /// gap: the next observation starts afresh without counting the same break again.
+    interrupted: bool,
     unit: Vec<f32>,
 }
 
@@ -87,6 +105,7 @@ impl TransitionBuilder {
             spec,
             goal_dim,
             prev: None,
+            interrupted: false,
             unit,
         }
     }
@@ -125,6 +144,18 @@ impl TransitionBuilder {
     /// step 0, else a `Gap`), as after a pause in which observations were not fed.
     pub fn forget(&mut self) {
         self.prev = None;
+        self.interrupted = false;
+    }
+
+    /// The stream stopped (no observation for the watchdog's timeout: the bridge may have
+    /// died, and what comes next may be a restarted one): the episode in progress, if any,
+    /// ends here. Returns whether one did, in which case the caller reports the break as one
+    /// [`Event::Gap`]; the next observation then starts afresh as a [`Event::Start`] whatever
+    /// its step, since that break is counted already.
+    pub fn interrupt(&mut self) -> bool {
+        let cut = self.prev.take().is_some();
+        self.interrupted |= cut;
+        cut
     }
 
     /// Feeds the next observation.
@@ -161,10 +192,23 @@ impl TransitionBuilder {
                     }),
                 })
             }
-            Some(_) if msg.step != 0 => Event::Gap,
-            _ if msg.step == 0 => Event::Start,
-            _ => Event::Gap,
+            // A step 0 while an episode is in progress: the next episode begins (its
+            // predecessor ended unreported: a reset, a robot file's time limit), the same
+            // step 0 is announced again (the bridge's `activate`), or the bridge restarted.
+            Some(prev) if msg.step == 0 => {
+                let next = msg.episode == prev.episode.wrapping_add(1);
+                let again = msg.episode == prev.episode && prev.step == 0;
+                if next || again {
+                    Event::Start
+                } else {
+                    Event::Gap
+                }
+            }
+            Some(_) => Event::Gap,
+            None if msg.step == 0 || self.interrupted => Event::Start,
+            None => Event::Gap,
         };
+        self.interrupted = false;
         if !ended {
             self.prev = Some(msg.clone());
         }
@@ -242,6 +286,64 @@ mod tests {
             late.observe(&obs(4, 7, 0.0, &[0.0], false)).unwrap(),
             Event::Gap
         );
+    }
+
+    /// Feeds `stream` and names each event: `T` a transition, `G` a gap, `S` a start.
+    fn events(b: &mut TransitionBuilder, stream: &[(u32, u32)]) -> String {
+        stream
+            .iter()
+            .map(|&(episode, step)| {
+                let action: &[f64] = if step == 0 { &[] } else { &[0.5] };
+                match b.observe(&obs(episode, step, 0.1, action, false)).unwrap() {
+                    Event::Transition(_) => 'T',
+                    Event::Gap => 'G',
+                    Event::Start => 'S',
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_bridge_restarted_mid_episode_breaks_the_episode_whatever_its_numbers() {
+        let spec = EnvSpec {
+            max_episode_steps: 200,
+            ..spec()
+        };
+        // Killed at episode 0, step 2; the restarted bridge counts from episode 0, step 0
+        // again: no transition links the two, the unfinished episode is a gap, and the new
+        // one pairs up from its first step.
+        let mut b = TransitionBuilder::new(spec.clone(), 0);
+        assert_eq!(events(&mut b, &[(0, 0), (0, 1), (0, 2)]), "STT");
+        assert_eq!(events(&mut b, &[(0, 0), (0, 1), (0, 2)]), "GTT");
+        // The same from a later episode, and a restart whose first steps were missed.
+        let mut b = TransitionBuilder::new(spec.clone(), 0);
+        assert_eq!(events(&mut b, &[(3, 0), (3, 1), (3, 2)]), "STT");
+        assert_eq!(events(&mut b, &[(0, 0)]), "G");
+        assert_eq!(events(&mut b, &[(0, 5), (0, 6)]), "GT");
+        // Numbers that happen to follow the last ones seen still pair up: that is why the
+        // watchdog cuts a silent stream (below), which no numbers can undo.
+        let mut b = TransitionBuilder::new(spec.clone(), 0);
+        assert_eq!(events(&mut b, &[(0, 0), (0, 1)]), "ST");
+        assert!(b.interrupt(), "an episode was in progress");
+        assert!(!b.interrupt(), "nothing left to cut");
+        assert_eq!(
+            events(&mut b, &[(0, 2), (0, 3)]),
+            "ST",
+            "counted once, at the cut"
+        );
+        assert!(b.interrupt());
+        assert_eq!(events(&mut b, &[(0, 0), (0, 1)]), "ST");
+        // Without an episode in progress there is nothing to cut: a later join is a gap.
+        let mut b = TransitionBuilder::new(spec.clone(), 0);
+        assert!(!b.interrupt());
+        assert_eq!(events(&mut b, &[(0, 7), (0, 8)]), "GT");
+        // An episode's step 0 announced again (the bridge's `activate`) breaks nothing, nor
+        // does the next episode beginning without the last one's end reported (a reset, a
+        // robot file's time limit); an episode number jumping mid-episode does.
+        let mut b = TransitionBuilder::new(spec, 0);
+        assert_eq!(events(&mut b, &[(2, 0), (2, 0), (2, 1)]), "SST");
+        assert_eq!(events(&mut b, &[(3, 0), (3, 1)]), "ST");
+        assert_eq!(events(&mut b, &[(5, 0), (5, 1)]), "GT");
     }
 
     #[test]

@@ -16,6 +16,7 @@
 
 mod dds;
 mod env;
+pub mod listen;
 pub mod nodes;
 mod peer;
 pub mod raw_dds;
