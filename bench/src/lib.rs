@@ -11,3 +11,4 @@ pub mod collect;
 pub mod inference;
 pub mod train;
 pub mod update;
+pub mod wal;

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use egtqc_bench::{bag, collect, inference, train, update};
+use egtqc_bench::{bag, collect, inference, train, update, wal};
 
 use crate::train::positive_usize;
 
@@ -76,6 +76,15 @@ pub enum BenchCommand {
         /// Messages recorded at 1 kHz for the paced caller-cost measurement.
         #[arg(long, default_value_t = 2_000)]
         paced: u64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// What the policy node's write-ahead log costs per event handed to the learner.
+    Wal {
+        /// Records appended.
+        #[arg(long, default_value_t = 20_000, value_parser = clap::value_parser!(u64).range(1..))]
+        records: u64,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -185,6 +194,16 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         } => {
             let r =
                 bag::bench_bag(messages, paced, &std::env::temp_dir()).context("bag benchmark")?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                print!("{}", r.table());
+            }
+            Ok(())
+        }
+        BenchCommand::Wal { records, json } => {
+            let r = wal::bench_wal(records, &std::env::temp_dir())
+                .context("write-ahead log benchmark")?;
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
