@@ -5,8 +5,9 @@
 //!
 //! It builds the three release binaries, starts egtqc_node on the checkpoint (default the
 //! zoo's fetch:reach policy, which loads without a replay buffer; its online checkpoint goes
-//! to `OUT/policy-online` and its autosave to `OUT/policy-autosave`, never into `zoo/`), then
-//! sim_bridge, both with `--record OUT` on loopback DDS and a domain of their own, samples both processes' `VmRSS` every few
+//! to `OUT/policy-online` and its autosave, with its write-ahead log, to
+//! `OUT/policy-autosave`, never into `zoo/`), then sim_bridge, both with `--record OUT` on
+//! loopback DDS and a domain of their own, samples both processes' `VmRSS` every few
 //! seconds, and stops them with SIGINT: the bridge first, so every observation it published
 //! has reached a policy that is still listening, then the policy.
 //!
