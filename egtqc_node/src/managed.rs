@@ -316,7 +316,13 @@ impl Session {
             loaded.task(),
             checkpoint.display()
         );
-        let (serving, learner) = start(&self.options, loaded, self.params.clone(), checkpoint)?;
+        let (serving, learner) = start(
+            &self.options,
+            loaded,
+            self.params.clone(),
+            checkpoint,
+            self.robot_file,
+        )?;
         self.live = Some(Live {
             serving: serving.inactive(),
             learner,
@@ -384,12 +390,14 @@ impl Callbacks for Session {
     }
 }
 
-/// The serving core and the learner thread (paused), from the checkpoint.
+/// The serving core and the learner thread (paused), from the checkpoint; `robot_file`: the
+/// robot is read through a robot file ([`ServingConfig::answers_episode_ends`]).
 fn start(
     opts: &SessionOptions,
     loaded: Loaded,
     params: PolicyParams,
     checkpoint: PathBuf,
+    robot_file: bool,
 ) -> Result<(Serving, OnlineLearner), ConfigureError> {
     let Loaded {
         checkpoint: mut ckpt,
@@ -484,6 +492,7 @@ fn start(
         params,
         checkpoint,
         seed: opts.seed,
+        answers_episode_ends: robot_file,
     };
     Ok((Serving::new(serving, Instant::now()), learner))
 }

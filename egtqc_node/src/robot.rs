@@ -8,7 +8,10 @@
 //!
 //! Episodes follow the task's time limit: a robot that runs the task resets after
 //! `max_episode_steps` commands (sim_bridge does), so the step after the last one opens the
-//! next episode. What the robot file cannot give yet is a reward for tasks without a goal
+//! next episode. A robot shows no observation of the state its last command led to (it has
+//! reset by then), so the last observation it shows of an episode, after
+//! `max_episode_steps − 1` commands, is the one marked `truncated`: hindsight replay closes the
+//! episode on it, and the serving core still answers it (the robot needs that last command). What the robot file cannot give yet is a reward for tasks without a goal
 //! rule: their steps carry reward 0, so online learning is locked off for them (the node says
 //! so at start); a goal task's reward is its goal rule's, as in the node's hindsight replay.
 
@@ -148,7 +151,7 @@ impl RobotInput {
             applied_action: std::mem::take(&mut self.applied),
             reward,
             terminated: false,
-            truncated: false,
+            truncated: self.step as usize + 1 == self.interface.max_episode_steps,
             episode: self.episode,
             step: self.step,
         };
@@ -254,6 +257,10 @@ mod tests {
             (1, &[0.25][..])
         );
         assert_eq!(second.observation[2], 0.25, "the action history term");
+        assert!(
+            !first.truncated && second.truncated,
+            "the last observation of a 2-command episode ends it"
+        );
         let third = robot.observe(Time::default()).unwrap();
         assert_eq!(
             (third.episode, third.step),

@@ -179,6 +179,11 @@ pub struct ServingConfig {
     pub checkpoint: PathBuf,
     /// Seed of action sampling.
     pub seed: u64,
+    /// Answer the observation that ends an episode too: a robot of a robot file resets
+    /// itself after its last command and shows no reset observation of its own, so the
+    /// last observation it shows ([`crate::robot`]) still needs a command. sim_bridge's own
+    /// interface publishes the reset observation at once and waits for the command on that.
+    pub answers_episode_ends: bool,
 }
 
 /// `egtqc_policy` as a state machine (see the module docs).
@@ -214,6 +219,8 @@ pub struct Serving {
     goal_task: bool,
     /// Learning is paused because observations stopped coming: when the last one came.
     stalled: Option<Instant>,
+    /// See [`ServingConfig::answers_episode_ends`].
+    answers_episode_ends: bool,
 }
 
 impl Serving {
@@ -224,6 +231,7 @@ impl Serving {
         let goal_task = config.goal.is_some();
         Self {
             goal_task,
+            answers_episode_ends: config.answers_episode_ends,
             task: config.task,
             policy: config.policy,
             transitions: config.transitions,
@@ -350,7 +358,7 @@ impl Serving {
         if msg.step == 0 {
             self.filter_primed = false;
         }
-        if msg.terminated || msg.truncated {
+        if (msg.terminated || msg.truncated) && !self.answers_episode_ends {
             return;
         }
         if let Some(action) = self.action_for(now, msg) {
@@ -956,6 +964,7 @@ mod tests {
                 params: PolicyParams::from_specs(&decl).unwrap(),
                 checkpoint: PathBuf::from("runs/x/checkpoint"),
                 seed: 0,
+                answers_episode_ends: false,
             },
             t0,
         )
@@ -1002,6 +1011,16 @@ mod tests {
         let out: Vec<Output> = s.drain().collect();
         assert!(commands(&out).is_empty() && matches!(out[0], Output::Learn(_)));
         assert_eq!((s.counters().observations, s.counters().commands), (3, 1));
+        // A robot of a robot file resets by itself and needs that last command too.
+        let mut robot = serving(t0);
+        robot.answers_episode_ends = true;
+        robot.observation(t0, &obs(0, &[]));
+        robot.observation(t0, &obs(1, &[0.5]));
+        robot.drain();
+        robot.observation(t0, &last);
+        let out: Vec<Output> = robot.drain().collect();
+        assert!(matches!(&out[0], Output::Learn(Event::Transition(t)) if t.truncated));
+        assert_eq!(commands(&out).len(), 1, "answered");
     }
 
     #[test]
