@@ -515,7 +515,11 @@ impl Shell {
                     }
                     let _ = self.status.publish(status);
                 }
-                Output::Diagnostics(array) => {
+                Output::Diagnostics(mut array) => {
+                    let robot = self.robot.as_ref();
+                    array
+                        .status
+                        .extend(robot.and_then(|r| r.diagnostic_status(topics::POLICY_NODE)));
                     if let Some(bag) = &mut self.bag {
                         bag.rec.record(bag.diagnostics, &array);
                     }

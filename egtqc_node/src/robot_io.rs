@@ -15,7 +15,9 @@ use std::time::{Duration, Instant};
 use egtqc_core::checkpoint;
 use egtqc_msgs::robot::{Imu, JointTrajectory, Odometry, PointStamped, TwistStamped};
 use egtqc_msgs::scene::TFMessage;
-use egtqc_msgs::{Float64MultiArray, JointState, Time};
+use egtqc_msgs::{
+    DiagnosticLevel, DiagnosticStatus, Float64MultiArray, JointState, KeyValue, Time,
+};
 use egtqc_robot::file::Source;
 use egtqc_robot::{Command, RobotFile};
 use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
@@ -326,6 +328,42 @@ impl RobotShell {
             all &= sent == Some(true);
         }
         all
+    }
+
+    /// The robot's entry for `/diagnostics` (named `<node>: robot`): the robot file, the
+    /// topic that paces the steps and what went wrong with steps and commands, so a robot
+    /// whose topics lag or whose controllers refuse commands shows up where operators look.
+    /// WARN once any step could not be assembled or any command was refused (the counts
+    /// never go down, as the node's other counters); `None` before `configure`.
+    pub fn diagnostic_status(&self, node: &str) -> Option<DiagnosticStatus> {
+        let (file, input) = self.input.as_ref()?;
+        let troubled = self.not_ready > 0 || self.refused_commands > 0;
+        let (level, message) = if troubled {
+            (
+                DiagnosticLevel::Warn,
+                "steps not assembled or commands refused (see the counts)",
+            )
+        } else {
+            (
+                DiagnosticLevel::Ok,
+                "every step assembled, every command sent",
+            )
+        };
+        let values = vec![
+            KeyValue::new("robot_file", file.display()),
+            KeyValue::new("pacing_topic", input.trigger()),
+            KeyValue::new("not_ready_steps", self.not_ready),
+            KeyValue::new("late_steps", input.late_steps),
+            KeyValue::new("skipped_steps", input.skipped_steps),
+            KeyValue::new("refused_commands", self.refused_commands),
+        ];
+        Some(egtqc_ros::diagnostics::status(
+            level,
+            &format!("{node}: robot"),
+            message,
+            "",
+            values,
+        ))
     }
 }
 

@@ -12,12 +12,49 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
+use egtqc_msgs::{DiagnosticArray, DiagnosticStatus};
+use egtqc_tests::listen::Listener;
 use egtqc_tests::nodes::{binary, scratch, NodeProcess};
 use egtqc_tests::test_domain_id;
 use serde_json::Value;
 
 /// Seconds each session runs: lockstep walker episodes (1000 steps) take a few seconds each.
 const SECONDS: &str = "40";
+
+/// With a robot file the node's `/diagnostics` carry a `robot` entry naming the pacing
+/// topic and counting steps and commands that went wrong; without one, no such entry.
+fn check_robot_diagnostics(name: &str, heard: &[(std::time::Instant, DiagnosticArray)]) {
+    let robot: Vec<&DiagnosticStatus> = heard
+        .iter()
+        .flat_map(|(_, a)| &a.status)
+        .filter(|s| s.name == "egtqc_policy: robot")
+        .collect();
+    if name == "custom" {
+        assert!(robot.is_empty(), "no robot file, no robot entry");
+        return;
+    }
+    let last = robot
+        .last()
+        .unwrap_or_else(|| panic!("{name}: no robot entry in /diagnostics"));
+    let value = |key: &str| {
+        last.values
+            .iter()
+            .find(|kv| kv.key == key)
+            .map(|kv| kv.value.clone())
+            .unwrap_or_else(|| panic!("{key} missing: {last:?}"))
+    };
+    assert_eq!(value("pacing_topic"), "/joint_states");
+    eprintln!(
+        "{name}: robot diagnostics ({} entries): not_ready_steps {}, late_steps {}, \
+         skipped_steps {}, refused_commands {}",
+        robot.len(),
+        value("not_ready_steps"),
+        value("late_steps"),
+        value("skipped_steps"),
+        value("refused_commands")
+    );
+    assert_eq!(value("refused_commands"), "0", "{last:?}");
+}
 
 /// One session: the bridge with `interfaces`, the node with `node_args`; returns the
 /// returns of the bridge's complete episodes and the node's summary JSON line.
@@ -67,6 +104,7 @@ fn session(
         "autosave_seconds:=0",
     ];
     args.extend_from_slice(node_args);
+    let diagnostics = Listener::<DiagnosticArray>::start(domain, "/diagnostics");
     let node = NodeProcess::spawn("egtqc_node", &args, domain, dir);
     let bridge_exit = bridge.wait(Duration::from_secs(90));
     let node_exit = node.wait(Duration::from_secs(90));
@@ -74,6 +112,7 @@ fn session(
     assert!(node_exit.status.success(), "{name}: {node_exit:?}");
     let summary = node_exit.policy_summary();
     assert!(summary.counters.commands > 1000, "{name}: {summary:?}");
+    check_robot_diagnostics(name, &diagnostics.heard());
     let eval = Command::new(binary("egtqc"))
         .args(["bag", "eval", "--task", "dmc:walker-walk", "--json"])
         .arg(dir.join(name).join("sim_bridge"))
