@@ -67,8 +67,10 @@ commands:
                                fetch:reach policy), both recording, for M minutes (default 10);
                                samples both RSS every S s (default 5), stops them with SIGINT,
                                checks every published message is in its node's bag and none
-                               was lost; tables in target/soak/report.md and report.json
-                               (bags and logs in target/soak/<UTC stamp>/; not in `test`)
+                               was lost, and the loop's pace per sixth of the run; tables in
+                               target/soak/report.md and report.json (bags and logs in
+                               target/soak/<UTC stamp>/; not in `test`); `soak --pace DIR`
+                               prints only the pace table of the run in DIR
   help                         print this message
 ";
 

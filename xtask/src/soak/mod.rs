@@ -1,4 +1,5 @@
-//! `cargo xtask soak [--minutes M] [--task T] [--checkpoint DIR] [--interval S] [--domain D]`:
+//! `cargo xtask soak [--minutes M] [--task T] [--checkpoint DIR] [--interval S] [--domain D]`
+//! (or `--pace DIR`, the pace table alone of an earlier run, see [`pace`]):
 //! sim_bridge in lockstep (`realtime:=false`, as fast as the policy answers) with egtqc_node
 //! learning online, both recording, for M minutes (default 10), then checks that nothing
 //! was lost and that memory stayed bounded.
@@ -17,6 +18,8 @@
 //! "not received" can mean at the two ends is counted apart, see [`Delivery`]. The tables go
 //! to stdout, `target/soak/report.md` and `target/soak/report.json` (and a copy into OUT =
 //! `target/soak/<UTC stamp>/`, beside the bags and the node logs).
+
+mod pace;
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -51,6 +54,9 @@ pub struct Options {
     /// Seconds between RSS samples.
     pub interval: f64,
     pub domain: u16,
+    /// `--pace DIR`: only print the pace table of the soak whose bags are in DIR (a run
+    /// folder under `target/soak/`), e.g. one that ran before the table existed.
+    pub pace_of: Option<PathBuf>,
 }
 
 pub fn parse(args: &[String]) -> Result<Options> {
@@ -60,6 +66,7 @@ pub fn parse(args: &[String]) -> Result<Options> {
         checkpoint: RunDir::new(util::root().join(DEFAULT_POLICY)).checkpoint(),
         interval: 5.0,
         domain: DEFAULT_DOMAIN,
+        pace_of: None,
     };
     let mut it = args.iter();
     while let Some(arg) = it.next() {
@@ -67,7 +74,16 @@ pub fn parse(args: &[String]) -> Result<Options> {
             return Err(Error::usage(format!("soak: unexpected argument `{arg}`")));
         };
         let name = flag.split_once('=').map_or(flag, |(n, _)| n);
-        if !["minutes", "interval", "task", "checkpoint", "domain"].contains(&name) {
+        if ![
+            "minutes",
+            "interval",
+            "task",
+            "checkpoint",
+            "domain",
+            "pace",
+        ]
+        .contains(&name)
+        {
             return Err(Error::usage(format!("soak: unknown option --{name}")));
         }
         let (name, value) = match flag.split_once('=') {
@@ -84,6 +100,7 @@ pub fn parse(args: &[String]) -> Result<Options> {
             "interval" => o.interval = positive(name, &value)?,
             "task" => o.task = Some(value),
             "checkpoint" => o.checkpoint = util::root().join(value),
+            "pace" => o.pace_of = Some(util::root().join(value)),
             "domain" => {
                 o.domain = value
                     .parse()
@@ -111,7 +128,17 @@ pub fn run_cli(args: &[String]) -> Result<()> {
         print!("{}", crate::USAGE);
         return Ok(());
     }
-    run(&parse(args)?)
+    let o = parse(args)?;
+    match &o.pace_of {
+        Some(dir) => {
+            let egtqc = util::target_dir().join("release").join("egtqc");
+            let pace = pace::measure(&egtqc, &dir.join(BRIDGE), &dir.join(POLICY))
+                .ok_or_else(|| Error::new(format!("{}: no diagnostics to pace", dir.display())))?;
+            print!("{}", pace.markdown());
+            Ok(())
+        }
+        None => run(&o),
+    }
 }
 
 fn run(o: &Options) -> Result<()> {
@@ -144,7 +171,9 @@ fn run(o: &Options) -> Result<()> {
     let bridge_bag = bag_counts(&egtqc, &out.join(BRIDGE))?;
     let policy_bag = bag_counts(&egtqc, &out.join(POLICY))?;
     let clocks_before_first_command = clocks_before_first_command(&egtqc, &out.join(BRIDGE));
+    let pace = pace::measure(&egtqc, &out.join(BRIDGE), &out.join(POLICY));
     let report = Report {
+        pace,
         task,
         minutes: o.minutes,
         run,
@@ -666,6 +695,8 @@ struct Report {
     bridge_bag: BagCounts,
     policy_bag: BagCounts,
     clocks_before_first_command: Option<u64>,
+    /// Steps and updates per second, window by window ([`pace`]).
+    pace: Option<pace::Pace>,
     load: String,
     out: PathBuf,
 }
@@ -842,6 +873,10 @@ impl Report {
         s += &self.delivery_table();
         s += "\n## Memory (RSS)\n\n";
         s += &self.memory_table();
+        if let Some(pace) = &self.pace {
+            s += "\n## Pace over the run (from the nodes' `/diagnostics`)\n\n";
+            s += &pace.markdown();
+        }
         let failures = self.failures();
         s += &if failures.is_empty() {
             "\nResult: **pass** (no message lost, every published message in its bag).\n"
@@ -1021,6 +1056,7 @@ impl Report {
                 .iter()
                 .map(|s| (s.t, s.bridge, s.policy))
                 .collect(),
+            pace: self.pace.as_ref(),
             pass: failures.is_empty(),
             failures,
         }
@@ -1047,6 +1083,7 @@ struct ReportJson<'a> {
     egtqc_policy_rss: Option<Memory>,
     /// `[seconds, sim_bridge KiB, egtqc_policy KiB]` per sample.
     rss_samples: Vec<(f64, u64, u64)>,
+    pace: Option<&'a pace::Pace>,
     pass: bool,
     failures: Vec<String>,
 }
