@@ -10,10 +10,13 @@
 //! `max_episode_steps` commands (sim_bridge does), so the step after the last one opens the
 //! next episode. A robot shows no observation of the state its last command led to (it has
 //! reset by then), so the last observation it shows of an episode, after
-//! `max_episode_steps − 1` commands, is the one marked `truncated`: hindsight replay closes the
-//! episode on it, and the serving core still answers it (the robot needs that last command). What the robot file cannot give yet is a reward for tasks without a goal
-//! rule: their steps carry reward 0, so online learning is locked off for them (the node says
-//! so at start); a goal task's reward is its goal rule's, as in the node's hindsight replay.
+//! `max_episode_steps − 1` commands, is the one marked `truncated`: hindsight replay closes
+//! the episode on it, and the serving core still answers it (the robot needs that command).
+//!
+//! A goal task's reward is its goal rule's, as in the node's hindsight replay; a task without
+//! one takes the robot file's `reward` term (what the robot side publishes, e.g. sim_bridge's
+//! `/reward`); without that its steps carry reward 0 and the node warns that online learning
+//! would learn nothing.
 
 use std::time::{Duration, Instant};
 
@@ -95,9 +98,10 @@ impl RobotInput {
         self.assembler.file()
     }
 
-    /// Whether the task has a reward the node can compute (a goal rule).
+    /// Whether the steps carry a reward to learn from: a goal task's rule, or the robot
+    /// file's `reward` term.
     pub fn has_reward(&self) -> bool {
-        self.interface.goal.is_some()
+        self.interface.goal.is_some() || !self.assembler.file().reward.is_empty()
     }
 
     /// A message of the pacing topic, stamped `stamp`, arrived at `now` (after it was given
@@ -137,11 +141,11 @@ impl RobotInput {
             self.assembler.reset();
         }
         let inputs = self.assembler.assemble(now)?;
+        // A step's reward is that of the step that led to it; an episode's first has none.
         let reward = match (&self.interface.goal, self.step) {
-            (Some(rule), s) if s > 0 => {
-                rule.compute_reward(&inputs.achieved_goal, &inputs.desired_goal)
-            }
-            _ => 0.0,
+            (_, 0) => 0.0,
+            (Some(rule), _) => rule.compute_reward(&inputs.achieved_goal, &inputs.desired_goal),
+            (None, _) => inputs.reward.unwrap_or(0.0),
         };
         let msg = Observation {
             header: Header::new(now, ""),

@@ -197,8 +197,9 @@ impl RobotShell {
                 Ok(input) => {
                     if !input.has_reward() && serving.params().learning {
                         tracing::warn!(
-                            "robot file: this task has no reward the node can compute on \
-                             standard interfaces (its steps carry reward 0); serve it with \
+                            "robot file: this task has no goal rule and the file no \
+                             `reward` term, so its steps carry reward 0; add one (`egtqc \
+                             robot-config` writes `task_reward` on /reward) or serve it with \
                              learning:=false"
                         );
                     }

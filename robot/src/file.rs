@@ -25,7 +25,11 @@
 //!         scale: 0.5                     # command = action * scale + offset
 //! ```
 //!
-//! Goal tasks list `achieved_goal` and `desired_goal` terms as well. Every term takes
+//! Goal tasks list `achieved_goal` and `desired_goal` terms as well. A task without a goal
+//! rule learns online only from a reward the robot side publishes: `reward: [task_reward]`
+//! names one term of one value (e.g. `task_reward: {type: array, topic: /reward}`), the
+//! reward of the step that led to the observation (a goal task's reward is its goal rule's,
+//! and a `reward` list there is an error). Every term takes
 //! `indices` (which components of its source to keep, before scale and offset), `scale` and
 //! `offset` (one value, or one per kept component). [`SourceKind::NAMES`] lists the term types;
 //! an unknown key anywhere under `robot.` is an error that names it, so a typo never passes
@@ -48,6 +52,8 @@ pub struct RobotFile {
     pub achieved_goal: Vec<Term>,
     /// Terms of the desired goal (goal tasks; empty otherwise).
     pub desired_goal: Vec<Term>,
+    /// The step's reward: one term of one value, or none (tasks without a goal rule).
+    pub reward: Vec<Term>,
     /// Where the action goes, consuming its components in order.
     pub outputs: Vec<Output>,
     /// Inputs whose newest message is older than this many seconds are refused (none: no
@@ -358,7 +364,13 @@ impl Output {
 }
 
 /// The keys under `robot.` that are lists of names, not term names.
-const LISTS: [&str; 4] = ["observation", "achieved_goal", "desired_goal", "outputs"];
+const LISTS: [&str; 5] = [
+    "observation",
+    "achieved_goal",
+    "desired_goal",
+    "reward",
+    "outputs",
+];
 
 /// The node name the examples use; a params file for another name works through
 /// [`RobotFile::from_params`].
@@ -514,6 +526,13 @@ impl RobotFile {
         }
         let achieved_goal = terms("achieved_goal")?;
         let desired_goal = terms("desired_goal")?;
+        let reward = terms("reward")?;
+        if reward.len() > 1 {
+            return Err(invalid(
+                "robot.reward",
+                format!("one term gives the reward, {} are listed", reward.len()),
+            ));
+        }
         let outputs = list("outputs")?
             .iter()
             .map(|n| output(&params, n))
@@ -535,6 +554,7 @@ impl RobotFile {
             observation,
             achieved_goal,
             desired_goal,
+            reward,
             outputs,
             max_age,
         })
@@ -550,10 +570,12 @@ impl RobotFile {
         goal: usize,
         action: usize,
     ) -> Result<(), RobotError> {
-        let parts: [(&'static str, &[Term], usize); 3] = [
+        let reward = if self.reward.is_empty() { 0 } else { 1 };
+        let parts: [(&'static str, &[Term], usize); 4] = [
             ("observation", &self.observation, observation),
             ("achieved_goal", &self.achieved_goal, goal),
             ("desired_goal", &self.desired_goal, goal),
+            ("reward", &self.reward, reward),
         ];
         for (part, terms, expected) in parts {
             let found: usize = terms.iter().map(|t| t.width(action)).sum();

@@ -200,3 +200,53 @@ fn the_example_in_the_module_docs_is_a_working_file() {
     // joint_pos 3, joint_vel 3, gravity 3, two past actions of 3: 15 inputs, 3 actions.
     robot.check_sizes(15, 0, 3).unwrap();
 }
+
+/// A reward term: at most one, of one value; read back by the assembler.
+#[test]
+fn a_reward_is_one_term_of_one_value() {
+    let mut entries = vec![
+        ("robot.observation", list(&["q"])),
+        ("robot.q.type", s("joint_position")),
+        ("robot.q.joints", list(&["a", "b"])),
+        ("robot.reward", list(&["r"])),
+        ("robot.r.type", s("array")),
+        ("robot.r.topic", s("/reward")),
+        ("robot.r.size", ParamValue::Integer(1)),
+    ];
+    let file = RobotFile::from_params(&params(&entries)).unwrap();
+    assert_eq!(file.reward.len(), 1);
+    file.check_sizes(2, 0, 1).unwrap();
+    let mut asm = egtqc_robot::Assembler::new(file, 2, 0, 1, 0.02).unwrap();
+    asm.on_joint_state(
+        "/joint_states",
+        egtqc_msgs::JointState {
+            name: vec!["a".into(), "b".into()],
+            position: vec![0.5, -0.5],
+            ..Default::default()
+        },
+    );
+    asm.on_array(
+        "/reward",
+        egtqc_msgs::Float64MultiArray::from_vec(vec![0.75]),
+    );
+    let inputs = asm.assemble(egtqc_msgs::Time::default()).unwrap();
+    assert_eq!(
+        (inputs.observation, inputs.reward),
+        (vec![0.5, -0.5], Some(0.75))
+    );
+
+    entries.retain(|(k, _)| *k != "robot.r.size");
+    entries.push(("robot.r.size", ParamValue::Integer(2)));
+    let file = RobotFile::from_params(&params(&entries)).unwrap();
+    let err = file.check_sizes(2, 0, 1).unwrap_err().to_string();
+    assert!(err.contains("reward") && err.contains("r (2)"), "{err}");
+    entries.retain(|(k, _)| *k != "robot.reward");
+    entries.push(("robot.reward", list(&["r", "q"])));
+    let err = RobotFile::from_params(&params(&entries))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("one term gives the reward, 2 are listed"),
+        "{err}"
+    );
+}

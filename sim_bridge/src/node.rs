@@ -36,6 +36,7 @@ use crate::report::{diagnostics_message, BridgeSummary};
 use crate::scene::{SceneFeed, MARKERS_TOPIC, TF_TOPIC};
 use crate::standard::{command_topic, standard_messages, Interfaces, ODOM_TOPIC};
 use crate::task::BridgeError;
+use egtqc_tasks::robot_file::REWARD_TOPIC;
 
 /// How the bridge is started.
 #[derive(Clone, Debug)]
@@ -220,6 +221,7 @@ struct Shell {
 /// What only `--interfaces standard` publishes.
 #[derive(Default)]
 struct StandardPublishers {
+    /// `/sensors/<name>` and `/reward`, by topic.
     sensors: std::collections::BTreeMap<String, Publisher<Float64MultiArray>>,
     odometry: Option<Publisher<Odometry>>,
 }
@@ -411,7 +413,9 @@ impl Shell {
         if standard {
             // A robot's step is closed by its `/joint_states` (what the policy node's robot
             // file paces on): everything else of the step goes out first.
-            self.publish_standard(bridge, clock.clock);
+            // The reward of the step the published state follows (0 after a reset).
+            let reward = observations.last().map_or(0.0, |o| o.reward);
+            self.publish_standard(bridge, clock.clock, reward);
             self.publish_scene(bridge, clock.clock);
         } else {
             for obs in observations {
@@ -431,15 +435,17 @@ impl Shell {
         }
     }
 
-    /// With standard interfaces: every sensor on `/sensors/<name>` and the floating base on
-    /// `/odom`, of the state after the step (stamped like `/clock`).
-    fn publish_standard(&mut self, bridge: &Bridge, stamp: egtqc_msgs::Time) {
+    /// With standard interfaces: every sensor on `/sensors/<name>`, the step's `reward` on
+    /// `/reward` and the floating base on `/odom`, of the state after the step (stamped like
+    /// `/clock`).
+    fn publish_standard(&mut self, bridge: &Bridge, stamp: egtqc_msgs::Time, reward: f64) {
         let Some(standard) = &mut self.standard else {
             return;
         };
-        let messages = standard_messages(bridge.env(), stamp);
+        let messages = standard_messages(bridge.env(), stamp, reward);
         let mut results = Vec::new();
-        for (topic, array) in messages.sensors {
+        let reward = (REWARD_TOPIC.to_string(), messages.reward);
+        for (topic, array) in messages.sensors.into_iter().chain([reward]) {
             if !standard.sensors.contains_key(&topic) {
                 match self.node.publisher(&topic, control_loop_profile()) {
                     Ok(p) => {

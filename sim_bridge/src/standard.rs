@@ -45,14 +45,18 @@ pub enum Interfaces {
 pub struct StandardMessages {
     /// `/joint_states`.
     pub joint_state: JointState,
+    /// The step's reward on [`egtqc_tasks::robot_file::REWARD_TOPIC`] (no standard message
+    /// carries one: a real robot's task node would publish it).
+    pub reward: Float64MultiArray,
     /// `(topic, array)` per sensor, in model order.
     pub sensors: Vec<(String, Float64MultiArray)>,
     /// The floating base, for models with a free joint.
     pub odometry: Option<Odometry>,
 }
 
-/// The standard messages of the task's current state, stamped `stamp`.
-pub fn standard_messages(env: &dyn Env, stamp: Time) -> StandardMessages {
+/// The standard messages of the task's current state, stamped `stamp`, after a step that
+/// earned `reward` (0 after a reset).
+pub fn standard_messages(env: &dyn Env, stamp: Time, reward: f64) -> StandardMessages {
     let j = env.joint_states();
     let joint_state = JointState {
         header: Header::new(stamp, ""),
@@ -104,6 +108,7 @@ pub fn standard_messages(env: &dyn Env, stamp: Time) -> StandardMessages {
     });
     StandardMessages {
         joint_state,
+        reward: Float64MultiArray::from_vec(vec![reward]),
         sensors,
         odometry,
     }

@@ -7,7 +7,7 @@ use egtqc_core::rng::Rng;
 use egtqc_msgs::Time;
 use egtqc_robot::{Assembler, RobotFile};
 use egtqc_tasks::mujoco::scene::Scene;
-use egtqc_tasks::robot_file::robot_file;
+use egtqc_tasks::robot_file::{robot_file, REWARD_TOPIC};
 use egtqc_tasks::{DmcId, TaskId};
 use sim_bridge::scene::{frame_names, transforms};
 use sim_bridge::standard::{standard_messages, ODOM_TOPIC};
@@ -39,11 +39,13 @@ fn check(task: &str) -> f64 {
     let frames = frame_names(scene.bodies());
     let mut rng = Rng::seed_from_u64(7);
     let mut obs = env.reset(3);
+    let mut reward = 0.0;
     let mut worst = 0.0f64;
     for step in 0..STEPS {
         let stamp = Time::from_nanos((step as f64 * period * 1e9).round() as u64);
-        let messages = standard_messages(env.as_ref(), stamp);
+        let messages = standard_messages(env.as_ref(), stamp, reward);
         asm.on_joint_state("/joint_states", messages.joint_state);
+        asm.on_array(REWARD_TOPIC, messages.reward);
         for (topic, array) in messages.sensors {
             asm.on_array(&topic, array);
         }
@@ -62,6 +64,11 @@ fn check(task: &str) -> f64 {
             assembled.observation
         );
         worst = worst.max(d);
+        assert_eq!(
+            assembled.reward,
+            Some(reward),
+            "{task} step {step}: the reward term"
+        );
         let action: Vec<f64> = spec
             .action_low
             .iter()
@@ -71,8 +78,10 @@ fn check(task: &str) -> f64 {
         asm.sent(&action).unwrap();
         let result = env.step(&action).unwrap();
         obs = result.obs;
+        reward = result.reward;
         if result.terminated || result.truncated {
             obs = env.reset(step as u64);
+            reward = 0.0;
             asm.reset();
         }
     }

@@ -3,7 +3,10 @@
 //! (`sim_bridge --interfaces standard`): `/joint_states` (every hinge and slide, by name),
 //! `/tf` (every body, named as the body), `/sensors/<sensor>` (a `Float64MultiArray` per
 //! MuJoCo sensor) and `/odom` (the floating base, if any). The action goes to
-//! `/effort_controller/commands` with the actuated joints in actuator order.
+//! `/effort_controller/commands` with the actuated joints in actuator order. The step's
+//! reward, which no standard message carries, is read from [`REWARD_TOPIC`] (a
+//! one-value `Float64MultiArray`, which sim_bridge publishes and a real robot's task node
+//! would), so the node can learn online on these interfaces too.
 //!
 //! `egtqc robot-config --task T` writes this file, so a user starts from one that runs and
 //! edits the topics and names to their robot's. The observation layouts are the DeepMind
@@ -22,6 +25,10 @@ pub const NODE: &str = "egtqc_policy";
 pub const CONTROLLER: &str = "effort_controller";
 /// Prefix of the per-sensor topics.
 pub const SENSOR_TOPIC_PREFIX: &str = "/sensors/";
+/// The topic of the step's reward.
+pub const REWARD_TOPIC: &str = "/reward";
+/// The name of the reward term.
+pub const REWARD_TERM: &str = "task_reward";
 
 /// Why a task has no robot file.
 #[derive(Debug, thiserror::Error)]
@@ -225,11 +232,16 @@ fn render(task: &str, terms: &[Term], actuated: &[String]) -> String {
     let _ = writeln!(out, "{NODE}:\n  ros__parameters:\n    robot:");
     let list: Vec<String> = terms.iter().map(|t| t.name.clone()).collect();
     let _ = writeln!(out, "      observation: {}", names(&list));
+    let _ = writeln!(out, "      reward: [{REWARD_TERM}]");
     let _ = writeln!(out, "      outputs: [effort]");
     for t in terms {
         let keys: Vec<String> = t.keys.iter().map(|(k, v)| format!("{k}: {v}")).collect();
         let _ = writeln!(out, "      {}: {{{}}}", t.name, keys.join(", "));
     }
+    let _ = writeln!(
+        out,
+        "      {REWARD_TERM}: {{type: array, topic: {REWARD_TOPIC}, size: 1}}"
+    );
     let _ = writeln!(
         out,
         "      effort: {{type: forward_command, controller: {CONTROLLER}, joints: {}}}",
