@@ -37,6 +37,9 @@ use crate::transitions::TransitionBuilder;
 
 /// How long ending a session waits for the learner to write the online checkpoint.
 const SAVE_LIMIT: Duration = Duration::from_secs(120);
+/// How long ending a session waits for the learner to store what is queued and run what it
+/// owes (at most the backlog cap of updates) before it takes the counts as they stand.
+const SETTLE_LIMIT: Duration = Duration::from_secs(30);
 
 /// What the learner is started with (from the command line).
 #[derive(Clone, Debug)]
@@ -661,7 +664,13 @@ fn refuse(dir: &Path, e: &ResumeError) {
 
 /// The summary, after the save (see [`Serving::exit_save_dir`]); stops the learner.
 fn finish(serving: &Serving, learner: OnlineLearner) -> PolicySummary {
-    let stats = learner.stats();
+    // Everything handed over is stored, and the updates it owes are run, before the counts
+    // are taken: the summary then counts what the exit save holds (the numbers posted last
+    // can be a turn behind the events still queued).
+    let stats = learner
+        .settle()
+        .recv_timeout(SETTLE_LIMIT)
+        .unwrap_or_else(|_| learner.stats());
     let mut summary =
         PolicySummary::new(serving.counters(), serving.policy_version(), stats.totals());
     // What was learned online is worth keeping: save it when the session ends cleanly.
