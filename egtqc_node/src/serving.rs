@@ -777,6 +777,8 @@ impl Serving {
             skipped_updates: s.skipped_updates,
             dropped_transitions: s.dropped_transitions,
             updates_per_step_effective: s.updates_per_step_effective,
+            interventions: self.counters.interventions,
+            intervening: self.intervention.active(),
         }
     }
 
@@ -1821,10 +1823,11 @@ mod tests {
         assert_eq!(command_at(&mut s, t1, &obs(2, &[1.25])), Some(2.0));
         assert_eq!(s.counters().interventions, 2);
         // Status and diagnostics say who commands.
-        let (_, diag) = status_and_diagnostics(&mut s, t1);
+        let (status, diag) = status_and_diagnostics(&mut s, t1);
         assert!(diag.message.contains("took over"), "{diag:?}");
         assert_eq!(value(&diag, "intervening"), "true");
         assert_eq!(value(&diag, "interventions"), "2");
+        assert_eq!((status.interventions, status.intervening), (2, true));
         // Timed out (0.5 s after the last message): the policy commands again.
         let t2 = t1 + Duration::from_millis(501);
         let c = command_at(&mut s, t2, &obs(3, &[2.0])).unwrap();
@@ -1836,6 +1839,8 @@ mod tests {
             "{diag:?}"
         );
         assert_eq!(value(&diag, "intervening"), "false");
+        let (status, _) = status_and_diagnostics(&mut s, t2 + 2 * DIAGNOSTICS_PERIOD);
+        assert_eq!((status.interventions, status.intervening), (2, false));
         // A take-over also ends on the clock alone, between observations.
         assert!(s.intervention(t2, &intervention(&[0.0])));
         s.tick(t2 + Duration::from_secs(1), LearnerStats::default);

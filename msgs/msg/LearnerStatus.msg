@@ -46,3 +46,8 @@ uint64 update_backlog
 uint64 skipped_updates
 uint64 dropped_transitions
 float64 updates_per_step_effective
+
+# A human's take-over through ~/intervention: control steps commanded with a human's action so
+# far, and whether one is taking over now.
+uint64 interventions
+bool intervening

@@ -123,6 +123,12 @@ pub struct LearnerStatus {
     /// Updates run per stored transition over the last second.
     #[serde(default, deserialize_with = "added_later")]
     pub updates_per_step_effective: f64,
+    /// Control steps commanded with a human's action (`~/intervention`) so far.
+    #[serde(default, deserialize_with = "added_later")]
+    pub interventions: u64,
+    /// A human is taking over now.
+    #[serde(default, deserialize_with = "added_later")]
+    pub intervening: bool,
 }
 
 /// A field appended to a message after its first release: a CDR payload written before it
@@ -268,6 +274,8 @@ mod tests {
             skipped_updates: 8,
             dropped_transitions: 9,
             updates_per_step_effective: 1.5,
+            interventions: 12,
+            intervening: true,
             ..LearnerStatus::default()
         };
         let bytes = cdr_encoding::to_vec::<_, LittleEndian>(&status).unwrap();
