@@ -13,6 +13,9 @@
 //! * autosave: the longest gap between the policy node's commands with and without its
 //!   autosave, walker-walk in real time with a 10⁵- and a 10⁶-transition buffer
 //!   (`autosave_bench`).
+//! * lossy: the two nodes over a lossy, slow loopback (5 % and 20 % loss, 20 ± 5 ms, both),
+//!   impaired in user space by the preloaded `tools/lossy_net/` shim, the kernel having no
+//!   netem (`lossy_bench`).
 //!
 //! Results are printed as Markdown tables and written under `target/bench/`.
 
@@ -63,6 +66,7 @@ pub enum Which {
     Ros,
     Bag,
     Autosave,
+    Lossy,
     All,
 }
 
@@ -97,10 +101,11 @@ pub fn parse(args: &[String]) -> Result<Options> {
                     "ros" => Which::Ros,
                     "bag" => Which::Bag,
                     "autosave" => Which::Autosave,
+                    "lossy" => Which::Lossy,
                     "all" => Which::All,
                     other => {
                         return Err(Error::usage(format!(
-                            "bench: unknown benchmark `{other}` (expected update, learning, env, ros, bag, autosave or all)"
+                            "bench: unknown benchmark `{other}` (expected update, learning, env, ros, bag, autosave, lossy or all)"
                         )))
                     }
                 };
@@ -118,7 +123,10 @@ pub fn run_cli(args: &[String]) -> Result<()> {
 }
 
 pub fn run(opts: Options) -> Result<()> {
-    provision::run(provision::Options { bench: true })?;
+    // `bench lossy` runs only the workspace's own binaries: no benchmark venv to provision.
+    provision::run(provision::Options {
+        bench: opts.which != Which::Lossy,
+    })?;
 
     util::header("bench: building egtqc (release)");
     util::run(util::cargo().args(["build", "--release", "-p", "egtqc_cli", "--bin", "egtqc"]))?;
@@ -152,6 +160,18 @@ pub fn run(opts: Options) -> Result<()> {
         let exe = util::target_dir().join("release").join("autosave_bench");
         let mut c = std::process::Command::new(exe);
         c.arg("--out").arg(out_dir.join("autosave"));
+        if opts.quick {
+            c.arg("--quick");
+        }
+        util::run(&mut c)?;
+    }
+    if matches!(opts.which, Which::Lossy | Which::All) {
+        util::header("bench lossy: the nodes over a lossy, slow loopback (LD_PRELOAD shim)");
+        util::run(util::cargo().args(["build", "--release", "--workspace", "--bins"]))?;
+        util::run(util::cargo().args(["build", "--release", "-p", "egtqc_lossy_net"]))?;
+        let exe = util::target_dir().join("release").join("lossy_bench");
+        let mut c = std::process::Command::new(exe);
+        c.arg("--out").arg(out_dir.join("lossy"));
         if opts.quick {
             c.arg("--quick");
         }
@@ -885,6 +905,7 @@ mod tests {
         assert_eq!((o.which, o.quick), (Which::Update, true));
         assert_eq!(parse(&args(&["learning"])).unwrap().which, Which::Learning);
         assert_eq!(parse(&args(&["env", "--quick"])).unwrap().which, Which::Env);
+        assert_eq!(parse(&args(&["lossy"])).unwrap().which, Which::Lossy);
         assert!(parse(&args(&["nope"])).is_err());
         assert!(parse(&args(&["update", "learning"])).is_err());
         assert!(parse(&args(&["--fast"])).is_err());

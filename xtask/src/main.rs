@@ -47,11 +47,12 @@ commands:
                                training), serve it on ROS 2 with sim_bridge while it keeps
                                learning and recording, evaluate the bags; ends with a table of
                                the phase times (also in OUT/timings.json, OUT = runs/demo)
-  bench [update|learning|env|ros|bag|autosave|all] [--quick]
+  bench [update|learning|env|ros|bag|autosave|lossy|all] [--quick]
                                update throughput vs sb3-contrib and sbx TQC (and the SGEMM
                                ceilings of gemm and torch), the Pendulum learning benchmark,
                                env steps/s vs dm_control / Gymnasium-Robotics, ROS 2 latency,
-                               bag writing and the node's command gaps while it autosaves
+                               bag writing, the node's command gaps while it autosaves and
+                               the nodes over a lossy, slow loopback (an LD_PRELOAD shim)
                                (default all; update and learning need
                                `provision --bench`); results go to target/bench/
   fuzz [--cases N] [--seed S] [FILTER]
