@@ -475,6 +475,7 @@ mod tests {
             discounted_return: None,
             success: None,
             end,
+            interventions: None,
         };
         let report = EvalReport {
             bag: "b".into(),

@@ -139,6 +139,10 @@ pub struct Session {
     pub steps: Vec<RecordedStep>,
     /// `(log time ns, status)`, sorted by log time.
     pub status: Vec<(u64, LearnerStatus)>,
+    /// Log times (ns, sorted) of the take-over messages a policy node recorded (its
+    /// `…/intervention` topic, see [`is_intervention_topic`]); `None` when no bag of the
+    /// session has that topic (so "no take-over" and "not recorded" stay apart).
+    pub interventions: Option<Vec<u64>>,
     /// The bags read.
     pub bags: Vec<PathBuf>,
     /// What the readers worked around (damaged chunks, missing metadata), per bag.
@@ -201,7 +205,9 @@ pub fn load_session(path: &Path) -> Result<Session, SessionError> {
             .topics()
             .iter()
             .filter(|t| {
-                t.type_name == Observation::TYPE_NAME || t.type_name == LearnerStatus::TYPE_NAME
+                t.type_name == Observation::TYPE_NAME
+                    || t.type_name == LearnerStatus::TYPE_NAME
+                    || is_intervention_topic(&t.name, &t.type_name)
             })
             .map(|t| t.name.clone())
             .collect();
@@ -225,6 +231,11 @@ pub fn load_session(path: &Path) -> Result<Session, SessionError> {
                         log_time: m.log_time,
                         msg,
                     });
+                } else if is_intervention_topic(&m.topic.name, &m.topic.type_name) {
+                    session
+                        .interventions
+                        .get_or_insert_with(Vec::new)
+                        .push(m.log_time);
                 } else {
                     let msg = m.decode::<LearnerStatus>().map_err(wrap)?;
                     session.status.push((m.log_time, msg));
@@ -237,6 +248,13 @@ pub fn load_session(path: &Path) -> Result<Session, SessionError> {
         session
             .warnings
             .extend(reader.warnings().iter().map(|w| (bag.clone(), w.clone())));
+        if reader
+            .topics()
+            .iter()
+            .any(|t| is_intervention_topic(&t.name, &t.type_name))
+        {
+            session.interventions.get_or_insert_with(Vec::new);
+        }
         session.bags.push(bag);
     }
     if session.steps.is_empty() {
@@ -252,6 +270,9 @@ pub fn load_session(path: &Path) -> Result<Session, SessionError> {
     }
     session.steps.sort_by_key(|s| s.log_time);
     session.status.sort_by_key(|s| s.0);
+    if let Some(times) = &mut session.interventions {
+        times.sort_unstable();
+    }
     // Two bags of one session may both have recorded a topic (a node's own recorder and a
     // system-wide one): the same message twice would double its transition.
     session.steps.dedup_by(|a, b| {
@@ -261,6 +282,29 @@ pub fn load_session(path: &Path) -> Result<Session, SessionError> {
         .status
         .dedup_by(|a, b| a.0 == b.0 && a.1.updates == b.1.updates);
     Ok(session)
+}
+
+/// Whether a bag topic is a policy node's take-over input: a `std_msgs/Float64MultiArray`
+/// named `…/intervention` (`/egtqc_policy/intervention`, or under a namespace).
+pub fn is_intervention_topic(name: &str, type_name: &str) -> bool {
+    name.ends_with("/intervention") && type_name == "std_msgs/msg/Float64MultiArray"
+}
+
+/// Transitions of `episode` whose action a human commanded: the command after an
+/// observation is the human's when a take-over message (`times`, sorted log times) came at
+/// most `timeout` seconds before that observation was logged, as the node's
+/// `intervention_timeout` decides.
+pub fn intervened_steps(episode: &Episode, times: &[u64], timeout: f64) -> usize {
+    let window = (timeout.max(0.0) * 1e9) as u64;
+    let fresh = |at: u64| {
+        let before = times.partition_point(|&t| t <= at);
+        before > 0 && at - times[before - 1] <= window
+    };
+    episode
+        .steps
+        .windows(2)
+        .filter(|w| fresh(w[0].log_time))
+        .count()
 }
 
 /// Splits log-ordered steps into maximal runs of consecutive steps of one episode; a gap (a
@@ -437,6 +481,32 @@ mod tests {
                 ..Observation::default()
             },
         }
+    }
+
+    #[test]
+    fn a_transition_is_the_humans_while_the_last_take_over_message_is_fresh() {
+        // Steps logged every second (ns below are seconds here), a 2.5 s timeout.
+        let steps: Vec<RecordedStep> = (0..8)
+            .map(|k| RecordedStep {
+                log_time: k * 1_000_000_000,
+                ..step(0, k as u32, 0.0, false)
+            })
+            .collect();
+        let episode = &split_episodes(&steps)[0];
+        let s = |t: f64| (t * 1e9) as u64;
+        // Messages at 0.5 s and 1.5 s: the commands after the observations at 1, 2, 3 and 4 s.
+        assert_eq!(intervened_steps(episode, &[s(0.5), s(1.5)], 2.5), 4);
+        // At an observation's own log time it counts; none at all, none counted.
+        assert_eq!(intervened_steps(episode, &[s(6.0)], 0.0), 1);
+        assert_eq!(intervened_steps(episode, &[], 2.5), 0);
+        assert!(is_intervention_topic(
+            "/robot1/egtqc_policy/intervention",
+            "std_msgs/msg/Float64MultiArray"
+        ));
+        assert!(!is_intervention_topic(
+            "/intervention",
+            "sensor_msgs/msg/Joy"
+        ));
     }
 
     #[test]

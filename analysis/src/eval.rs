@@ -14,8 +14,8 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::episodes::{
-    check_shape, load_session, split_episodes, unscale_action, Episode, Session, SessionError,
-    TaskShape,
+    check_shape, intervened_steps, load_session, split_episodes, unscale_action, Episode, Session,
+    SessionError, TaskShape,
 };
 use egtqc_core::checkpoint::{self, Checkpoint, CheckpointError};
 use egtqc_core::critic;
@@ -57,7 +57,13 @@ pub struct EvalOptions {
     pub task: Option<String>,
     /// Discount of the actual returns; default the checkpoint's γ_H.
     pub gamma: Option<f64>,
+    /// The policy node's `intervention_timeout` in that session (seconds; `None`: its
+    /// default), which says how long a take-over message commands.
+    pub intervention_timeout: Option<f64>,
 }
+
+/// The policy node's default `intervention_timeout`, seconds.
+pub const DEFAULT_INTERVENTION_TIMEOUT: f64 = 0.5;
 
 /// One recorded episode (a maximal run of consecutive steps).
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -85,6 +91,9 @@ pub struct EpisodeRow {
     pub success: Option<bool>,
     /// `terminated`, `truncated` or `cut` (the recording stopped or lost a message).
     pub end: &'static str,
+    /// Transitions a human commanded (`~/intervention`), where the session recorded the
+    /// policy node's take-over topic.
+    pub interventions: Option<usize>,
 }
 
 /// Per-dimension statistics of the recorded applied actions (task units).
@@ -597,11 +606,12 @@ fn session_start(session: &Session) -> u64 {
 /// One row per recorded episode.
 fn episode_rows(
     episodes: &[Episode],
-    status: &[(u64, LearnerStatus)],
+    session: &Session,
     success: &SuccessRule,
     gamma: Option<f64>,
-    t0: u64,
+    intervention_timeout: f64,
 ) -> Vec<EpisodeRow> {
+    let (status, t0) = (&session.status, session_start(session));
     episodes
         .iter()
         .map(|e| {
@@ -630,6 +640,10 @@ fn episode_rows(
                 } else {
                     "cut"
                 },
+                interventions: session
+                    .interventions
+                    .as_ref()
+                    .map(|times| intervened_steps(e, times, intervention_timeout)),
             }
         })
         .collect()
@@ -724,7 +738,10 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
         None => SuccessRule::None,
     };
     let t0 = session_start(&session);
-    let rows = episode_rows(&episodes, &session.status, &success, gamma, t0);
+    let timeout = opts
+        .intervention_timeout
+        .unwrap_or(DEFAULT_INTERVENTION_TIMEOUT);
+    let rows = episode_rows(&episodes, &session, &success, gamma, timeout);
     let summary = summarize(&session, &episodes, &rows);
     let (status, status_summary) = status_trace(&session.status, t0);
     let policy = match (ckpt, &interface) {

@@ -166,11 +166,14 @@ fn status_count(r: &EvalReport) -> String {
 /// where the session has the learner's status), its length, returns, success and end.
 fn episode_table(md: &mut String, rows: &[EpisodeRow]) {
     let updates = rows.iter().any(|e| e.updates_at_start.is_some());
+    let human = rows.iter().any(|e| e.interventions.is_some());
     let _ = writeln!(
         md,
-        "\n## Episodes\n\n| episode | start (s) |{} length | return | discounted return | success | end |\n|---|---|{}---|---|---|---|---|",
+        "\n## Episodes\n\n| episode | start (s) |{} length | return | discounted return | success | end |{}\n|---|---|{}---|---|---|---|---|{}",
         if updates { " learner updates at start | policy version |" } else { "" },
-        if updates { "---|---|" } else { "" }
+        if human { " human steps |" } else { "" },
+        if updates { "---|---|" } else { "" },
+        if human { "---|" } else { "" }
     );
     for e in rows {
         // A run recorded from mid-episode says from which step.
@@ -185,9 +188,13 @@ fn episode_table(md: &mut String, rows: &[EpisodeRow]) {
                 format!(" {} | {} |", show(u), show(e.policy_version_at_start))
             }
         };
+        let human_steps = match (human, e.interventions) {
+            (false, _) => String::new(),
+            (true, n) => format!(" {} |", n.map_or("–".into(), |n| n.to_string())),
+        };
         let _ = writeln!(
             md,
-            "| {episode} | {:.2} |{at_start} {} | {} | {} | {} | {} |",
+            "| {episode} | {:.2} |{at_start} {} | {} | {} | {} | {} |{human_steps}",
             e.start_s,
             e.length,
             num(e.ret),
@@ -392,6 +399,7 @@ mod tests {
             discounted_return: Some(ret / 10.0),
             success: None,
             end: "truncated",
+            interventions: None,
         }
     }
 

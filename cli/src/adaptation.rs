@@ -53,6 +53,7 @@ pub fn run(args: AdaptationArgs) -> Result<()> {
         policy: None,
         task: args.task.clone(),
         gamma: None,
+        intervention_timeout: None,
     };
     let mut reports: Vec<(Role, EvalReport)> = Vec::new();
     for (role, bags) in [

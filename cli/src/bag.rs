@@ -63,6 +63,11 @@ pub enum BagCommand {
         /// Discount of the actual returns, in (0, 1] (default: the checkpoint's γ_H).
         #[arg(long, value_parser = crate::train::parse_discount)]
         gamma: Option<f64>,
+        /// The policy node's `intervention_timeout` in the session, seconds (default 0.5):
+        /// how long each recorded take-over message commanded, for the interventions per
+        /// episode.
+        #[arg(long, value_parser = parse_timeout)]
+        intervention_timeout: Option<f64>,
         /// Print one JSON summary object.
         #[arg(long)]
         json: bool,
@@ -129,25 +134,47 @@ pub fn run(cmd: BagCommand) -> Result<()> {
             task,
             out,
             gamma,
+            intervention_timeout,
             json,
-        } => run_bag_eval(bag, policy, task, out, gamma, json)?,
+        } => run_bag_eval(
+            bag,
+            policy,
+            task,
+            out,
+            eval::EvalOptions {
+                gamma,
+                intervention_timeout,
+                ..eval::EvalOptions::default()
+            },
+            json,
+        )?,
         BagCommand::Adaptation(args) => crate::adaptation::run(args)?,
     }
     Ok(())
 }
 
+/// A timeout in seconds: finite and not negative.
+fn parse_timeout(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a number of seconds ≥ 0")),
+    }
+}
+
+/// `bag eval`; `options` carries γ and the intervention timeout (policy and task are the
+/// other arguments).
 fn run_bag_eval(
     bag: PathBuf,
     policy: Option<PathBuf>,
     task: Option<String>,
     out: Option<PathBuf>,
-    gamma: Option<f64>,
+    options: eval::EvalOptions,
     json: bool,
 ) -> Result<()> {
     let opts = eval::EvalOptions {
         policy,
         task,
-        gamma,
+        ..options
     };
     let r =
         eval::evaluate_bag(&bag, &opts).with_context(|| format!("evaluating {}", bag.display()))?;

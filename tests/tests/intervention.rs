@@ -134,4 +134,42 @@ fn a_scripted_human_takes_over_and_is_counted_and_recorded() {
         applied >= 10,
         "{applied} observations applied the human's action"
     );
+
+    // `bag eval` of the session counts the human's steps per episode from the recorded
+    // take-over messages and the node's timeout (0.3 s here): the node's own count, up to the
+    // steps at a take-over's edge, whose observation and message reached the two recorders
+    // in the other order than they reached the node.
+    let eval = std::process::Command::new(egtqc_tests::nodes::binary("egtqc"))
+        .args(["bag", "eval", "--task", "pendulum", "--json"])
+        .args(["--intervention-timeout", "0.3"])
+        .arg(&record)
+        .output()
+        .unwrap();
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let per_episode: Vec<u64> = json["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            e["interventions"]
+                .as_u64()
+                .expect("the session recorded the topic")
+        })
+        .collect();
+    let counted: u64 = per_episode.iter().sum();
+    eprintln!(
+        "bag eval: {counted} human steps over {} episodes {per_episode:?}; the node counted {}",
+        per_episode.len(),
+        c.interventions
+    );
+    assert!(
+        counted.abs_diff(c.interventions) <= 2,
+        "bag eval {counted}, node {}",
+        c.interventions
+    );
 }
