@@ -13,10 +13,14 @@
 //! `max_episode_steps − 1` commands, is the one marked `truncated`: hindsight replay closes
 //! the episode on it, and the serving core still answers it (the robot needs that command).
 //!
-//! A goal task's reward is its goal rule's, as in the node's hindsight replay; a task without
-//! one takes the robot file's `reward` term (what the robot side publishes, e.g. sim_bridge's
-//! `/reward`); without that its steps carry reward 0 and the node warns that online learning
-//! would learn nothing.
+//! A robot file's `terminated` term ends an episode before its time limit: the observation it
+//! marks is the episode's last (`terminated`: no bootstrapping from it), the next one opens a
+//! new episode.
+//!
+//! A goal task's reward is its goal rule's, as in the node's hindsight replay (a file's
+//! `reward` term is refused there); a task without one takes the robot file's `reward` term
+//! (what the robot side publishes, e.g. sim_bridge's `/reward`); without that its steps carry
+//! reward 0 and the node warns that online learning would learn nothing.
 
 use std::time::{Duration, Instant};
 
@@ -33,6 +37,9 @@ pub struct RobotInput {
     episode: u32,
     /// The step the next observation has (0: the first of an episode).
     step: u32,
+    /// The last observation ended its episode in a terminal state (the file's `terminated`
+    /// term): the next one opens a new episode.
+    ended: bool,
     /// The command sent after the previous observation (empty before the episode's first).
     applied: Vec<f64>,
     /// A pacing message whose step waits for the other topics: its stamp, and when it came.
@@ -62,6 +69,12 @@ impl RobotInput {
                        the control steps"
                     .into(),
             })?;
+        if interface.goal.is_some() && !file.reward.is_empty() {
+            return Err(RobotError::Invalid {
+                key: "robot.reward".into(),
+                message: "this task's reward is its goal rule's; remove the reward term".into(),
+            });
+        }
         let goal = interface.goal_dim().unwrap_or(0);
         let assembler = Assembler::new(
             file,
@@ -76,6 +89,7 @@ impl RobotInput {
             trigger,
             episode: 0,
             step: 0,
+            ended: false,
             applied: Vec::new(),
             pending: None,
             late_steps: 0,
@@ -134,13 +148,16 @@ impl RobotInput {
     /// [`RobotError::NotReady`]/[`RobotError::Stale`] naming the term; the step is not
     /// counted then (no command is owed for it).
     pub fn observe(&mut self, now: Time) -> Result<Observation, RobotError> {
-        if self.step as usize >= self.interface.max_episode_steps {
+        if self.ended || self.step as usize >= self.interface.max_episode_steps {
             self.episode = self.episode.wrapping_add(1);
             self.step = 0;
+            self.ended = false;
             self.applied.clear();
             self.assembler.reset();
         }
         let inputs = self.assembler.assemble(now)?;
+        // An episode's first observation follows a reset: it ends nothing.
+        let terminated = inputs.terminated && self.step > 0;
         // A step's reward is that of the step that led to it; an episode's first has none.
         let reward = match (&self.interface.goal, self.step) {
             (_, 0) => 0.0,
@@ -154,11 +171,12 @@ impl RobotInput {
             desired_goal: inputs.desired_goal,
             applied_action: std::mem::take(&mut self.applied),
             reward,
-            terminated: false,
-            truncated: self.step as usize + 1 == self.interface.max_episode_steps,
+            terminated,
+            truncated: !terminated && self.step as usize + 1 == self.interface.max_episode_steps,
             episode: self.episode,
             step: self.step,
         };
+        self.ended = terminated;
         self.step += 1;
         Ok(msg)
     }
@@ -224,6 +242,62 @@ mod tests {
         .map(|(k, v)| (k.to_string(), v))
         .collect();
         RobotFile::from_params(&params).unwrap()
+    }
+
+    /// [`file`] with a `terminated` flag read from `/fallen` and, for `reward`, a reward term.
+    fn file_with(reward: bool) -> RobotFile {
+        let s = |v: &str| ParamValue::String(v.into());
+        let list = |v: &[&str]| ParamValue::StringArray(v.iter().map(|x| x.to_string()).collect());
+        let mut params: BTreeMap<String, ParamValue> = [
+            ("robot.observation", list(&["q", "last"])),
+            ("robot.q.type", s("joint_position")),
+            ("robot.q.joints", list(&["a", "b"])),
+            ("robot.last.type", s("action_history")),
+            ("robot.last.length", ParamValue::Integer(1)),
+            ("robot.terminated", list(&["fallen"])),
+            ("robot.fallen.type", s("array")),
+            ("robot.fallen.topic", s("/fallen")),
+            ("robot.fallen.size", ParamValue::Integer(1)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        if reward {
+            params.insert("robot.reward".into(), list(&["r"]));
+            params.insert("robot.r.type".into(), s("array"));
+            params.insert("robot.r.topic".into(), s("/reward"));
+            params.insert("robot.r.size".into(), ParamValue::Integer(1));
+        }
+        RobotFile::from_params(&params).unwrap()
+    }
+
+    #[test]
+    fn a_terminated_flag_ends_the_episode_and_the_next_step_opens_one() {
+        let mut robot = RobotInput::new(file_with(false), &interface(100)).unwrap();
+        let mut step = |fallen: f64| {
+            let asm = robot.assembler_mut();
+            asm.on_joint_state("/joint_states", joints(0.5));
+            asm.on_array("/fallen", Float64MultiArray::from_vec(vec![fallen]));
+            let o = robot.observe(Time::default()).unwrap();
+            (o.episode, o.step, o.terminated, o.truncated)
+        };
+        assert_eq!(step(1.0), (0, 0, false, false), "a first step ends nothing");
+        assert_eq!(step(0.0), (0, 1, false, false));
+        assert_eq!(step(1.0), (0, 2, true, false), "the robot fell");
+        assert_eq!(
+            step(1.0),
+            (1, 0, false, false),
+            "after its reset, a new episode"
+        );
+        assert_eq!(step(0.0), (1, 1, false, false));
+        let mut goal_task = interface(100);
+        goal_task.goal = Some(egtqc_core::env::GoalRule {
+            goal_dim: 3,
+            distance_threshold: 0.05,
+            reward: egtqc_core::env::GoalRewardKind::Sparse,
+        });
+        let err = RobotInput::new(file_with(true), &goal_task).unwrap_err();
+        assert!(err.to_string().contains("goal rule"), "{err}");
     }
 
     fn joints(x: f64) -> JointState {

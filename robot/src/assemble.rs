@@ -33,6 +33,8 @@ pub struct Inputs {
     pub desired_goal: Vec<f64>,
     /// The reward the file's `reward` term reads (none without one).
     pub reward: Option<f64>,
+    /// The file's `terminated` term read as a flag (> 0.5); false without one.
+    pub terminated: bool,
 }
 
 /// Messages refused on arrival, by reason.
@@ -280,7 +282,7 @@ impl Assembler {
     /// [`RobotError::NotReady`] naming the first term whose source has not delivered what it
     /// needs, [`RobotError::Stale`] for one older than `robot.max_age`.
     pub fn assemble(&mut self, now: Time) -> Result<Inputs, RobotError> {
-        let mut parts: [Vec<f64>; 4] = Default::default();
+        let mut parts: [Vec<f64>; 5] = Default::default();
         // Compute every term before updating any finite-difference state, so a term that is
         // not ready leaves the others' previous poses untouched.
         let mut updates = Vec::new();
@@ -308,12 +310,13 @@ impl Assembler {
         for (index, pose) in updates {
             self.states[index].previous = Some(pose);
         }
-        let [observation, achieved_goal, desired_goal, reward] = parts;
+        let [observation, achieved_goal, desired_goal, reward, terminated] = parts;
         Ok(Inputs {
             observation,
             achieved_goal,
             desired_goal,
             reward: reward.first().copied(),
+            terminated: terminated.first().is_some_and(|&v| v > 0.5),
         })
     }
 
@@ -562,13 +565,14 @@ fn euler_xyz(r: &Rotation3<f64>) -> Vec<f64> {
 }
 
 impl RobotFile {
-    /// Every term, observation first, then achieved and desired goal, then the reward.
+    /// Every term, observation first, then achieved and desired goal, then the reward and
+    /// the terminal flag.
     pub fn terms(&self) -> impl Iterator<Item = &Term> {
         self.terms_by_part().map(|(_, t)| t)
     }
 
     /// Every term with the index of its part (0 observation, 1 achieved, 2 desired goal,
-    /// 3 reward).
+    /// 3 reward, 4 terminated).
     fn terms_by_part(&self) -> impl Iterator<Item = (usize, &Term)> {
         fn part(i: usize, terms: &[Term]) -> impl Iterator<Item = (usize, &Term)> {
             terms.iter().map(move |t| (i, t))
@@ -577,5 +581,6 @@ impl RobotFile {
             .chain(part(1, &self.achieved_goal))
             .chain(part(2, &self.desired_goal))
             .chain(part(3, &self.reward))
+            .chain(part(4, &self.terminated))
     }
 }

@@ -29,7 +29,10 @@
 //! rule learns online only from a reward the robot side publishes: `reward: [task_reward]`
 //! names one term of one value (e.g. `task_reward: {type: array, topic: /reward}`), the
 //! reward of the step that led to the observation (a goal task's reward is its goal rule's,
-//! and a `reward` list there is an error). Every term takes
+//! and a `reward` list there is an error). Where the robot side decides that an episode ended
+//! in a terminal state (a fall, a dropped object), `terminated: [fallen]` names a one-value
+//! term read as true above 0.5: the observation is the episode's last, and the next one the
+//! first of a new episode (the robot resets itself, as at the time limit). Every term takes
 //! `indices` (which components of its source to keep, before scale and offset), `scale` and
 //! `offset` (one value, or one per kept component). [`SourceKind::NAMES`] lists the term types;
 //! an unknown key anywhere under `robot.` is an error that names it, so a typo never passes
@@ -54,6 +57,9 @@ pub struct RobotFile {
     pub desired_goal: Vec<Term>,
     /// The step's reward: one term of one value, or none (tasks without a goal rule).
     pub reward: Vec<Term>,
+    /// Whether the step ended the episode in a terminal state: one term of one value (> 0.5:
+    /// terminal), or none (episodes end at the time limit only).
+    pub terminated: Vec<Term>,
     /// Where the action goes, consuming its components in order.
     pub outputs: Vec<Output>,
     /// Inputs whose newest message is older than this many seconds are refused (none: no
@@ -364,11 +370,12 @@ impl Output {
 }
 
 /// The keys under `robot.` that are lists of names, not term names.
-const LISTS: [&str; 5] = [
+const LISTS: [&str; 6] = [
     "observation",
     "achieved_goal",
     "desired_goal",
     "reward",
+    "terminated",
     "outputs",
 ];
 
@@ -527,11 +534,14 @@ impl RobotFile {
         let achieved_goal = terms("achieved_goal")?;
         let desired_goal = terms("desired_goal")?;
         let reward = terms("reward")?;
-        if reward.len() > 1 {
-            return Err(invalid(
-                "robot.reward",
-                format!("one term gives the reward, {} are listed", reward.len()),
-            ));
+        let terminated = terms("terminated")?;
+        for (part, list) in [("reward", &reward), ("terminated", &terminated)] {
+            if list.len() > 1 {
+                return Err(invalid(
+                    &format!("robot.{part}"),
+                    format!("one term gives the {part}, {} are listed", list.len()),
+                ));
+            }
         }
         let outputs = list("outputs")?
             .iter()
@@ -555,6 +565,7 @@ impl RobotFile {
             achieved_goal,
             desired_goal,
             reward,
+            terminated,
             outputs,
             max_age,
         })
@@ -570,12 +581,13 @@ impl RobotFile {
         goal: usize,
         action: usize,
     ) -> Result<(), RobotError> {
-        let reward = if self.reward.is_empty() { 0 } else { 1 };
-        let parts: [(&'static str, &[Term], usize); 4] = [
+        let one = |terms: &[Term]| usize::from(!terms.is_empty());
+        let parts: [(&'static str, &[Term], usize); 5] = [
             ("observation", &self.observation, observation),
             ("achieved_goal", &self.achieved_goal, goal),
             ("desired_goal", &self.desired_goal, goal),
-            ("reward", &self.reward, reward),
+            ("reward", &self.reward, one(&self.reward)),
+            ("terminated", &self.terminated, one(&self.terminated)),
         ];
         for (part, terms, expected) in parts {
             let found: usize = terms.iter().map(|t| t.width(action)).sum();
