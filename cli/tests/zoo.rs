@@ -14,8 +14,11 @@ use egtqc_core::rng::Rng;
 use egtqc_core::run_config::RunConfig;
 use serde_json::Value;
 
-/// What the zoo may weigh in all (issue 15: small enough to commit).
-const ZOO_BUDGET_BYTES: u64 = 12 * 1024 * 1024;
+/// What the zoo may weigh in all (issue 15: small enough to commit). An entry of the shipped
+/// 2×256 networks weighs ≈ 3.5 MB (actor, critics, target critics and the Adam state online
+/// learning resumes from); 24 MiB holds one per task of the design card (Fetch reach, push,
+/// pick-and-place; walker; hopper) with room, where 12 MiB held the first three.
+const ZOO_BUDGET_BYTES: u64 = 24 * 1024 * 1024;
 
 fn zoo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../zoo")
@@ -44,7 +47,12 @@ fn json(path: &Path) -> Value {
 
 /// The entries the zoo must have: one per studied task (a task added to the study adds its
 /// entry here, with its row in zoo/README.md).
-const REQUIRED: [&str; 3] = ["fetch-reach", "walker-run", "walker-walk"];
+const REQUIRED: [&str; 4] = [
+    "fetch-pick-and-place",
+    "fetch-reach",
+    "walker-run",
+    "walker-walk",
+];
 
 #[test]
 fn every_zoo_policy_loads_and_acts_from_its_checkpoint_alone() {
