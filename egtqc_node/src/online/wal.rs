@@ -6,10 +6,11 @@
 //!
 //! Layout (one type per fact: [`WalFolder`]): `<autosave_dir>.wal/` holds `lineage` (the
 //! `model_checksum` of the checkpoint the online session started from, as in the sidecar's
-//! [`OnlineProgress`](egtqc_core::checkpoint::OnlineProgress)) and one bag per process of
-//! the session, `000001/`, `000002/`, …, each with the topic [`TOPIC`] of
-//! `egtqc_msgs/msg/Experience` messages. A process's bag is never rewritten: a killed one
-//! has no `metadata.yaml` and ends at its last chunk, which the reader takes as it is.
+//! [`OnlineProgress`](egtqc_core::checkpoint::OnlineProgress)) and the bags of the
+//! session's processes, `000001/`, `000002/`, … (a process starts a new one every
+//! [`SEGMENT_RECORDS`] events), each with the topic [`TOPIC`] of `egtqc_msgs/msg/Experience`
+//! messages. A bag is never rewritten: a killed process's last one has no `metadata.yaml`
+//! and ends at its last chunk, which the reader takes as it is.
 //!
 //! Numbering: events are numbered from 1 over the whole session ([`Experience::sequence`]);
 //! the learner counts the same events, and every checkpoint it saves records how many it had
@@ -318,6 +319,8 @@ pub struct WalWriter {
     fresh: bool,
     next: u64,
     open: Option<Segment>,
+    /// Full bags being finished on threads of their own.
+    finishing: Vec<std::thread::JoinHandle<()>>,
 }
 
 /// An open bag of the log.
@@ -325,7 +328,38 @@ struct Segment {
     writer: BagWriter,
     topic: TopicId,
     dir: PathBuf,
+    /// Records written to it.
+    records: u64,
 }
+
+/// Finishes a full bag on a thread of its own: writing its summary takes milliseconds the
+/// serving loop, which appends, must not wait (every record is already with the OS; a
+/// process killed meanwhile leaves a bag without summary, which reads as a killed one's).
+fn finish_aside(segment: Segment) -> Option<std::thread::JoinHandle<()>> {
+    let Segment { writer, dir, .. } = segment;
+    let spawned = std::thread::Builder::new()
+        .name("wal-finish".into())
+        .spawn(move || {
+            if let Err(e) = writer.finish() {
+                tracing::warn!(
+                    "write-ahead log bag {} not finished (it reads to its last record): {e}",
+                    dir.display()
+                );
+            }
+        });
+    spawned
+        .map_err(|e| {
+            tracing::warn!("write-ahead log: no thread to finish a full bag ({e}); left as it is")
+        })
+        .ok()
+}
+
+/// Records per bag of the log before the next starts. Each record is a chunk of its own (so
+/// it reaches the OS at once), and the MCAP writer keeps every chunk's index in memory until
+/// the bag is finished (≈ 0.7 KB per record, measured: 200k records held 155 MB): bounded
+/// bags keep the node's memory flat over a long session (200k records: 18 MB). Finishing one
+/// writes its summary, ≈ 1 MB, on another thread ([`finish_aside`]).
+pub const SEGMENT_RECORDS: u64 = 10_000;
 
 impl std::fmt::Debug for WalWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -347,6 +381,7 @@ impl WalWriter {
             fresh,
             next,
             open: None,
+            finishing: Vec::new(),
         }
     }
 
@@ -377,6 +412,13 @@ impl WalWriter {
             .write(segment.topic, now, &record)
             .and_then(|()| segment.writer.close_chunk())
             .map_err(|e| bag_error(&segment.dir, e))?;
+        segment.records += 1;
+        if segment.records >= SEGMENT_RECORDS {
+            if let Some(full) = self.open.take() {
+                self.finishing.retain(|h| !h.is_finished());
+                self.finishing.extend(finish_aside(full));
+            }
+        }
         Ok(record.sequence)
     }
 
@@ -405,7 +447,12 @@ impl WalWriter {
         let topic = writer
             .add_topic::<Experience>(TOPIC, QosSummary::default())
             .map_err(|e| bag_error(&dir, e))?;
-        Ok(Segment { writer, topic, dir })
+        Ok(Segment {
+            writer,
+            topic,
+            dir,
+            records: 0,
+        })
     }
 
     /// Finishes the bag, if one was opened (summary and `metadata.yaml`).
@@ -413,6 +460,9 @@ impl WalWriter {
     /// # Errors
     /// Bag errors.
     pub fn finish(self) -> Result<(), WalError> {
+        for h in self.finishing {
+            let _ = h.join();
+        }
         match self.open {
             Some(Segment { writer, dir, .. }) => {
                 writer.finish().map(|_| ()).map_err(|e| bag_error(&dir, e))
@@ -473,6 +523,22 @@ mod tests {
         assert_eq!((replay.holes, replay.last), (vec![(5, 5)], 7));
         let none = plan_replay(Vec::new(), 9);
         assert_eq!((none.events.len(), none.last), (0, 9));
+    }
+
+    #[test]
+    fn a_long_session_goes_into_bounded_bags_and_reads_back_whole() {
+        let tmp = tempfile::tempdir().unwrap();
+        let folder = WalFolder::of_autosave(&tmp.path().join("a"));
+        let mut w = WalWriter::new(folder.clone(), "abc", 1, false);
+        let n = SEGMENT_RECORDS + 3;
+        for s in 1..=n {
+            w.append(logged(s, Event::Gap).to_message()).unwrap();
+        }
+        w.finish().unwrap();
+        assert_eq!(folder.segments().unwrap().len(), 2);
+        let read = folder.read("abc").unwrap();
+        assert_eq!(read.len() as u64, n);
+        assert!(read.iter().zip(1..).all(|(l, s)| l.sequence == s));
     }
 
     #[test]
