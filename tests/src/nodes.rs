@@ -271,3 +271,44 @@ pub fn tiny_checkpoint(dir: &Path) -> PathBuf {
     let args = ["--task", "pendulum", "--steps", "300", "--seed", "1"].map(std::ffi::OsStr::new);
     train_checkpoint(dir, &args)
 }
+
+/// Writes the robot file `egtqc robot-config --checkpoint CHECKPOINT -o OUT` makes (the one
+/// a user starts from) and returns `out`.
+///
+/// # Panics
+/// When the command fails.
+pub fn robot_config(checkpoint: &Path, out: &Path) -> PathBuf {
+    let status = Command::new(binary("egtqc"))
+        .args(["robot-config", "--checkpoint"])
+        .arg(checkpoint)
+        .arg("-o")
+        .arg(out)
+        .status()
+        .expect("run egtqc robot-config");
+    assert!(
+        status.success(),
+        "egtqc robot-config {}",
+        checkpoint.display()
+    );
+    out.to_path_buf()
+}
+
+/// `egtqc bag eval ARGS --json BAG`, parsed.
+///
+/// # Panics
+/// When the command fails (with its stderr) or does not print JSON.
+pub fn bag_eval_json(bag: &Path, args: &[&str]) -> serde_json::Value {
+    let out = Command::new(binary("egtqc"))
+        .args(["bag", "eval", "--json"])
+        .args(args)
+        .arg(bag)
+        .output()
+        .expect("run egtqc bag eval");
+    assert!(
+        out.status.success(),
+        "egtqc bag eval {}:\n{}",
+        bag.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("bag eval --json prints JSON")
+}

@@ -139,18 +139,10 @@ fn a_scripted_human_takes_over_and_is_counted_and_recorded() {
     // take-over messages and the node's timeout (0.3 s here): the node's own count, up to the
     // steps at a take-over's edge, whose observation and message reached the two recorders
     // in the other order than they reached the node.
-    let eval = std::process::Command::new(egtqc_tests::nodes::binary("egtqc"))
-        .args(["bag", "eval", "--task", "pendulum", "--json"])
-        .args(["--intervention-timeout", "0.3"])
-        .arg(&record)
-        .output()
-        .unwrap();
-    assert!(
-        eval.status.success(),
-        "{}",
-        String::from_utf8_lossy(&eval.stderr)
+    let json = egtqc_tests::nodes::bag_eval_json(
+        &record,
+        &["--task", "pendulum", "--intervention-timeout", "0.3"],
     );
-    let json: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
     let per_episode: Vec<u64> = json["episodes"]
         .as_array()
         .unwrap()

@@ -8,15 +8,13 @@
 //! egtqc_cli --bins`; `cargo xtask test` builds them all).
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Duration;
 
 use egtqc_bag::BagReader;
 use egtqc_core::checkpoint;
 use egtqc_msgs::Observation;
-use egtqc_node::online::wal::WalFolder;
-use egtqc_node::transitions::Event;
-use egtqc_tests::nodes::{binary, scratch, NodeProcess};
+use egtqc_node::online::wal::{Logged, WalFolder};
+use egtqc_tests::nodes::{robot_config, scratch, NodeProcess};
 use egtqc_tests::test_domain_id;
 
 const SECONDS: &str = "25";
@@ -27,14 +25,7 @@ fn a_robot_file_with_a_reward_term_learns_the_bridges_rewards() {
     let dir = tmp.path();
     let zoo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../zoo/walker-walk");
     let robot = dir.join("robot.yaml");
-    let status = Command::new(binary("egtqc"))
-        .args(["robot-config", "--checkpoint"])
-        .arg(&zoo)
-        .arg("-o")
-        .arg(&robot)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    robot_config(&zoo, &robot);
     assert!(std::fs::read_to_string(&robot)
         .unwrap()
         .contains("reward: [task_reward]"));
@@ -98,13 +89,7 @@ fn a_robot_file_with_a_reward_term_learns_the_bridges_rewards() {
         .collect();
     let origin = checkpoint::load_meta(&checkpoint).unwrap().model_checksum;
     let logged = WalFolder::of_autosave(&autosave).read(&origin).unwrap();
-    let transitions: Vec<_> = logged
-        .iter()
-        .filter_map(|l| match &l.event {
-            Event::Transition(t) => Some(t),
-            _ => None,
-        })
-        .collect();
+    let transitions: Vec<_> = logged.iter().filter_map(Logged::transition).collect();
     assert_eq!(transitions.len() as u64, summary.learner.transitions);
     let saved = summary.saved_checkpoint.clone().expect("the exit save");
     let online = checkpoint::load_meta(&saved).unwrap().online.unwrap();

@@ -9,14 +9,12 @@
 //! test` builds them.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Duration;
 
 use egtqc_msgs::{DiagnosticArray, DiagnosticStatus};
 use egtqc_tests::listen::Listener;
-use egtqc_tests::nodes::{binary, scratch, NodeProcess};
+use egtqc_tests::nodes::{bag_eval_json, robot_config, scratch, NodeProcess};
 use egtqc_tests::test_domain_id;
-use serde_json::Value;
 
 /// Seconds each session runs: lockstep walker episodes (1000 steps) take a few seconds each.
 const SECONDS: &str = "40";
@@ -113,17 +111,10 @@ fn session(
     let summary = node_exit.policy_summary();
     assert!(summary.counters.commands > 1000, "{name}: {summary:?}");
     check_robot_diagnostics(name, &diagnostics.heard());
-    let eval = Command::new(binary("egtqc"))
-        .args(["bag", "eval", "--task", "dmc:walker-walk", "--json"])
-        .arg(dir.join(name).join("sim_bridge"))
-        .output()
-        .unwrap();
-    assert!(
-        eval.status.success(),
-        "{}",
-        String::from_utf8_lossy(&eval.stderr)
+    let json = bag_eval_json(
+        &dir.join(name).join("sim_bridge"),
+        &["--task", "dmc:walker-walk"],
     );
-    let json: Value = serde_json::from_slice(&eval.stdout).unwrap();
     let returns: Vec<(u64, f64)> = json["episodes"]
         .as_array()
         .unwrap_or_else(|| panic!("{json}"))
@@ -146,14 +137,7 @@ fn the_zoo_walker_scores_the_same_through_standard_interfaces() {
     let dir = tmp.path();
     let robot = dir.join("robot.yaml");
     let zoo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../zoo/walker-walk");
-    let status = Command::new(binary("egtqc"))
-        .args(["robot-config", "--checkpoint"])
-        .arg(&zoo)
-        .arg("-o")
-        .arg(&robot)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    robot_config(&zoo, &robot);
     let custom = session("custom", "egtqc", &[], 91, dir);
     let robot_arg = robot.to_str().unwrap();
     let standard = session(

@@ -21,7 +21,6 @@ use egtqc_core::checkpoint;
 use egtqc_core::rng::Rng;
 use egtqc_msgs::Observation;
 use egtqc_node::online::wal::{Logged, WalFolder};
-use egtqc_node::transitions::Event;
 use egtqc_tests::nodes::{scratch, train_checkpoint, NodeProcess};
 use egtqc_tests::test_domain_id;
 use egtqc_tests::victim::Victim;
@@ -203,10 +202,8 @@ fn killed_ten_times_the_node_keeps_every_transition_it_handed_its_learner() {
     let logged: Vec<&Logged> = all.values().collect();
     let transitions: Vec<_> = logged
         .iter()
-        .filter_map(|l| match &l.event {
-            Event::Transition(t) => Some(t),
-            _ => None,
-        })
+        .copied()
+        .filter_map(Logged::transition)
         .collect();
 
     // The final checkpoint: the served experience, then every logged transition, in order.

@@ -115,6 +115,14 @@ pub fn experience(event: &Event, observed: bool) -> Option<Experience> {
 }
 
 impl Logged {
+    /// Its transition, unless it is a gap.
+    pub fn transition(&self) -> Option<&Transition> {
+        match &self.event {
+            Event::Transition(t) => Some(t),
+            Event::Gap | Event::Start => None,
+        }
+    }
+
     /// As the message the log holds.
     pub fn to_message(&self) -> Experience {
         let mut m = experience(&self.event, self.observed).unwrap_or_default();
