@@ -37,13 +37,16 @@ COLORS = {"egtqc": "tab:orange", "sb3": "tab:blue"}
 
 
 def read_egtqc(run):
-    rows = []
+    # A run resumed by an egtqc older than 2026-12-24 15:40 UTC kept the evaluations written
+    # after its checkpoint and wrote them again (the same values: the resume is bit-exact):
+    # one row per step, the later one.
+    by_step = {}
     with open(os.path.join(run, "metrics.jsonl")) as f:
         for line in f:
             r = json.loads(line)
             if r.get("kind") == "eval":
-                rows.append((r["step"], r["success_rate"], r["mean_return"], r["wall_s"]))
-    return rows
+                by_step[r["step"]] = (r["step"], r["success_rate"], r["mean_return"], r["wall_s"])
+    return [by_step[s] for s in sorted(by_step)]
 
 
 def read_sb3(run):

@@ -78,12 +78,49 @@ pub struct MetricsWriter {
     out: BufWriter<File>,
 }
 
+/// What [`MetricsWriter::resume`] reads of a line: its step, nothing else. A window without
+/// updates writes its NaN losses as `null`, which a whole [`Record`] does not read back, and
+/// such a line (the first one of every run) must be kept all the same.
+#[derive(Deserialize)]
+struct Stamp {
+    step: u64,
+}
+
 impl MetricsWriter {
-    /// Creates (or, with `append`, continues) the file.
+    /// Creates the file, replacing one that is there.
     ///
     /// # Errors
     /// File system errors.
-    pub fn open(path: &Path, append: bool) -> std::io::Result<Self> {
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        Self::open(path, false)
+    }
+
+    /// Continues the file of a run resumed from its checkpoint at `step`: the lines after
+    /// `step` (written after that checkpoint, which the resumed run writes again, bit for
+    /// bit) and lines that do not parse (cut by a crash) are dropped first, so the file ends
+    /// as the uninterrupted run's does.
+    ///
+    /// # Errors
+    /// File system errors.
+    pub fn resume(path: &Path, step: u64) -> std::io::Result<Self> {
+        match std::fs::read_to_string(path) {
+            Ok(text) => {
+                let kept: String = text
+                    .lines()
+                    .filter(|l| serde_json::from_str::<Stamp>(l).is_ok_and(|s| s.step <= step))
+                    .flat_map(|l| [l, "\n"])
+                    .collect();
+                let tmp = path.with_extension("jsonl.tmp");
+                std::fs::write(&tmp, kept)?;
+                std::fs::rename(&tmp, path)?;
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e),
+        }
+        Self::open(path, true)
+    }
+
+    fn open(path: &Path, append: bool) -> std::io::Result<Self> {
         let file = OpenOptions::new()
             .create(true)
             .write(true)
@@ -124,4 +161,51 @@ pub fn read_records(path: &Path) -> std::io::Result<(Vec<Record>, usize)> {
         })
         .collect();
     Ok((records, skipped))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_are_cut_back_to_the_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.jsonl");
+        let line = |kind: &str, step: u64| {
+            let r = match kind {
+                "eval" => Record::Eval(EvalRecord {
+                    step,
+                    ..Default::default()
+                }),
+                _ => Record::Train(TrainRecord {
+                    step,
+                    ..Default::default()
+                }),
+            };
+            serde_json::to_string(&r).unwrap()
+        };
+        // The first window of a run has no updates: NaN losses, written as `null`.
+        let first = serde_json::to_string(&Record::Train(TrainRecord {
+            step: 50,
+            critic_loss: f64::NAN,
+            ..Default::default()
+        }))
+        .unwrap();
+        assert!(first.contains("null"), "{first}");
+        let text = [
+            first.clone(),
+            line("train", 100),
+            line("eval", 200),
+            line("train", 300),
+        ]
+        .join("\n")
+            + "\n{\"kind\":\"tra";
+        std::fs::write(&path, text).unwrap();
+        drop(MetricsWriter::resume(&path, 200).unwrap());
+        let kept = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(
+            kept,
+            format!("{first}\n{}\n{}\n", line("train", 100), line("eval", 200))
+        );
+    }
 }

@@ -642,7 +642,12 @@ impl Run {
             learning_starts
         };
         let metrics_path = out.metrics();
-        let metrics = MetricsWriter::open(&metrics_path, opts.resume).map_err(io(&metrics_path))?;
+        let metrics = if opts.resume {
+            MetricsWriter::resume(&metrics_path, start.step)
+        } else {
+            MetricsWriter::create(&metrics_path)
+        }
+        .map_err(io(&metrics_path))?;
         let input = spec.obs_dim + goal_dim.unwrap_or(0);
         Ok(Self {
             batch: Batch::zeros(config.learner.batch_size, input, spec.act_dim()),

@@ -8,9 +8,9 @@
 //! the run file, `--threads` included) is written to `run.toml`; its output goes to
 //! `train.log` and its marker (pid, host, Slurm job) to `sweep.pid` while it trains. A run
 //! whose `summary.json` has the grid's steps is skipped; one with a checkpoint but no final
-//! summary is resumed with `--resume` (bit-exact: the trainer guarantees it), after its
-//! metrics.jsonl is cut back to the checkpoint's step so that the resumed run appends exactly
-//! what it recomputes; any other run starts fresh. A resumed run keeps the thread count in its
+//! summary is resumed with `--resume` (bit-exact: the trainer guarantees it; it cuts the
+//! run's metrics.jsonl back to the checkpoint's step, so the resumed run appends exactly what
+//! it recomputes); any other run starts fresh. A resumed run keeps the thread count in its
 //! `run.toml`. A Slurm array task runs the same pool on its one run (the hidden `--run NAME`).
 //!
 //! Each run that finishes has its evaluations written into `DIR/results.csv` at once

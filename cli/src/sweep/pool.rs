@@ -167,9 +167,8 @@ fn start(job: &Planned) -> Result<Active<'_>> {
     fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     // A summary of fewer steps (the grid's steps were raised) no longer describes the run.
     let _ = fs::remove_file(run.summary());
-    if let RunState::Resume { from } = job.state {
-        trim_metrics(&run.metrics(), from)?;
-    }
+    // A resumed run's metrics are cut back to its checkpoint by `egtqc train --resume`
+    // itself (`MetricsWriter::resume`).
     let run_file = dir.join(RUN_FILE);
     fs::write(
         &run_file,
@@ -257,77 +256,5 @@ fn finish(a: Active<'_>, status: ExitStatus, tally: &mut Tally, results: Option<
         }
         Ok(Err(why)) => unrecorded(tally, job, &why),
         Err(e) => unrecorded(tally, job, &format!("{e:#}")),
-    }
-}
-
-/// What [`trim_metrics`] reads of a metrics line: its step, nothing else. A window without
-/// updates writes its NaN losses as `null`, which a whole [`egtqc_core::metrics::Record`] does not read back, and
-/// such a line (the first one of every run) must be kept all the same.
-#[derive(serde::Deserialize)]
-struct Stamp {
-    step: u64,
-}
-
-/// Drops the metrics lines after `step` (written after the checkpoint a resumed run starts
-/// from, which it writes again) and lines that do not parse (cut by a crash).
-fn trim_metrics(path: &Path, step: u64) -> Result<()> {
-    let Ok(text) = fs::read_to_string(path) else {
-        return Ok(());
-    };
-    let kept: String = text
-        .lines()
-        .filter(|l| serde_json::from_str::<Stamp>(l).is_ok_and(|s| s.step <= step))
-        .flat_map(|l| [l, "\n"])
-        .collect();
-    let tmp = path.with_extension("jsonl.tmp");
-    fs::write(&tmp, kept)?;
-    fs::rename(&tmp, path).with_context(|| format!("rewriting {}", path.display()))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use egtqc_core::metrics::Record;
-
-    #[test]
-    fn metrics_are_cut_back_to_the_checkpoint() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = RunDir::new(dir.path()).metrics();
-        let line = |kind: &str, step: u64| {
-            let r = match kind {
-                "eval" => Record::Eval(egtqc_core::metrics::EvalRecord {
-                    step,
-                    ..Default::default()
-                }),
-                _ => Record::Train(egtqc_core::metrics::TrainRecord {
-                    step,
-                    ..Default::default()
-                }),
-            };
-            serde_json::to_string(&r).unwrap()
-        };
-        // The first window of a run has no updates: NaN losses, written as `null`.
-        let first = serde_json::to_string(&Record::Train(egtqc_core::metrics::TrainRecord {
-            step: 50,
-            critic_loss: f64::NAN,
-            ..Default::default()
-        }))
-        .unwrap();
-        assert!(first.contains("null"), "{first}");
-        let text = [
-            first.clone(),
-            line("train", 100),
-            line("eval", 200),
-            line("train", 300),
-        ]
-        .join("\n")
-            + "\n{\"kind\":\"tra";
-        fs::write(&path, text).unwrap();
-        trim_metrics(&path, 200).unwrap();
-        let kept = fs::read_to_string(&path).unwrap();
-        assert_eq!(
-            kept,
-            format!("{first}\n{}\n{}\n", line("train", 100), line("eval", 200))
-        );
     }
 }
