@@ -37,7 +37,7 @@ COLORS = {"egtqc": "tab:orange", "sb3": "tab:blue"}
 
 
 def read_egtqc(run):
-    # A run resumed by an egtqc older than 2026-12-24 15:40 UTC kept the evaluations written
+    # A run resumed by an egtqc older than 2026-12-24 15:28 UTC kept the evaluations written
     # after its checkpoint and wrote them again (the same values: the resume is bit-exact):
     # one row per step, the later one.
     by_step = {}
