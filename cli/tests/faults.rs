@@ -476,7 +476,11 @@ fn train_killed_ten_times_ends_with_the_uninterrupted_checkpoint() {
     assert_same_files(&straight.join("checkpoint"), &killed.join("checkpoint"));
     assert_no_leftovers(&killed);
     // `--resume` cut the metrics back to each checkpoint: nothing missing, nothing twice.
-    assert_eq!(untimed_metrics(&straight), untimed_metrics(&killed), "metrics");
+    assert_eq!(
+        untimed_metrics(&straight),
+        untimed_metrics(&killed),
+        "metrics"
+    );
     let summary: serde_json::Value =
         serde_json::from_slice(&fs::read(killed.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["steps"], STEPS);
