@@ -581,8 +581,11 @@ fn count_until_command(echo: &str) -> Option<u64> {
 ///   one command in lockstep) finds no bridge;
 /// - steady state: once commanded, the loop alternates strictly (observation, command,
 ///   step), so any observation or command lost in between stalls it until the bridge's
-///   `command_timeout` steps with zeros: a watchdog step after the handshake. Those stalls
-///   are the losses.
+///   `command_timeout` steps with zeros: a watchdog step after the handshake. A stall is
+///   also what a round trip slower than `command_timeout` gives (a node starved of CPU),
+///   with nothing lost: the counts tell the two apart. Messages missing beyond what startup
+///   and shutdown explain are the losses; stalls with every message accounted for are
+///   reported as late round trips.
 #[derive(Debug, Clone, PartialEq)]
 struct Delivery {
     /// Observations the bridge published (in its bag).
@@ -612,13 +615,13 @@ impl Delivery {
         self.cmd_published.saturating_sub(self.cmd_received)
     }
 
-    /// Why the delivery fails the soak, if it does.
+    /// Why the delivery fails the soak, if it does: a message missing beyond what startup
+    /// and shutdown explain, or a loop that never closed (stalls alone are late round
+    /// trips, see the type's docs).
     fn failures(&self) -> Vec<String> {
         let mut f = Vec::new();
-        match self.stalls {
-            Some(0) => {}
-            Some(n) => f.push(format!("{n} stalls of the lockstep loop (lost messages)")),
-            None => f.push("no command in the bridge's bag: the loop never closed".into()),
+        if self.stalls.is_none() {
+            f.push("no command in the bridge's bag: the loop never closed".into());
         }
         if self.obs_received > self.obs_published {
             f.push("the policy took more observations than the bridge published".into());
@@ -879,8 +882,16 @@ impl Report {
         }
         let failures = self.failures();
         s += &if failures.is_empty() {
-            "\nResult: **pass** (no message lost, every published message in its bag).\n"
-                .to_string()
+            let late = match self.delivery().stalls {
+                Some(n) if n > 0 => format!(
+                    "; {n} round trips slower than the bridge's command timeout, with every \
+                     message delivered"
+                ),
+                _ => String::new(),
+            };
+            format!(
+                "\nResult: **pass** (no message lost, every published message in its bag{late}).\n"
+            )
         } else {
             format!("\nResult: **FAIL**: {}.\n", failures.join("; "))
         };
@@ -936,7 +947,9 @@ impl Report {
                     opt(d.free_run_steps)
                 ),
                 "0 (bridge stopped first)".into(),
-                opt(d.stalls),
+                d.obs_missed()
+                    .saturating_sub(d.free_run_steps.map_or(0, |f| f + 1))
+                    .to_string(),
             ],
             vec![
                 "commands (egtqc_policy → sim_bridge)".into(),
@@ -944,7 +957,7 @@ impl Report {
                 d.cmd_received.to_string(),
                 "0".into(),
                 format!("{} (after the bridge stopped)", d.cmd_missed()),
-                opt(d.stalls),
+                d.cmd_missed().saturating_sub(1).to_string(),
             ],
         ];
         let mut s = table::markdown(
@@ -954,14 +967,15 @@ impl Report {
                 "received",
                 "not received at startup",
                 "at shutdown",
-                "lost (loop stalls)",
+                "lost in the loop",
             ],
             &rows,
         );
         s += &format!(
-            "\nA loss in the running loop stalls it until the bridge's command timeout \
-             (watchdog steps after the first command: {}); of the policy's commands, zero \
-             commands of its watchdog (published and recorded): {}.\n",
+            "\nStalls of the running loop (watchdog steps after the first command: a lost \
+             message, or a round trip slower than the bridge's command timeout with nothing \
+             lost): {}; of the policy's commands, zero commands of its watchdog (published \
+             and recorded): {}.\n",
             opt(d.stalls),
             d.safe_commands
         );
@@ -1045,7 +1059,7 @@ impl Report {
                 cmd_published: d.cmd_published,
                 cmd_received: d.cmd_received,
                 cmd_missed_at_shutdown: d.cmd_missed(),
-                lost_loop_stalls: d.stalls,
+                loop_stalls: d.stalls,
                 safe_commands: d.safe_commands,
             },
             sim_bridge_rss: bridge_rss,
@@ -1108,7 +1122,9 @@ struct DeliveryJson {
     cmd_published: u64,
     cmd_received: u64,
     cmd_missed_at_shutdown: u64,
-    lost_loop_stalls: Option<u64>,
+    /// Watchdog steps after the first command (late round trips or losses; the counts say
+    /// which).
+    loop_stalls: Option<u64>,
     safe_commands: u64,
 }
 
@@ -1231,12 +1247,17 @@ mod tests {
     }
 
     #[test]
-    fn stalls_and_gaps_beyond_the_ends_fail() {
-        let stalled = Delivery {
+    fn gaps_beyond_the_ends_fail_and_late_round_trips_do_not() {
+        let late = Delivery {
             stalls: Some(2),
             ..delivery()
         };
-        assert_eq!(stalled.failures().len(), 1);
+        assert!(late.failures().is_empty(), "every message accounted for");
+        let never = Delivery {
+            stalls: None,
+            ..delivery()
+        };
+        assert!(never.failures()[0].contains("never closed"));
         let commands = Delivery {
             cmd_received: 13_000,
             ..delivery()
