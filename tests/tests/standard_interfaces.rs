@@ -153,6 +153,10 @@ fn the_zoo_walker_scores_the_same_through_standard_interfaces() {
     // over seeds).
     let pairs: Vec<(u64, f64, f64)> = standard
         .iter()
+        // Episode 0 starts while the node's subscriptions are still matching: its first
+        // steps are the bridge's free run (and, on a loaded machine, pacing messages the node
+        // skipped), which differ between the sessions; from episode 1 on both are closed loops.
+        .filter(|&&(k, _)| k > 0)
         .filter_map(|&(k, s)| {
             custom
                 .iter()
