@@ -127,6 +127,11 @@ impl RobotInput {
         }
     }
 
+    /// Whether no step waits for its topics.
+    pub fn is_idle(&self) -> bool {
+        self.pending.is_none()
+    }
+
     /// The observation of the pending step, once every stamped source has caught up with its
     /// pacing message, or one control period after it came (then counted as late); `None`
     /// while it waits or when no step is pending.

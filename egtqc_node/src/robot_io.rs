@@ -22,7 +22,7 @@ use egtqc_robot::file::Source;
 use egtqc_robot::{Command, RobotFile};
 use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
 use egtqc_ros::{RosError, RosNode, Throttle};
-use ros2_client::{Publisher, Subscription};
+use ros2_client::{Publisher, ROSTime, Subscription};
 use rustdds::mio1::{Interest, Registry, Token};
 
 use crate::robot::RobotInput;
@@ -54,6 +54,9 @@ pub struct RobotShell {
     pub not_ready: u64,
     /// Commands the outputs refused (wrong length, not finite).
     pub refused_commands: u64,
+    /// When the robot published the pacing message of the step still waiting for its other
+    /// topics (see [`RobotShell::take`]).
+    pending_published: Option<ROSTime>,
 }
 
 fn distinct<'a>(topics: impl Iterator<Item = &'a String>) -> Vec<String> {
@@ -130,6 +133,7 @@ impl RobotShell {
             warn: Throttle::new(Duration::from_secs(1)),
             not_ready: 0,
             refused_commands: 0,
+            pending_published: None,
             file,
         };
         shell.create_outputs(node)?;
@@ -221,76 +225,71 @@ impl RobotShell {
 
     /// Takes what arrived, and feeds `serving` the step of the last pacing message once the
     /// other topics have caught up with it (see [`RobotInput::poll`]).
+    ///
+    /// What arrived is applied in the order the robot published it (the DDS source
+    /// timestamps), not topic by topic: a robot that publishes faster than this node takes
+    /// (sim_bridge before its first command, a robot with a free-running controller) may have
+    /// sent the next step's `/tf` or `/reward` before its `/joint_states`, and the step's
+    /// observation must not mix them. So everything published up to the pacing message of
+    /// the step to assemble goes to the assembler first, the step is assembled, and only then
+    /// the rest (the next step's early messages).
     pub fn take(&mut self, serving: &mut Serving, now: Instant) {
-        let active = serving.is_active();
-        let mut paced = Vec::new();
+        let mut arrivals = Vec::new();
         for (topic, sub) in &self.joints {
-            while let Ok(Some((msg, _))) = sub.take() {
-                paced.push((topic.clone(), msg));
-            }
+            take_into(sub, &mut arrivals, |m| Arrived::Joints(topic.clone(), m));
         }
-        let (imus, odoms, points, arrays) = (
-            drain(&self.imus),
-            drain(&self.odoms),
-            drain(&self.points),
-            drain(&self.arrays),
-        );
-        let mut tf = Vec::new();
+        for (topic, sub) in &self.imus {
+            take_into(sub, &mut arrivals, |m| Arrived::Imu(topic.clone(), m));
+        }
+        for (topic, sub) in &self.odoms {
+            take_into(sub, &mut arrivals, |m| {
+                Arrived::Odometry(topic.clone(), Box::new(m))
+            });
+        }
+        for (topic, sub) in &self.points {
+            take_into(sub, &mut arrivals, |m| Arrived::Point(topic.clone(), m));
+        }
+        for (topic, sub) in &self.arrays {
+            take_into(sub, &mut arrivals, |m| Arrived::Array(topic.clone(), m));
+        }
         if let Some((dynamic, fixed)) = &self.tf {
-            while let Ok(Some((msg, _))) = fixed.take() {
-                tf.push((msg, true));
-            }
-            while let Ok(Some((msg, _))) = dynamic.take() {
-                tf.push((msg, false));
-            }
+            take_into(fixed, &mut arrivals, |m| Arrived::Tf(m, true));
+            take_into(dynamic, &mut arrivals, |m| Arrived::Tf(m, false));
         }
-        if !active {
+        if !serving.is_active() {
             return;
         }
-        let mut not_ready = 0;
-        let mut warn = None;
+        let mut pending = self.pending_published;
         let Some(input) = self.input_for(serving, now) else {
             return;
         };
         let trigger = input.trigger().to_string();
-        let asm = input.assembler_mut();
-        // Refusals (late or malformed messages) are counted by the assembler.
-        for (t, m) in imus {
-            let _ = asm.on_imu(&t, m);
-        }
-        for (t, m) in odoms {
-            let _ = asm.on_odometry(&t, m);
-        }
-        for (t, m) in points {
-            let _ = asm.on_point(&t, m);
-        }
-        for (t, m) in arrays {
-            let _ = asm.on_array(&t, m);
-        }
-        for (msg, is_static) in &tf {
-            asm.on_tf(msg, *is_static);
-        }
-        for (topic, msg) in paced {
-            let stamp = msg.header.stamp;
-            input.assembler_mut().on_joint_state(&topic, msg);
-            if topic == trigger {
+        let (before, after) = split_at_step(arrivals, &trigger, pending);
+        for (published, arrived) in before {
+            if let Some(stamp) = apply(input, arrived, &trigger) {
                 input.paced(stamp, now);
+                pending = published;
             }
         }
-        if let Some(step) = input.poll(now) {
-            match step {
-                Ok(obs) => serving.observation(now, &obs),
-                Err(e) => {
-                    not_ready += 1;
-                    warn = Some(e);
+        let step = input.poll(now);
+        if input.is_idle() {
+            pending = None;
+        }
+        // The next step's early messages (a pacing message among them would have been the
+        // step to assemble).
+        for (_, arrived) in after {
+            apply(input, arrived, &trigger);
+        }
+        self.pending_published = pending;
+        match step {
+            Some(Ok(obs)) => serving.observation(now, &obs),
+            Some(Err(e)) => {
+                self.not_ready += 1;
+                if let Some(n) = self.warn.allow(now) {
+                    tracing::warn!("robot input not ready ({n} more suppressed): {e}");
                 }
             }
-        }
-        self.not_ready += not_ready;
-        if let Some(e) = warn {
-            if let Some(n) = self.warn.allow(now) {
-                tracing::warn!("robot input not ready ({n} more suppressed): {e}");
-            }
+            None => {}
         }
     }
 
@@ -368,12 +367,180 @@ impl RobotShell {
     }
 }
 
-fn drain<T: egtqc_msgs::RosType + ros2_client::Message>(subs: &Subs<T>) -> Vec<(String, T)> {
-    let mut out = Vec::new();
-    for (topic, sub) in subs {
-        while let Ok(Some((msg, _))) = sub.take() {
-            out.push((topic.clone(), msg));
+/// A message of the robot file's topics, as taken.
+enum Arrived {
+    Joints(String, JointState),
+    Imu(String, Imu),
+    Odometry(String, Box<Odometry>),
+    Point(String, PointStamped),
+    Array(String, Float64MultiArray),
+    /// A tf message, and whether it came on `/tf_static`.
+    Tf(TFMessage, bool),
+}
+
+/// Takes every waiting message of `sub`, each with its source timestamp (when the robot
+/// published it; `None` if the writer sent none).
+fn take_into<T: egtqc_msgs::RosType + ros2_client::Message>(
+    sub: &Subscription<T>,
+    out: &mut Vec<Timed>,
+    wrap: impl Fn(T) -> Arrived,
+) {
+    while let Ok(Some((msg, info))) = sub.take() {
+        out.push((info.source_timestamp(), wrap(msg)));
+    }
+}
+
+/// A message and when the robot published it.
+type Timed = (Option<ROSTime>, Arrived);
+
+/// Puts `arrivals` in publication order and splits them after the pacing message of the
+/// step to assemble: the last one of `trigger` among them, or (none arrived) the one still
+/// pending, published at `pending`. Messages without a source timestamp keep their place
+/// behind the stamped ones in the order taken; with nothing to split at, all come first.
+fn split_at_step(
+    mut arrivals: Vec<Timed>,
+    trigger: &str,
+    pending: Option<ROSTime>,
+) -> (Vec<Timed>, Vec<Timed>) {
+    // Stable: at equal timestamps the taking order stands (pacing topics were taken first,
+    // so they are moved behind the rest of their instant).
+    arrivals.sort_by_key(|(at, a)| (at.is_none(), *at, is_pacing(a, trigger)));
+    let cut = arrivals
+        .iter()
+        .rposition(|(_, a)| is_pacing(a, trigger))
+        .map(|i| i + 1)
+        .or_else(|| {
+            let pending = pending?;
+            Some(arrivals.partition_point(|(at, _)| at.is_some_and(|at| at <= pending)))
+        })
+        .unwrap_or(arrivals.len());
+    let after = arrivals.split_off(cut);
+    (arrivals, after)
+}
+
+fn is_pacing(arrived: &Arrived, trigger: &str) -> bool {
+    matches!(arrived, Arrived::Joints(topic, _) if topic == trigger)
+}
+
+/// Gives one message to the assembler; the stamp of a pacing message (it closes a step).
+/// Refusals (late or malformed messages) are counted by the assembler.
+fn apply(input: &mut RobotInput, arrived: Arrived, trigger: &str) -> Option<Time> {
+    let asm = input.assembler_mut();
+    match arrived {
+        Arrived::Joints(topic, msg) => {
+            let stamp = msg.header.stamp;
+            asm.on_joint_state(&topic, msg);
+            (topic == trigger).then_some(stamp)
+        }
+        Arrived::Imu(topic, msg) => {
+            let _ = asm.on_imu(&topic, msg);
+            None
+        }
+        Arrived::Odometry(topic, msg) => {
+            let _ = asm.on_odometry(&topic, *msg);
+            None
+        }
+        Arrived::Point(topic, msg) => {
+            let _ = asm.on_point(&topic, msg);
+            None
+        }
+        Arrived::Array(topic, msg) => {
+            let _ = asm.on_array(&topic, msg);
+            None
+        }
+        Arrived::Tf(msg, is_static) => {
+            asm.on_tf(&msg, is_static);
+            None
         }
     }
-    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(nanos: i64) -> Option<ROSTime> {
+        Some(ROSTime::from_nanos(nanos))
+    }
+
+    fn joints(topic: &str) -> Arrived {
+        Arrived::Joints(topic.into(), JointState::default())
+    }
+
+    fn reward(value: f64) -> Arrived {
+        Arrived::Array(
+            "/reward".into(),
+            Float64MultiArray {
+                data: vec![value],
+                ..Default::default()
+            },
+        )
+    }
+
+    /// What each side of the split holds: `J` a pacing message, `j` another JointState
+    /// topic's, the reward's value otherwise.
+    fn names(side: &[Timed]) -> Vec<String> {
+        side.iter()
+            .map(|(_, a)| match a {
+                Arrived::Joints(t, _) if t == "/joint_states" => "J".into(),
+                Arrived::Joints(..) => "j".into(),
+                Arrived::Array(_, m) => m.data[0].to_string(),
+                _ => "?".into(),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_step_gets_what_was_published_before_its_pacing_message_and_nothing_after() {
+        // Taken topic by topic: the pacing message first, then both steps' rewards.
+        let taken = vec![
+            (at(30), joints("/joint_states")),
+            (at(20), reward(1.0)),
+            (at(40), reward(2.0)),
+        ];
+        let (before, after) = split_at_step(taken, "/joint_states", None);
+        assert_eq!(names(&before), ["1", "J"]);
+        assert_eq!(names(&after), ["2"]);
+    }
+
+    #[test]
+    fn the_last_pacing_message_closes_the_step_and_ties_go_before_it() {
+        let taken = vec![
+            (at(10), joints("/joint_states")),
+            (at(30), joints("/joint_states")),
+            (at(30), joints("/gripper_states")),
+            (at(30), reward(3.0)),
+            (at(10), reward(1.0)),
+            (at(35), reward(4.0)),
+        ];
+        let (before, after) = split_at_step(taken, "/joint_states", None);
+        assert_eq!(names(&before), ["1", "J", "j", "3", "J"]);
+        assert_eq!(names(&after), ["4"]);
+    }
+
+    #[test]
+    fn a_waiting_step_gets_only_what_was_published_up_to_it() {
+        let taken = vec![(at(50), reward(5.0)), (at(25), reward(2.0))];
+        let (before, after) = split_at_step(taken, "/joint_states", at(30));
+        assert_eq!(names(&before), ["2"]);
+        assert_eq!(names(&after), ["5"]);
+        // Nothing waits: everything goes to the assembler.
+        let taken = vec![(at(50), reward(5.0)), (at(25), reward(2.0))];
+        let (before, after) = split_at_step(taken, "/joint_states", None);
+        assert_eq!(names(&before), ["2", "5"]);
+        assert!(after.is_empty());
+    }
+
+    #[test]
+    fn messages_without_a_source_timestamp_keep_the_order_taken_behind_the_rest() {
+        let taken = vec![
+            (None, reward(7.0)),
+            (at(30), joints("/joint_states")),
+            (None, reward(8.0)),
+            (at(20), reward(2.0)),
+        ];
+        let (before, after) = split_at_step(taken, "/joint_states", None);
+        assert_eq!(names(&before), ["2", "J"]);
+        assert_eq!(names(&after), ["7", "8"]);
+    }
 }

@@ -2,7 +2,8 @@
 //! interfaces (`/joint_states`, `/tf`, `/sensors/*`, `/reward`, commands on
 //! `/effort_controller/commands`), learning. Every transition the node hands its learner
 //! (read back from its write-ahead log) carries the reward of the step the bridge took,
-//! exactly, and ends in the observation the bridge published after it; the learner updates.
+//! exactly, and ends in the observation the bridge published after it, also while the bridge
+//! free-runs before the node's first command; the learner updates.
 //!
 //! Needs the workspace binaries (`cargo build --release -p egtqc_node -p sim_bridge -p
 //! egtqc_cli --bins`; `cargo xtask test` builds them all).
@@ -14,10 +15,13 @@ use egtqc_bag::BagReader;
 use egtqc_core::checkpoint;
 use egtqc_msgs::Observation;
 use egtqc_node::online::wal::{Logged, WalFolder};
+use egtqc_ros::topics;
 use egtqc_tests::nodes::{robot_config, scratch, NodeProcess};
 use egtqc_tests::test_domain_id;
 
 const SECONDS: &str = "25";
+/// How long the bridge runs before the node starts.
+const FREE_RUN: Duration = Duration::from_secs(3);
 
 #[test]
 fn a_robot_file_with_a_reward_term_learns_the_bridges_rewards() {
@@ -50,6 +54,10 @@ fn a_robot_file_with_a_reward_term_learns_the_bridges_rewards() {
         domain,
         dir,
     );
+    // The robot is already running when the node comes up: until the node's first command
+    // reaches it the bridge free-runs, publishing steps faster than the node takes them, and
+    // no step's observation may mix two steps' messages.
+    std::thread::sleep(FREE_RUN);
     let checkpoint = zoo.join("checkpoint");
     let autosave = dir.join("autosave");
     let node = NodeProcess::spawn(
@@ -81,12 +89,19 @@ fn a_robot_file_with_a_reward_term_learns_the_bridges_rewards() {
     let summary = node_exit.policy_summary();
     assert!(summary.learner.updates > 0, "it learned: {summary:?}");
 
-    // What the bridge published: each observation with the reward of the step before it.
+    // What the bridge published: each observation with the reward of the step before it,
+    // and where its closed loop began (the first step after the node's first command; the
+    // steps before it the bridge took on its own).
     let bag = BagReader::open(record.join("sim_bridge")).unwrap();
-    let published: Vec<Observation> = bag
-        .messages(&["/sim_bridge/observation"])
-        .map(|m| m.decode().unwrap())
-        .collect();
+    let (mut published, mut closed_from) = (Vec::<Observation>::new(), None);
+    for m in bag.messages(&[topics::OBSERVATION, topics::COMMANDS]) {
+        if m.topic.name == topics::COMMANDS {
+            closed_from.get_or_insert(published.len());
+        } else {
+            published.push(m.decode().unwrap());
+        }
+    }
+    let closed_from = closed_from.expect("the node commanded the bridge");
     let origin = checkpoint::load_meta(&checkpoint).unwrap().model_checksum;
     let logged = WalFolder::of_autosave(&autosave).read(&origin).unwrap();
     let transitions: Vec<_> = logged.iter().filter_map(Logged::transition).collect();
@@ -98,8 +113,12 @@ fn a_robot_file_with_a_reward_term_learns_the_bridges_rewards() {
         "the summary counts the save"
     );
     assert!(transitions.len() > 500, "{} transitions", transitions.len());
-    // Both streams are in time order: walk the bridge's along the learner's.
-    let (mut cursor, mut nonzero) = (0, 0);
+    // Both streams are in time order: walk the bridge's along the learner's. The node's first
+    // transitions can fall in the bridge's free run, which outpaces it (its publishers drop
+    // what a subscriber cannot take in time): each ends in a published observation or, where
+    // a dropped message left only a later one, counts as torn. From the first step of the
+    // closed loop on, every transition is exact.
+    let (mut cursor, mut nonzero, mut free_run, mut torn) = (0, 0, 0, 0);
     for (i, t) in transitions.iter().enumerate() {
         let close = |o: &Observation| {
             o.observation.len() == t.next_obs.len()
@@ -108,26 +127,43 @@ fn a_robot_file_with_a_reward_term_learns_the_bridges_rewards() {
                     .zip(&t.next_obs)
                     .all(|(a, b)| (*a as f32 - b).abs() <= 1e-6)
         };
-        let at = published[cursor..]
+        let found = published[cursor..]
             .iter()
             .position(close)
-            .unwrap_or_else(|| panic!("transition {i}: no bridge step ends in {t:?}"));
-        cursor += at;
-        let step = &published[cursor];
-        assert_eq!(
-            t.reward, step.reward as f32,
-            "transition {i} (bridge step {step:?})"
-        );
-        nonzero += usize::from(t.reward != 0.0);
-        cursor += 1;
+            .map(|at| cursor + at);
+        let in_free_run = found.map_or(cursor < closed_from, |at| at < closed_from);
+        let exact = found.filter(|at| t.reward == published[*at].reward as f32);
+        match (exact, in_free_run) {
+            (Some(at), _) => {
+                free_run += usize::from(in_free_run);
+                nonzero += usize::from(t.reward != 0.0);
+                cursor = at + 1;
+            }
+            (None, true) => {
+                torn += 1;
+                cursor = found.map_or(cursor, |at| at + 1);
+            }
+            (None, false) => match found {
+                Some(at) => panic!(
+                    "transition {i}: reward {} where the bridge's step {:?} has {}",
+                    t.reward, published[at], published[at].reward
+                ),
+                None => panic!("transition {i}: no bridge step ends in {t:?}"),
+            },
+        }
     }
+    assert!(
+        free_run + torn <= 20,
+        "{free_run} transitions in the free run, {torn} torn"
+    );
     assert!(
         nonzero * 2 > transitions.len(),
         "walker rewards are mostly > 0"
     );
     eprintln!(
-        "robot file learning: {} transitions, every reward the bridge's ({nonzero} non-zero), \
-         {} updates, {} bridge observations",
+        "robot file learning: {} transitions ({free_run} in the bridge's free run, {torn} torn \
+         there), every other reward the bridge's ({nonzero} non-zero), {} updates, {} bridge \
+         observations ({closed_from} before the first command)",
         transitions.len(),
         summary.learner.updates,
         published.len()
