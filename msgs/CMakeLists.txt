@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Observation.msg"
   "msg/LearnerStatus.msg"
   "msg/Experience.msg"
+  "msg/PolicyWeights.msg"
   "srv/GetAction.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )

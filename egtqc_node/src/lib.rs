@@ -24,6 +24,7 @@
 
 #![warn(missing_docs)]
 
+pub mod fleet;
 pub mod load;
 pub mod managed;
 pub mod node;

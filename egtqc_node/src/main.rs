@@ -100,6 +100,10 @@ struct Cli {
     /// Serve new actor weights every this many updates.
     #[arg(long, default_value_t = 50)]
     sync_interval: u64,
+    /// The fleet's edge role: stream this robot's experience, under this id, to the fleet
+    /// learner (`egtqc_learner`) and serve the policy versions it publishes.
+    #[arg(long, value_name = "ID")]
+    fleet_robot: Option<String>,
 }
 
 fn main() -> ExitCode {
@@ -133,6 +137,7 @@ fn real_main() -> Result<()> {
         sync_interval: cli.sync_interval.max(1),
         save_hook: save_pause(),
         robot,
+        fleet_robot: cli.fleet_robot.filter(|r| !r.is_empty()),
     };
     let summary = run(&opts, setup)?;
     println!("{}", summary.to_json());

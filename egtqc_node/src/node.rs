@@ -39,6 +39,7 @@ use ros2_client::{ParameterValue, Publisher, RmwRequestId, Server, Subscription}
 use rustdds::mio1::{Events, Interest, Poll, Token};
 use thiserror::Error;
 
+use crate::fleet::edge::EdgeLink;
 use crate::managed::{ConfigureError, ParamEffect, Session, SessionOptions};
 use crate::online::{Control, OnlineLearner, Switches};
 use crate::params::{PolicyParams, AUTOSTART_LOCKED};
@@ -88,6 +89,10 @@ pub struct PolicyOptions {
     /// A robot file (`robot.…` parameters): the robot is read and commanded through the
     /// standard interfaces it names instead of `Observation` and `/egtqc/commands`.
     pub robot: Option<RobotFile>,
+    /// The fleet's edge role ([`crate::fleet`]): this robot's id, under which its experience
+    /// goes to the fleet learner, whose policy versions it serves. `None`: the node learns
+    /// by itself.
+    pub fleet_robot: Option<String>,
 }
 
 /// Why the node could not run.
@@ -174,6 +179,7 @@ pub fn run(opts: &PolicyOptions, setup: NodeSetup) -> Result<PolicySummary, Node
     shell.apply_effects(&mut session);
     shell.serve(&mut session, &stop)?;
     let mut summary = session.finish();
+    summary.fleet = shell.fleet.as_ref().map(EdgeLink::totals);
     summary.recorded_messages = shell.close()?;
     Ok(summary)
 }
@@ -233,6 +239,8 @@ struct Shell {
     bag: Option<PolicyBag>,
     /// The robot of a robot file, in place of `Observation` and `/egtqc/commands`.
     robot: Option<RobotShell>,
+    /// The edge role: experience to, and weights from, the fleet learner.
+    fleet: Option<EdgeLink>,
     node: RosNode,
 }
 
@@ -243,6 +251,10 @@ impl Shell {
         opts: &PolicyOptions,
         use_sim_time: bool,
     ) -> Result<Self, NodeError> {
+        let bag_dir = opts
+            .record
+            .as_ref()
+            .map(|dir| setup.bag_folder(dir, topics::POLICY_NODE));
         let mut node = RosNode::create(context, setup)?;
         node.lock_parameter(lifecycle::AUTOSTART, AUTOSTART_LOCKED);
         let mut observations = node.subscription(topics::OBSERVATION, default_profile())?;
@@ -254,9 +266,13 @@ impl Shell {
         let mut save = node.server::<Trigger>(topics::SAVE_CHECKPOINT, default_profile())?;
         let lifecycle = LifecycleServer::create(&mut node)?;
         let clock_samples = node.subscription(topics::CLOCK, default_profile())?;
+        let fleet = match &opts.fleet_robot {
+            Some(robot) => Some(EdgeLink::create(&mut node, robot)?),
+            None => None,
+        };
         node.start_spinner()?;
-        let bag = match &opts.record {
-            Some(dir) => Some(PolicyBag::create(&dir.join(topics::POLICY_NODE))?),
+        let bag = match &bag_dir {
+            Some(dir) => Some(PolicyBag::create(dir)?),
             None => None,
         };
         let poll = Poll::new().map_err(NodeError::Poll)?;
@@ -291,6 +307,7 @@ impl Shell {
             pending: Vec::new(),
             bag,
             robot,
+            fleet,
             node,
         })
     }
@@ -317,6 +334,9 @@ impl Shell {
                     let (serving, learner) = (&mut live.serving, &live.learner);
                     if let Some(snapshot) = learner.take_snapshot() {
                         serving.new_weights(snapshot);
+                    }
+                    if let Some(fleet) = &mut self.fleet {
+                        fleet.take_weights(serving);
                     }
                     self.take_interventions(serving, now);
                     match &mut self.robot {
@@ -525,9 +545,13 @@ impl Shell {
                     }
                     let _ = self.diagnostics.publish(array);
                 }
-                Output::Learn(event) => {
-                    learner.offer(event);
-                }
+                // An edge's learner is the fleet's; its own thread gets nothing to learn from.
+                Output::Learn(event) => match &mut self.fleet {
+                    Some(fleet) => fleet.send(&event),
+                    None => {
+                        learner.offer(event);
+                    }
+                },
                 Output::Switches {
                     learning,
                     updates_per_step,

@@ -686,6 +686,23 @@ impl Serving {
         self.notify(DiagnosticLevel::Ok, text);
     }
 
+    /// The task served (what a fleet edge checks weights against).
+    pub fn task(&self) -> &str {
+        &self.task
+    }
+
+    /// The weights served now.
+    pub fn served(&self) -> &Arc<Snapshot> {
+        self.policy.snapshot()
+    }
+
+    /// Weights from a fleet learner: served at once, whatever this node's own rollbacks (an
+    /// edge does not roll back; the learner decides for the fleet).
+    pub fn fleet_weights(&mut self, snapshot: Snapshot) {
+        let epoch = self.counters.rollbacks;
+        self.policy.swap(snapshot.with_epoch(epoch));
+    }
+
     /// The learner published new weights. Weights of an older rollback epoch were made from
     /// what the node has just rolled back from, and are dropped.
     pub fn new_weights(&mut self, snapshot: Snapshot) {

@@ -38,6 +38,18 @@ impl NodeSetup {
     pub fn fully_qualified_name(&self) -> String {
         format!("{}/{}", self.namespace.trim_end_matches('/'), self.name)
     }
+
+    /// Where a node records under `--record DIR`: `DIR/<folder>`, or with a namespace
+    /// `DIR/<namespace>/<folder>` (`DIR/robot0/sim_bridge`), so that the nodes of several
+    /// robots in their namespaces (a fleet) record into one folder without colliding.
+    pub fn bag_folder(&self, record: &std::path::Path, folder: &str) -> std::path::PathBuf {
+        let namespace = self.namespace.trim_matches('/');
+        if namespace.is_empty() {
+            record.join(folder)
+        } else {
+            record.join(namespace).join(folder)
+        }
+    }
 }
 
 /// A parameter value that `ros2 param set` (or the node itself) has just accepted.

@@ -1,5 +1,7 @@
-//! Launch substitutions: `$(var NAME)`, `$(env NAME [DEFAULT])`, `$(optenv NAME [DEFAULT])`
-//! and `$(dirname)`, nestable (`$(env X $(var y))`), as in ROS 2 launch.
+//! Launch substitutions: `$(var NAME)`, `$(env NAME [DEFAULT])`, `$(optenv NAME [DEFAULT])`,
+//! `$(dirname)` and, of ROS 2's `$(eval EXPR)`, the integer comparisons a launch file needs
+//! to start "robot k when k < robots" (`$(eval '$(var robots) > 2')` → `True`), nestable
+//! (`$(env X $(var y))`), as in ROS 2 launch.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -13,10 +15,11 @@ pub enum SubstError {
     /// `$(env NAME)` without a default, and NAME is not set; holds the name.
     #[error("`$(env {0})`: environment variable `{0}` is not set (give a default: `$(env {0} DEFAULT)`)")]
     UnsetEnv(String),
-    /// A substitution kind other than var, env, optenv and dirname, such as
+    /// A substitution kind other than var, env, optenv, dirname and eval, such as
     /// `find-pkg-share`; holds the kind.
     #[error(
-        "`$({0} ...)` is not supported by egtqc launch (supported: var, env, optenv, dirname)"
+        "`$({0} ...)` is not supported by egtqc launch (supported: var, env, optenv, dirname, \
+         eval of an integer comparison)"
     )]
     Unsupported(String),
     /// A known kind with the wrong number of words, or `$()`; holds the kind and what it takes.
@@ -123,10 +126,17 @@ impl Context {
                     pos = next;
                 }
                 '\'' | '"' => {
-                    // A quoted word, so that a default may be empty or hold spaces.
+                    // A quoted word, so that a default may be empty or hold spaces (and an
+                    // `eval` expression its operator); substitutions inside are expanded.
                     in_word = true;
                     pos += 1;
                     while let Some(&q) = chars.get(pos) {
+                        if q == '$' && chars.get(pos + 1) == Some(&'(') {
+                            let (value, next) = self.expand(chars, pos + 2, depth + 1)?;
+                            word.push_str(&value);
+                            pos = next;
+                            continue;
+                        }
                         pos += 1;
                         if q == c {
                             break;
@@ -174,9 +184,49 @@ impl Context {
             )),
             ("dirname", []) => Ok(self.dirname.display().to_string()),
             ("dirname", _) => Err(SubstError::BadArity(kind.clone(), "takes no argument")),
+            ("eval", words) => compare(&words.join(" ")),
             (other, _) => Err(SubstError::Unsupported(other.to_string())),
         }
     }
+}
+
+/// `A OP B` with `OP` one of `<`, `<=`, `>`, `>=`, `==`, `!=` and `A`, `B` both integers, or
+/// (for `==` and `!=`) both quoted strings without spaces (`'$(var record)' == ''`): `True`
+/// or `False`, as Python's `eval` prints them (conditions read either case).
+fn compare(expr: &str) -> Result<String, SubstError> {
+    const WHAT: &str = "egtqc launch evaluates INTEGER OP INTEGER (<, <=, >, >=, ==, !=) and \
+                        'STRING' OP 'STRING' (==, !=)";
+    let bad = || SubstError::BadArity("eval".into(), WHAT);
+    let [a, op, b] = expr.split_whitespace().collect::<Vec<_>>()[..] else {
+        // An empty string on one side leaves no word for it: `'' == ''` splits in three, but
+        // `'x' == ''` too; only a missing operator or operand lands here.
+        return Err(bad());
+    };
+    let quoted = |t: &str| {
+        let q = t.chars().next().filter(|c| *c == '\'' || *c == '"')?;
+        (t.len() >= 2 && t.ends_with(q)).then(|| t[1..t.len() - 1].to_string())
+    };
+    let holds = match (quoted(a), quoted(b)) {
+        (Some(a), Some(b)) => match op {
+            "==" => a == b,
+            "!=" => a != b,
+            _ => return Err(bad()),
+        },
+        (None, None) => {
+            let (a, b): (i64, i64) = (a.parse().map_err(|_| bad())?, b.parse().map_err(|_| bad())?);
+            match op {
+                "<" => a < b,
+                "<=" => a <= b,
+                ">" => a > b,
+                ">=" => a >= b,
+                "==" => a == b,
+                "!=" => a != b,
+                _ => return Err(bad()),
+            }
+        }
+        _ => return Err(bad()),
+    };
+    Ok(if holds { "True" } else { "False" }.to_string())
 }
 
 #[cfg(test)]
@@ -213,6 +263,36 @@ mod tests {
         assert_eq!(c.substitute("$(optenv NOPE)").unwrap(), "");
         assert_eq!(c.substitute("$(env $(var name))").unwrap(), "/home/u");
         assert_eq!(c.substitute("$(dirname)/p.yaml").unwrap(), "/cfg/p.yaml");
+        assert_eq!(c.substitute("'$(var task)'").unwrap(), "'fetch:reach'");
+    }
+
+    #[test]
+    fn evaluates_integer_comparisons() {
+        let mut c = ctx();
+        c.vars.insert("robots".into(), "3".into());
+        for (text, want) in [
+            ("$(eval '$(var robots) > 2')", "True"),
+            ("$(eval '$(var robots) > 3')", "False"),
+            ("$(eval \"1 <= $(var robots)\")", "True"),
+            ("$(eval 4 == 4)", "True"),
+            ("$(eval '-1 != -1')", "False"),
+            ("$(eval \"'$(var empty)' == ''\")", "True"),
+            ("$(eval \"'$(var task)' != ''\")", "True"),
+            ("$(eval \"'$(var task)' == 'fetch:reach'\")", "True"),
+        ] {
+            assert_eq!(c.substitute(text).unwrap(), want, "{text}");
+        }
+        for text in [
+            "$(eval)",
+            "$(eval '2 +  1')",
+            "$(eval 'a > 1')",
+            "$(eval '1 > 2 > 3')",
+        ] {
+            assert!(
+                matches!(c.substitute(text), Err(SubstError::BadArity(..))),
+                "{text}"
+            );
+        }
     }
 
     #[test]

@@ -5,6 +5,12 @@
 # Position in the online session's stream of learner events (1, 2, ...; transitions and gaps
 # alike), counted over every process of the session.
 uint64 sequence
+# The robot that produced it: its fleet id (empty for a node that learns alone).
+string robot
+# The robot's episode and the step in it that the event closes, counted by the edge that sent
+# it from the start of its session (a gap opens the next episode).
+uint32 episode
+uint32 step
 # The stream broke the episode in progress here (no transition below).
 bool gap
 # The transition was added to the input statistics (normalization was not frozen).

@@ -208,6 +208,10 @@ const DEFINITIONS: &[(&str, &str)] = &[
         include_str!("../msg/Experience.msg"),
     ),
     (
+        "egtqc_msgs/msg/PolicyWeights",
+        include_str!("../msg/PolicyWeights.msg"),
+    ),
+    (
         "egtqc_msgs/srv/GetAction",
         include_str!("../srv/GetAction.srv"),
     ),

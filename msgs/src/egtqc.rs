@@ -34,6 +34,12 @@ pub struct Observation {
 pub struct Experience {
     /// Position in the online session's stream of learner events, from 1.
     pub sequence: u64,
+    /// The robot's fleet id; empty for a node that learns alone.
+    pub robot: String,
+    /// The robot's episode the event closes a step of, from 0.
+    pub episode: u32,
+    /// The step in it, from 0 (the first transition of an episode).
+    pub step: u32,
     /// The stream broke the episode in progress here; the transition fields are empty.
     pub gap: bool,
     /// The transition was added to the input statistics.
@@ -56,6 +62,28 @@ pub struct Experience {
     pub desired_goal: Vec<f32>,
     /// Goal tasks: the goal achieved after the step.
     pub next_achieved_goal: Vec<f32>,
+}
+
+/// `egtqc_msgs/msg/PolicyWeights`: one chunk of a policy version a fleet learner publishes
+/// (see the definition text).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PolicyWeights {
+    /// The task the policy was trained on.
+    pub task: String,
+    /// The learner process that made it (a new id each start).
+    pub learner: String,
+    /// The learner's publication count.
+    pub version: u64,
+    /// Rollbacks the learner had applied when it made this version.
+    pub epoch: u64,
+    /// FNV-1a 64 of the whole payload.
+    pub checksum: u64,
+    /// This chunk's place, from 0.
+    pub chunk: u32,
+    /// The version's chunk count.
+    pub chunks: u32,
+    /// The chunk's bytes.
+    pub data: Vec<u8>,
 }
 
 /// `egtqc_msgs/msg/LearnerStatus`.

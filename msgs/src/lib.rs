@@ -12,7 +12,9 @@ mod egtqc;
 mod standard;
 
 pub use definition::{definition, parse_fields, schema_text, Field, FieldType, SchemaError};
-pub use egtqc::{Experience, GetActionRequest, GetActionResponse, LearnerStatus, Observation};
+pub use egtqc::{
+    Experience, GetActionRequest, GetActionResponse, LearnerStatus, Observation, PolicyWeights,
+};
 pub use standard::{
     Clock, DiagnosticArray, DiagnosticLevel, DiagnosticStatus, Float64MultiArray, Header,
     JointState, KeyValue, MultiArrayDimension, MultiArrayLayout, SetBoolRequest, SetBoolResponse,
@@ -107,6 +109,7 @@ ros_types! {
     Observation => "egtqc_msgs/msg/Observation",
     LearnerStatus => "egtqc_msgs/msg/LearnerStatus",
     Experience => "egtqc_msgs/msg/Experience",
+    PolicyWeights => "egtqc_msgs/msg/PolicyWeights",
     GetActionRequest => "egtqc_msgs/srv/GetAction_Request",
     GetActionResponse => "egtqc_msgs/srv/GetAction_Response",
 }

@@ -233,6 +233,10 @@ impl Shell {
         opts: &BridgeOptions,
         dynamics: &Dynamics,
     ) -> Result<Self, BridgeError> {
+        let bag_dir = opts
+            .record
+            .as_ref()
+            .map(|dir| setup.bag_folder(dir, topics::SIM_BRIDGE_NODE));
         let mut node = RosNode::create(context, setup)?;
         let mut shell = Self {
             joint_states: node.publisher(topics::JOINT_STATES, control_loop_profile())?,
@@ -247,11 +251,8 @@ impl Shell {
             tf: node.publisher(TF_TOPIC, control_loop_profile())?,
             markers: node.publisher(MARKERS_TOPIC, latched_profile())?,
             scene: scene_feed(&opts.task),
-            bag: match &opts.record {
-                Some(dir) => Some(BridgeBag::create(
-                    &dir.join(topics::SIM_BRIDGE_NODE),
-                    dynamics,
-                )?),
+            bag: match &bag_dir {
+                Some(dir) => Some(BridgeBag::create(dir, dynamics)?),
                 None => None,
             },
             failures: 0,

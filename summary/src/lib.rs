@@ -21,10 +21,12 @@
 mod fields;
 
 pub mod bridge;
+pub mod fleet;
 pub mod policy;
 mod run_dir;
 
 pub use bridge::{BridgeSummary, TimingSummary};
+pub use fleet::{EdgeTotals, FleetLearnerSummary, RobotCounts};
 pub use policy::{AutosaveTotals, Counters, LearnerTotals, PolicySummary};
 pub use run_dir::RunDir;
 
@@ -105,6 +107,10 @@ impl Summary for PolicySummary {
 
 impl Summary for BridgeSummary {
     const NODE: &'static str = "sim_bridge";
+}
+
+impl Summary for FleetLearnerSummary {
+    const NODE: &'static str = "egtqc_learner";
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use crate::fields::{lossy_path, nan_if_null};
+use crate::fleet::EdgeTotals;
 
 /// The `node` value of a policy summary: only `"egtqc_policy"` reads as one, so a bridge
 /// summary handed to a policy reader is refused rather than read as zeros.
@@ -125,6 +126,9 @@ pub struct PolicySummary {
     /// Where the online checkpoint was saved on exit, if it was.
     #[serde(serialize_with = "lossy_path")]
     pub saved_checkpoint: Option<PathBuf>,
+    /// In the fleet's edge role: what it streamed and was served (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fleet: Option<EdgeTotals>,
 }
 
 impl PolicySummary {
@@ -138,6 +142,7 @@ impl PolicySummary {
             learner,
             recorded_messages: 0,
             saved_checkpoint: None,
+            fleet: None,
         }
     }
 }

@@ -28,11 +28,17 @@ from ament_index_python.packages import (
 from ament_index_python.resources import get_resource
 
 PACKAGES = ["egtqc_msgs", "egtqc_node", "sim_bridge", "egtqc"]
-EXECUTABLES = [("egtqc_node", "egtqc_node"), ("sim_bridge", "sim_bridge"), ("egtqc", "egtqc")]
+EXECUTABLES = [
+    ("egtqc_node", "egtqc_node"),
+    ("egtqc_node", "egtqc_learner"),
+    ("sim_bridge", "sim_bridge"),
+    ("egtqc", "egtqc"),
+]
 INTERFACES = [
     "msg/Observation.msg",
     "msg/LearnerStatus.msg",
     "msg/Experience.msg",
+    "msg/PolicyWeights.msg",
     "srv/GetAction.srv",
 ]
 LAUNCH_PACKAGE = "egtqc"
