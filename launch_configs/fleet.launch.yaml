@@ -46,12 +46,21 @@ launch:
       name: duration
       default: "0"
       description: Seconds to run before every node exits on its own; 0 runs until stopped.
+  - arg:
+      name: learner
+      default: "true"
+      description: Start the fleet learner here (false - it runs on another host, reached through `network`).
+  - arg:
+      name: network
+      default: "loopback"
+      description: DDS interfaces of every node (loopback, all, or addresses; another host's learner needs this host's address).
   - node:
       pkg: egtqc_node
       exec: egtqc_learner
       name: egtqc_learner
       output: screen
-      args: "--checkpoint $(var checkpoint) --updates-per-step $(var updates_per_step) --sync-interval $(var sync_interval) --save-directory '$(var save_directory)' --duration $(var duration)"
+      if: $(var learner)
+      args: "--checkpoint $(var checkpoint) --updates-per-step $(var updates_per_step) --sync-interval $(var sync_interval) --save-directory '$(var save_directory)' --network $(var network) --duration $(var duration)"
   - include:
       file: "$(dirname)/fleet_robot.launch.yaml"
       arg:
@@ -71,6 +80,8 @@ launch:
           value: $(var record)
         - name: duration
           value: $(var duration)
+        - name: network
+          value: $(var network)
   - include:
       file: "$(dirname)/fleet_robot.launch.yaml"
       if: "$(eval '$(var robots) > 1')"
@@ -91,6 +102,8 @@ launch:
           value: $(var record)
         - name: duration
           value: $(var duration)
+        - name: network
+          value: $(var network)
   - include:
       file: "$(dirname)/fleet_robot.launch.yaml"
       if: "$(eval '$(var robots) > 2')"
@@ -111,6 +124,8 @@ launch:
           value: $(var record)
         - name: duration
           value: $(var duration)
+        - name: network
+          value: $(var network)
   - include:
       file: "$(dirname)/fleet_robot.launch.yaml"
       if: "$(eval '$(var robots) > 3')"
@@ -131,3 +146,5 @@ launch:
           value: $(var record)
         - name: duration
           value: $(var duration)
+        - name: network
+          value: $(var network)

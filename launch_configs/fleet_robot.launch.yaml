@@ -33,13 +33,17 @@ launch:
       name: duration
       default: "0"
       description: Seconds to run before the nodes exit on their own; 0 runs until stopped.
+  - arg:
+      name: network
+      default: "loopback"
+      description: DDS interfaces of both nodes (loopback, all, or addresses).
   - node:
       pkg: sim_bridge
       exec: sim_bridge
       name: sim_bridge
       namespace: $(var robot)
       output: screen
-      args: "--task $(var task) --seed $(var seed) --dynamics '$(var dynamics)' --record '$(var record)' --duration $(var duration)"
+      args: "--task $(var task) --seed $(var seed) --dynamics '$(var dynamics)' --record '$(var record)' --network $(var network) --duration $(var duration)"
       param:
         - name: realtime
           value: $(var realtime)
@@ -54,7 +58,7 @@ launch:
       name: egtqc_policy
       namespace: $(var robot)
       output: screen
-      args: "--task $(var task) --checkpoint $(var checkpoint) --seed $(var seed) --fleet-robot $(var robot) --record '$(var record)' --duration $(var duration)"
+      args: "--task $(var task) --checkpoint $(var checkpoint) --seed $(var seed) --fleet-robot $(var robot) --record '$(var record)' --network $(var network) --duration $(var duration)"
       remap:
         - from: /sim_bridge/observation
           to: /$(var robot)/observation

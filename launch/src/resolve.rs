@@ -122,11 +122,15 @@ impl Resolver<'_> {
             });
         }
         let file = LaunchFile::load(path)?;
+        // Absolute, as in ROS 2 launch: `file: $(dirname)/other.launch.yaml` then names the
+        // same file under `egtqc launch` (which reads a relative include against this
+        // folder) and `ros2 launch` (which reads it against the working directory).
         let dirname = path
             .parent()
             .map(Path::to_path_buf)
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or_else(|| PathBuf::from("."));
+        let dirname = std::path::absolute(&dirname).unwrap_or(dirname);
         let mut ctx = Context {
             vars,
             env: self.options.env.clone(),
@@ -208,8 +212,14 @@ impl Resolver<'_> {
         };
         let exec = sub(&n.exec, n.line)?;
         let name = n.name.as_deref().map(|t| sub(t, n.line)).transpose()?;
-        let label = name.clone().unwrap_or_else(|| exec.clone());
         let namespace = n.namespace.as_deref().map(|t| sub(t, n.line)).transpose()?;
+        // The output prefix: the node's name, under its namespace when it has one (the
+        // robots of a fleet run nodes of the same name side by side).
+        let base = name.clone().unwrap_or_else(|| exec.clone());
+        let label = match namespace.as_deref().map(|ns| ns.trim_matches('/')) {
+            Some(ns) if !ns.is_empty() => format!("{ns}/{base}"),
+            _ => base,
+        };
         let pkg = sub(&n.pkg, n.line)?;
         let program = match self.options.search.find_node(&pkg, &exec) {
             Some(p) => p,

@@ -137,9 +137,10 @@ fn signal_test(signal: nix::sys::signal::Signal, expected_code: i32, expected_li
         &mut seen,
         &[
             "[alpha] ready",
-            "[beta] ready",
+            // A namespaced node's lines carry its namespace.
+            "[robot/beta] ready",
             "[alpha] on-stderr",
-            "[beta] on-stderr",
+            "[robot/beta] on-stderr",
         ],
     );
     let sent = Instant::now();
@@ -150,7 +151,7 @@ fn signal_test(signal: nix::sys::signal::Signal, expected_code: i32, expected_li
         sent.elapsed() < Duration::from_secs(3),
         "children stopped on the signal, not the grace kill"
     );
-    for name in ["alpha", "beta"] {
+    for name in ["alpha", "robot/beta"] {
         let want = format!("[{name}] {expected_line}");
         assert!(lines.contains(&want), "no `{want}` in {lines:#?}");
     }
@@ -159,7 +160,8 @@ fn signal_test(signal: nix::sys::signal::Signal, expected_code: i32, expected_li
         "{lines:#?}"
     );
     assert!(
-        lines.contains(&"[beta] ready --ros-args -r __node:=beta -r __ns:=/robot".to_string()),
+        lines
+            .contains(&"[robot/beta] ready --ros-args -r __node:=beta -r __ns:=/robot".to_string()),
         "{lines:#?}"
     );
 }
