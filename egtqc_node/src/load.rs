@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 
 use egtqc_core::checkpoint::{self, Checkpoint, CheckpointError, OnlineProgress};
 use egtqc_core::env::{EnvSpec, TaskInterface};
+use egtqc_core::memory::Memory;
 use thiserror::Error;
 
 /// Why a checkpoint cannot be served.
@@ -116,6 +117,22 @@ pub struct Loaded {
     /// The online session it continues, when it is an autosave taken by [`resume`] (`None`:
     /// a checkpoint served afresh, whose online record, if any, is not continued).
     pub resumed: Option<Resumed>,
+}
+
+/// The experience a learner continues on: the checkpoint's (plain or hindsight), else an
+/// empty buffer of its run file's size. Continuing on the experience it was trained with
+/// matters: a fresh, tiny buffer with updates on every step overfits and undoes the training.
+pub fn memory(checkpoint: &mut Checkpoint, interface: &TaskInterface) -> Memory {
+    let config = &checkpoint.meta.config;
+    let (buffer, her) = (
+        config.train.buffer_size,
+        config.train.her.unwrap_or_default(),
+    );
+    checkpoint.take_memory().unwrap_or_else(|| {
+        let spec = interface.spec();
+        let goal_dim = interface.goal_dim().filter(|&g| g > 0);
+        Memory::new(buffer, spec.obs_dim, spec.act_dim(), goal_dim, her)
+    })
 }
 
 /// An autosave [`resume`] took.

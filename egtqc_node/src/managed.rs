@@ -22,7 +22,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use egtqc_core::checkpoint::SaveHook;
-use egtqc_core::memory::Memory;
 use egtqc_ros::lifecycle::{Callbacks, LifecycleReport, Outcome, State};
 use ros2_client::ParameterValue;
 
@@ -418,17 +417,7 @@ fn start(
         goal_dim,
         config.learner.kept_atoms(),
     );
-    // Continue on the experience the checkpoint was trained with (plain or hindsight): a
-    // fresh, tiny buffer with updates on every step overfits and undoes the training.
-    let memory = ckpt.take_memory().unwrap_or_else(|| {
-        Memory::new(
-            config.train.buffer_size,
-            spec.obs_dim,
-            spec.act_dim(),
-            (goal_dim > 0).then_some(goal_dim),
-            config.train.her.unwrap_or_default(),
-        )
-    });
+    let memory = crate::load::memory(&mut ckpt, &interface);
     // The learner thread breaks the episode the checkpoint (or the write-ahead log) ends
     // inside before it takes anything new (`worker.rs`, `replay`).
     tracing::info!(
@@ -667,22 +656,12 @@ fn finish(serving: &Serving, learner: OnlineLearner) -> PolicySummary {
     // Everything handed over is stored, and the updates it owes are run, before the counts
     // are taken: the summary then counts what the exit save holds (the numbers posted last
     // can be a turn behind the events still queued).
-    let stats = learner
-        .settle()
-        .recv_timeout(SETTLE_LIMIT)
-        .unwrap_or_else(|_| learner.stats());
+    let stats = learner.settled_stats(SETTLE_LIMIT);
     let mut summary =
         PolicySummary::new(serving.counters(), serving.policy_version(), stats.totals());
     // What was learned online is worth keeping: save it when the session ends cleanly.
     if let Some(dir) = serving.exit_save_dir(summary.learner.updates) {
-        match learner.request_save(&dir).recv_timeout(SAVE_LIMIT) {
-            Ok(Ok(dir)) => {
-                tracing::info!("saved the online checkpoint to {}", dir.display());
-                summary.saved_checkpoint = Some(dir);
-            }
-            Ok(Err(e)) => tracing::error!("could not save the online checkpoint: {e}"),
-            Err(_) => tracing::error!("the learner did not save the online checkpoint in time"),
-        }
+        summary.saved_checkpoint = learner.save_and_wait(&dir, SAVE_LIMIT, "the online checkpoint");
     }
     learner.stop();
     summary

@@ -11,7 +11,6 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use egtqc_core::memory::Memory;
 use egtqc_msgs::{
     DiagnosticArray, DiagnosticLevel, Experience, Header, KeyValue, PolicyWeights, Time,
 };
@@ -25,7 +24,7 @@ use rustdds::mio1::{Events, Interest, Poll, Token};
 use super::intake::Intake;
 use super::weights::encode;
 use super::{experience_profile, policy_profile, EXPERIENCE, POLICY};
-use crate::load::{load, LoadError};
+use crate::load::{load, memory, LoadError};
 use crate::online::{AutosavePlan, Lineage, OnlineLearner, OnlineOptions};
 use crate::transitions::Event;
 
@@ -95,15 +94,7 @@ pub fn run(opts: &LearnerOptions, setup: NodeSetup) -> Result<FleetLearnerSummar
     let (mut ckpt, interface) = (loaded.checkpoint, loaded.interface);
     let (spec, goal_dim) = (interface.spec(), interface.goal_dim().unwrap_or(0));
     let config = ckpt.meta.config.clone();
-    let memory = ckpt.take_memory().unwrap_or_else(|| {
-        Memory::new(
-            config.train.buffer_size,
-            spec.obs_dim,
-            spec.act_dim(),
-            (goal_dim > 0).then_some(goal_dim),
-            config.train.her.unwrap_or_default(),
-        )
-    });
+    let memory = memory(&mut ckpt, &interface);
     let online = OnlineOptions {
         autosave: opts.autosave.clone(),
         lineage: Lineage {
@@ -204,21 +195,12 @@ pub fn run(opts: &LearnerOptions, setup: NodeSetup) -> Result<FleetLearnerSummar
             let _ = diagnostics_pub.publish(array);
         }
     }
-    let stats = learner
-        .settle()
-        .recv_timeout(SAVE_LIMIT)
-        .unwrap_or_else(|_| learner.stats());
+    let stats = learner.settled_stats(SAVE_LIMIT);
     summary.learner = stats.totals();
     summary.robots = intake.counts();
     if let Some(dir) = &opts.save_directory {
-        match learner.request_save(dir).recv_timeout(SAVE_LIMIT) {
-            Ok(Ok(dir)) => {
-                tracing::info!("saved the fleet learner's checkpoint to {}", dir.display());
-                summary.saved_checkpoint = Some(dir);
-            }
-            Ok(Err(e)) => tracing::error!("could not save the fleet learner's checkpoint: {e}"),
-            Err(_) => tracing::error!("the learner did not save its checkpoint in time"),
-        }
+        summary.saved_checkpoint =
+            learner.save_and_wait(dir, SAVE_LIMIT, "the fleet learner's checkpoint");
     }
     learner.stop();
     drop((experience, weights, diagnostics_pub));

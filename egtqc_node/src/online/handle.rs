@@ -2,11 +2,12 @@
 //! orders without waiting, and reads what it publishes ([`LearnerStats`], snapshots) from a
 //! board the learner only ever holds locked long enough to copy into.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
+use std::time::Duration;
 
 use egtqc_core::env::TaskInterface;
 use egtqc_core::memory::Memory;
@@ -146,6 +147,34 @@ impl OnlineLearner {
             let _ = reply.send(Err("the learner stopped".into()));
         }
         rx
+    }
+
+    /// Saves a resumable checkpoint in `dir` and waits up to `limit` for it, logging the
+    /// outcome as `what` (the exit save of a node or of the fleet learner); the folder
+    /// written, or `None` when it failed or took too long.
+    pub fn save_and_wait(&self, dir: &Path, limit: Duration, what: &str) -> Option<PathBuf> {
+        match self.request_save(dir).recv_timeout(limit) {
+            Ok(Ok(dir)) => {
+                tracing::info!("saved {what} to {}", dir.display());
+                Some(dir)
+            }
+            Ok(Err(e)) => {
+                tracing::error!("could not save {what}: {e}");
+                None
+            }
+            Err(_) => {
+                tracing::error!("the learner did not save {what} in time");
+                None
+            }
+        }
+    }
+
+    /// The stats once the learner is at rest (everything handed over stored, the updates it
+    /// owes run), waiting up to `limit`; the current ones after that.
+    pub fn settled_stats(&self, limit: Duration) -> LearnerStats {
+        self.settle()
+            .recv_timeout(limit)
+            .unwrap_or_else(|_| self.stats())
     }
 
     /// Asks to be told when the learner is at rest ([`Control::Settle`]); the stats of that
