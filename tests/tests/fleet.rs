@@ -2,9 +2,10 @@
 //! role, each pair in its own namespace) feed one `egtqc_learner`, which publishes its policy
 //! versions back. Shown on the zoo's fetch:reach policy (a goal task: the learner keeps each
 //! robot's hindsight episodes whole):
-//! - two robots: every event each edge sent reaches the learner, none lost, duplicated or
-//!   refused, and what it stored adds up to its exit save; both edges serve the learner's new
-//!   versions; each robot's transitions are no more than its bridge's recorded steps;
+//! - two robots, the second joining late and leaving early: every event each edge sent
+//!   reaches the learner, none lost, duplicated or refused, and what it stored adds up to its
+//!   exit save; both edges serve the learner's new versions; each robot's transitions are no
+//!   more than its bridge's recorded steps;
 //! - one robot whose learner is SIGKILLed: the edge goes on serving (its bridge keeps
 //!   stepping at full speed through the outage), and a learner started again from the first
 //!   one's autosave reaches it (its versions count from 2 again) and reports what it missed.
@@ -119,11 +120,12 @@ fn two_robots_feed_one_learner_and_serve_its_versions() {
         saved.to_str().unwrap(),
     ]);
     let learner = NodeProcess::spawn("egtqc_learner", &args, domain, &learner_logs);
-    let robots: Vec<_> = ["robot0", "robot1"]
-        .iter()
-        .zip([1, 2])
-        .map(|(r, seed)| (*r, robot(r, seed, "22", domain, dir)))
-        .collect();
+    // robot1 joins 6 s after robot0 and leaves 8 s before it: a robot that comes and goes
+    // changes nothing for the other, and one that joins late is served the current version.
+    let first = ("robot0", robot("robot0", 1, "22", domain, dir));
+    std::thread::sleep(Duration::from_secs(6));
+    let second = ("robot1", robot("robot1", 2, "8", domain, dir));
+    let robots = [second, first];
     let mut edges = Vec::new();
     for (name, (bridge, edge)) in robots {
         finished(bridge.wait(Duration::from_secs(90)), "bridge");
@@ -146,7 +148,7 @@ fn two_robots_feed_one_learner_and_serve_its_versions() {
             edge.policy_version
         );
         assert_eq!(fleet.robot, *name);
-        assert!(fleet.sent_events > 300, "{name} sent {}", fleet.sent_events);
+        assert!(fleet.sent_events > 100, "{name} sent {}", fleet.sent_events);
         assert_eq!(fleet.unsent_events, 0);
         assert_eq!(
             counts.received, fleet.sent_events,
