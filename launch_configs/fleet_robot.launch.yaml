@@ -5,6 +5,7 @@
 launch:
   - arg:
       name: robot
+      default: "robot0"
       description: The robot's fleet id, also its namespace (robot0, robot1, ...).
   - arg:
       name: checkpoint
