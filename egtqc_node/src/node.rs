@@ -336,7 +336,7 @@ impl Shell {
                         serving.new_weights(snapshot);
                     }
                     if let Some(fleet) = &mut self.fleet {
-                        fleet.take_weights(serving);
+                        fleet.take_weights(serving, &mut self.node);
                     }
                     self.take_interventions(serving, now);
                     match &mut self.robot {

@@ -13,7 +13,7 @@ use egtqc_summary::EdgeTotals;
 use ros2_client::{Publisher, Subscription};
 use std::time::{Duration, Instant};
 
-use super::weights::Reassembler;
+use super::weights::{self, Reassembler};
 use super::{experience_profile, policy_profile, EXPERIENCE, POLICY};
 use crate::online::wal;
 use crate::serving::Serving;
@@ -63,7 +63,9 @@ impl Outbox {
 pub struct EdgeLink {
     outbox: Outbox,
     publisher: Publisher<Experience>,
-    weights: Subscription<PolicyWeights>,
+    /// Made once the served policy is known: its history holds a whole version, whose chunk
+    /// count follows from the networks' sizes ([`weights::chunks_per_version`]).
+    weights: Option<Subscription<PolicyWeights>>,
     reassembler: Option<Reassembler>,
     totals: EdgeTotals,
     warn: Throttle,
@@ -79,7 +81,7 @@ impl EdgeLink {
         Ok(Self {
             outbox: Outbox::new(robot),
             publisher: node.publisher(EXPERIENCE, experience_profile())?,
-            weights: node.subscription(POLICY, policy_profile())?,
+            weights: None,
             reassembler: None,
             totals: EdgeTotals {
                 robot: robot.to_string(),
@@ -107,9 +109,27 @@ impl EdgeLink {
         }
     }
 
-    /// Takes the weight chunks that arrived; serves each version they complete.
-    pub fn take_weights(&mut self, serving: &mut Serving) {
-        while let Ok(Some((chunk, _))) = self.weights.take() {
+    /// Takes the weight chunks that arrived; serves each version they complete. The first
+    /// call subscribes (on `node`), sized for the served policy.
+    pub fn take_weights(&mut self, serving: &mut Serving, node: &mut RosNode) {
+        if self.weights.is_none() {
+            let chunks = weights::chunks_per_version(serving.served(), weights::chunk_bytes());
+            match node.subscription(POLICY, policy_profile(chunks)) {
+                Ok(sub) => self.weights = Some(sub),
+                Err(e) => {
+                    if let Some(n) = self.warn.allow(Instant::now()) {
+                        tracing::error!(
+                            "cannot subscribe to the fleet's weights ({n} more suppressed): {e}"
+                        );
+                    }
+                    return;
+                }
+            }
+        }
+        let Some(subscription) = &self.weights else {
+            return;
+        };
+        while let Ok(Some((chunk, _))) = subscription.take() {
             let served = serving.served();
             let reassembler = self
                 .reassembler

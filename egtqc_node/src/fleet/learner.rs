@@ -22,10 +22,11 @@ use egtqc_summary::FleetLearnerSummary;
 use rustdds::mio1::{Events, Interest, Poll, Token};
 
 use super::intake::Intake;
-use super::weights::encode;
+use super::weights::{self, encode};
 use super::{experience_profile, policy_profile, EXPERIENCE, POLICY};
 use crate::load::{load, memory, LoadError};
 use crate::online::{AutosavePlan, Lineage, OnlineLearner, OnlineOptions};
+use crate::policy::Snapshot;
 use crate::transitions::Event;
 
 /// The learner's node name.
@@ -120,6 +121,9 @@ pub fn run(opts: &LearnerOptions, setup: NodeSetup) -> Result<FleetLearnerSummar
         "fleet learner for {task}: {} stored transitions to start with",
         memory.len()
     );
+    // The chunking of every version, and the history depth that holds one whole.
+    let chunk_bytes = weights::chunk_bytes();
+    let chunks = weights::chunks_per_version(&Snapshot::of(&ckpt.learner, 1), chunk_bytes);
     let learner = OnlineLearner::spawn(ckpt.learner, memory, config, interface, online).map_err(
         |source| LearnerError::Io {
             what: "starting the learner thread",
@@ -129,7 +133,7 @@ pub fn run(opts: &LearnerOptions, setup: NodeSetup) -> Result<FleetLearnerSummar
     let context = open_context_in(opts.domain_id, &opts.network, &setup.fully_qualified_name())?;
     let mut node = RosNode::create(&context, setup)?;
     let mut experience = node.subscription::<Experience>(EXPERIENCE, experience_profile())?;
-    let weights = node.publisher::<PolicyWeights>(POLICY, policy_profile())?;
+    let weights = node.publisher::<PolicyWeights>(POLICY, policy_profile(chunks))?;
     let diagnostics_pub =
         node.publisher::<DiagnosticArray>(topics::DIAGNOSTICS, default_profile())?;
     node.start_spinner()?;
@@ -180,7 +184,7 @@ pub fn run(opts: &LearnerOptions, setup: NodeSetup) -> Result<FleetLearnerSummar
             }
         }
         if let Some(snapshot) = learner.take_snapshot() {
-            let chunks = encode(&snapshot, &task, &session);
+            let chunks = encode(&snapshot, &task, &session, chunk_bytes);
             let published = chunks.into_iter().all(|c| weights.publish(c).is_ok());
             if published {
                 summary.versions_published += 1;

@@ -43,11 +43,12 @@ pub fn experience_profile() -> QosProfile {
         .history(History::KeepLast { depth: 4096 })
 }
 
-/// Weights: reliable and transient local, keeping the chunks of a whole version.
-pub fn policy_profile() -> QosProfile {
+/// Weights: reliable and transient local, keeping the `chunks` of a whole version
+/// ([`weights::chunks_per_version`]).
+pub fn policy_profile(chunks: usize) -> QosProfile {
     default_profile()
         .durability(Durability::TransientLocal)
         .history(History::KeepLast {
-            depth: weights::MAX_CHUNKS,
+            depth: chunks.clamp(1, weights::MAX_CHUNKS),
         })
 }

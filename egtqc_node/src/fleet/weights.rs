@@ -23,9 +23,35 @@ use crate::policy::Snapshot;
 /// Chunks are this large (the last one shorter) unless a version would need more than
 /// [`MAX_CHUNKS`] of them.
 pub const CHUNK_BYTES: usize = 256 * 1024;
-/// The most chunks a version has: the transient-local history of the weights topic keeps
-/// this many, so a late edge finds a whole version in it.
-pub const MAX_CHUNKS: usize = 64;
+/// The chunk size under DDS Security: small enough that no sample is fragmented. RustDDS
+/// 0.15.1 does not deliver fragmented samples to secured readers ("Could not find a remote
+/// EndpointCryptoHandle"; BENCHMARKS.md, "A fleet"), and 1 KiB of data with the chunk's
+/// fields and the secure submessage's overhead fits one datagram.
+pub const SECURE_CHUNK_BYTES: usize = 1024;
+/// The most chunks a version has.
+pub const MAX_CHUNKS: usize = 4096;
+
+/// The chunk size a fleet uses: [`SECURE_CHUNK_BYTES`] when the environment asks for DDS
+/// Security (`ROS_SECURITY_ENABLE=true`), else [`CHUNK_BYTES`]. Every process of a fleet
+/// runs secured or none does, so learner and edges agree.
+pub fn chunk_bytes() -> usize {
+    match egtqc_ros::security::from_env() {
+        Ok(Some(_)) => SECURE_CHUNK_BYTES,
+        _ => CHUNK_BYTES,
+    }
+}
+
+/// How many chunks a version of `snapshot`'s networks has at `chunk_bytes`: the depth the
+/// weights topic's history needs on both sides, so that a late edge finds a whole version in
+/// the learner's transient-local history and a burst of chunks fits an edge's reader.
+pub fn chunks_per_version(snapshot: &Snapshot, chunk_bytes: usize) -> usize {
+    let len = payload(snapshot).len();
+    len.div_ceil(chunk_size(len, chunk_bytes)).max(1)
+}
+
+fn chunk_size(len: usize, chunk_bytes: usize) -> usize {
+    chunk_bytes.max(len.div_ceil(MAX_CHUNKS)).max(1)
+}
 
 /// Why an edge refused a version (or one of its chunks).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -72,10 +98,15 @@ pub enum WeightsError {
 }
 
 /// The chunks of `snapshot` as version `snapshot.version` of `task`'s policy, made by the
-/// learner process `learner`.
-pub fn encode(snapshot: &Snapshot, task: &str, learner: &str) -> Vec<PolicyWeights> {
+/// learner process `learner`, of `chunk_bytes` each (see [`chunk_bytes`]).
+pub fn encode(
+    snapshot: &Snapshot,
+    task: &str,
+    learner: &str,
+    chunk_bytes: usize,
+) -> Vec<PolicyWeights> {
     let payload = payload(snapshot);
-    let size = CHUNK_BYTES.max(payload.len().div_ceil(MAX_CHUNKS));
+    let size = chunk_size(payload.len(), chunk_bytes);
     let parts: Vec<&[u8]> = if payload.is_empty() {
         vec![&[]]
     } else {
@@ -413,7 +444,7 @@ mod tests {
         for normalized in [false, true] {
             let served = snapshot(1, 1, 16, normalized);
             let new = snapshot(2, 7, 16, normalized);
-            let chunks = encode(&new, "test:task", "L1");
+            let chunks = encode(&new, "test:task", "L1", CHUNK_BYTES);
             assert_eq!(chunks.len(), 1, "a small policy is one chunk");
             let mut r = Reassembler::new("test:task", 1);
             let got = join(chunks, &mut r, &served).expect("complete");
@@ -426,17 +457,24 @@ mod tests {
     fn a_large_version_is_chunked_and_joins_in_any_order_once() {
         let served = snapshot(1, 1, 400, false);
         let new = snapshot(2, 3, 400, false);
-        let mut chunks = encode(&new, "t", "L1");
+        let mut chunks = encode(&new, "t", "L1", CHUNK_BYTES);
         assert!(
             chunks.len() > 2 && chunks.len() <= MAX_CHUNKS,
             "{} chunks",
             chunks.len()
         );
         assert!(chunks.iter().all(|c| c.data.len() <= CHUNK_BYTES));
+        assert_eq!(chunks.len(), chunks_per_version(&new, CHUNK_BYTES));
+        // Secured, no chunk is fragmented: a thousand and more of 1 KiB.
+        let small = encode(&new, "t", "L1", SECURE_CHUNK_BYTES);
+        assert!(small.iter().all(|c| c.data.len() <= SECURE_CHUNK_BYTES));
+        assert_eq!(small.len(), chunks_per_version(&new, SECURE_CHUNK_BYTES));
+        let mut r = Reassembler::new("t", 1);
+        same(&join(small, &mut r, &served).unwrap(), &new);
         chunks.reverse();
         // The history of a transient-local topic (the last MAX_CHUNKS chunks): the previous
         // version's tail comes first.
-        let previous = encode(&snapshot(3, 2, 400, false), "t", "L1");
+        let previous = encode(&snapshot(3, 2, 400, false), "t", "L1", CHUNK_BYTES);
         let mut history = previous[previous.len() - 2..].to_vec();
         history.extend(chunks.clone());
         let mut r = Reassembler::new("t", 1);
@@ -449,32 +487,61 @@ mod tests {
     fn foreign_torn_and_misfitting_weights_are_refused_by_reason() {
         let served = snapshot(1, 1, 16, false);
         let mut r = Reassembler::new("dmc:walker-walk", 1);
-        let chunk = encode(&snapshot(2, 2, 16, false), "fetch:reach", "L1").remove(0);
+        let chunk = encode(&snapshot(2, 2, 16, false), "fetch:reach", "L1", CHUNK_BYTES).remove(0);
         assert!(matches!(
             r.offer(chunk, &served),
             Err(WeightsError::ForeignTask { .. })
         ));
-        let mut torn = encode(&snapshot(2, 2, 16, false), "dmc:walker-walk", "L1").remove(0);
+        let mut torn = encode(
+            &snapshot(2, 2, 16, false),
+            "dmc:walker-walk",
+            "L1",
+            CHUNK_BYTES,
+        )
+        .remove(0);
         torn.data[40] ^= 1;
         assert!(matches!(
             r.offer(torn, &served),
             Err(WeightsError::Checksum { version: 2, .. })
         ));
-        let mut outside = encode(&snapshot(2, 3, 16, false), "dmc:walker-walk", "L1").remove(0);
+        let mut outside = encode(
+            &snapshot(2, 3, 16, false),
+            "dmc:walker-walk",
+            "L1",
+            CHUNK_BYTES,
+        )
+        .remove(0);
         outside.chunk = 1;
         assert!(matches!(
             r.offer(outside, &served),
             Err(WeightsError::Malformed { .. })
         ));
-        let wider = encode(&snapshot(2, 4, 32, false), "dmc:walker-walk", "L1").remove(0);
+        let wider = encode(
+            &snapshot(2, 4, 32, false),
+            "dmc:walker-walk",
+            "L1",
+            CHUNK_BYTES,
+        )
+        .remove(0);
         let e = r.offer(wider, &served).unwrap_err();
         assert!(e.to_string().contains("`actor`"), "{e}");
-        let normalized = encode(&snapshot(2, 5, 16, true), "dmc:walker-walk", "L1").remove(0);
+        let normalized = encode(
+            &snapshot(2, 5, 16, true),
+            "dmc:walker-walk",
+            "L1",
+            CHUNK_BYTES,
+        )
+        .remove(0);
         let e = r.offer(normalized, &served).unwrap_err();
         assert!(e.to_string().contains("normalizes"), "{e}");
         assert_eq!(r.served(), 1, "nothing refused is served");
         // The next good version still goes through.
-        let good = encode(&snapshot(2, 6, 16, false), "dmc:walker-walk", "L1");
+        let good = encode(
+            &snapshot(2, 6, 16, false),
+            "dmc:walker-walk",
+            "L1",
+            CHUNK_BYTES,
+        );
         assert_eq!(join(good, &mut r, &served).unwrap().version, 6);
     }
 
@@ -482,11 +549,11 @@ mod tests {
     fn a_learner_that_started_again_is_served_from_its_first_version() {
         let served = snapshot(1, 1, 16, false);
         let mut r = Reassembler::new("t", 1);
-        let v9 = encode(&snapshot(2, 9, 16, false), "t", "first");
+        let v9 = encode(&snapshot(2, 9, 16, false), "t", "first", CHUNK_BYTES);
         assert_eq!(join(v9, &mut r, &served).unwrap().version, 9);
-        let old = encode(&snapshot(3, 4, 16, false), "t", "first");
+        let old = encode(&snapshot(3, 4, 16, false), "t", "first", CHUNK_BYTES);
         assert!(join(old, &mut r, &served).is_none(), "older, same learner");
-        let again = encode(&snapshot(4, 2, 16, false), "t", "second");
+        let again = encode(&snapshot(4, 2, 16, false), "t", "second", CHUNK_BYTES);
         assert_eq!(join(again, &mut r, &served).unwrap().version, 2);
         assert_eq!((r.learner(), r.served()), ("second", 2));
     }
@@ -498,7 +565,7 @@ mod tests {
         bad.actor.net_mut().params_mut()[0] = f32::NAN;
         let mut r = Reassembler::new("t", 1);
         let e = r
-            .offer(encode(&bad, "t", "L1").remove(0), &served)
+            .offer(encode(&bad, "t", "L1", CHUNK_BYTES).remove(0), &served)
             .unwrap_err();
         assert!(e.to_string().contains("non-finite"), "{e}");
     }
