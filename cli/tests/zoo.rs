@@ -47,9 +47,10 @@ fn json(path: &Path) -> Value {
 
 /// The entries the zoo must have: one per studied task (a task added to the study adds its
 /// entry here, with its row in zoo/README.md).
-const REQUIRED: [&str; 4] = [
+const REQUIRED: [&str; 5] = [
     "fetch-pick-and-place",
     "fetch-reach",
+    "hopper-hop",
     "walker-run",
     "walker-walk",
 ];
