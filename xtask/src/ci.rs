@@ -37,6 +37,11 @@ pub fn run() -> Result<()> {
         "warnings",
     ]))?;
 
+    // The book: mdBook builds it, and every link of it and of the top-level markdown must
+    // resolve (a few seconds; the reference pages' drift tests are part of `cargo test`).
+    util::header("cargo xtask book");
+    crate::book::build()?;
+
     // The cross-crate tests (tests/) run the node binaries as a user would; cargo only
     // builds a package's binaries for its own tests, so build them all first.
     util::header("cargo build --workspace --release --bins --features …");

@@ -6,12 +6,15 @@
 //! reported with its full command line and its exit status is propagated.
 
 mod bench;
+mod book;
 mod ci;
 mod colcon;
 mod demo;
 mod fuzz;
+mod links;
 mod object;
 mod provision;
+mod reference;
 mod ros;
 mod soak;
 mod table;
@@ -37,8 +40,17 @@ commands:
                                sb3-contrib, sbx + JAX); with --learning the demo's parts and the
                                learning-parity venv (sb3-contrib + HER on gymnasium-robotics,
                                bench/learning/)
-  test                         provision, then cargo fmt --check, clippy -D warnings, build the
-                               binaries and cargo test (all --release)
+  test                         provision, then cargo fmt --check, clippy -D warnings, the book
+                               (build and link check), build the binaries and cargo test (all
+                               --release)
+  book                         build the mdBook of docs/book into target/book (mdbook 0.4.52,
+                               installed into .cache/tools/mdbook when missing) and check the
+                               links of its pages and of the top-level markdown (no network);
+                               open target/book/docs/book/src/index.html
+  reference                    regenerate docs/book/src/reference/*.md from the code (the CLI,
+                               node parameters, topics, run-file and robot-file keys); the
+                               drift tests (`cargo test -p egtqc_cli reference::`) fail until
+                               the committed pages match
   demo [--task T] [--train-steps N] [--online-seconds S] [--reuse] [--out DIR] [--seed S]
        [--launch-file F] [--policy zoo/TASK]
                                in 5 timed phases: provision --demo, build egtqc, egtqc_node and
@@ -97,6 +109,8 @@ fn dispatch(args: &[String]) -> Result<()> {
     match cmd.as_str() {
         "provision" => provision::run_cli(rest),
         "test" => ci::run_cli(rest),
+        "book" => book::run_cli(rest),
+        "reference" => reference::run_cli(rest),
         "demo" => demo::run_cli(rest),
         "bench" => bench::run_cli(rest),
         "fuzz" => fuzz::run_cli(rest),

@@ -26,6 +26,8 @@
 //! - `.cache/venvs/bag`: the Python bag readers the MCAP tests check our bags with.
 //! - `.cache/venvs/parity`: dm_control and Gymnasium-Robotics on MuJoCo 3.17.0
 //!   (`tools/parity/requirements.txt`), the reference environments the parity tests run.
+//! - `.cache/tools/mdbook`: mdBook, from crates.io with `cargo install --locked` (see
+//!   `book.rs`), which `cargo xtask test` builds the book with.
 //!
 //! With `--bench` it also creates `.cache/venvs/torch` from `bench/requirements.txt`: the
 //! peers `cargo xtask bench update` compares against (sb3-contrib on PyTorch, sbx on
@@ -184,6 +186,13 @@ pub fn run(parts: impl Into<Parts>) -> Result<()> {
         util::header("provision: rliable venv (the reference of `egtqc report`'s statistics)");
         let python = ensure_rliable_venv()?;
         println!("python: {}", util::rel(&python));
+
+        util::header(&format!(
+            "provision: mdBook {} (the book of docs/book)",
+            crate::book::MDBOOK_VERSION
+        ));
+        let mdbook = crate::book::ensure_mdbook()?;
+        println!("mdbook: {}", util::rel(&mdbook));
 
         util::header("provision: onnx venv (onnx + onnxruntime, the peer of `egtqc export onnx`)");
         let python = ensure_onnx_venv()?;
