@@ -20,8 +20,14 @@
 use serde::Serialize;
 
 use crate::eval::{EpisodeRow, EvalReport};
-use crate::plot::{Figure, Mark, Series, XyPanel};
+use crate::plot::{Figure, Mark, Series, XyPanel, YAxis};
 use crate::stats::{mean, trailing_mean};
+
+/// [`Adaptation::score`] of goal tasks: a rate, drawn on [0, 1].
+pub const SUCCESS_SCORE: &str = "success rate";
+
+/// Folders a session keeps its nodes' bags in (`RECORD/<node>`): not the session's name.
+const NODE_FOLDERS: [&str; 2] = ["egtqc_policy", "sim_bridge"];
 
 /// Which of the three kinds a session is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -101,6 +107,17 @@ impl Curve {
             role,
             episodes,
         }
+    }
+
+    /// The session's name in a legend: the last component of its bag's path that is not a
+    /// node's own folder (`runs/adapt/learn-s1/egtqc_policy` → `learn-s1`).
+    pub fn name(&self) -> Option<String> {
+        std::path::Path::new(&self.bag)
+            .components()
+            .rev()
+            .filter_map(|c| c.as_os_str().to_str())
+            .find(|c| !NODE_FOLDERS.contains(c) && !c.is_empty() && *c != "." && *c != "..")
+            .map(str::to_string)
     }
 
     fn scores(&self) -> Vec<f64> {
@@ -234,7 +251,7 @@ pub fn compare(curves: Vec<Curve>, success: bool, settings: Settings) -> Adaptat
         mean(&v)
     };
     Adaptation {
-        score: if success { "success rate" } else { "return" },
+        score: if success { SUCCESS_SCORE } else { "return" },
         window: w,
         budget: settings.budget,
         target: settings.target,
@@ -344,7 +361,7 @@ impl Adaptation {
             }
             let of_role = self.curves.iter().filter(|c| c.role == role);
             series.extend(of_role.enumerate().map(|(i, c)| Series {
-                label: format!("session #{}", i + 1),
+                label: c.name().unwrap_or_else(|| format!("session #{}", i + 1)),
                 points: c.moving(self.window),
                 mark: Mark::Line,
             }));
@@ -354,6 +371,11 @@ impl Adaptation {
                 ylabel: format!("{} (moving mean of {} episodes)", self.score, self.window),
                 series,
                 diagonal: false,
+                y_axis: if self.score == SUCCESS_SCORE {
+                    YAxis::Rate
+                } else {
+                    YAxis::Values
+                },
             }
         };
         Figure {
@@ -443,13 +465,10 @@ mod tests {
         assert_eq!(figure.panels.len(), 2, "control and adapted panels");
         let control = &figure.panels[0].series;
         assert!(control.iter().all(|s| !s.label.contains("frozen")));
-        assert_eq!(
-            control
-                .iter()
-                .filter(|s| s.label.starts_with("session"))
-                .count(),
-            1
-        );
+        // Sessions are named by their bags, not numbered.
+        assert_eq!(control.iter().filter(|s| s.label == "Shifted").count(), 1);
+        // A success rate is drawn on [0, 1].
+        assert_eq!(figure.panels[0].y_axis, YAxis::Rate);
         let series = &figure.panels[1].series;
         let frozen = series
             .iter()
@@ -459,6 +478,27 @@ mod tests {
             .svg()
             .unwrap()
             .contains("adapted policy, frozen: last 2 episodes"));
+    }
+
+    #[test]
+    fn a_session_is_named_by_its_bag_folder() {
+        let named = |bag: &str| {
+            Curve {
+                bag: bag.into(),
+                role: Role::Adapted,
+                episodes: Vec::new(),
+            }
+            .name()
+        };
+        assert_eq!(
+            named("runs/adapt/learn-s1/egtqc_policy").as_deref(),
+            Some("learn-s1")
+        );
+        assert_eq!(
+            named("fetch-reach-gain3/control-s0").as_deref(),
+            Some("control-s0")
+        );
+        assert_eq!(named(""), None);
     }
 
     #[test]

@@ -19,7 +19,7 @@ use egtqc_core::trainer::Provenance;
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::plot::{Figure, Mark, Series, XyPanel};
+use crate::plot::{Figure, Mark, Series, XyPanel, YAxis};
 use crate::results::ResultRow;
 use crate::stats::{self, Analysis, Bootstrap, Normalisation, RunResult, Settings, StatsError};
 
@@ -514,6 +514,7 @@ impl Report {
                     })
                     .collect(),
                 diagonal: false,
+                y_axis: YAxis::Rate,
             }],
         };
         let curves = Figure {
@@ -536,6 +537,7 @@ impl Report {
                     })
                     .collect(),
                 diagonal: false,
+                y_axis: YAxis::Values,
             }],
         };
         [
@@ -586,12 +588,13 @@ fn ci(i: &stats::Interval) -> String {
 }
 
 /// One panel of the aggregates figure: each variant's `metric` as a point with its interval,
-/// one row per variant.
+/// one row per variant, named on the axis.
 fn interval_panel(a: &Analysis, metric: &str, title: &str) -> XyPanel {
     XyPanel {
         title: title.into(),
         xlabel: "normalised score".into(),
         ylabel: "variant".into(),
+        y_axis: YAxis::Categories(a.variants.clone()),
         series: a
             .variants
             .iter()

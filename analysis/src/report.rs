@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 use crate::eval::{EpisodeRow, EvalReport};
-use crate::plot::{Figure, Mark, PlotError, Series, XyPanel};
+use crate::plot::{Figure, Mark, PlotError, Series, XyPanel, YAxis};
 
 /// Why the report could not be written.
 #[derive(Debug, Error)]
@@ -225,6 +225,7 @@ pub fn figures(r: &EvalReport) -> Vec<(&'static str, Figure)> {
         ylabel: yl.into(),
         series,
         diagonal,
+        y_axis: YAxis::Values,
     };
     let series = |label: &str, points, mark| Series {
         label: label.into(),
@@ -307,6 +308,7 @@ fn episodes_figure(r: &EvalReport) -> Figure {
         ylabel: ylabel.into(),
         series,
         diagonal: false,
+        y_axis: YAxis::Values,
     };
     let returns = at(&|e| e.ret);
     let moving_label = format!("mean of the last {MOVING_WINDOW}");
@@ -320,11 +322,14 @@ fn episodes_figure(r: &EvalReport) -> Figure {
     )];
     if r.episodes.iter().all(|e| e.success.is_some()) && !r.episodes.is_empty() {
         let success = at(&|e| f64::from(u8::from(e.success == Some(true))));
-        panels.push(panel(
-            "success",
-            "success rate",
-            vec![series(moving_label, moving(&success), Mark::LinePoints)],
-        ));
+        panels.push(XyPanel {
+            y_axis: YAxis::Rate,
+            ..panel(
+                "success",
+                "success rate",
+                vec![series(moving_label, moving(&success), Mark::LinePoints)],
+            )
+        });
     } else {
         panels.push(panel(
             "episode length",

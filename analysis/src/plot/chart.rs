@@ -233,6 +233,42 @@ pub(crate) struct Axes<'s> {
     pub x_integer: bool,
     /// Y values are counts.
     pub y_integer: bool,
+    /// Names of the rows at y = 0, −1, −2, … (a category axis): its ticks, labelled by name.
+    pub y_names: Option<&'s [String]>,
+}
+
+impl Axes<'_> {
+    /// The y ticks: one per named row, or round values over the range.
+    fn y_ticks(&self) -> Ticks {
+        match self.y_names {
+            Some(names) => Ticks {
+                step: 1.0,
+                decimals: 0,
+                values: (0..names.len()).rev().map(|k| -(k as f64)).collect(),
+            },
+            None => nice_ticks_from(
+                self.y.0,
+                self.y.1,
+                TICKS,
+                f64::from(u8::from(self.y_integer)),
+            ),
+        }
+    }
+
+    /// The text of y tick `v`.
+    fn y_label(&self, ticks: &Ticks, v: f64) -> String {
+        match self.y_names {
+            Some(names) => {
+                let row = (-v).round();
+                if row >= 0.0 {
+                    names.get(row as usize).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            }
+            None => ticks.label(v),
+        }
+    }
 }
 
 /// A linear f64 axis whose ticks (and grid lines) are exactly the given [`Ticks`] values.
@@ -285,12 +321,8 @@ pub(crate) fn draw_err(e: impl std::fmt::Display) -> PlotError {
 }
 
 /// Width of the y label area: the widest tick label, the tick mark and the rotated axis label.
-fn y_label_area(ticks: &Ticks) -> u32 {
-    let widest = ticks
-        .values
-        .iter()
-        .map(|&v| text_width(&ticks.label(v), LABEL_TEXT))
-        .max();
+fn y_label_area(labels: &[String]) -> u32 {
+    let widest = labels.iter().map(|l| text_width(l, LABEL_TEXT)).max();
     widest.unwrap_or(0) + 40
 }
 
@@ -309,12 +341,8 @@ pub(crate) fn panel<'a, DB: DrawingBackend>(
         TICKS,
         f64::from(u8::from(axes.x_integer)),
     );
-    let yt = nice_ticks_from(
-        axes.y.0,
-        axes.y.1,
-        TICKS,
-        f64::from(u8::from(axes.y_integer)),
-    );
+    let yt = axes.y_ticks();
+    let y_labels: Vec<String> = yt.values.iter().map(|&v| axes.y_label(&yt, v)).collect();
     let width = area.dim_in_pixel().0.saturating_sub(40);
     let mut chart = ChartBuilder::on(area)
         .caption(fit_text(axes.title, 16.0, width), text(16.0))
@@ -323,10 +351,10 @@ pub(crate) fn panel<'a, DB: DrawingBackend>(
         .margin_right(24)
         .margin_bottom(6)
         .x_label_area_size(42)
-        .y_label_area_size(y_label_area(&yt))
+        .y_label_area_size(y_label_area(&y_labels))
         .build_cartesian_2d(TickedAxis::new(axes.x, &xt), TickedAxis::new(axes.y, &yt))
         .map_err(draw_err)?;
-    let (xf, yf) = (|v: &f64| xt.label(*v), |v: &f64| yt.label(*v));
+    let (xf, yf) = (|v: &f64| xt.label(*v), |v: &f64| axes.y_label(&yt, *v));
     chart
         .configure_mesh()
         .bold_line_style(RGBColor(0xe2, 0xe2, 0xe2))

@@ -30,6 +30,20 @@ pub struct Series {
     pub mark: Mark,
 }
 
+/// What a panel's y axis shows.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum YAxis {
+    /// A linear axis over the data, padded, with round ticks.
+    #[default]
+    Values,
+    /// A rate: always [0, 1], whatever the data (a lone tick "1" says nothing when every
+    /// episode succeeded).
+    Rate,
+    /// One row per name, the first at the top: series place their points at y = 0, −1, −2, …
+    /// and the axis names them (variants of a study, not their indices).
+    Categories(Vec<String>),
+}
+
 /// One panel of a [`Figure`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct XyPanel {
@@ -43,6 +57,8 @@ pub struct XyPanel {
     pub series: Vec<Series>,
     /// Draw the y = x line (predicted-vs-actual plots), with equal axis ranges.
     pub diagonal: bool,
+    /// The y axis' kind.
+    pub y_axis: YAxis,
 }
 
 /// Panels side by side under a title, each with its legend below it. An axis whose values
@@ -63,6 +79,8 @@ const PANEL_H: u32 = 380;
 const TITLE_H: u32 = 34;
 /// Free pixels left and right of a legend.
 const INSET: u32 = 80;
+/// The y range of a rate: [0, 1] with room for the markers at both ends.
+const RATE_RANGE: (f64, f64) = (-0.03, 1.03);
 
 impl Figure {
     /// The figure as SVG text.
@@ -168,11 +186,26 @@ fn draw_panel<DB: DrawingBackend>(
         let both = (x.0.min(y.0), x.1.max(y.1));
         (x, y) = (both, both);
     }
+    let names = match &p.y_axis {
+        YAxis::Values => None,
+        YAxis::Rate => {
+            y = RATE_RANGE;
+            None
+        }
+        YAxis::Categories(names) => {
+            y = (-(names.len() as f64) + 0.5, 0.5);
+            Some(names.as_slice())
+        }
+    };
     let (mut x_integer, mut y_integer) =
         (integers(pts().map(|q| q.0)), integers(pts().map(|q| q.1)));
     if p.diagonal {
         // One scale for both axes.
         (x_integer, y_integer) = (x_integer && y_integer, x_integer && y_integer);
+    }
+    if p.y_axis == YAxis::Rate {
+        // 0/1 outcomes are whole numbers, yet a rate's ticks are fractions.
+        y_integer = false;
     }
     let axes = Axes {
         title: &p.title,
@@ -182,6 +215,7 @@ fn draw_panel<DB: DrawingBackend>(
         y,
         x_integer,
         y_integer,
+        y_names: names,
     };
     let mut chart = chart::panel(area, &axes)?;
     if p.diagonal {
@@ -231,6 +265,7 @@ mod tests {
                         mark: Mark::LinePoints,
                     }],
                     diagonal: false,
+                    y_axis: YAxis::Values,
                 },
                 XyPanel {
                     title: "calibration".into(),
@@ -242,9 +277,48 @@ mod tests {
                         mark: Mark::Points,
                     }],
                     diagonal: true,
+                    y_axis: YAxis::Values,
                 },
             ],
         }
+    }
+
+    #[test]
+    fn a_category_axis_names_its_rows_and_a_rate_axis_spans_zero_to_one() {
+        let row = |label: &str, y: f64| Series {
+            label: label.into(),
+            points: vec![(0.2, y), (0.4, y)],
+            mark: Mark::LinePoints,
+        };
+        let figure = |y_axis, series| Figure {
+            title: "t".into(),
+            panels: vec![XyPanel {
+                title: "p".into(),
+                xlabel: "score".into(),
+                ylabel: "variant".into(),
+                series,
+                diagonal: false,
+                y_axis,
+            }],
+        };
+        let names = vec!["eg-tqc".to_string(), "tqc-0.97".to_string()];
+        let svg = figure(
+            YAxis::Categories(names),
+            vec![row("first", 0.0), row("second", -1.0)],
+        )
+        .svg()
+        .unwrap();
+        let label = |svg: &str, text: &str| svg.contains(&format!(">\n{text}\n</text>"));
+        assert!(label(&svg, "eg-tqc") && label(&svg, "tqc-0.97"), "{svg}");
+        assert!(!label(&svg, "-1"), "row indices are not labels");
+        // Every episode a success: the axis still reads 0 … 1, not a lone "1".
+        let svg = figure(YAxis::Rate, vec![row("success", 1.0)])
+            .svg()
+            .unwrap();
+        assert!(
+            label(&svg, "0") && label(&svg, "0.4") && label(&svg, "1.0"),
+            "{svg}"
+        );
     }
 
     #[test]

@@ -21,7 +21,7 @@ use plotters::prelude::*;
 
 pub use chart::{nice_ticks, PlotError, Ticks};
 use chart::{Axes, Draw, LegendLayout};
-pub use figure::{Figure, Mark, Series, XyPanel};
+pub use figure::{Figure, Mark, Series, XyPanel, YAxis};
 
 /// One run's curves.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -183,6 +183,7 @@ impl<'a> LearningCurves<'a> {
             y,
             x_integer: true,
             y_integer: false,
+            y_names: None,
         };
         let mut c = chart::panel(area, &axes)?;
         for (i, band) in bands.iter().enumerate().filter(|(_, b)| !b.is_empty()) {
@@ -222,6 +223,7 @@ impl<'a> LearningCurves<'a> {
             y: chart::padded_range(runs().flat_map(|(_, r)| r.gamma.iter().map(|p| p.1))),
             x_integer: true,
             y_integer: false,
+            y_names: None,
         };
         let mut c = chart::panel(area, &axes)?;
         for (i, r) in runs() {
