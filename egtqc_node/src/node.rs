@@ -60,7 +60,7 @@ pub const INTERVENTION: &str = "~/intervention";
 /// `~/intervention`'s QoS: best effort, so that a reliable publisher (`ros2 topic pub`,
 /// rclpy's default) and a best-effort one (a joystick node) both match; a human who thinks
 /// they have taken over must not be silently unmatched. Only the latest message counts.
-fn intervention_profile() -> QosProfile {
+pub(crate) fn intervention_profile() -> QosProfile {
     default_profile().reliability_best_effort()
 }
 
@@ -343,6 +343,11 @@ impl Shell {
                         Some(robot) => {
                             // `Observation`s are not this robot's: dropped.
                             while let Ok(Some(_)) | Err(_) = self.observations.take() {}
+                            for taken in robot.take_joy(serving, now) {
+                                if let Some(bag) = &mut self.bag {
+                                    bag.rec.record(bag.interventions, &taken);
+                                }
+                            }
                             robot.take(serving, now);
                         }
                         None => self.take_observations(serving, now),

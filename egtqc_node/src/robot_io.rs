@@ -13,13 +13,13 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use egtqc_core::checkpoint;
-use egtqc_msgs::robot::{Imu, JointTrajectory, Odometry, PointStamped, TwistStamped};
+use egtqc_msgs::robot::{Imu, JointTrajectory, Joy, Odometry, PointStamped, TwistStamped};
 use egtqc_msgs::scene::TFMessage;
 use egtqc_msgs::{
     DiagnosticLevel, DiagnosticStatus, Float64MultiArray, JointState, KeyValue, Time,
 };
 use egtqc_robot::file::Source;
-use egtqc_robot::{Command, RobotFile};
+use egtqc_robot::{Command, Intervention, RobotFile};
 use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
 use egtqc_ros::{RosError, RosNode, Throttle};
 use ros2_client::{Publisher, ROSTime, Subscription};
@@ -49,6 +49,8 @@ pub struct RobotShell {
     forward: BTreeMap<String, Publisher<Float64MultiArray>>,
     trajectories: BTreeMap<String, Publisher<JointTrajectory>>,
     twists: BTreeMap<String, Publisher<TwistStamped>>,
+    /// The gamepad of `robot.intervention` and its mapping to actions.
+    joy: Option<(Intervention, Subscription<Joy>)>,
     warn: Throttle,
     /// Control steps whose input could not be assembled.
     pub not_ready: u64,
@@ -108,7 +110,15 @@ impl RobotShell {
         let wants_tf = sources
             .iter()
             .any(|s| matches!(s, Source::Frame { .. } | Source::FrameOffset { .. }));
+        let joy = match &file.intervention {
+            Some(mapping) => Some((
+                mapping.clone(),
+                node.subscription(&mapping.topic, crate::node::intervention_profile())?,
+            )),
+            None => None,
+        };
         let mut shell = Self {
+            joy,
             imus: Self::subscribe_all(node, imus, registry, token)?,
             odoms: Self::subscribe_all(node, odoms, registry, token)?,
             points: Self::subscribe_all(node, points, registry, token)?,
@@ -185,6 +195,34 @@ impl RobotShell {
             }
         }
         Ok(())
+    }
+
+    /// The gamepad's messages since the last call (`robot.intervention`), mapped to actions and
+    /// handed to the serving core as `~/intervention` messages would be; returns the ones it
+    /// took, for the bag. A message the mapping cannot read is refused and counted; one sent
+    /// while the enable button is released is nothing (the take-over times out).
+    pub fn take_joy(&mut self, serving: &mut Serving, now: Instant) -> Vec<Float64MultiArray> {
+        let Some((mapping, sub)) = &mut self.joy else {
+            return Vec::new();
+        };
+        let mut taken = Vec::new();
+        loop {
+            match sub.take() {
+                Ok(Some((joy, _))) => match mapping.action(&joy) {
+                    Ok(Some(action)) => {
+                        let msg = Float64MultiArray::from_vec(action);
+                        if serving.intervention(now, &msg) {
+                            taken.push(msg);
+                        }
+                    }
+                    Ok(None) => {}
+                    Err(e) => serving.refuse_intervention(now, &e),
+                },
+                Ok(None) => break,
+                Err(e) => serving.undecodable_intervention(now, &e),
+            }
+        }
+        taken
     }
 
     /// The input core for the served checkpoint, built (and checked) when it changes.

@@ -468,12 +468,18 @@ impl Serving {
 
     /// A message on `~/intervention` that did not deserialise: refused and counted.
     pub fn undecodable_intervention(&mut self, now: Instant, error: &dyn std::fmt::Debug) {
+        self.refuse_intervention(now, &format!("undecodable: {error:?}"));
+    }
+
+    /// A take-over message refused before it became an action (a gamepad message the robot
+    /// file's mapping cannot read, say): counted with the others, logged (rate-limited).
+    pub fn refuse_intervention(&mut self, now: Instant, why: &dyn std::fmt::Display) {
         if !self.active {
             return;
         }
         self.counters.rejected_interventions += 1;
         if let Some(k) = self.warn.allow(now) {
-            tracing::warn!("undecodable intervention ({k} more suppressed): {error:?}");
+            tracing::warn!("refused intervention ({k} more suppressed): {why}");
         }
     }
 

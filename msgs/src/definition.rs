@@ -164,6 +164,10 @@ const DEFINITIONS: &[(&str, &str)] = &[
         include_str!("../definitions/sensor_msgs/msg/Imu.msg"),
     ),
     (
+        "sensor_msgs/msg/Joy",
+        include_str!("../definitions/sensor_msgs/msg/Joy.msg"),
+    ),
+    (
         "geometry_msgs/msg/Twist",
         include_str!("../definitions/geometry_msgs/msg/Twist.msg"),
     ),

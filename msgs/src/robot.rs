@@ -1,5 +1,6 @@
 //! The messages of a robot that speaks only standard interfaces: what its drivers publish
-//! (`sensor_msgs/Imu`, `nav_msgs/Odometry`, a goal as `geometry_msgs/PointStamped`) and what
+//! (`sensor_msgs/Imu`, `nav_msgs/Odometry`, a goal as `geometry_msgs/PointStamped`, a
+//! gamepad as `sensor_msgs/Joy` for a human's take-over) and what
 //! its controllers take (`trajectory_msgs/JointTrajectory` for a joint trajectory controller,
 //! `geometry_msgs/TwistStamped` for MoveIt Servo; a forward command controller takes
 //! [`crate::Float64MultiArray`]).
@@ -79,6 +80,18 @@ pub struct Imu {
     /// Row-major 3×3.
     #[serde(with = "fixed")]
     pub linear_acceleration_covariance: [f64; 9],
+}
+
+/// `sensor_msgs/msg/Joy`: a gamepad's axes (usually in [−1, 1]) and buttons (0 or 1), as the
+/// `joy` driver publishes them.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Joy {
+    /// `stamp`: when the driver read the device.
+    pub header: Header,
+    /// The axes, in the device's order.
+    pub axes: Vec<f32>,
+    /// The buttons, in the device's order.
+    pub buttons: Vec<i32>,
 }
 
 /// `geometry_msgs/msg/Twist`: a velocity, linear (m/s) and angular (rad/s).
@@ -189,6 +202,7 @@ pub struct JointTrajectory {
 
 ros_types! {
     Imu => "sensor_msgs/msg/Imu",
+    Joy => "sensor_msgs/msg/Joy",
     Twist => "geometry_msgs/msg/Twist",
     TwistStamped => "geometry_msgs/msg/TwistStamped",
     PointStamped => "geometry_msgs/msg/PointStamped",

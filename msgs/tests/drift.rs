@@ -8,8 +8,8 @@ use egtqc_msgs::lifecycle::{
     GetStateResponse, State, Transition, TransitionDescription, TransitionEvent,
 };
 use egtqc_msgs::robot::{
-    Imu, JointTrajectory, JointTrajectoryPoint, Odometry, PointStamped, PoseWithCovariance, Twist,
-    TwistStamped, TwistWithCovariance,
+    Imu, JointTrajectory, JointTrajectoryPoint, Joy, Odometry, PointStamped, PoseWithCovariance,
+    Twist, TwistStamped, TwistWithCovariance,
 };
 use egtqc_msgs::scene::{
     ColorRGBA, CompressedImage, Duration, Marker, MarkerArray, MeshFile, Point, Pose, Quaternion,
@@ -79,6 +79,7 @@ const TYPES: &[(&str, &str)] = &[
     ("Marker", Marker::TYPE_NAME),
     ("MarkerArray", MarkerArray::TYPE_NAME),
     ("Imu", Imu::TYPE_NAME),
+    ("Joy", Joy::TYPE_NAME),
     ("Twist", Twist::TYPE_NAME),
     ("TwistStamped", TwistStamped::TYPE_NAME),
     ("PointStamped", PointStamped::TYPE_NAME),
@@ -185,6 +186,7 @@ fn trace_all() -> serde_reflection::Registry {
         Marker,
         MarkerArray,
         Imu,
+        Joy,
         Twist,
         TwistStamped,
         PointStamped,

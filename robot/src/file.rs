@@ -45,6 +45,7 @@ use std::path::Path;
 use egtqc_launch::ParamValue;
 
 use crate::error::RobotError;
+use crate::intervention::{self, Intervention};
 
 /// A parsed robot file.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,6 +66,9 @@ pub struct RobotFile {
     /// Inputs whose newest message is older than this many seconds are refused (none: no
     /// limit).
     pub max_age: Option<f64>,
+    /// A gamepad that takes over the commands (`robot.intervention`; none: only
+    /// `~/intervention`).
+    pub intervention: Option<Intervention>,
 }
 
 /// One input term: a source, the components kept, and an affine map.
@@ -553,6 +557,7 @@ impl RobotFile {
             Some(ParamValue::Integer(x)) if *x > 0 => Some(*x as f64),
             Some(other) => return Err(wrong("robot.max_age", "a positive number", other)),
         };
+        let intervention = parse_intervention(&params)?;
         let asked = params.asked.borrow();
         if let Some(key) = all
             .keys()
@@ -568,6 +573,7 @@ impl RobotFile {
             terminated,
             outputs,
             max_age,
+            intervention,
         })
     }
 
@@ -608,6 +614,16 @@ impl RobotFile {
                 });
             }
         }
+        if let Some(i) = &self.intervention {
+            if i.width() != action {
+                return Err(RobotError::Size {
+                    part: "intervention",
+                    expected: action,
+                    found: i.width(),
+                    terms: format!("robot.intervention.axes maps {} axes", i.width()),
+                });
+            }
+        }
         let found: usize = self.outputs.iter().map(Output::width).sum();
         if !self.outputs.is_empty() && found != action {
             let list = self
@@ -624,6 +640,53 @@ impl RobotFile {
         }
         Ok(())
     }
+}
+
+/// `robot.intervention`, if the file has one (any of its keys present).
+fn parse_intervention(params: &Params) -> Result<Option<Intervention>, RobotError> {
+    let key = |k: &str| format!("robot.intervention.{k}");
+    let present = ["topic", "axes", "scale", "offset", "enable_button"]
+        .iter()
+        .any(|k| params.all.contains_key(&key(k)));
+    if !present {
+        return Ok(None);
+    }
+    let axes = params
+        .indices(&key("axes"))?
+        .ok_or_else(|| RobotError::Missing {
+            key: key("axes"),
+            hint: ": the Joy axis of each action component, in action order".into(),
+        })?;
+    if axes.is_empty() {
+        return Err(invalid(&key("axes"), "map at least one axis".into()));
+    }
+    let per_axis = |k: &str, default: f64| -> Result<Vec<f64>, RobotError> {
+        let v = params.numbers(&key(k), default)?;
+        if v.len() == 1 || v.len() == axes.len() {
+            Ok(v)
+        } else {
+            Err(invalid(
+                &key(k),
+                format!(
+                    "{} values for {} axes: give one, or one per axis",
+                    v.len(),
+                    axes.len()
+                ),
+            ))
+        }
+    };
+    let enable_button = match params.indices(&key("enable_button"))? {
+        None => None,
+        Some(v) if v.len() == 1 => Some(v[0]),
+        Some(_) => return Err(invalid(&key("enable_button"), "one button index".into())),
+    };
+    Ok(Some(Intervention {
+        topic: params.string_or(&key("topic"), intervention::DEFAULT_TOPIC)?,
+        scale: per_axis("scale", 1.0)?,
+        offset: per_axis("offset", 0.0)?,
+        axes,
+        enable_button,
+    }))
 }
 
 /// The keys of the same table, as a hint for a typo.

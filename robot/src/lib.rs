@@ -14,8 +14,10 @@ pub mod command;
 pub mod error;
 pub mod file;
 pub mod frames;
+pub mod intervention;
 
 pub use assemble::{Assembler, Inputs, Refused};
 pub use command::{commands, Addressed, Command};
 pub use error::RobotError;
 pub use file::RobotFile;
+pub use intervention::Intervention;

@@ -250,3 +250,55 @@ fn a_reward_is_one_term_of_one_value() {
         "{err}"
     );
 }
+
+/// A gamepad mapped to the action (`robot.intervention`): read with its defaults, checked
+/// against the action's size, and every mistake named by its key.
+#[test]
+fn a_joy_intervention_reads_and_its_mistakes_are_named() {
+    let with = |table: &str| {
+        let text = FETCH_LIKE.replace(
+            "      max_age: 0.5\n",
+            &format!("      max_age: 0.5\n      intervention: {table}\n"),
+        );
+        RobotFile::load(write(&text).path(), "/egtqc_policy")
+    };
+    let robot = with("{axes: [1, 0, 4, 3], scale: 0.8, enable_button: 5}").unwrap();
+    let joy = robot.intervention.as_ref().unwrap();
+    assert_eq!(joy.topic, "/joy");
+    assert_eq!(joy.axes, [1, 0, 4, 3]);
+    assert_eq!(
+        (joy.scale.as_slice(), joy.offset.as_slice()),
+        (&[0.8][..], &[0.0][..])
+    );
+    assert_eq!(joy.enable_button, Some(5));
+    // The twist takes 3 components and the gripper 1: four axes fit the action.
+    robot.check_sizes(13, 3, 4).unwrap();
+    let short = with("{axes: [1, 0]}").unwrap();
+    let err = short.check_sizes(13, 3, 4).unwrap_err().to_string();
+    assert!(
+        err.contains("intervention") && err.contains("maps 2 axes"),
+        "{err}"
+    );
+    for (table, key) in [
+        ("{topic: /pad}", "robot.intervention.axes"),
+        (
+            "{axes: [0, 1, 2, 3], scale: [1.0, 2.0]}",
+            "robot.intervention.scale",
+        ),
+        (
+            "{axes: [0, 1, 2, 3], enable_button: [1, 2]}",
+            "robot.intervention.enable_button",
+        ),
+        (
+            "{axes: [0, 1, 2, 3], deadman: 1}",
+            "robot.intervention.deadman",
+        ),
+    ] {
+        let err = with(table).unwrap_err().to_string();
+        assert!(err.contains(key), "{table}: {err}");
+    }
+    assert!(RobotFile::load(write(FETCH_LIKE).path(), "/egtqc_policy")
+        .unwrap()
+        .intervention
+        .is_none());
+}

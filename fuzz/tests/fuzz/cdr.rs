@@ -513,4 +513,11 @@ fn robot_messages() {
     let trajectory = [trajectory];
     typed(&trajectory);
     dynamic(&trajectory);
+    let joy = [Joy {
+        header: header(8),
+        axes: vec![0.5, -1.0, 0.0, 0.25],
+        buttons: vec![0, 1, 0],
+    }];
+    typed(&joy);
+    dynamic(&joy);
 }
