@@ -34,7 +34,8 @@
 //! term read as true above 0.5: the observation is the episode's last, and the next one the
 //! first of a new episode (the robot resets itself, as at the time limit). Every term takes
 //! `indices` (which components of its source to keep, before scale and offset), `scale` and
-//! `offset` (one value, or one per kept component). [`SourceKind::NAMES`] lists the term types;
+//! `offset` (one value, or one per kept component). A gamepad that takes over is
+//! `robot.intervention` ([`crate::intervention`]). [`SourceKind::NAMES`] lists the term types;
 //! an unknown key anywhere under `robot.` is an error that names it, so a typo never passes
 //! as a default.
 
