@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use egtqc_core::checkpoint;
-use egtqc_onnx::ExportOptions;
+use egtqc_onnx::{ExportOptions, InputTerm, RobotInterface};
+use egtqc_robot::RobotFile;
 
 /// Subcommands of `egtqc export`.
 #[derive(Subcommand)]
@@ -30,6 +31,11 @@ pub struct OnnxArgs {
     /// (observation, action), sorted ascending.
     #[arg(long)]
     with_critic: bool,
+    /// A robot file (the params file the node serves the policy with): its terms and the
+    /// joints its outputs drive go into the metadata (`observation_terms`, `joint_names`),
+    /// checked against the checkpoint's sizes.
+    #[arg(long)]
+    robot_file: Option<PathBuf>,
 }
 
 /// Runs `egtqc export`.
@@ -43,8 +49,13 @@ fn onnx(args: &OnnxArgs) -> Result<()> {
     let dir = checkpoint::locate(&args.checkpoint);
     let ckpt =
         checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
+    let robot = match &args.robot_file {
+        Some(path) => Some(robot_interface(path, &ckpt)?),
+        None => None,
+    };
     let options = ExportOptions {
         with_critic: args.with_critic,
+        robot,
     };
     let bytes = egtqc_onnx::export(&ckpt, &options)
         .with_context(|| format!("exporting checkpoint {} to ONNX", dir.display()))?;
@@ -67,6 +78,46 @@ fn onnx(args: &OnnxArgs) -> Result<()> {
         },
     );
     Ok(())
+}
+
+/// The robot file at `path` as the export's robot interface, once it fits the checkpoint.
+fn robot_interface(path: &Path, ckpt: &checkpoint::Checkpoint) -> Result<RobotInterface> {
+    let file = RobotFile::load(path, egtqc_robot::file::DEFAULT_NODE)
+        .with_context(|| format!("reading the robot file {}", path.display()))?;
+    let act = ckpt.learner.act_dim();
+    let goal = ckpt
+        .meta
+        .task
+        .as_ref()
+        .and_then(|t| t.goal.as_ref())
+        .map_or(0, |g| g.goal_dim);
+    let obs = ckpt.learner.obs_dim() - goal;
+    file.check_sizes(obs, goal, act)
+        .with_context(|| format!("the robot file {} and the checkpoint", path.display()))?;
+    let part = |part: &'static str, terms: &[egtqc_robot::file::Term]| {
+        terms
+            .iter()
+            .map(|t| InputTerm {
+                part,
+                name: t.name.clone(),
+                kind: t.source.type_name().to_string(),
+                size: t.width(act),
+                reads: t.source.names(),
+                scale: t.scale.clone(),
+                offset: t.offset.clone(),
+            })
+            .collect::<Vec<_>>()
+    };
+    let mut terms = part("observation", &file.observation);
+    terms.extend(part("desired_goal", &file.desired_goal));
+    Ok(RobotInterface {
+        terms,
+        action_names: file
+            .outputs
+            .iter()
+            .flat_map(|o| o.component_names())
+            .collect(),
+    })
 }
 
 /// Writes `bytes` to `path` through a temporary sibling and a rename, so that a reader (or a

@@ -50,6 +50,7 @@ fn writes_the_library_model_from_a_run_or_checkpoint_folder() {
             &ckpt,
             &ExportOptions {
                 with_critic: critic,
+                robot: None,
             },
         )
         .unwrap();
@@ -88,4 +89,61 @@ fn bad_input_is_refused_with_a_message() {
     }
     assert!(!out.exists());
     assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0);
+}
+
+/// With the robot file `egtqc robot-config` writes for the walker, the model names every
+/// input term and the joint of each action component; a robot file that does not fit the
+/// checkpoint is refused, naming the part.
+#[test]
+fn a_robot_file_names_the_terms_and_joints_in_the_metadata() {
+    let tmp = scratch("robot");
+    let robot = tmp.path().join("robot.yaml");
+    let run = egtqc(&[
+        "robot-config",
+        "--checkpoint",
+        walker().to_str().unwrap(),
+        "-o",
+        robot.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let out = tmp.path().join("policy.onnx");
+    let export = |robot: &Path| {
+        egtqc(&[
+            "export",
+            "onnx",
+            walker().to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--robot-file",
+            robot.to_str().unwrap(),
+        ])
+    };
+    let run = export(&robot);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    // Metadata values are plain UTF-8 strings in the protobuf: the JSON appears verbatim.
+    let bytes = std::fs::read(&out).unwrap();
+    let has = |needle: &str| bytes.windows(needle.len()).any(|w| w == needle.as_bytes());
+    assert!(has(egtqc_onnx::keys::JOINT_NAMES));
+    assert!(has(
+        r#"["right_hip","right_knee","right_ankle","left_hip","left_knee","left_ankle"]"#
+    ));
+    assert!(has(r#""name":"height""#), "the terms by name");
+    assert!(has(r#""type":"joint_velocity""#));
+    // One component fewer: the sizes no longer add up.
+    let text_of = std::fs::read_to_string(&robot).unwrap();
+    let short = tmp.path().join("short.yaml");
+    let torso = "{type: tf_rotation, frame: torso, indices: [0, 2]}";
+    assert!(text_of.contains(torso), "{text_of}");
+    std::fs::write(
+        &short,
+        text_of.replace(torso, "{type: tf_rotation, frame: torso, indices: [0]}"),
+    )
+    .unwrap();
+    let run = export(&short);
+    let stderr = text(&run.stderr);
+    assert!(
+        !run.status.success() && stderr.contains("observation"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
 }

@@ -59,7 +59,8 @@ pub mod keys {
     /// The task's registry name (`dmc:walker-walk`).
     pub const TASK: &str = "task";
     /// The input's parts in order, JSON `[{"name": "observation", "size": 10},
-    /// {"name": "desired_goal", "size": 3}]` (a plain task has only the first).
+    /// {"name": "desired_goal", "size": 3}]` (a plain task has only the first); with a robot
+    /// file, its terms: `{"name", "part", "type", "size", "reads", "scale", "offset"}` each.
     pub const OBSERVATION_TERMS: &str = "observation_terms";
     /// Width of the `observation` input (the sum of the terms' sizes).
     pub const OBSERVATION_DIM: &str = "observation_dim";
@@ -86,16 +87,49 @@ pub mod keys {
     pub const OUTPUTS: &str = "outputs";
     /// Width of `return_atoms`, N·(M − d) (only with the critic).
     pub const RETURN_ATOMS_KEPT: &str = "return_atoms_kept";
-    /// The task's joint names, JSON list — written only when the task interface has them
-    /// (today's interfaces do not, so it is absent).
+    /// What each action component commands, in action order (joint names, or twist axes such
+    /// as `linear.x`), JSON list — written when the export was given a robot file
+    /// (`--robot-file`), which names them; absent otherwise.
     pub const JOINT_NAMES: &str = "joint_names";
 }
 
 /// What to export besides the policy.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct ExportOptions {
     /// Also output the truncated return distribution (`return_atoms`).
     pub with_critic: bool,
+    /// How a robot's messages make the input and which joints the action drives (from a
+    /// robot file): written into the metadata, so a C++ runtime wires the graph by name.
+    pub robot: Option<RobotInterface>,
+}
+
+/// A robot's side of the graph, by name: what a robot file says, for the metadata.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RobotInterface {
+    /// The input's terms in the graph's order: the observation's, then the desired goal's.
+    pub terms: Vec<InputTerm>,
+    /// What each action component commands, in action order: a joint's name, or a twist
+    /// axis such as `linear.x`.
+    pub action_names: Vec<String>,
+}
+
+/// One term of the input: where its values come from and how they are mapped.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct InputTerm {
+    /// `observation` or `desired_goal`.
+    pub part: &'static str,
+    /// Its name in the robot file.
+    pub name: String,
+    /// Its `type` in the robot file (`joint_position`, `tf_position`, …).
+    pub kind: String,
+    /// How many input values it gives.
+    pub size: usize,
+    /// What it reads: joint names, frames, or a topic.
+    pub reads: Vec<String>,
+    /// `value = (raw − offset) · scale`, one value or one per component.
+    pub scale: Vec<f64>,
+    /// See `scale`.
+    pub offset: Vec<f64>,
 }
 
 /// A checkpoint that cannot become a self-contained ONNX policy.
@@ -116,6 +150,18 @@ pub enum ExportError {
         low: f64,
         /// Its upper bound.
         high: f64,
+    },
+    /// A robot interface whose terms or action names do not add up to the graph's sizes.
+    #[error("the robot interface gives {terms} input values and names {actions} action components, the graph takes {input} and gives {graph_actions}")]
+    RobotSizes {
+        /// Sum of the terms' sizes.
+        terms: usize,
+        /// Action names given.
+        actions: usize,
+        /// The graph's input size.
+        input: usize,
+        /// The graph's action size.
+        graph_actions: usize,
     },
     /// An interface whose sizes are not the networks' (a hand-built checkpoint; `load`
     /// refuses such files).
@@ -167,6 +213,17 @@ pub fn build(ckpt: &Checkpoint, options: &ExportOptions) -> Result<ModelProto, E
         });
     }
     check_bounds(task)?;
+    if let Some(robot) = &options.robot {
+        let terms: usize = robot.terms.iter().map(|t| t.size).sum();
+        if terms != input_dim || robot.action_names.len() != act_dim {
+            return Err(ExportError::RobotSizes {
+                terms,
+                actions: robot.action_names.len(),
+                input: input_dim,
+                graph_actions: act_dim,
+            });
+        }
+    }
 
     let mut g = Graph::default();
     let input = match learner.normalizer() {
@@ -250,10 +307,23 @@ fn metadata(
     task: &TaskInterface,
     options: &ExportOptions,
 ) -> Vec<(&'static str, String)> {
-    let mut terms = vec![json!({"name": "observation", "size": task.obs_dim})];
-    if let Some(goal) = &task.goal {
-        terms.push(json!({"name": "desired_goal", "size": goal.goal_dim}));
-    }
+    let terms = match &options.robot {
+        Some(robot) => robot
+            .terms
+            .iter()
+            .map(|t| {
+                json!({"name": t.name, "part": t.part, "type": t.kind, "size": t.size,
+                       "reads": t.reads, "scale": t.scale, "offset": t.offset})
+            })
+            .collect(),
+        None => {
+            let mut terms = vec![json!({"name": "observation", "size": task.obs_dim})];
+            if let Some(goal) = &task.goal {
+                terms.push(json!({"name": "desired_goal", "size": goal.goal_dim}));
+            }
+            terms
+        }
+    };
     let normalizer = ckpt.learner.normalizer();
     let mut outputs = vec![ACTION];
     if options.with_critic {
@@ -280,5 +350,8 @@ fn metadata(
         props.push((keys::NORMALIZATION, value.to_string()));
     }
     props.push((keys::OUTPUTS, json!(outputs).to_string()));
+    if let Some(robot) = &options.robot {
+        props.push((keys::JOINT_NAMES, json!(robot.action_names).to_string()));
+    }
     props
 }

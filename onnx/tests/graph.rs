@@ -9,10 +9,13 @@ use std::collections::BTreeMap;
 use common::{far_normalizer, goal_task, plain_task, save};
 use egtqc_core::checkpoint;
 use egtqc_onnx::proto::ModelProto;
-use egtqc_onnx::{build, export, keys, ExportError, ExportOptions};
+use egtqc_onnx::{build, export, keys, ExportError, ExportOptions, InputTerm, RobotInterface};
 use prost::Message;
 
-const WITH_CRITIC: ExportOptions = ExportOptions { with_critic: true };
+const WITH_CRITIC: ExportOptions = ExportOptions {
+    with_critic: true,
+    robot: None,
+};
 
 fn metadata(model: &ModelProto) -> BTreeMap<String, String> {
     model
@@ -78,6 +81,49 @@ fn metadata_describes_the_interface() {
     assert_eq!(m[keys::OUTPUTS], r#"["action"]"#);
     assert!(!m.contains_key(keys::NORMALIZATION));
     assert!(!m.contains_key(keys::RETURN_ATOMS_KEPT));
+}
+
+/// With a robot interface (from a robot file) the metadata name every input term and what
+/// each action component drives; one that does not add up to the graph is refused.
+#[test]
+fn a_robot_interface_names_the_terms_and_the_joints() {
+    let saved = save("metadata-robot", &plain_task(), None);
+    let ckpt = checkpoint::load(&saved.dir).unwrap();
+    let term = |name: &str, kind: &str, size: usize, reads: &[&str]| InputTerm {
+        part: "observation",
+        name: name.into(),
+        kind: kind.into(),
+        size,
+        reads: reads.iter().map(|r| r.to_string()).collect(),
+        scale: vec![1.0],
+        offset: vec![0.0],
+    };
+    let mut robot = RobotInterface {
+        terms: vec![
+            term("angles", "joint_position", 2, &["hip", "knee"]),
+            term("height", "tf_position", 3, &["torso", "world"]),
+        ],
+        action_names: vec!["hip".into(), "knee".into(), "ankle".into()],
+    };
+    let options = |robot: &RobotInterface| ExportOptions {
+        with_critic: false,
+        robot: Some(robot.clone()),
+    };
+    let m = metadata(&build(&ckpt, &options(&robot)).unwrap());
+    assert_eq!(m[keys::JOINT_NAMES], r#"["hip","knee","ankle"]"#);
+    let terms: serde_json::Value = serde_json::from_str(&m[keys::OBSERVATION_TERMS]).unwrap();
+    assert_eq!(terms[0]["reads"], serde_json::json!(["hip", "knee"]));
+    assert_eq!(terms[1]["type"], "tf_position");
+    robot.terms.pop();
+    assert_eq!(
+        build(&ckpt, &options(&robot)).unwrap_err(),
+        ExportError::RobotSizes {
+            terms: 2,
+            actions: 3,
+            input: 5,
+            graph_actions: 3
+        }
+    );
 }
 
 #[test]

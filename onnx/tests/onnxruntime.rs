@@ -30,6 +30,7 @@ fn exported_and_checked(
         .unwrap();
     let options = ExportOptions {
         with_critic: critic,
+        robot: None,
     };
     let bytes = export(ckpt, &options).expect("exported");
     let model = tmp.path().join("policy.onnx");

@@ -254,6 +254,61 @@ impl SourceKind {
 }
 
 impl Source {
+    /// Its `type` in a robot file (one of [`SourceKind::NAMES`]).
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Source::Joints { field, .. } => match field {
+                JointField::Position => "joint_position",
+                JointField::Velocity => "joint_velocity",
+                JointField::Effort => "joint_effort",
+            },
+            Source::Imu { quantity, .. } => match quantity {
+                ImuQuantity::Orientation => "imu_orientation",
+                ImuQuantity::Gravity => "imu_gravity",
+                ImuQuantity::AngularVelocity => "imu_angular_velocity",
+                ImuQuantity::LinearAcceleration => "imu_linear_acceleration",
+            },
+            Source::Frame { quantity, .. } => match quantity {
+                FrameQuantity::Position => "tf_position",
+                FrameQuantity::Rotation => "tf_rotation",
+                FrameQuantity::Quaternion => "tf_quaternion",
+                FrameQuantity::Euler => "tf_euler",
+                FrameQuantity::LinearVelocity => "tf_linear_velocity",
+                FrameQuantity::AngularVelocity => "tf_angular_velocity",
+            },
+            Source::FrameOffset { .. } => "tf_offset",
+            Source::Odometry { quantity, .. } => match quantity {
+                OdomQuantity::Position => "odom_position",
+                OdomQuantity::Orientation => "odom_orientation",
+                OdomQuantity::LinearVelocity => "odom_linear_velocity",
+                OdomQuantity::AngularVelocity => "odom_angular_velocity",
+            },
+            Source::Point { .. } => "point",
+            Source::Array { .. } => "array",
+            Source::ActionHistory { .. } => "action_history",
+        }
+    }
+
+    /// What it reads, by name: the joints of a joint term, `[frame, parent]` of a tf term
+    /// (`[frame, origin, parent]` for an offset), the topic of the others (none for the action
+    /// history).
+    pub fn names(&self) -> Vec<String> {
+        match self {
+            Source::Joints { joints, .. } => joints.clone(),
+            Source::Frame { frame, parent, .. } => vec![frame.clone(), parent.clone()],
+            Source::FrameOffset {
+                frame,
+                origin,
+                parent,
+            } => vec![frame.clone(), origin.clone(), parent.clone()],
+            Source::Imu { topic, .. }
+            | Source::Odometry { topic, .. }
+            | Source::Point { topic }
+            | Source::Array { topic, .. } => vec![topic.clone()],
+            Source::ActionHistory { .. } => Vec::new(),
+        }
+    }
+
     /// How many raw values it gives, for a policy with `action_dim` action components.
     pub fn width(&self, action_dim: usize) -> usize {
         match self {
@@ -314,6 +369,14 @@ pub enum TwistAxis {
 }
 
 impl TwistAxis {
+    /// Its name in a robot file (`linear.x`, …).
+    pub fn name(self) -> &'static str {
+        Self::NAMES
+            .iter()
+            .find(|(_, axis)| *axis == self)
+            .map_or("", |(name, _)| name)
+    }
+
     const NAMES: [(&'static str, TwistAxis); 6] = [
         ("linear.x", TwistAxis::LinearX),
         ("linear.y", TwistAxis::LinearY),
@@ -365,6 +428,15 @@ pub struct Output {
 }
 
 impl Output {
+    /// What each of its action components commands, in action order: the joints, or a
+    /// twist's axes.
+    pub fn component_names(&self) -> Vec<String> {
+        match &self.kind {
+            OutputKind::Twist { axes, .. } => axes.iter().map(|a| a.name().to_string()).collect(),
+            _ => self.joints.clone(),
+        }
+    }
+
     /// How many action components it takes.
     pub fn width(&self) -> usize {
         match &self.kind {

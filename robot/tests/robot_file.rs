@@ -302,3 +302,26 @@ fn a_joy_intervention_reads_and_its_mistakes_are_named() {
         .intervention
         .is_none());
 }
+
+/// Every term type reads back as the `type` it was written with (what an export's metadata
+/// and the reference page name it by).
+#[test]
+fn every_source_names_its_type_as_written() {
+    use egtqc_robot::file::SourceKind;
+    for kind in SourceKind::NAMES {
+        let keys = match kind {
+            k if k.starts_with("joint_") => "joints: [a, b]",
+            "tf_offset" => "frame: f, origin: o",
+            k if k.starts_with("tf_") => "frame: f",
+            "array" => "topic: /a, size: 2",
+            "action_history" => "length: 1",
+            _ => "topic: /t",
+        };
+        let text = format!(
+            "egtqc_policy:\n  ros__parameters:\n    robot:\n      observation: [t]\n      t: {{type: {kind}, {keys}}}\n"
+        );
+        let robot = RobotFile::load(write(&text).path(), "/egtqc_policy")
+            .unwrap_or_else(|e| panic!("{kind}: {e}"));
+        assert_eq!(robot.observation[0].source.type_name(), kind);
+    }
+}
