@@ -61,6 +61,10 @@ launch:
       default: "1"
       description: Threads of the online learner's matrix products.
   - arg:
+      name: intervention_timeout
+      default: "0.5"
+      description: Seconds each message on /egtqc_policy/intervention (a human's action, task units) replaces the policy's command.
+  - arg:
       name: real_time_factor
       default: "1.0"
       description: Simulated seconds per wall-clock second.
@@ -116,3 +120,5 @@ launch:
           value: $(var rollback_window)
         - name: save_directory
           value: "$(var save_directory)"
+        - name: intervention_timeout
+          value: $(var intervention_timeout)
