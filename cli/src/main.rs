@@ -14,6 +14,8 @@ mod fault;
 mod plot;
 mod progress;
 mod provenance;
+#[cfg(test)]
+mod reference;
 mod report;
 mod robot_config;
 mod security;

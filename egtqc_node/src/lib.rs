@@ -2,6 +2,8 @@
 //! learning online, without the simulator: everything it needs of the task comes from the
 //! checkpoint's task interface.
 //!
+//! - [`cli`]: the two binaries' command lines;
+//! - [`endpoints`]: the topics and services of both, as one typed list;
 //! - [`load`]: the checkpoint and its task interface;
 //! - [`params`]: the node's parameters as one typed value;
 //! - [`policy`]: the serving copy of actor and critic (and the input statistics of a policy
@@ -24,6 +26,8 @@
 
 #![warn(missing_docs)]
 
+pub mod cli;
+pub mod endpoints;
 pub mod fleet;
 pub mod load;
 pub mod managed;

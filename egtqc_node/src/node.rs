@@ -610,3 +610,52 @@ impl Shell {
         Ok(recorded)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::endpoints::{POLICY, WITHOUT_ROBOT_FILE, WITH_FLEET};
+    use egtqc_ros::endpoints::{check_created, Endpoint};
+
+    fn options(fleet_robot: Option<&str>) -> PolicyOptions {
+        PolicyOptions {
+            task: None,
+            domain_id: 0,
+            network: Network::Loopback,
+            duration: None,
+            record: None,
+            seed: 0,
+            learner_threads: 1,
+            sync_interval: 1,
+            save_hook: None,
+            robot: None,
+            fleet_robot: fleet_robot.map(str::to_string),
+        }
+    }
+
+    /// The endpoint list the reference page shows is what the shell creates: names, types,
+    /// QoS, with and without the fleet role (robot files name their own topics).
+    #[test]
+    fn the_shell_creates_what_its_endpoint_list_says() {
+        let domain = 200 + (std::process::id() % 30) as u16;
+        let context = open_context_in(domain, &Network::Loopback, "/egtqc_policy").unwrap();
+        let mut list: Vec<Endpoint> = POLICY.to_vec();
+        list.extend(lifecycle::ENDPOINTS);
+        for fleet in [None, Some("robot0")] {
+            let setup = NodeSetup {
+                name: topics::POLICY_NODE.into(),
+                namespace: "/".into(),
+                remaps: Vec::new(),
+                params: PolicyParams::declare("", &[], &[]),
+            };
+            let shell = Shell::create(&context, setup, &options(fleet), false).unwrap();
+            let mut active = vec!["", WITHOUT_ROBOT_FILE];
+            if fleet.is_some() {
+                active.push(WITH_FLEET);
+            }
+            if let Err(problems) = check_created(shell.node.created(), &list, &active) {
+                panic!("fleet {fleet:?}:\n{problems}");
+            }
+        }
+    }
+}

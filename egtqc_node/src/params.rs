@@ -213,82 +213,178 @@ impl PolicyParams {
     /// the task's: `configure` fills them in from the checkpoint (and `cleanup` empties
     /// them again), so `ros2 param get` shows what clips the commands.
     pub fn declare(checkpoint: &str, action_low: &[f64], action_high: &[f64]) -> Vec<ParamSpec> {
+        let mut specs = Self::declare_serving(checkpoint, action_low, action_high);
+        specs.extend(Self::declare_autosave());
+        specs.extend(Self::declare_safety());
+        specs.extend(Self::declare_learner_mix());
+        specs
+    }
+
+    /// The checkpoint, the lifecycle, how actions are served and learned from, and saving.
+    fn declare_serving(checkpoint: &str, low: &[f64], high: &[f64]) -> Vec<ParamSpec> {
+        use egtqc_ros::params::Settable;
         let d = Self::default();
         vec![
-            ParamSpec::new("checkpoint", ParameterValue::String(checkpoint.into())),
+            ParamSpec::new("checkpoint", ParameterValue::String(checkpoint.into()))
+                .describe("The checkpoint folder `configure` loads (default: `--checkpoint`).")
+                .settable(Settable::WhileUnconfigured),
             ParamSpec::new(
                 egtqc_ros::lifecycle::AUTOSTART,
                 ParameterValue::Boolean(d.autostart),
-            ),
+            )
+            .describe(
+                "true: configure and activate at start; false: wait unconfigured for a \
+                 lifecycle manager (`ros2 lifecycle set`).",
+            )
+            .settable(Settable::AtStart),
             ParamSpec::new(
                 egtqc_ros::clock::USE_SIM_TIME,
                 ParameterValue::Boolean(d.use_sim_time),
+            )
+            .describe(
+                "true: stamps, the watchdog and the status and diagnostics periods follow the \
+                 simulated time of /clock.",
             ),
-            ParamSpec::new("deterministic", ParameterValue::Boolean(d.deterministic)),
-            ParamSpec::new("learning", ParameterValue::Boolean(d.learning)),
-            ParamSpec::new("updates_per_step", ParameterValue::Integer(1))
-                .with_check(updates_range),
+            ParamSpec::new("deterministic", ParameterValue::Boolean(d.deterministic))
+                .describe("Act with the mean action instead of sampling."),
+            ParamSpec::new("learning", ParameterValue::Boolean(d.learning))
+                .describe("Run learner updates (transitions are stored either way)."),
+            ParamSpec::new(
+                "updates_per_step",
+                ParameterValue::Integer(d.updates_per_step as i64),
+            )
+            .with_range(updates_range, format!("0 ..= {MAX_UPDATES_PER_STEP}"))
+            .describe("Learner updates per stored transition."),
             ParamSpec::new(
                 "watchdog_timeout",
                 ParameterValue::Double(d.watchdog_timeout.as_secs_f64()),
             )
-            .with_check(params::duration_secs),
-            ParamSpec::new(
-                "action_low",
-                ParameterValue::DoubleArray(action_low.to_vec()),
+            .with_range(params::duration_secs, "seconds > 0")
+            .describe("Seconds without an observation before the node commands zeros."),
+            ParamSpec::new("action_low", ParameterValue::DoubleArray(low.to_vec())).describe(
+                "Lower command bounds, one per action component (empty: the checkpoint's, \
+                     filled in by `configure`).",
             ),
-            ParamSpec::new(
-                "action_high",
-                ParameterValue::DoubleArray(action_high.to_vec()),
+            ParamSpec::new("action_high", ParameterValue::DoubleArray(high.to_vec()))
+                .describe("Upper command bounds; see `action_low`."),
+            ParamSpec::new("save_directory", ParameterValue::String(String::new())).describe(
+                "Where `~/save_checkpoint` and the exit save write (empty: CHECKPOINT-online \
+                 beside the checkpoint).",
             ),
-            ParamSpec::new("save_directory", ParameterValue::String(String::new())),
-            ParamSpec::new("save_on_exit", ParameterValue::Boolean(d.save_on_exit)),
-            ParamSpec::new("autosave_dir", ParameterValue::String(String::new())),
+            ParamSpec::new("save_on_exit", ParameterValue::Boolean(d.save_on_exit)).describe(
+                "Save the online checkpoint on a clean exit and at `cleanup` (when the learner \
+                 made updates).",
+            ),
+        ]
+    }
+
+    /// The learner's autosave, and resuming from it.
+    fn declare_autosave() -> Vec<ParamSpec> {
+        let d = Self::default();
+        vec![
+            ParamSpec::new("autosave_dir", ParameterValue::String(String::new())).describe(
+                "Where the learner checkpoints itself (empty: CHECKPOINT-autosave beside the \
+                 checkpoint).",
+            ),
             ParamSpec::new(
                 "autosave_transitions",
                 ParameterValue::Integer(d.autosave_transitions as i64),
             )
-            .with_check(autosave_transitions_range),
+            .with_range(autosave_transitions_range, "≥ 0 (0: off)")
+            .describe("Autosave every this many stored transitions."),
             ParamSpec::new(
                 "autosave_seconds",
                 ParameterValue::Double(d.autosave_seconds),
             )
-            .with_check(autosave_seconds_range),
-            ParamSpec::new("resume", ParameterValue::Boolean(d.resume)),
-            ParamSpec::new("rollback", ParameterValue::Boolean(d.rollback)),
+            .with_range(
+                autosave_seconds_range,
+                format!("[0, {MAX_AUTOSAVE_SECONDS}] (0: off)"),
+            )
+            .describe("Autosave every this many seconds, when something changed."),
+            ParamSpec::new("resume", ParameterValue::Boolean(d.resume)).describe(
+                "`configure` continues from the autosave of this checkpoint's online session, \
+                 when it holds a valid one (else from `checkpoint`).",
+            ),
+        ]
+    }
+
+    /// What guards the robot while the policy learns (see [`crate::safety`]).
+    fn declare_safety() -> Vec<ParamSpec> {
+        let d = Self::default();
+        vec![
+            ParamSpec::new("rollback", ParameterValue::Boolean(d.rollback)).describe(
+                "Return to the best policy served so far when the current one falls behind it.",
+            ),
             ParamSpec::new(
                 "rollback_fraction",
                 ParameterValue::Double(d.rollback_fraction),
             )
-            .with_check(fraction_range),
+            .with_range(fraction_range, "[0, 1]")
+            .describe(
+                "Roll back when the current moving mean return falls below this fraction of \
+                 the best's.",
+            ),
             ParamSpec::new(
                 "rollback_window",
                 ParameterValue::Integer(d.rollback_window as i64),
             )
-            .with_check(window_range),
+            .with_range(window_range, format!("1 ..= {MAX_ROLLBACK_WINDOW}"))
+            .describe("Episodes in each moving mean of the rollback rule."),
             ParamSpec::new("max_action_rate", ParameterValue::Double(d.max_action_rate))
-                .with_check(rate_range),
+                .with_range(rate_range, "≥ 0 (0: off)")
+                .describe(
+                    "Largest change of a command component in one control step, in action \
+                     units.",
+                ),
             ParamSpec::new("action_filter", ParameterValue::Double(d.action_filter))
-                .with_check(filter_range),
+                .with_range(filter_range, format!("[0, {MAX_ACTION_FILTER}] (0: off)"))
+                .describe(
+                    "Low-pass on the commands: the weight a of the previous command, \
+                     u = a·u_prev + (1 − a)·action, restarted each episode.",
+                ),
             ParamSpec::new(
                 "intervention_timeout",
                 ParameterValue::Double(d.intervention_timeout.as_secs_f64()),
             )
-            .with_check(params::duration_secs),
+            .with_range(params::duration_secs, "seconds > 0")
+            .describe(
+                "Seconds a `~/intervention` message (task units) replaces the policy's command \
+                 after it arrived.",
+            ),
+        ]
+    }
+
+    /// The online learner's extra updates and minibatch mix, and the input statistics.
+    fn declare_learner_mix() -> Vec<ParamSpec> {
+        let d = Self::default();
+        vec![
             ParamSpec::new(
                 "adaptive_updates",
                 ParameterValue::Boolean(d.adaptive_updates),
+            )
+            .describe(
+                "Run extra updates while the learner would otherwise wait for the next \
+                 transition, up to `MAX_UPDATES_PER_STEP` per transition.",
             ),
             ParamSpec::new("recent_fraction", ParameterValue::Double(d.recent_fraction))
-                .with_check(fraction_range),
+                .with_range(fraction_range, "[0, 1]")
+                .describe(
+                    "Part of every minibatch drawn from the newest `recent_window` transitions \
+                     (0: uniform over the whole buffer); must stay 0 on a goal task.",
+                ),
             ParamSpec::new(
                 "recent_window",
                 ParameterValue::Integer(d.recent_window as i64),
             )
-            .with_check(recent_window_range),
+            .with_range(recent_window_range, format!("1 ..= {MAX_RECENT_WINDOW}"))
+            .describe("How many of the newest transitions `recent_fraction` draws from."),
             ParamSpec::new(
                 "freeze_normalization",
                 ParameterValue::Boolean(d.freeze_normalization),
+            )
+            .describe(
+                "Stop updating the input statistics of a checkpoint trained with \
+                 `[train.normalize]` (inputs stay normalized with them).",
             ),
         ]
     }
@@ -430,6 +526,23 @@ pub fn default_save_dir(checkpoint: &Path) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_parameter_is_described_and_each_check_has_its_range() {
+        for spec in PolicyParams::declare("", &[], &[]) {
+            assert!(
+                !spec.description.is_empty(),
+                "{} has no description",
+                spec.name
+            );
+            assert_eq!(
+                spec.check.is_some(),
+                spec.range.is_some(),
+                "{}: a check and its range in words go together",
+                spec.name
+            );
+        }
+    }
 
     fn declared() -> PolicyParams {
         PolicyParams::from_specs(&PolicyParams::declare("runs/x/checkpoint", &[-2.0], &[2.0]))

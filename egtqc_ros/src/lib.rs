@@ -5,6 +5,8 @@
 //! - [`node`]: a node whose names follow ROS rules (`~/private`, relative, absolute,
 //!   remapped), with typed publishers, subscriptions and servers for [`egtqc_msgs`] types;
 //! - [`qos`]: the profiles the topics use;
+//! - [`endpoints`]: each node's topics and services as one typed list, and what a node
+//!   created, so that a test holds the list to the node;
 //! - [`params`]: typed access to declared parameters that `ros2 param` can change;
 //! - [`clock`]: the node's clock, wall or simulated (`use_sim_time`, fed by `/clock`);
 //! - [`diagnostics`]: `diagnostic_msgs/DiagnosticArray` building;
@@ -22,6 +24,7 @@ pub mod cli;
 pub mod clock;
 pub mod context;
 pub mod diagnostics;
+pub mod endpoints;
 pub mod lifecycle;
 pub mod node;
 pub mod params;

@@ -16,6 +16,7 @@ use ros2_client::{
     Publisher, QosProfile, Server, ServiceMapping, ServiceTypeName, Subscription,
 };
 
+use crate::endpoints::{Created, Role};
 use crate::params::ParamSpec;
 use crate::RosError;
 
@@ -105,6 +106,8 @@ pub struct RosNode {
     remaps: Vec<(String, String)>,
     changes: Receiver<ParamChange>,
     locks: Locks,
+    /// Every publisher, subscription and server made with it (see [`RosNode::created`]).
+    created: Vec<Created>,
 }
 
 /// Parameters that refuse every change for now, each with the reason the caller sees (a
@@ -199,6 +202,7 @@ impl RosNode {
             name,
             remaps,
             changes,
+            created: Vec::new(),
             locks,
         })
     }
@@ -273,6 +277,7 @@ impl RosNode {
         qos: QosProfile,
     ) -> Result<Publisher<T>, RosError> {
         let topic = self.topic::<T>(name, &qos)?;
+        self.record(Role::Publishes, name, T::TYPE_NAME, &qos);
         self.node
             .create_publisher(&topic, Some(qos))
             .map_err(|source| create_error(name, source))
@@ -288,6 +293,7 @@ impl RosNode {
         qos: QosProfile,
     ) -> Result<Subscription<T>, RosError> {
         let topic = self.topic::<T>(name, &qos)?;
+        self.record(Role::Subscribes, name, T::TYPE_NAME, &qos);
         self.node
             .create_subscription(&topic, Some(qos))
             .map_err(|source| create_error(name, source))
@@ -310,6 +316,7 @@ impl RosNode {
         let service_name = self.ros_name(name)?;
         let (pkg, ty) = egtqc_msgs::split_type_name(S::TYPE_NAME)
             .ok_or_else(|| RosError::TypeName(S::TYPE_NAME.to_string()))?;
+        self.record(Role::Serves, name, S::TYPE_NAME, &qos);
         self.node
             .create_server::<S::Request, S::Response>(
                 ServiceMapping::Enhanced,
@@ -319,6 +326,21 @@ impl RosNode {
                 qos,
             )
             .map_err(|source| create_error(name, source))
+    }
+
+    /// Every publisher, subscription and server made with this node so far, with the name
+    /// as given: what the nodes' tests compare with their [`crate::endpoints`] lists.
+    pub fn created(&self) -> &[Created] {
+        &self.created
+    }
+
+    fn record(&mut self, role: Role, name: &str, type_name: &'static str, qos: &QosProfile) {
+        self.created.push(Created {
+            role,
+            name: name.to_string(),
+            type_name,
+            qos: qos.clone(),
+        });
     }
 
     /// Starts the thread that serves parameters and keeps the graph information current.

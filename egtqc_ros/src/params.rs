@@ -12,7 +12,36 @@ use crate::RosError;
 /// A value check beyond the type: `Err` carries the reason the caller sees.
 pub type Check = fn(&ParameterValue) -> Result<(), String>;
 
+/// When `ros2 param set` may change a parameter.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Settable {
+    /// At any time; the node applies a new value at once (or where it next uses it).
+    #[default]
+    Live,
+    /// Only while the node is unconfigured (lifecycle); refused while it holds what the
+    /// parameter names.
+    WhileUnconfigured,
+    /// Only at start-up (`-p NAME:=VALUE`, a params file); read-only once the node runs.
+    AtStart,
+}
+
+impl Settable {
+    /// How a reference page says it.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Settable::Live => "live",
+            Settable::WhileUnconfigured => "while unconfigured",
+            Settable::AtStart => "read-only (start-up only)",
+        }
+    }
+}
+
 /// One declared parameter.
+///
+/// Besides what the node checks (type, `check`), a declaration carries what a reader needs
+/// (description, accepted range in words, when it can be changed): the one place those are
+/// written, which the book's reference page (`docs/book/src/reference/parameters.md`) is
+/// generated from.
 #[derive(Clone, Debug)]
 pub struct ParamSpec {
     /// Parameter name.
@@ -21,21 +50,49 @@ pub struct ParamSpec {
     pub value: ParameterValue,
     /// What values are acceptable beyond the type (`None`: any).
     pub check: Option<Check>,
+    /// What the parameter does, in a sentence or two.
+    pub description: &'static str,
+    /// The values `check` accepts, in words (`None`: any value of the type).
+    pub range: Option<String>,
+    /// When it can be changed.
+    pub settable: Settable,
 }
 
 impl ParamSpec {
-    /// A parameter of the type and default of `value`, without a range check.
+    /// A parameter of the type and default of `value`, without a range check or description.
     pub fn new(name: &'static str, value: ParameterValue) -> Self {
         Self {
             name,
             value,
             check: None,
+            description: "",
+            range: None,
+            settable: Settable::Live,
         }
     }
 
     /// Adds a range check.
     pub fn with_check(mut self, check: Check) -> Self {
         self.check = Some(check);
+        self
+    }
+
+    /// Adds a range check and the range it accepts, in words.
+    pub fn with_range(mut self, check: Check, range: impl Into<String>) -> Self {
+        self.check = Some(check);
+        self.range = Some(range.into());
+        self
+    }
+
+    /// Sets what the parameter does.
+    pub fn describe(mut self, description: &'static str) -> Self {
+        self.description = description;
+        self
+    }
+
+    /// Sets when the parameter can be changed.
+    pub fn settable(mut self, settable: Settable) -> Self {
+        self.settable = settable;
         self
     }
 

@@ -1,6 +1,8 @@
 //! sim_bridge: a MuJoCo task behind the topics a robot driver offers.
 //!
 //! The simulator side has no I/O, so its behaviour is tested without DDS:
+//! - [`cli`]: the command line;
+//! - [`endpoints`]: the topics and services, as one typed list;
 //! - [`managed`]: the lifecycle callbacks (`configure` builds the task, `activate` steps);
 //! - [`bridge`]: commands in (validated, clipped, watchdog), observations, joint states and
 //!   clock out, episodes rolled over;
@@ -16,6 +18,8 @@
 #![warn(missing_docs)]
 
 pub mod bridge;
+pub mod cli;
+pub mod endpoints;
 pub mod managed;
 pub mod node;
 pub mod pacing;

@@ -543,7 +543,43 @@ impl Shell {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::endpoints::{BRIDGE, WITH_EGTQC_INTERFACES, WITH_STANDARD_INTERFACES};
     use egtqc_bag::BagReader;
+    use egtqc_ros::endpoints::{check_created, Endpoint};
+
+    /// The endpoint list the reference page shows is what the shell creates: names, types,
+    /// QoS, with either interfaces (the standard sensors come with the first step).
+    #[test]
+    fn the_shell_creates_what_its_endpoint_list_says() {
+        let domain = 230 + (std::process::id() % 20) as u16;
+        let context = open_context_in(domain, &Network::Loopback, "/sim_bridge").unwrap();
+        let mut list: Vec<Endpoint> = BRIDGE.to_vec();
+        list.extend(lifecycle::ENDPOINTS);
+        for (interfaces, when) in [
+            (Interfaces::Egtqc, WITH_EGTQC_INTERFACES),
+            (Interfaces::Standard, WITH_STANDARD_INTERFACES),
+        ] {
+            let setup = NodeSetup {
+                name: topics::SIM_BRIDGE_NODE.into(),
+                namespace: "/".into(),
+                remaps: Vec::new(),
+                params: parameters(true, &Dynamics::default()),
+            };
+            let opts = BridgeOptions {
+                task: "pendulum".into(),
+                seed: 0,
+                domain_id: domain,
+                network: Network::Loopback,
+                duration: None,
+                record: None,
+                interfaces,
+            };
+            let shell = Shell::create(&context, setup, &opts, &Dynamics::default()).unwrap();
+            if let Err(problems) = check_created(shell.node.created(), &list, &["", when]) {
+                panic!("{interfaces:?}:\n{problems}");
+            }
+        }
+    }
 
     #[test]
     fn the_bag_metadata_names_the_dynamics() {

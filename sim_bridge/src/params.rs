@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use egtqc_ros::clock::USE_SIM_TIME;
 use egtqc_ros::lifecycle::AUTOSTART;
-use egtqc_ros::params::{self, ParamSpec, TypedParams};
+use egtqc_ros::params::{self, ParamSpec, Settable, TypedParams};
 use egtqc_tasks::dynamics::Dynamics;
 use ros2_client::ParameterValue;
 
@@ -87,21 +87,39 @@ impl BridgeParams {
     pub fn declare(realtime: bool, dynamics: &Dynamics) -> Vec<ParamSpec> {
         let d = Self::default();
         vec![
-            ParamSpec::new("realtime", ParameterValue::Boolean(realtime)),
+            ParamSpec::new("realtime", ParameterValue::Boolean(realtime)).describe(
+                "true: step at the task's control period (times `real_time_factor`); false: \
+                 lockstep, one step per command (as `--fast`).",
+            ),
             ParamSpec::new(
                 "real_time_factor",
                 ParameterValue::Double(d.real_time_factor),
             )
-            .with_check(params::positive),
+            .with_range(params::positive, "> 0")
+            .describe("Simulated seconds per wall-clock second in real time."),
             ParamSpec::new(
                 "command_timeout",
                 ParameterValue::Double(d.command_timeout.as_secs_f64()),
             )
-            .with_check(params::duration_secs),
+            .with_range(params::duration_secs, "seconds > 0")
+            .describe(
+                "Seconds without a command before zeros are applied (in lockstep, a step is \
+                 taken with them).",
+            ),
             ParamSpec::new("dynamics", ParameterValue::String(dynamics.to_string()))
-                .with_check(valid_dynamics),
-            ParamSpec::new(AUTOSTART, ParameterValue::Boolean(d.autostart)),
-            ParamSpec::new(USE_SIM_TIME, ParameterValue::Boolean(d.use_sim_time)),
+                .with_range(valid_dynamics, "a shift as `--dynamics` takes it")
+                .describe("The dynamics shift of the simulated robot (as `--dynamics`).")
+                .settable(Settable::AtStart),
+            ParamSpec::new(AUTOSTART, ParameterValue::Boolean(d.autostart))
+                .describe(
+                    "true: configure and activate at start; false: wait unconfigured for a \
+                     lifecycle manager.",
+                )
+                .settable(Settable::AtStart),
+            ParamSpec::new(USE_SIM_TIME, ParameterValue::Boolean(d.use_sim_time)).describe(
+                "true: stamp /diagnostics and lifecycle events with the simulated time the \
+                 bridge publishes on /clock.",
+            ),
         ]
     }
 
@@ -134,6 +152,29 @@ impl TypedParams for BridgeParams {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_parameter_is_described_and_the_start_only_ones_freeze() {
+        let mut specs = BridgeParams::declare(true, &Dynamics::default());
+        for spec in &specs {
+            assert!(
+                !spec.description.is_empty(),
+                "{} has no description",
+                spec.name
+            );
+            assert_eq!(spec.check.is_some(), spec.range.is_some(), "{}", spec.name);
+        }
+        freeze(&mut specs);
+        for spec in &specs {
+            let refused = spec.validate(&spec.value).is_err();
+            assert_eq!(
+                refused,
+                spec.settable == Settable::AtStart,
+                "{}: read-only once running exactly when declared so",
+                spec.name
+            );
+        }
+    }
 
     #[test]
     fn declared_values_and_changes() {

@@ -45,7 +45,7 @@ use serde::Deserialize;
 use thiserror::Error;
 
 /// Keys of the run file that the grid and the sweep own.
-const OWNED_KEYS: [(&str, &str); 4] = [
+pub(crate) const OWNED_KEYS: [(&str, &str); 4] = [
     ("train.task", "list the tasks in sweep.tasks"),
     ("train.seed", "list the seeds in sweep.seeds"),
     ("train.steps", "use sweep.steps"),

@@ -20,7 +20,7 @@
 //! the file lacks are added when a sweep starts. `--rerun NAME` ([`rerun`]) trains one run
 //! again and checks that it repeats its record bit for bit.
 
-mod grid;
+pub(crate) mod grid;
 pub(crate) mod layout;
 mod live;
 mod pool;

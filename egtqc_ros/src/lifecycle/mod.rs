@@ -15,9 +15,64 @@ pub mod machine;
 pub mod report;
 pub mod services;
 
+use crate::endpoints::{Endpoint, Role};
+
 pub use machine::{ids, Callbacks, Machine, Outcome, State};
 pub use report::LifecycleReport;
 pub use services::LifecycleServer;
+
+/// The lifecycle's services and event topic, as [`LifecycleServer::create`] makes them on
+/// every managed node (see [`crate::endpoints`]).
+pub const ENDPOINTS: [Endpoint; 6] = {
+    use egtqc_msgs::lifecycle::srv::{
+        ChangeState, GetAvailableStates, GetAvailableTransitions, GetState,
+    };
+    use egtqc_msgs::lifecycle::TransitionEvent;
+    use egtqc_msgs::{RosService, RosType};
+    const fn serves(name: &'static str, type_name: &'static str, doc: &'static str) -> Endpoint {
+        Endpoint {
+            role: Role::Serves,
+            name,
+            type_name,
+            qos: services::qos,
+            history: None,
+            when: "",
+            doc,
+        }
+    }
+    [
+        serves(
+            "~/change_state",
+            ChangeState::TYPE_NAME,
+            "Request a transition (`ros2 lifecycle set`).",
+        ),
+        serves("~/get_state", GetState::TYPE_NAME, "The current state."),
+        serves(
+            "~/get_available_states",
+            GetAvailableStates::TYPE_NAME,
+            "Every state of the machine.",
+        ),
+        serves(
+            "~/get_available_transitions",
+            GetAvailableTransitions::TYPE_NAME,
+            "The transitions from the current state.",
+        ),
+        serves(
+            "~/get_transition_graph",
+            GetAvailableTransitions::TYPE_NAME,
+            "Every transition of the machine.",
+        ),
+        Endpoint {
+            role: Role::Publishes,
+            name: "~/transition_event",
+            type_name: TransitionEvent::TYPE_NAME,
+            qos: services::qos,
+            history: None,
+            when: "",
+            doc: "One event per state change.",
+        },
+    ]
+};
 
 /// The `autostart` parameter's name.
 pub const AUTOSTART: &str = "autostart";

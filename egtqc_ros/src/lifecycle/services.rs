@@ -20,6 +20,11 @@ use super::machine::{Callbacks, Change, Edge, Machine, State, GRAPH};
 use crate::qos::default_profile;
 use crate::{RosError, RosNode};
 
+/// The QoS of the lifecycle's services and event topic (the default profile).
+pub fn qos() -> ros2_client::QosProfile {
+    default_profile()
+}
+
 /// The lifecycle entities of one node. Drop it before the [`RosNode`] it was made with.
 pub struct LifecycleServer {
     change_state: Server<ChangeStateRequest, ChangeStateResponse>,
@@ -40,7 +45,6 @@ impl LifecycleServer {
     /// # Errors
     /// Name or DDS errors.
     pub fn create(node: &mut RosNode) -> Result<Self, RosError> {
-        let qos = default_profile;
         Ok(Self {
             change_state: node.server::<ChangeState>("~/change_state", qos())?,
             get_state: node.server::<GetState>("~/get_state", qos())?,

@@ -1,0 +1,146 @@
+//! sim_bridge's topics and services ([`BRIDGE`]): names, types and QoS as its shell creates
+//! them (see [`egtqc_ros::endpoints`]; the book's `reference/topics.md` is generated from this
+//! list, and the node's tests compare it with what the shell creates).
+
+use egtqc_msgs::robot::Odometry;
+use egtqc_msgs::scene::{MarkerArray, TFMessage};
+use egtqc_msgs::srv::Trigger;
+use egtqc_msgs::{
+    Clock, DiagnosticArray, Float64MultiArray, JointState, Observation, RosService, RosType,
+};
+use egtqc_ros::endpoints::{Endpoint, Role};
+use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
+use egtqc_ros::topics;
+use egtqc_tasks::robot_file::REWARD_TOPIC;
+use ros2_client::QosProfile;
+
+use crate::scene::{MARKERS_TOPIC, TF_TOPIC};
+use crate::standard::ODOM_TOPIC;
+
+/// `when` of the endpoints of `--interfaces egtqc` (the default).
+pub const WITH_EGTQC_INTERFACES: &str = "with `--interfaces egtqc` (the default)";
+/// `when` of the endpoints of `--interfaces standard`.
+pub const WITH_STANDARD_INTERFACES: &str = "with `--interfaces standard`";
+/// `when` of what `--interfaces standard` publishes from the first step on.
+pub const WITH_STANDARD_STEPPING: &str = "with `--interfaces standard`, from the first step";
+
+const fn topic(
+    role: Role,
+    name: &'static str,
+    type_name: &'static str,
+    qos: fn() -> QosProfile,
+    when: &'static str,
+    doc: &'static str,
+) -> Endpoint {
+    Endpoint {
+        role,
+        name,
+        type_name,
+        qos,
+        history: None,
+        when,
+        doc,
+    }
+}
+
+/// sim_bridge's own endpoints (the lifecycle's, [`egtqc_ros::lifecycle::ENDPOINTS`], come on
+/// top).
+pub const BRIDGE: [Endpoint; 12] = [
+    topic(
+        Role::Publishes,
+        topics::JOINT_STATES,
+        JointState::TYPE_NAME,
+        control_loop_profile,
+        "",
+        "The simulated robot's joints after every step.",
+    ),
+    topic(
+        Role::Publishes,
+        topics::OBSERVATION,
+        Observation::TYPE_NAME,
+        control_loop_profile,
+        "",
+        "The task's observation, reward and episode flags after every step (and at each reset).",
+    ),
+    topic(
+        Role::Publishes,
+        topics::CLOCK,
+        Clock::TYPE_NAME,
+        control_loop_profile,
+        "",
+        "Simulated time, one message per step.",
+    ),
+    topic(
+        Role::Publishes,
+        topics::DIAGNOSTICS,
+        DiagnosticArray::TYPE_NAME,
+        default_profile,
+        "",
+        "The bridge's health: step rate, lateness, commands, resets, lifecycle state.",
+    ),
+    topic(
+        Role::Publishes,
+        TF_TOPIC,
+        TFMessage::TYPE_NAME,
+        control_loop_profile,
+        "",
+        "Every body's pose after each step (tasks with a MuJoCo model).",
+    ),
+    topic(
+        Role::Publishes,
+        MARKERS_TOPIC,
+        MarkerArray::TYPE_NAME,
+        latched_profile,
+        "",
+        "The scene's geoms and goal as markers, for RViz and Foxglove (latched).",
+    ),
+    topic(
+        Role::Serves,
+        topics::RESET,
+        Trigger::TYPE_NAME,
+        default_profile,
+        "",
+        "Start a new episode now.",
+    ),
+    topic(
+        Role::Subscribes,
+        topics::COMMANDS,
+        Float64MultiArray::TYPE_NAME,
+        default_profile,
+        WITH_EGTQC_INTERFACES,
+        "The policy's commands, in task units.",
+    ),
+    topic(
+        Role::Subscribes,
+        "/effort_controller/commands",
+        Float64MultiArray::TYPE_NAME,
+        default_profile,
+        WITH_STANDARD_INTERFACES,
+        "The commands in actuator order, as a ros2_control forward command controller takes them.",
+    ),
+    topic(
+        Role::Publishes,
+        "/sensors/<name>",
+        Float64MultiArray::TYPE_NAME,
+        control_loop_profile,
+        WITH_STANDARD_STEPPING,
+        "Each MuJoCo sensor of the model.",
+    ),
+    topic(
+        Role::Publishes,
+        REWARD_TOPIC,
+        Float64MultiArray::TYPE_NAME,
+        control_loop_profile,
+        WITH_STANDARD_STEPPING,
+        "The step's reward (no standard message carries one).",
+    ),
+    topic(
+        Role::Publishes,
+        ODOM_TOPIC,
+        Odometry::TYPE_NAME,
+        control_loop_profile,
+        WITH_STANDARD_STEPPING,
+        "The floating base (models with a free joint): pose in the world, twist in the body's \
+         axes.",
+    ),
+];
