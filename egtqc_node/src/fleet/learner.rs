@@ -132,10 +132,7 @@ pub fn run(opts: &LearnerOptions, setup: NodeSetup) -> Result<FleetLearnerSummar
     )?;
     let context = open_context_in(opts.domain_id, &opts.network, &setup.fully_qualified_name())?;
     let mut node = RosNode::create(&context, setup)?;
-    let mut experience = node.subscription::<Experience>(EXPERIENCE, experience_profile())?;
-    let weights = node.publisher::<PolicyWeights>(POLICY, policy_profile(chunks))?;
-    let diagnostics_pub =
-        node.publisher::<DiagnosticArray>(topics::DIAGNOSTICS, default_profile())?;
+    let (mut experience, weights, diagnostics_pub) = create_entities(&mut node, chunks)?;
     node.start_spinner()?;
     let mut poll = Poll::new().map_err(|source| LearnerError::Io {
         what: "creating the poll",
@@ -252,5 +249,50 @@ fn diagnostics_of(intake: &Intake, task: &str, version: u64) -> DiagnosticArray 
     DiagnosticArray {
         header: Header::new(Time::now(), ""),
         status,
+    }
+}
+
+/// The learner's topics (listed in [`crate::endpoints::LEARNER`]): the edges' experience
+/// in, the policy versions (`chunks` deep: one whole version) and diagnostics out.
+fn create_entities(
+    node: &mut RosNode,
+    chunks: usize,
+) -> Result<
+    (
+        ros2_client::Subscription<Experience>,
+        ros2_client::Publisher<PolicyWeights>,
+        ros2_client::Publisher<DiagnosticArray>,
+    ),
+    RosError,
+> {
+    let experience = node.subscription::<Experience>(EXPERIENCE, experience_profile())?;
+    let weights = node.publisher::<PolicyWeights>(POLICY, policy_profile(chunks))?;
+    let diagnostics = node.publisher::<DiagnosticArray>(topics::DIAGNOSTICS, default_profile())?;
+    Ok((experience, weights, diagnostics))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The endpoint list the reference page shows is what the learner creates.
+    #[test]
+    fn the_learner_creates_what_its_endpoint_list_says() {
+        let domain = 250 + (std::process::id() % 20) as u16;
+        let context = open_context_in(domain, &Network::Loopback, "/egtqc_learner").unwrap();
+        let setup = NodeSetup {
+            name: LEARNER_NODE.into(),
+            namespace: "/".into(),
+            remaps: Vec::new(),
+            params: Vec::new(),
+        };
+        let mut node = RosNode::create(&context, setup).unwrap();
+        let entities = create_entities(&mut node, 3).unwrap();
+        let created = node.created().to_vec();
+        drop(entities);
+        let list = crate::endpoints::LEARNER;
+        if let Err(problems) = egtqc_ros::endpoints::check_created(&created, &list, &[""]) {
+            panic!("{problems}");
+        }
     }
 }
