@@ -4,7 +4,8 @@
 //!
 //! Per term the raw values come from the newest message of its source; `indices` picks
 //! components, then `(raw - offset) * scale`. The finite-difference velocities
-//! (`tf_linear_velocity`, `tf_angular_velocity`) compare with the previous control step, so
+//! (`tf_linear_velocity`, `tf_angular_velocity`, `tf_offset_velocity`) compare with the
+//! previous control step, so
 //! [`Assembler::assemble`] is called exactly once per step, and [`Assembler::reset`] at every
 //! episode start (the first step of an episode has zero such velocity and an empty action
 //! history, as a task's reset has).
@@ -18,7 +19,8 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 use crate::error::RobotError;
 use crate::file::{
-    FrameQuantity, Function, ImuQuantity, JointField, OdomQuantity, RobotFile, Source, Term,
+    FrameQuantity, Function, ImuQuantity, JointField, OdomQuantity, OffsetQuantity, RobotFile,
+    Source, Term,
 };
 use crate::frames::FrameTree;
 
@@ -75,7 +77,8 @@ impl Raw {
 /// Where a term stands between control steps.
 #[derive(Debug, Clone, Default)]
 struct TermState {
-    /// The previous step's pose, for finite differences.
+    /// The previous step's pose, for finite differences (an offset's vector as the
+    /// translation of a pose).
     previous: Option<Isometry3<f64>>,
 }
 
@@ -382,6 +385,7 @@ impl Assembler {
                 frame,
                 origin,
                 parent,
+                quantity,
             } => {
                 let lookup = |f: &str| {
                     self.frames
@@ -394,10 +398,20 @@ impl Assembler {
                     (Some(a), Some(b)) => Some(a.min(b)),
                     (a, b) => a.or(b),
                 };
+                let (values, pose) = match quantity {
+                    OffsetQuantity::Offset => (d, None),
+                    OffsetQuantity::Velocity => {
+                        let previous = self.states[index].previous;
+                        let rate = previous.map_or_else(Vector3::zeros, |p| {
+                            (d - p.translation.vector) / self.period
+                        });
+                        (rate, Some(Isometry3::translation(d.x, d.y, d.z)))
+                    }
+                };
                 Ok(Raw {
-                    values: d.iter().copied().collect(),
+                    values: values.iter().copied().collect(),
                     stamp,
-                    pose: None,
+                    pose,
                 })
             }
             Source::Odometry {

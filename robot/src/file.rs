@@ -137,6 +137,17 @@ pub enum FrameQuantity {
     AngularVelocity,
 }
 
+/// What a term reads from the vector between two frames (`tf_offset`, `tf_offset_velocity`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OffsetQuantity {
+    /// The vector, m.
+    Offset,
+    /// Its change over the control period, divided by the period (m/s): the velocity of one
+    /// frame relative to the other, as Fetch observes an object's (`object_velp − grip_velp`)
+    /// where tf carries no velocities.
+    Velocity,
+}
+
 /// What a term reads from `nav_msgs/Odometry`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum OdomQuantity {
@@ -178,7 +189,8 @@ pub enum Source {
         /// What to read.
         quantity: FrameQuantity,
     },
-    /// The position of `frame` minus that of `origin`, in the axes of `parent`.
+    /// The position of `frame` minus that of `origin`, in the axes of `parent`, or its
+    /// change over the control period.
     FrameOffset {
         /// Where the vector points to.
         frame: String,
@@ -186,6 +198,8 @@ pub enum Source {
         origin: String,
         /// Whose axes (default `world`).
         parent: String,
+        /// The vector or its finite-difference velocity.
+        quantity: OffsetQuantity,
     },
     /// A `nav_msgs/Odometry` topic.
     Odometry {
@@ -223,7 +237,7 @@ pub struct SourceKind;
 
 impl SourceKind {
     /// Every term `type`.
-    pub const NAMES: [&'static str; 21] = [
+    pub const NAMES: [&'static str; 22] = [
         "joint_position",
         "joint_velocity",
         "joint_effort",
@@ -238,6 +252,7 @@ impl SourceKind {
         "tf_linear_velocity",
         "tf_angular_velocity",
         "tf_offset",
+        "tf_offset_velocity",
         "odom_position",
         "odom_orientation",
         "odom_linear_velocity",
@@ -693,6 +708,14 @@ fn source(params: &Params, name: &str, kind: &str) -> Result<Source, RobotError>
             quantity,
         })
     };
+    let offset = |quantity| -> Result<Source, RobotError> {
+        Ok(Source::FrameOffset {
+            frame: params.required(&key("frame"), ": where the vector points to")?,
+            origin: params.required(&key("origin"), ": where the vector starts")?,
+            parent: params.string_or(&key("parent"), "world")?,
+            quantity,
+        })
+    };
     let joints = |field| -> Result<Source, RobotError> {
         let joints = params.names(&key("joints"))?;
         if joints.is_empty() {
@@ -752,11 +775,8 @@ fn source(params: &Params, name: &str, kind: &str) -> Result<Source, RobotError>
         "tf_euler" => frame(FrameQuantity::Euler),
         "tf_linear_velocity" => frame(FrameQuantity::LinearVelocity),
         "tf_angular_velocity" => frame(FrameQuantity::AngularVelocity),
-        "tf_offset" => Ok(Source::FrameOffset {
-            frame: params.required(&key("frame"), ": where the vector points to")?,
-            origin: params.required(&key("origin"), ": where the vector starts")?,
-            parent: params.string_or(&key("parent"), "world")?,
-        }),
+        "tf_offset" => offset(OffsetQuantity::Offset),
+        "tf_offset_velocity" => offset(OffsetQuantity::Velocity),
         "odom_position" => odom(OdomQuantity::Position),
         "odom_orientation" => odom(OdomQuantity::Orientation),
         "odom_linear_velocity" => odom(OdomQuantity::LinearVelocity),

@@ -308,3 +308,43 @@ fn a_step_is_caught_up_once_every_stamped_source_has_reached_it() {
     asm.on_tf(&tf(t, "world", "torso", [0.0; 3], 0.0), false);
     assert!(asm.caught_up(t));
 }
+
+/// `tf_offset_velocity` is the change of `tf_offset`'s vector over the control period, in the
+/// parent's axes: zero at an episode's first step (and after a reset), then the relative
+/// velocity of the two frames (Fetch's `object_velp − grip_velp`, with `scale` the period).
+#[test]
+fn an_offset_velocity_is_the_offsets_change_over_the_period() {
+    let robot = file(&[
+        ("robot.observation", list(&["q", "rel", "rel_v"])),
+        ("robot.q.type", s("joint_position")),
+        ("robot.q.joints", list(&["a"])),
+        ("robot.rel.type", s("tf_offset")),
+        ("robot.rel.frame", s("object")),
+        ("robot.rel.origin", s("hand")),
+        ("robot.rel_v.type", s("tf_offset_velocity")),
+        ("robot.rel_v.frame", s("object")),
+        ("robot.rel_v.origin", s("hand")),
+        ("robot.rel_v.scale", ParamValue::Double(0.04)),
+    ]);
+    let mut asm = Assembler::new(robot, 7, 0, 1, 0.04).unwrap();
+    let step = |asm: &mut Assembler, k: u32, hand: [f64; 3], object: [f64; 3]| {
+        let stamp = at(0, k * 40_000_000);
+        asm.on_joint_state("/joint_states", joints(stamp, &["a"], &[0.0], &[]));
+        // The hand is turned: the offset stays in world axes all the same.
+        asm.on_tf(&tf(stamp, "world", "hand", hand, 0.7 * f64::from(k)), false);
+        asm.on_tf(&tf(stamp, "world", "object", object, 0.0), false);
+        asm.assemble(stamp).unwrap().observation
+    };
+    let close =
+        |got: &[f64], want: [f64; 3]| got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-12);
+    let obs = step(&mut asm, 0, [1.0, 0.0, 0.0], [1.5, 0.0, 0.0]);
+    assert!(close(&obs[1..4], [0.5, 0.0, 0.0]), "{obs:?}");
+    assert!(close(&obs[4..], [0.0; 3]), "no previous step: {obs:?}");
+    // The hand moves 1 cm along x, the object 3 cm along y: the offset changes by (-1, 3) cm.
+    let obs = step(&mut asm, 1, [1.01, 0.0, 0.0], [1.5, 0.03, 0.0]);
+    assert!(close(&obs[1..4], [0.49, 0.03, 0.0]), "{obs:?}");
+    assert!(close(&obs[4..], [-0.01, 0.03, 0.0]), "{obs:?}");
+    asm.reset();
+    let obs = step(&mut asm, 2, [2.0, 0.0, 0.0], [1.5, 0.0, 0.0]);
+    assert!(close(&obs[4..], [0.0; 3]), "after a reset: {obs:?}");
+}

@@ -141,8 +141,9 @@ fn mistakes_are_refused_naming_the_key() {
         "`robot.q.type`: unknown term type `joint_angle`; one of joint_position, \
          joint_velocity, joint_effort, imu_orientation, imu_gravity, imu_angular_velocity, \
          imu_linear_acceleration, tf_position, tf_rotation, tf_quaternion, tf_euler, \
-         tf_linear_velocity, tf_angular_velocity, tf_offset, odom_position, odom_orientation, \
-         odom_linear_velocity, odom_angular_velocity, point, array, action_history",
+         tf_linear_velocity, tf_angular_velocity, tf_offset, tf_offset_velocity, odom_position, \
+         odom_orientation, odom_linear_velocity, odom_angular_velocity, point, array, \
+         action_history",
     );
     check(
         vec![("robot.q.scale", s("big"))],
@@ -157,7 +158,7 @@ fn mistakes_are_refused_naming_the_key() {
         "`robot.w.type` is missing: one of joint_position, joint_velocity, joint_effort, \
          imu_orientation, imu_gravity, imu_angular_velocity, imu_linear_acceleration, \
          tf_position, tf_rotation, tf_quaternion, tf_euler, tf_linear_velocity, \
-         tf_angular_velocity, tf_offset, odom_position, odom_orientation, \
+         tf_angular_velocity, tf_offset, tf_offset_velocity, odom_position, odom_orientation, \
          odom_linear_velocity, odom_angular_velocity, point, array, action_history",
     );
     check(
@@ -177,6 +178,16 @@ fn mistakes_are_refused_naming_the_key() {
             ("robot.o.joints", list(&["a"])),
         ],
         "`robot.o.controller` is missing (or `topic`): where the commands go",
+    );
+    check(
+        vec![
+            ("robot.q.type", s("tf_offset_velocity")),
+            ("robot.q.frame", s("object")),
+            ("robot.q.origin", s("hand")),
+            ("robot.q.joints", list(&["a"])),
+        ],
+        "`robot.q.joints` is not a key of the robot file (`joints`; this table reads frame, \
+         function, indices, offset, origin, parent, scale, type)",
     );
     // Keys outside `robot.` belong to the node.
     let mut entries = base();
