@@ -108,6 +108,15 @@ impl Bridge {
         self.counters.malformed += 1;
     }
 
+    /// Counts a command refused before it came here (a part of a Fetch command through
+    /// standard interfaces, [`crate::cartesian`]), as [`Bridge::offer_command`] counts its own.
+    pub fn count_refused(&mut self, error: &CommandError) {
+        match error {
+            CommandError::Length { .. } => self.counters.commands_wrong_length += 1,
+            CommandError::NonFinite { .. } => self.counters.commands_non_finite += 1,
+        }
+    }
+
     /// Simulated seconds since the bridge started (all episodes).
     pub fn sim_time(&self) -> f64 {
         self.sim_time

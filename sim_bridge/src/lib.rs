@@ -4,6 +4,8 @@
 //! - [`managed`]: the lifecycle callbacks (`configure` builds the task, `activate` steps);
 //! - [`bridge`]: commands in (validated, clipped, watchdog), observations, joint states and
 //!   clock out, episodes rolled over;
+//! - [`cartesian`]: a Fetch task's commands through standard interfaces (a MoveIt Servo
+//!   twist and a gripper command) paired into its action;
 //! - [`pacing`]: when to step (real time at a factor, or lockstep with the controller);
 //! - [`params`]: the bridge's parameters as one typed value;
 //! - [`report`]: `/diagnostics` and the exit summary;
@@ -16,6 +18,7 @@
 #![warn(missing_docs)]
 
 pub mod bridge;
+pub mod cartesian;
 pub mod managed;
 pub mod node;
 pub mod pacing;

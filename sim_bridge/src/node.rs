@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime};
 
 use egtqc_bag::QosSummary;
-use egtqc_msgs::robot::Odometry;
+use egtqc_msgs::robot::{Odometry, PointStamped, TwistStamped};
 use egtqc_msgs::scene::{MarkerArray, TFMessage};
 use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
@@ -29,14 +29,15 @@ use egtqc_tasks::dynamics::Dynamics;
 use ros2_client::{Publisher, Server, Subscription};
 
 use crate::bridge::Bridge;
+use crate::cartesian::CartesianCommand;
 use crate::managed::{Managed, Sim};
 use crate::pacing::Demand;
 use crate::params::{self, BridgeParams};
 use crate::report::{diagnostics_message, BridgeSummary};
 use crate::scene::{SceneFeed, MARKERS_TOPIC, TF_TOPIC};
-use crate::standard::{command_topic, standard_messages, Interfaces, ODOM_TOPIC};
+use crate::standard::{standard_messages, CommandTopics, Interfaces, GOAL_TOPIC, ODOM_TOPIC};
 use crate::task::BridgeError;
-use egtqc_tasks::robot_file::REWARD_TOPIC;
+use egtqc_tasks::robot_file::{fetch_speed_per_action, REWARD_TOPIC};
 
 /// How the bridge is started.
 #[derive(Clone, Debug)]
@@ -142,11 +143,13 @@ pub fn run(opts: &BridgeOptions, mut setup: NodeSetup) -> Result<BridgeSummary, 
 /// How long the loop sleeps between looks while the bridge is not stepping.
 const IDLE_NAP: Duration = Duration::from_millis(10);
 
-/// The scene of `task` for `/tf` and the markers; `None` (logged) when it has none or its
-/// model does not load here, and the bridge runs without them. A task without a MuJoCo model
-/// (Pendulum) is a normal run, so that is info, not a warning: a clean demo prints no WARN.
-fn scene_feed(task: &str) -> Option<SceneFeed> {
+/// The scene of `task` for `/tf` and the markers (with the sites' frames in standard mode);
+/// `None` (logged) when it has none or its model does not load here, and the bridge runs
+/// without them. A task without a MuJoCo model (Pendulum) is a normal run, so that is info,
+/// not a warning: a clean demo prints no WARN.
+fn scene_feed(task: &str, interfaces: Interfaces) -> Option<SceneFeed> {
     match SceneFeed::for_task(task) {
+        Ok(Some(feed)) if interfaces == Interfaces::Standard => Some(feed.with_site_frames()),
         Ok(Some(feed)) => Some(feed),
         Ok(None) => {
             tracing::info!("task {task} has no MuJoCo model: no /tf or scene markers");
@@ -199,7 +202,11 @@ struct Shell {
     observation: Publisher<Observation>,
     clock: Publisher<Clock>,
     diagnostics: Publisher<DiagnosticArray>,
+    /// The whole action (egtqc's `/egtqc/commands`, a forward command controller), or a
+    /// Fetch task's finger command in standard mode.
     commands: Subscription<Float64MultiArray>,
+    /// A Fetch task in standard mode: the arm's twists and the pairing of the two parts.
+    cartesian: Option<(Subscription<TwistStamped>, CartesianCommand)>,
     reset: Server<TriggerRequest, TriggerResponse>,
     tf: Publisher<TFMessage>,
     markers: Publisher<MarkerArray>,
@@ -224,6 +231,7 @@ struct StandardPublishers {
     /// `/sensors/<name>` and `/reward`, by topic.
     sensors: std::collections::BTreeMap<String, Publisher<Float64MultiArray>>,
     odometry: Option<Publisher<Odometry>>,
+    goal: Option<Publisher<PointStamped>>,
 }
 
 impl Shell {
@@ -238,19 +246,25 @@ impl Shell {
             .as_ref()
             .map(|dir| setup.bag_folder(dir, topics::SIM_BRIDGE_NODE));
         let mut node = RosNode::create(context, setup)?;
+        let (command_topic, cartesian) = match (opts.interfaces, CommandTopics::of(&opts.task)) {
+            (Interfaces::Egtqc, _) => (topics::COMMANDS.to_string(), None),
+            (Interfaces::Standard, CommandTopics::Forward(topic)) => (topic, None),
+            (Interfaces::Standard, CommandTopics::Cartesian { twist, gripper }) => {
+                let twists = node.subscription(&twist, default_profile())?;
+                (gripper, Some((twists, CartesianCommand::new())))
+            }
+        };
         let mut shell = Self {
             joint_states: node.publisher(topics::JOINT_STATES, control_loop_profile())?,
             observation: node.publisher(topics::OBSERVATION, control_loop_profile())?,
             clock: node.publisher(topics::CLOCK, control_loop_profile())?,
             diagnostics: node.publisher(topics::DIAGNOSTICS, default_profile())?,
-            commands: match opts.interfaces {
-                Interfaces::Egtqc => node.subscription(topics::COMMANDS, default_profile())?,
-                Interfaces::Standard => node.subscription(&command_topic(), default_profile())?,
-            },
+            commands: node.subscription(&command_topic, default_profile())?,
+            cartesian,
             reset: node.server::<Trigger>(topics::RESET, default_profile())?,
             tf: node.publisher(TF_TOPIC, control_loop_profile())?,
             markers: node.publisher(MARKERS_TOPIC, latched_profile())?,
-            scene: scene_feed(&opts.task),
+            scene: scene_feed(&opts.task, opts.interfaces),
             bag: match &bag_dir {
                 Some(dir) => Some(BridgeBag::create(dir, dynamics)?),
                 None => None,
@@ -317,6 +331,10 @@ impl Shell {
     /// refused with the reason.
     fn idle(&mut self) {
         while let Ok(Some(_)) | Err(_) = self.commands.take() {}
+        if let Some((twists, pairing)) = &mut self.cartesian {
+            while let Ok(Some(_)) | Err(_) = twists.take() {}
+            *pairing = CartesianCommand::new();
+        }
         while let Ok(Some((id, _))) = self.reset.receive_request() {
             let response = TriggerResponse {
                 success: false,
@@ -333,6 +351,10 @@ impl Shell {
 
     /// Every command that arrived, in order (recorded whether or not the bridge takes it).
     fn take_commands(&mut self, bridge: &mut Bridge, now: Instant) {
+        if self.cartesian.is_some() {
+            self.take_cartesian(bridge, now);
+            return;
+        }
         loop {
             match self.commands.take() {
                 Ok(Some((msg, _))) => {
@@ -354,6 +376,57 @@ impl Shell {
                     if let Some(n) = self.command_warn.allow(now) {
                         tracing::warn!("undecodable command ({n} more suppressed): {e:?}");
                     }
+                }
+            }
+        }
+    }
+
+    /// A Fetch task's twists and finger commands, paired into actions ([`crate::cartesian`]):
+    /// a refused part is counted and logged; a complete action is recorded and offered.
+    fn take_cartesian(&mut self, bridge: &mut Bridge, now: Instant) {
+        let Some((twists, pairing)) = &mut self.cartesian else {
+            return;
+        };
+        let mut refused = Vec::new();
+        loop {
+            match twists.take() {
+                Ok(Some((msg, _))) => refused.extend(pairing.on_twist(&msg, now).err()),
+                Ok(None) => break,
+                Err(e) => {
+                    bridge.count_malformed();
+                    tracing::debug!("undecodable twist: {e:?}");
+                }
+            }
+        }
+        let task = bridge.env().spec().name.clone();
+        loop {
+            match self.commands.take() {
+                Ok(Some((msg, _))) => {
+                    refused.extend(pairing.on_gripper(&msg.data, &task, now).err());
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    bridge.count_malformed();
+                    tracing::debug!("undecodable gripper command: {e:?}");
+                }
+            }
+        }
+        let speed = fetch_speed_per_action(bridge.env().control_timestep());
+        let action = pairing.ready(now, speed);
+        for e in &refused {
+            bridge.count_refused(e);
+            if let Some(n) = self.command_warn.allow(now) {
+                tracing::warn!("rejected command ({n} more suppressed): {e}");
+            }
+        }
+        if let Some(action) = action {
+            let msg = Float64MultiArray::from_vec(action.to_vec());
+            if let Some(bag) = &mut self.bag {
+                bag.rec.record(bag.commands, &msg);
+            }
+            if let Err(e) = bridge.offer_command(&msg.data, now) {
+                if let Some(n) = self.command_warn.allow(now) {
+                    tracing::warn!("rejected command ({n} more suppressed): {e}");
                 }
             }
         }
@@ -437,8 +510,8 @@ impl Shell {
     }
 
     /// With standard interfaces: every sensor on `/sensors/<name>`, the step's `reward` on
-    /// `/reward` and the floating base on `/odom`, of the state after the step (stamped like
-    /// `/clock`).
+    /// `/reward`, the floating base on `/odom` and the goal on `/goal`, of the state after the
+    /// step (stamped like `/clock`).
     fn publish_standard(&mut self, bridge: &Bridge, stamp: egtqc_msgs::Time, reward: f64) {
         let Some(standard) = &mut self.standard else {
             return;
@@ -473,6 +546,18 @@ impl Shell {
             if let Some(p) = &standard.odometry {
                 let r = p.publish(odometry).map_err(|e| format!("{e:?}"));
                 results.push((ODOM_TOPIC.into(), r));
+            }
+        }
+        if let Some(goal) = messages.goal {
+            if standard.goal.is_none() {
+                match self.node.publisher(GOAL_TOPIC, control_loop_profile()) {
+                    Ok(p) => standard.goal = Some(p),
+                    Err(e) => results.push((GOAL_TOPIC.into(), Err(e.to_string()))),
+                }
+            }
+            if let Some(p) = &standard.goal {
+                let r = p.publish(goal).map_err(|e| format!("{e:?}"));
+                results.push((GOAL_TOPIC.into(), r));
             }
         }
         for (topic, r) in results {

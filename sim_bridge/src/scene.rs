@@ -9,6 +9,13 @@
 //!   per body but the world, from its parent in the model's body tree, stamped with the
 //!   simulation time of `/clock` and the joint states. Bodies welded to the world are on
 //!   `/tf` too, not `/tf_static`, so one topic carries the whole tree.
+//! - **Sites** (standard mode only, [`SceneFeed::with_site_frames`]): every named MuJoCo site
+//!   but the goal's as a frame of its own, a child of its body's at the site's fixed pose
+//!   ([`site_frames`]): a real robot's tf has its tool point (Fetch's `robot0:grip`) and a
+//!   perception node the object's pose (`object0`), which Fetch observes at sites, not
+//!   bodies. The egtqc mode leaves them out, so its `/tf` and bags stay as they were. The goal
+//!   site is left out because upstream moves it by hand to draw the goal (the scene does not
+//!   follow that); the goal is on `/goal` and the markers.
 //! - **Markers** ([`MARKERS_TOPIC`], latched): each visible geom (groups 0–2 with a non-zero
 //!   alpha: what MuJoCo's viewer shows by default) as markers in its body's frame with
 //!   `frame_locked`, so viewers move them with `/tf`; sizes are constant, so they are sent
@@ -32,7 +39,7 @@ use egtqc_msgs::scene::{
     TransformStamped, Vector3,
 };
 use egtqc_msgs::{Header, Time};
-use egtqc_tasks::mujoco::scene::{Body, Goal, Scene, SceneError, Shape, WORLD};
+use egtqc_tasks::mujoco::scene::{Body, Goal, Scene, SceneError, Shape, GOAL_SITE, WORLD};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 /// tf's topic.
@@ -52,6 +59,66 @@ pub const PLANE_THICKNESS: f64 = 0.002;
 pub const INFINITE_PLANE_HALF: f64 = 10.0;
 /// Highest geom group drawn (MuJoCo's viewer shows 0–2 by default).
 pub const MAX_VISIBLE_GROUP: i32 = 2;
+
+/// What a site's frame name gets when a body's frame already has the site's name (Fetch's
+/// object body and its centre site are both `object0`).
+pub const SITE_SUFFIX: &str = "_site";
+
+/// A site published as a tf frame: its index in [`Scene::sites`] and its frame name.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SiteFrame {
+    /// Index in [`Scene::sites`].
+    pub site: usize,
+    /// Its tf frame: the site's name, suffixed with [`SITE_SUFFIX`] (then `_`s) until no
+    /// body's or earlier site's frame has it.
+    pub name: String,
+}
+
+/// The frames of a scene's sites (see the module docs), given the body frames.
+pub fn site_frames(scene: &Scene, body_frames: &[String]) -> Vec<SiteFrame> {
+    let mut used: HashSet<String> = body_frames.iter().cloned().collect();
+    scene
+        .sites()
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.name != GOAL_SITE && !clean(&s.name).is_empty())
+        .map(|(site, s)| {
+            let mut name = clean(&s.name).to_string();
+            if used.contains(&name) {
+                name.push_str(SITE_SUFFIX);
+            }
+            while !used.insert(name.clone()) {
+                name.push('_');
+            }
+            SiteFrame { site, name }
+        })
+        .collect()
+}
+
+/// The transforms of the site frames, each from its body's frame, stamped `stamp`.
+pub fn site_transforms(
+    scene: &Scene,
+    body_frames: &[String],
+    sites: &[SiteFrame],
+    stamp: Time,
+) -> Vec<TransformStamped> {
+    sites
+        .iter()
+        .filter_map(|f| {
+            let site = scene.sites().get(f.site)?;
+            Some(TransformStamped {
+                header: Header::new(
+                    stamp,
+                    body_frames
+                        .get(site.body)
+                        .map_or(WORLD_FRAME, String::as_str),
+                ),
+                child_frame_id: f.name.clone(),
+                transform: ros_transform(&site.local),
+            })
+        })
+        .collect()
+}
 
 /// The frame names of a body tree (see the module docs): index `b` names body `b`.
 pub fn frame_names(bodies: &[Body]) -> Vec<String> {
@@ -270,6 +337,8 @@ pub struct SceneMessages {
 pub struct SceneFeed {
     scene: Scene,
     frames: Vec<String>,
+    /// The site frames on `/tf` (standard mode; none otherwise).
+    sites: Vec<SiteFrame>,
     geometry: Vec<Marker>,
     /// The goal the last markers showed (`Some(None)`: sent, without a goal).
     sent: Option<Option<[f64; 3]>>,
@@ -291,9 +360,22 @@ impl SceneFeed {
         Self {
             scene,
             frames,
+            sites: Vec::new(),
             geometry,
             sent: None,
         }
+    }
+
+    /// The same feed with the sites' frames on `/tf` too (standard mode, see the module
+    /// docs).
+    pub fn with_site_frames(mut self) -> Self {
+        self.sites = site_frames(&self.scene, &self.frames);
+        self
+    }
+
+    /// The site frames it publishes.
+    pub fn site_frames(&self) -> &[SiteFrame] {
+        &self.sites
     }
 
     /// The scene (as of the last update).
@@ -320,10 +402,14 @@ impl SceneFeed {
             self.sent = Some(goal);
             Some(self.markers(stamp))
         };
-        Ok(SceneMessages {
-            tf: transforms(&self.scene, &self.frames, stamp),
-            markers,
-        })
+        let mut tf = transforms(&self.scene, &self.frames, stamp);
+        tf.transforms.extend(site_transforms(
+            &self.scene,
+            &self.frames,
+            &self.sites,
+            stamp,
+        ));
+        Ok(SceneMessages { tf, markers })
     }
 
     /// Every marker now: the geoms, then the goal if there is one; stamped `stamp`.

@@ -1,7 +1,11 @@
 //! The task as a robot that speaks only standard interfaces, without I/O: what
 //! `--interfaces standard` publishes besides `/joint_states` and `/tf` (which the bridge
 //! publishes in either mode): every MuJoCo sensor as a `std_msgs/Float64MultiArray` on
-//! `/sensors/<name>`, and a floating base as `nav_msgs/Odometry` on [`ODOM_TOPIC`].
+//! `/sensors/<name>`, a floating base as `nav_msgs/Odometry` on [`ODOM_TOPIC`], and a goal
+//! task's goal as `geometry_msgs/PointStamped` on [`GOAL_TOPIC`] (in the world frame, every
+//! step, stamped like the rest of the step so that a robot file's `point` term keeps pace).
+//! A Fetch task also has its sites on `/tf` ([`crate::scene`]) and takes its commands as a
+//! real Fetch does ([`crate::cartesian`], [`CommandTopics`]).
 //!
 //! Odometry keeps ROS's convention: the pose in [`crate::scene::WORLD_FRAME`], the twist in
 //! the base body's axes (`child_frame_id`). MuJoCo keeps a free joint's linear velocity in
@@ -11,10 +15,13 @@
 //! these topics.
 
 use egtqc_core::env::Env;
-use egtqc_msgs::robot::{Odometry, PoseWithCovariance, Twist, TwistWithCovariance};
+use egtqc_msgs::robot::{Odometry, PointStamped, PoseWithCovariance, Twist, TwistWithCovariance};
 use egtqc_msgs::scene::{Point, Pose, Quaternion, Vector3};
 use egtqc_msgs::{Float64MultiArray, Header, JointState, Time};
-use egtqc_tasks::robot_file::SENSOR_TOPIC_PREFIX;
+use egtqc_tasks::robot_file::{GRIPPER_CONTROLLER, SENSOR_TOPIC_PREFIX, SERVO_TOPIC};
+use egtqc_tasks::TaskId;
+
+pub use egtqc_tasks::robot_file::GOAL_TOPIC;
 use nalgebra::{UnitQuaternion, Vector3 as V3};
 
 use crate::scene::WORLD_FRAME;
@@ -28,6 +35,34 @@ pub fn command_topic() -> String {
     format!("/{}/commands", egtqc_tasks::robot_file::CONTROLLER)
 }
 
+/// Where a task takes its commands with standard interfaces.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum CommandTopics {
+    /// The whole action on one forward command controller ([`command_topic`]).
+    Forward(String),
+    /// Fetch: the arm's twist on MoveIt Servo's input, the fingers on a forward command
+    /// controller ([`crate::cartesian`]).
+    Cartesian {
+        /// `geometry_msgs/TwistStamped`.
+        twist: String,
+        /// `std_msgs/Float64MultiArray` of one value.
+        gripper: String,
+    },
+}
+
+impl CommandTopics {
+    /// The topics of `task` (a registry name).
+    pub fn of(task: &str) -> Self {
+        match TaskId::parse(task) {
+            Ok(TaskId::Fetch(_)) => Self::Cartesian {
+                twist: SERVO_TOPIC.to_string(),
+                gripper: format!("/{GRIPPER_CONTROLLER}/commands"),
+            },
+            _ => Self::Forward(command_topic()),
+        }
+    }
+}
+
 /// Which interfaces the bridge speaks.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Interfaces {
@@ -36,7 +71,9 @@ pub enum Interfaces {
     #[default]
     Egtqc,
     /// Only standard ones, as a ros2_control robot: `/joint_states`, `/tf`,
-    /// `/sensors/<name>`, `/odom`, `/clock`, commands on `/effort_controller/commands`.
+    /// `/sensors/<name>`, `/odom`, `/goal`, `/clock`, commands on
+    /// `/effort_controller/commands` (Fetch: `/servo_node/delta_twist_cmds` and
+    /// `/gripper_controller/commands`).
     Standard,
 }
 
@@ -52,6 +89,8 @@ pub struct StandardMessages {
     pub sensors: Vec<(String, Float64MultiArray)>,
     /// The floating base, for models with a free joint.
     pub odometry: Option<Odometry>,
+    /// The goal, for goal tasks.
+    pub goal: Option<PointStamped>,
 }
 
 /// The standard messages of the task's current state, stamped `stamp`, after a step that
@@ -106,10 +145,18 @@ pub fn standard_messages(env: &dyn Env, stamp: Time, reward: f64) -> StandardMes
             },
         }
     });
+    let goal = env.as_goal_env().and_then(|g| match *g.desired_goal() {
+        [x, y, z] => Some(PointStamped {
+            header: Header::new(stamp, WORLD_FRAME),
+            point: Point { x, y, z },
+        }),
+        _ => None,
+    });
     StandardMessages {
         joint_state,
         reward: Float64MultiArray::from_vec(vec![reward]),
         sensors,
         odometry,
+        goal,
     }
 }

@@ -3,7 +3,10 @@
 //! `/effort_controller/commands`, nothing of egtqc_msgs; the policy node, given the robot file
 //! `egtqc robot-config` writes for the zoo's walker, assembles the observation from those and
 //! commands the controller. Closed loop, over the same seeds, the walker scores as on the
-//! custom-message path (the returns come from the bridge's bag, `egtqc bag eval`).
+//! custom-message path (the returns come from the bridge's bag, `egtqc bag eval`). The zoo's
+//! Fetch policies, served the same way (the gripper and object as tf frames, the goal on
+//! `/goal`, the arm commanded by MoveIt Servo twists and the fingers by a gripper controller),
+//! succeed as often as on the custom-message path.
 //!
 //! Needs the workspace binaries (`cargo build --release --workspace --bins`); `cargo xtask
 //! test` builds them.
@@ -54,16 +57,34 @@ fn check_robot_diagnostics(name: &str, heard: &[(std::time::Instant, DiagnosticA
     assert_eq!(value("refused_commands"), "0", "{last:?}");
 }
 
-/// One session: the bridge with `interfaces`, the node with `node_args`; returns the
-/// returns of the bridge's complete episodes and the node's summary JSON line.
+/// What a closed-loop session serves: a zoo entry on its task, for `seconds`, with at least
+/// `commands` commands sent (the loop really closed).
+struct Served {
+    zoo: &'static str,
+    task: &'static str,
+    seconds: &'static str,
+    commands: u64,
+}
+
+const WALKER: Served = Served {
+    zoo: "walker-walk",
+    task: "dmc:walker-walk",
+    seconds: SECONDS,
+    commands: 1000,
+};
+
+/// One session: the bridge with `interfaces`, the node with `node_args`; returns the bridge's
+/// complete episodes as `bag eval` reports them (JSON).
 fn session(
+    served: &Served,
     name: &str,
     interfaces: &str,
     node_args: &[&str],
     salt: u16,
     dir: &Path,
-) -> Vec<(u64, f64)> {
-    let checkpoint = Path::new(env!("CARGO_MANIFEST_DIR")).join("../zoo/walker-walk/checkpoint");
+) -> Vec<serde_json::Value> {
+    let zoo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../zoo");
+    let checkpoint = zoo.join(served.zoo).join("checkpoint");
     let domain = test_domain_id(salt);
     let record = dir.join(name);
     let record = record.to_str().unwrap();
@@ -71,7 +92,7 @@ fn session(
         "sim_bridge",
         &[
             "--task",
-            "dmc:walker-walk",
+            served.task,
             "--fast",
             "--seed",
             "5",
@@ -80,7 +101,7 @@ fn session(
             "--record",
             record,
             "--duration",
-            SECONDS,
+            served.seconds,
         ],
         domain,
         dir,
@@ -89,7 +110,7 @@ fn session(
         "--checkpoint",
         checkpoint.to_str().unwrap(),
         "--duration",
-        SECONDS,
+        served.seconds,
         "--ros-args",
         "-p",
         "learning:=false",
@@ -109,17 +130,32 @@ fn session(
     assert!(bridge_exit.status.success(), "{name}: {bridge_exit:?}");
     assert!(node_exit.status.success(), "{name}: {node_exit:?}");
     let summary = node_exit.policy_summary();
-    assert!(summary.counters.commands > 1000, "{name}: {summary:?}");
-    check_robot_diagnostics(name, &diagnostics.heard());
-    let json = bag_eval_json(
-        &dir.join(name).join("sim_bridge"),
-        &["--task", "dmc:walker-walk"],
+    assert!(
+        summary.counters.commands > served.commands,
+        "{name}: {summary:?}"
     );
-    let returns: Vec<(u64, f64)> = json["episodes"]
+    check_robot_diagnostics(name, &diagnostics.heard());
+    let json = bag_eval_json(&dir.join(name).join("sim_bridge"), &["--task", served.task]);
+    json["episodes"]
         .as_array()
         .unwrap_or_else(|| panic!("{json}"))
         .iter()
         .filter(|e| e["end"] == "truncated" && e["first_step"] == 0)
+        .cloned()
+        .collect()
+}
+
+/// The walker's returns of the complete episodes, by episode.
+fn returns(
+    served: &Served,
+    name: &str,
+    interfaces: &str,
+    args: &[&str],
+    salt: u16,
+    dir: &Path,
+) -> Vec<(u64, f64)> {
+    let returns: Vec<(u64, f64)> = session(served, name, interfaces, args, salt, dir)
+        .iter()
         .map(|e| {
             (
                 e["episode"].as_u64().unwrap(),
@@ -138,9 +174,10 @@ fn the_zoo_walker_scores_the_same_through_standard_interfaces() {
     let robot = dir.join("robot.yaml");
     let zoo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../zoo/walker-walk");
     robot_config(&zoo, &robot);
-    let custom = session("custom", "egtqc", &[], 91, dir);
+    let custom = returns(&WALKER, "custom", "egtqc", &[], 91, dir);
     let robot_arg = robot.to_str().unwrap();
-    let standard = session(
+    let standard = returns(
+        &WALKER,
         "standard",
         "standard",
         &["--params-file", robot_arg],
@@ -175,5 +212,92 @@ fn the_zoo_walker_scores_the_same_through_standard_interfaces() {
     eprintln!(
         "{exact} of {} common episodes have bit-identical returns",
         pairs.len()
+    );
+}
+
+/// Seconds each Fetch session runs: lockstep Fetch episodes (50 steps) take well under a
+/// second each, so this is 15–30 episodes on a loaded 2-core host.
+const FETCH_SECONDS: &str = "12";
+
+/// Success at the last step of each complete episode after the first (episode 0 starts while
+/// the node's subscriptions are still matching), by episode.
+fn successes(
+    served: &Served,
+    name: &str,
+    interfaces: &str,
+    args: &[&str],
+    salt: u16,
+    dir: &Path,
+) -> Vec<(u64, bool)> {
+    let episodes: Vec<(u64, bool)> = session(served, name, interfaces, args, salt, dir)
+        .iter()
+        .filter_map(|e| {
+            let k = e["episode"].as_u64().unwrap();
+            (k > 0).then(|| (k, e["success"].as_bool().unwrap()))
+        })
+        .collect();
+    let rate = episodes.iter().filter(|(_, s)| *s).count() as f64 / episodes.len() as f64;
+    eprintln!(
+        "{}: success {rate:.3} over {} complete episodes {episodes:?}",
+        name,
+        episodes.len()
+    );
+    episodes
+}
+
+/// Both paths for one zoo Fetch policy; returns the success rates (custom, standard) over
+/// the episodes both sessions completed.
+fn fetch_paths(served: &Served, salts: (u16, u16), dir: &Path) -> (f64, f64) {
+    let robot = dir.join(format!("{}.yaml", served.zoo));
+    let zoo = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../zoo")
+        .join(served.zoo);
+    robot_config(&zoo, &robot);
+    let custom_name = format!("{}-custom", served.zoo);
+    let standard_name = format!("{}-standard", served.zoo);
+    let custom = successes(served, &custom_name, "egtqc", &[], salts.0, dir);
+    let robot_arg = robot.to_str().unwrap();
+    let standard = successes(
+        served,
+        &standard_name,
+        "standard",
+        &["--params-file", robot_arg],
+        salts.1,
+        dir,
+    );
+    let common: Vec<(bool, bool)> = standard
+        .iter()
+        .filter_map(|&(k, s)| custom.iter().find(|(j, _)| *j == k).map(|&(_, c)| (c, s)))
+        .collect();
+    assert!(
+        common.len() >= 8,
+        "custom {custom:?}, standard {standard:?}"
+    );
+    let rate = |pick: fn(&(bool, bool)) -> bool| {
+        common.iter().filter(|p| pick(p)).count() as f64 / common.len() as f64
+    };
+    let (c, s) = (rate(|p| p.0), rate(|p| p.1));
+    eprintln!(
+        "{}: success over {} common episodes: custom {c:.3}, standard {s:.3}",
+        served.zoo,
+        common.len()
+    );
+    (c, s)
+}
+
+#[test]
+fn the_zoo_fetch_policies_succeed_as_often_through_standard_interfaces() {
+    let tmp = scratch("standard-interfaces-fetch");
+    let dir = tmp.path();
+    let reach = Served {
+        zoo: "fetch-reach",
+        task: "fetch:reach",
+        seconds: FETCH_SECONDS,
+        commands: 200,
+    };
+    let (custom, standard) = fetch_paths(&reach, (94, 96), dir);
+    assert!(
+        custom >= 0.9 && standard >= 0.9,
+        "custom {custom}, standard {standard}"
     );
 }

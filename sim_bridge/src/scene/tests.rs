@@ -275,3 +275,51 @@ fn walker_tf_composes_to_mujocos_poses() {
     );
     assert!(SceneFeed::for_task("pendulum").unwrap().is_none());
 }
+
+/// In standard mode the sites Fetch observes are frames too: children of their bodies, named
+/// after the site (the object's suffixed: its body has the name), composing to MuJoCo's
+/// `site_xpos`; the goal's site is left out, and without `with_site_frames` nothing changes.
+#[test]
+fn fetch_sites_are_frames_in_standard_mode_only() {
+    let mut task = egtqc_tasks::fetch::make("fetch:push").unwrap();
+    let plain = SceneFeed::for_task("fetch:push").unwrap().unwrap();
+    let mut feed = SceneFeed::for_task("fetch:push")
+        .unwrap()
+        .unwrap()
+        .with_site_frames();
+    assert!(plain.site_frames().is_empty());
+    let names: Vec<&str> = feed.site_frames().iter().map(|f| f.name.as_str()).collect();
+    assert_eq!(names, ["robot0:grip", "object0_site"]);
+    task.reset(6);
+    for k in 0..4 {
+        task.step(&[0.3, -0.4, 0.1 * k as f64, 0.0]).unwrap();
+    }
+    let out = feed
+        .update(&task.snapshot().unwrap(), Time::default())
+        .unwrap();
+    let parent = assert_tree(&out.tf);
+    assert_eq!(parent["robot0:grip"], "robot0:gripper_link");
+    assert_eq!(parent["object0_site"], "object0");
+    let bodies = feed.frames().len() - 1;
+    assert_eq!(out.tf.transforms.len(), bodies + 2);
+    let local: HashMap<&str, Isometry3<f64>> = out
+        .tf
+        .transforms
+        .iter()
+        .map(|t| (t.child_frame_id.as_str(), from_ros_transform(&t.transform)))
+        .collect();
+    // Push's observation starts with the two sites' `site_xpos`: grip, then object.
+    let obs = task.observation().to_vec();
+    for (frame, at) in [("robot0:grip", 0), ("object0_site", 3)] {
+        let mut pose = Isometry3::identity();
+        let mut f = frame;
+        while f != WORLD_FRAME {
+            pose = local[f] * pose;
+            f = parent[f];
+        }
+        let t = pose.translation.vector;
+        for i in 0..3 {
+            assert!(close(t[i], obs[at + i]), "{frame}: {t:?} vs {obs:?}");
+        }
+    }
+}

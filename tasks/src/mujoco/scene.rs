@@ -135,6 +135,19 @@ pub struct Geom {
     pub group: i32,
 }
 
+/// One named site (a point MuJoCo tracks on a body: Fetch's tool point `robot0:grip`, its
+/// object's centre `object0`), in its body's frame. Sites are not bodies, so they have no tf
+/// frame of their own unless a publisher makes one (sim_bridge does in standard mode).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Site {
+    /// The model's name.
+    pub name: String,
+    /// Index of the body it is fixed to.
+    pub body: usize,
+    /// Pose in the body frame (`site_pos`, `site_quat`).
+    pub local: Isometry3<f64>,
+}
+
 /// The goal of a goal task, where the task's state puts it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Goal {
@@ -151,6 +164,7 @@ pub struct Scene {
     data: MjData<Box<MjModel>>,
     bodies: Vec<Body>,
     geoms: Vec<Geom>,
+    sites: Vec<Site>,
     /// Radius and colour of the goal marker.
     goal_look: (f64, [f32; 4]),
     goal: Option<[f64; 3]>,
@@ -200,6 +214,7 @@ impl Scene {
     pub fn new(model: MjModel) -> Self {
         let bodies = read_bodies(&model);
         let geoms = read_geoms(&model);
+        let sites = read_sites(&model);
         let goal_look = goal_look(&model);
         let mut data = MjData::new(Box::new(model));
         data.kinematics();
@@ -207,6 +222,7 @@ impl Scene {
             data,
             bodies,
             geoms,
+            sites,
             goal_look,
             goal: None,
         }
@@ -267,6 +283,12 @@ impl Scene {
     /// Every geom, in model order.
     pub fn geoms(&self) -> &[Geom] {
         &self.geoms
+    }
+
+    /// Every named site, in model order (unnamed ones are left out: nothing could ask for
+    /// them by name).
+    pub fn sites(&self) -> &[Site] {
+        &self.sites
     }
 
     /// The goal of the last state, when it had a position goal.
@@ -381,6 +403,24 @@ fn read_geoms(model: &MjModel) -> Vec<Geom> {
         .collect()
 }
 
+fn read_sites(model: &MjModel) -> Vec<Site> {
+    let nbody = model.ffi().nbody as usize;
+    (0..model.ffi().nsite as usize)
+        .filter_map(|site| {
+            let name = name(model, MjtObjBase::mjOBJ_SITE, site)?;
+            let body = usize::try_from(model.site_bodyid()[site])
+                .ok()
+                .filter(|&b| b < nbody)
+                .unwrap_or(WORLD);
+            Some(Site {
+                name,
+                body,
+                local: isometry(model.site_pos()[site], model.site_quat()[site]),
+            })
+        })
+        .collect()
+}
+
 /// MuJoCo's rule (`mjv_addGeoms`): a geom left at the default colour takes its material's.
 fn geom_rgba(model: &MjModel, g: usize) -> [f32; 4] {
     let own = model.geom_rgba()[g];
@@ -457,6 +497,41 @@ mod tests {
         assert!(scene.bodies()[1..]
             .iter()
             .any(|b| b.name.as_deref() == Some("robot0:mocap")));
+    }
+
+    /// A site's body pose times its local pose is MuJoCo's `site_xpos`/`site_xmat` (after a
+    /// blocked-gripper step, whose final `mj_forward` leaves them current).
+    #[test]
+    fn fetch_sites_compose_to_mujocos() {
+        let mut task = fetch::make("fetch:push").unwrap();
+        let mut scene = Scene::for_task("fetch:push").unwrap().unwrap();
+        task.reset(4);
+        for k in 0..5 {
+            task.step(&[0.4, 0.6, -0.2 * k as f64, 0.0]).unwrap();
+        }
+        scene.update(&task.snapshot().unwrap()).unwrap();
+        let names: Vec<&str> = scene.sites().iter().map(|s| s.name.as_str()).collect();
+        for want in ["robot0:grip", "object0", GOAL_SITE] {
+            assert!(names.contains(&want), "{names:?}");
+        }
+        let world = composed(&scene);
+        let d = task.data();
+        for site in scene.sites() {
+            let id = scene
+                .model()
+                .name_to_id(MjtObjBase::mjOBJ_SITE, &site.name)
+                .unwrap();
+            let pose = world[site.body] * site.local;
+            let t = pose.translation.vector;
+            let m = pose.rotation.to_rotation_matrix();
+            for i in 0..3 {
+                assert!((t[i] - d.site_xpos()[id][i]).abs() < 1e-12, "{}", site.name);
+                for j in 0..3 {
+                    let x = d.site_xmat()[id][3 * i + j];
+                    assert!((m[(i, j)] - x).abs() < 1e-12, "{}", site.name);
+                }
+            }
+        }
     }
 
     #[test]
