@@ -13,6 +13,13 @@
 //! `max_episode_steps − 1` commands, is the one marked `truncated`: hindsight replay closes
 //! the episode on it, and the serving core still answers it (the robot needs that command).
 //!
+//! A node that joins a robot mid-episode (sim_bridge free-runs until its first command; a
+//! real robot's task node resets when it decides) counts its steps from a point that is not
+//! the robot's episode start, and the finite-difference terms and the action history would
+//! then span the robot's reset. A goal task's goal is fixed within an episode (what hindsight
+//! replay relies on), so a new desired goal before the count's end also opens a new episode:
+//! from the first reset the node sees on, its episodes are the robot's.
+//!
 //! A robot file's `terminated` term ends an episode before its time limit: the observation it
 //! marks is the episode's last (`terminated`: no bootstrapping from it), the next one opens a
 //! new episode.
@@ -42,6 +49,10 @@ pub struct RobotInput {
     ended: bool,
     /// The command sent after the previous observation (empty before the episode's first).
     applied: Vec<f64>,
+    /// The desired goal of the previous observation (goal tasks; empty before the first).
+    goal: Vec<f64>,
+    /// Episodes opened by a new goal before the step count's end (the robot reset first).
+    pub goal_resets: u64,
     /// A pacing message whose step waits for the other topics: its stamp, and when it came.
     pending: Option<(Time, Instant)>,
     /// Steps assembled at the deadline, before every stamped source had caught up.
@@ -91,6 +102,8 @@ impl RobotInput {
             step: 0,
             ended: false,
             applied: Vec::new(),
+            goal: Vec::new(),
+            goal_resets: 0,
             pending: None,
             late_steps: 0,
             skipped_steps: 0,
@@ -154,13 +167,18 @@ impl RobotInput {
     /// counted then (no command is owed for it).
     pub fn observe(&mut self, now: Time) -> Result<Observation, RobotError> {
         if self.ended || self.step as usize >= self.interface.max_episode_steps {
-            self.episode = self.episode.wrapping_add(1);
-            self.step = 0;
-            self.ended = false;
-            self.applied.clear();
-            self.assembler.reset();
+            self.start_episode();
         }
-        let inputs = self.assembler.assemble(now)?;
+        let mut inputs = self.assembler.assemble(now)?;
+        let new_goal = self.interface.goal.is_some() && inputs.desired_goal != self.goal;
+        if new_goal && self.step > 0 {
+            // The robot reset before the count said so (see the module docs): assembled
+            // again from the reset, so no velocity or past action spans it.
+            self.goal_resets += 1;
+            self.start_episode();
+            inputs = self.assembler.assemble(now)?;
+        }
+        self.goal.clone_from(&inputs.desired_goal);
         // An episode's first observation follows a reset: it ends nothing.
         let terminated = inputs.terminated && self.step > 0;
         // A step's reward is that of the step that led to it; an episode's first has none.
@@ -184,6 +202,15 @@ impl RobotInput {
         self.ended = terminated;
         self.step += 1;
         Ok(msg)
+    }
+
+    /// The next episode: its first step, no applied action, no finite-difference history.
+    fn start_episode(&mut self) {
+        self.episode = self.episode.wrapping_add(1);
+        self.step = 0;
+        self.ended = false;
+        self.applied.clear();
+        self.assembler.reset();
     }
 
     /// The controllers' messages for a command in the task's units (what the serving core
@@ -303,6 +330,68 @@ mod tests {
         });
         let err = RobotInput::new(file_with(true), &goal_task).unwrap_err();
         assert!(err.to_string().contains("goal rule"), "{err}");
+    }
+
+    /// A goal task's node that joined mid-episode: the robot's new goal opens a new episode
+    /// (no past action, step 0) before the step count's end, and from then on the count
+    /// follows the robot.
+    #[test]
+    fn a_new_goal_opens_an_episode_before_the_count_ends() {
+        let s = |v: &str| ParamValue::String(v.into());
+        let list = |v: &[&str]| ParamValue::StringArray(v.iter().map(|x| x.to_string()).collect());
+        let params: BTreeMap<String, ParamValue> = [
+            ("robot.observation", list(&["q", "last"])),
+            ("robot.q.type", s("joint_position")),
+            ("robot.q.joints", list(&["a", "b"])),
+            ("robot.last.type", s("action_history")),
+            ("robot.last.length", ParamValue::Integer(1)),
+            ("robot.achieved_goal", list(&["hand"])),
+            ("robot.hand.type", s("point")),
+            ("robot.hand.topic", s("/hand")),
+            ("robot.desired_goal", list(&["goal"])),
+            ("robot.goal.type", s("point")),
+            ("robot.outputs", list(&["motor"])),
+            ("robot.motor.type", s("forward_command")),
+            ("robot.motor.controller", s("c")),
+            ("robot.motor.joints", list(&["a"])),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let mut task = interface(3);
+        task.goal = Some(egtqc_core::env::GoalRule {
+            goal_dim: 3,
+            distance_threshold: 0.05,
+            reward: egtqc_core::env::GoalRewardKind::Sparse,
+        });
+        let file = RobotFile::from_params(&params).unwrap();
+        let mut robot = RobotInput::new(file, &task).unwrap();
+        let mut step = |goal: f64| {
+            let point = |x: f64| egtqc_msgs::robot::PointStamped {
+                point: egtqc_msgs::scene::Point { x, y: 0.0, z: 0.0 },
+                ..Default::default()
+            };
+            let asm = robot.assembler_mut();
+            asm.on_joint_state("/joint_states", joints(0.5));
+            asm.on_point("/hand", point(0.0));
+            asm.on_point("/goal", point(goal));
+            let o = robot.observe(Time::default()).unwrap();
+            robot
+                .commands(&Float64MultiArray::from_vec(vec![0.5]), Time::default())
+                .unwrap();
+            (o.episode, o.step, o.observation[2], o.applied_action.len())
+        };
+        assert_eq!(step(1.0), (0, 0, 0.0, 0));
+        assert_eq!(step(1.0), (0, 1, 0.5, 1));
+        assert_eq!(step(2.0), (1, 0, 0.0, 0), "the robot reset: a new goal");
+        assert_eq!(step(2.0), (1, 1, 0.5, 1));
+        assert_eq!(step(2.0), (1, 2, 0.5, 1));
+        assert_eq!(
+            step(3.0),
+            (2, 0, 0.0, 0),
+            "the count's end and the goal agree"
+        );
+        assert_eq!(robot.goal_resets, 1);
     }
 
     fn joints(x: f64) -> JointState {

@@ -355,6 +355,7 @@ impl RobotShell {
             KeyValue::new("not_ready_steps", self.not_ready),
             KeyValue::new("late_steps", input.late_steps),
             KeyValue::new("skipped_steps", input.skipped_steps),
+            KeyValue::new("goal_resets", input.goal_resets),
             KeyValue::new("refused_commands", self.refused_commands),
         ];
         Some(egtqc_ros::diagnostics::status(
