@@ -100,6 +100,17 @@ fn every_dmc_task_observation_is_rebuilt_from_standard_interfaces() {
     }
 }
 
+/// The largest difference of Euler angles as angles: at the ±π cut the last bit of the
+/// rotation decides the side, and π and −π are one angle (the zoo pick-and-place policy turns
+/// the block there now and then, which random actions do not).
+fn angle_difference(a: &[f64], b: &[f64]) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| ((x - y + PI).rem_euclid(TAU) - PI).abs())
+        .fold(0.0, f64::max)
+}
+
 /// The largest difference of each observation term of a Fetch task (and of the two goals)
 /// between what the robot file assembles and the task's own values, over [`STEPS`] steps of
 /// random actions.
@@ -142,9 +153,13 @@ fn fetch_differences(task: &str) -> Vec<(String, f64)> {
             .unwrap_or_else(|e| panic!("{task} step {step}: {e}"));
         let goals = env.as_goal_env().unwrap();
         let mut at = 0;
-        for (k, (_, width)) in widths.iter().enumerate() {
-            let d =
-                max_abs_difference(&assembled.observation[at..at + width], &obs[at..at + width]);
+        for (k, (name, width)) in widths.iter().enumerate() {
+            let (a, b) = (&assembled.observation[at..at + width], &obs[at..at + width]);
+            let d = if name == "object_rot" {
+                angle_difference(a, b)
+            } else {
+                max_abs_difference(a, b)
+            };
             worst[k].1 = worst[k].1.max(d);
             at += width;
         }
@@ -173,6 +188,8 @@ fn fetch_differences(task: &str) -> Vec<(String, f64)> {
 /// under random actions, so the relative velocity is the gripper's); object_velr ≤ 1.6e-6.
 /// A random action jumps the mocap target every step, so the gripper's speed at a step's
 /// end is not its average over the step: up to a third of the 0.05 m a step can move.
+/// The zoo policies, which start each episode at full speed from rest, reach 0.0242 (reach,
+/// 200 episodes; the closed-loop test in `tests/tests/standard_interfaces.rs` serves them).
 const FETCH_VELOCITY_TOLERANCE: f64 = 0.025;
 
 /// How far pick-and-place's positions (and so its achieved goal and the object's angles) may

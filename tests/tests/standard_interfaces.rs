@@ -24,13 +24,17 @@ const SECONDS: &str = "40";
 
 /// With a robot file the node's `/diagnostics` carry a `robot` entry naming the pacing
 /// topic and counting steps and commands that went wrong; without one, no such entry.
-fn check_robot_diagnostics(name: &str, heard: &[(std::time::Instant, DiagnosticArray)]) {
+fn check_robot_diagnostics(
+    name: &str,
+    custom: bool,
+    heard: &[(std::time::Instant, DiagnosticArray)],
+) {
     let robot: Vec<&DiagnosticStatus> = heard
         .iter()
         .flat_map(|(_, a)| &a.status)
         .filter(|s| s.name == "egtqc_policy: robot")
         .collect();
-    if name == "custom" {
+    if custom {
         assert!(robot.is_empty(), "no robot file, no robot entry");
         return;
     }
@@ -47,11 +51,12 @@ fn check_robot_diagnostics(name: &str, heard: &[(std::time::Instant, DiagnosticA
     assert_eq!(value("pacing_topic"), "/joint_states");
     eprintln!(
         "{name}: robot diagnostics ({} entries): not_ready_steps {}, late_steps {}, \
-         skipped_steps {}, refused_commands {}",
+         skipped_steps {}, goal_resets {}, refused_commands {}",
         robot.len(),
         value("not_ready_steps"),
         value("late_steps"),
         value("skipped_steps"),
+        value("goal_resets"),
         value("refused_commands")
     );
     assert_eq!(value("refused_commands"), "0", "{last:?}");
@@ -134,7 +139,7 @@ fn session(
         summary.counters.commands > served.commands,
         "{name}: {summary:?}"
     );
-    check_robot_diagnostics(name, &diagnostics.heard());
+    check_robot_diagnostics(name, interfaces == "egtqc", &diagnostics.heard());
     let json = bag_eval_json(&dir.join(name).join("sim_bridge"), &["--task", served.task]);
     json["episodes"]
         .as_array()
@@ -215,9 +220,10 @@ fn the_zoo_walker_scores_the_same_through_standard_interfaces() {
     );
 }
 
-/// Seconds each Fetch session runs: lockstep Fetch episodes (50 steps) take well under a
-/// second each, so this is 15–30 episodes on a loaded 2-core host.
-const FETCH_SECONDS: &str = "12";
+/// Seconds each Fetch session runs: lockstep Fetch episodes (50 steps) take about 0.1 s each
+/// (reach: 121 and 104 complete episodes in 12 s on the loaded 2-core host, pick-and-place
+/// 23 and 20 in 6 s on a busier one), so this is a few dozen episodes per session.
+const FETCH_SECONDS: &str = "8";
 
 /// Success at the last step of each complete episode after the first (episode 0 starts while
 /// the node's subscriptions are still matching), by episode.
@@ -236,10 +242,14 @@ fn successes(
             (k > 0).then(|| (k, e["success"].as_bool().unwrap()))
         })
         .collect();
-    let rate = episodes.iter().filter(|(_, s)| *s).count() as f64 / episodes.len() as f64;
+    let failed: Vec<u64> = episodes
+        .iter()
+        .filter(|(_, s)| !s)
+        .map(|(k, _)| *k)
+        .collect();
     eprintln!(
-        "{}: success {rate:.3} over {} complete episodes {episodes:?}",
-        name,
+        "{name}: {} of {} complete episodes succeeded; failed: {failed:?}",
+        episodes.len() - failed.len(),
         episodes.len()
     );
     episodes
@@ -285,6 +295,12 @@ fn fetch_paths(served: &Served, salts: (u16, u16), dir: &Path) -> (f64, f64) {
     (c, s)
 }
 
+/// The zoo's fetch:reach and fetch:pick-and-place policies through the robot file
+/// `egtqc robot-config` writes, against `sim_bridge --interfaces standard`, succeed as often
+/// as on the custom-message path over the same seeds. Reach's observation is rebuilt exactly
+/// but for the finite-difference velocity of the gripper; pick-and-place's also differs by
+/// upstream's one-substep lag of its positions (`sim_bridge/tests/standard_interfaces.rs`),
+/// so its episodes need not be identical, only as successful.
 #[test]
 fn the_zoo_fetch_policies_succeed_as_often_through_standard_interfaces() {
     let tmp = scratch("standard-interfaces-fetch");
@@ -298,6 +314,18 @@ fn the_zoo_fetch_policies_succeed_as_often_through_standard_interfaces() {
     let (custom, standard) = fetch_paths(&reach, (94, 96), dir);
     assert!(
         custom >= 0.9 && standard >= 0.9,
-        "custom {custom}, standard {standard}"
+        "reach: custom {custom}, standard {standard}"
+    );
+    let pick = Served {
+        zoo: "fetch-pick-and-place",
+        task: "fetch:pick-and-place",
+        ..reach
+    };
+    let (custom, standard) = fetch_paths(&pick, (99, 103), dir);
+    // The zoo entry succeeds in 0.99 of 100 evaluation episodes; over a few dozen episodes a
+    // path that lost something would show as a gap (one failure more is 2–4 points here).
+    assert!(
+        custom >= 0.8 && standard >= 0.8 && (custom - standard).abs() <= 0.15,
+        "pick-and-place: custom {custom}, standard {standard}"
     );
 }
