@@ -34,7 +34,8 @@
 //! term read as true above 0.5: the observation is the episode's last, and the next one the
 //! first of a new episode (the robot resets itself, as at the time limit). Every term takes
 //! `indices` (which components of its source to keep, before scale and offset), `scale` and
-//! `offset` (one value, or one per kept component). [`SourceKind::NAMES`] lists the term types;
+//! `offset` (one value, or one per kept component). A gamepad that takes over is
+//! `robot.intervention` ([`crate::intervention`]). [`SourceKind::NAMES`] lists the term types;
 //! an unknown key anywhere under `robot.` is an error that names it, so a typo never passes
 //! as a default.
 
@@ -45,6 +46,7 @@ use std::path::Path;
 use egtqc_launch::ParamValue;
 
 use crate::error::RobotError;
+use crate::intervention::{self, Intervention};
 
 /// A parsed robot file.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,6 +67,9 @@ pub struct RobotFile {
     /// Inputs whose newest message is older than this many seconds are refused (none: no
     /// limit).
     pub max_age: Option<f64>,
+    /// A gamepad that takes over the commands (`robot.intervention`; none: only
+    /// `~/intervention`).
+    pub intervention: Option<Intervention>,
 }
 
 /// One input term: a source, the components kept, and an affine map.
@@ -264,6 +269,65 @@ impl SourceKind {
 }
 
 impl Source {
+    /// Its `type` in a robot file (one of [`SourceKind::NAMES`]).
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Source::Joints { field, .. } => match field {
+                JointField::Position => "joint_position",
+                JointField::Velocity => "joint_velocity",
+                JointField::Effort => "joint_effort",
+            },
+            Source::Imu { quantity, .. } => match quantity {
+                ImuQuantity::Orientation => "imu_orientation",
+                ImuQuantity::Gravity => "imu_gravity",
+                ImuQuantity::AngularVelocity => "imu_angular_velocity",
+                ImuQuantity::LinearAcceleration => "imu_linear_acceleration",
+            },
+            Source::Frame { quantity, .. } => match quantity {
+                FrameQuantity::Position => "tf_position",
+                FrameQuantity::Rotation => "tf_rotation",
+                FrameQuantity::Quaternion => "tf_quaternion",
+                FrameQuantity::Euler => "tf_euler",
+                FrameQuantity::LinearVelocity => "tf_linear_velocity",
+                FrameQuantity::AngularVelocity => "tf_angular_velocity",
+            },
+            Source::FrameOffset { quantity, .. } => match quantity {
+                OffsetQuantity::Offset => "tf_offset",
+                OffsetQuantity::Velocity => "tf_offset_velocity",
+            },
+            Source::Odometry { quantity, .. } => match quantity {
+                OdomQuantity::Position => "odom_position",
+                OdomQuantity::Orientation => "odom_orientation",
+                OdomQuantity::LinearVelocity => "odom_linear_velocity",
+                OdomQuantity::AngularVelocity => "odom_angular_velocity",
+            },
+            Source::Point { .. } => "point",
+            Source::Array { .. } => "array",
+            Source::ActionHistory { .. } => "action_history",
+        }
+    }
+
+    /// What it reads, by name: the joints of a joint term, `[frame, parent]` of a tf term
+    /// (`[frame, origin, parent]` for an offset), the topic of the others (none for the action
+    /// history).
+    pub fn names(&self) -> Vec<String> {
+        match self {
+            Source::Joints { joints, .. } => joints.clone(),
+            Source::Frame { frame, parent, .. } => vec![frame.clone(), parent.clone()],
+            Source::FrameOffset {
+                frame,
+                origin,
+                parent,
+                ..
+            } => vec![frame.clone(), origin.clone(), parent.clone()],
+            Source::Imu { topic, .. }
+            | Source::Odometry { topic, .. }
+            | Source::Point { topic }
+            | Source::Array { topic, .. } => vec![topic.clone()],
+            Source::ActionHistory { .. } => Vec::new(),
+        }
+    }
+
     /// How many raw values it gives, for a policy with `action_dim` action components.
     pub fn width(&self, action_dim: usize) -> usize {
         match self {
@@ -324,6 +388,14 @@ pub enum TwistAxis {
 }
 
 impl TwistAxis {
+    /// Its name in a robot file (`linear.x`, …).
+    pub fn name(self) -> &'static str {
+        Self::NAMES
+            .iter()
+            .find(|(_, axis)| *axis == self)
+            .map_or("", |(name, _)| name)
+    }
+
     const NAMES: [(&'static str, TwistAxis); 6] = [
         ("linear.x", TwistAxis::LinearX),
         ("linear.y", TwistAxis::LinearY),
@@ -375,6 +447,15 @@ pub struct Output {
 }
 
 impl Output {
+    /// What each of its action components commands, in action order: the joints, or a
+    /// twist's axes.
+    pub fn component_names(&self) -> Vec<String> {
+        match &self.kind {
+            OutputKind::Twist { axes, .. } => axes.iter().map(|a| a.name().to_string()).collect(),
+            _ => self.joints.clone(),
+        }
+    }
+
     /// How many action components it takes.
     pub fn width(&self) -> usize {
         match &self.kind {
@@ -568,6 +649,7 @@ impl RobotFile {
             Some(ParamValue::Integer(x)) if *x > 0 => Some(*x as f64),
             Some(other) => return Err(wrong("robot.max_age", "a positive number", other)),
         };
+        let intervention = parse_intervention(&params)?;
         let asked = params.asked.borrow();
         if let Some(key) = all
             .keys()
@@ -583,6 +665,7 @@ impl RobotFile {
             terminated,
             outputs,
             max_age,
+            intervention,
         })
     }
 
@@ -623,6 +706,16 @@ impl RobotFile {
                 });
             }
         }
+        if let Some(i) = &self.intervention {
+            if i.width() != action {
+                return Err(RobotError::Size {
+                    part: "intervention",
+                    expected: action,
+                    found: i.width(),
+                    terms: format!("robot.intervention.axes maps {} axes", i.width()),
+                });
+            }
+        }
         let found: usize = self.outputs.iter().map(Output::width).sum();
         if !self.outputs.is_empty() && found != action {
             let list = self
@@ -639,6 +732,53 @@ impl RobotFile {
         }
         Ok(())
     }
+}
+
+/// `robot.intervention`, if the file has one (any of its keys present).
+fn parse_intervention(params: &Params) -> Result<Option<Intervention>, RobotError> {
+    let key = |k: &str| format!("robot.intervention.{k}");
+    let present = ["topic", "axes", "scale", "offset", "enable_button"]
+        .iter()
+        .any(|k| params.all.contains_key(&key(k)));
+    if !present {
+        return Ok(None);
+    }
+    let axes = params
+        .indices(&key("axes"))?
+        .ok_or_else(|| RobotError::Missing {
+            key: key("axes"),
+            hint: ": the Joy axis of each action component, in action order".into(),
+        })?;
+    if axes.is_empty() {
+        return Err(invalid(&key("axes"), "map at least one axis".into()));
+    }
+    let per_axis = |k: &str, default: f64| -> Result<Vec<f64>, RobotError> {
+        let v = params.numbers(&key(k), default)?;
+        if v.len() == 1 || v.len() == axes.len() {
+            Ok(v)
+        } else {
+            Err(invalid(
+                &key(k),
+                format!(
+                    "{} values for {} axes: give one, or one per axis",
+                    v.len(),
+                    axes.len()
+                ),
+            ))
+        }
+    };
+    let enable_button = match params.indices(&key("enable_button"))? {
+        None => None,
+        Some(v) if v.len() == 1 => Some(v[0]),
+        Some(_) => return Err(invalid(&key("enable_button"), "one button index".into())),
+    };
+    Ok(Some(Intervention {
+        topic: params.string_or(&key("topic"), intervention::DEFAULT_TOPIC)?,
+        scale: per_axis("scale", 1.0)?,
+        offset: per_axis("offset", 0.0)?,
+        axes,
+        enable_button,
+    }))
 }
 
 /// The keys of the same table, as a hint for a typo.

@@ -261,3 +261,78 @@ fn a_reward_is_one_term_of_one_value() {
         "{err}"
     );
 }
+
+/// A gamepad mapped to the action (`robot.intervention`): read with its defaults, checked
+/// against the action's size, and every mistake named by its key.
+#[test]
+fn a_joy_intervention_reads_and_its_mistakes_are_named() {
+    let with = |table: &str| {
+        let text = FETCH_LIKE.replace(
+            "      max_age: 0.5\n",
+            &format!("      max_age: 0.5\n      intervention: {table}\n"),
+        );
+        RobotFile::load(write(&text).path(), "/egtqc_policy")
+    };
+    let robot = with("{axes: [1, 0, 4, 3], scale: 0.8, enable_button: 5}").unwrap();
+    let joy = robot.intervention.as_ref().unwrap();
+    assert_eq!(joy.topic, "/joy");
+    assert_eq!(joy.axes, [1, 0, 4, 3]);
+    assert_eq!(
+        (joy.scale.as_slice(), joy.offset.as_slice()),
+        (&[0.8][..], &[0.0][..])
+    );
+    assert_eq!(joy.enable_button, Some(5));
+    // The twist takes 3 components and the gripper 1: four axes fit the action.
+    robot.check_sizes(13, 3, 4).unwrap();
+    let short = with("{axes: [1, 0]}").unwrap();
+    let err = short.check_sizes(13, 3, 4).unwrap_err().to_string();
+    assert!(
+        err.contains("intervention") && err.contains("maps 2 axes"),
+        "{err}"
+    );
+    for (table, key) in [
+        ("{topic: /pad}", "robot.intervention.axes"),
+        (
+            "{axes: [0, 1, 2, 3], scale: [1.0, 2.0]}",
+            "robot.intervention.scale",
+        ),
+        (
+            "{axes: [0, 1, 2, 3], enable_button: [1, 2]}",
+            "robot.intervention.enable_button",
+        ),
+        (
+            "{axes: [0, 1, 2, 3], deadman: 1}",
+            "robot.intervention.deadman",
+        ),
+    ] {
+        let err = with(table).unwrap_err().to_string();
+        assert!(err.contains(key), "{table}: {err}");
+    }
+    assert!(RobotFile::load(write(FETCH_LIKE).path(), "/egtqc_policy")
+        .unwrap()
+        .intervention
+        .is_none());
+}
+
+/// Every term type reads back as the `type` it was written with (what an export's metadata
+/// and the reference page name it by).
+#[test]
+fn every_source_names_its_type_as_written() {
+    use egtqc_robot::file::SourceKind;
+    for kind in SourceKind::NAMES {
+        let keys = match kind {
+            k if k.starts_with("joint_") => "joints: [a, b]",
+            "tf_offset" | "tf_offset_velocity" => "frame: f, origin: o",
+            k if k.starts_with("tf_") => "frame: f",
+            "array" => "topic: /a, size: 2",
+            "action_history" => "length: 1",
+            _ => "topic: /t",
+        };
+        let text = format!(
+            "egtqc_policy:\n  ros__parameters:\n    robot:\n      observation: [t]\n      t: {{type: {kind}, {keys}}}\n"
+        );
+        let robot = RobotFile::load(write(&text).path(), "/egtqc_policy")
+            .unwrap_or_else(|e| panic!("{kind}: {e}"));
+        assert_eq!(robot.observation[0].source.type_name(), kind);
+    }
+}
