@@ -2,7 +2,7 @@
 //! them (see [`egtqc_ros::endpoints`]; the book's `reference/topics.md` is generated from this
 //! list, and the node's tests compare it with what the shell creates).
 
-use egtqc_msgs::robot::Odometry;
+use egtqc_msgs::robot::{Odometry, PointStamped, TwistStamped};
 use egtqc_msgs::scene::{MarkerArray, TFMessage};
 use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
@@ -11,7 +11,7 @@ use egtqc_msgs::{
 use egtqc_ros::endpoints::{Endpoint, Role};
 use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
 use egtqc_ros::topics;
-use egtqc_tasks::robot_file::REWARD_TOPIC;
+use egtqc_tasks::robot_file::{GOAL_TOPIC, REWARD_TOPIC, SERVO_TOPIC};
 use ros2_client::QosProfile;
 
 use crate::scene::{MARKERS_TOPIC, TF_TOPIC};
@@ -21,6 +21,12 @@ use crate::standard::ODOM_TOPIC;
 pub const WITH_EGTQC_INTERFACES: &str = "with `--interfaces egtqc` (the default)";
 /// `when` of the endpoints of `--interfaces standard`.
 pub const WITH_STANDARD_INTERFACES: &str = "with `--interfaces standard`";
+/// `when` of the Fetch tasks' endpoints of `--interfaces standard` (instead of
+/// `/effort_controller/commands`).
+pub const WITH_STANDARD_FETCH: &str = "with `--interfaces standard`, Fetch tasks";
+/// `when` of what `--interfaces standard` publishes for a goal task from the first step on.
+pub const WITH_STANDARD_FETCH_STEPPING: &str =
+    "with `--interfaces standard`, goal tasks, from the first step";
 /// `when` of what `--interfaces standard` publishes from the first step on.
 pub const WITH_STANDARD_STEPPING: &str = "with `--interfaces standard`, from the first step";
 
@@ -45,7 +51,7 @@ const fn topic(
 
 /// sim_bridge's own endpoints (the lifecycle's, [`egtqc_ros::lifecycle::ENDPOINTS`], come on
 /// top).
-pub const BRIDGE: [Endpoint; 12] = [
+pub const BRIDGE: [Endpoint; 15] = [
     topic(
         Role::Publishes,
         topics::JOINT_STATES,
@@ -117,6 +123,31 @@ pub const BRIDGE: [Endpoint; 12] = [
         default_profile,
         WITH_STANDARD_INTERFACES,
         "The commands in actuator order, as a ros2_control forward command controller takes them.",
+    ),
+    topic(
+        Role::Subscribes,
+        SERVO_TOPIC,
+        TwistStamped::TYPE_NAME,
+        default_profile,
+        WITH_STANDARD_FETCH,
+        "The arm's Cartesian step as MoveIt Servo takes it: linear velocity in m/s, world axes \
+         (1.25 m/s per unit of action); paired with the gripper's command into one step.",
+    ),
+    topic(
+        Role::Subscribes,
+        "/gripper_controller/commands",
+        Float64MultiArray::TYPE_NAME,
+        default_profile,
+        WITH_STANDARD_FETCH,
+        "The fingers' command, one value, as a forward command controller takes it.",
+    ),
+    topic(
+        Role::Publishes,
+        GOAL_TOPIC,
+        PointStamped::TYPE_NAME,
+        control_loop_profile,
+        WITH_STANDARD_FETCH_STEPPING,
+        "The goal of a goal task, in the world frame, every step.",
     ),
     topic(
         Role::Publishes,

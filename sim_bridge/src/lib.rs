@@ -6,6 +6,8 @@
 //! - [`managed`]: the lifecycle callbacks (`configure` builds the task, `activate` steps);
 //! - [`bridge`]: commands in (validated, clipped, watchdog), observations, joint states and
 //!   clock out, episodes rolled over;
+//! - [`cartesian`]: a Fetch task's commands through standard interfaces (a MoveIt Servo
+//!   twist and a gripper command) paired into its action;
 //! - [`pacing`]: when to step (real time at a factor, or lockstep with the controller);
 //! - [`params`]: the bridge's parameters as one typed value;
 //! - [`report`]: `/diagnostics` and the exit summary;
@@ -18,6 +20,7 @@
 #![warn(missing_docs)]
 
 pub mod bridge;
+pub mod cartesian;
 pub mod cli;
 pub mod endpoints;
 pub mod managed;
