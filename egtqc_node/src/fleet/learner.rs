@@ -252,19 +252,16 @@ fn diagnostics_of(intake: &Intake, task: &str, version: u64) -> DiagnosticArray 
     }
 }
 
-/// The learner's topics (listed in [`crate::endpoints::LEARNER`]): the edges' experience
-/// in, the policy versions (`chunks` deep: one whole version) and diagnostics out.
-fn create_entities(
-    node: &mut RosNode,
-    chunks: usize,
-) -> Result<
-    (
-        ros2_client::Subscription<Experience>,
-        ros2_client::Publisher<PolicyWeights>,
-        ros2_client::Publisher<DiagnosticArray>,
-    ),
-    RosError,
-> {
+/// The learner's topics: the edges' experience in, the policy versions and diagnostics out.
+type Entities = (
+    ros2_client::Subscription<Experience>,
+    ros2_client::Publisher<PolicyWeights>,
+    ros2_client::Publisher<DiagnosticArray>,
+);
+
+/// Creates the learner's topics (listed in [`crate::endpoints::LEARNER`]), the versions'
+/// `chunks` deep: one whole version.
+fn create_entities(node: &mut RosNode, chunks: usize) -> Result<Entities, RosError> {
     let experience = node.subscription::<Experience>(EXPERIENCE, experience_profile())?;
     let weights = node.publisher::<PolicyWeights>(POLICY, policy_profile(chunks))?;
     let diagnostics = node.publisher::<DiagnosticArray>(topics::DIAGNOSTICS, default_profile())?;
