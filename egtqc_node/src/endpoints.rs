@@ -27,25 +27,6 @@ pub const WITH_ROBOT_FILE: &str = "with a robot file";
 /// `when` of what a robot file replaces.
 pub const WITHOUT_ROBOT_FILE: &str = "without a robot file";
 
-const fn topic(
-    role: Role,
-    name: &'static str,
-    type_name: &'static str,
-    qos: fn() -> QosProfile,
-    when: &'static str,
-    doc: &'static str,
-) -> Endpoint {
-    Endpoint {
-        role,
-        name,
-        type_name,
-        qos,
-        history: None,
-        when,
-        doc,
-    }
-}
-
 /// The weights topic's profile as listed: its depth is a whole version's chunks, which
 /// depends on the policy's size (see [`crate::fleet::policy_profile`]).
 fn weights_profile() -> QosProfile {
@@ -58,7 +39,7 @@ const WEIGHTS_HISTORY: &str = "keep last (the chunks of one version)";
 /// `egtqc_policy`'s own endpoints (the lifecycle's, [`egtqc_ros::lifecycle::ENDPOINTS`],
 /// come on top).
 pub const POLICY: [Endpoint; 21] = [
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         topics::OBSERVATION,
         Observation::TYPE_NAME,
@@ -66,7 +47,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITHOUT_ROBOT_FILE,
         "The robot's (sim_bridge's) observation, one per control step.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         topics::COMMANDS,
         Float64MultiArray::TYPE_NAME,
@@ -74,7 +55,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITHOUT_ROBOT_FILE,
         "The command of each step, in task units.",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         INTERVENTION,
         Float64MultiArray::TYPE_NAME,
@@ -82,7 +63,7 @@ pub const POLICY: [Endpoint; 21] = [
         "",
         "A human's command (task units) that replaces the policy's while messages keep coming.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         topics::STATUS,
         LearnerStatus::TYPE_NAME,
@@ -90,7 +71,7 @@ pub const POLICY: [Endpoint; 21] = [
         "",
         "The learner's progress: updates, stored transitions, γ_H, losses.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         topics::DIAGNOSTICS,
         DiagnosticArray::TYPE_NAME,
@@ -98,7 +79,7 @@ pub const POLICY: [Endpoint; 21] = [
         "",
         "The node's health: rates, counters, refused inputs, lifecycle state.",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         topics::CLOCK,
         Clock::TYPE_NAME,
@@ -106,7 +87,7 @@ pub const POLICY: [Endpoint; 21] = [
         "",
         "Simulated time, followed under `use_sim_time`.",
     ),
-    topic(
+    Endpoint::new(
         Role::Serves,
         topics::GET_ACTION,
         GetAction::TYPE_NAME,
@@ -114,7 +95,7 @@ pub const POLICY: [Endpoint; 21] = [
         "",
         "The policy's action (and return distribution) for an observation sent with the request.",
     ),
-    topic(
+    Endpoint::new(
         Role::Serves,
         topics::SAVE_CHECKPOINT,
         Trigger::TYPE_NAME,
@@ -122,7 +103,7 @@ pub const POLICY: [Endpoint; 21] = [
         "",
         "Save the online checkpoint now (to `save_directory`).",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         EXPERIENCE,
         Experience::TYPE_NAME,
@@ -132,7 +113,7 @@ pub const POLICY: [Endpoint; 21] = [
     ),
     Endpoint {
         history: Some(WEIGHTS_HISTORY),
-        ..topic(
+        ..Endpoint::new(
             Role::Subscribes,
             WEIGHTS,
             PolicyWeights::TYPE_NAME,
@@ -142,7 +123,7 @@ pub const POLICY: [Endpoint; 21] = [
              the served policy).",
         )
     },
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "<joint_position/velocity/effort term topic>",
         JointState::TYPE_NAME,
@@ -151,7 +132,7 @@ pub const POLICY: [Endpoint; 21] = [
         "Joint terms (default `/joint_states`); each message of the first one closes a control \
          step.",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "<imu_… term topic>",
         Imu::TYPE_NAME,
@@ -159,7 +140,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITH_ROBOT_FILE,
         "IMU terms (default `/imu`).",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "/tf",
         TFMessage::TYPE_NAME,
@@ -167,7 +148,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITH_ROBOT_FILE,
         "Frames of `tf_…` terms.",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "/tf_static",
         TFMessage::TYPE_NAME,
@@ -175,7 +156,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITH_ROBOT_FILE,
         "Static frames of `tf_…` terms.",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "<odom_… term topic>",
         Odometry::TYPE_NAME,
@@ -183,7 +164,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITH_ROBOT_FILE,
         "Odometry terms (default `/odom`).",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "<point term topic>",
         PointStamped::TYPE_NAME,
@@ -191,7 +172,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITH_ROBOT_FILE,
         "`point` terms (default `/goal`).",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "<array term topic>",
         Float64MultiArray::TYPE_NAME,
@@ -199,7 +180,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITH_ROBOT_FILE,
         "`array` terms (a reward, a flag, any vector).",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "<robot.intervention topic>",
         Joy::TYPE_NAME,
@@ -208,7 +189,7 @@ pub const POLICY: [Endpoint; 21] = [
         "A gamepad that takes over (`robot.intervention`, default `/joy`), mapped to actions and \
          treated as `~/intervention`.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         "<forward_command output topic>",
         Float64MultiArray::TYPE_NAME,
@@ -216,7 +197,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITH_ROBOT_FILE,
         "`forward_command` outputs (default `/<controller>/commands`).",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         "<joint_trajectory output topic>",
         JointTrajectory::TYPE_NAME,
@@ -224,7 +205,7 @@ pub const POLICY: [Endpoint; 21] = [
         WITH_ROBOT_FILE,
         "`joint_trajectory` outputs (default `/<controller>/joint_trajectory`).",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         "<twist output topic>",
         TwistStamped::TYPE_NAME,
@@ -236,7 +217,7 @@ pub const POLICY: [Endpoint; 21] = [
 
 /// `egtqc_learner`'s endpoints (not a managed node: no lifecycle).
 pub const LEARNER: [Endpoint; 3] = [
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         EXPERIENCE,
         Experience::TYPE_NAME,
@@ -246,7 +227,7 @@ pub const LEARNER: [Endpoint; 3] = [
     ),
     Endpoint {
         history: Some(WEIGHTS_HISTORY),
-        ..topic(
+        ..Endpoint::new(
             Role::Publishes,
             WEIGHTS,
             PolicyWeights::TYPE_NAME,
@@ -256,7 +237,7 @@ pub const LEARNER: [Endpoint; 3] = [
              the latest.",
         )
     },
-    topic(
+    Endpoint::new(
         Role::Publishes,
         topics::DIAGNOSTICS,
         DiagnosticArray::TYPE_NAME,

@@ -54,6 +54,28 @@ pub struct Endpoint {
     pub doc: &'static str,
 }
 
+impl Endpoint {
+    /// An endpoint whose history is the QoS function's own (most of them).
+    pub const fn new(
+        role: Role,
+        name: &'static str,
+        type_name: &'static str,
+        qos: fn() -> QosProfile,
+        when: &'static str,
+        doc: &'static str,
+    ) -> Self {
+        Self {
+            role,
+            name,
+            type_name,
+            qos,
+            history: None,
+            when,
+            doc,
+        }
+    }
+}
+
 /// An entity a [`crate::RosNode`] created.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Created {

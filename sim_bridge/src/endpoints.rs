@@ -12,7 +12,6 @@ use egtqc_ros::endpoints::{Endpoint, Role};
 use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
 use egtqc_ros::topics;
 use egtqc_tasks::robot_file::{GOAL_TOPIC, REWARD_TOPIC, SERVO_TOPIC};
-use ros2_client::QosProfile;
 
 use crate::scene::{MARKERS_TOPIC, TF_TOPIC};
 use crate::standard::ODOM_TOPIC;
@@ -30,29 +29,10 @@ pub const WITH_STANDARD_FETCH_STEPPING: &str =
 /// `when` of what `--interfaces standard` publishes from the first step on.
 pub const WITH_STANDARD_STEPPING: &str = "with `--interfaces standard`, from the first step";
 
-const fn topic(
-    role: Role,
-    name: &'static str,
-    type_name: &'static str,
-    qos: fn() -> QosProfile,
-    when: &'static str,
-    doc: &'static str,
-) -> Endpoint {
-    Endpoint {
-        role,
-        name,
-        type_name,
-        qos,
-        history: None,
-        when,
-        doc,
-    }
-}
-
 /// sim_bridge's own endpoints (the lifecycle's, [`egtqc_ros::lifecycle::ENDPOINTS`], come on
 /// top).
 pub const BRIDGE: [Endpoint; 15] = [
-    topic(
+    Endpoint::new(
         Role::Publishes,
         topics::JOINT_STATES,
         JointState::TYPE_NAME,
@@ -60,7 +40,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         "",
         "The simulated robot's joints after every step.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         topics::OBSERVATION,
         Observation::TYPE_NAME,
@@ -68,7 +48,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         "",
         "The task's observation, reward and episode flags after every step (and at each reset).",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         topics::CLOCK,
         Clock::TYPE_NAME,
@@ -76,7 +56,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         "",
         "Simulated time, one message per step.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         topics::DIAGNOSTICS,
         DiagnosticArray::TYPE_NAME,
@@ -84,7 +64,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         "",
         "The bridge's health: step rate, lateness, commands, resets, lifecycle state.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         TF_TOPIC,
         TFMessage::TYPE_NAME,
@@ -92,7 +72,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         "",
         "Every body's pose after each step (tasks with a MuJoCo model).",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         MARKERS_TOPIC,
         MarkerArray::TYPE_NAME,
@@ -100,7 +80,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         "",
         "The scene's geoms and goal as markers, for RViz and Foxglove (latched).",
     ),
-    topic(
+    Endpoint::new(
         Role::Serves,
         topics::RESET,
         Trigger::TYPE_NAME,
@@ -108,7 +88,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         "",
         "Start a new episode now.",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         topics::COMMANDS,
         Float64MultiArray::TYPE_NAME,
@@ -116,7 +96,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         WITH_EGTQC_INTERFACES,
         "The policy's commands, in task units.",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "/effort_controller/commands",
         Float64MultiArray::TYPE_NAME,
@@ -124,7 +104,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         WITH_STANDARD_INTERFACES,
         "The commands in actuator order, as a ros2_control forward command controller takes them.",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         SERVO_TOPIC,
         TwistStamped::TYPE_NAME,
@@ -133,7 +113,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         "The arm's Cartesian step as MoveIt Servo takes it: linear velocity in m/s, world axes \
          (1.25 m/s per unit of action); paired with the gripper's command into one step.",
     ),
-    topic(
+    Endpoint::new(
         Role::Subscribes,
         "/gripper_controller/commands",
         Float64MultiArray::TYPE_NAME,
@@ -141,7 +121,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         WITH_STANDARD_FETCH,
         "The fingers' command, one value, as a forward command controller takes it.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         GOAL_TOPIC,
         PointStamped::TYPE_NAME,
@@ -149,7 +129,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         WITH_STANDARD_FETCH_STEPPING,
         "The goal of a goal task, in the world frame, every step.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         "/sensors/<name>",
         Float64MultiArray::TYPE_NAME,
@@ -157,7 +137,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         WITH_STANDARD_STEPPING,
         "Each MuJoCo sensor of the model.",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         REWARD_TOPIC,
         Float64MultiArray::TYPE_NAME,
@@ -165,7 +145,7 @@ pub const BRIDGE: [Endpoint; 15] = [
         WITH_STANDARD_STEPPING,
         "The step's reward (no standard message carries one).",
     ),
-    topic(
+    Endpoint::new(
         Role::Publishes,
         ODOM_TOPIC,
         Odometry::TYPE_NAME,

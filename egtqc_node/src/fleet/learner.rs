@@ -275,7 +275,8 @@ mod tests {
     /// The endpoint list the reference page shows is what the learner creates.
     #[test]
     fn the_learner_creates_what_its_endpoint_list_says() {
-        let domain = 250 + (std::process::id() % 20) as u16;
+        // ROS domains end at 232 (RustDDS overflows its port arithmetic above).
+        let domain = 170 + (std::process::id() % 20) as u16;
         let context = open_context_in(domain, &Network::Loopback, "/egtqc_learner").unwrap();
         let setup = NodeSetup {
             name: LEARNER_NODE.into(),
