@@ -2,10 +2,11 @@
 //! with an error, and whatever loads must build an assembler of its own sizes, assemble (or
 //! say what is missing) and map an action to commands, without panicking.
 //!
-//! Seeds: the robot files `egtqc robot-config` writes for the DMC tasks (one per family), and
-//! a file with every term and output type.
+//! Seeds: the robot files `egtqc robot-config` writes for the DMC tasks (one per family) and
+//! a Fetch task, and a file with every term and output type and a gamepad mapping.
 
 use egtqc_fuzz::Campaign;
+use egtqc_msgs::robot::Joy;
 use egtqc_msgs::{JointState, Time};
 use egtqc_robot::{commands, Assembler, RobotFile};
 
@@ -14,10 +15,11 @@ egtqc_policy:
   ros__parameters:
     robot:
       max_age: 0.5
-      observation: [q, dq, e, o, g, w, a, r, p, rq, eu, v, av, rel, op, oo, ol, oa, arr, last]
+      observation: [q, dq, e, o, g, w, a, r, p, rq, eu, v, av, rel, relv, op, oo, ol, oa, arr, last]
       achieved_goal: [hand]
       desired_goal: [goal]
       outputs: [fwd, traj, twist]
+      intervention: {topic: /joy, axes: [0, 1, 2, 3, 4], scale: [0.5], enable_button: 1}
       q: {type: joint_position, joints: [a, b], offset: [0.1, 0.2], scale: 2.0}
       dq: {type: joint_velocity, joints: [a], topic: /js2}
       e: {type: joint_effort, joints: [b]}
@@ -32,6 +34,7 @@ egtqc_policy:
       v: {type: tf_linear_velocity, frame: torso}
       av: {type: tf_angular_velocity, frame: torso}
       rel: {type: tf_offset, frame: torso, origin: base}
+      relv: {type: tf_offset_velocity, frame: torso, origin: base, parent: base}
       op: {type: odom_position}
       oo: {type: odom_orientation}
       ol: {type: odom_linear_velocity, expressed_in: parent}
@@ -47,7 +50,12 @@ egtqc_policy:
 
 fn seeds() -> Vec<Vec<u8>> {
     let mut seeds = vec![EVERY_TYPE.as_bytes().to_vec()];
-    for task in ["dmc:hopper-hop", "dmc:walker-walk", "dmc:humanoid-run"] {
+    for task in [
+        "dmc:hopper-hop",
+        "dmc:walker-walk",
+        "dmc:humanoid-run",
+        "fetch:pick-and-place",
+    ] {
         seeds.push(
             egtqc_tasks::robot_file::robot_file(task)
                 .unwrap()
@@ -61,6 +69,10 @@ fn seeds() -> Vec<Vec<u8>> {
 fn robot_file() {
     let dir = crate::scratch("robot");
     let path = dir.path().join("robot.yaml");
+    // The every-type seed itself loads, gamepad and all, so its mutants start from a valid file.
+    std::fs::write(&path, EVERY_TYPE).unwrap();
+    let every = RobotFile::load(&path, "/egtqc_policy").expect("the every-type seed loads");
+    assert!(every.intervention.is_some() && every.observation.len() == 21);
     Campaign::new("robot/robot-file", seeds())
         .text()
         .run(|input| {
@@ -97,6 +109,13 @@ fn robot_file() {
                 let _ = asm.caught_up(Time::default());
             }
             let _ = commands(&loaded, &vec![0.5; action], Time::default(), 0.02);
+            if let Some(pad) = &loaded.intervention {
+                let _ = pad.action(&Joy {
+                    axes: vec![0.5, -1.0, f32::NAN],
+                    buttons: vec![0, 1],
+                    ..Default::default()
+                });
+            }
             true
         });
 }
