@@ -47,10 +47,11 @@ fn json(path: &Path) -> Value {
 
 /// The entries the zoo must have: one per studied task (a task added to the study adds its
 /// entry here, with its row in zoo/README.md).
-const REQUIRED: [&str; 5] = [
+const REQUIRED: [&str; 6] = [
     "fetch-pick-and-place",
     "fetch-reach",
     "hopper-hop",
+    "hopper-stand",
     "walker-run",
     "walker-walk",
 ];
@@ -191,16 +192,18 @@ fn system_launch_file_defaults_to_the_zoo_policy_of_its_task() {
 }
 
 /// Bytes of the files under `dir`, leaving out what `zoo/.gitignore` keeps out of git (the
-/// online checkpoints a launch next to a zoo checkpoint writes).
+/// online checkpoints, autosaves and write-ahead logs a launch next to a zoo checkpoint
+/// writes).
 fn committed_bytes(dir: &Path) -> u64 {
     std::fs::read_dir(dir)
         .unwrap()
         .flatten()
         .map(|e| {
             let path = e.path();
-            let ignored = path
-                .file_name()
-                .is_some_and(|n| n.to_string_lossy().starts_with("checkpoint-online"));
+            let ignored = path.file_name().is_some_and(|n| {
+                let n = n.to_string_lossy();
+                n.starts_with("checkpoint-online") || n.starts_with("checkpoint-autosave")
+            });
             match (ignored, path.is_dir()) {
                 (true, _) => 0,
                 (false, true) => committed_bytes(&path),
