@@ -207,26 +207,9 @@ fn sweepable(key: &str) -> String {
 /// names each missing key in turn; the shipped Pendulum file gives its value.
 fn minimal_config() -> (Value, Vec<String>) {
     let example = every_part_eg();
-    let mut required = Vec::new();
-    let mut text = String::from("[train]\n");
-    for _ in 0..16 {
-        match RunConfig::parse(&text, "minimal.toml") {
-            Ok(cfg) => {
-                return (
-                    Value::try_from(&cfg).expect("a run file serializes"),
-                    required,
-                )
-            }
-            Err(e) => {
-                let field = missing_field(&e);
-                let key = format!("train.{field}");
-                let value = lookup(&example, &key).unwrap_or_else(|| panic!("{key}: {e:#}"));
-                text.push_str(&format!("{field} = {}\n", inline(value)));
-                required.push(key);
-            }
-        }
-    }
-    panic!("more than 16 required keys in [train]?");
+    fill_required("train", &example, vec!["[train]".into()], |lines| {
+        format!("{}\n", lines.join("\n"))
+    })
 }
 
 /// The defaults of `spec`'s table when it is given with only its required keys, and those.
@@ -237,14 +220,24 @@ fn defaults_when_present(spec: &TableSpec, example: &Value) -> (Value, Vec<Strin
     if !spec.preset.is_empty() {
         lines.push(spec.preset.to_string());
     }
+    let others = strip_table(&base_text, spec.path);
+    fill_required(spec.path, example, lines, |lines| {
+        format!("{others}\n{}\n", lines.join("\n"))
+    })
+}
+
+/// Parses the run file `text_of(lines)` writes, adding to `lines` each key of `table` the
+/// parser names as missing (its value from `example`) until it parses; the configuration and
+/// the keys added.
+fn fill_required(
+    table: &str,
+    example: &Value,
+    mut lines: Vec<String>,
+    text_of: impl Fn(&[String]) -> String,
+) -> (Value, Vec<String>) {
     let mut required = Vec::new();
     for _ in 0..16 {
-        let text = format!(
-            "{}\n{}\n",
-            strip_table(&base_text, spec.path),
-            lines.join("\n")
-        );
-        match RunConfig::parse(&text, "example.toml") {
+        match RunConfig::parse(&text_of(&lines), "example.toml") {
             Ok(cfg) => {
                 return (
                     Value::try_from(&cfg).expect("a run file serializes"),
@@ -253,14 +246,14 @@ fn defaults_when_present(spec: &TableSpec, example: &Value) -> (Value, Vec<Strin
             }
             Err(e) => {
                 let field = missing_field(&e);
-                let key = format!("{}.{field}", spec.path);
+                let key = format!("{table}.{field}");
                 let value = lookup(example, &key).unwrap_or_else(|| panic!("{key}: {e:#}"));
                 lines.push(format!("{field} = {}", inline(value)));
                 required.push(key);
             }
         }
     }
-    panic!("more than 16 required keys in [{}]?", spec.path);
+    panic!("more than 16 required keys in [{table}]?");
 }
 
 /// `text` without the TOML table `[path]` (and its keys), so that it can be written anew.
