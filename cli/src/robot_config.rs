@@ -26,6 +26,27 @@ pub struct RobotConfigArgs {
     /// Write the file here instead of printing it.
     #[arg(short, long)]
     out: Option<PathBuf>,
+    /// The robot holds at an episode's end until this std_srvs/Trigger service resets it
+    /// (`robot.reset`; sim_bridge: `/sim_bridge/reset` with `-p episode_end:=hold`): the
+    /// node then ends the episodes and calls it.
+    #[arg(long, value_name = "SERVICE")]
+    reset_service: Option<String>,
+}
+
+/// `text` with a `robot.reset` table naming `service`, first under `robot:` (the parse that
+/// follows checks the name).
+fn with_reset_service(text: &str, service: &str) -> Result<String> {
+    const TABLE: &str = "\n    robot:\n";
+    let at = text
+        .find(TABLE)
+        .context("the generated file has no `robot:` table")?
+        + TABLE.len();
+    let quoted = serde_json::to_string(service)?;
+    Ok(format!(
+        "{}      reset: {{service: {quoted}}}\n{}",
+        &text[..at],
+        &text[at..]
+    ))
 }
 
 /// Runs `egtqc robot-config`.
@@ -50,7 +71,10 @@ pub fn run(args: RobotConfigArgs) -> Result<()> {
         }
         (None, None) => unreachable!("clap requires --task or --checkpoint"),
     };
-    let text = egtqc_tasks::robot_file::robot_file_with_history(&task, history)?;
+    let mut text = egtqc_tasks::robot_file::robot_file_with_history(&task, history)?;
+    if let Some(service) = &args.reset_service {
+        text = with_reset_service(&text, service)?;
+    }
     // Read back what was written, as the node will: a file that does not parse or add up is
     // never handed out.
     let dir = tempfile::tempdir()?;

@@ -7,9 +7,8 @@ use std::path::PathBuf;
 use clap::Parser;
 use egtqc_ros::cli::SessionArgs;
 
-/// What `--help` adds after the options: the lifecycle and the ROS parameters, which clap
-/// does not see (they come after `--ros-args`).
-pub const AFTER_HELP: &str = "\
+/// What `--help` says before the parameter list: the lifecycle, which clap does not see.
+const HELP_INTRO: &str = "\
 A managed (lifecycle) node, `egtqc_policy`: ~/change_state, ~/get_state,
 ~/get_available_states, ~/get_available_transitions, ~/get_transition_graph and
 ~/transition_event (lifecycle_msgs). `configure` loads and checks the checkpoint, `activate`
@@ -18,34 +17,10 @@ unloads. A failed `configure` is reported on /diagnostics and leaves the node up
 (at start with autostart, it stops the node with the error instead).
 
 ROS parameters (--ros-args -p NAME:=VALUE, or `ros2 param set`):
-  checkpoint          the folder `configure` loads (default --checkpoint); settable while unconfigured
-  autostart           true (default): configure and activate at start; false: wait unconfigured
-  use_sim_time        true: stamps, watchdog and status periods follow /clock
-  deterministic       act with the mean action
-  learning            run learner updates (transitions are stored either way)
-  updates_per_step    learner updates per stored transition
-  adaptive_updates    run extra updates while the learner waits for transitions
-  recent_fraction     part of each minibatch from the newest recent_window transitions (0: off)
-  recent_window
-  freeze_normalization  stop updating the input statistics (inputs stay normalized)
-  watchdog_timeout    seconds without observations before a zero command
-  action_low          command bounds (empty: the checkpoint's, filled in by configure)
-  action_high
-  max_action_rate     largest command change per control step (0: off)
-  action_filter       low-pass on the commands, in [0, 0.999]: the weight of the previous command,
-                      u = a·u_prev + (1-a)·action, restarted each episode (0: off, the default)
-  intervention_timeout  seconds a ~/intervention message (Float64MultiArray, task units) replaces
-                      the policy's command after it arrived (default 0.5)
-  save_directory      where save_checkpoint and the exit save write (empty: CHECKPOINT-online)
-  save_on_exit        save the online checkpoint on a clean exit and at cleanup
-  autosave_dir        where the learner checkpoints itself (empty: CHECKPOINT-autosave)
-  autosave_transitions  autosave every N stored transitions (0: off, the default)
-  autosave_seconds    autosave every S seconds when something changed (0: off; default 60)
-  resume              configure from the autosave of this checkpoint's session, if valid
-  rollback            return to the best policy served when the current one falls behind
-  rollback_fraction
-  rollback_window
+";
 
+/// What `--help` says after the parameter list.
+const HELP_OUTRO: &str = "\
 A human can take over: publish the action (task units) on ~/intervention
 (/egtqc_policy/intervention, std_msgs/Float64MultiArray); while messages keep coming, each step
 is commanded with it instead of the policy's, through action_filter, the bounds and
@@ -58,11 +33,22 @@ A robot that speaks only standard interfaces: give its robot file, the `robot.�
 `--ros-args --params-file robot.yaml`. The node then assembles the observation from the
 JointState, Imu, /tf, Odometry, PointStamped and Float64MultiArray topics it names (each
 /joint_states message closes a control step) and sends commands to its controllers
-(Float64MultiArray, JointTrajectory, TwistStamped) instead of Observation and /egtqc/commands.";
+(Float64MultiArray, JointTrajectory, TwistStamped) instead of Observation and /egtqc/commands.
+With `robot.reset: {service: /sim_bridge/reset}` the node ends episodes itself: no command for
+an episode's last observation, then the robot's std_srvs/Trigger reset, and the next episode
+opens with the first /joint_states after its answer (sim_bridge: -p episode_end:=hold).";
+
+/// What `--help` adds after the options: the lifecycle and the ROS parameters (which clap
+/// does not see: they come after `--ros-args`), the list made from the declarations the node
+/// serves, as the book's reference page is.
+pub fn after_help() -> String {
+    let list = egtqc_ros::params::help_list(&crate::params::PolicyParams::declare("", &[], &[]));
+    format!("{HELP_INTRO}{list}\n{HELP_OUTRO}")
+}
 
 /// ROS 2 node serving an EG-TQC policy that keeps learning online.
 #[derive(Parser, Debug)]
-#[command(name = "egtqc_node", version, after_help = AFTER_HELP)]
+#[command(name = "egtqc_node", version, after_help = after_help())]
 pub struct PolicyCli {
     /// Checkpoint folder (from `egtqc train`: RUN/checkpoint); the `checkpoint` parameter's
     /// initial value, which `configure` loads.
@@ -132,7 +118,11 @@ mod tests {
     fn the_help_names_every_parameter() {
         for spec in PolicyParams::declare("", &[], &[]) {
             let line = format!("\n  {}", spec.name);
-            assert!(AFTER_HELP.contains(&line), "{} is not in --help", spec.name);
+            assert!(
+                after_help().contains(&line),
+                "{} is not in --help",
+                spec.name
+            );
         }
     }
 

@@ -38,7 +38,7 @@ const WEIGHTS_HISTORY: &str = "keep last (the chunks of one version)";
 
 /// `egtqc_policy`'s own endpoints (the lifecycle's, [`egtqc_ros::lifecycle::ENDPOINTS`],
 /// come on top).
-pub const POLICY: [Endpoint; 21] = [
+pub const POLICY: [Endpoint; 22] = [
     Endpoint::new(
         Role::Subscribes,
         topics::OBSERVATION,
@@ -188,6 +188,15 @@ pub const POLICY: [Endpoint; 21] = [
         WITH_ROBOT_FILE,
         "A gamepad that takes over (`robot.intervention`, default `/joy`), mapped to actions and \
          treated as `~/intervention`.",
+    ),
+    Endpoint::new(
+        Role::Calls,
+        "<robot.reset service>",
+        Trigger::TYPE_NAME,
+        default_profile,
+        WITH_ROBOT_FILE,
+        "The robot's reset (`robot.reset`), called at each episode's end (and once at the \
+         start) by a node that ends the episodes of a robot holding for it.",
     ),
     Endpoint::new(
         Role::Publishes,

@@ -119,9 +119,34 @@ pub struct Session {
     failure: Option<ConfigureError>,
     /// The node's clock now (simulated under `use_sim_time`), set by the shell.
     now: Instant,
-    /// The robot is read through a robot file (which can assemble an action history), not
-    /// through `Observation` messages; see [`Session::set_robot_file`].
-    robot_file: bool,
+    /// How the robot is read; see [`Session::set_robot`].
+    robot: RobotPath,
+}
+
+/// How the node reads its robot (what `configure` checks a checkpoint against, and whether
+/// the observation that ends an episode is answered).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum RobotPath {
+    /// sim_bridge's `egtqc_msgs/Observation` messages (the default).
+    #[default]
+    Messages,
+    /// A robot file's standard interfaces ([`crate::robot`]), the robot resetting itself at
+    /// episodes' ends: the last observation it shows still needs a command.
+    File,
+    /// A robot file whose robot holds at episodes' ends until the node resets it
+    /// (`robot.reset`): the episode's last observation is not answered.
+    FileWithReset,
+}
+
+impl RobotPath {
+    /// The path of a node with `file` (none: the custom messages).
+    pub fn of(file: Option<&egtqc_robot::RobotFile>) -> Self {
+        match file {
+            None => Self::Messages,
+            Some(f) if f.reset.is_some() => Self::FileWithReset,
+            Some(_) => Self::File,
+        }
+    }
 }
 
 impl Session {
@@ -145,16 +170,16 @@ impl Session {
             summary: PolicySummary::default(),
             failure: None,
             now,
-            robot_file: false,
+            robot: RobotPath::Messages,
         }
     }
 
-    /// Whether the robot is read through a robot file (`robot.…` parameters). Without one
+    /// How the robot is read: through a robot file (`robot.…` parameters) or not. Without one
     /// (the default, the custom-message path) `configure` refuses a checkpoint trained with
     /// `train.action_history`: the `Observation` messages hold the task's observation only,
     /// and the policy would be fed inputs of the wrong size.
-    pub fn set_robot_file(&mut self, robot_file: bool) {
-        self.robot_file = robot_file;
+    pub fn set_robot(&mut self, robot: RobotPath) {
+        self.robot = robot;
     }
 
     /// The node's clock reads `now` (call before each round of callbacks).
@@ -308,7 +333,7 @@ impl Session {
             None => Self::load(&self.params, self.options.task.as_deref())?,
         };
         let length = loaded.checkpoint.meta.config.train.action_history;
-        if length > 0 && !self.robot_file {
+        if length > 0 && self.robot == RobotPath::Messages {
             return Err(ConfigureError::ActionHistory { length });
         }
         let filled = self.fill_bounds(&loaded);
@@ -323,7 +348,7 @@ impl Session {
             loaded,
             self.params.clone(),
             checkpoint,
-            self.robot_file,
+            self.robot,
         )?;
         self.live = Some(Live {
             serving: serving.inactive(),
@@ -392,14 +417,14 @@ impl Callbacks for Session {
     }
 }
 
-/// The serving core and the learner thread (paused), from the checkpoint; `robot_file`: the
-/// robot is read through a robot file ([`ServingConfig::answers_episode_ends`]).
+/// The serving core and the learner thread (paused), from the checkpoint; `robot`: how the
+/// robot is read ([`ServingConfig::answers_episode_ends`]).
 fn start(
     opts: &SessionOptions,
     loaded: Loaded,
     params: PolicyParams,
     checkpoint: PathBuf,
-    robot_file: bool,
+    robot: RobotPath,
 ) -> Result<(Serving, OnlineLearner), ConfigureError> {
     let Loaded {
         checkpoint: mut ckpt,
@@ -484,7 +509,7 @@ fn start(
         params,
         checkpoint,
         seed: opts.seed,
-        answers_episode_ends: robot_file,
+        answers_episode_ends: robot == RobotPath::File,
     };
     Ok((Serving::new(serving, Instant::now()), learner))
 }
@@ -810,7 +835,7 @@ mod tests {
         assert!(text.contains("train.action_history = 2"), "{text}");
         assert!(text.contains("robot file"), "{text}");
         assert!(s.live.is_none());
-        s.set_robot_file(true);
+        s.set_robot(RobotPath::File);
         assert_eq!(s.on_configure(), Outcome::Success);
         s.finish();
     }

@@ -40,7 +40,7 @@ use rustdds::mio1::{Events, Interest, Poll, Token};
 use thiserror::Error;
 
 use crate::fleet::edge::EdgeLink;
-use crate::managed::{ConfigureError, ParamEffect, Session, SessionOptions};
+use crate::managed::{ConfigureError, ParamEffect, RobotPath, Session, SessionOptions};
 use crate::online::{Control, OnlineLearner, Switches};
 use crate::params::{PolicyParams, AUTOSTART_LOCKED};
 use crate::robot_io::RobotShell;
@@ -152,7 +152,7 @@ pub fn run(opts: &PolicyOptions, setup: NodeSetup) -> Result<PolicySummary, Node
     let mut session = Session::new(session_options, params, preloaded, Instant::now());
     // A checkpoint trained with `train.action_history` is served only through a robot file,
     // whose `action_history` term carries the commands an `Observation` does not.
-    session.set_robot_file(opts.robot.is_some());
+    session.set_robot(RobotPath::of(opts.robot.as_ref()));
     // Declared before the shell: the participant outlives the entities (see the module docs).
     let context = open_context_in(opts.domain_id, &opts.network, &setup.fully_qualified_name())?;
     let mut shell = Shell::create(&context, setup, opts, session.use_sim_time())?;
@@ -348,7 +348,7 @@ impl Shell {
                                     bag.rec.record(bag.interventions, &taken);
                                 }
                             }
-                            robot.take(serving, now);
+                            robot.take(&self.node, serving, now);
                         }
                         None => self.take_observations(serving, now),
                     }

@@ -24,6 +24,15 @@
 //! marks is the episode's last (`terminated`: no bootstrapping from it), the next one opens a
 //! new episode.
 //!
+//! A robot that resets on request (`robot.reset`, [`egtqc_robot::file::ResetService`]) holds
+//! at an episode's end instead, so the node ends its episodes: the observation after
+//! `max_episode_steps` commands (or one the `terminated` term marks) is the episode's last,
+//! observed as in simulation and not answered; the node then asks the robot to reset
+//! ([`RobotInput::reset_request`]), drops the pacing messages of the held robot until it
+//! answers ([`RobotInput::reset_answered`]; counted as `held_steps`), and the first one after
+//! the answer opens the next episode. Unanswered requests are repeated every
+//! `robot.reset.timeout` seconds; refused ones too.
+//!
 //! A goal task's reward is its goal rule's, as in the node's hindsight replay (a file's
 //! `reward` term is refused there); a task without one takes the robot file's `reward` term
 //! (what the robot side publishes, e.g. sim_bridge's `/reward`); without that its steps carry
@@ -59,6 +68,41 @@ pub struct RobotInput {
     pub late_steps: u64,
     /// Pacing messages overtaken by the next before their step could be assembled.
     pub skipped_steps: u64,
+    /// Where the robot's reset stands (`robot.reset`; always [`Reset::Running`] without).
+    reset: Reset,
+    /// Pacing messages of a robot held at an episode's end, dropped.
+    pub held_steps: u64,
+    /// Resets asked for (`robot.reset`), answered with success, refused, and asked again
+    /// because no answer came in time.
+    pub resets: ResetCounts,
+}
+
+/// Where a robot that resets on request stands (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Reset {
+    /// Within an episode.
+    Running,
+    /// The episode's last observation was handed on: the robot is to be asked.
+    Due,
+    /// Asked at this instant; no step until it answers.
+    Asked(Instant),
+    /// It refused at this instant (`success: false`): asked again after the timeout.
+    Refused(Instant),
+    /// It answered: the next pacing message opens the next episode.
+    Answered,
+}
+
+/// The counts of [`RobotInput::resets`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ResetCounts {
+    /// Requests sent (repeats included).
+    pub requested: u64,
+    /// Answers with `success: true`.
+    pub done: u64,
+    /// Answers with `success: false`.
+    pub refused: u64,
+    /// Requests repeated because no answer came within the timeout.
+    pub timed_out: u64,
 }
 
 impl RobotInput {
@@ -87,6 +131,7 @@ impl RobotInput {
             });
         }
         let goal = interface.goal_dim().unwrap_or(0);
+        let file_resets = file.reset.is_some();
         let assembler = Assembler::new(
             file,
             interface.obs_dim,
@@ -107,6 +152,15 @@ impl RobotInput {
             pending: None,
             late_steps: 0,
             skipped_steps: 0,
+            // A robot that resets on request is reset first: the node's first episode is
+            // then a whole one, not the rest of whatever the robot was doing.
+            reset: if file_resets {
+                Reset::Due
+            } else {
+                Reset::Running
+            },
+            held_steps: 0,
+            resets: ResetCounts::default(),
         })
     }
 
@@ -135,6 +189,10 @@ impl RobotInput {
     /// to the assembler): its step is assembled by [`RobotInput::poll`] once the other
     /// topics have caught up with it.
     pub fn paced(&mut self, stamp: Time, now: Instant) {
+        if matches!(self.reset, Reset::Due | Reset::Asked(_) | Reset::Refused(_)) {
+            self.held_steps += 1;
+            return;
+        }
         if self.pending.replace((stamp, now)).is_some() {
             self.skipped_steps += 1;
         }
@@ -166,7 +224,13 @@ impl RobotInput {
     /// [`RobotError::NotReady`]/[`RobotError::Stale`] naming the term; the step is not
     /// counted then (no command is owed for it).
     pub fn observe(&mut self, now: Time) -> Result<Observation, RobotError> {
-        if self.ended || self.step as usize >= self.interface.max_episode_steps {
+        let limit = self.interface.max_episode_steps;
+        if self.resets_on_request() {
+            if self.reset == Reset::Answered {
+                self.reset = Reset::Running;
+                self.start_episode();
+            }
+        } else if self.ended || self.step as usize >= limit {
             self.start_episode();
         }
         let mut inputs = self.assembler.assemble(now)?;
@@ -195,13 +259,71 @@ impl RobotInput {
             applied_action: std::mem::take(&mut self.applied),
             reward,
             terminated,
-            truncated: !terminated && self.step as usize + 1 == self.interface.max_episode_steps,
+            truncated: !terminated && self.step as usize + self.last_offset() == limit,
             episode: self.episode,
             step: self.step,
         };
         self.ended = terminated;
         self.step += 1;
+        if self.resets_on_request() && (msg.terminated || msg.truncated) {
+            self.reset = Reset::Due;
+        }
         Ok(msg)
+    }
+
+    /// Whether the robot holds at an episode's end until asked to reset (`robot.reset`).
+    pub fn resets_on_request(&self) -> bool {
+        self.assembler.file().reset.is_some()
+    }
+
+    /// The last observation of an episode is step `max_episode_steps − offset`: a robot
+    /// that resets itself shows none after the last command (offset 1), one held for its
+    /// reset shows that one (offset 0, as in simulation).
+    fn last_offset(&self) -> usize {
+        usize::from(!self.resets_on_request())
+    }
+
+    /// Where the reset stands.
+    pub fn reset_state(&self) -> Reset {
+        self.reset
+    }
+
+    /// Whether to send the robot a reset request at `now`: at the start (the node's first
+    /// episode is then a whole one), once an episode's last observation was handed on, and
+    /// again when the last request went unanswered for `robot.reset.timeout` seconds (or was
+    /// refused that long ago). Sending is taken as done.
+    pub fn reset_request(&mut self, now: Instant) -> bool {
+        let Some(service) = &self.assembler.file().reset else {
+            return false;
+        };
+        let timeout = Duration::from_secs_f64(service.timeout);
+        match self.reset {
+            Reset::Due => {}
+            Reset::Asked(at) if now.saturating_duration_since(at) >= timeout => {
+                self.resets.timed_out += 1;
+            }
+            Reset::Refused(at) if now.saturating_duration_since(at) >= timeout => {}
+            _ => return false,
+        }
+        self.reset = Reset::Asked(now);
+        self.resets.requested += 1;
+        true
+    }
+
+    /// The robot answered a reset request: on success the next pacing message opens the
+    /// next episode; a refusal is asked again after the timeout (counted either way). An
+    /// answer nobody waits for (a repeat's second answer) changes nothing.
+    pub fn reset_answered(&mut self, success: bool, now: Instant) {
+        if !matches!(self.reset, Reset::Asked(_)) {
+            return;
+        }
+        if success {
+            self.resets.done += 1;
+            self.reset = Reset::Answered;
+        } else {
+            self.resets.refused += 1;
+            self.reset = Reset::Refused(now);
+        }
     }
 
     /// The next episode: its first step, no applied action, no finite-difference history.
@@ -392,6 +514,92 @@ mod tests {
             "the count's end and the goal agree"
         );
         assert_eq!(robot.goal_resets, 1);
+    }
+
+    /// A robot that holds for its reset (`robot.reset`): asked first, its held pacing
+    /// messages dropped until it answers (a refusal and a silence asked again after the
+    /// timeout), then episodes of `max_episode_steps` commands whose last observation, the
+    /// one after the last command, ends them as in simulation.
+    #[test]
+    fn a_robot_that_resets_on_request_is_reset_first_and_after_each_episode() {
+        let mut params = BTreeMap::new();
+        let s = |v: &str| ParamValue::String(v.into());
+        let list = |v: &[&str]| ParamValue::StringArray(v.iter().map(|x| x.to_string()).collect());
+        for (k, v) in [
+            ("robot.observation", list(&["q", "last"])),
+            ("robot.q.type", s("joint_position")),
+            ("robot.q.joints", list(&["a", "b"])),
+            ("robot.last.type", s("action_history")),
+            ("robot.last.length", ParamValue::Integer(1)),
+            ("robot.outputs", list(&["motor"])),
+            ("robot.motor.type", s("forward_command")),
+            ("robot.motor.controller", s("c")),
+            ("robot.motor.joints", list(&["a"])),
+            ("robot.reset.service", s("/arm/reset")),
+            ("robot.reset.timeout", ParamValue::Double(0.5)),
+        ] {
+            params.insert(k.to_string(), v);
+        }
+        let file = RobotFile::from_params(&params).unwrap();
+        let mut robot = RobotInput::new(file, &interface(2)).unwrap();
+        assert!(robot.resets_on_request());
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let pace = |robot: &mut RobotInput, now: Instant| {
+            robot
+                .assembler_mut()
+                .on_joint_state("/joint_states", joints(0.5));
+            robot.paced(Time::default(), now);
+            robot.poll(now).map(|o| {
+                let o = o.unwrap();
+                (o.episode, o.step, o.terminated, o.truncated)
+            })
+        };
+        assert_eq!(pace(&mut robot, at(0)), None, "held until the first reset");
+        assert!(robot.reset_request(at(0)));
+        assert!(!robot.reset_request(at(100)), "waits for the answer");
+        assert_eq!(pace(&mut robot, at(200)), None);
+        assert!(
+            robot.reset_request(at(600)),
+            "no answer in time: asked again"
+        );
+        robot.reset_answered(false, at(700));
+        assert!(!robot.reset_request(at(1000)));
+        assert!(robot.reset_request(at(1200)), "refused: asked again");
+        robot.reset_answered(true, at(1300));
+        robot.reset_answered(true, at(1301));
+        let counts = robot.resets;
+        assert_eq!(
+            (
+                counts.requested,
+                counts.done,
+                counts.refused,
+                counts.timed_out
+            ),
+            (3, 1, 1, 1)
+        );
+        assert_eq!(robot.held_steps, 2);
+        let command = Float64MultiArray::from_vec(vec![0.5]);
+        let mut episode = Vec::new();
+        for ms in [1400, 1420, 1440] {
+            episode.push(pace(&mut robot, at(ms)).unwrap());
+            robot.commands(&command, Time::default()).unwrap();
+        }
+        assert_eq!(
+            episode,
+            [
+                (1, 0, false, false),
+                (1, 1, false, false),
+                (1, 2, false, true)
+            ],
+            "two commands, and the state they led to ends the episode"
+        );
+        assert_eq!(robot.reset_state(), Reset::Due);
+        assert_eq!(pace(&mut robot, at(1460)), None, "held");
+        assert!(robot.reset_request(at(1460)));
+        robot.reset_answered(true, at(1470));
+        assert_eq!(pace(&mut robot, at(1480)), Some((2, 0, false, false)));
+        assert_eq!(robot.held_steps, 3);
     }
 
     fn joints(x: f64) -> JointState {

@@ -15,17 +15,19 @@ use std::time::{Duration, Instant};
 use egtqc_core::checkpoint;
 use egtqc_msgs::robot::{Imu, JointTrajectory, Joy, Odometry, PointStamped, TwistStamped};
 use egtqc_msgs::scene::TFMessage;
+use egtqc_msgs::srv::Trigger;
 use egtqc_msgs::{
     DiagnosticLevel, DiagnosticStatus, Float64MultiArray, JointState, KeyValue, Time,
+    TriggerRequest, TriggerResponse,
 };
 use egtqc_robot::file::Source;
 use egtqc_robot::{Command, Intervention, RobotFile};
 use egtqc_ros::qos::{control_loop_profile, default_profile, latched_profile};
 use egtqc_ros::{RosError, RosNode, Throttle};
-use ros2_client::{Publisher, ROSTime, Subscription};
+use ros2_client::{Client, Publisher, ROSTime, Subscription};
 use rustdds::mio1::{Interest, Registry, Token};
 
-use crate::robot::RobotInput;
+use crate::robot::{Reset, RobotInput};
 use crate::serving::Serving;
 
 /// tf's topics.
@@ -51,7 +53,10 @@ pub struct RobotShell {
     twists: BTreeMap<String, Publisher<TwistStamped>>,
     /// The gamepad of `robot.intervention` and its mapping to actions.
     joy: Option<(Intervention, Subscription<Joy>)>,
+    /// The robot's reset service (`robot.reset`).
+    reset: Option<Client<TriggerRequest, TriggerResponse>>,
     warn: Throttle,
+    reset_warn: Throttle,
     /// Control steps whose input could not be assembled.
     pub not_ready: u64,
     /// Commands the outputs refused (wrong length, not finite).
@@ -117,8 +122,14 @@ impl RobotShell {
             )),
             None => None,
         };
+        let reset = match &file.reset {
+            Some(r) => Some(node.client::<Trigger>(&r.service, default_profile())?),
+            None => None,
+        };
         let mut shell = Self {
             joy,
+            reset,
+            reset_warn: Throttle::new(Duration::from_secs(1)),
             imus: Self::subscribe_all(node, imus, registry, token)?,
             odoms: Self::subscribe_all(node, odoms, registry, token)?,
             points: Self::subscribe_all(node, points, registry, token)?,
@@ -271,7 +282,10 @@ impl RobotShell {
     /// observation must not mix them. So everything published up to the pacing message of
     /// the step to assemble goes to the assembler first, the step is assembled, and only then
     /// the rest (the next step's early messages).
-    pub fn take(&mut self, serving: &mut Serving, now: Instant) {
+    pub fn take(&mut self, node: &RosNode, serving: &mut Serving, now: Instant) {
+        // Taken before the arrivals and handed on after them: what arrived with the robot's
+        // answer may still be its held state; what is taken after it is the new episode's.
+        let answers = self.take_reset_answers(now);
         let mut arrivals = Vec::new();
         for (topic, sub) in &self.joints {
             take_into(sub, &mut arrivals, |m| Arrived::Joints(topic.clone(), m));
@@ -297,6 +311,17 @@ impl RobotShell {
         if !serving.is_active() {
             return;
         }
+        self.step(serving, now, arrivals);
+        if let Some((_, input)) = self.input.as_mut() {
+            for success in answers {
+                input.reset_answered(success, now);
+            }
+        }
+        self.ask_for_reset(node, now);
+    }
+
+    /// The step of what arrived (see [`RobotShell::take`]).
+    fn step(&mut self, serving: &mut Serving, now: Instant, arrivals: Vec<Timed>) {
         let mut pending = self.pending_published;
         let Some(input) = self.input_for(serving, now) else {
             return;
@@ -328,6 +353,81 @@ impl RobotShell {
                 }
             }
             None => {}
+        }
+    }
+
+    /// The robot's answers to reset requests (`robot.reset`): whether each succeeded.
+    fn take_reset_answers(&mut self, now: Instant) -> Vec<bool> {
+        let mut answers = Vec::new();
+        let Some(client) = &self.reset else {
+            return answers;
+        };
+        loop {
+            match client.receive_response() {
+                Ok(Some((_, answer))) => {
+                    if !answer.success {
+                        if let Some(n) = self.reset_warn.allow(now) {
+                            tracing::warn!(
+                                "the robot refused to reset ({n} more suppressed): {}",
+                                answer.message
+                            );
+                        }
+                    }
+                    answers.push(answer.success);
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    if let Some(n) = self.reset_warn.allow(now) {
+                        tracing::warn!("undecodable reset answer ({n} more suppressed): {e:?}");
+                    }
+                    break;
+                }
+            }
+        }
+        answers
+    }
+
+    /// Asks the robot to reset when its episode ended (or an earlier request went
+    /// unanswered for `robot.reset.timeout`), once its server is discovered: a request sent
+    /// before would be lost, and the node wait a timeout for nothing.
+    fn ask_for_reset(&mut self, node: &RosNode, now: Instant) {
+        let (Some(client), Some((_, input)), Some(service)) =
+            (&self.reset, self.input.as_mut(), self.file.reset.as_ref())
+        else {
+            return;
+        };
+        if !matches!(
+            input.reset_state(),
+            Reset::Due | Reset::Asked(_) | Reset::Refused(_)
+        ) {
+            return;
+        }
+        if !node.service_discovered(&service.service) {
+            if let Some(n) = self.reset_warn.allow(now) {
+                tracing::warn!(
+                    "waiting for the robot's reset service {} to appear ({n} more \
+                     suppressed)",
+                    service.service
+                );
+            }
+            return;
+        }
+        let repeat = input.resets.requested > input.resets.done + input.resets.refused;
+        if !input.reset_request(now) {
+            return;
+        }
+        if repeat {
+            if let Some(n) = self.reset_warn.allow(now) {
+                tracing::warn!(
+                    "no answer from the robot's reset service in time; asking again ({n} more \
+                     suppressed)"
+                );
+            }
+        }
+        if let Err(e) = client.send_request(TriggerRequest::default()) {
+            if let Some(n) = self.reset_warn.allow(now) {
+                tracing::warn!("reset request not sent ({n} more suppressed): {e:?}");
+            }
         }
     }
 
@@ -375,11 +475,13 @@ impl RobotShell {
     /// never go down, as the node's other counters); `None` before `configure`.
     pub fn diagnostic_status(&self, node: &str) -> Option<DiagnosticStatus> {
         let (file, input) = self.input.as_ref()?;
-        let troubled = self.not_ready > 0 || self.refused_commands > 0;
+        let r = input.resets;
+        let troubled =
+            self.not_ready > 0 || self.refused_commands > 0 || r.refused > 0 || r.timed_out > 0;
         let (level, message) = if troubled {
             (
                 DiagnosticLevel::Warn,
-                "steps not assembled or commands refused (see the counts)",
+                "steps not assembled, commands or resets refused (see the counts)",
             )
         } else {
             (
@@ -395,6 +497,11 @@ impl RobotShell {
             KeyValue::new("skipped_steps", input.skipped_steps),
             KeyValue::new("goal_resets", input.goal_resets),
             KeyValue::new("refused_commands", self.refused_commands),
+            KeyValue::new("held_steps", input.held_steps),
+            KeyValue::new("resets_requested", r.requested),
+            KeyValue::new("resets_done", r.done),
+            KeyValue::new("resets_refused", r.refused),
+            KeyValue::new("resets_timed_out", r.timed_out),
         ];
         Some(egtqc_ros::diagnostics::status(
             level,

@@ -20,6 +20,8 @@ pub enum Role {
     Subscribes,
     /// It serves the service.
     Serves,
+    /// It calls the service (a client).
+    Calls,
 }
 
 impl Role {
@@ -29,6 +31,7 @@ impl Role {
             Role::Publishes => "publishes",
             Role::Subscribes => "subscribes",
             Role::Serves => "serves",
+            Role::Calls => "calls",
         }
     }
 }

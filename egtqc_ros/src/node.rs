@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use egtqc_msgs::{RosService, RosType};
 use ros2_client::{
-    Context, Message, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue,
+    Client, Context, Message, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue,
     Publisher, QosProfile, Server, ServiceMapping, ServiceTypeName, Subscription,
 };
 
@@ -101,7 +101,7 @@ pub struct RosNode {
     // (joined), then the context, the participant's last owner in a normal run.
     node: Node,
     spinner: SpinnerThread,
-    _context: Context,
+    context: Context,
     name: NodeName,
     remaps: Vec<(String, String)>,
     changes: Receiver<ParamChange>,
@@ -198,7 +198,7 @@ impl RosNode {
         Ok(Self {
             node,
             spinner: SpinnerThread(None),
-            _context: context.clone(),
+            context: context.clone(),
             name,
             remaps,
             changes,
@@ -326,6 +326,53 @@ impl RosNode {
                 qos,
             )
             .map_err(|source| create_error(name, source))
+    }
+
+    /// A client of service `S` on `name` (the "Enhanced" mapping, as [`RosNode::server`]).
+    ///
+    /// # Errors
+    /// Name or DDS errors.
+    pub fn client<S>(
+        &mut self,
+        name: &str,
+        qos: QosProfile,
+    ) -> Result<Client<S::Request, S::Response>, RosError>
+    where
+        S: RosService,
+        S::Request: Message,
+        S::Response: Message,
+    {
+        let service_name = self.ros_name(name)?;
+        let (pkg, ty) = egtqc_msgs::split_type_name(S::TYPE_NAME)
+            .ok_or_else(|| RosError::TypeName(S::TYPE_NAME.to_string()))?;
+        self.record(Role::Calls, name, S::TYPE_NAME, &qos);
+        self.node
+            .create_client::<S::Request, S::Response>(
+                ServiceMapping::Enhanced,
+                &service_name,
+                &ServiceTypeName::new(pkg, ty),
+                qos.clone(),
+                qos,
+            )
+            .map_err(|source| create_error(name, source))
+    }
+
+    /// Whether a server of service `name` has been discovered (its request reader and reply
+    /// writer): a request sent before is lost, DDS delivering only to matched readers.
+    pub fn service_discovered(&self, name: &str) -> bool {
+        let Ok(full) = self.resolve(name) else {
+            return false;
+        };
+        let (request, reply) = (format!("rq{full}Request"), format!("rr{full}Reply"));
+        let participant = self.context.domain_participant();
+        participant
+            .discovered_readers()
+            .iter()
+            .any(|r| r.subscription_topic_data.topic_name() == &request)
+            && participant
+                .discovered_writers()
+                .iter()
+                .any(|w| w.publication_topic_data.topic_name == reply)
     }
 
     /// Every publisher, subscription and server made with this node so far, with the name

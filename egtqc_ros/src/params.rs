@@ -133,6 +133,49 @@ impl ParamSpec {
     }
 }
 
+/// The parameter list of a node's `--help` (clap sees no ROS parameters): each name, then its
+/// description wrapped beside it, so the help says what the reference pages say and cannot
+/// drift from what the node declares.
+pub fn help_list(specs: &[ParamSpec]) -> String {
+    const NAME: usize = 22;
+    const WIDTH: usize = 96;
+    let mut out = String::new();
+    for spec in specs {
+        let mut line = format!("  {:<w$}", spec.name, w = NAME - 2);
+        if spec.name.len() > NAME - 3 {
+            line = format!("  {}  ", spec.name);
+        }
+        let mut width = line.len();
+        for word in spec.description.split_whitespace() {
+            if width + word.len() + 1 > WIDTH && width > NAME {
+                out.push_str(line.trim_end());
+                out.push('\n');
+                line = " ".repeat(NAME);
+                width = NAME;
+            }
+            if width > NAME && !line.ends_with(' ') {
+                line.push(' ');
+                width += 1;
+            }
+            line.push_str(word);
+            width += word.len();
+        }
+        if spec.settable != Settable::Live {
+            let note = format!("[{}]", spec.settable.describe());
+            if width + note.len() + 1 > WIDTH {
+                out.push_str(line.trim_end());
+                out.push('\n');
+                line = " ".repeat(NAME - 1);
+            }
+            line.push(' ');
+            line.push_str(&note);
+        }
+        out.push_str(line.trim_end());
+        out.push('\n');
+    }
+    out
+}
+
 /// The type word of a value, as `ros2 param describe` prints it.
 pub fn type_name(value: &ParameterValue) -> &'static str {
     match value {
@@ -294,6 +337,31 @@ mod tests {
             }
             Ok(())
         }
+    }
+
+    #[test]
+    fn the_help_list_names_each_parameter_with_its_description_wrapped() {
+        let specs = [
+            ParamSpec::new("short", ParameterValue::Boolean(true)).describe("One line."),
+            ParamSpec::new("a_rather_long_parameter", ParameterValue::Integer(1)).describe(
+                "A description long enough to wrap: it goes on and on about what the \
+                 parameter does, why and when, until it passes the width of a terminal.",
+            ),
+        ];
+        let text = help_list(&specs);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], format!("  short{}One line.", " ".repeat(15)));
+        assert!(lines[1].starts_with("  a_rather_long_parameter  A description"));
+        assert!(lines.len() >= 3, "{text}");
+        for line in &lines {
+            assert!(line.len() <= 96, "{line}");
+        }
+        assert!(lines[2].starts_with(&" ".repeat(22)) && !lines[2].starts_with(&" ".repeat(23)));
+        let words = |s: &str| s.split_whitespace().map(str::to_string).collect::<Vec<_>>();
+        assert_eq!(
+            words(&lines[1..].join(" "))[1..],
+            words(specs[1].description)[..]
+        );
     }
 
     #[test]

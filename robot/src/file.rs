@@ -32,7 +32,9 @@
 //! and a `reward` list there is an error). Where the robot side decides that an episode ended
 //! in a terminal state (a fall, a dropped object), `terminated: [fallen]` names a one-value
 //! term read as true above 0.5: the observation is the episode's last, and the next one the
-//! first of a new episode (the robot resets itself, as at the time limit). Every term takes
+//! first of a new episode (the robot resets itself, as at the time limit; a robot that holds
+//! until it is reset names its `std_srvs/Trigger` service in `robot.reset`, and the node ends
+//! the episodes, [`ResetService`]). Every term takes
 //! `indices` (which components of its source to keep, before scale and offset), `scale` and
 //! `offset` (one value, or one per kept component). A gamepad that takes over is
 //! `robot.intervention` ([`crate::intervention`]). [`SourceKind::NAMES`] lists the term types;
@@ -70,7 +72,31 @@ pub struct RobotFile {
     /// A gamepad that takes over the commands (`robot.intervention`; none: only
     /// `~/intervention`).
     pub intervention: Option<Intervention>,
+    /// The robot's reset service (`robot.reset`): episodes end on the node's side, which
+    /// asks the robot to reset instead of the robot resetting itself (none: the robot resets
+    /// itself at the time limit or a terminal state).
+    pub reset: Option<ResetService>,
 }
+
+/// A robot that holds at an episode's end until it is asked to reset (`robot.reset`): a
+/// `std_srvs/Trigger` service that puts it in the next episode's initial state, as a real
+/// robot's task node (or a human with the robot's reset routine) does between episodes.
+///
+/// With it, an episode ends on the node's side: after `max_episode_steps` commands, or at an
+/// observation the `terminated` term marks, the node sends no command for that observation
+/// (it is the episode's last, observed as in simulation), calls the service, takes no step
+/// until it answers, and opens the next episode with the first pacing message that arrives
+/// after the answer. The robot publishes its new state after answering.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResetService {
+    /// The service's name (e.g. `/sim_bridge/reset`).
+    pub service: String,
+    /// Seconds to wait for an answer before asking again.
+    pub timeout: f64,
+}
+
+/// [`ResetService::timeout`] when the file leaves it out.
+pub const DEFAULT_RESET_TIMEOUT: f64 = 5.0;
 
 /// One input term: a source, the components kept, and an affine map.
 #[derive(Debug, Clone, PartialEq)]
@@ -475,6 +501,9 @@ const LISTS: [&str; 6] = [
     "outputs",
 ];
 
+/// The keys under `robot.` that are settings of the whole file, not term names.
+const TABLES: [&str; 3] = ["max_age", "intervention", "reset"];
+
 /// The node name the examples use; a params file for another name works through
 /// [`RobotFile::from_params`].
 pub const DEFAULT_NODE: &str = "/egtqc_policy";
@@ -608,7 +637,11 @@ impl RobotFile {
         let list = |part: &str| -> Result<Vec<String>, RobotError> {
             let names = params.names(&format!("robot.{part}"))?;
             for name in &names {
-                if LISTS.contains(&name.as_str()) || name.contains('.') || name.is_empty() {
+                if LISTS.contains(&name.as_str())
+                    || TABLES.contains(&name.as_str())
+                    || name.contains('.')
+                    || name.is_empty()
+                {
                     return Err(invalid(
                         &format!("robot.{part}"),
                         format!("`{name}` cannot name a term (reserved or has a `.`)"),
@@ -650,6 +683,7 @@ impl RobotFile {
             Some(other) => return Err(wrong("robot.max_age", "a positive number", other)),
         };
         let intervention = parse_intervention(&params)?;
+        let reset = parse_reset(&params)?;
         let asked = params.asked.borrow();
         if let Some(key) = all
             .keys()
@@ -666,6 +700,7 @@ impl RobotFile {
             outputs,
             max_age,
             intervention,
+            reset,
         })
     }
 
@@ -779,6 +814,40 @@ fn parse_intervention(params: &Params) -> Result<Option<Intervention>, RobotErro
         axes,
         enable_button,
     }))
+}
+
+/// `robot.reset`, if the file has one (any of its keys present).
+fn parse_reset(params: &Params) -> Result<Option<ResetService>, RobotError> {
+    let key = |k: &str| format!("robot.reset.{k}");
+    if !["service", "timeout"]
+        .iter()
+        .any(|k| params.all.contains_key(&key(k)))
+    {
+        return Ok(None);
+    }
+    let service = params.required(
+        &key("service"),
+        ": the robot's std_srvs/Trigger reset service, e.g. /sim_bridge/reset",
+    )?;
+    if !service.starts_with('/') || service.len() < 2 || service.contains(char::is_whitespace) {
+        return Err(invalid(
+            &key("service"),
+            format!("`{service}` is not a fully qualified service name (`/name`)"),
+        ));
+    }
+    let timeout = match params.get(&key("timeout")) {
+        None => DEFAULT_RESET_TIMEOUT,
+        Some(ParamValue::Double(x)) if x.is_finite() && *x > 0.0 => *x,
+        Some(ParamValue::Integer(x)) if *x > 0 => *x as f64,
+        Some(other) => {
+            return Err(wrong(
+                &key("timeout"),
+                "a positive number of seconds",
+                other,
+            ))
+        }
+    };
+    Ok(Some(ResetService { service, timeout }))
 }
 
 /// The keys of the same table, as a hint for a typo.

@@ -314,6 +314,67 @@ fn a_joy_intervention_reads_and_its_mistakes_are_named() {
         .is_none());
 }
 
+/// A robot that resets on request (`robot.reset`): the service and its timeout read back,
+/// every mistake is named by its key, and the table's name cannot name a term.
+#[test]
+fn a_reset_service_reads_and_its_mistakes_are_named() {
+    let with = |table: &str| {
+        let text = FETCH_LIKE.replace(
+            "      max_age: 0.5\n",
+            &format!("      max_age: 0.5\n      reset: {table}\n"),
+        );
+        RobotFile::load(write(&text).path(), "/egtqc_policy")
+    };
+    let robot = with("{service: /sim_bridge/reset}").unwrap();
+    let reset = robot.reset.as_ref().unwrap();
+    assert_eq!(reset.service, "/sim_bridge/reset");
+    assert_eq!(reset.timeout, egtqc_robot::file::DEFAULT_RESET_TIMEOUT);
+    assert_eq!(
+        with("{service: /arm/reset, timeout: 2}")
+            .unwrap()
+            .reset
+            .unwrap()
+            .timeout,
+        2.0
+    );
+    for (table, key, says) in [
+        ("{timeout: 1.0}", "robot.reset.service", "std_srvs/Trigger"),
+        ("{service: reset}", "robot.reset.service", "fully qualified"),
+        (
+            "{service: /r, timeout: 0.0}",
+            "robot.reset.timeout",
+            "positive",
+        ),
+        (
+            "{service: /r, timeout: -1}",
+            "robot.reset.timeout",
+            "positive",
+        ),
+        (
+            "{service: /r, retries: 3}",
+            "robot.reset.retries",
+            "service, timeout",
+        ),
+    ] {
+        let err = with(table).unwrap_err().to_string();
+        assert!(err.contains(key) && err.contains(says), "{table}: {err}");
+    }
+    assert!(RobotFile::load(write(FETCH_LIKE).path(), "/egtqc_policy")
+        .unwrap()
+        .reset
+        .is_none());
+    let named_reset = FETCH_LIKE
+        .replace("[grip, fingers, last]", "[grip, fingers, reset]")
+        .replace(
+            "      last: {type: action_history, length: 2}",
+            "      reset: {type: action_history, length: 2}",
+        );
+    let err = RobotFile::load(write(&named_reset).path(), "/egtqc_policy")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("`reset` cannot name a term"), "{err}");
+}
+
 /// Every term type reads back as the `type` it was written with (what an export's metadata
 /// and the reference page name it by).
 #[test]

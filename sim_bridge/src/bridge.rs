@@ -55,6 +55,20 @@ pub struct Counters {
     pub watchdog_steps: u64,
     /// Messages on the command topic that did not even deserialise.
     pub malformed: u64,
+    /// Commands taken while the bridge held an episode's end (`episode_end:=hold`): kept as
+    /// the held command, not stepped with.
+    pub held_commands: u64,
+}
+
+/// What a bridge that holds at an episode's end (`episode_end:=hold`) waits for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Waiting {
+    /// Stepping as usual.
+    No,
+    /// The episode ended: its last state stands until `~/reset`.
+    Reset,
+    /// Reset: the new episode's first state stands until a command arrives.
+    Command,
 }
 
 /// The simulator state machine.
@@ -71,6 +85,9 @@ pub struct Bridge {
     fresh_command: bool,
     frame_id: String,
     counters: Counters,
+    /// Hold at an episode's end instead of resetting (`episode_end:=hold`).
+    hold: bool,
+    waiting: Waiting,
 }
 
 impl Bridge {
@@ -90,7 +107,24 @@ impl Bridge {
             fresh_command: false,
             frame_id: "world".into(),
             counters: Counters::default(),
+            hold: false,
+            waiting: Waiting::No,
         }
+    }
+
+    /// Holds at every episode's end until [`Bridge::reset`] instead of resetting at once
+    /// (`episode_end:=hold`); `false` is the default behaviour.
+    pub fn set_hold(&mut self, hold: bool) {
+        self.hold = hold;
+        if !hold {
+            self.waiting = Waiting::No;
+        }
+    }
+
+    /// What the bridge waits for before it steps again (always [`Waiting::No`] unless it
+    /// holds at episodes' ends).
+    pub fn waiting(&self) -> Waiting {
+        self.waiting
     }
 
     /// The task.
@@ -157,6 +191,10 @@ impl Bridge {
         }
         self.counters.commands_clipped += u64::from(clipped);
         self.counters.commands_accepted += 1;
+        self.counters.held_commands += u64::from(self.waiting == Waiting::Reset);
+        if self.waiting == Waiting::Command {
+            self.waiting = Waiting::No;
+        }
         self.command_at = Some(now);
         self.fresh_command = true;
         Ok(())
@@ -169,11 +207,15 @@ impl Bridge {
 
     /// One control step at `now` with the held command, or zeros if it is older than
     /// `timeout`. Returns the step's observation and, when the episode ended, the first
-    /// observation of the next one.
+    /// observation of the next one (holding at episodes' ends: none; the bridge then waits
+    /// for [`Bridge::reset`]).
     ///
     /// # Errors
     /// The task rejected the step (it cannot with a validated command; kept for safety).
     pub fn step(&mut self, now: Instant, timeout: Duration) -> Result<Vec<Observation>, EnvError> {
+        if self.waiting != Waiting::No {
+            return Ok(Vec::new());
+        }
         let stale = self
             .command_at
             .is_none_or(|t| now.duration_since(t) > timeout);
@@ -192,13 +234,24 @@ impl Bridge {
         let mut out =
             vec![self.message(action, result.reward, result.terminated, result.truncated)];
         if result.terminated || result.truncated {
-            out.push(self.reset());
+            if self.hold {
+                self.waiting = Waiting::Reset;
+            } else {
+                out.push(self.reset());
+            }
         }
         Ok(out)
     }
 
-    /// Starts the next episode; returns its first observation.
+    /// Starts the next episode; returns its first observation. Holding at episodes' ends,
+    /// the bridge then waits for a command sent after this reset (one taken before it says
+    /// nothing of the new episode) before it steps again.
     pub fn reset(&mut self) -> Observation {
+        if self.hold {
+            self.waiting = Waiting::Command;
+            self.fresh_command = false;
+            self.command_at = None;
+        }
         self.episode += 1;
         self.counters.episodes += 1;
         self.step = 0;
@@ -343,6 +396,51 @@ mod tests {
                 nanosec: 0
             }
         );
+    }
+
+    /// `episode_end:=hold`: the episode's last state stands (no step, commands kept but not
+    /// stepped with) until a reset, after which a command sent after the reset is awaited; the
+    /// episodes are the ones the self-resetting bridge runs.
+    #[test]
+    fn holding_bridges_wait_for_a_reset_then_for_a_command() {
+        let mut held = bridge("pendulum");
+        held.set_hold(true);
+        let mut plain = bridge("pendulum");
+        let t0 = Instant::now();
+        let timeout = Duration::from_secs(1);
+        let mut last = Vec::new();
+        for _ in 0..200 {
+            held.offer_command(&[0.5], t0).unwrap();
+            plain.offer_command(&[0.5], t0).unwrap();
+            last = held.step(t0, timeout).unwrap();
+            plain.step(t0, timeout).unwrap();
+        }
+        assert_eq!(last.len(), 1, "the final observation only");
+        assert!(last[0].truncated && last[0].step == 200);
+        assert_eq!(held.waiting(), Waiting::Reset);
+        held.offer_command(&[1.0], t0).unwrap();
+        assert!(
+            held.step(t0, timeout).unwrap().is_empty(),
+            "no step while held"
+        );
+        assert_eq!(held.counters().held_commands, 1);
+        assert_eq!(held.counters().steps, 200);
+        let first = held.reset();
+        assert_eq!((first.episode, first.step), (1, 0));
+        assert_eq!(first.observation, plain.observation().observation);
+        assert_eq!(held.waiting(), Waiting::Command);
+        assert!(
+            !held.has_fresh_command(),
+            "a command before the reset is not one"
+        );
+        assert!(held.step(t0, timeout).unwrap().is_empty());
+        held.offer_command(&[0.25], t0).unwrap();
+        plain.offer_command(&[0.25], t0).unwrap();
+        assert_eq!(held.waiting(), Waiting::No);
+        let a = held.step(t0, timeout).unwrap();
+        let b = plain.step(t0, timeout).unwrap();
+        assert_eq!(a[0].observation, b[0].observation);
+        assert_eq!((a[0].episode, a[0].step), (1, 1));
     }
 
     #[test]

@@ -8,9 +8,8 @@ use egtqc_tasks::dynamics::Dynamics;
 
 use crate::standard::Interfaces;
 
-/// What `--help` adds after the options: the lifecycle and the ROS parameters, which clap
-/// does not see (they come after `--ros-args`).
-pub const AFTER_HELP: &str = "\
+/// What `--help` says before the parameter list: the lifecycle, which clap does not see.
+const HELP_INTRO: &str = "\
 A managed (lifecycle) node: ~/change_state, ~/get_state, ~/get_available_states,
 ~/get_available_transitions, ~/get_transition_graph and ~/transition_event (lifecycle_msgs).
 `configure` builds the task, `activate` steps and publishes, `deactivate` stops stepping,
@@ -18,16 +17,22 @@ A managed (lifecycle) node: ~/change_state, ~/get_state, ~/get_available_states,
 up, unconfigured (at start with autostart, it stops the node with the error instead).
 
 ROS parameters (--ros-args -p NAME:=VALUE, or `ros2 param set`):
-  realtime            true: step at the task's control period; false: lockstep (as --fast)
-  real_time_factor    simulated seconds per wall second in real time
-  command_timeout     seconds without a command before zeros are applied
-  dynamics            the shift (as --dynamics); read-only once running
-  autostart           true (default): configure and activate at start; false: wait unconfigured
-  use_sim_time        true: stamp /diagnostics and lifecycle events with the simulated time";
+";
+
+/// What `--help` adds after the options: the lifecycle and the ROS parameters (which clap
+/// does not see: they come after `--ros-args`), the list made from the declarations the node
+/// serves, as the book's reference page is.
+pub fn after_help() -> String {
+    let list = egtqc_ros::params::help_list(&crate::params::BridgeParams::declare(
+        true,
+        &Dynamics::default(),
+    ));
+    format!("{HELP_INTRO}{}", list.trim_end())
+}
 
 /// ROS 2 node that runs a MuJoCo task and stands in for the robot.
 #[derive(Parser, Debug)]
-#[command(name = "sim_bridge", version, after_help = AFTER_HELP)]
+#[command(name = "sim_bridge", version, after_help = after_help())]
 pub struct BridgeCli {
     /// Task to simulate (`egtqc env list`).
     #[arg(long, default_value = "fetch:reach")]
@@ -65,7 +70,11 @@ mod tests {
     fn the_help_names_every_parameter() {
         for spec in parameters(true, &Dynamics::default()) {
             let line = format!("\n  {}", spec.name);
-            assert!(AFTER_HELP.contains(&line), "{} is not in --help", spec.name);
+            assert!(
+                after_help().contains(&line),
+                "{} is not in --help",
+                spec.name
+            );
         }
     }
 

@@ -28,6 +28,9 @@ pub struct Sim {
     /// The current observation is owed to subscribers (set by `activate`, so a controller
     /// has something to answer).
     pub announce: bool,
+    /// A held bridge's reset observation, owed with its next held publication
+    /// (`episode_end:=hold`: the new state goes out after the reset's answer).
+    pub reset_observation: Option<egtqc_msgs::Observation>,
 }
 
 impl Sim {
@@ -60,6 +63,7 @@ impl Sim {
             pacer: Pacer::new(period, now),
             active: false,
             announce: false,
+            reset_observation: None,
         })
     }
 

@@ -28,11 +28,11 @@ use egtqc_ros::{
 use egtqc_tasks::dynamics::Dynamics;
 use ros2_client::{Publisher, Server, Subscription};
 
-use crate::bridge::Bridge;
+use crate::bridge::{Bridge, Waiting};
 use crate::cartesian::CartesianCommand;
 use crate::managed::{Managed, Sim};
 use crate::pacing::Demand;
-use crate::params::{self, BridgeParams};
+use crate::params::{self, BridgeParams, EpisodeEnd};
 use crate::report::{diagnostics_message, BridgeSummary};
 use crate::scene::{SceneFeed, MARKERS_TOPIC, TF_TOPIC};
 use crate::standard::{standard_messages, CommandTopics, Interfaces, GOAL_TOPIC, ODOM_TOPIC};
@@ -293,14 +293,35 @@ impl Shell {
         if std::mem::take(&mut sim.announce) {
             self.publish_step(&sim.bridge, vec![sim.bridge.observation()]);
         }
+        sim.bridge.set_hold(params.episode_end == EpisodeEnd::Hold);
         self.take_commands(&mut sim.bridge, now);
-        self.serve_resets(&mut sim.bridge);
-        let demand = Demand {
-            fresh_command: sim.bridge.has_fresh_command(),
-            controlled: sim.bridge.counters().commands_accepted > 0,
-        };
-        if sim.pacer.due(now, params, demand) {
-            self.step(&mut sim.bridge, now, params.command_timeout);
+        let mut first = None;
+        if self.serve_resets(&mut sim.bridge) && params.episode_end == EpisodeEnd::Hold {
+            sim.pacer.defer(now, params);
+            first = Some(sim.bridge.observation());
+        }
+        if sim.bridge.waiting() == Waiting::No {
+            sim.reset_observation = None;
+            let demand = Demand {
+                fresh_command: sim.bridge.has_fresh_command(),
+                controlled: sim.bridge.counters().commands_accepted > 0,
+            };
+            if sim.pacer.due(now, params, demand) {
+                self.step(&mut sim.bridge, now, params.command_timeout);
+                if sim.bridge.waiting() != Waiting::No {
+                    // The episode's last state just went out: held, it goes out again a
+                    // period later (a reset asked at once is answered before).
+                    sim.pacer.defer(now, params);
+                }
+            }
+        } else if sim.pacer.held_due(now, params) {
+            // Holding (`episode_end:=hold`): the state again, not stepped; the reset's
+            // `Observation` once, with the first of these.
+            let first = sim.reset_observation.take().into_iter().collect();
+            self.publish_step(&sim.bridge, first);
+        }
+        if first.is_some() {
+            sim.reset_observation = first;
         }
         if sim.pacer.diagnostics_due(now) {
             let mut array = diagnostics_message(
@@ -432,12 +453,19 @@ impl Shell {
         }
     }
 
-    /// `reset` requests: a new episode each, answered with its number.
-    fn serve_resets(&mut self, bridge: &mut Bridge) {
+    /// `reset` requests: a new episode each, answered with its number; returns whether one
+    /// came. The first observation goes out at once, or, holding at episodes' ends, after
+    /// the answer with the held state (a robot that waits for its reset publishes its new
+    /// state after it answered, so a node that asked takes no stale state as the first).
+    fn serve_resets(&mut self, bridge: &mut Bridge) -> bool {
+        let mut served = false;
         while let Ok(Some((id, _))) = self.reset.receive_request() {
+            served = true;
             let first = bridge.reset();
             let episode = first.episode;
-            self.publish_step(bridge, vec![first]);
+            if bridge.waiting() == Waiting::No {
+                self.publish_step(bridge, vec![first]);
+            }
             let response = TriggerResponse {
                 success: true,
                 message: format!("started episode {episode}"),
@@ -446,6 +474,7 @@ impl Shell {
                 tracing::warn!("reset response not sent: {e:?}");
             }
         }
+        served
     }
 
     fn apply_parameter_changes(&self, params: &mut BridgeParams) {

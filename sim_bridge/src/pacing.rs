@@ -87,6 +87,24 @@ impl Pacer {
         self.next_diagnostics = now;
     }
 
+    /// While the bridge holds a state (`episode_end:=hold`: an episode's end, or a reset
+    /// waiting for its first command): whether to publish it again at `now`, once per
+    /// control period (scaled in real time), as a stopped robot's driver keeps publishing.
+    /// Held ticks are not stepped, so they are not timed as steps.
+    pub fn held_due(&mut self, now: Instant, params: &BridgeParams) -> bool {
+        if now < self.next_tick {
+            return false;
+        }
+        self.next_tick = now + params.scaled_period(self.period);
+        true
+    }
+
+    /// The next held publication comes a full period after `now` (a reset was just
+    /// answered: the robot's new state goes out after its answer, not with it).
+    pub fn defer(&mut self, now: Instant, params: &BridgeParams) {
+        self.next_tick = now + params.scaled_period(self.period);
+    }
+
     /// How long to sleep at `now` before looking for commands again.
     pub fn nap(&self, now: Instant, params: &BridgeParams) -> Duration {
         if params.realtime {
@@ -234,5 +252,28 @@ mod tests {
         assert!(!p.diagnostics_due(t0));
         assert!(p.diagnostics_due(t0 + DIAGNOSTICS_PERIOD));
         assert!(!p.diagnostics_due(t0 + DIAGNOSTICS_PERIOD));
+    }
+
+    #[test]
+    fn a_held_state_goes_out_once_per_period_and_a_reset_defers_it() {
+        let t0 = Instant::now();
+        let mut p = Pacer::new(PERIOD, t0);
+        let lockstep = BridgeParams {
+            realtime: false,
+            ..BridgeParams::default()
+        };
+        assert!(p.held_due(t0, &lockstep));
+        assert!(!p.held_due(t0 + Duration::from_millis(19), &lockstep));
+        assert!(p.held_due(t0 + Duration::from_millis(20), &lockstep));
+        p.defer(t0 + Duration::from_millis(25), &lockstep);
+        assert!(!p.held_due(t0 + Duration::from_millis(40), &lockstep));
+        assert!(p.held_due(t0 + Duration::from_millis(45), &lockstep));
+        let fast = realtime(4.0);
+        assert!(!p.held_due(t0 + Duration::from_millis(49), &fast));
+        assert!(p.held_due(t0 + Duration::from_millis(70), &fast));
+        assert!(
+            p.held_due(t0 + Duration::from_millis(75), &fast),
+            "5 ms at 4×"
+        );
     }
 }

@@ -13,6 +13,9 @@ use egtqc_ros::params::{self, ParamSpec, Settable, TypedParams};
 use egtqc_tasks::dynamics::Dynamics;
 use ros2_client::ParameterValue;
 
+/// The parameter that says what the bridge does at an episode's end ([`EpisodeEnd`]).
+pub const EPISODE_END: &str = "episode_end";
+
 /// Longest control period [`BridgeParams::scaled_period`] returns, whatever the factor: a
 /// bound on how long one tick may be scheduled ahead.
 pub const MAX_PERIOD: Duration = Duration::from_secs(3600);
@@ -33,6 +36,54 @@ pub struct BridgeParams {
     /// Stamp `/diagnostics` and lifecycle events with the bridge's own simulated time (the
     /// time it publishes on `/clock`) instead of the wall clock.
     pub use_sim_time: bool,
+    /// What the bridge does when an episode ends; read-only.
+    pub episode_end: EpisodeEnd,
+}
+
+/// What the bridge does at an episode's end (the `episode_end` parameter).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum EpisodeEnd {
+    /// Start the next episode at once (`reset`, the default): what a task does in training.
+    #[default]
+    Reset,
+    /// Hold the last state, publishing it every control period without stepping, until
+    /// `~/reset` is called (`hold`): a robot whose episodes a policy node's robot file ends
+    /// (`robot.reset`), as a real one that waits for its reset routine. After the reset the
+    /// bridge publishes the new state every control period until the first command.
+    Hold,
+}
+
+impl EpisodeEnd {
+    /// The parameter's values.
+    pub const NAMES: [&'static str; 2] = ["reset", "hold"];
+
+    /// The parameter's text.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Reset => "reset",
+            Self::Hold => "hold",
+        }
+    }
+}
+
+fn parse_episode_end(value: &ParameterValue) -> Result<EpisodeEnd, String> {
+    match params::as_string(value)?.as_str() {
+        "reset" => Ok(EpisodeEnd::Reset),
+        "hold" => Ok(EpisodeEnd::Hold),
+        other => Err(format!(
+            "`{other}` is not an episode end; one of {}",
+            EpisodeEnd::NAMES.join(", ")
+        )),
+    }
+}
+
+fn valid_episode_end(value: &ParameterValue) -> Result<(), String> {
+    parse_episode_end(value).map(|_| ())
+}
+
+/// The `episode_end` parameter's check once the node runs: none passes.
+fn episode_end_read_only(_: &ParameterValue) -> Result<(), String> {
+    Err("read-only: it applies at start-up only (-p episode_end:=hold)".into())
 }
 
 impl Default for BridgeParams {
@@ -44,6 +95,7 @@ impl Default for BridgeParams {
             dynamics: Dynamics::default(),
             autostart: true,
             use_sim_time: false,
+            episode_end: EpisodeEnd::Reset,
         }
     }
 }
@@ -76,6 +128,7 @@ pub fn freeze(specs: &mut [ParamSpec]) {
         match spec.name {
             "dynamics" => spec.check = Some(read_only),
             AUTOSTART => spec.check = Some(autostart_read_only),
+            EPISODE_END => spec.check = Some(episode_end_read_only),
             _ => {}
         }
     }
@@ -116,6 +169,17 @@ impl BridgeParams {
                      lifecycle manager.",
                 )
                 .settable(Settable::AtStart),
+            ParamSpec::new(
+                EPISODE_END,
+                ParameterValue::String(d.episode_end.name().into()),
+            )
+            .with_range(valid_episode_end, "reset or hold")
+            .describe(
+                "reset: start the next episode at once; hold: keep the last state (published \
+                 every control period, not stepped) until ~/reset is called, for a policy \
+                 node whose robot file ends episodes (`robot.reset`).",
+            )
+            .settable(Settable::AtStart),
             ParamSpec::new(USE_SIM_TIME, ParameterValue::Boolean(d.use_sim_time)).describe(
                 "true: stamp /diagnostics and lifecycle events with the simulated time the \
                  bridge publishes on /clock.",
@@ -143,6 +207,7 @@ impl TypedParams for BridgeParams {
             "dynamics" => self.dynamics = parse_dynamics(value)?,
             AUTOSTART => self.autostart = params::as_bool(value)?,
             USE_SIM_TIME => self.use_sim_time = params::as_bool(value)?,
+            EPISODE_END => self.episode_end = parse_episode_end(value)?,
             other => return Err(format!("`{other}` is not a parameter of sim_bridge")),
         }
         Ok(())
@@ -250,7 +315,36 @@ mod tests {
             .contains("start-up"));
         assert!(specs
             .iter()
-            .filter(|s| s.name != "dynamics" && s.name != AUTOSTART)
+            .filter(|s| !["dynamics", AUTOSTART, EPISODE_END].contains(&s.name))
             .all(|s| s.validate(&s.value).is_ok()));
+    }
+
+    #[test]
+    fn episode_end_reads_reset_or_hold_and_is_read_only_after_start() {
+        let mut specs = BridgeParams::declare(true, &Dynamics::default());
+        assert_eq!(
+            BridgeParams::from_specs(&specs).unwrap().episode_end,
+            EpisodeEnd::Reset
+        );
+        let spec = specs.iter_mut().find(|s| s.name == EPISODE_END).unwrap();
+        spec.set_override(ParameterValue::String("hold".into()))
+            .unwrap();
+        let err = spec
+            .set_override(ParameterValue::String("pause".into()))
+            .unwrap_err();
+        assert!(
+            err.contains("`pause`") && err.contains("reset, hold"),
+            "{err}"
+        );
+        assert_eq!(
+            BridgeParams::from_specs(&specs).unwrap().episode_end,
+            EpisodeEnd::Hold
+        );
+        freeze(&mut specs);
+        let spec = specs.iter().find(|s| s.name == EPISODE_END).unwrap();
+        assert!(spec
+            .validate(&ParameterValue::String("reset".into()))
+            .unwrap_err()
+            .contains("start-up"));
     }
 }

@@ -6,7 +6,7 @@ use egtqc_ros::diagnostics;
 use egtqc_summary::bridge::BridgeNode;
 use egtqc_tasks::dynamics::Dynamics;
 
-use crate::bridge::Bridge;
+use crate::bridge::{Bridge, Waiting};
 use crate::timing::LoopTiming;
 
 pub use egtqc_summary::{BridgeSummary, Summary};
@@ -74,6 +74,15 @@ pub fn diagnostics_message(
         KeyValue::new("commands_malformed", c.malformed),
         KeyValue::new("commands_clipped", c.commands_clipped),
         KeyValue::new("watchdog_steps", c.watchdog_steps),
+        KeyValue::new("held_commands", c.held_commands),
+        KeyValue::new(
+            "waiting_for",
+            match bridge.waiting() {
+                Waiting::No => "nothing",
+                Waiting::Reset => "reset",
+                Waiting::Command => "command",
+            },
+        ),
         KeyValue::new("publish_failures", publish_failures),
         KeyValue::new("loop_late_p50_us", format!("{:.1}", t.p50_us)),
         KeyValue::new("loop_late_p99_us", format!("{:.1}", t.p99_us)),

@@ -278,11 +278,17 @@ pub fn tiny_checkpoint(dir: &Path) -> PathBuf {
 /// # Panics
 /// When the command fails.
 pub fn robot_config(checkpoint: &Path, out: &Path) -> PathBuf {
+    robot_config_with(checkpoint, out, &[])
+}
+
+/// [`robot_config`] with more of its flags (`--reset-service NAME`).
+pub fn robot_config_with(checkpoint: &Path, out: &Path, extra: &[&str]) -> PathBuf {
     let status = Command::new(binary("egtqc"))
         .args(["robot-config", "--checkpoint"])
         .arg(checkpoint)
         .arg("-o")
         .arg(out)
+        .args(extra)
         .status()
         .expect("run egtqc robot-config");
     assert!(

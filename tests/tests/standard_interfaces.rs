@@ -6,7 +6,9 @@
 //! custom-message path (the returns come from the bridge's bag, `egtqc bag eval`). The zoo's
 //! Fetch policies, served the same way (the gripper and object as tf frames, the goal on
 //! `/goal`, the arm commanded by MoveIt Servo twists and the fingers by a gripper controller),
-//! succeed as often as on the custom-message path.
+//! succeed as often as on the custom-message path. A robot that holds at each episode's end
+//! (`sim_bridge -p episode_end:=hold`) has its episodes ended by the node, which calls its
+//! reset service (`robot.reset`), with episodes as long and as successful.
 //!
 //! Needs the workspace binaries (`cargo build --release --workspace --bins`); `cargo xtask
 //! test` builds them.
@@ -16,17 +18,20 @@ use std::time::Duration;
 
 use egtqc_msgs::{DiagnosticArray, DiagnosticStatus};
 use egtqc_tests::listen::Listener;
-use egtqc_tests::nodes::{bag_eval_json, robot_config, scratch, NodeProcess};
+use egtqc_tests::nodes::{bag_eval_json, robot_config, robot_config_with, scratch, NodeProcess};
 use egtqc_tests::test_domain_id;
 
 /// Seconds each session runs: lockstep walker episodes (1000 steps) take a few seconds each.
 const SECONDS: &str = "40";
 
 /// With a robot file the node's `/diagnostics` carry a `robot` entry naming the pacing
-/// topic and counting steps and commands that went wrong; without one, no such entry.
+/// topic and counting steps and commands that went wrong; without one, no such entry. A node
+/// that resets its robot (`hold`) counts its resets there: all answered, none refused or
+/// repeated, and the held robot's states dropped.
 fn check_robot_diagnostics(
     name: &str,
     custom: bool,
+    hold: bool,
     heard: &[(std::time::Instant, DiagnosticArray)],
 ) {
     let robot: Vec<&DiagnosticStatus> = heard
@@ -60,6 +65,29 @@ fn check_robot_diagnostics(
         value("refused_commands")
     );
     assert_eq!(value("refused_commands"), "0", "{last:?}");
+    let count = |key: &str| value(key).parse::<u64>().unwrap();
+    if hold {
+        eprintln!(
+            "{name}: resets requested {}, done {}, refused {}, timed out {}; held steps {}",
+            count("resets_requested"),
+            count("resets_done"),
+            count("resets_refused"),
+            count("resets_timed_out"),
+            count("held_steps")
+        );
+        assert!(count("resets_done") >= 5, "{last:?}");
+        assert_eq!(
+            count("resets_refused") + count("resets_timed_out"),
+            0,
+            "{last:?}"
+        );
+        assert!(
+            count("resets_requested") - count("resets_done") <= 1,
+            "{last:?}"
+        );
+    } else {
+        assert_eq!(count("resets_requested"), 0, "{last:?}");
+    }
 }
 
 /// What a closed-loop session serves: a zoo entry on its task, for `seconds`, with at least
@@ -69,6 +97,9 @@ struct Served {
     task: &'static str,
     seconds: &'static str,
     commands: u64,
+    /// The bridge holds at each episode's end (`episode_end:=hold`) and the node resets it
+    /// (the robot file's `robot.reset`).
+    hold: bool,
 }
 
 const WALKER: Served = Served {
@@ -76,6 +107,7 @@ const WALKER: Served = Served {
     task: "dmc:walker-walk",
     seconds: SECONDS,
     commands: 1000,
+    hold: false,
 };
 
 /// One session: the bridge with `interfaces`, the node with `node_args`; returns the bridge's
@@ -93,24 +125,23 @@ fn session(
     let domain = test_domain_id(salt);
     let record = dir.join(name);
     let record = record.to_str().unwrap();
-    let bridge = NodeProcess::spawn(
-        "sim_bridge",
-        &[
-            "--task",
-            served.task,
-            "--fast",
-            "--seed",
-            "5",
-            "--interfaces",
-            interfaces,
-            "--record",
-            record,
-            "--duration",
-            served.seconds,
-        ],
-        domain,
-        dir,
-    );
+    let mut bridge_args = vec![
+        "--task",
+        served.task,
+        "--fast",
+        "--seed",
+        "5",
+        "--interfaces",
+        interfaces,
+        "--record",
+        record,
+        "--duration",
+        served.seconds,
+    ];
+    if served.hold {
+        bridge_args.extend(["--ros-args", "-p", "episode_end:=hold"]);
+    }
+    let bridge = NodeProcess::spawn("sim_bridge", &bridge_args, domain, dir);
     let mut args = vec![
         "--checkpoint",
         checkpoint.to_str().unwrap(),
@@ -139,7 +170,12 @@ fn session(
         summary.counters.commands > served.commands,
         "{name}: {summary:?}"
     );
-    check_robot_diagnostics(name, interfaces == "egtqc", &diagnostics.heard());
+    check_robot_diagnostics(
+        name,
+        interfaces == "egtqc",
+        served.hold,
+        &diagnostics.heard(),
+    );
     let json = bag_eval_json(&dir.join(name).join("sim_bridge"), &["--task", served.task]);
     json["episodes"]
         .as_array()
@@ -310,6 +346,7 @@ fn the_zoo_fetch_policies_succeed_as_often_through_standard_interfaces() {
         task: "fetch:reach",
         seconds: FETCH_SECONDS,
         commands: 200,
+        hold: false,
     };
     let (custom, standard) = fetch_paths(&reach, (94, 96), dir);
     assert!(
@@ -329,5 +366,65 @@ fn the_zoo_fetch_policies_succeed_as_often_through_standard_interfaces() {
     assert!(
         custom >= 0.75 && standard >= 0.75 && standard >= custom - 0.25,
         "pick-and-place: custom {custom}, standard {standard}"
+    );
+}
+
+/// A robot that holds at each episode's end until it is reset (`sim_bridge -p
+/// episode_end:=hold`), served with the zoo's fetch:reach robot file plus `robot.reset` naming
+/// the bridge's `~/reset`: the node ends every episode itself (no command for its last
+/// observation, then the reset), so the bridge's episodes are whole, 50 steps each, the node
+/// resets every one of them (its diagnostics, checked in `session`), and the policy succeeds as
+/// on the self-resetting robot.
+#[test]
+fn a_robot_that_holds_for_its_reset_service_runs_whole_episodes() {
+    let tmp = scratch("standard-interfaces-reset");
+    let dir = tmp.path();
+    let served = Served {
+        zoo: "fetch-reach",
+        task: "fetch:reach",
+        seconds: FETCH_SECONDS,
+        commands: 200,
+        hold: true,
+    };
+    let robot = dir.join("fetch-reach-reset.yaml");
+    let zoo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../zoo/fetch-reach");
+    robot_config_with(&zoo, &robot, &["--reset-service", "/sim_bridge/reset"]);
+    let text = std::fs::read_to_string(&robot).unwrap();
+    assert!(
+        text.contains("reset: {service: \"/sim_bridge/reset\"}"),
+        "{text}"
+    );
+    let robot_arg = robot.to_str().unwrap();
+    let episodes = session(
+        &served,
+        "fetch-reach-hold",
+        "standard",
+        &["--params-file", robot_arg],
+        107,
+        dir,
+    );
+    // Episode 0 ran before the node (the bridge free-runs, then holds); the node's reset at
+    // its start opens episode 1.
+    let node_episodes: Vec<&serde_json::Value> = episodes
+        .iter()
+        .filter(|e| e["episode"].as_u64().unwrap() > 0)
+        .collect();
+    let lengths: Vec<u64> = node_episodes
+        .iter()
+        .map(|e| e["length"].as_u64().unwrap())
+        .collect();
+    let succeeded = node_episodes
+        .iter()
+        .filter(|e| e["success"].as_bool() == Some(true))
+        .count();
+    eprintln!(
+        "hold: {} whole episodes, lengths {lengths:?}, {succeeded} succeeded",
+        node_episodes.len()
+    );
+    assert!(node_episodes.len() >= 5, "{episodes:?}");
+    assert!(lengths.iter().all(|&n| n == 50), "{lengths:?}");
+    assert!(
+        succeeded as f64 >= 0.9 * node_episodes.len() as f64,
+        "{episodes:?}"
     );
 }

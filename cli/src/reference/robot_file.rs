@@ -47,6 +47,20 @@ pub fn render() -> String {
         ParamValue::String("/joy".into()),
     );
     out.push_str(&keys_table(&probe(&gamepad, "robot.intervention")));
+    out.push_str("\n## `reset`\n\n");
+    out.push_str(
+        "A robot that holds at an episode's end until this `std_srvs/Trigger` service resets \
+         it: the node then ends the episodes (no command for an episode's last observation, \
+         the reset, the next episode from the first `/joint_states` after the answer) and \
+         resets the robot once at the start. The table counts as given when any of its keys \
+         is; `egtqc robot-config --reset-service NAME` writes it.\n\n",
+    );
+    let mut reset = base_file();
+    reset.insert(
+        "robot.reset.timeout".into(),
+        ParamValue::Double(egtqc_robot::file::DEFAULT_RESET_TIMEOUT),
+    );
+    out.push_str(&keys_table(&probe(&reset, "robot.reset")));
     out.push_str("\n## Term types\n\n");
     out.push_str(
         "Each term of `observation`, `achieved_goal`, `desired_goal`, `reward` and \
@@ -177,6 +191,10 @@ fn probe(file: &BTreeMap<String, ParamValue>, table: &str) -> TableKeys {
             }
             Err(RobotError::Invalid { key, .. }) if key.ends_with(".axes") => {
                 file.insert(key, ParamValue::StringArray(vec!["linear.x".into()]));
+            }
+            // A name where the placeholder was none (a service's must start with `/`).
+            Err(RobotError::Invalid { key, .. }) if required.contains_key(&last(&key)) => {
+                file.insert(key, ParamValue::String("/x".into()));
             }
             other => panic!("probing {table}: unexpected {other:?}"),
         }

@@ -20,6 +20,7 @@ egtqc_policy:
       desired_goal: [goal]
       outputs: [fwd, traj, twist]
       intervention: {topic: /joy, axes: [0, 1, 2, 3, 4], scale: [0.5], enable_button: 1}
+      reset: {service: /sim_bridge/reset, timeout: 2.0}
       q: {type: joint_position, joints: [a, b], offset: [0.1, 0.2], scale: 2.0}
       dq: {type: joint_velocity, joints: [a], topic: /js2}
       e: {type: joint_effort, joints: [b]}
@@ -73,6 +74,7 @@ fn robot_file() {
     std::fs::write(&path, EVERY_TYPE).unwrap();
     let every = RobotFile::load(&path, "/egtqc_policy").expect("the every-type seed loads");
     assert!(every.intervention.is_some() && every.observation.len() == 21);
+    assert!(every.reset.is_some());
     Campaign::new("robot/robot-file", seeds())
         .text()
         .run(|input| {
