@@ -378,6 +378,12 @@ mod tests {
     }
 
     fn file() -> RobotFile {
+        file_and(&[])
+    }
+
+    /// The robot file of most tests (two joints, the last action, a forward command
+    /// controller) with `extra` keys.
+    fn file_and(extra: &[(&str, ParamValue)]) -> RobotFile {
         let s = |v: &str| ParamValue::String(v.into());
         let list = |v: &[&str]| ParamValue::StringArray(v.iter().map(|x| x.to_string()).collect());
         let params: BTreeMap<String, ParamValue> = [
@@ -393,6 +399,7 @@ mod tests {
             ("robot.motor.scale", ParamValue::Double(10.0)),
         ]
         .into_iter()
+        .chain(extra.iter().cloned())
         .map(|(k, v)| (k.to_string(), v))
         .collect();
         RobotFile::from_params(&params).unwrap()
@@ -522,25 +529,13 @@ mod tests {
     /// one after the last command, ends them as in simulation.
     #[test]
     fn a_robot_that_resets_on_request_is_reset_first_and_after_each_episode() {
-        let mut params = BTreeMap::new();
-        let s = |v: &str| ParamValue::String(v.into());
-        let list = |v: &[&str]| ParamValue::StringArray(v.iter().map(|x| x.to_string()).collect());
-        for (k, v) in [
-            ("robot.observation", list(&["q", "last"])),
-            ("robot.q.type", s("joint_position")),
-            ("robot.q.joints", list(&["a", "b"])),
-            ("robot.last.type", s("action_history")),
-            ("robot.last.length", ParamValue::Integer(1)),
-            ("robot.outputs", list(&["motor"])),
-            ("robot.motor.type", s("forward_command")),
-            ("robot.motor.controller", s("c")),
-            ("robot.motor.joints", list(&["a"])),
-            ("robot.reset.service", s("/arm/reset")),
+        let file = file_and(&[
+            (
+                "robot.reset.service",
+                ParamValue::String("/arm/reset".into()),
+            ),
             ("robot.reset.timeout", ParamValue::Double(0.5)),
-        ] {
-            params.insert(k.to_string(), v);
-        }
-        let file = RobotFile::from_params(&params).unwrap();
+        ]);
         let mut robot = RobotInput::new(file, &interface(2)).unwrap();
         assert!(robot.resets_on_request());
         let t0 = Instant::now();

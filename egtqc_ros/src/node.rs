@@ -313,19 +313,31 @@ impl RosNode {
         S::Request: Message,
         S::Response: Message,
     {
-        let service_name = self.ros_name(name)?;
-        let (pkg, ty) = egtqc_msgs::split_type_name(S::TYPE_NAME)
-            .ok_or_else(|| RosError::TypeName(S::TYPE_NAME.to_string()))?;
-        self.record(Role::Serves, name, S::TYPE_NAME, &qos);
+        let (service_name, type_name) = self.service::<S>(Role::Serves, name, &qos)?;
         self.node
             .create_server::<S::Request, S::Response>(
                 ServiceMapping::Enhanced,
                 &service_name,
-                &ServiceTypeName::new(pkg, ty),
+                &type_name,
                 qos.clone(),
                 qos,
             )
             .map_err(|source| create_error(name, source))
+    }
+
+    /// The resolved name and the type of service `S` on `name`, recorded as created with
+    /// `role` (a server or a client).
+    fn service<S: RosService>(
+        &mut self,
+        role: Role,
+        name: &str,
+        qos: &QosProfile,
+    ) -> Result<(Name, ServiceTypeName), RosError> {
+        let service_name = self.ros_name(name)?;
+        let (pkg, ty) = egtqc_msgs::split_type_name(S::TYPE_NAME)
+            .ok_or_else(|| RosError::TypeName(S::TYPE_NAME.to_string()))?;
+        self.record(role, name, S::TYPE_NAME, qos);
+        Ok((service_name, ServiceTypeName::new(pkg, ty)))
     }
 
     /// A client of service `S` on `name` (the "Enhanced" mapping, as [`RosNode::server`]).
@@ -342,15 +354,12 @@ impl RosNode {
         S::Request: Message,
         S::Response: Message,
     {
-        let service_name = self.ros_name(name)?;
-        let (pkg, ty) = egtqc_msgs::split_type_name(S::TYPE_NAME)
-            .ok_or_else(|| RosError::TypeName(S::TYPE_NAME.to_string()))?;
-        self.record(Role::Calls, name, S::TYPE_NAME, &qos);
+        let (service_name, type_name) = self.service::<S>(Role::Calls, name, &qos)?;
         self.node
             .create_client::<S::Request, S::Response>(
                 ServiceMapping::Enhanced,
                 &service_name,
-                &ServiceTypeName::new(pkg, ty),
+                &type_name,
                 qos.clone(),
                 qos,
             )
