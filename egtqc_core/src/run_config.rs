@@ -170,14 +170,97 @@ pub struct TrainConfig {
     /// so run files and checkpoints without it read and compare exactly as before.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub action_history: usize,
+    /// Append the time left in the episode, `1 − t / max_episode_steps` (1 after a reset, 0
+    /// at the time limit), as the observation's last component
+    /// ([`crate::env::time_feature::TimeFeature`]): sb3-contrib's `TimeFeatureWrapper`, which
+    /// the RL Zoo's TQC + HER agents for Fetch train with, so runs compare with theirs like
+    /// for like. A task cut by a time limit is Markov again with it. It comes after an action
+    /// history; for goal tasks it ends the observation, not the goals. The policy node cannot
+    /// serve such a checkpoint yet (it does not assemble the feature). `false` (the default)
+    /// is off and left out of the file, so run files and checkpoints without it read and
+    /// compare exactly as before.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub time_feature: bool,
+    /// Apply each of the policy's actions for this many task steps, their rewards summed and
+    /// the last observation kept ([`crate::env::action_repeat::ActionRepeat`]), as the SAC
+    /// and BRO baselines on DeepMind Control do (action repeat 2). An episode's return is
+    /// still the sum of every task reward, so evaluation returns compare with runs without
+    /// it; the episode has `⌈T / k⌉` of the policy's steps and its control period is `k`
+    /// times the task's. `steps`, `learning_starts`, `eval_interval` and the metrics count
+    /// the policy's steps, so the simulator advances `k` times `steps` (a baseline plotted
+    /// against simulator steps is compared at `steps × k`). Not for goal tasks (hindsight
+    /// relabelling recomputes one task step's reward); the policy node cannot serve such a
+    /// checkpoint yet (it does not hold a command for `k` robot steps). From 1 (the default,
+    /// off and left out of the file, so run files and checkpoints without it read and compare
+    /// exactly as before) to [`MAX_ACTION_REPEAT`].
+    #[serde(
+        default = "default_action_repeat",
+        skip_serializing_if = "is_default_action_repeat"
+    )]
+    pub action_repeat: usize,
 }
 
 /// The most actions [`TrainConfig::action_history`] keeps (as many as the robot file's term).
 pub const MAX_ACTION_HISTORY: usize = 16;
 
+/// The largest [`TrainConfig::action_repeat`]: published DMC baselines use 2 to 8; more than
+/// this is a typo rather than a setting.
+pub const MAX_ACTION_REPEAT: usize = 16;
+
 #[allow(clippy::trivially_copy_pass_by_ref)] // serde's `skip_serializing_if` passes a reference
 fn is_zero(n: &usize) -> bool {
     *n == 0
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's `skip_serializing_if` passes a reference
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+fn default_action_repeat() -> usize {
+    1
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's `skip_serializing_if` passes a reference
+fn is_default_action_repeat(n: &usize) -> bool {
+    *n == 1
+}
+
+/// A training-time wrapper of a checkpoint's run file that a deployed policy's robot does
+/// not reproduce yet: the policy node (and what feeds or serves it: `robot-config`, `bag
+/// eval --policy`, `train --from-bag`) refuses such a checkpoint by this, naming the key.
+#[derive(Clone, Copy, Debug, Error, PartialEq, Eq)]
+pub enum SimOnly {
+    /// `train.time_feature = true`.
+    #[error(
+        "train.time_feature = true (the policy's input ends with the time left in the \
+         episode, 1 − t / max_episode_steps)"
+    )]
+    TimeFeature,
+    /// `train.action_repeat = k > 1`.
+    #[error(
+        "train.action_repeat = {repeat} (each action of the policy is applied for {repeat} \
+         task steps, their rewards summed)"
+    )]
+    ActionRepeat {
+        /// The key's value.
+        repeat: usize,
+    },
+}
+
+impl TrainConfig {
+    /// The first key of [`SimOnly`] this run sets, if any (time feature first).
+    pub fn sim_only(&self) -> Option<SimOnly> {
+        if self.time_feature {
+            Some(SimOnly::TimeFeature)
+        } else if self.action_repeat != 1 {
+            Some(SimOnly::ActionRepeat {
+                repeat: self.action_repeat,
+            })
+        } else {
+            None
+        }
+    }
 }
 
 /// The trained policy a fine-tuning run starts from (`[train.init]`, `train --init`).
@@ -275,6 +358,13 @@ impl RunConfig {
             return Err(RunConfigError::Train(format!(
                 "action_history = {} is more than {MAX_ACTION_HISTORY} actions",
                 t.action_history
+            )));
+        }
+        if !(1..=MAX_ACTION_REPEAT).contains(&t.action_repeat) {
+            return Err(RunConfigError::Train(format!(
+                "action_repeat = {} is not between 1 (off) and {MAX_ACTION_REPEAT} task steps per \
+                 action",
+                t.action_repeat
             )));
         }
         Ok(())
@@ -479,6 +569,64 @@ mod tests {
                 .unwrap()
                 .train
                 .action_history,
+            16
+        );
+    }
+
+    #[test]
+    fn time_feature_and_action_repeat_are_left_out_when_off_and_round_trip_when_on() {
+        for shipped in ShippedRunFile::ALL {
+            let cfg = RunConfig::parse(shipped.text, shipped.name).unwrap();
+            assert!(!cfg.train.time_feature);
+            assert_eq!(cfg.train.action_repeat, 1);
+            assert_eq!(cfg.train.sim_only(), None);
+            let text = toml::to_string(&cfg).unwrap();
+            assert!(!text.contains("time_feature"), "{text}");
+            assert!(!text.contains("action_repeat"), "{text}");
+            // A checkpoint's meta.json holds the configuration as JSON: off, no trace either.
+            let json = serde_json::to_string(&cfg).unwrap();
+            assert!(!json.contains("time_feature") && !json.contains("action_repeat"));
+            let reread = RunConfig::parse(&text, "x.toml").unwrap();
+            assert_eq!(toml::to_string(&reread).unwrap(), text);
+            let explicit = text.replace(
+                "[train]\n",
+                "[train]\ntime_feature = false\naction_repeat = 1\n",
+            );
+            let explicit = RunConfig::parse(&explicit, "x.toml").unwrap();
+            assert_eq!(explicit.file_hash(), cfg.file_hash(), "{}", shipped.name);
+        }
+        let cfg = RunConfig::parse(DMC_TOML, "dmc.toml").unwrap();
+        let mut on = cfg.clone();
+        on.train.time_feature = true;
+        on.train.action_repeat = 2;
+        let text = toml::to_string(&on).unwrap();
+        assert!(text.contains("time_feature = true"), "{text}");
+        assert!(text.contains("action_repeat = 2"), "{text}");
+        assert_eq!(RunConfig::parse(&text, "x.toml").unwrap(), on);
+        assert_ne!(on.file_hash(), cfg.file_hash());
+        let json = serde_json::to_string(&on).unwrap();
+        assert_eq!(serde_json::from_str::<RunConfig>(&json).unwrap(), on);
+        assert_eq!(on.train.sim_only(), Some(SimOnly::TimeFeature));
+        on.train.time_feature = false;
+        assert_eq!(
+            on.train.sim_only(),
+            Some(SimOnly::ActionRepeat { repeat: 2 })
+        );
+        let err = on.train.sim_only().unwrap().to_string();
+        assert!(err.contains("train.action_repeat = 2"), "{err}");
+    }
+
+    #[test]
+    fn an_action_repeat_out_of_range_is_refused_by_name() {
+        for bad in [0, 17] {
+            let text = format!("[train]\ntask = \"pendulum\"\nsteps = 1\naction_repeat = {bad}\n");
+            let err = RunConfig::parse(&text, "x.toml").unwrap_err().to_string();
+            assert!(err.contains(&format!("action_repeat = {bad}")), "{err}");
+            assert!(err.contains("16"), "{err}");
+        }
+        let ok = "[train]\ntask = \"pendulum\"\nsteps = 1\naction_repeat = 16\n";
+        assert_eq!(
+            RunConfig::parse(ok, "x.toml").unwrap().train.action_repeat,
             16
         );
     }

@@ -577,12 +577,16 @@ impl Run {
         prefill: Option<Prefill<'_>>,
     ) -> Result<Self, TrainError> {
         let tc = config.train.clone();
-        let shifted = ShiftedTasks {
-            inner: tasks,
-            dynamics: tc.dynamics,
-            action_history: tc.action_history,
-        };
+        let shifted = ShiftedTasks::for_run(tasks, &tc);
         let tasks: &dyn TaskRegistry = &shifted;
+        if let (Some(key), Some(_)) = (tc.sim_only(), &prefill) {
+            // A recording holds the robot's own steps: one command per step and no time
+            // feature, which such a run's transitions are not.
+            return Err(TrainError::Unsupported(format!(
+                "recorded transitions cannot prefill a run with {key}: a recording holds one \
+                 command and one reward per robot step and the robot's observation alone"
+            )));
+        }
         let collector = Collector::new(tasks, &tc.task, tc.envs)?;
         let eval_env = tasks.make(&tc.task)?;
         let spec = collector.spec().clone();
@@ -894,6 +898,45 @@ mod tests {
             prefilled: None,
             final_alpha: 0.1,
             provenance,
+        }
+    }
+
+    /// A source that must never be read.
+    struct Unread;
+
+    impl TransitionSource for Unread {
+        fn fill(&self, _: &mut Memory, _: &EnvSpec, _: Option<usize>) -> Result<u64, SourceError> {
+            panic!("a run with a wrapper a recording lacks read recorded transitions")
+        }
+    }
+
+    #[test]
+    fn recordings_cannot_prefill_a_run_with_the_time_feature_or_action_repeat() {
+        let tmp = tempfile::tempdir().unwrap();
+        for (time_feature, action_repeat, key) in [
+            (true, 1, "train.time_feature = true"),
+            (false, 3, "train.action_repeat = 3"),
+        ] {
+            let mut config =
+                crate::run_config::RunConfig::parse(crate::run_config::PENDULUM_TOML, "p.toml")
+                    .unwrap();
+            config.train.time_feature = time_feature;
+            config.train.action_repeat = action_repeat;
+            let opts = TrainOptions {
+                out: tmp.path().join(key),
+                resume: false,
+                host: HostInfo::default(),
+            };
+            let prefill = Prefill {
+                source: &Unread,
+                offline: false,
+            };
+            let tasks = crate::env::BuiltinTasks;
+            let err = train_with(config, &opts, &tasks, Some(prefill), &mut ())
+                .err()
+                .unwrap();
+            assert!(matches!(err, TrainError::Unsupported(_)), "{err}");
+            assert!(err.to_string().contains(key), "{err}");
         }
     }
 

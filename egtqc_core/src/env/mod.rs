@@ -5,9 +5,11 @@
 //! links MuJoCo; it implements [`TaskRegistry`] for every task. This crate knows only
 //! [`BuiltinTasks`] (Pendulum), so the learner builds and tests without libmujoco.
 
+pub mod action_repeat;
 pub mod dynamics;
 pub mod history;
 pub mod pendulum;
+pub mod time_feature;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -58,6 +60,16 @@ pub enum EnvError {
         task: String,
         /// The shift, as `KEY=VALUE,…`.
         dynamics: String,
+        /// Why not.
+        reason: String,
+    },
+    /// A run-file wrapper (`train.action_repeat`, …) that does not apply to the task.
+    #[error("task {task} cannot be trained with {key}: {reason}")]
+    Unwrappable {
+        /// Task name.
+        task: String,
+        /// The run-file key and its value, as `train.KEY = VALUE`.
+        key: String,
         /// Why not.
         reason: String,
     },
@@ -523,9 +535,19 @@ pub trait TaskRegistry: Sync {
     }
 }
 
-/// A registry whose every task is built with one dynamics shift and, when
-/// `train.action_history` is set, the last actions appended to its observation: what the
-/// trainer steps and evaluates, and what `egtqc eval` rebuilds from a checkpoint's run file.
+/// A registry whose every task is built as a run file says: with its dynamics shift
+/// (`train.dynamics`), its action repeat (`train.action_repeat`), the last actions appended to
+/// its observation (`train.action_history`) and the time feature (`train.time_feature`). What
+/// the trainer steps and evaluates, and what `egtqc eval` rebuilds from a checkpoint's run
+/// file. With every key at its default it builds the registry's task itself, no wrapper.
+///
+/// The order, innermost first, is shift → action repeat → action history → time feature:
+/// - the shift is the robot, so everything else is what a controller in front of it does;
+/// - action repeat next, so the history holds the policy's actions (one per decision, not
+///   each repetition) and the time feature counts the policy's steps against the repeated
+///   task's limit `⌈T / k⌉`, reaching 0 at its last step;
+/// - the time feature last, as sb3-contrib's `TimeFeatureWrapper` appends it at the very end
+///   of the observation, after anything another wrapper appended.
 pub struct ShiftedTasks<'a> {
     /// The registry that builds (and shifts) the tasks.
     pub inner: &'a dyn TaskRegistry,
@@ -535,12 +557,31 @@ pub struct ShiftedTasks<'a> {
     /// outside the shift, so the history holds the actions sent, not the delayed ones the
     /// shifted robot applies (what a robot file's `action_history` term sees).
     pub action_history: usize,
+    /// Task steps per action ([`action_repeat::ActionRepeat`]; 1: none).
+    pub action_repeat: usize,
+    /// The time left in the episode appended last ([`time_feature::TimeFeature`]).
+    pub time_feature: bool,
+}
+
+impl<'a> ShiftedTasks<'a> {
+    /// The tasks of a run with the settings `train`: its shift and its wrappers.
+    pub fn for_run(inner: &'a dyn TaskRegistry, train: &crate::run_config::TrainConfig) -> Self {
+        Self {
+            inner,
+            dynamics: train.dynamics,
+            action_history: train.action_history,
+            action_repeat: train.action_repeat,
+            time_feature: train.time_feature,
+        }
+    }
 }
 
 impl TaskRegistry for ShiftedTasks<'_> {
     fn make(&self, name: &str) -> Result<Box<dyn Env>, EnvError> {
         let env = self.inner.make_shifted(name, &self.dynamics)?;
-        Ok(history::ActionHistory::wrap(env, self.action_history))
+        let env = action_repeat::ActionRepeat::wrap(env, self.action_repeat)?;
+        let env = history::ActionHistory::wrap(env, self.action_history);
+        Ok(time_feature::TimeFeature::wrap(env, self.time_feature))
     }
 
     fn names(&self) -> Vec<String> {
@@ -593,6 +634,40 @@ mod tests {
         assert_eq!(back, interface);
         let bad = json.replace("\"-inf\"", "\"minus\"");
         assert!(serde_json::from_str::<TaskInterface>(&bad).is_err());
+    }
+
+    #[test]
+    fn shifted_tasks_apply_repeat_then_history_then_time_feature() {
+        let mut config =
+            crate::run_config::RunConfig::parse(crate::run_config::PENDULUM_TOML, "p.toml")
+                .unwrap()
+                .train;
+        let plain = ShiftedTasks::for_run(&BuiltinTasks, &config)
+            .make("pendulum")
+            .unwrap();
+        assert_eq!(plain.spec(), BuiltinTasks.make("pendulum").unwrap().spec());
+        config.action_repeat = 2;
+        config.action_history = 1;
+        config.time_feature = true;
+        let mut env = ShiftedTasks::for_run(&BuiltinTasks, &config)
+            .make("pendulum")
+            .unwrap();
+        let mut task = pendulum::Pendulum::new();
+        assert_eq!(env.spec().obs_dim, 3 + 1 + 1);
+        assert_eq!(env.spec().max_episode_steps, 100);
+        assert_eq!(env.control_timestep(), 2.0 * task.control_timestep());
+        assert_eq!(env.reset(4), [task.reset(4), vec![0.0, 1.0]].concat());
+        for t in 1..=100 {
+            let a = 0.01 * t as f64;
+            let got = env.step(&[a]).unwrap();
+            let r = task.step(&[a]).unwrap().reward;
+            let want = task.step(&[a]).unwrap();
+            // The history holds the policy's action once; the time feature counts its steps.
+            let tail = vec![a, 1.0 - t as f64 / 100.0];
+            assert_eq!(got.obs, [want.obs, tail].concat(), "step {t}");
+            assert_eq!(got.reward.to_bits(), (r + want.reward).to_bits());
+            assert_eq!(got.truncated, t == 100);
+        }
     }
 
     #[test]
