@@ -13,6 +13,8 @@ fn fetch_reach_on_a_delayed_robot_sees_the_commands_it_sent() {
         inner: &Registry,
         dynamics,
         action_history: 2,
+        action_repeat: 1,
+        time_feature: false,
     };
     let mut wrapped = wrapped_tasks.make("fetch:reach").unwrap();
     let mut plain = egtqc_tasks::make_shifted("fetch:reach", &dynamics).unwrap();
