@@ -25,7 +25,7 @@ use egtqc_core::checkpoint::SaveHook;
 use egtqc_ros::lifecycle::{Callbacks, LifecycleReport, Outcome, State};
 use ros2_client::ParameterValue;
 
-use crate::load::{load, resume, LoadError, Loaded, ResumeError};
+use crate::load::{load, resume, LoadError, Loaded, NotServable, ResumeError};
 use crate::online::wal::{self, Replay, WalFolder, WalWriter};
 use crate::online::{AutosavePlan, Control, Lineage, OnlineLearner, OnlineOptions};
 use crate::params::{PolicyParams, CHECKPOINT_LOCKED};
@@ -83,6 +83,10 @@ pub enum ConfigureError {
         /// The checkpoint's `train.action_history`.
         length: usize,
     },
+    /// A policy trained with `train.time_feature` or `train.action_repeat`, which the node
+    /// does not reproduce yet, on either path.
+    #[error(transparent)]
+    NotServable(#[from] NotServable),
 }
 
 /// A parameter change the node makes on itself (through ros2-client, so `ros2 param` sees
@@ -307,6 +311,7 @@ impl Session {
             Some(loaded) => loaded,
             None => Self::load(&self.params, self.options.task.as_deref())?,
         };
+        NotServable::check(&loaded.checkpoint.meta.config.train)?;
         let length = loaded.checkpoint.meta.config.train.action_history;
         if length > 0 && !self.robot_file {
             return Err(ConfigureError::ActionHistory { length });
@@ -813,6 +818,46 @@ mod tests {
         s.set_robot_file(true);
         assert_eq!(s.on_configure(), Outcome::Success);
         s.finish();
+    }
+
+    /// A checkpoint trained with the time feature or with action repeat is refused on both
+    /// paths, custom messages and robot file, naming the key and why; never served.
+    #[test]
+    fn time_feature_and_action_repeat_checkpoints_are_refused_by_name() {
+        let tmp = tempfile::tempdir().unwrap();
+        for (time_feature, action_repeat, key, why) in [
+            (true, 1, "train.time_feature = true", "time feature"),
+            (
+                false,
+                2,
+                "train.action_repeat = 2",
+                "hold a command for 2 robot steps",
+            ),
+        ] {
+            let dir = tmp.path().join(format!("{time_feature}-{action_repeat}"));
+            let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+            config.learner.actor_hidden = vec![16];
+            config.learner.critic_hidden = vec![16];
+            config.train.time_feature = time_feature;
+            config.train.action_repeat = action_repeat;
+            let mut task = goal_task();
+            task.obs_dim += usize::from(time_feature);
+            let mut rng = Rng::seed_from_u64(7);
+            let input = task.policy_input_dim();
+            let learner = Learner::new(config.learner.clone(), input, 2, &mut rng).unwrap();
+            checkpoint::save(Save::new(&dir, &config, &task, &learner)).unwrap();
+            for robot_file in [false, true] {
+                let mut s = session(&dir);
+                s.set_robot_file(robot_file);
+                assert_eq!(s.on_configure(), Outcome::Error);
+                let text = egtqc_ros::with_causes(s.failure.as_ref().unwrap());
+                assert!(text.contains(key), "{text}");
+                assert!(text.contains(why), "{text}");
+                assert!(text.contains("egtqc eval"), "{text}");
+                assert!(s.live.is_none());
+                s.finish();
+            }
+        }
     }
 
     /// A session on `dir` that autosaves every 5 transitions beside it, resuming or not.

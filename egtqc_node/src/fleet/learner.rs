@@ -24,7 +24,7 @@ use rustdds::mio1::{Events, Interest, Poll, Token};
 use super::intake::Intake;
 use super::weights::{self, encode};
 use super::{experience_profile, policy_profile, EXPERIENCE, POLICY};
-use crate::load::{load, memory, LoadError};
+use crate::load::{load, memory, LoadError, NotServable};
 use crate::online::{AutosavePlan, Lineage, OnlineLearner, OnlineOptions};
 use crate::policy::Snapshot;
 use crate::transitions::Event;
@@ -69,6 +69,10 @@ pub enum LearnerError {
     /// The checkpoint.
     #[error(transparent)]
     Load(#[from] LoadError),
+    /// A checkpoint trained with a wrapper the robots do not reproduce (the edges refuse it
+    /// too, so no robot would stream its steps).
+    #[error(transparent)]
+    NotServable(#[from] NotServable),
     /// DDS, names, signals.
     #[error(transparent)]
     Ros(#[from] RosError),
@@ -92,6 +96,7 @@ const EXPERIENCE_TOKEN: Token = Token(0);
 pub fn run(opts: &LearnerOptions, setup: NodeSetup) -> Result<FleetLearnerSummary, LearnerError> {
     let stop = Stop::install(opts.duration)?;
     let loaded = load(&opts.checkpoint, None)?;
+    NotServable::check(&loaded.checkpoint.meta.config.train)?;
     let (mut ckpt, interface) = (loaded.checkpoint, loaded.interface);
     let (spec, goal_dim) = (interface.spec(), interface.goal_dim().unwrap_or(0));
     let config = ckpt.meta.config.clone();
