@@ -192,7 +192,7 @@ pub struct TrainConfig {
     /// relabelling recomputes one task step's reward); the policy node cannot serve such a
     /// checkpoint yet (it does not hold a command for `k` robot steps). From 1 (the default,
     /// off and left out of the file, so run files and checkpoints without it read and compare
-    /// exactly as before) to [`MAX_ACTION_REPEAT`].
+    /// exactly as before) to 16 ([`MAX_ACTION_REPEAT`]).
     #[serde(
         default = "default_action_repeat",
         skip_serializing_if = "is_default_action_repeat"

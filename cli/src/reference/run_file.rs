@@ -316,6 +316,8 @@ fn every_part(discount: DiscountConfig) -> Value {
     });
     cfg.train.normalize = Some(NormalizeConfig::default());
     cfg.train.action_history = 2;
+    cfg.train.time_feature = true;
+    cfg.train.action_repeat = 2;
     cfg.learner.target_entropy = Some(-1.0);
     cfg.learner.discount = discount;
     Value::try_from(&cfg).expect("a run file serializes")
