@@ -502,7 +502,10 @@ fn checked_policy_report(
 /// The checkpoint named by `--policy`, with its directory.
 ///
 /// # Errors
-/// [`EvalError::Checkpoint`] when it does not load.
+/// [`EvalError::Checkpoint`] when it does not load, [`EvalError::Mismatch`] when it was
+/// trained with a wrapper a recording cannot reproduce (`train.time_feature`,
+/// `train.action_repeat`: the node does not serve such a policy, and a recorded step is one
+/// robot step with the robot's observation alone, not what the policy was trained on).
 fn load_checkpoint(policy: Option<&Path>) -> Result<Option<(PathBuf, Checkpoint)>, EvalError> {
     let Some(p) = policy else {
         return Ok(None);
@@ -512,6 +515,14 @@ fn load_checkpoint(policy: Option<&Path>) -> Result<Option<(PathBuf, Checkpoint)
         path: dir.clone(),
         source,
     })?;
+    if let Some(key) = c.meta.config.train.sim_only() {
+        return Err(EvalError::Mismatch(format!(
+            "--policy {} was trained with {key}, which a recorded session does not have (one \
+             command and reward per robot step, the robot's observation alone); evaluate it \
+             in simulation with `egtqc eval`",
+            dir.display()
+        )));
+    }
     Ok(Some((dir, c)))
 }
 

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use egtqc_core::checkpoint::{self, Checkpoint, Save};
-use egtqc_core::env::{GoalRewardKind, TaskInterface};
+use egtqc_core::env::dynamics::Dynamics;
+use egtqc_core::env::{GoalRewardKind, ShiftedTasks, TaskInterface, TaskRegistry};
 use serde_json::json;
 
 /// Subcommands of `egtqc checkpoint`.
@@ -132,7 +133,15 @@ fn upgrade(dir: &Path) -> Result<()> {
         return Ok(());
     }
     let name = &ckpt.meta.config.train.task;
-    let env = egtqc_tasks::make(name).with_context(|| format!("building task {name}"))?;
+    // The task as the run file's wrappers present it to the policy (observation size, time
+    // limit, control period); the robot shift changes none of these, so it is left out.
+    let tasks = ShiftedTasks {
+        dynamics: Dynamics::default(),
+        ..ShiftedTasks::for_run(&egtqc_tasks::Registry, &ckpt.meta.config.train)
+    };
+    let env = tasks
+        .make(name)
+        .with_context(|| format!("building task {name}"))?;
     let task = TaskInterface::of(env.as_ref());
     let (_, changed) = checkpoint::record_task_interface(dir, &task)
         .with_context(|| format!("recording the interface of {name} in {}", dir.display()))?;

@@ -38,12 +38,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let ckpt =
         checkpoint::load(&dir).with_context(|| format!("loading checkpoint {}", dir.display()))?;
     let task = ckpt.meta.config.train.task.clone();
-    // The checkpoint's own `train.action_history`: its policy reads the task's observation
-    // followed by that many past actions, so it is evaluated on the task it was trained on.
+    // The checkpoint's own wrappers (`train.action_repeat`, `train.action_history`,
+    // `train.time_feature`): its policy reads the observation they build and acts at their
+    // pace, so it is evaluated on the task it was trained on. The robot is `--dynamics`'s.
+    // With action repeat a return is still the sum of every task reward of the episode.
     let tasks = ShiftedTasks {
-        inner: &egtqc_tasks::Registry,
         dynamics: args.dynamics,
-        action_history: ckpt.meta.config.train.action_history,
+        ..ShiftedTasks::for_run(&egtqc_tasks::Registry, &ckpt.meta.config.train)
     };
     let mut env = tasks
         .make(&task)

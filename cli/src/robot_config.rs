@@ -3,7 +3,8 @@
 //! the topics, joints and frames to their robot's. The file's terms come from
 //! `egtqc_tasks::robot_file`; this module checks them against the policy's sizes and writes.
 //! A checkpoint trained with `train.action_history = K` gets the `action_history` term of
-//! length K last, where the trainer appended the past actions.
+//! length K last, where the trainer appended the past actions. One trained with
+//! `train.time_feature` or `train.action_repeat` is refused (the node does not serve it yet).
 
 use std::path::PathBuf;
 
@@ -36,6 +37,15 @@ pub fn run(args: RobotConfigArgs) -> Result<()> {
             let dir = checkpoint::locate(path);
             let meta = checkpoint::load_meta(&dir)
                 .with_context(|| format!("reading checkpoint {}", dir.display()))?;
+            // No robot file serves a policy trained with the time feature or action repeat
+            // (the node refuses it): writing one would hand out a file that cannot be used.
+            if let Some(key) = meta.config.train.sim_only() {
+                anyhow::bail!(
+                    "checkpoint {} was trained with {key}, which a robot file cannot express \
+                     and the policy node does not serve yet",
+                    dir.display()
+                );
+            }
             // The task interface holds the observation without the goal; old checkpoints
             // without one have the learner's input size.
             let sizes = meta

@@ -66,7 +66,9 @@ impl Policy {
     ///
     /// # Errors
     /// A path that is no checkpoint (saying what to pass instead), a checkpoint that does not
-    /// load, one without a task interface, or one of another task than `expected_task`.
+    /// load, one without a task interface, one trained with a wrapper the node does not serve
+    /// (`train.time_feature`, `train.action_repeat`), or one of another task than
+    /// `expected_task`.
     pub fn resolve(path: &Path, expected_task: Option<&str>) -> Result<Self> {
         if !path.is_dir() {
             bail!("--policy {}: no such folder; {}", path.display(), hint());
@@ -87,6 +89,16 @@ impl Policy {
             bail!(
                 "--policy {} does not record its task interface, which the node needs; add it \
                  with `egtqc checkpoint upgrade {}`",
+                dir.display(),
+                dir.display()
+            );
+        }
+        // The demo serves the policy through the node, which refuses these: say so before
+        // any process starts.
+        if let Some(key) = ckpt.meta.config.train.sim_only() {
+            bail!(
+                "--policy {} was trained with {key}, which the policy node does not serve yet; \
+                 evaluate it with `egtqc eval {}`",
                 dir.display(),
                 dir.display()
             );
