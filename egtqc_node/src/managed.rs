@@ -871,9 +871,13 @@ mod tests {
             let input = task.policy_input_dim();
             let learner = Learner::new(config.learner.clone(), input, 2, &mut rng).unwrap();
             checkpoint::save(Save::new(&dir, &config, &task, &learner)).unwrap();
-            for robot_file in [false, true] {
+            for robot in [
+                RobotPath::Messages,
+                RobotPath::File,
+                RobotPath::FileWithReset,
+            ] {
                 let mut s = session(&dir);
-                s.set_robot_file(robot_file);
+                s.set_robot(robot);
                 assert_eq!(s.on_configure(), Outcome::Error);
                 let text = egtqc_ros::with_causes(s.failure.as_ref().unwrap());
                 assert!(text.contains(key), "{text}");
