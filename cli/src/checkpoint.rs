@@ -32,6 +32,11 @@ pub enum CheckpointCommand {
         /// The new checkpoint folder (absent, or a checkpoint to replace).
         #[arg(long)]
         out: PathBuf,
+        /// Leave the Adam moments out too (about half of `model.safetensors`; the zoo's
+        /// entries of 3×512 networks): the same policy, critics, α and γ_H, and online
+        /// learning from it starts with fresh optimisers.
+        #[arg(long)]
+        without_optimizer: bool,
     },
     /// Print the task, sizes, updates, γ_H and saved experience of a checkpoint.
     Info {
@@ -47,14 +52,19 @@ pub enum CheckpointCommand {
 pub fn run(cmd: CheckpointCommand) -> Result<()> {
     match cmd {
         CheckpointCommand::Upgrade { dir } => upgrade(&checkpoint::locate(&dir)),
-        CheckpointCommand::Export { dir, out } => export(&checkpoint::locate(&dir), &out),
+        CheckpointCommand::Export {
+            dir,
+            out,
+            without_optimizer,
+        } => export(&checkpoint::locate(&dir), &out, !without_optimizer),
         CheckpointCommand::Info { dir, json } => info(&checkpoint::locate(&dir), json),
     }
 }
 
 /// Saves the learner of `dir` into `out` without experience. The learner's tensors go through
-/// the same save as training's, so `model.safetensors` keeps the source's bytes (checked).
-fn export(dir: &Path, out: &Path) -> Result<()> {
+/// the same save as training's, so `model.safetensors` keeps the source's bytes (checked);
+/// without the optimiser (`!optimizer`), every tensor it keeps is the source's (checked).
+fn export(dir: &Path, out: &Path, optimizer: bool) -> Result<()> {
     let ckpt = load(dir)?;
     let Some(task) = ckpt.task_interface() else {
         bail!(
@@ -66,11 +76,17 @@ fn export(dir: &Path, out: &Path) -> Result<()> {
     let meta = &ckpt.meta;
     // A DMC checkpoint saved before interfaces carried the registry name (`walker-walk`) is
     // loaded as `dmc:walker-walk`, so the copy records the registry name.
-    let save = Save {
+    let mut save = Save {
         progress: meta.progress.clone(),
         ..Save::new(out, &meta.config, task, &ckpt.learner)
     };
+    if !optimizer {
+        save = save.without_optimizer();
+    }
     checkpoint::save(save).with_context(|| format!("writing {}", out.display()))?;
+    if !optimizer {
+        return check_without_optimizer(&ckpt, dir, out);
+    }
     let exported = checkpoint::load_meta(out)?;
     if exported.model_checksum != meta.model_checksum {
         bail!(
@@ -88,6 +104,37 @@ fn export(dir: &Path, out: &Path) -> Result<()> {
         task.name,
         meta.updates,
         checkpoint::MODEL_FILE
+    );
+    Ok(())
+}
+
+/// An export without the optimiser loads as the source's learner but for fresh optimisers:
+/// networks, targets, α, γ_H and statistics bit for bit.
+fn check_without_optimizer(source: &Checkpoint, source_dir: &Path, out: &Path) -> Result<()> {
+    let copy = load(out)?;
+    let (a, b) = (source.learner.export_state(), copy.learner.export_state());
+    let same = a.actor == b.actor
+        && a.critic == b.critic
+        && a.critic_target == b.critic_target
+        && a.log_alpha.to_bits() == b.log_alpha.to_bits()
+        && a.gamma.to_bits() == b.gamma.to_bits()
+        && a.velocity.to_bits() == b.velocity.to_bits()
+        && source.learner.normalizer() == copy.learner.normalizer();
+    if !same || copy.meta.optimizer || b.critic_adam.step != 0 {
+        bail!(
+            "{}: the copy without optimiser state is not the source's learner",
+            out.display()
+        );
+    }
+    let bytes = |dir: &Path| std::fs::metadata(dir.join(checkpoint::MODEL_FILE)).map(|m| m.len());
+    println!(
+        "{}: {} of {} ({} updates), without experience or optimiser state ({} of {} bytes)",
+        out.display(),
+        source.meta.config.algo().name(),
+        copy.meta.task.as_ref().map_or("?", |t| t.name.as_str()),
+        source.meta.updates,
+        bytes(out)?,
+        bytes(source_dir)?,
     );
     Ok(())
 }

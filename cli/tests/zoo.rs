@@ -316,6 +316,37 @@ fn export_keeps_the_model_bytes_and_drops_the_experience() {
     assert_eq!(a.meta.updates, b.meta.updates);
     assert_eq!(a.meta.progress, b.meta.progress);
     assert_eq!(a.meta.task, b.meta.task);
+    // Without the optimiser state too: the same networks, fresh optimisers, a smaller file,
+    // and the same deterministic actions.
+    let lean = tmp.path().join("lean").join("checkpoint");
+    let o = egtqc(&[
+        "checkpoint",
+        "export",
+        run.to_str().unwrap(),
+        "--out",
+        lean.to_str().unwrap(),
+        "--without-optimizer",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).contains("without experience or optimiser state"),
+        "{}",
+        text(&o.stdout)
+    );
+    let c = checkpoint::load(&lean).unwrap();
+    assert!(!c.meta.optimizer && a.meta.optimizer);
+    assert_eq!(
+        c.learner.export_state().actor,
+        a.learner.export_state().actor
+    );
+    assert!(model(&lean).len() < model(&source).len());
+    let eval = |d: &Path| {
+        let o = egtqc(&["eval", d.to_str().unwrap(), "--episodes", "2", "--json"]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        v["returns"].clone()
+    };
+    assert_eq!(eval(&lean), eval(&source));
     // Resuming needs the buffer the export dropped; the trainer says so.
     let resumed = tmp.path().join("resumed");
     std::fs::create_dir_all(&resumed).unwrap();

@@ -116,6 +116,63 @@ fn the_online_record_round_trips_and_is_absent_otherwise() {
     assert_eq!(checkpoint::load(&dir).unwrap().meta.online, Some(online));
 }
 
+/// A save without the optimisers' moments (what `egtqc checkpoint export
+/// --without-optimizer` writes for the zoo): the networks, targets, α and γ_H come back bit
+/// for bit, the optimisers fresh, the model file without any `optim.*` tensor; a full save's
+/// sidecar has no `optimizer` key (it reads as before), and one that says the moments are
+/// there when they are not names the missing tensor.
+#[test]
+fn a_save_without_the_optimizer_keeps_the_policy_and_starts_fresh_optimizers() {
+    let (full, config, learner, _) = saved("no-optim");
+    let text = std::fs::read_to_string(full.join(checkpoint::META_FILE)).unwrap();
+    assert!(!text.contains("\"optimizer\""), "{text}");
+    let dir = CkptDir::new("no-optim-copy");
+    let task = pendulum();
+    checkpoint::save(Save::new(&dir, &config, &task, &learner).without_optimizer()).unwrap();
+    let ckpt = checkpoint::load(&dir).unwrap();
+    assert!(!ckpt.meta.optimizer);
+    assert_eq!(ckpt.meta.adam_steps, [0, 0, 0]);
+    let (a, b) = (learner.export_state(), ckpt.learner.export_state());
+    assert_eq!(
+        (a.actor, a.critic, a.critic_target),
+        (b.actor, b.critic, b.critic_target)
+    );
+    assert_eq!(
+        (a.log_alpha.to_bits(), a.gamma.to_bits(), a.updates),
+        (b.log_alpha.to_bits(), b.gamma.to_bits(), b.updates)
+    );
+    assert!(a.critic_adam.step > 0 && b.critic_adam.step == 0);
+    assert!(b
+        .critic_adam
+        .m
+        .iter()
+        .chain(&b.actor_adam.v)
+        .all(|&x| x == 0.0));
+    let size = |d: &Path| {
+        std::fs::metadata(d.join(checkpoint::MODEL_FILE))
+            .unwrap()
+            .len()
+    };
+    assert!(
+        size(&dir) < size(&full),
+        "{} vs {}",
+        size(&dir),
+        size(&full)
+    );
+    let header = std::fs::read(dir.join(checkpoint::MODEL_FILE)).unwrap();
+    assert!(!String::from_utf8_lossy(&header).contains("optim."));
+    // A sidecar that claims the moments are there.
+    let meta_path = dir.join(checkpoint::META_FILE);
+    let mut meta = read_json(&meta_path);
+    meta.as_object_mut().unwrap().remove("optimizer");
+    write_json(&meta_path, &meta);
+    let err = checkpoint::load(&dir).unwrap_err().to_string();
+    assert!(
+        err.contains("optim.actor.m") || err.contains("parameters"),
+        "{err}"
+    );
+}
+
 #[test]
 fn tensor_names_follow_pytorch_modules() {
     let (dir, ..) = saved("names");

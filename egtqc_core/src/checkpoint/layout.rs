@@ -137,6 +137,12 @@ pub struct CheckpointMeta {
     pub updates: u64,
     /// Adam step counters of actor, critic, log α.
     pub adam_steps: [u64; 3],
+    /// Whether `model.safetensors` holds the optimisers' moments (`optim.*`). An export
+    /// without them (`egtqc checkpoint export --without-optimizer`: a zoo entry of large
+    /// networks, half the bytes) serves the same policy and resumes learning with fresh
+    /// optimisers; absent (every other checkpoint): true, and the sidecar reads as before.
+    #[serde(default = "saved", skip_serializing_if = "is_saved")]
+    pub optimizer: bool,
     /// Trainer progress, absent for checkpoints saved outside the trainer.
     pub progress: Option<TrainerProgress>,
     /// Where the policy node's online learner stood, in checkpoints the node saved (absent
@@ -155,6 +161,15 @@ pub struct CheckpointMeta {
     /// `replay.safetensors`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub her: Option<HerMeta>,
+}
+
+fn saved() -> bool {
+    true
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's `skip_serializing_if` passes a reference
+fn is_saved(b: &bool) -> bool {
+    *b
 }
 
 /// The scalar state of a saved [`HerReplayBuffer`](crate::her::HerReplayBuffer).

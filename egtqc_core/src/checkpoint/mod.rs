@@ -93,6 +93,9 @@ pub struct Save<'a> {
     pub online: Option<OnlineProgress>,
     /// Told of each stage of the save (fault injection); `None` in normal use.
     pub hook: Option<&'a dyn SaveHook>,
+    /// Keep the optimisers' moments (what every save but an export for serving does; see
+    /// [`CheckpointMeta::optimizer`]).
+    pub optimizer: bool,
 }
 
 impl<'a> Save<'a> {
@@ -112,6 +115,7 @@ impl<'a> Save<'a> {
             progress: None,
             online: None,
             hook: None,
+            optimizer: true,
         }
     }
 
@@ -143,6 +147,14 @@ impl<'a> Save<'a> {
     pub fn with_hook(self, hook: &'a dyn SaveHook) -> Self {
         Self {
             hook: Some(hook),
+            ..self
+        }
+    }
+
+    /// Leaves the optimisers' moments out (see [`CheckpointMeta::optimizer`]).
+    pub fn without_optimizer(self) -> Self {
+        Self {
+            optimizer: false,
             ..self
         }
     }
@@ -192,6 +204,7 @@ fn save_until(save: Save<'_>, stop: Option<SaveStage>) -> Result<(), CheckpointE
         progress,
         online,
         hook,
+        optimizer,
     } = save;
     let her_dims = match memory {
         Some(Memory::Her(h)) => Some((h.dims().0, h.dims().1)),
@@ -211,7 +224,7 @@ fn save_until(save: Save<'_>, stop: Option<SaveStage>) -> Result<(), CheckpointE
     let slot = Slot::of(dir)?;
     let staging = slot.open_staging()?;
     let mut model = TensorWriter::default();
-    let counters = learner.write_tensors(&mut model);
+    let counters = learner.write_tensors(&mut model, optimizer);
     let model_checksum = write_tensor_file(&model, &staging.join(MODEL_FILE))?;
     if stops.after(SaveStage::ModelWritten) {
         return Ok(());
@@ -228,6 +241,7 @@ fn save_until(save: Save<'_>, stop: Option<SaveStage>) -> Result<(), CheckpointE
         config: config.clone(),
         updates: counters.updates,
         adam_steps: counters.adam_steps,
+        optimizer,
         progress,
         online,
         replay_len: replay.len,

@@ -34,9 +34,10 @@ pub(crate) struct LearnerCounters {
 const OPTIMIZERS: [&str; 3] = ["actor", "critic", "log_alpha"];
 
 impl Learner {
-    /// Adds every learned tensor to `w` (see the module doc), in file order; returns the
-    /// counters the sidecar keeps.
-    pub(crate) fn write_tensors(&self, w: &mut TensorWriter) -> LearnerCounters {
+    /// Adds every learned tensor to `w` (see the module doc), in file order, the Adam
+    /// moments only with `optimizer`; returns the counters the sidecar keeps (Adam steps 0
+    /// without the moments: what a fresh optimiser starts from).
+    pub(crate) fn write_tensors(&self, w: &mut TensorWriter, optimizer: bool) -> LearnerCounters {
         let state = self.export_state();
         let actor_shape = self.actor().net().shape();
         let cshape = self.critic().shape();
@@ -45,9 +46,11 @@ impl Learner {
         let target = critic_tensors(cshape, "critic_target");
         w.flat(&target, &state.critic_target);
         let adams = [&state.actor_adam, &state.critic_adam, &state.alpha_adam];
-        for (name, adam) in OPTIMIZERS.into_iter().zip(adams) {
-            for (moment, v) in [("m", &adam.m), ("v", &adam.v)] {
-                w.f32s(format!("optim.{name}.{moment}"), vec![v.len()], v);
+        if optimizer {
+            for (name, adam) in OPTIMIZERS.into_iter().zip(adams) {
+                for (moment, v) in [("m", &adam.m), ("v", &adam.v)] {
+                    w.f32s(format!("optim.{name}.{moment}"), vec![v.len()], v);
+                }
             }
         }
         w.f32s("log_alpha", vec![1], &[state.log_alpha]);
@@ -59,7 +62,7 @@ impl Learner {
         }
         LearnerCounters {
             updates: state.updates,
-            adam_steps: adams.map(|a| a.step),
+            adam_steps: adams.map(|a| if optimizer { a.step } else { 0 }),
         }
     }
 
@@ -78,7 +81,11 @@ impl Learner {
         let lc = &meta.config.learner;
         let actor_shape = Actor::shape(o, a, &lc.actor_hidden);
         let cshape = critic_shape(o, a, &lc.critic_hidden, lc.critics, lc.atoms);
+        // Without the moments (an export for serving), fresh optimisers.
         let adam = |name: &str, lr: f32, len: usize, step: u64| -> Result<Adam, CheckpointError> {
+            if !meta.optimizer {
+                return Ok(Adam::new(AdamConfig::with_lr(lr), len));
+            }
             Ok(Adam {
                 config: AdamConfig::with_lr(lr),
                 step,
@@ -135,9 +142,11 @@ impl Learner {
         };
         let actor = sizes(Some(o), &lc.actor_hidden, a.checked_mul(2));
         let critic = sizes(o.checked_add(a), &lc.critic_hidden, Some(lc.atoms));
+        // Parameters and two Adam moments of the actor; critics, targets and two moments.
+        let (actor_copies, critic_copies) = if meta.optimizer { (3, 4) } else { (1, 2) };
         let floats = actor
-            .and_then(|s| checked_params(1, &s)?.checked_mul(3))
-            .zip(critic.and_then(|s| checked_params(lc.critics, &s)?.checked_mul(4)))
+            .and_then(|s| checked_params(1, &s)?.checked_mul(actor_copies))
+            .zip(critic.and_then(|s| checked_params(lc.critics, &s)?.checked_mul(critic_copies)))
             .and_then(|(x, y)| x.checked_add(y));
         if !matches!(floats, Some(n) if o > 0 && a > 0 && n <= file_bytes / 4) {
             return Err(CheckpointError::Meta {
