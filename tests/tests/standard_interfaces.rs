@@ -76,13 +76,14 @@ fn check_robot_diagnostics(
             count("held_steps")
         );
         assert!(count("resets_done") >= 5, "{last:?}");
-        assert_eq!(
-            count("resets_refused") + count("resets_timed_out"),
-            0,
-            "{last:?}"
-        );
+        assert_eq!(count("resets_refused"), 0, "{last:?}");
+        // The first request goes out once the node has discovered the bridge's service; the
+        // bridge may not have discovered the node's reply reader yet, and then its answer is
+        // lost and the request asked again after `robot.reset.timeout` (seen once in a loaded
+        // `cargo xtask test`). After that, every reset is answered at once.
+        assert!(count("resets_timed_out") <= 1, "{last:?}");
         assert!(
-            count("resets_requested") - count("resets_done") <= 1,
+            count("resets_requested") - count("resets_done") <= 1 + count("resets_timed_out"),
             "{last:?}"
         );
     } else {
