@@ -5,47 +5,18 @@
 use std::path::Path;
 
 mod common;
-use common::{egtqc, text};
+use common::checkpoint_meta as meta;
+use common::{egtqc, small_run_file, text, train_run};
 
 /// The shipped Pendulum run file with `action_history = K` in `[train]` and small networks
 /// (the test checks the plumbing, not learning).
 fn run_file(dir: &Path, task: &str, k: usize) -> String {
-    let shipped = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../egtqc_core/configs/pendulum.toml"),
+    small_run_file(
+        dir,
+        &format!("run-{k}"),
+        task,
+        &format!("action_history = {k}\n"),
     )
-    .unwrap();
-    let edited = shipped
-        .replace(
-            "[train]\n",
-            &format!("[train]\naction_history = {k}\neval_episodes = 1\n"),
-        )
-        .replace("task = \"pendulum\"", &format!("task = \"{task}\""))
-        .replace("eval_episodes = 10\n", "")
-        .replace(
-            "[learner]\n",
-            "[learner]\nactor_hidden = [32, 32]\ncritic_hidden = [32, 32]\nbatch_size = 32\n",
-        );
-    let path = dir.join(format!("run-{k}.toml"));
-    std::fs::write(&path, edited).unwrap();
-    path.to_string_lossy().into_owned()
-}
-
-fn meta(run: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(run.join("checkpoint/meta.json")).unwrap()).unwrap()
-}
-
-fn train(config: &str, out: &str, steps: &str) {
-    let o = egtqc(&[
-        "train",
-        "--config",
-        config,
-        "--steps",
-        steps,
-        "--out",
-        out,
-        "--no-progress",
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
 }
 
 #[test]
@@ -54,7 +25,7 @@ fn a_pendulum_run_with_two_past_actions_checkpoints_and_evaluates() {
     let config = run_file(tmp.path(), "pendulum", 2);
     let run = tmp.path().join("run");
     let out = run.to_string_lossy().into_owned();
-    train(&config, &out, "300");
+    train_run(&config, Path::new(&out), "300");
     let meta = meta(&run);
     // Pendulum's 3 observations and 2 past 1-D actions.
     assert_eq!(meta["task"]["obs_dim"], 5, "{meta}");
@@ -83,7 +54,7 @@ fn a_run_without_the_key_records_no_trace_of_it() {
     let tmp = tempfile::tempdir().unwrap();
     let config = run_file(tmp.path(), "pendulum", 0);
     let run = tmp.path().join("run");
-    train(&config, &run.to_string_lossy(), "150");
+    train_run(&config, &run, "150");
     let meta = meta(&run);
     assert_eq!(meta["task"]["obs_dim"], 3, "{meta}");
     assert!(
@@ -97,7 +68,7 @@ fn robot_config_ends_the_observation_with_the_action_history() {
     let tmp = tempfile::tempdir().unwrap();
     let config = run_file(tmp.path(), "dmc:hopper-stand", 2);
     let run = tmp.path().join("run");
-    train(&config, &run.to_string_lossy(), "150");
+    train_run(&config, &run, "150");
     assert_eq!(
         meta(&run)["task"]["obs_dim"],
         15 + 2 * 4,

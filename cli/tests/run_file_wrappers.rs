@@ -8,45 +8,8 @@
 use std::path::Path;
 
 mod common;
-use common::{egtqc, text};
-
-/// The shipped Pendulum run file with `extra` in `[train]`, `task` as its task and small
-/// networks (the test checks the plumbing, not learning).
-fn run_file(dir: &Path, name: &str, task: &str, extra: &str) -> String {
-    let shipped = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../egtqc_core/configs/pendulum.toml"),
-    )
-    .unwrap();
-    let edited = shipped
-        .replace("[train]\n", &format!("[train]\n{extra}eval_episodes = 1\n"))
-        .replace("task = \"pendulum\"", &format!("task = \"{task}\""))
-        .replace("eval_episodes = 10\n", "")
-        .replace(
-            "[learner]\n",
-            "[learner]\nactor_hidden = [32, 32]\ncritic_hidden = [32, 32]\nbatch_size = 32\n",
-        );
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, edited).unwrap();
-    path.to_string_lossy().into_owned()
-}
-
-fn meta(run: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(run.join("checkpoint/meta.json")).unwrap()).unwrap()
-}
-
-fn train(config: &str, out: &Path, steps: &str) {
-    let o = egtqc(&[
-        "train",
-        "--config",
-        config,
-        "--steps",
-        steps,
-        "--out",
-        &out.to_string_lossy(),
-        "--no-progress",
-    ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
-}
+use common::checkpoint_meta as meta;
+use common::{egtqc, small_run_file as run_file, text, train_run as train};
 
 /// `egtqc eval --json` of the run in `run`.
 fn eval(run: &Path, episodes: &str) -> serde_json::Value {

@@ -2,6 +2,7 @@
 // Every test binary compiles this module and uses only part of it.
 #![allow(dead_code)]
 
+use std::path::Path;
 use std::process::{Command, Output};
 
 /// Runs the `egtqc` binary of this package with `args`, its log at `warn`, and collects its
@@ -53,4 +54,44 @@ algo = "tqc"
 gamma = 0.98
 "#
     )
+}
+
+/// The shipped Pendulum run file with `extra` in `[train]`, `task` as its task and small
+/// networks, written as `dir/NAME.toml` (for tests of the plumbing, not of learning).
+pub fn small_run_file(dir: &Path, name: &str, task: &str, extra: &str) -> String {
+    let shipped = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../egtqc_core/configs/pendulum.toml"),
+    )
+    .unwrap();
+    let edited = shipped
+        .replace("[train]\n", &format!("[train]\n{extra}eval_episodes = 1\n"))
+        .replace("task = \"pendulum\"", &format!("task = \"{task}\""))
+        .replace("eval_episodes = 10\n", "")
+        .replace(
+            "[learner]\n",
+            "[learner]\nactor_hidden = [32, 32]\ncritic_hidden = [32, 32]\nbatch_size = 32\n",
+        );
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, edited).unwrap();
+    path.to_string_lossy().into_owned()
+}
+
+/// The run's checkpoint sidecar as JSON.
+pub fn checkpoint_meta(run: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(run.join("checkpoint/meta.json")).unwrap()).unwrap()
+}
+
+/// `egtqc train --config CONFIG --steps STEPS --out OUT`, which must succeed.
+pub fn train_run(config: &str, out: &Path, steps: &str) {
+    let o = egtqc(&[
+        "train",
+        "--config",
+        config,
+        "--steps",
+        steps,
+        "--out",
+        &out.to_string_lossy(),
+        "--no-progress",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
 }
