@@ -17,9 +17,7 @@
 //! step's reward from the achieved goal after it ([`GoalEnv::compute_reward`]), one task
 //! step's reward, which a sum of `k` rewards would not match.
 
-use super::{
-    BaseReadout, Env, EnvError, EnvSpec, GoalEnv, JointReadout, SensorReadout, SimState, StepResult,
-};
+use super::{Env, EnvError, EnvSpec, GoalEnv, SimState, StepResult};
 
 /// A task stepped `repeat` times per action (see the module docs).
 pub struct ActionRepeat {
@@ -118,21 +116,7 @@ impl Env for ActionRepeat {
         self.repeat as f64 * self.inner.control_timestep()
     }
 
-    fn joint_states(&self) -> JointReadout {
-        self.inner.joint_states()
-    }
-
-    fn sensors(&self) -> Vec<SensorReadout> {
-        self.inner.sensors()
-    }
-
-    fn floating_base(&self) -> Option<BaseReadout> {
-        self.inner.floating_base()
-    }
-
-    fn snapshot(&self) -> Option<SimState> {
-        self.inner.snapshot()
-    }
+    forward_readouts!(inner);
 
     fn restore(&mut self, state: &SimState) -> Result<Vec<f64>, EnvError> {
         self.inner.restore(state)
@@ -143,6 +127,7 @@ impl Env for ActionRepeat {
 mod tests {
     use super::*;
     use crate::env::pendulum::Pendulum;
+    use crate::env::JointReadout;
 
     fn pendulum(repeat: usize) -> ActionRepeat {
         ActionRepeat::new(Box::new(Pendulum::new()), repeat)

@@ -15,9 +15,7 @@
 
 use std::collections::VecDeque;
 
-use super::{
-    BaseReadout, Env, EnvError, EnvSpec, GoalEnv, JointReadout, SensorReadout, SimState, StepResult,
-};
+use super::{Env, EnvError, EnvSpec, GoalEnv, SimState, StepResult};
 
 /// A task whose observation is the task's followed by its last `length` actions (see the
 /// module docs).
@@ -103,21 +101,7 @@ impl Env for ActionHistory {
         self.inner.control_timestep()
     }
 
-    fn joint_states(&self) -> JointReadout {
-        self.inner.joint_states()
-    }
-
-    fn sensors(&self) -> Vec<SensorReadout> {
-        self.inner.sensors()
-    }
-
-    fn floating_base(&self) -> Option<BaseReadout> {
-        self.inner.floating_base()
-    }
-
-    fn snapshot(&self) -> Option<SimState> {
-        self.inner.snapshot()
-    }
+    forward_readouts!(inner);
 
     /// Starts an episode from `state`: the history starts with zeros, as after a reset.
     fn restore(&mut self, state: &SimState) -> Result<Vec<f64>, EnvError> {

@@ -5,6 +5,30 @@
 //! links MuJoCo; it implements [`TaskRegistry`] for every task. This crate knows only
 //! [`BuiltinTasks`] (Pendulum), so the learner builds and tests without libmujoco.
 
+/// The read-only readouts of a task wrapper that does not change them (`joint_states`,
+/// `sensors`, `floating_base`, `snapshot`), forwarded to its field `$inner`: written once for
+/// egtqc_core's wrappers, which change the observation and so implement [`Env`] themselves
+/// (`egtqc_tasks::wrapper::Wrapped` forwards for the wrappers that do not).
+macro_rules! forward_readouts {
+    ($inner:ident) => {
+        fn joint_states(&self) -> $crate::env::JointReadout {
+            self.$inner.joint_states()
+        }
+
+        fn sensors(&self) -> Vec<$crate::env::SensorReadout> {
+            self.$inner.sensors()
+        }
+
+        fn floating_base(&self) -> Option<$crate::env::BaseReadout> {
+            self.$inner.floating_base()
+        }
+
+        fn snapshot(&self) -> Option<$crate::env::SimState> {
+            self.$inner.snapshot()
+        }
+    };
+}
+
 pub mod action_repeat;
 pub mod dynamics;
 pub mod history;

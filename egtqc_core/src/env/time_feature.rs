@@ -18,9 +18,7 @@
 //! The step count is not part of the simulator state: [`Env::restore`] starts an episode (as
 //! [`Env::reset`] does), so the feature is 1 again, and [`Env::snapshot`] is the task's.
 
-use super::{
-    BaseReadout, Env, EnvError, EnvSpec, GoalEnv, JointReadout, SensorReadout, SimState, StepResult,
-};
+use super::{Env, EnvError, EnvSpec, GoalEnv, SimState, StepResult};
 
 /// A task whose observation is the task's followed by the time left (see the module docs).
 pub struct TimeFeature {
@@ -103,21 +101,7 @@ impl Env for TimeFeature {
         self.inner.control_timestep()
     }
 
-    fn joint_states(&self) -> JointReadout {
-        self.inner.joint_states()
-    }
-
-    fn sensors(&self) -> Vec<SensorReadout> {
-        self.inner.sensors()
-    }
-
-    fn floating_base(&self) -> Option<BaseReadout> {
-        self.inner.floating_base()
-    }
-
-    fn snapshot(&self) -> Option<SimState> {
-        self.inner.snapshot()
-    }
+    forward_readouts!(inner);
 
     /// Starts an episode from `state`: the feature is 1, as after a reset.
     fn restore(&mut self, state: &SimState) -> Result<Vec<f64>, EnvError> {
