@@ -178,7 +178,7 @@ def draw(data, setting, path, title):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("setting", choices=["a", "b"])
+    ap.add_argument("setting", choices=["a", "b", "b-no-tf"])
     ap.add_argument("--runs", default="runs/parity")
     ap.add_argument("--out", default="docs/parity")
     ap.add_argument("--figures", default="docs/figures")
@@ -187,7 +187,8 @@ def main():
     data = load(folder)
     lines = summarise(data, folder)
     titles = {"a": "fetch:push, egtqc's shipped Fetch settings (2×256, batch 256), TQC γ = 0.98",
-              "b": "fetch:push, the RL Zoo's settings (3×512, batch 512), TQC γ = 0.98"}
+              "b": "fetch:push, the RL Zoo's settings (3×512, batch 512, time feature), TQC γ = 0.98",
+              "b-no-tf": "fetch:push, the RL Zoo's settings without the time feature, TQC γ = 0.98"}
     os.makedirs(args.figures, exist_ok=True)
     png = os.path.join(args.figures, f"push-parity-{args.setting}.png")
     draw(data, args.setting, png, titles[args.setting])

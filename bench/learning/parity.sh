@@ -3,8 +3,10 @@
 # as a pool of one-thread runs, two at once (BENCHMARKS.md, "Several runs on one machine").
 #
 #   bench/learning/parity.sh a [SEEDS...]    # egtqc's shipped Fetch settings (push-a.toml)
-#   bench/learning/parity.sh b [SEEDS...]    # the RL Zoo's: 3×512 nets, batch 512 (push-b.toml)
+#   bench/learning/parity.sh b [SEEDS...]    # the RL Zoo's: 3×512 nets, batch 512, the time
+#                                            # feature (push-b.toml)
 #   bench/learning/parity.sh a-norm [SEEDS...]  # egtqc only: (a) with observation normalization
+#   bench/learning/parity.sh b-no-tf [SEEDS...] # egtqc only: (b) without the time feature
 #   bench/learning/parity.sh --one SETTING IMPL SEED   # one run (IMPL: egtqc or sb3), for
 #                                                     # chains of runs in a fixed order
 #
@@ -19,15 +21,16 @@ if [ "${1:-}" = --one ]; then
     one=("$3" "$4")
     set -- "$2"
 fi
-setting=${1:?usage: parity.sh a|b|a-norm [SEEDS...]}
+setting=${1:?usage: parity.sh a|b|a-norm|b-no-tf [SEEDS...]}
 shift
 seeds=("${@:-0 1 2}")
 read -r -a seeds <<<"${seeds[*]}"
 case $setting in
 a) sb3_flags=(--hidden 256,256 --batch 256) ;;
-b) sb3_flags=(--hidden 512,512,512 --batch 512) ;;
-a-norm) sb3_flags=() ;;
-*) echo "unknown setting $setting (a, b or a-norm)" >&2; exit 2 ;;
+# (b)'s reference takes hours a seed on one core: it saves its progress more often.
+b) sb3_flags=(--hidden 512,512,512 --batch 512 --time-feature --checkpoint-interval 10000) ;;
+a-norm | b-no-tf) sb3_flags=() ;;  # egtqc's ablations: no reference runs
+*) echo "unknown setting $setting (a, b, a-norm or b-no-tf)" >&2; exit 2 ;;
 esac
 echo 19 >/proc/self/autogroup 2>/dev/null || true
 root=runs/parity/$setting
@@ -39,7 +42,7 @@ python=.cache/venvs/learning/bin/python
 # One job per line: "<impl> <seed>". The reference's first run goes first, then egtqc's (each
 # a fraction of its time), then the reference's other seeds: both curves appear early.
 jobs() {
-    if [ "$setting" = a-norm ]; then
+    if [ "$setting" = a-norm ] || [ "$setting" = b-no-tf ]; then
         for s in "${seeds[@]}"; do echo "egtqc $s"; done
         return
     fi

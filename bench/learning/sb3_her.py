@@ -59,6 +59,9 @@ class ObservationAndGoal(BaseFeaturesExtractor):
 
 
 def make_env(task, time_feature):
+    # sb3-contrib's wrapper widens the goal task's "observation" space in place, a space the
+    # inner env shares: Gymnasium's passive checker then warns once that the inner env's
+    # observations are not within it (harmless; the policy sees the widened ones).
     env = gym.make(task)
     return TimeFeatureWrapper(env) if time_feature else env
 
