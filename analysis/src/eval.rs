@@ -504,8 +504,8 @@ fn checked_policy_report(
 /// # Errors
 /// [`EvalError::Checkpoint`] when it does not load, [`EvalError::Mismatch`] when it was
 /// trained with a wrapper a recording cannot reproduce (`train.time_feature`,
-/// `train.action_repeat`: the node does not serve such a policy, and a recorded step is one
-/// robot step with the robot's observation alone, not what the policy was trained on).
+/// `train.action_repeat`: a recorded step is one robot step with the robot's observation
+/// alone, not what the policy was trained on).
 fn load_checkpoint(policy: Option<&Path>) -> Result<Option<(PathBuf, Checkpoint)>, EvalError> {
     let Some(p) = policy else {
         return Ok(None);

@@ -4,7 +4,8 @@
 //! `egtqc_tasks::robot_file`; this module checks them against the policy's sizes and writes.
 //! A checkpoint trained with `train.action_history = K` gets the `action_history` term of
 //! length K last, where the trainer appended the past actions. One trained with
-//! `train.time_feature` or `train.action_repeat` is refused (the node does not serve it yet).
+//! `train.time_feature` or `train.action_repeat` gets the robot's file: the robot's own
+//! observation (the node appends the time left) and sizes (the node holds repeated actions).
 
 use std::path::PathBuf;
 
@@ -58,23 +59,24 @@ pub fn run(args: RobotConfigArgs) -> Result<()> {
             let dir = checkpoint::locate(path);
             let meta = checkpoint::load_meta(&dir)
                 .with_context(|| format!("reading checkpoint {}", dir.display()))?;
-            // No robot file serves a policy trained with the time feature or action repeat
-            // (the node refuses it): writing one would hand out a file that cannot be used.
-            if let Some(key) = meta.config.train.sim_only() {
-                anyhow::bail!(
-                    "checkpoint {} was trained with {key}, which a robot file cannot express \
-                     and the policy node does not serve yet",
-                    dir.display()
-                );
-            }
-            // The task interface holds the observation without the goal; old checkpoints
-            // without one have the learner's input size.
-            let sizes = meta
-                .task
-                .as_ref()
-                .map_or((meta.obs_dim, 0, meta.act_dim), |t| {
-                    (t.obs_dim, t.goal_dim().unwrap_or(0), t.action_low.len())
-                });
+            // A robot file describes the robot: without the time feature (the node appends
+            // it) and at the robot's period (the node holds a repeated action), so its sizes
+            // are the trained task's unwrapped; a combination the node cannot serve is
+            // refused here as there. The task interface holds the observation without the
+            // goal; old checkpoints without one have the learner's input size.
+            let robot = match &meta.task {
+                Some(t) => {
+                    let train = &meta.config.train;
+                    train
+                        .servable()
+                        .with_context(|| format!("checkpoint {}", dir.display()))?;
+                    Some(train.robot_interface(t))
+                }
+                None => None,
+            };
+            let sizes = robot.map_or((meta.obs_dim, 0, meta.act_dim), |t| {
+                (t.obs_dim, t.goal_dim().unwrap_or(0), t.action_low.len())
+            });
             // A policy trained with past actions in its input reads them last.
             let history = meta.config.train.action_history;
             (meta.config.train.task.clone(), Some(sizes), history)

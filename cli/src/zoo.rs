@@ -66,8 +66,8 @@ impl Policy {
     ///
     /// # Errors
     /// A path that is no checkpoint (saying what to pass instead), a checkpoint that does not
-    /// load, one without a task interface, one trained with a wrapper the node does not serve
-    /// (`train.time_feature`, `train.action_repeat`), or one of another task than
+    /// load, one without a task interface, one trained with wrappers the node cannot combine on a
+    /// robot ([`egtqc_core::run_config::NotServable`]), or one of another task than
     /// `expected_task`.
     pub fn resolve(path: &Path, expected_task: Option<&str>) -> Result<Self> {
         if !path.is_dir() {
@@ -93,16 +93,13 @@ impl Policy {
                 dir.display()
             );
         }
-        // The demo serves the policy through the node, which refuses these: say so before
-        // any process starts.
-        if let Some(key) = ckpt.meta.config.train.sim_only() {
-            bail!(
-                "--policy {} was trained with {key}, which the policy node does not serve yet; \
-                 evaluate it with `egtqc eval {}`",
-                dir.display(),
-                dir.display()
-            );
-        }
+        // The demo serves the policy through the node: a combination of wrappers it cannot
+        // undo on a robot is refused before any process starts.
+        ckpt.meta
+            .config
+            .train
+            .servable()
+            .with_context(|| format!("--policy {}", dir.display()))?;
         let task = ckpt.meta.config.train.task.clone();
         if let Some(expected) = expected_task {
             if expected != task {

@@ -1,9 +1,9 @@
 //! `train.time_feature` and `train.action_repeat` end to end: a run trained with them records
 //! the interface they give the task (one more input for the time feature; ⌈T / k⌉ steps and
 //! k times the control period for action repeat), is evaluated by `egtqc eval` on the same
-//! wrapped task and exported with that input size, while what cannot serve such a policy (a
-//! robot file, the demo's node) refuses it by the key's name; a run without them records no
-//! trace of either.
+//! wrapped task and exported with that input size; `robot-config` writes the robot's file at
+//! the robot's sizes (the node adds the time feature and holds repeated actions itself); a
+//! run without them records no trace of either.
 
 use std::path::Path;
 
@@ -119,11 +119,17 @@ fn hopper_stand_with_action_repeat_two_takes_half_the_steps_per_episode() {
     // A DMC return sums every one of the 1000 task rewards, each in [0, 1].
     let r = report["returns"][0].as_f64().unwrap();
     assert!((0.0..=1000.0).contains(&r), "{report}");
-    // The node does not serve it yet, so neither a robot file nor the demo is made for it.
+    // The robot is the hopper itself: its 15 observations, one command per 0.02 s period.
+    let file = robot_file(&run);
+    assert!(file.contains("dmc:hopper-stand"), "{file}");
+}
+
+/// `egtqc robot-config --checkpoint` of the run in `run`: the file it prints, which it has
+/// checked against the checkpoint's robot-level sizes.
+fn robot_file(run: &Path) -> String {
     let o = egtqc(&["robot-config", "--checkpoint", &run.to_string_lossy()]);
-    assert!(!o.status.success());
-    let err = text(&o.stderr);
-    assert!(err.contains("train.action_repeat = 2"), "{err}");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    text(&o.stdout)
 }
 
 #[test]
@@ -143,10 +149,10 @@ fn fetch_reach_with_the_time_feature_has_one_more_input() {
     );
     let report = eval(&run, "2");
     assert!(report["success_rate"].as_f64().is_some(), "{report}");
-    let o = egtqc(&["robot-config", "--checkpoint", &run.to_string_lossy()]);
-    assert!(!o.status.success());
-    let err = text(&o.stderr);
-    assert!(err.contains("train.time_feature = true"), "{err}");
+    // The robot shows the arm's 10 observations; the node appends the time left.
+    let file = robot_file(&run);
+    let terms = "observation: [grip_pos, gripper_state, grip_velp, gripper_vel]";
+    assert!(file.contains(terms), "{file}");
 }
 
 #[test]

@@ -8,6 +8,7 @@ use thiserror::Error;
 use crate::config::{ConfigError, LearnerConfig};
 use crate::discount::{DiscountConfig, EntropyGuidedConfig};
 use crate::env::dynamics::Dynamics;
+use crate::env::TaskInterface;
 use crate::normalize::NormalizeConfig;
 use crate::replay::RecentMix;
 
@@ -175,9 +176,9 @@ pub struct TrainConfig {
     /// ([`crate::env::time_feature::TimeFeature`]): sb3-contrib's `TimeFeatureWrapper`, which
     /// the RL Zoo's TQC + HER agents for Fetch train with, so runs compare with theirs like
     /// for like. A task cut by a time limit is Markov again with it. It comes after an action
-    /// history; for goal tasks it ends the observation, not the goals. The policy node cannot
-    /// serve such a checkpoint yet (it does not assemble the feature). `false` (the default)
-    /// is off and left out of the file, so run files and checkpoints without it read and
+    /// history; for goal tasks it ends the observation, not the goals. The policy node appends
+    /// it to what the robot shows (from the step counter; a `get_action` caller appends it
+    /// itself). `false` (the default) is off and left out of the file, so run files and checkpoints without it read and
     /// compare exactly as before.
     #[serde(default, skip_serializing_if = "is_false")]
     pub time_feature: bool,
@@ -189,8 +190,9 @@ pub struct TrainConfig {
     /// times the task's. `steps`, `learning_starts`, `eval_interval` and the metrics count
     /// the policy's steps, so the simulator advances `k` times `steps` (a baseline plotted
     /// against simulator steps is compared at `steps × k`). Not for goal tasks (hindsight
-    /// relabelling recomputes one task step's reward); the policy node cannot serve such a
-    /// checkpoint yet (it does not hold a command for `k` robot steps). From 1 (the default,
+    /// relabelling recomputes one task step's reward); the policy node holds each command for
+    /// `k` robot steps and learns from them as one, and an action history cannot be combined
+    /// with it on a robot ([`NotServable`]). From 1 (the default,
     /// off and left out of the file, so run files and checkpoints without it read and compare
     /// exactly as before) to 16 ([`MAX_ACTION_REPEAT`]).
     #[serde(
@@ -226,9 +228,10 @@ fn is_default_action_repeat(n: &usize) -> bool {
     *n == 1
 }
 
-/// A training-time wrapper of a checkpoint's run file that a deployed policy's robot does
-/// not reproduce yet: the policy node (and what feeds or serves it: `robot-config`, `bag
-/// eval --policy`, `train --from-bag`) refuses such a checkpoint by this, naming the key.
+/// A training-time wrapper of a checkpoint's run file that a recorded robot session does not
+/// reproduce (one command and reward per robot step, the robot's observation alone): `bag
+/// eval --policy` and `train --from-bag` refuse such a checkpoint by this, naming the key.
+/// (The policy node serves it: it turns the robot's steps into the policy's itself.)
 #[derive(Clone, Copy, Debug, Error, PartialEq, Eq)]
 pub enum SimOnly {
     /// `train.time_feature = true`.
@@ -259,6 +262,57 @@ impl TrainConfig {
             })
         } else {
             None
+        }
+    }
+}
+
+/// A combination of task wrappers that a robot cannot be served with: the policy node turns
+/// a robot's control steps into the trained task's steps for the time feature and action
+/// repeat, but not this.
+#[derive(Clone, Copy, Debug, Error, PartialEq, Eq)]
+pub enum NotServable {
+    /// An action history over repeated actions: a robot file's `action_history` term holds
+    /// the commands of every control period, the policy was trained on its own actions.
+    #[error(
+        "the checkpoint was trained with train.action_history = {history} and \
+         train.action_repeat = {repeat}: its action history holds one entry per policy step, \
+         a robot file's action_history term one per command, so no robot can be served it"
+    )]
+    HistoryOverRepeat {
+        /// `train.action_history`.
+        history: usize,
+        /// `train.action_repeat`.
+        repeat: usize,
+    },
+}
+
+impl TrainConfig {
+    /// Whether a robot can be served the policy of this run.
+    ///
+    /// # Errors
+    /// [`NotServable`] naming the keys.
+    pub fn servable(&self) -> Result<(), NotServable> {
+        if self.action_repeat > 1 && self.action_history > 0 {
+            return Err(NotServable::HistoryOverRepeat {
+                history: self.action_history,
+                repeat: self.action_repeat,
+            });
+        }
+        Ok(())
+    }
+
+    /// What the robot shows and takes for a policy of this run trained on `policy` (its
+    /// task interface, the wrapped task's): the observation without the time feature, k
+    /// times as many steps of a k-th of the period for action repeat k. An episode of ⌈T/k⌉
+    /// policy steps is k·⌈T/k⌉ robot steps (T itself when k divides it, as DMC's 1000 for
+    /// the repeats people use).
+    pub fn robot_interface(&self, policy: &TaskInterface) -> TaskInterface {
+        let repeat = self.action_repeat.max(1);
+        TaskInterface {
+            obs_dim: policy.obs_dim - usize::from(self.time_feature),
+            max_episode_steps: policy.max_episode_steps * repeat,
+            control_timestep: policy.control_timestep / repeat as f64,
+            ..policy.clone()
         }
     }
 }

@@ -9,6 +9,8 @@
 //! - [`policy`]: the serving copy of actor and critic (and the input statistics of a policy
 //!   trained with observation normalization), request validation, the return distribution of
 //!   an action;
+//! - [`policy_steps`]: the robot's control steps as the policy's, for a checkpoint trained
+//!   with the time feature or action repeat;
 //! - [`transitions`]: turns the observation stream and the applied actions into replay
 //!   transitions;
 //! - [`serving`]: the node without I/O — observations, requests, parameter changes, learner
@@ -35,6 +37,7 @@ pub mod node;
 pub mod online;
 pub mod params;
 pub mod policy;
+pub mod policy_steps;
 pub mod robot;
 pub mod robot_io;
 pub mod safety;

@@ -14,7 +14,6 @@ use std::path::{Path, PathBuf};
 use egtqc_core::checkpoint::{self, Checkpoint, CheckpointError, OnlineProgress};
 use egtqc_core::env::{EnvSpec, TaskInterface};
 use egtqc_core::memory::Memory;
-use egtqc_core::run_config::{SimOnly, TrainConfig};
 use thiserror::Error;
 
 /// Why a checkpoint cannot be served.
@@ -46,42 +45,6 @@ pub enum LoadError {
         /// The checkpoint's task.
         found: String,
     },
-}
-
-/// A checkpoint trained with a run-file wrapper that the node does not reproduce yet
-/// ([`egtqc_core::run_config::SimOnly`]): served, its policy would read inputs of the wrong
-/// size (`train.time_feature`) or act and learn at the wrong pace (`train.action_repeat`).
-/// Refused when the node (or the fleet learner) configures, on every path, robot file or not.
-#[derive(Clone, Copy, Debug, Error, PartialEq, Eq)]
-#[error("the checkpoint was trained with {key}; {}", node_gap(.key))]
-pub struct NotServable {
-    /// The key and its value.
-    pub key: SimOnly,
-}
-
-impl NotServable {
-    /// `Err` for a run file that sets a key of [`SimOnly`].
-    ///
-    /// # Errors
-    /// [`NotServable`] naming the first such key.
-    pub fn check(train: &TrainConfig) -> Result<(), Self> {
-        train.sim_only().map_or(Ok(()), |key| Err(Self { key }))
-    }
-}
-
-/// What the node lacks for `key`.
-fn node_gap(key: &SimOnly) -> String {
-    match key {
-        SimOnly::TimeFeature => "the policy node does not assemble the time feature yet \
-             (neither an egtqc_msgs/Observation nor a robot file carries it), so it cannot \
-             serve this policy; evaluate it in simulation with `egtqc eval`"
-            .into(),
-        SimOnly::ActionRepeat { repeat } => format!(
-            "the policy node does not yet hold a command for {repeat} robot steps (nor learn \
-             from {repeat} steps as one), so it cannot serve this policy; evaluate it in \
-             simulation with `egtqc eval`"
-        ),
-    }
 }
 
 /// Why an autosave is not resumed from (the node then starts from its checkpoint).

@@ -25,14 +25,16 @@ use egtqc_core::checkpoint::SaveHook;
 use egtqc_ros::lifecycle::{Callbacks, LifecycleReport, Outcome, State};
 use ros2_client::ParameterValue;
 
-use crate::load::{load, resume, LoadError, Loaded, NotServable, ResumeError};
+use crate::load::{load, resume, LoadError, Loaded, ResumeError};
 use crate::online::wal::{self, Replay, WalFolder, WalWriter};
 use crate::online::{AutosavePlan, Control, Lineage, OnlineLearner, OnlineOptions};
 use crate::params::{PolicyParams, CHECKPOINT_LOCKED};
 use crate::policy::{Policy, Snapshot};
+use crate::policy_steps::PolicySteps;
 use crate::serving::{Serving, ServingConfig};
 use crate::summary::PolicySummary;
 use crate::transitions::TransitionBuilder;
+use egtqc_core::run_config::NotServable;
 
 /// How long ending a session waits for the learner to write the online checkpoint.
 const SAVE_LIMIT: Duration = Duration::from_secs(120);
@@ -83,8 +85,8 @@ pub enum ConfigureError {
         /// The checkpoint's `train.action_history`.
         length: usize,
     },
-    /// A policy trained with `train.time_feature` or `train.action_repeat`, which the node
-    /// does not reproduce yet, on either path.
+    /// A combination of `train.time_feature`, `train.action_repeat` and
+    /// `train.action_history` the node cannot undo on a robot.
     #[error(transparent)]
     NotServable(#[from] NotServable),
 }
@@ -336,7 +338,6 @@ impl Session {
             Some(loaded) => loaded,
             None => Self::load(&self.params, self.options.task.as_deref())?,
         };
-        NotServable::check(&loaded.checkpoint.meta.config.train)?;
         let length = loaded.checkpoint.meta.config.train.action_history;
         if length > 0 && self.robot == RobotPath::Messages {
             return Err(ConfigureError::ActionHistory { length });
@@ -441,6 +442,7 @@ fn start(
         return Err(ConfigureError::Params(crate::params::RECENT_MIX_HER));
     }
     let config = ckpt.meta.config.clone();
+    let policy_steps = PolicySteps::for_run(&interface, &config.train)?;
     let policy = Policy::new(
         Snapshot::of(&ckpt.learner, 1),
         spec.clone(),
@@ -510,6 +512,7 @@ fn start(
         task,
         policy,
         transitions: TransitionBuilder::new(spec, goal_dim),
+        policy_steps,
         goal,
         params,
         checkpoint,
@@ -845,32 +848,33 @@ mod tests {
         s.finish();
     }
 
-    /// A checkpoint trained with the time feature or with action repeat is refused on both
-    /// paths, custom messages and robot file, naming the key and why; never served.
+    /// A pendulum checkpoint trained with `time_feature`, `action_repeat` and `history`.
+    fn wrapped_checkpoint(dir: &Path, time_feature: bool, repeat: usize, history: usize) {
+        let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
+        config.learner.actor_hidden = vec![16];
+        config.learner.critic_hidden = vec![16];
+        config.train.time_feature = time_feature;
+        config.train.action_repeat = repeat;
+        config.train.action_history = history;
+        let mut task = goal_task();
+        task.obs_dim += usize::from(time_feature) + 2 * history;
+        task.max_episode_steps = task.max_episode_steps.div_ceil(repeat);
+        task.control_timestep *= repeat as f64;
+        let mut rng = Rng::seed_from_u64(7);
+        let input = task.policy_input_dim();
+        let learner = Learner::new(config.learner.clone(), input, 2, &mut rng).unwrap();
+        checkpoint::save(Save::new(dir, &config, &task, &learner)).unwrap();
+    }
+
+    /// A checkpoint trained with the time feature or action repeat is served on every path
+    /// (the robot's steps become the policy's, `policy_steps`); one whose action history
+    /// would run over repeated actions is refused, naming both keys.
     #[test]
-    fn time_feature_and_action_repeat_checkpoints_are_refused_by_name() {
+    fn time_feature_and_action_repeat_checkpoints_are_served_on_every_path() {
         let tmp = tempfile::tempdir().unwrap();
-        for (time_feature, action_repeat, key, why) in [
-            (true, 1, "train.time_feature = true", "time feature"),
-            (
-                false,
-                2,
-                "train.action_repeat = 2",
-                "hold a command for 2 robot steps",
-            ),
-        ] {
-            let dir = tmp.path().join(format!("{time_feature}-{action_repeat}"));
-            let mut config = RunConfig::parse(PENDULUM_TOML, "pendulum.toml").unwrap();
-            config.learner.actor_hidden = vec![16];
-            config.learner.critic_hidden = vec![16];
-            config.train.time_feature = time_feature;
-            config.train.action_repeat = action_repeat;
-            let mut task = goal_task();
-            task.obs_dim += usize::from(time_feature);
-            let mut rng = Rng::seed_from_u64(7);
-            let input = task.policy_input_dim();
-            let learner = Learner::new(config.learner.clone(), input, 2, &mut rng).unwrap();
-            checkpoint::save(Save::new(&dir, &config, &task, &learner)).unwrap();
+        for (time_feature, repeat) in [(true, 1), (false, 2), (true, 3)] {
+            let dir = tmp.path().join(format!("{time_feature}-{repeat}"));
+            wrapped_checkpoint(&dir, time_feature, repeat, 0);
             for robot in [
                 RobotPath::Messages,
                 RobotPath::File,
@@ -878,15 +882,20 @@ mod tests {
             ] {
                 let mut s = session(&dir);
                 s.set_robot(robot);
-                assert_eq!(s.on_configure(), Outcome::Error);
-                let text = egtqc_ros::with_causes(s.failure.as_ref().unwrap());
-                assert!(text.contains(key), "{text}");
-                assert!(text.contains(why), "{text}");
-                assert!(text.contains("egtqc eval"), "{text}");
-                assert!(s.live.is_none());
+                assert_eq!(s.on_configure(), Outcome::Success, "{robot:?}");
                 s.finish();
             }
         }
+        let dir = tmp.path().join("history-over-repeat");
+        wrapped_checkpoint(&dir, false, 2, 1);
+        let mut s = session(&dir);
+        s.set_robot(RobotPath::File);
+        assert_eq!(s.on_configure(), Outcome::Error);
+        let text = egtqc_ros::with_causes(s.failure.as_ref().unwrap());
+        assert!(text.contains("train.action_history = 1"), "{text}");
+        assert!(text.contains("train.action_repeat = 2"), "{text}");
+        assert!(s.live.is_none());
+        s.finish();
     }
 
     /// A session on `dir` that autosaves every 5 transitions beside it, resuming or not.

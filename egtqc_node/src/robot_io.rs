@@ -242,7 +242,12 @@ impl RobotShell {
         if self.input.as_ref().is_none_or(|(c, _)| *c != checkpoint) {
             let built = checkpoint::load_meta(&checkpoint)
                 .map_err(|e| e.to_string())
-                .and_then(|meta| meta.task.ok_or_else(|| "it has no task interface".into()))
+                .and_then(|meta| {
+                    // The robot's own steps, not the policy's: without the time feature, a
+                    // k-th of an action repeat's period (`policy_steps`).
+                    let iface = meta.task.ok_or("it has no task interface")?;
+                    Ok(meta.config.train.robot_interface(&iface))
+                })
                 .and_then(|iface| {
                     RobotInput::new(self.file.clone(), &iface).map_err(|e| e.to_string())
                 });

@@ -48,8 +48,9 @@ use ros2_client::ParameterValue;
 use crate::online::LearnerStats;
 use crate::params::{PolicyParams, RECENT_MIX_HER};
 use crate::policy::{Policy, Snapshot};
+use crate::policy_steps::{PolicySteps, RobotStep};
 use crate::safety::{self, EpisodeTracker, Intervention, RollbackMonitor, TakeOver, Verdict};
-use crate::transitions::{Event, TransitionBuilder};
+use crate::transitions::{Event, ObservationError, TransitionBuilder};
 
 /// Period of `~/status`.
 pub const STATUS_PERIOD: Duration = Duration::from_millis(500);
@@ -171,6 +172,9 @@ pub struct ServingConfig {
     pub policy: Policy,
     /// Pairs observations into transitions.
     pub transitions: TransitionBuilder,
+    /// The robot's steps as the policy's (a checkpoint trained with the time feature or
+    /// action repeat), else `None`: the robot's observations are the policy's.
+    pub policy_steps: Option<PolicySteps>,
     /// The goal rule of a goal task (episodes are then scored by success), else `None`.
     pub goal: Option<GoalRule>,
     /// The parameters at start.
@@ -191,6 +195,7 @@ pub struct Serving {
     task: String,
     policy: Policy,
     transitions: TransitionBuilder,
+    policy_steps: Option<PolicySteps>,
     episodes: EpisodeTracker,
     monitor: RollbackMonitor,
     params: PolicyParams,
@@ -235,6 +240,7 @@ impl Serving {
             task: config.task,
             policy: config.policy,
             transitions: config.transitions,
+            policy_steps: config.policy_steps,
             episodes: EpisodeTracker::new(config.goal),
             monitor: RollbackMonitor::default(),
             params: config.params,
@@ -285,6 +291,9 @@ impl Serving {
         self.active = false;
         self.stalled = None;
         self.transitions.forget();
+        if let Some(p) = &mut self.policy_steps {
+            p.forget();
+        }
         self.episodes.forget();
         self.last_command.clone_from(&self.zero);
         self.filter_primed = false;
@@ -340,19 +349,27 @@ impl Serving {
         if let Some(last) = self.stalled.take() {
             self.observations_returned(now.duration_since(last));
         }
-        match self.transitions.observe(msg) {
-            Ok(event) => self.out.push(Output::Learn(event)),
-            Err(e) => {
-                self.episodes.forget();
-                self.counters.rejected_observations += 1;
-                if let Some(k) = self.warn.allow(now) {
-                    tracing::warn!(
-                        "rejected observation ({k} more suppressed): {}",
-                        egtqc_ros::with_causes(&e)
-                    );
-                }
+        let policy_step;
+        let msg = match self.policy_steps.as_mut().map(|p| p.observe(msg)) {
+            None => msg,
+            Some(Err(e)) => return self.reject(now, &e),
+            Some(Ok(RobotStep::Hold)) => {
+                let held = Float64MultiArray::from_vec(self.last_command.clone());
+                self.out.push(Output::Command(held));
                 return;
             }
+            Some(Ok(RobotStep::Policy { msg, broken })) => {
+                if broken && self.transitions.interrupt() {
+                    self.episodes.forget();
+                    self.out.push(Output::Learn(Event::Gap));
+                }
+                policy_step = msg;
+                &policy_step
+            }
+        };
+        match self.transitions.observe(msg) {
+            Ok(event) => self.out.push(Output::Learn(event)),
+            Err(e) => return self.reject(now, &e),
         }
         self.score(msg);
         if msg.step == 0 {
@@ -364,6 +381,19 @@ impl Serving {
         if let Some(action) = self.action_for(now, msg) {
             let command = Float64MultiArray::from_vec(self.limit(action));
             self.out.push(Output::Command(command));
+        }
+    }
+
+    /// An observation that does not fit the task: counted and logged (throttled), its
+    /// episode's score forgotten, no command.
+    fn reject(&mut self, now: Instant, e: &ObservationError) {
+        self.episodes.forget();
+        self.counters.rejected_observations += 1;
+        if let Some(k) = self.warn.allow(now) {
+            tracing::warn!(
+                "rejected observation ({k} more suppressed): {}",
+                egtqc_ros::with_causes(e)
+            );
         }
     }
 
@@ -393,6 +423,9 @@ impl Serving {
             "no observation for {:.2} s: commanding zeros",
             silence.as_secs_f64()
         );
+        if let Some(p) = &mut self.policy_steps {
+            p.forget();
+        }
         if self.transitions.interrupt() {
             self.episodes.forget();
             self.out.push(Output::Learn(Event::Gap));
@@ -985,6 +1018,7 @@ mod tests {
                 task: "pendulum".into(),
                 policy,
                 transitions: TransitionBuilder::new(spec(), 0),
+                policy_steps: None,
                 goal: None,
                 params: PolicyParams::from_specs(&decl).unwrap(),
                 checkpoint: PathBuf::from("runs/x/checkpoint"),
@@ -1046,6 +1080,67 @@ mod tests {
         let out: Vec<Output> = robot.drain().collect();
         assert!(matches!(&out[0], Output::Learn(Event::Transition(t)) if t.truncated));
         assert_eq!(commands(&out).len(), 1, "answered");
+    }
+
+    /// A checkpoint trained with the time feature and action repeat 2: the node answers the
+    /// robot's first observation with the action `get_action` gives for it with the time
+    /// left appended (what `egtqc eval` feeds the policy), commands it again on the next
+    /// robot step, and learns one transition of the two steps, rewards summed.
+    #[test]
+    fn a_time_feature_and_action_repeat_policy_is_served_on_robot_steps() {
+        use egtqc_core::env::TaskInterface;
+        use egtqc_core::run_config::RunConfig;
+        let run = "[train]\ntask = \"pendulum\"\nsteps = 10\ntime_feature = true\n\
+                   action_repeat = 2\n";
+        let train = RunConfig::parse(run, "t.toml").unwrap().train;
+        let interface = TaskInterface {
+            name: "pendulum".into(),
+            obs_dim: 3,
+            action_low: vec![-2.0],
+            action_high: vec![2.0],
+            max_episode_steps: 200,
+            control_timestep: 0.1,
+            goal: None,
+        };
+        let t0 = Instant::now();
+        let mut s = serving(t0);
+        s.policy_steps = PolicySteps::for_run(&interface, &train).unwrap();
+        s.params.deterministic = true;
+        let robot = |step: u32, action: &[f64]| Observation {
+            observation: vec![1.0, 0.1 * f64::from(step)],
+            ..obs(step, action)
+        };
+        let first = command_at(&mut s, t0, &robot(0, &[])).unwrap();
+        let asked = s.get_action(&GetActionRequest {
+            observation: vec![1.0, 0.0, 1.0],
+            desired_goal: vec![],
+            deterministic: true,
+        });
+        assert_eq!(
+            first.to_bits(),
+            asked.action[0].to_bits(),
+            "time feature 1 appended"
+        );
+        s.observation(t0, &robot(1, &[first]));
+        let out: Vec<Output> = s.drain().collect();
+        assert_eq!(commands(&out).len(), 1);
+        assert_eq!(commands(&out)[0].data[0].to_bits(), first.to_bits(), "held");
+        assert!(
+            !out.iter().any(|o| matches!(o, Output::Learn(_))),
+            "nothing to learn"
+        );
+        s.observation(t0, &robot(2, &[first]));
+        let out: Vec<Output> = s.drain().collect();
+        let Some(Output::Learn(Event::Transition(t))) = out.first() else {
+            panic!("{out:?}")
+        };
+        assert_eq!(t.obs, [1.0, 0.0, 1.0]);
+        assert_eq!(t.next_obs, [1.0, 0.2, 1.0 - 1.0 / 200.0]);
+        assert_eq!(t.reward, -2.0, "the two steps' rewards");
+        assert_eq!(commands(&out).len(), 1, "a new decision");
+        // A robot observation of the policy's size is the wrong size for the robot.
+        s.observation(t0, &obs(3, &[first]));
+        assert_eq!(s.counters().rejected_observations, 1);
     }
 
     #[test]

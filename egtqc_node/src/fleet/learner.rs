@@ -24,10 +24,11 @@ use rustdds::mio1::{Events, Interest, Poll, Token};
 use super::intake::Intake;
 use super::weights::{self, encode};
 use super::{experience_profile, policy_profile, EXPERIENCE, POLICY};
-use crate::load::{load, memory, LoadError, NotServable};
+use crate::load::{load, memory, LoadError};
 use crate::online::{AutosavePlan, Lineage, OnlineLearner, OnlineOptions};
 use crate::policy::Snapshot;
 use crate::transitions::Event;
+use egtqc_core::run_config::NotServable;
 
 /// The learner's node name.
 pub const LEARNER_NODE: &str = "egtqc_learner";
@@ -69,8 +70,8 @@ pub enum LearnerError {
     /// The checkpoint.
     #[error(transparent)]
     Load(#[from] LoadError),
-    /// A checkpoint trained with a wrapper the robots do not reproduce (the edges refuse it
-    /// too, so no robot would stream its steps).
+    /// A checkpoint trained with wrappers the edges cannot undo on their robots (they refuse
+    /// it too, so no robot would stream its steps).
     #[error(transparent)]
     NotServable(#[from] NotServable),
     /// DDS, names, signals.
@@ -96,8 +97,10 @@ const EXPERIENCE_TOKEN: Token = Token(0);
 pub fn run(opts: &LearnerOptions, setup: NodeSetup) -> Result<FleetLearnerSummary, LearnerError> {
     let stop = Stop::install(opts.duration)?;
     let loaded = load(&opts.checkpoint, None)?;
-    NotServable::check(&loaded.checkpoint.meta.config.train)?;
     let (mut ckpt, interface) = (loaded.checkpoint, loaded.interface);
+    // The edges turn their robots' steps into the policy's (`policy_steps`): what they
+    // stream is the trained task's, as the memory here is.
+    ckpt.meta.config.train.servable()?;
     let (spec, goal_dim) = (interface.spec(), interface.goal_dim().unwrap_or(0));
     let config = ckpt.meta.config.clone();
     let memory = memory(&mut ckpt, &interface);
