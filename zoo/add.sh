@@ -10,13 +10,16 @@
 #                 ones the trainer evaluated on (seed = the run's seed) and the run was picked by
 #   curve.csv     step, eval mean return ± std, success rate (goal tasks), γ_H at each evaluation
 #   curve.png     `egtqc plot zoo/NAME` (evaluation return and γ_H against steps)
-# command.txt and the row of zoo/README.md are written by hand.
+# command.txt and the row of zoo/README.md are written by hand. EXPORT_FLAGS=--without-optimizer
+# leaves the Adam moments out of the checkpoint (what an entry of 3×512 networks needs to fit the
+# zoo's budget; online learning from it starts with fresh optimisers).
 set -euo pipefail
 run=$1; name=$2; episodes=$3; title=$4
 E=${EGTQC:-target/release/egtqc}
 dst=zoo/$name
 mkdir -p "$dst"
-"$E" checkpoint export "$run" --out "$dst/checkpoint"
+# shellcheck disable=SC2086 # EXPORT_FLAGS is a list of flags
+"$E" checkpoint export "$run" --out "$dst/checkpoint" ${EXPORT_FLAGS:-}
 [ -f "$run/run.toml" ] && cp "$run/run.toml" "$dst/run.toml"
 cp "$run/metrics.jsonl" "$run/summary.json" "$dst/"
 "$E" eval "$dst" --episodes "$episodes" --seed 1000 --json > "$dst/eval.json"

@@ -69,6 +69,20 @@ struct Block {
     broken: bool,
 }
 
+impl Block {
+    /// The block a decision at `msg` begins.
+    fn at(msg: &Observation) -> Self {
+        Self {
+            episode: msg.episode,
+            last_step: msg.step,
+            start: msg.step,
+            reward: 0.0,
+            action: Vec::new(),
+            broken: false,
+        }
+    }
+}
+
 /// The stream of robot observations turned into the policy's (see the module docs).
 pub struct PolicySteps {
     /// Checks robot observations against the robot's interface (before anything is added).
@@ -128,31 +142,28 @@ impl PolicySteps {
     fn step(&mut self, msg: &Observation) -> RobotStep {
         let ended = msg.terminated || msg.truncated;
         let k = self.repeat;
-        let follows = self
-            .block
-            .as_ref()
-            .is_some_and(|b| b.episode == msg.episode && msg.step == b.last_step.wrapping_add(1));
-        if msg.step == 0 || !follows {
-            // An episode's first observation, or the first after a break (a step missing,
-            // the node started or paused mid-episode): decide at once, as a lockstep robot
-            // waits for a command, and begin a block here. After a break no transition may
-            // end here: the policy step numbers on both sides could still look consecutive.
-            let broken = msg.step != 0;
-            self.block = (!ended).then(|| Block {
-                episode: msg.episode,
-                last_step: msg.step,
-                start: msg.step,
-                reward: 0.0,
-                action: Vec::new(),
-                broken: false,
-            });
-            let out = Observation {
-                step: msg.step.div_ceil(k),
-                ..msg.clone()
-            };
-            return self.policy_step(out, broken);
-        }
-        let block = self.block.as_mut().expect("follows implies a block");
+        let block = match self.block.as_mut() {
+            Some(b)
+                if msg.step != 0
+                    && b.episode == msg.episode
+                    && msg.step == b.last_step.wrapping_add(1) =>
+            {
+                b
+            }
+            _ => {
+                // An episode's first observation, or the first after a break (a step
+                // missing, the node started or paused mid-episode): decide at once, as a
+                // lockstep robot waits for a command, and begin a block here. After a break
+                // no transition may end here: the policy step numbers on both sides could
+                // still look consecutive.
+                self.block = (!ended).then(|| Block::at(msg));
+                let out = Observation {
+                    step: msg.step.div_ceil(k),
+                    ..msg.clone()
+                };
+                return self.policy_step(out, msg.step != 0);
+            }
+        };
         block.last_step = msg.step;
         block.reward += msg.reward;
         if block.action.is_empty() {
@@ -163,16 +174,9 @@ impl PolicySteps {
         if msg.step - block.start < k && !ended {
             return RobotStep::Hold;
         }
-        let closed = self.block.take().expect("a block is in progress");
-        if !ended {
-            self.block = Some(Block {
-                episode: msg.episode,
-                last_step: msg.step,
-                start: msg.step,
-                reward: 0.0,
-                action: Vec::new(),
-                broken: false,
-            });
+        let closed = std::mem::replace(block, Block::at(msg));
+        if ended {
+            self.block = None;
         }
         let out = Observation {
             step: msg.step.div_ceil(k),
