@@ -16,9 +16,9 @@
 //!   is one policy step: its reward is the block's rewards summed in order (as the wrapper sums
 //!   them), its step number the policy's (⌈s / k⌉ of robot step s), its applied action the
 //!   one the robot applied throughout. A block the robot broke — a step missing, another
-//!   applied action in it (a watchdog's zeros, a bridge that held an older command) — is not
-//!   one action's k steps: its policy step is marked `broken`, and the caller learns nothing
-//!   across it.
+//!   applied action in it (a watchdog's zeros, a bridge that held an older command, a human's
+//!   take-over, which the node commands at once, inside a block too) — is not one action's k
+//!   steps: its policy step is marked `broken`, and the caller learns nothing across it.
 //! - **time feature**: each policy step's observation gets `1 − p / ⌈T/k⌉` appended, `p` its
 //!   policy step number, as [`egtqc_core::env::time_feature::TimeFeature`] computes it (after
 //!   an action history, which a robot file's last term already holds).

@@ -354,8 +354,18 @@ impl Serving {
             None => msg,
             Some(Err(e)) => return self.reject(now, &e),
             Some(Ok(RobotStep::Hold)) => {
-                let held = Float64MultiArray::from_vec(self.last_command.clone());
-                self.out.push(Output::Command(held));
+                // The command in force again; but a human's take-over acts at once, not at the
+                // policy's next decision (a block it changed is learned as a gap).
+                self.expire_intervention(now);
+                let command = match self.intervention.command() {
+                    Some(action) => {
+                        self.counters.interventions += 1;
+                        self.limit(action)
+                    }
+                    None => self.last_command.clone(),
+                };
+                self.out
+                    .push(Output::Command(Float64MultiArray::from_vec(command)));
                 return;
             }
             Some(Ok(RobotStep::Policy { msg, broken })) => {
@@ -1138,8 +1148,13 @@ mod tests {
         assert_eq!(t.next_obs, [1.0, 0.2, 1.0 - 1.0 / 200.0]);
         assert_eq!(t.reward, -2.0, "the two steps' rewards");
         assert_eq!(commands(&out).len(), 1, "a new decision");
+        // A human's take-over is commanded at once, inside a block too.
+        let second = commands(&out)[0].data[0];
+        assert!(s.intervention(t0, &intervention(&[1.5])));
+        assert_eq!(command_at(&mut s, t0, &robot(3, &[second])), Some(1.5));
+        assert_eq!(s.counters().interventions, 1);
         // A robot observation of the policy's size is the wrong size for the robot.
-        s.observation(t0, &obs(3, &[first]));
+        s.observation(t0, &obs(4, &[1.5]));
         assert_eq!(s.counters().rejected_observations, 1);
     }
 
