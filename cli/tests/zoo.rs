@@ -16,9 +16,10 @@ use serde_json::Value;
 
 /// What the zoo may weigh in all (issue 15: small enough to commit). An entry of the shipped
 /// 2×256 networks weighs ≈ 3.5 MB (actor, critics, target critics and the Adam state online
-/// learning resumes from); 24 MiB holds one per task of the design card (Fetch reach, push,
-/// pick-and-place; walker; hopper) with room, where 12 MiB held the first three.
-const ZOO_BUDGET_BYTES: u64 = 24 * 1024 * 1024;
+/// learning resumes from), fetch-push's 3×512 ones 11.2 MB without the Adam state; 32 MiB
+/// holds one per task of the design card (Fetch reach, push, pick-and-place; walker; hopper)
+/// with room, where 24 MiB held all but push.
+const ZOO_BUDGET_BYTES: u64 = 32 * 1024 * 1024;
 
 fn zoo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../zoo")
@@ -47,8 +48,9 @@ fn json(path: &Path) -> Value {
 
 /// The entries the zoo must have: one per studied task (a task added to the study adds its
 /// entry here, with its row in zoo/README.md).
-const REQUIRED: [&str; 6] = [
+const REQUIRED: [&str; 7] = [
     "fetch-pick-and-place",
+    "fetch-push",
     "fetch-reach",
     "hopper-hop",
     "hopper-stand",
