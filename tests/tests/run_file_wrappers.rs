@@ -1,57 +1,99 @@
 //! A policy trained with `train.time_feature` and `train.action_repeat = 2`, served by
-//! egtqc_policy to sim_bridge over DDS: the bridge runs the plain task and knows nothing of
-//! either, the node appends the time left to each policy step's observation and holds each
-//! action for two robot steps (`egtqc_node::policy_steps`). So the bridge is commanded on
-//! every step it takes, the node rejects none of its observations (they have the robot's
-//! size, one less than the policy's input), and the learner takes one transition per two
-//! robot steps.
+//! egtqc_policy to sim_bridge over DDS, on egtqc's own messages and through a robot file on
+//! standard interfaces: the bridge runs the plain task and knows nothing of either, the node
+//! appends the time left to each policy step's observation and holds each action for two
+//! robot steps (`egtqc_node::policy_steps`). So the bridge is commanded on every step it
+//! takes, the node rejects none of its observations (they have the robot's size, one less
+//! than the policy's input), and the learner takes one transition per two robot steps.
 //!
 //! Needs `cargo xtask provision` and the workspace binaries, as `nodes.rs`.
 
 use std::time::Duration;
 
-use egtqc_tests::nodes::{scratch, train_checkpoint, NodeProcess};
+use std::path::{Path, PathBuf};
+
+use egtqc_summary::{BridgeSummary, PolicySummary};
+use egtqc_tests::nodes::{robot_config, scratch, train_checkpoint, NodeProcess};
 use egtqc_tests::test_domain_id;
 
-#[test]
-fn a_time_feature_and_action_repeat_policy_is_served_to_the_bridge() {
-    let domain = test_domain_id(107);
-    let tmp = scratch("wrappers");
-    let dir = tmp.path();
+/// `task` trained 300 steps with the time feature and action repeat 2 into `dir/train`.
+fn wrapped(task: &str, dir: &Path) -> PathBuf {
     let run = dir.join("run.toml");
     std::fs::write(
         &run,
-        "[train]\ntask = \"pendulum\"\nsteps = 300\nseed = 1\ntime_feature = true\n\
-         action_repeat = 2\n",
+        format!(
+            "[train]\ntask = \"{task}\"\nsteps = 300\nseed = 1\nlearning_starts = 100\n\
+             time_feature = true\naction_repeat = 2\n"
+        ),
     )
     .unwrap();
     let args = [std::ffi::OsStr::new("--config"), run.as_os_str()];
-    let checkpoint = train_checkpoint(&dir.join("train"), &args);
+    train_checkpoint(&dir.join("train"), &args)
+}
+
+#[test]
+fn a_time_feature_and_action_repeat_policy_is_served_to_the_bridge() {
+    let tmp = scratch("wrappers");
+    let dir = tmp.path();
+    let checkpoint = wrapped("pendulum", dir);
+    let (b, n) = serve("pendulum", &checkpoint, &[], &[], 107, dir);
+    check(&b, &n, 200);
+}
+
+#[test]
+fn a_time_feature_and_action_repeat_policy_is_served_through_a_robot_file() {
+    let tmp = scratch("wrappers-robot-file");
+    let dir = tmp.path();
+    let checkpoint = wrapped("dmc:hopper-stand", dir);
+    // The file is the hopper's own: its observation terms add up to the robot's 15 values.
+    let robot = robot_config(&checkpoint, &dir.join("robot.yaml"));
+    let robot = robot.to_str().unwrap();
+    let (b, n) = serve(
+        "dmc:hopper-stand",
+        &checkpoint,
+        &["--interfaces", "standard"],
+        &["--ros-args", "--params-file", robot],
+        109,
+        dir,
+    );
+    check(&b, &n, 1000);
+}
+
+/// Serves `checkpoint` of `task` for 15 s to a lockstep bridge (`bridge_args` added), the
+/// node with `node_args` added; both summaries.
+fn serve(
+    task: &str,
+    checkpoint: &Path,
+    bridge_args: &[&str],
+    node_args: &[&str],
+    salt: u16,
+    dir: &Path,
+) -> (BridgeSummary, PolicySummary) {
+    let domain = test_domain_id(salt);
     let ckpt = checkpoint.to_str().unwrap();
     // Lockstep: the bridge steps once commanded, or after its watchdog's timeout with zeros
     // (before the node is up); so steps the node failed to answer (holds it missed) would
     // show as watchdog steps.
-    let bridge = NodeProcess::spawn(
-        "sim_bridge",
-        &["--task", "pendulum", "--fast", "--duration", "15"],
-        domain,
-        dir,
-    );
-    let node = NodeProcess::spawn(
-        "egtqc_node",
-        &["--checkpoint", ckpt, "--duration", "15"],
-        domain,
-        dir,
-    );
+    let mut args = vec!["--task", task, "--fast", "--duration", "15"];
+    args.extend_from_slice(bridge_args);
+    let bridge = NodeProcess::spawn("sim_bridge", &args, domain, dir);
+    let mut args = vec!["--checkpoint", ckpt, "--duration", "15"];
+    args.extend_from_slice(node_args);
+    let node = NodeProcess::spawn("egtqc_node", &args, domain, dir);
     let bridge = bridge.wait(Duration::from_secs(40));
     let node = node.wait(Duration::from_secs(40));
     assert!(
         bridge.status.success() && node.status.success(),
         "{bridge:?}\n{node:?}"
     );
-    let (b, n) = (bridge.bridge_summary(), node.policy_summary());
-    // Whole 200-step episodes went by, every step commanded once the node was up.
-    assert!(b.steps >= 400 && b.episodes >= 2, "{b:?}");
+    (bridge.bridge_summary(), node.policy_summary())
+}
+
+/// Every step commanded once the node was up, none refused, one transition per two steps of
+/// episodes of `length` steps.
+fn check(b: &BridgeSummary, n: &PolicySummary, length: u64) {
+    // Whole episodes went by, every step commanded once the node was up.
+    assert!(b.steps >= 2 * length && b.episodes >= 2, "{b:?}");
     assert!(
         b.commands_accepted + b.watchdog_steps + 2 >= b.steps,
         "{b:?}"
@@ -62,8 +104,7 @@ fn a_time_feature_and_action_repeat_policy_is_served_to_the_bridge() {
         n.counters.commands + b.watchdog_steps + 2 >= b.steps,
         "{n:?}\n{b:?}"
     );
-    // One transition per two robot steps (100 per 200-step episode), whatever the learner
-    // kept or dropped.
+    // One transition per two robot steps, whatever the learner kept or dropped.
     let learned = n.learner.transitions + n.learner.dropped_transitions;
     let seen = n.counters.observations;
     assert!(
