@@ -178,8 +178,8 @@ pub struct TrainConfig {
     /// for like. A task cut by a time limit is Markov again with it. It comes after an action
     /// history; for goal tasks it ends the observation, not the goals. The policy node appends
     /// it to what the robot shows (from the step counter; a `get_action` caller appends it
-    /// itself). `false` (the default) is off and left out of the file, so run files and checkpoints without it read and
-    /// compare exactly as before.
+    /// itself). `false` (the default) is off and left out of the file, so run files and
+    /// checkpoints without it read and compare exactly as before.
     #[serde(default, skip_serializing_if = "is_false")]
     pub time_feature: bool,
     /// Apply each of the policy's actions for this many task steps, their rewards summed and
@@ -192,9 +192,9 @@ pub struct TrainConfig {
     /// against simulator steps is compared at `steps × k`). Not for goal tasks (hindsight
     /// relabelling recomputes one task step's reward); the policy node holds each command for
     /// `k` robot steps and learns from them as one, and an action history cannot be combined
-    /// with it on a robot ([`NotServable`]). From 1 (the default,
-    /// off and left out of the file, so run files and checkpoints without it read and compare
-    /// exactly as before) to 16 ([`MAX_ACTION_REPEAT`]).
+    /// with it on a robot ([`NotServable`]). From 1 (the default, off and left out of the
+    /// file, so run files and checkpoints without it read and compare exactly as before) to 16
+    /// ([`MAX_ACTION_REPEAT`]).
     #[serde(
         default = "default_action_repeat",
         skip_serializing_if = "is_default_action_repeat"
@@ -251,21 +251,6 @@ pub enum SimOnly {
     },
 }
 
-impl TrainConfig {
-    /// The first key of [`SimOnly`] this run sets, if any (time feature first).
-    pub fn sim_only(&self) -> Option<SimOnly> {
-        if self.time_feature {
-            Some(SimOnly::TimeFeature)
-        } else if self.action_repeat != 1 {
-            Some(SimOnly::ActionRepeat {
-                repeat: self.action_repeat,
-            })
-        } else {
-            None
-        }
-    }
-}
-
 /// A combination of task wrappers that a robot cannot be served with: the policy node turns
 /// a robot's control steps into the trained task's steps for the time feature and action
 /// repeat, but not this.
@@ -287,6 +272,19 @@ pub enum NotServable {
 }
 
 impl TrainConfig {
+    /// The first key of [`SimOnly`] this run sets, if any (time feature first).
+    pub fn sim_only(&self) -> Option<SimOnly> {
+        if self.time_feature {
+            Some(SimOnly::TimeFeature)
+        } else if self.action_repeat != 1 {
+            Some(SimOnly::ActionRepeat {
+                repeat: self.action_repeat,
+            })
+        } else {
+            None
+        }
+    }
+
     /// Whether a robot can be served the policy of this run.
     ///
     /// # Errors
@@ -309,7 +307,9 @@ impl TrainConfig {
     pub fn robot_interface(&self, policy: &TaskInterface) -> TaskInterface {
         let repeat = self.action_repeat.max(1);
         TaskInterface {
-            obs_dim: policy.obs_dim - usize::from(self.time_feature),
+            obs_dim: policy
+                .obs_dim
+                .saturating_sub(usize::from(self.time_feature)),
             max_episode_steps: policy.max_episode_steps * repeat,
             control_timestep: policy.control_timestep / repeat as f64,
             ..policy.clone()

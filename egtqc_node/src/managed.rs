@@ -22,6 +22,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use egtqc_core::checkpoint::SaveHook;
+use egtqc_core::run_config::NotServable;
 use egtqc_ros::lifecycle::{Callbacks, LifecycleReport, Outcome, State};
 use ros2_client::ParameterValue;
 
@@ -34,7 +35,6 @@ use crate::policy_steps::PolicySteps;
 use crate::serving::{Serving, ServingConfig};
 use crate::summary::PolicySummary;
 use crate::transitions::TransitionBuilder;
-use egtqc_core::run_config::NotServable;
 
 /// How long ending a session waits for the learner to write the online checkpoint.
 const SAVE_LIMIT: Duration = Duration::from_secs(120);

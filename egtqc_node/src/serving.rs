@@ -354,18 +354,8 @@ impl Serving {
             None => msg,
             Some(Err(e)) => return self.reject(now, &e),
             Some(Ok(RobotStep::Hold)) => {
-                // The command in force again; but a human's take-over acts at once, not at the
-                // policy's next decision (a block it changed is learned as a gap).
-                self.expire_intervention(now);
-                let command = match self.intervention.command() {
-                    Some(action) => {
-                        self.counters.interventions += 1;
-                        self.limit(action)
-                    }
-                    None => self.last_command.clone(),
-                };
-                self.out
-                    .push(Output::Command(Float64MultiArray::from_vec(command)));
+                let command = self.held_command(now);
+                self.out.push(Output::Command(command));
                 return;
             }
             Some(Ok(RobotStep::Policy { msg, broken })) => {
@@ -392,6 +382,21 @@ impl Serving {
             let command = Float64MultiArray::from_vec(self.limit(action));
             self.out.push(Output::Command(command));
         }
+    }
+
+    /// The command inside a block of repeated actions: the one in force again, but a human's
+    /// take-over acts at once, not at the policy's next decision (a block it changed is
+    /// learned as a gap).
+    fn held_command(&mut self, now: Instant) -> Float64MultiArray {
+        self.expire_intervention(now);
+        let command = match self.intervention.command() {
+            Some(action) => {
+                self.counters.interventions += 1;
+                self.limit(action)
+            }
+            None => self.last_command.clone(),
+        };
+        Float64MultiArray::from_vec(command)
     }
 
     /// An observation that does not fit the task: counted and logged (throttled), its

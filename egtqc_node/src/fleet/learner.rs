@@ -11,6 +11,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use egtqc_core::run_config::NotServable;
 use egtqc_msgs::{
     DiagnosticArray, DiagnosticLevel, Experience, Header, KeyValue, PolicyWeights, Time,
 };
@@ -28,7 +29,6 @@ use crate::load::{load, memory, LoadError};
 use crate::online::{AutosavePlan, Lineage, OnlineLearner, OnlineOptions};
 use crate::policy::Snapshot;
 use crate::transitions::Event;
-use egtqc_core::run_config::NotServable;
 
 /// The learner's node name.
 pub const LEARNER_NODE: &str = "egtqc_learner";
