@@ -6,13 +6,16 @@
 //! found by type (`egtqc_msgs/msg/Observation`), not by topic name, so a remapped or namespaced
 //! bridge still works.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use egtqc_msgs::{LearnerStatus, Observation, RosType};
+use egtqc_robot::policy_steps::{PolicySteps, RobotStep};
 
 use egtqc_bag::{BagError, BagReader, BagWarning};
 use egtqc_core::env::EnvSpec;
 use egtqc_core::memory::{Memory, StepGoals};
+use egtqc_core::run_config::TrainConfig;
 use egtqc_core::trainer::{SourceError, TransitionSource};
 
 /// Why a session could not be turned into episodes.
@@ -405,12 +408,84 @@ pub fn check_shape(episodes: &[Episode], shape: &TaskShape) -> Result<(), Sessio
 
 pub use egtqc_core::env::unscale_action;
 
+/// Recorded episodes (the robot's control steps, consecutive within each) as the steps of a
+/// policy trained with a time feature or action repeat ([`PolicySteps`]): each episode's
+/// policy steps, split where a block of repeated actions was broken (another action applied
+/// inside it: a watchdog's zeros, a take-over), since no transition spans that, as the
+/// policy node learns it. The steps inside a block are dropped, and so is a block the
+/// recording ends inside; a policy step keeps the log time of the robot step that closed it.
+pub fn policy_episodes(episodes: &[Episode], steps: &mut PolicySteps) -> Vec<Episode> {
+    let mut out = Vec::new();
+    for e in episodes {
+        steps.forget();
+        let mut run: Option<Episode> = None;
+        for s in &e.steps {
+            let RobotStep::Policy { msg, broken } = steps.observe(&s.msg) else {
+                continue;
+            };
+            let step = RecordedStep {
+                log_time: s.log_time,
+                msg,
+            };
+            match run.as_mut() {
+                Some(r) if !broken => r.steps.push(step),
+                _ => {
+                    out.extend(run.take());
+                    run = Some(Episode {
+                        episode: e.episode,
+                        steps: vec![step],
+                    });
+                }
+            }
+        }
+        out.extend(run);
+    }
+    out
+}
+
 /// Recorded episodes as a [`TransitionSource`] for `train --from-bag`: (obs_t,
 /// applied_action_{t+1} mapped back to [−1, 1], reward_{t+1}, obs_{t+1}, flags_{t+1}); goal
 /// tasks with their goals, and a run that was cut before its end is abandoned (HER samples
-/// whole episodes only).
-#[derive(Clone, Debug, Default)]
-pub struct RecordedEpisodes(pub Vec<Episode>);
+/// whole episodes only). For a run with a time feature or action repeat the robot's steps
+/// become its policy's first ([`policy_episodes`]).
+#[derive(Clone, Debug)]
+pub struct RecordedEpisodes {
+    /// The robot's episodes, as recorded.
+    pub episodes: Vec<Episode>,
+    /// The run they fill.
+    train: TrainConfig,
+}
+
+impl RecordedEpisodes {
+    /// The episodes for a run of `train` (the ones the recording holds, or its policy's
+    /// steps when `train` sets a time feature or action repeat).
+    pub fn for_run(episodes: Vec<Episode>, train: &TrainConfig) -> Self {
+        Self {
+            episodes,
+            train: train.clone(),
+        }
+    }
+
+    /// The episodes as the run's policy steps, checked at the robot's sizes first when they
+    /// are turned (so an error names what the robot recorded).
+    fn policy_steps(
+        &self,
+        spec: &EnvSpec,
+        goal_dim: Option<usize>,
+    ) -> Result<Cow<'_, [Episode]>, SourceError> {
+        let Some(mut steps) = PolicySteps::for_run(&self.train, spec.max_episode_steps)? else {
+            return Ok(Cow::Borrowed(&self.episodes));
+        };
+        let robot = TaskShape {
+            task: spec.name.clone(),
+            obs_dim: self.train.robot_obs_dim(spec.obs_dim),
+            act_dim: spec.act_dim(),
+            goal_dim,
+        };
+        check_shape(&self.episodes, &robot)?;
+        Ok(Cow::Owned(policy_episodes(&self.episodes, &mut steps)))
+    }
+}
 
 impl TransitionSource for RecordedEpisodes {
     fn fill(
@@ -419,9 +494,9 @@ impl TransitionSource for RecordedEpisodes {
         spec: &EnvSpec,
         goal_dim: Option<usize>,
     ) -> Result<u64, SourceError> {
-        let episodes = &self.0;
+        let episodes = self.policy_steps(spec, goal_dim)?;
         check_shape(
-            episodes,
+            &episodes,
             &TaskShape {
                 task: spec.name.clone(),
                 obs_dim: spec.obs_dim,
@@ -481,6 +556,56 @@ mod tests {
                 ..Observation::default()
             },
         }
+    }
+
+    /// A recorded episode of 7 robot steps under action repeat 2 with the time feature:
+    /// policy steps at 0, 2, 4, 6 with the pairs' rewards summed and the time left appended;
+    /// an action changed inside the pair closing at 4 splits the policy episode there.
+    #[test]
+    fn recorded_robot_steps_become_the_policy_steps_of_a_wrapped_run() {
+        let mut train = egtqc_core::run_config::RunConfig::parse(
+            "[train]\ntask = \"pendulum\"\nsteps = 10\n",
+            "t.toml",
+        )
+        .unwrap()
+        .train;
+        train.time_feature = true;
+        train.action_repeat = 2;
+        let mut steps = PolicySteps::for_run(&train, 4).unwrap().unwrap();
+        let robot: Vec<RecordedStep> = (0..7)
+            .map(|t| {
+                let mut s = step(0, t, f64::from(t), t == 6);
+                s.msg.observation = vec![f64::from(t)];
+                s.msg.applied_action = match t {
+                    0 => vec![],
+                    4 => vec![-1.0],
+                    _ => vec![1.0],
+                };
+                s
+            })
+            .collect();
+        let episodes = split_episodes(&robot);
+        assert_eq!(episodes.len(), 1);
+        let policy = policy_episodes(&episodes, &mut steps);
+        let view = |e: &Episode| -> Vec<(u32, f64, Vec<f64>)> {
+            e.steps
+                .iter()
+                .map(|s| (s.msg.step, s.msg.reward, s.msg.observation.clone()))
+                .collect()
+        };
+        assert_eq!(policy.len(), 2, "{policy:?}");
+        assert_eq!(
+            view(&policy[0]),
+            [(0, 0.0, vec![0.0, 1.0]), (1, 3.0, vec![2.0, 0.75])]
+        );
+        // The broken pair (3, 4) begins a run of its own; its log time is step 4's.
+        assert_eq!(
+            view(&policy[1]),
+            [(2, 7.0, vec![4.0, 0.5]), (3, 11.0, vec![6.0, 0.25])]
+        );
+        assert_eq!(policy[1].steps[0].log_time, robot[4].log_time);
+        assert!(policy[1].is_done() && !policy[0].is_done());
+        assert_eq!(policy[1].steps[1].msg.applied_action, [1.0]);
     }
 
     #[test]

@@ -7,6 +7,12 @@
 //! *soft* return under the checkpoint's own policy and γ, so against the recorded discounted
 //! return it measures calibration, not a bug: off-policy data and the entropy bonus bias it,
 //! and on truncated episodes the recording stops before the value it predicts does.
+//!
+//! A checkpoint trained with a time feature or action repeat saw its task's steps, not the
+//! robot's: the recording is checked at the robot's sizes, and the policy and critic are
+//! judged on its policy steps ([`policy_episodes`]: blocks of k robot steps, rewards summed,
+//! the time left appended), as the policy node served and learned them. The episodes' rows
+//! stay the robot's.
 
 use std::path::{Path, PathBuf};
 
@@ -14,8 +20,8 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::episodes::{
-    check_shape, intervened_steps, load_session, split_episodes, unscale_action, Episode, Session,
-    SessionError, TaskShape,
+    check_shape, intervened_steps, load_session, policy_episodes, split_episodes, unscale_action,
+    Episode, Session, SessionError, TaskShape,
 };
 use egtqc_core::checkpoint::{self, Checkpoint, CheckpointError};
 use egtqc_core::critic;
@@ -24,6 +30,7 @@ use egtqc_core::nn::Workspace;
 use egtqc_core::rng::Rng;
 use egtqc_core::tqc::Learner;
 use egtqc_msgs::LearnerStatus;
+use egtqc_robot::policy_steps::PolicySteps;
 
 /// Why an evaluation failed.
 #[derive(Debug, Error)]
@@ -502,10 +509,7 @@ fn checked_policy_report(
 /// The checkpoint named by `--policy`, with its directory.
 ///
 /// # Errors
-/// [`EvalError::Checkpoint`] when it does not load, [`EvalError::Mismatch`] when it was
-/// trained with a wrapper a recording cannot reproduce (`train.time_feature`,
-/// `train.action_repeat`: a recorded step is one robot step with the robot's observation
-/// alone, not what the policy was trained on).
+/// [`EvalError::Checkpoint`] when it does not load.
 fn load_checkpoint(policy: Option<&Path>) -> Result<Option<(PathBuf, Checkpoint)>, EvalError> {
     let Some(p) = policy else {
         return Ok(None);
@@ -515,15 +519,37 @@ fn load_checkpoint(policy: Option<&Path>) -> Result<Option<(PathBuf, Checkpoint)
         path: dir.clone(),
         source,
     })?;
-    if let Some(key) = c.meta.config.train.sim_only() {
+    Ok(Some((dir, c)))
+}
+
+/// For a checkpoint trained with a time feature or action repeat, the robot's interface
+/// (what the recording must fit) and the turning of its steps into the policy's; `None`
+/// for one trained on the robot's own steps.
+///
+/// # Errors
+/// [`EvalError::Mismatch`] when no robot can have been served the checkpoint, or when the
+/// task is not the one it was trained on (the wrappers' sizes are known for that one only).
+fn robot_side(
+    dir: &Path,
+    c: &Checkpoint,
+    interface: &TaskInterface,
+) -> Result<Option<(TaskInterface, PolicySteps)>, EvalError> {
+    let train = &c.meta.config.train;
+    let steps = PolicySteps::for_run(train, interface.max_episode_steps)
+        .map_err(|e| EvalError::Mismatch(format!("--policy {}: {e}", dir.display())))?;
+    let Some(steps) = steps else {
+        return Ok(None);
+    };
+    if c.task_interface() != Some(interface) {
         return Err(EvalError::Mismatch(format!(
-            "--policy {} was trained with {key}, which a recorded session does not have (one \
-             command and reward per robot step, the robot's observation alone); evaluate it \
-             in simulation with `egtqc eval`",
-            dir.display()
+            "--policy {} was trained with a time feature or action repeat on `{}`: a recording \
+             is judged against that task only (leave out --task, or pass --task {})",
+            dir.display(),
+            train.task,
+            train.task
         )));
     }
-    Ok(Some((dir, c)))
+    Ok(Some((train.robot_interface(interface), steps)))
 }
 
 /// The interface of the task to judge success and sizes by: the checkpoint's own when it
@@ -735,7 +761,11 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
         .clone()
         .or_else(|| ckpt.as_ref().map(|(_, c)| c.meta.config.train.task.clone()));
     let interface = task_interface(task.as_deref(), ckpt.as_ref().map(|(_, c)| c))?;
-    if let Some(interface) = &interface {
+    let robot = match (&ckpt, &interface) {
+        (Some((dir, c)), Some(interface)) => robot_side(dir, c, interface)?,
+        _ => None,
+    };
+    if let Some(interface) = robot.as_ref().map(|r| &r.0).or(interface.as_ref()) {
         check_task_shape(interface, &episodes)?;
     }
     let gamma = opts
@@ -756,9 +786,13 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
     let summary = summarize(&session, &episodes, &rows);
     let (status, status_summary) = status_trace(&session.status, t0);
     let policy = match (ckpt, &interface) {
-        (Some((dir, c)), Some(interface)) => Some(checked_policy_report(
-            c.learner, interface, &episodes, gamma, &dir,
-        )?),
+        (Some((dir, c)), Some(interface)) => {
+            let policy_steps = robot.map(|(_, mut steps)| policy_episodes(&episodes, &mut steps));
+            let seen = policy_steps.as_deref().unwrap_or(&episodes);
+            Some(checked_policy_report(
+                c.learner, interface, seen, gamma, &dir,
+            )?)
+        }
         _ => None,
     };
     Ok(EvalReport {

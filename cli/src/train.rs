@@ -8,7 +8,7 @@ use clap::Args;
 use egtqc_analysis::episodes::{load_session, split_episodes, RecordedEpisodes};
 use egtqc_core::checkpoint;
 use egtqc_core::env::dynamics::Dynamics;
-use egtqc_core::run_config::{Algo, Init, RunConfig, ShippedRunFile};
+use egtqc_core::run_config::{Algo, Init, RunConfig, ShippedRunFile, TrainConfig};
 use egtqc_core::trainer::{train_with, Prefill, TrainOptions, TrainSummary};
 use egtqc_summary::RunDir;
 
@@ -154,8 +154,9 @@ fn config(args: &TrainArgs) -> Result<RunConfig> {
     Ok(config)
 }
 
-/// The recorded sessions of `--from-bag`, split into episodes.
-fn recorded(bags: &[PathBuf]) -> Result<RecordedEpisodes> {
+/// The recorded sessions of `--from-bag`, split into episodes, for a run of `train` (which
+/// turns them into its policy's steps if it trains with a time feature or action repeat).
+fn recorded(bags: &[PathBuf], train: &TrainConfig) -> Result<RecordedEpisodes> {
     let mut episodes = Vec::new();
     for bag in bags {
         let session = load_session(bag).with_context(|| format!("reading {}", bag.display()))?;
@@ -164,7 +165,7 @@ fn recorded(bags: &[PathBuf]) -> Result<RecordedEpisodes> {
         }
         episodes.extend(split_episodes(&session.steps));
     }
-    Ok(RecordedEpisodes(episodes))
+    Ok(RecordedEpisodes::for_run(episodes, train))
 }
 
 /// Runs `egtqc train`.
@@ -173,7 +174,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let recorded = if args.from_bag.is_empty() {
         None
     } else {
-        Some(recorded(&args.from_bag)?)
+        Some(recorded(&args.from_bag, &config.train)?)
     };
     let prefill = recorded.as_ref().map(|r| Prefill {
         source: r,

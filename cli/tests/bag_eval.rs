@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 use egtqc_bag::{BagWriter, QosSummary, WriterOptions};
+use egtqc_core::env::time_feature::TimeFeature;
 use egtqc_core::rng::Rng;
 use egtqc_msgs::{Header, LearnerStatus, Observation, Time};
 use egtqc_tasks as env;
@@ -417,6 +418,132 @@ fn policy_divergence_and_value_calibration() {
         expected += (a[0] - 2.0).abs() / f64::from(STEPS);
     }
     assert!(close(div, expected, 1e-6), "{div} vs {expected}");
+}
+
+/// A pendulum run trained with the time feature and action repeat 2.
+fn wrapped_run() -> Tmp {
+    let run = tmp("wrapped-run");
+    let file = tmp("wrapped.toml");
+    std::fs::write(
+        &*file,
+        "[train]\ntask = \"pendulum\"\nsteps = 300\nseed = 5\nlearning_starts = 100\n\
+         threads = 1\ntime_feature = true\naction_repeat = 2\n",
+    )
+    .unwrap();
+    ok(&egtqc(&[
+        "train",
+        "--config",
+        s(&file),
+        "--out",
+        s(&run),
+        "--no-progress",
+    ]));
+    run
+}
+
+/// A checkpoint trained with the time feature and action repeat 2, on a recording of the
+/// plain pendulum (the robot's steps, as sim_bridge publishes them) that its own policy
+/// drove the way the policy node serves it: a decision every second step on the observation
+/// with the time left appended, the action held in between. `bag eval --policy` judges it on
+/// those decisions (no divergence, one sample per two recorded steps, returns of the summed
+/// pairs) and `train --from-bag` with the same run file learns one transition per pair.
+#[test]
+fn time_feature_and_action_repeat_checkpoints_are_judged_on_their_policy_steps() {
+    let run = wrapped_run();
+    let ckpt = egtqc_core::checkpoint::load(&run.join("checkpoint")).unwrap();
+    let policy_steps = ckpt.task_interface().unwrap().max_episode_steps;
+    assert_eq!(policy_steps, 100, "pendulum's 200 steps in pairs");
+    let spec = env::make("pendulum").unwrap().spec().clone();
+    let mut learner = ckpt.learner;
+    let mut rng = Rng::seed_from_u64(0);
+    let mut own = |e, seed| {
+        let mut held = 0.0;
+        rollout(e, seed, |obs, t| {
+            // The command for robot step t follows the observation of step t − 1.
+            let before = t - 1;
+            if before % 2 == 0 {
+                let p = (before / 2) as usize;
+                let mut o: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+                o.push(TimeFeature::feature(p, policy_steps) as f32);
+                let mut u = [0.0f32];
+                learner.act(&o, true, &mut rng, &mut u);
+                let mut a = [0.0];
+                spec.scale_action(&u, &mut a);
+                held = a[0];
+            }
+            held
+        })
+    };
+    let (a, b) = (own(0, 11), own(1, 12));
+    let bag = tmp("wrapped-policy");
+    write_bag(&bag, &[&a, &b], &[]);
+    let v = json_of(&ok(&egtqc(&[
+        "bag",
+        "eval",
+        s(&bag),
+        "--policy",
+        s(&run),
+        "--json",
+    ])));
+    let pairs = STEPS / 2;
+    // The episodes are the robot's: every recorded step.
+    assert_eq!(v["episodes"][0]["length"], STEPS, "{}", v["episodes"][0]);
+    let p = &v["policy"];
+    assert_eq!(p["divergence"]["samples"], 2 * pairs, "{p}");
+    assert!(p["divergence"]["overall"].as_f64().unwrap() < 1e-5, "{p}");
+    let gamma = p["gamma_h"].as_f64().unwrap();
+    let mean_actual: f64 = [&a, &b]
+        .iter()
+        .flat_map(|e| {
+            let summed: Vec<f64> = e.rewards.chunks(2).map(|c| c.iter().sum()).collect();
+            (0..summed.len()).map(move |q| {
+                summed[q..]
+                    .iter()
+                    .enumerate()
+                    .map(|(k, r)| gamma.powi(k as i32) * r)
+                    .sum::<f64>()
+            })
+        })
+        .sum::<f64>()
+        / f64::from(2 * pairs);
+    let c = &p["calibration"];
+    assert!(
+        close(c["mean_actual"].as_f64().unwrap(), mean_actual, 1e-9),
+        "{c}"
+    );
+
+    let file = tmp("wrapped-from-bag.toml");
+    std::fs::write(
+        &*file,
+        "[train]\ntask = \"pendulum\"\nsteps = 20\nseed = 1\nlearning_starts = 10\n\
+         threads = 1\ntime_feature = true\naction_repeat = 2\n",
+    )
+    .unwrap();
+    let out_dir = tmp("wrapped-from-bag");
+    let out = ok(&egtqc(&[
+        "train",
+        "--config",
+        s(&file),
+        "--from-bag",
+        s(&bag),
+        "--offline",
+        "--out",
+        s(&out_dir),
+        "--no-progress",
+    ]));
+    assert!(
+        out.contains(&format!("loaded {} recorded transitions", 2 * pairs)),
+        "{out}"
+    );
+    // A recording at the policy's size is not the robot's: refused, naming the field.
+    let mut long = own(2, 13);
+    for m in &mut long.msgs {
+        m.observation.push(1.0);
+    }
+    let long_bag = tmp("wrapped-long");
+    write_bag(&long_bag, &[&long], &[]);
+    let err = failure(&egtqc(&["bag", "eval", s(&long_bag), "--policy", s(&run)]));
+    assert!(err.contains("observation has 4 values"), "{err}");
 }
 
 #[test]

@@ -228,29 +228,6 @@ fn is_default_action_repeat(n: &usize) -> bool {
     *n == 1
 }
 
-/// A training-time wrapper of a checkpoint's run file that a recorded robot session does not
-/// reproduce (one command and reward per robot step, the robot's observation alone): `bag
-/// eval --policy` and `train --from-bag` refuse such a checkpoint by this, naming the key.
-/// (The policy node serves it: it turns the robot's steps into the policy's itself.)
-#[derive(Clone, Copy, Debug, Error, PartialEq, Eq)]
-pub enum SimOnly {
-    /// `train.time_feature = true`.
-    #[error(
-        "train.time_feature = true (the policy's input ends with the time left in the \
-         episode, 1 − t / max_episode_steps)"
-    )]
-    TimeFeature,
-    /// `train.action_repeat = k > 1`.
-    #[error(
-        "train.action_repeat = {repeat} (each action of the policy is applied for {repeat} \
-         task steps, their rewards summed)"
-    )]
-    ActionRepeat {
-        /// The key's value.
-        repeat: usize,
-    },
-}
-
 /// A combination of task wrappers that a robot cannot be served with: the policy node turns
 /// a robot's control steps into the trained task's steps for the time feature and action
 /// repeat, but not this.
@@ -272,19 +249,6 @@ pub enum NotServable {
 }
 
 impl TrainConfig {
-    /// The first key of [`SimOnly`] this run sets, if any (time feature first).
-    pub fn sim_only(&self) -> Option<SimOnly> {
-        if self.time_feature {
-            Some(SimOnly::TimeFeature)
-        } else if self.action_repeat != 1 {
-            Some(SimOnly::ActionRepeat {
-                repeat: self.action_repeat,
-            })
-        } else {
-            None
-        }
-    }
-
     /// Whether a robot can be served the policy of this run.
     ///
     /// # Errors
@@ -307,13 +271,17 @@ impl TrainConfig {
     pub fn robot_interface(&self, policy: &TaskInterface) -> TaskInterface {
         let repeat = self.action_repeat.max(1);
         TaskInterface {
-            obs_dim: policy
-                .obs_dim
-                .saturating_sub(usize::from(self.time_feature)),
+            obs_dim: self.robot_obs_dim(policy.obs_dim),
             max_episode_steps: policy.max_episode_steps * repeat,
             control_timestep: policy.control_timestep / repeat as f64,
             ..policy.clone()
         }
+    }
+
+    /// The robot's observation size for a policy input of `policy_obs_dim` values: without
+    /// the time feature, which the policy's side appends.
+    pub fn robot_obs_dim(&self, policy_obs_dim: usize) -> usize {
+        policy_obs_dim.saturating_sub(usize::from(self.time_feature))
     }
 }
 
@@ -633,7 +601,6 @@ mod tests {
             let cfg = RunConfig::parse(shipped.text, shipped.name).unwrap();
             assert!(!cfg.train.time_feature);
             assert_eq!(cfg.train.action_repeat, 1);
-            assert_eq!(cfg.train.sim_only(), None);
             let text = toml::to_string(&cfg).unwrap();
             assert!(!text.contains("time_feature"), "{text}");
             assert!(!text.contains("action_repeat"), "{text}");
@@ -660,14 +627,10 @@ mod tests {
         assert_ne!(on.file_hash(), cfg.file_hash());
         let json = serde_json::to_string(&on).unwrap();
         assert_eq!(serde_json::from_str::<RunConfig>(&json).unwrap(), on);
-        assert_eq!(on.train.sim_only(), Some(SimOnly::TimeFeature));
-        on.train.time_feature = false;
         assert_eq!(
-            on.train.sim_only(),
-            Some(SimOnly::ActionRepeat { repeat: 2 })
+            (on.train.robot_obs_dim(25), cfg.train.robot_obs_dim(25)),
+            (24, 25)
         );
-        let err = on.train.sim_only().unwrap().to_string();
-        assert!(err.contains("train.action_repeat = 2"), "{err}");
     }
 
     #[test]

@@ -579,14 +579,6 @@ impl Run {
         let tc = config.train.clone();
         let shifted = ShiftedTasks::for_run(tasks, &tc);
         let tasks: &dyn TaskRegistry = &shifted;
-        if let (Some(key), Some(_)) = (tc.sim_only(), &prefill) {
-            // A recording holds the robot's own steps: one command per step and no time
-            // feature, which such a run's transitions are not.
-            return Err(TrainError::Unsupported(format!(
-                "recorded transitions cannot prefill a run with {key}: a recording holds one \
-                 command and one reward per robot step and the robot's observation alone"
-            )));
-        }
         let collector = Collector::new(tasks, &tc.task, tc.envs)?;
         let eval_env = tasks.make(&tc.task)?;
         let spec = collector.spec().clone();

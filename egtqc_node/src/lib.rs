@@ -9,8 +9,9 @@
 //! - [`policy`]: the serving copy of actor and critic (and the input statistics of a policy
 //!   trained with observation normalization), request validation, the return distribution of
 //!   an action;
-//! - [`policy_steps`]: the robot's control steps as the policy's, for a checkpoint trained
-//!   with the time feature or action repeat;
+//! - [`policy_steps`]: the robot's observations checked and turned into the policy's steps
+//!   (`egtqc_robot::policy_steps`), for a checkpoint trained with the time feature or action
+//!   repeat;
 //! - [`transitions`]: turns the observation stream and the applied actions into replay
 //!   transitions;
 //! - [`serving`]: the node without I/O — observations, requests, parameter changes, learner

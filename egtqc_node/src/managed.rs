@@ -31,7 +31,7 @@ use crate::online::wal::{self, Replay, WalFolder, WalWriter};
 use crate::online::{AutosavePlan, Control, Lineage, OnlineLearner, OnlineOptions};
 use crate::params::{PolicyParams, CHECKPOINT_LOCKED};
 use crate::policy::{Policy, Snapshot};
-use crate::policy_steps::PolicySteps;
+use crate::policy_steps::PolicyStream;
 use crate::serving::{Serving, ServingConfig};
 use crate::summary::PolicySummary;
 use crate::transitions::TransitionBuilder;
@@ -442,7 +442,7 @@ fn start(
         return Err(ConfigureError::Params(crate::params::RECENT_MIX_HER));
     }
     let config = ckpt.meta.config.clone();
-    let policy_steps = PolicySteps::for_run(&interface, &config.train)?;
+    let policy_steps = PolicyStream::for_run(&interface, &config.train)?;
     let policy = Policy::new(
         Snapshot::of(&ckpt.learner, 1),
         spec.clone(),

@@ -41,6 +41,7 @@ use egtqc_msgs::{
     DiagnosticArray, DiagnosticLevel, Float64MultiArray, GetActionRequest, GetActionResponse,
     Header, KeyValue, LearnerStatus, Observation, Time, TriggerResponse,
 };
+use egtqc_robot::policy_steps::RobotStep;
 use egtqc_ros::params::{self, TypedParams};
 use egtqc_ros::{diagnostics, Throttle};
 use ros2_client::ParameterValue;
@@ -48,7 +49,7 @@ use ros2_client::ParameterValue;
 use crate::online::LearnerStats;
 use crate::params::{PolicyParams, RECENT_MIX_HER};
 use crate::policy::{Policy, Snapshot};
-use crate::policy_steps::{PolicySteps, RobotStep};
+use crate::policy_steps::PolicyStream;
 use crate::safety::{self, EpisodeTracker, Intervention, RollbackMonitor, TakeOver, Verdict};
 use crate::transitions::{Event, ObservationError, TransitionBuilder};
 
@@ -174,7 +175,7 @@ pub struct ServingConfig {
     pub transitions: TransitionBuilder,
     /// The robot's steps as the policy's (a checkpoint trained with the time feature or
     /// action repeat), else `None`: the robot's observations are the policy's.
-    pub policy_steps: Option<PolicySteps>,
+    pub policy_steps: Option<PolicyStream>,
     /// The goal rule of a goal task (episodes are then scored by success), else `None`.
     pub goal: Option<GoalRule>,
     /// The parameters at start.
@@ -195,7 +196,7 @@ pub struct Serving {
     task: String,
     policy: Policy,
     transitions: TransitionBuilder,
-    policy_steps: Option<PolicySteps>,
+    policy_steps: Option<PolicyStream>,
     episodes: EpisodeTracker,
     monitor: RollbackMonitor,
     params: PolicyParams,
@@ -1119,7 +1120,7 @@ mod tests {
         };
         let t0 = Instant::now();
         let mut s = serving(t0);
-        s.policy_steps = PolicySteps::for_run(&interface, &train).unwrap();
+        s.policy_steps = PolicyStream::for_run(&interface, &train).unwrap();
         s.params.deterministic = true;
         let robot = |step: u32, action: &[f64]| Observation {
             observation: vec![1.0, 0.1 * f64::from(step)],

@@ -7,7 +7,8 @@
 //! Everything here is free of I/O and of threads, the way ros2_control describes a robot by
 //! joint names and interfaces rather than by index: the policy node subscribes to the topics
 //! the file names, feeds what arrives to the assembler, and publishes what [`commands`]
-//! returns.
+//! returns. [`PolicySteps`] turns the robot's control steps into the steps of a policy
+//! trained with a time feature or action repeat, live in the node and over recordings.
 
 pub mod assemble;
 pub mod command;
@@ -15,9 +16,11 @@ pub mod error;
 pub mod file;
 pub mod frames;
 pub mod intervention;
+pub mod policy_steps;
 
 pub use assemble::{Assembler, Inputs, Refused};
 pub use command::{commands, Addressed, Command};
 pub use error::RobotError;
 pub use file::RobotFile;
 pub use intervention::Intervention;
+pub use policy_steps::{PolicySteps, RobotStep};

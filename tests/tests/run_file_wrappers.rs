@@ -13,7 +13,7 @@ use std::time::Duration;
 use std::path::{Path, PathBuf};
 
 use egtqc_summary::{BridgeSummary, PolicySummary};
-use egtqc_tests::nodes::{robot_config, scratch, train_checkpoint, NodeProcess};
+use egtqc_tests::nodes::{bag_eval_json, robot_config, scratch, train_checkpoint, NodeProcess};
 use egtqc_tests::test_domain_id;
 
 /// `task` trained 300 steps with the time feature and action repeat 2 into `dir/train`.
@@ -38,6 +38,64 @@ fn a_time_feature_and_action_repeat_policy_is_served_to_the_bridge() {
     let checkpoint = wrapped("pendulum", dir);
     let (b, n) = serve("pendulum", &checkpoint, &[], &[], 107, dir);
     check(&b, &n, 200);
+}
+
+/// The bridge's recording of the policy served deterministically with learning off, judged
+/// by `bag eval --policy`: on its policy steps (one per two recorded steps), where the
+/// recorded commands are the checkpoint's own. Only steps before the node was up differ (the
+/// bridge's watchdog zeros, and the blocks of the episode then in progress, which the node
+/// began where it came in): each differs by at most 4 (the torque's range).
+#[test]
+fn a_served_time_feature_and_action_repeat_session_is_judged_on_its_policy_steps() {
+    let tmp = scratch("wrappers-bag-eval");
+    let dir = tmp.path();
+    let checkpoint = wrapped("pendulum", dir);
+    let record = dir.join("session");
+    let (b, n) = serve(
+        "pendulum",
+        &checkpoint,
+        &["--record", record.to_str().unwrap()],
+        &[
+            "--ros-args",
+            "-p",
+            "deterministic:=true",
+            "-p",
+            "learning:=false",
+        ],
+        111,
+        dir,
+    );
+    assert_eq!(n.counters.rejected_observations, 0, "{n:?}");
+    let json = bag_eval_json(
+        &record.join("sim_bridge"),
+        &["--policy", checkpoint.to_str().unwrap()],
+    );
+    let d = &json["policy"]["divergence"];
+    let samples = d["samples"].as_u64().unwrap();
+    let recorded: u64 = json["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["length"].as_u64().unwrap())
+        .sum();
+    // One sample per two recorded transitions, but for blocks an episode or the recording
+    // ended inside, and the pairs split where the node came in.
+    assert!(
+        samples * 2 <= recorded && samples * 2 + 2 * b.episodes + 4 >= recorded,
+        "{samples} policy steps of {recorded} recorded transitions: {b:?}"
+    );
+    assert!(samples >= 1000, "{samples}");
+    let differing = d["overall"].as_f64().unwrap() * samples as f64;
+    let before_node = (b.watchdog_steps + 100) as f64;
+    eprintln!(
+        "{samples} policy steps of {recorded} recorded transitions; Σ|served − policy| \
+         {differing:.6}; {} watchdog steps",
+        b.watchdog_steps
+    );
+    assert!(
+        differing <= 4.0 * before_node,
+        "Σ|served − policy| {differing} over {samples} policy steps ({b:?})"
+    );
 }
 
 #[test]
