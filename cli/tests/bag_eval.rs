@@ -316,40 +316,40 @@ fn eval_reports_the_recorded_numbers_markdown_and_pngs() {
 
 /// A short pendulum run, for the tests that need a checkpoint.
 fn trained_run() -> Tmp {
-    let run = tmp("run");
-    ok(&egtqc(&[
-        "train",
-        "--steps",
-        "300",
-        "--seed",
-        "5",
-        "--threads",
-        "1",
-        "--out",
-        s(&run),
-        "--no-progress",
-    ]));
+    train_into("run", &["--steps", "300", "--seed", "5", "--threads", "1"])
+}
+
+/// `egtqc train ARGS` into a new run folder `name`.
+fn train_into(name: &str, args: &[&str]) -> Tmp {
+    let run = tmp(name);
+    let mut all = vec!["train"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--out", s(&run), "--no-progress"]);
+    ok(&egtqc(&all));
     run
+}
+
+/// The deterministic torque of `learner` for the policy input `input` (f64, as recorded).
+fn torque(learner: &mut egtqc_core::tqc::Learner, input: &[f64]) -> f64 {
+    let o: Vec<f32> = input.iter().map(|&x| x as f32).collect();
+    let mut u = [0.0f32];
+    // A deterministic action draws nothing.
+    learner.act(&o, true, &mut Rng::seed_from_u64(0), &mut u);
+    let mut a = [0.0];
+    env::make("pendulum")
+        .unwrap()
+        .spec()
+        .scale_action(&u, &mut a);
+    a[0]
 }
 
 #[test]
 fn policy_divergence_and_value_calibration() {
     let run = trained_run();
     let ckpt = egtqc_core::checkpoint::load(&run.join("checkpoint")).unwrap();
-    let spec = env::make("pendulum").unwrap().spec().clone();
     let mut learner = ckpt.learner;
-    let mut rng = Rng::seed_from_u64(0);
     // Recorded with the checkpoint's own deterministic policy: no divergence.
-    let mut own = |e, seed| {
-        rollout(e, seed, |obs, _| {
-            let o: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-            let mut u = [0.0f32];
-            learner.act(&o, true, &mut rng, &mut u);
-            let mut a = [0.0];
-            spec.scale_action(&u, &mut a);
-            a[0]
-        })
-    };
+    let mut own = |e, seed| rollout(e, seed, |obs, _| torque(&mut learner, obs));
     let (a, b) = (own(0, 11), own(1, 12));
     let bag = tmp("own-policy");
     write_bag(&bag, &[&a, &b], &[]);
@@ -410,35 +410,9 @@ fn policy_divergence_and_value_calibration() {
     let div = v2["policy"]["divergence"]["overall"].as_f64().unwrap();
     let mut expected = 0.0;
     for m in &c.msgs[..c.msgs.len() - 1] {
-        let o: Vec<f32> = m.observation.iter().map(|&x| x as f32).collect();
-        let mut u = [0.0f32];
-        learner.act(&o, true, &mut rng, &mut u);
-        let mut a = [0.0];
-        spec.scale_action(&u, &mut a);
-        expected += (a[0] - 2.0).abs() / f64::from(STEPS);
+        expected += (torque(&mut learner, &m.observation) - 2.0).abs() / f64::from(STEPS);
     }
     assert!(close(div, expected, 1e-6), "{div} vs {expected}");
-}
-
-/// A pendulum run trained with the time feature and action repeat 2.
-fn wrapped_run() -> Tmp {
-    let run = tmp("wrapped-run");
-    let file = tmp("wrapped.toml");
-    std::fs::write(
-        &*file,
-        "[train]\ntask = \"pendulum\"\nsteps = 300\nseed = 5\nlearning_starts = 100\n\
-         threads = 1\ntime_feature = true\naction_repeat = 2\n",
-    )
-    .unwrap();
-    ok(&egtqc(&[
-        "train",
-        "--config",
-        s(&file),
-        "--out",
-        s(&run),
-        "--no-progress",
-    ]));
-    run
 }
 
 /// A checkpoint trained with the time feature and action repeat 2, on a recording of the
@@ -449,13 +423,18 @@ fn wrapped_run() -> Tmp {
 /// pairs) and `train --from-bag` with the same run file learns one transition per pair.
 #[test]
 fn time_feature_and_action_repeat_checkpoints_are_judged_on_their_policy_steps() {
-    let run = wrapped_run();
+    let file = tmp("wrapped.toml");
+    std::fs::write(
+        &*file,
+        "[train]\ntask = \"pendulum\"\nsteps = 300\nseed = 5\nlearning_starts = 100\n\
+         threads = 1\ntime_feature = true\naction_repeat = 2\n",
+    )
+    .unwrap();
+    let run = train_into("wrapped-run", &["--config", s(&file)]);
     let ckpt = egtqc_core::checkpoint::load(&run.join("checkpoint")).unwrap();
     let policy_steps = ckpt.task_interface().unwrap().max_episode_steps;
     assert_eq!(policy_steps, 100, "pendulum's 200 steps in pairs");
-    let spec = env::make("pendulum").unwrap().spec().clone();
     let mut learner = ckpt.learner;
-    let mut rng = Rng::seed_from_u64(0);
     let mut own = |e, seed| {
         let mut held = 0.0;
         rollout(e, seed, |obs, t| {
@@ -463,13 +442,8 @@ fn time_feature_and_action_repeat_checkpoints_are_judged_on_their_policy_steps()
             let before = t - 1;
             if before % 2 == 0 {
                 let p = (before / 2) as usize;
-                let mut o: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-                o.push(TimeFeature::feature(p, policy_steps) as f32);
-                let mut u = [0.0f32];
-                learner.act(&o, true, &mut rng, &mut u);
-                let mut a = [0.0];
-                spec.scale_action(&u, &mut a);
-                held = a[0];
+                let input = [obs, &[TimeFeature::feature(p, policy_steps)]].concat();
+                held = torque(&mut learner, &input);
             }
             held
         })
@@ -512,18 +486,13 @@ fn time_feature_and_action_repeat_checkpoints_are_judged_on_their_policy_steps()
         "{c}"
     );
 
-    let file = tmp("wrapped-from-bag.toml");
-    std::fs::write(
-        &*file,
-        "[train]\ntask = \"pendulum\"\nsteps = 20\nseed = 1\nlearning_starts = 10\n\
-         threads = 1\ntime_feature = true\naction_repeat = 2\n",
-    )
-    .unwrap();
     let out_dir = tmp("wrapped-from-bag");
     let out = ok(&egtqc(&[
         "train",
         "--config",
         s(&file),
+        "--steps",
+        "20",
         "--from-bag",
         s(&bag),
         "--offline",
