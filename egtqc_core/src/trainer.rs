@@ -893,42 +893,50 @@ mod tests {
         }
     }
 
-    /// A source that must never be read.
-    struct Unread;
+    /// A source that notes the spec it is asked to fill for, then refuses.
+    #[derive(Default)]
+    struct SpecSpy(std::sync::Mutex<Option<(usize, usize)>>);
 
-    impl TransitionSource for Unread {
-        fn fill(&self, _: &mut Memory, _: &EnvSpec, _: Option<usize>) -> Result<u64, SourceError> {
-            panic!("a run with a wrapper a recording lacks read recorded transitions")
+    impl TransitionSource for SpecSpy {
+        fn fill(
+            &self,
+            _: &mut Memory,
+            spec: &EnvSpec,
+            _: Option<usize>,
+        ) -> Result<u64, SourceError> {
+            *self.0.lock().unwrap() = Some((spec.obs_dim, spec.max_episode_steps));
+            Err("seen".into())
         }
     }
 
+    /// Recordings fill a run with the time feature or action repeat at the policy's sizes:
+    /// the source is handed the wrapped task's spec (the observation with the time left,
+    /// ⌈T/k⌉ steps), and turns the robot's steps into those itself.
     #[test]
-    fn recordings_cannot_prefill_a_run_with_the_time_feature_or_action_repeat() {
+    fn a_prefill_source_fills_for_the_wrapped_task() {
         let tmp = tempfile::tempdir().unwrap();
-        for (time_feature, action_repeat, key) in [
-            (true, 1, "train.time_feature = true"),
-            (false, 3, "train.action_repeat = 3"),
-        ] {
+        for (time_feature, action_repeat, expected) in [(true, 1, (4, 200)), (false, 3, (3, 67))] {
             let mut config =
                 crate::run_config::RunConfig::parse(crate::run_config::PENDULUM_TOML, "p.toml")
                     .unwrap();
             config.train.time_feature = time_feature;
             config.train.action_repeat = action_repeat;
             let opts = TrainOptions {
-                out: tmp.path().join(key),
+                out: tmp.path().join(format!("{time_feature}-{action_repeat}")),
                 resume: false,
                 host: HostInfo::default(),
             };
+            let spy = SpecSpy::default();
             let prefill = Prefill {
-                source: &Unread,
+                source: &spy,
                 offline: false,
             };
             let tasks = crate::env::BuiltinTasks;
             let err = train_with(config, &opts, &tasks, Some(prefill), &mut ())
                 .err()
                 .unwrap();
-            assert!(matches!(err, TrainError::Unsupported(_)), "{err}");
-            assert!(err.to_string().contains(key), "{err}");
+            assert!(matches!(err, TrainError::Prefill(_)), "{err}");
+            assert_eq!(*spy.0.lock().unwrap(), Some(expected));
         }
     }
 
