@@ -16,9 +16,9 @@ use serde_json::Value;
 
 /// What the zoo may weigh in all (issue 15: small enough to commit). An entry of the shipped
 /// 2×256 networks weighs ≈ 3.5 MB (actor, critics, target critics and the Adam state online
-/// learning resumes from), fetch-push's 3×512 ones 11.2 MB without the Adam state; 32 MiB
-/// holds one per task of the design card (Fetch reach, push, pick-and-place; walker; hopper)
-/// with room, where 24 MiB held all but push.
+/// learning resumes from), one of the RL Zoo's 3×512 ones 11.2 MB without the Adam state; 32
+/// MiB holds one per task of the design card (Fetch reach, push, pick-and-place; walker;
+/// hopper) with room for such an entry.
 const ZOO_BUDGET_BYTES: u64 = 32 * 1024 * 1024;
 
 fn zoo() -> PathBuf {
