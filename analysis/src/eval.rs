@@ -28,6 +28,7 @@ use egtqc_core::critic;
 use egtqc_core::env::{EnvError, GoalRule, TaskInterface};
 use egtqc_core::nn::Workspace;
 use egtqc_core::rng::Rng;
+use egtqc_core::run_config::TrainConfig;
 use egtqc_core::tqc::Learner;
 use egtqc_msgs::LearnerStatus;
 use egtqc_robot::policy_steps::PolicySteps;
@@ -197,6 +198,10 @@ pub struct PolicyReport {
     pub updates: u64,
     /// Its γ_H.
     pub gamma_h: f64,
+    /// What a sample is when it is not one recorded step: the checkpoint was trained with a
+    /// time feature or action repeat, and is judged on its own steps (see the module docs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub policy_steps: Option<String>,
     /// Action divergence.
     pub divergence: Divergence,
     /// Value calibration.
@@ -474,6 +479,7 @@ fn policy_report(
         checkpoint: checkpoint.display().to_string(),
         updates: learner.updates(),
         gamma_h: learner.discount().gamma(),
+        policy_steps: None,
         divergence,
         calibration: calibration(gamma, &rows.actual, predicted),
     }
@@ -550,6 +556,22 @@ fn robot_side(
         )));
     }
     Ok(Some((train.robot_interface(interface), steps)))
+}
+
+/// What one sample of a policy report is for a checkpoint of `train`'s wrappers.
+fn describe_policy_steps(train: &TrainConfig) -> String {
+    let mut parts = Vec::new();
+    if train.action_repeat > 1 {
+        parts.push(format!(
+            "one per {k} recorded steps (train.action_repeat = {k}: the first step's \
+             observation, the {k} rewards summed)",
+            k = train.action_repeat
+        ));
+    }
+    if train.time_feature {
+        parts.push("the time left appended to the observation (train.time_feature)".to_string());
+    }
+    format!("the checkpoint's own steps: {}", parts.join("; "))
 }
 
 /// The interface of the task to judge success and sizes by: the checkpoint's own when it
@@ -789,9 +811,12 @@ pub fn evaluate_bag(bag: &Path, opts: &EvalOptions) -> Result<EvalReport, EvalEr
         (Some((dir, c)), Some(interface)) => {
             let policy_steps = robot.map(|(_, mut steps)| policy_episodes(&episodes, &mut steps));
             let seen = policy_steps.as_deref().unwrap_or(&episodes);
-            Some(checked_policy_report(
-                c.learner, interface, seen, gamma, &dir,
-            )?)
+            let described = policy_steps
+                .is_some()
+                .then(|| describe_policy_steps(&c.meta.config.train));
+            let mut report = checked_policy_report(c.learner, interface, seen, gamma, &dir)?;
+            report.policy_steps = described;
+            Some(report)
         }
         _ => None,
     };

@@ -112,12 +112,16 @@ pub fn markdown(r: &EvalReport) -> String {
         let dv = &p.divergence;
         let _ = writeln!(
             md,
-            "\n## Policy divergence\n\nCheckpoint `{}` ({} updates, γ_H {}): mean |a_policy − a_recorded| of the deterministic actor over {} transitions, task units.\n\n| dim | mean abs. difference |\n|---|---|",
+            "\n## Policy divergence\n\nCheckpoint `{}` ({} updates, γ_H {}): mean |a_policy − a_recorded| of the deterministic actor over {} transitions, task units.",
             p.checkpoint,
             p.updates,
             num(p.gamma_h),
             dv.samples
         );
+        if let Some(steps) = &p.policy_steps {
+            let _ = writeln!(md, "A transition here is {steps}.");
+        }
+        let _ = writeln!(md, "\n| dim | mean abs. difference |\n|---|---|");
         for (i, v) in dv.per_dim.iter().enumerate() {
             let _ = writeln!(md, "| {i} | {} |", num(*v));
         }
@@ -470,6 +474,7 @@ mod tests {
                 checkpoint: "/runs/a/checkpoint".into(),
                 updates: 500,
                 gamma_h: 0.985,
+                policy_steps: None,
                 divergence: Divergence {
                     samples: 40,
                     per_dim: vec![0.3],

@@ -362,6 +362,10 @@ fn policy_divergence_and_value_calibration() {
         "--json",
     ])));
     let p = &v["policy"];
+    assert!(
+        p.get("policy_steps").is_none(),
+        "one sample per recorded step: {p}"
+    );
     assert_eq!(p["divergence"]["samples"], 2 * STEPS);
     assert!(p["divergence"]["overall"].as_f64().unwrap() < 1e-5, "{p}");
     let c = &p["calibration"];
@@ -463,6 +467,16 @@ fn time_feature_and_action_repeat_checkpoints_are_judged_on_their_policy_steps()
     // The episodes are the robot's: every recorded step.
     assert_eq!(v["episodes"][0]["length"], STEPS, "{}", v["episodes"][0]);
     let p = &v["policy"];
+    let said = p["policy_steps"].as_str().unwrap();
+    assert!(
+        said.contains("one per 2 recorded steps") && said.contains("time left"),
+        "{said}"
+    );
+    let md = std::fs::read_to_string(bag.join("report").join("report.md")).unwrap();
+    assert!(
+        md.contains(&format!("A transition here is {said}.")),
+        "{md}"
+    );
     assert_eq!(p["divergence"]["samples"], 2 * pairs, "{p}");
     assert!(p["divergence"]["overall"].as_f64().unwrap() < 1e-5, "{p}");
     let gamma = p["gamma_h"].as_f64().unwrap();
