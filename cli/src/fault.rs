@@ -195,4 +195,8 @@ impl TrainCallback for MarkedRounds<'_> {
             None => self.inner.save_hook(),
         }
     }
+
+    fn stop_requested(&self) -> bool {
+        self.inner.stop_requested()
+    }
 }

@@ -11,6 +11,7 @@ mod env;
 mod eval;
 mod export;
 mod fault;
+mod interrupt;
 mod plot;
 mod progress;
 mod provenance;
@@ -39,7 +40,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Train a policy and write metrics, evaluations and checkpoints into --out.
+    /// Train a policy and write metrics, evaluations and checkpoints into --out. SIGINT or
+    /// SIGTERM (Ctrl-C, a batch system's preemption) stops it at the next episode end with a
+    /// checkpoint, which --resume continues bit for bit.
     Train(train::TrainArgs),
     /// Evaluate a checkpoint with its deterministic policy.
     Eval(eval::EvalArgs),

@@ -13,6 +13,7 @@ use egtqc_core::trainer::{train_with, Prefill, TrainOptions, TrainSummary};
 use egtqc_summary::RunDir;
 
 use crate::fault;
+use crate::interrupt::StopOnSignal;
 use crate::progress::ProgressBarCallback;
 
 /// Arguments of `egtqc train`.
@@ -47,7 +48,8 @@ pub struct TrainArgs {
     /// Run directory.
     #[arg(long)]
     out: PathBuf,
-    /// Continue the run in --out from its checkpoint.
+    /// Continue the run in --out from its checkpoint (a periodic one, or the one a SIGINT or
+    /// SIGTERM left at an episode end).
     #[arg(long)]
     resume: bool,
     /// Do not draw the progress bar.
@@ -187,10 +189,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     tracing::info!(task = %config.train.task, algo = config.algo().name(), seed = config.train.seed, steps = config.train.steps, "training");
     let mut bar = ProgressBarCallback::new(!args.no_progress);
+    let mut stop =
+        StopOnSignal::install(&mut bar).context("installing the SIGINT/SIGTERM handlers")?;
     // Inert unless a fault-injection test sets its variables (see `fault`).
     let hooks = fault::Hooks::from_env(&args.out);
     let tasks = fault::HookedTasks::new(&egtqc_tasks::Registry, config.train.envs, &hooks);
-    let mut callback = fault::MarkedRounds::new(&mut bar, hooks);
+    let mut callback = fault::MarkedRounds::new(&mut stop, hooks);
     let summary = train_with(config, &opts, &tasks, prefill, &mut callback)
         .with_context(|| format!("training into {}", args.out.display()))?;
     print_summary(&args, &summary);

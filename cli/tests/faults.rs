@@ -494,6 +494,66 @@ fn train_killed_ten_times_ends_with_the_uninterrupted_checkpoint() {
     assert_eq!(report.len(), 10);
 }
 
+/// SIGTERM and SIGINT (a batch system's preemption, Ctrl-C) are not kills: `egtqc train`
+/// stops at the episode end after the signal with a checkpoint there and says so, and resumed
+/// from it ends with the uninterrupted run's checkpoint, file for file. The signalled run is
+/// given far more steps than it reaches (a signal cannot be late), and both are resumed or
+/// run to `STEPS` (`--steps`, which a resume may change).
+#[test]
+fn a_signal_stops_train_at_an_episode_end_with_a_checkpoint_that_resumes_bit_for_bit() {
+    let tmp = scratch("signal");
+    let run_path = tmp.path().join("run.toml");
+    let long = run_file().replacen(&format!("steps = {STEPS}"), "steps = 100000", 1);
+    fs::write(&run_path, long).unwrap();
+    let straight = tmp.path().join("straight");
+    let o = train(&run_path, &straight, false)
+        .args(["--steps", &STEPS.to_string()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    for signal in ["TERM", "INT"] {
+        let stopped = tmp.path().join(format!("stopped-{signal}"));
+        let within = stopped.to_string_lossy().into_owned();
+        let mut cmd = train(&run_path, &stopped, false);
+        cmd.env("EGTQC_FAULT_ROUND_MARK", format!("250@{within}"));
+        let mut run = Victim::start(cmd);
+        run.wait_for(&format!("{MARKER} round 250 "), None)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let sent = Command::new("kill")
+            .args([&format!("-{signal}"), &run.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        let status = run.child.wait().unwrap();
+        let said: String = run.lines.iter().collect::<Vec<_>>().join("\n");
+        assert!(
+            !status.success(),
+            "SIG{signal}: an unfinished run is not a success"
+        );
+        let step = said
+            .split("stopped at step ")
+            .nth(1)
+            .and_then(|rest| rest.split(' ').next())
+            .and_then(|n| n.parse::<u64>().ok())
+            .unwrap_or_else(|| panic!("SIG{signal}: no stop message:\n{said}"));
+        // Pendulum's episodes are 200 steps: the first episode end after round 250.
+        assert!(
+            step.is_multiple_of(200) && step > 250 && step < STEPS,
+            "{step}: {said}"
+        );
+        assert!(said.contains("--resume"), "{said}");
+        assert_eq!(loadable_step(&stopped.join("checkpoint")), Some(step));
+        assert!(!stopped.join("summary.json").exists());
+        let o = train(&run_path, &stopped, true)
+            .args(["--steps", &STEPS.to_string()])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        assert_same_files(&straight.join("checkpoint"), &stopped.join("checkpoint"));
+        eprintln!("SIG{signal} after round 250: stopped at step {step}, resumed to {STEPS}");
+    }
+}
+
 /// A run's metrics lines as JSON, without their timings (wall time, steps per second).
 fn untimed_metrics(run: &Path) -> Vec<serde_json::Value> {
     let path = run.join("metrics.jsonl");

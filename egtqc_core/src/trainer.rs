@@ -85,6 +85,21 @@ pub enum TrainError {
     /// Recorded transitions that do not fit the task.
     #[error("recorded transitions: {0}")]
     Prefill(SourceError),
+    /// The callback asked to stop ([`TrainCallback::stop_requested`]): the run ended early
+    /// with a checkpoint at an episode end.
+    #[error(
+        "stopped at step {step} of {steps} (asked to stop); the checkpoint in {} continues \
+         it (--resume)",
+        checkpoint.display()
+    )]
+    Stopped {
+        /// The step it stopped at.
+        step: u64,
+        /// The run's steps.
+        steps: u64,
+        /// Where its checkpoint is.
+        checkpoint: PathBuf,
+    },
 }
 
 impl From<CollectError> for TrainError {
@@ -210,6 +225,12 @@ pub trait TrainCallback: Send {
     /// save, never change it.
     fn save_hook(&self) -> Option<&dyn SaveHook> {
         None
+    }
+    /// Asked after every round: whether to stop early (a signal came, say). The run then
+    /// ends at its next episode end with a checkpoint, as a periodic one, and returns
+    /// [`TrainError::Stopped`]; `resume` continues it bit for bit. A wrapper passes it on.
+    fn stop_requested(&self) -> bool {
+        false
     }
 }
 
@@ -698,11 +719,20 @@ impl Run {
             {
                 self.checkpoint_due = true;
             }
+            let stopping = callback.stop_requested();
+            self.checkpoint_due |= stopping;
             if self.checkpoint_due && self.collector.between_episodes() && self.step < self.tc.steps
             {
                 self.save_checkpoint(callback.save_hook())?;
                 callback.on_checkpoint(self.step, &self.out.checkpoint());
                 self.checkpoint_due = false;
+                if stopping {
+                    return Err(TrainError::Stopped {
+                        step: self.step,
+                        steps: self.tc.steps,
+                        checkpoint: self.out.checkpoint(),
+                    });
+                }
             }
         }
         // The final checkpoint; if it falls mid-episode a resumed run starts a fresh episode.

@@ -7,7 +7,9 @@ use egtqc_core::env::BuiltinTasks as Registry;
 use egtqc_core::metrics::EvalRecord;
 use egtqc_core::normalize::NormalizeConfig;
 use egtqc_core::run_config::{Algo, RunConfig, PENDULUM_TOML};
-use egtqc_core::trainer::{train, RoundInfo, TrainCallback, TrainOptions, TrainSummary};
+use egtqc_core::trainer::{
+    train, RoundInfo, TrainCallback, TrainError, TrainOptions, TrainSummary,
+};
 use tempfile::TempDir;
 
 fn pendulum() -> RunConfig {
@@ -139,6 +141,53 @@ fn resume_matches_straight_run_with(config: RunConfig, split_at: u64) {
     let ra = std::fs::read(straight.path().join("checkpoint/replay.safetensors")).unwrap();
     let rb = std::fs::read(split.path().join("checkpoint/replay.safetensors")).unwrap();
     assert!(ra == rb, "replay buffers differ");
+}
+
+/// Asks to stop once a round reaches `at`.
+struct StopAt {
+    at: u64,
+    seen: u64,
+}
+
+impl TrainCallback for StopAt {
+    fn on_round(&mut self, r: &RoundInfo) {
+        self.seen = r.step;
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.seen >= self.at
+    }
+}
+
+/// A run asked to stop mid-episode (step 450 of pendulum's 200-step episodes) ends at the
+/// episode's end with a checkpoint there, not at the periodic one (400), and resumed from it
+/// ends with the uninterrupted run's learner and buffer, byte for byte.
+#[test]
+fn a_run_asked_to_stop_checkpoints_at_the_episode_end_and_resumes_bit_for_bit() {
+    let config = small(1, 1000);
+    let straight = tempdir("stop-straight");
+    train(config.clone(), &opts(&straight, false), &Registry, &mut ()).unwrap();
+    let stopped = tempdir("stopped");
+    let mut stop = StopAt { at: 450, seen: 0 };
+    let err = train(config.clone(), &opts(&stopped, false), &Registry, &mut stop).unwrap_err();
+    let TrainError::Stopped { step, steps, .. } = err else {
+        panic!("{err}");
+    };
+    assert_eq!((step, steps), (600, 1000));
+    assert!(err.to_string().contains("--resume"), "{err}");
+    let meta = checkpoint::load_meta(&stopped.path().join("checkpoint")).unwrap();
+    assert_eq!(meta.progress.unwrap().step, 600);
+    assert!(
+        !stopped.path().join("summary.json").exists(),
+        "not finished"
+    );
+    let summary = train(config, &opts(&stopped, true), &Registry, &mut ()).unwrap();
+    assert_eq!(summary.steps, 1000);
+    for file in ["model.safetensors", "replay.safetensors"] {
+        let a = std::fs::read(straight.path().join("checkpoint").join(file)).unwrap();
+        let b = std::fs::read(stopped.path().join("checkpoint").join(file)).unwrap();
+        assert!(a == b, "{file}: the stopped and resumed run diverged");
+    }
 }
 
 #[test]
