@@ -577,3 +577,80 @@ fn runs_record_their_provenance_at_once_and_rerun_bit_for_bit() {
     let written = std::fs::read_to_string(report.join("results.csv")).unwrap();
     assert!(written.starts_with(HEADER) && written.contains("x86-64-v2 (SSE4.2)"));
 }
+
+#[test]
+fn a_fresh_machine_continues_a_study_from_its_committed_results() {
+    let (grid, reference_out) = reference();
+    let dir = scratch("committed");
+    // What a study commits: the results file, here without one run (still training when the
+    // machine was lost, say); the run folders are gone.
+    let reference_rows = std::fs::read_to_string(reference_out.join("results.csv")).unwrap();
+    let lost = ",tqc-0.98,";
+    let committed: String = reference_rows
+        .lines()
+        .filter(|l| !(l.starts_with("pendulum,tqc,0.98,1,") && l.contains(lost)))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_eq!(committed.lines().count(), 1 + 3 * 4);
+    let csv = dir.join("committed.csv");
+    std::fs::write(&csv, &committed).unwrap();
+    let out = dir.join("out");
+    let with_results = |extra: &[&str]| {
+        let mut args = vec!["--results", csv.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        sweep(grid, &out, &args)
+    };
+
+    let o = with_results(&["--dry-run"]);
+    let plan = text(&o.stdout);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(plan.contains("4 runs: 3 done, 0 resume, 1 new"), "{plan}");
+    assert!(
+        plan.contains(&format!("done: recorded in {}", csv.display())),
+        "{plan}"
+    );
+    let status = text(&with_results(&["--status"]).stdout);
+    assert!(
+        status.contains("4 runs: 3 done, 0 running, 1 left"),
+        "{status}"
+    );
+
+    // The sweep trains only the lost run, and records it in the committed file: the rows
+    // are the reference's, bit for bit (same binary, grid and threads).
+    let o = with_results(&["--threads", "1"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("4 runs, 3 done already, 1 to train"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(out.join("pendulum/tqc-0.98/seed1/summary.json").is_file());
+    assert!(!out.join("pendulum/eg-tqc/seed0").exists());
+    assert!(!out.join("results.csv").exists());
+    let sorted = |s: &str| {
+        let mut lines: Vec<String> = s.lines().map(str::to_string).collect();
+        lines.sort();
+        lines
+    };
+    let now = std::fs::read_to_string(&csv).unwrap();
+    assert!(now.starts_with(&committed), "the committed rows stay first");
+    assert_eq!(sorted(&now), sorted(&reference_rows));
+
+    // A record proves a run done only for the run file it was trained with: with the steps
+    // raised, the grid's runs are new again.
+    let longer = write_grid(
+        &dir,
+        "longer.toml",
+        &common::tiny_grid("A tiny sweep for the tests.", "[0, 1]", 1000, 200, 64),
+    );
+    let o = sweep(
+        &longer,
+        &dir.join("out-longer"),
+        &["--results", csv.to_str().unwrap(), "--dry-run"],
+    );
+    assert!(
+        text(&o.stdout).contains("4 runs: 0 done, 0 resume, 4 new"),
+        "{}",
+        text(&o.stdout)
+    );
+}

@@ -100,12 +100,15 @@ pub struct RunProbe {
     pub steps_per_s: Option<f64>,
     /// The configuration in `run.toml`, if any.
     pub run_file: Option<RunConfig>,
+    /// The sweep's results file records the run, trained with the run file the grid gives
+    /// it ([`super::record::Records`]): done, whatever its folder holds (or lacks).
+    pub recorded: bool,
 }
 
 /// Where a run stands.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RunState {
-    /// Finished with the grid's steps.
+    /// Finished with the grid's steps (its summary says so, or the results file records it).
     Done,
     /// A training process is writing into it.
     Running,
@@ -144,6 +147,7 @@ impl RunProbe {
             (Some(s), _) if s > target => Err(format!(
                 "finished with {s} steps, more than the grid's {target}"
             )),
+            _ if self.recorded => Ok(RunState::Done),
             (_, Some(from)) => Ok(RunState::Resume { from }),
             _ => Ok(RunState::New),
         }
@@ -222,6 +226,17 @@ mod tests {
         };
         assert_eq!(partial.state(600), Ok(RunState::Resume { from: 200 }));
         assert_eq!(RunProbe::default().state(600), Ok(RunState::New));
+        // A run the results file records is done without its folder, or past its checkpoint.
+        let recorded = RunProbe {
+            recorded: true,
+            ..RunProbe::default()
+        };
+        assert_eq!(recorded.state(600), Ok(RunState::Done));
+        let recorded = RunProbe {
+            recorded: true,
+            ..partial.clone()
+        };
+        assert_eq!(recorded.state(600), Ok(RunState::Done));
         let running = RunProbe {
             running: Some(RunMarker {
                 pid: 1,

@@ -17,8 +17,12 @@
 //! ([`record`]: the rows `egtqc report` would write for it, with where it was trained — CPU,
 //! kernel class, threads, commit, run file hash — from its summary), so that committing that
 //! one file keeps a study's results when the machine and its run folders are lost; done runs
-//! the file lacks are added when a sweep starts. `--rerun NAME` ([`rerun`]) trains one run
-//! again and checks that it repeats its record bit for bit.
+//! the file lacks are added when a sweep starts. With `--results FILE` the runs are recorded
+//! in FILE instead (a study's committed results, `docs/study/<grid>.results.csv`), and a run
+//! FILE records with the run file the grid gives it is done though its folder is gone: a
+//! fresh clone on a new machine continues a study from what was committed, training only the
+//! rest. `--rerun NAME` ([`rerun`]) trains one run again and checks that it repeats its
+//! record bit for bit.
 
 pub(crate) mod grid;
 pub(crate) mod layout;
@@ -41,6 +45,7 @@ use grid::{same_run, BaseRunFile, Grid, Point};
 use layout::{
     probe_run, RunMarker, RunState, GRID_FILE, LOCK_FILE, PID_FILE, RESULTS_FILE, RUN_FILE,
 };
+use record::Records;
 
 use crate::train::positive_usize;
 
@@ -72,6 +77,13 @@ pub struct SweepArgs {
     /// running at once (`--array=…%N`; default: as many as Slurm gives).
     #[arg(long, value_parser = positive_usize)]
     workers: Option<usize>,
+    /// The results file (default DIR/results.csv): each finished run's evaluations are
+    /// written into it at once, and a run it records with the run file the grid gives it now
+    /// (its run file hash: the steps included) counts as done though its folder is gone, so a
+    /// sweep on a new machine continues a study from the committed file
+    /// (`--results docs/study/<grid>.results.csv`).
+    #[arg(long, value_name = "FILE")]
+    results: Option<PathBuf>,
     /// Threads of each run's matrix products (written into its run.toml); with --slurm also
     /// each array task's --cpus-per-task.
     #[arg(long, default_value_t = 1, value_parser = positive_usize)]
@@ -117,6 +129,17 @@ struct Planned {
     state: RunState,
     /// Why the state is not what the folder suggests.
     note: Option<String>,
+    /// Done by its record in the results file; its folder holds no finished run.
+    recorded_only: bool,
+}
+
+impl SweepArgs {
+    /// The results file: `--results`, else `DIR/results.csv` of the sweep folder `out`.
+    fn results_file(&self, out: &Path) -> PathBuf {
+        self.results
+            .clone()
+            .unwrap_or_else(|| out.join(RESULTS_FILE))
+    }
 }
 
 /// Whether `pid` is a live `egtqc sweep` (Linux; elsewhere any recorded pid counts).
@@ -149,26 +172,39 @@ fn check_folder(grid: &Grid, out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The runs `points` with their configuration and state; `alive` tells whether the process of
-/// a run's marker is training it.
+/// Where a plan reads a sweep's state: its folder, the results file's records, and whether
+/// the process of a run's marker is training it.
+struct Sources<'a> {
+    out: &'a Path,
+    records: &'a Records,
+    /// The results file the records were read from, as the plan names it.
+    results: &'a Path,
+    alive: &'a dyn Fn(&RunMarker, &Path) -> bool,
+}
+
+/// The runs `points` with their configuration and state.
 fn plan(
     grid: &Grid,
     base: &BaseRunFile,
-    out: &Path,
+    from: &Sources,
     threads: usize,
     points: Vec<Point>,
-    alive: &dyn Fn(&RunMarker, &Path) -> bool,
 ) -> Result<Vec<Planned>> {
     points
         .into_iter()
         .map(|point| {
-            let dir = out.join(point.rel_dir());
-            let probe = probe_run(&dir, alive);
+            let dir = from.out.join(point.rel_dir());
+            let mut probe = probe_run(&dir, from.alive);
+            probe.recorded = from
+                .records
+                .hold(&point, threads, |t| Ok(grid.config(base, &point, t)?))?;
             let mut config = grid.config(base, &point, threads)?;
             let mut state = probe
                 .state(config.train.steps)
                 .map_err(|e| anyhow!("{}: {e}", point.name()))?;
-            let mut note = None;
+            let recorded_only =
+                state == RunState::Done && probe.summary_steps != Some(config.train.steps);
+            let mut note = recorded_only.then(|| format!("recorded in {}", from.results.display()));
             if let RunState::Resume { .. } = state {
                 // A save cut short leaves tensors that the sidecar's checksums do not match.
                 if let Err(e) = egtqc_core::checkpoint::load(&RunDir::new(&dir).checkpoint()) {
@@ -196,6 +232,7 @@ fn plan(
                 config,
                 state,
                 note,
+                recorded_only,
             })
         })
         .collect()
@@ -216,7 +253,8 @@ fn refuse_running(plan: &[Planned]) -> Result<()> {
 pub fn run(args: SweepArgs) -> Result<()> {
     let (grid, base, text) = load(&args.grid)?;
     if args.status {
-        return status::print(&grid, &base, &args.out, args.threads, args.json);
+        let records = Records::read(&args.results_file(&args.out))?;
+        return status::print(&grid, &base, &args.out, &records, args.threads, args.json);
     }
     check_folder(&grid, &args.out)?;
     if let Some(name) = &args.run {
@@ -231,8 +269,15 @@ pub fn run(args: SweepArgs) -> Result<()> {
     let live = live::Liveness::here();
     let alive = |m: &RunMarker, d: &Path| live.alive(m, d);
     if args.dry_run {
-        let plan = plan(&grid, &base, &args.out, args.threads, grid.points(), &alive)?;
-        print_plan(&plan);
+        let results = args.results_file(&args.out);
+        let records = Records::read(&results)?;
+        let from = Sources {
+            out: &args.out,
+            records: &records,
+            results: &results,
+            alive: &alive,
+        };
+        print_plan(&plan(&grid, &base, &from, args.threads, grid.points())?);
         return Ok(());
     }
     fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -241,10 +286,17 @@ pub fn run(args: SweepArgs) -> Result<()> {
     if let Some(queue) = slurm::Queue::of(&out) {
         queue.check(false)?;
     }
-    let plan = plan(&grid, &base, &out, args.threads, grid.points(), &alive)?;
+    let results = args.results_file(&out);
+    let records = Records::read(&results)?;
+    let from = Sources {
+        out: &out,
+        records: &records,
+        results: &results,
+        alive: &alive,
+    };
+    let plan = plan(&grid, &base, &from, args.threads, grid.points())?;
     refuse_running(&plan)?;
     fs::write(out.join(GRID_FILE), text)?;
-    let results = out.join(RESULTS_FILE);
     pool::execute(&plan, args.workers.unwrap_or(1), Some(&results))?;
     println!(
         "sweep: all {} runs of {} are done",
@@ -266,9 +318,17 @@ fn run_one(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, name: &str) -> Res
     let alive = |m: &RunMarker, d: &Path| {
         (own.is_none() || m.slurm_job != own || m.is_on(&live::this_host())) && live.alive(m, d)
     };
-    let plan = plan(grid, base, &out, args.threads, vec![point], &alive)?;
+    let results = args.results_file(&out);
+    let records = Records::read(&results)?;
+    let from = Sources {
+        out: &out,
+        records: &records,
+        results: &results,
+        alive: &alive,
+    };
+    let plan = plan(grid, base, &from, args.threads, vec![point])?;
     refuse_running(&plan)?;
-    pool::execute(&plan, 1, Some(&out.join(RESULTS_FILE)))
+    pool::execute(&plan, 1, Some(&results))
 }
 
 /// The point of `grid` (read from `grid_path`) whose name is `name`: its folder's

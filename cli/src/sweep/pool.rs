@@ -111,7 +111,11 @@ pub fn execute(plan: &[Planned], workers: usize, results: Option<&Path>) -> Resu
 /// Writes the done runs of `plan` that `path` has no rows of into it.
 fn record_done(plan: &[Planned], path: &Path, tally: &mut Tally) {
     let mut runs = Vec::new();
-    for job in plan.iter().filter(|p| p.state == RunState::Done) {
+    // A run done only by its record has no folder to read; its rows are there already.
+    for job in plan
+        .iter()
+        .filter(|p| p.state == RunState::Done && !p.recorded_only)
+    {
         match crate::report::load_run(&job.dir) {
             Ok(Ok(run)) => runs.push(run),
             Ok(Err(why)) => unrecorded(tally, job, &why),

@@ -8,13 +8,20 @@
 //! go at the end. The file is rewritten into a temporary file and renamed over the old one,
 //! so it is whole whenever the machine stops, and writers take `results.csv.lock` first:
 //! the tasks of a Slurm array record their runs into one folder at the same time.
+//!
+//! The file is also what a sweep on a fresh machine continues from ([`Records`]): with
+//! `--results FILE` (a study's committed results) a run recorded there with the run file the
+//! grid gives it now counts as done though its folder is gone.
 
 use std::fs;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use egtqc_analysis::aggregate::{default_variant, rows_of, RawRun};
+use egtqc_analysis::aggregate::{default_variant, rows_of, runs_from_rows, RawRun};
 use egtqc_analysis::results::{self, ResultRow};
+use egtqc_core::run_config::RunConfig;
+
+use super::grid::Point;
 
 /// What to do with a run that already has rows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,6 +50,50 @@ pub fn read(path: &Path) -> Result<Vec<ResultRow>> {
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
         Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+}
+
+/// The runs a results file records, as a sweep consults them: a run recorded with the run
+/// file the grid gives it is done. The run file hash covers every setting, the steps
+/// included, so a run of a grid whose steps were raised, or whose run file changed, is not;
+/// a row without provenance (recorded before it was kept) proves nothing either.
+#[derive(Debug, Default)]
+pub struct Records(Vec<RawRun>);
+
+impl Records {
+    /// The runs of the results file at `path`; none if it does not exist.
+    ///
+    /// # Errors
+    /// Reading it, or a malformed file.
+    pub fn read(path: &Path) -> Result<Self> {
+        Ok(Self(runs_from_rows(read(path)?)))
+    }
+
+    /// Whether `point`'s run is recorded as trained with the configuration `config` gives
+    /// for a thread count: the one its provenance records, else `threads` (the sweep's).
+    ///
+    /// # Errors
+    /// What `config` fails with.
+    pub fn hold(
+        &self,
+        point: &Point,
+        threads: usize,
+        config: impl Fn(usize) -> Result<RunConfig>,
+    ) -> Result<bool> {
+        let Some(provenance) = self
+            .0
+            .iter()
+            .find(|r| (&r.task, &r.variant, r.seed) == (&point.task, &point.variant, point.seed))
+            .and_then(|r| r.provenance.as_ref())
+        else {
+            return Ok(false);
+        };
+        for t in [provenance.threads, threads] {
+            if config(t)?.file_hash().as_deref() == Some(provenance.run_file_hash.as_str()) {
+                return Ok(true);
+            }
+        }
+        Ok(false)
     }
 }
 

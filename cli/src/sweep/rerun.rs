@@ -7,7 +7,7 @@
 //! folder in DIR when it finished there, else its rows of `DIR/results.csv` (what a study
 //! commits); the rerun takes the thread count the record names, and trains exactly as the
 //! sweep's pool does (one `egtqc train` child on the grid's configuration), so nothing in
-//! DIR is touched. Before training it says what may make the scores differ anyway: another
+//! DIR is touched. (With `--results FILE` the rows are FILE's.) Before training it says what may make the scores differ anyway: another
 //! kernel class or CPU model than the record's, a run file hash other than the recorded one
 //! (the grid or its run file changed), another commit.
 
@@ -20,7 +20,7 @@ use egtqc_core::run_config::RunConfig;
 use egtqc_summary::RunDir;
 
 use super::grid::{BaseRunFile, Grid, Point};
-use super::layout::{RunState, RESULTS_FILE, RUN_FILE};
+use super::layout::{RunState, RUN_FILE};
 use super::record;
 use super::{point_named, pool, Planned, SweepArgs};
 use crate::provenance;
@@ -35,8 +35,8 @@ struct Record {
 
 impl Record {
     /// The record of `point` in the sweep folder `out`: its run folder if finished, else its
-    /// rows of `out/results.csv`.
-    fn find(out: &Path, point: &Point) -> Result<Self> {
+    /// rows of the results file `csv`.
+    fn find(out: &Path, csv: PathBuf, point: &Point) -> Result<Self> {
         let dir = out.join(point.rel_dir());
         if RunDir::new(&dir).summary().is_file() {
             if let Ok(run) = crate::report::load_run(&dir)? {
@@ -50,7 +50,6 @@ impl Record {
                 });
             }
         }
-        let csv = out.join(RESULTS_FILE);
         let run = runs_from_rows(record::read(&csv)?)
             .into_iter()
             .find(|r| (&r.task, &r.variant, r.seed) == (&point.task, &point.variant, point.seed))
@@ -185,7 +184,7 @@ fn warn_up_front(name: &str, record: &Record, config: &RunConfig) {
 /// Runs `egtqc sweep … --rerun NAME`.
 pub fn rerun(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, name: &str) -> Result<()> {
     let point = point_named(grid, &args.grid, name)?;
-    let record = Record::find(&args.out, &point)?;
+    let record = Record::find(&args.out, args.results_file(&args.out), &point)?;
     let (threads, config) = record.config(grid, base, &point, args.threads)?;
     warn_up_front(name, &record, &config);
     let tmp = tempfile::Builder::new()
@@ -197,6 +196,7 @@ pub fn rerun(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, name: &str) -> R
         point,
         config,
         state: RunState::New,
+        recorded_only: false,
         note: None,
     };
     eprintln!(

@@ -22,9 +22,10 @@ use std::str::FromStr;
 use anyhow::{bail, Context, Result};
 
 use super::grid::{BaseRunFile, Grid};
-use super::layout::{RunState, GRID_FILE, SLURM_DIR};
+use super::layout::{RunState, GRID_FILE, RESULTS_FILE, SLURM_DIR};
 use super::live::Liveness;
-use super::{plan, refuse_running, Lock, SweepArgs};
+use super::record::Records;
+use super::{plan, refuse_running, Lock, Sources, SweepArgs};
 
 /// Options the script sets itself, with what to use instead.
 const OWNED: [(&str, &str); 5] = [
@@ -103,6 +104,8 @@ pub struct ArraySpec<'a> {
     pub grid: &'a Path,
     /// The sweep folder (absolute).
     pub out: &'a Path,
+    /// `--results` (absolute), when the sweep records into a file of its own.
+    pub results: Option<&'a Path>,
     /// The runs (names), in array order: task `i` trains `runs[i]`.
     pub runs: &'a [String],
     /// `--threads` of new runs, and the CPUs of each task.
@@ -160,9 +163,13 @@ pub fn script(spec: &ArraySpec) -> Result<String> {
         writeln!(s, "  {}", sh_quote(r))?;
     }
     s += ")\n";
+    let results = spec
+        .results
+        .map(|f| format!(" --results {}", sh_quote(&f.display().to_string())))
+        .unwrap_or_default();
     writeln!(
         s,
-        "exec {} sweep {} --out {} --threads {} --run \"${{runs[$SLURM_ARRAY_TASK_ID]}}\"",
+        "exec {} sweep {} --out {}{results} --threads {} --run \"${{runs[$SLURM_ARRAY_TASK_ID]}}\"",
         sh_quote(&spec.exe.display().to_string()),
         sh_quote(&spec.grid.display().to_string()),
         sh_quote(&out),
@@ -314,9 +321,19 @@ pub fn submit(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, text: &str) -> 
         q.check(!args.dry_run)?;
     }
     let live = Liveness::here();
-    let plan = plan(grid, base, &out, args.threads, grid.points(), &|m, d| {
-        live.alive(m, d)
-    })?;
+    let results = match &args.results {
+        Some(f) => Some(std::path::absolute(f)?),
+        None => None,
+    };
+    let results_file = results.clone().unwrap_or_else(|| out.join(RESULTS_FILE));
+    let records = Records::read(&results_file)?;
+    let from = Sources {
+        out: &out,
+        records: &records,
+        results: &results_file,
+        alive: &|m, d| live.alive(m, d),
+    };
+    let plan = plan(grid, base, &from, args.threads, grid.points())?;
     refuse_running(&plan)?;
     let todo: Vec<_> = plan.iter().filter(|p| p.state != RunState::Done).collect();
     for p in &todo {
@@ -339,6 +356,7 @@ pub fn submit(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, text: &str) -> 
         exe: &exe,
         grid: &grid_path,
         out: &out,
+        results: results.as_deref(),
         runs: &runs,
         // A resumed run keeps the threads of its run.toml.
         threads: todo
@@ -408,6 +426,7 @@ mod tests {
             exe: Path::new("/opt/egtqc/bin/egtqc"),
             grid: Path::new("/home/me/grid.toml"),
             out: Path::new("/scratch/study"),
+            results: None,
             runs: &runs,
             threads: 2,
             max_running: Some(8),
@@ -446,6 +465,14 @@ exec '/opt/egtqc/bin/egtqc' sweep '/home/me/grid.toml' --out '/scratch/study' --
         assert!(text.contains("#SBATCH --array=0-0\n"), "{text}");
         assert!(text.contains("#SBATCH --job-name=mine\n"), "{text}");
         assert!(!text.contains("egtqc-sweep-"), "{text}");
+        // A sweep recording into a file of its own has its tasks record there too.
+        let kept = ArraySpec {
+            results: Some(Path::new("/home/me/study's results.csv")),
+            ..spec
+        };
+        assert!(script(&kept).unwrap().contains(
+            "--out '/scratch/study' --results '/home/me/study'\\''s results.csv' --threads 2"
+        ));
         let spaced = ArraySpec {
             out: Path::new("/my study"),
             ..spec

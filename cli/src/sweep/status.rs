@@ -11,6 +11,7 @@ use serde::Serialize;
 use super::grid::{BaseRunFile, Grid};
 use super::layout::{probe_run, RunProbe, RunState};
 use super::live::Liveness;
+use super::record::Records;
 use super::slurm;
 
 /// One run in a [`SweepStatus`].
@@ -124,11 +125,13 @@ pub fn summarize(runs: &[(String, RunProbe, u64)]) -> SweepStatus {
 }
 
 /// Prints how many runs of `grid` are done, running and left in `out` (text, or one JSON
-/// object); `threads` is the sweep's `--threads` (it does not change a run's steps).
+/// object), a run that `records` holds counting as done; `threads` is the sweep's
+/// `--threads` (it does not change a run's steps).
 pub fn print(
     grid: &Grid,
     base: &BaseRunFile,
     out: &Path,
+    records: &Records,
     threads: usize,
     json: bool,
 ) -> Result<()> {
@@ -138,7 +141,9 @@ pub fn print(
         .into_iter()
         .map(|point| {
             let target = grid.config(base, &point, threads)?.train.steps;
-            let probe = probe_run(&out.join(point.rel_dir()), |m, d| live.alive(m, d));
+            let mut probe = probe_run(&out.join(point.rel_dir()), |m, d| live.alive(m, d));
+            probe.recorded =
+                records.hold(&point, threads, |t| Ok(grid.config(base, &point, t)?))?;
             Ok((point.name(), probe, target))
         })
         .collect::<Result<Vec<_>>>()?;
@@ -265,6 +270,7 @@ mod tests {
             latest_step: latest,
             steps_per_s: rate,
             run_file: None,
+            recorded: false,
         };
         let runs = vec![
             (
