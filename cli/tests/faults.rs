@@ -643,3 +643,63 @@ fn sweep_killed_ten_times_ends_with_the_uninterrupted_checkpoints() {
     );
     assert_eq!(report.len(), 10);
 }
+
+/// SIGTERM to a sweep alone (its pid, as `kill` or a batch system's preemption sends it) is
+/// passed on to the run it trains: the run stops at its next episode end with a checkpoint,
+/// the next run does not start, the sweep says so and fails, and the same command resumes
+/// both to the uninterrupted sweep's files.
+#[test]
+fn a_signalled_sweep_stops_its_run_with_a_checkpoint_and_resumes_it() {
+    let tmp = scratch("sweep-signal");
+    let grid = tmp.path().join("grid.toml");
+    let grid_text = tiny_grid("Stopped and resumed.", "[0]", STEPS, SAVE_EVERY, 64);
+    fs::write(&grid, grid_text).unwrap();
+    let straight = tmp.path().join("straight");
+    let o = sweep(&grid, &straight).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+
+    let out = tmp.path().join("stopped");
+    let run = out.join(SWEEP_RUNS[0]);
+    let mut cmd = sweep(&grid, &out);
+    cmd.env("EGTQC_FAULT_ROUND_MARK", "250@/eg-tqc/");
+    let mut sweeping = Victim::start(cmd);
+    sweeping
+        .wait_for("round 250 ", Some((&run.join("train.log"), 0)))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let sent = Command::new("kill")
+        .args(["-TERM", &sweeping.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let status = sweeping.child.wait().unwrap();
+    let said: String = sweeping.lines.iter().map(|l| l + "\n").collect::<String>();
+    assert!(!status.success(), "a stopped sweep is not done:\n{said}");
+    assert!(
+        said.contains("stopped by a signal: 1 run(s) stopped with a checkpoint, 1 not started"),
+        "{said}"
+    );
+    let step = loadable_step(&run.join("checkpoint")).expect("a checkpoint");
+    // Pendulum's episodes are 200 steps: the first episode end after round 250.
+    assert!(
+        step.is_multiple_of(200) && step > 250 && step < STEPS,
+        "{step}: {said}"
+    );
+    assert!(
+        said.contains(&format!("checkpoint at step {step}")),
+        "{said}"
+    );
+    assert!(!run.join("summary.json").exists() && !run.join("sweep.pid").exists());
+    assert!(
+        !out.join(SWEEP_RUNS[1]).exists(),
+        "the second run did not start"
+    );
+
+    let o = sweep(&grid, &out).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    for name in SWEEP_RUNS {
+        let (a, b) = (straight.join(name), out.join(name));
+        assert_same_files(&a.join("checkpoint"), &b.join("checkpoint"));
+        assert_eq!(untimed_metrics(&a), untimed_metrics(&b), "{name} metrics");
+    }
+    eprintln!("SIGTERM to the sweep after round 250: its run stopped at step {step}, resumed");
+}

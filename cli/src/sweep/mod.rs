@@ -60,6 +60,9 @@ does, so submitting again resumes the same way. Slurm's output of each task goes
 DIR/slurm/<job>_<task>.out, the run's own to its train.log; --status reads the run folders \
 wherever they were trained.
 
+SIGINT or SIGTERM to a local sweep (Ctrl-C, kill PID) stops every run it trains at the run's \
+next episode end with a checkpoint there and starts no new one; the same command resumes them.
+
   egtqc sweep grid.toml --out /scratch/study --slurm --threads 2 \\
       --slurm-arg partition=cpu --slurm-arg time=2-00:00:00 --slurm-arg mem=8G
   egtqc sweep grid.toml --out /scratch/study --slurm --dry-run   # the script, not submitted

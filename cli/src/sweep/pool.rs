@@ -2,17 +2,25 @@
 //! run folder (`run.toml`, `train.log`, the `sweep.pid` marker while it trains), and each
 //! finished run's evaluations recorded in the sweep's `results.csv` at once ([`record`]). A
 //! Slurm array task runs this same pool on its one run.
+//!
+//! SIGINT or SIGTERM to the sweep (Ctrl-C, `kill`, a batch system's preemption) is passed on
+//! to the runs being trained ([`Stop`]): each stops as `egtqc train` does on a signal, at its
+//! next episode end with a checkpoint there; no further run starts, and the sweep ends once
+//! they have, so the same command resumes every one of them from where it stopped.
 
 use std::collections::VecDeque;
 use std::fs;
 use std::io::Write as _;
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 use egtqc_core::trainer::TrainSummary;
 use egtqc_summary::RunDir;
+use signal_hook::consts::{SIGINT, SIGTERM};
 
 use super::grid::run_file_text;
 use super::layout::{RunState, LOG_FILE, PID_FILE, RUN_FILE};
@@ -36,12 +44,67 @@ struct Tally {
     failed: Vec<String>,
     /// Finished runs whose rows could not be written into results.csv.
     unrecorded: Vec<String>,
+    /// Runs that ended stopped by the sweep's signal, with a checkpoint to resume from.
+    stopped: Vec<String>,
+}
+
+/// The sweep's own SIGINT and SIGTERM, passed on to its runs once.
+struct Stop {
+    signalled: Arc<AtomicBool>,
+    forwarded: bool,
+}
+
+impl Stop {
+    /// Turns SIGINT and SIGTERM to this process into a request to stop (from now on).
+    fn install() -> Result<Self> {
+        let signalled = Arc::new(AtomicBool::new(false));
+        for signal in [SIGINT, SIGTERM] {
+            signal_hook::flag::register(signal, Arc::clone(&signalled))
+                .context("installing the sweep's signal handlers")?;
+        }
+        Ok(Self {
+            signalled,
+            forwarded: false,
+        })
+    }
+
+    fn requested(&self) -> bool {
+        self.signalled.load(Ordering::Relaxed)
+    }
+
+    /// Asks every run of `active` to stop (SIGTERM: `egtqc train` checkpoints at its next
+    /// episode end), the first time it is called after a signal came.
+    #[allow(unsafe_code)]
+    fn forward(&mut self, active: &[Active]) {
+        if self.forwarded {
+            return;
+        }
+        self.forwarded = true;
+        eprintln!(
+            "sweep: asked to stop; {} run(s) stop at their next episode end with a checkpoint,              no new run starts",
+            active.len()
+        );
+        for a in active {
+            let Ok(pid) = libc::pid_t::try_from(a.child.id()) else {
+                continue;
+            };
+            // SAFETY: kill(2) only sends a signal; the pid is our own child's, not yet reaped.
+            if unsafe { libc::kill(pid, libc::SIGTERM) } != 0 {
+                eprintln!(
+                    "[warning] {}: SIGTERM not delivered: {}",
+                    a.job.point.name(),
+                    std::io::Error::last_os_error()
+                );
+            }
+        }
+    }
 }
 
 /// Trains every run that is not done, `workers` at a time, and writes each finished run's
 /// evaluations into `results` (a sweep's `results.csv`; none for a rerun) as it finishes.
 /// Done runs that the file lacks (finished before it was kept) are written into it first.
 pub fn execute(plan: &[Planned], workers: usize, results: Option<&Path>) -> Result<()> {
+    let mut stop = Stop::install()?;
     let mut tally = Tally::default();
     if let Some(path) = results {
         record_done(plan, path, &mut tally);
@@ -57,6 +120,10 @@ pub fn execute(plan: &[Planned], workers: usize, results: Option<&Path>) -> Resu
     );
     let mut active: Vec<Active> = Vec::new();
     loop {
+        if stop.requested() {
+            stop.forward(&active);
+            todo.clear();
+        }
         while active.len() < workers {
             let Some(job) = todo.pop_front() else { break };
             tally.started += 1;
@@ -84,10 +151,30 @@ pub fn execute(plan: &[Planned], workers: usize, results: Option<&Path>) -> Resu
         let mut i = 0;
         while i < active.len() {
             match active[i].child.try_wait()? {
+                Some(status) if stop.forwarded && !status.success() => {
+                    stopped(active.swap_remove(i), &mut tally);
+                }
                 Some(status) => finish(active.swap_remove(i), status, &mut tally, results),
                 None => i += 1,
             }
         }
+    }
+    if stop.requested() {
+        bail!(
+            "stopped by a signal: {} run(s) stopped with a checkpoint, {} not started{}; run \
+             the same command again to resume them",
+            tally.stopped.len(),
+            tally.total - tally.started,
+            if tally.failed.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    ", {} failed:\n  {}",
+                    tally.failed.len(),
+                    tally.failed.join("\n  ")
+                )
+            }
+        );
     }
     if !tally.failed.is_empty() {
         bail!(
@@ -232,6 +319,22 @@ fn finished(job: &Planned, status: ExitStatus) -> std::result::Result<TrainSumma
         Ok(Err(why)) => Err(format!("{why} (log: {})", log.display())),
         Err(e) => Err(format!("{e:#}")),
     }
+}
+
+/// A run that ended after the sweep passed a signal on to it: stopped, resumable from the
+/// checkpoint it wrote.
+fn stopped(a: Active<'_>, tally: &mut Tally) {
+    let job = a.job;
+    let _ = fs::remove_file(job.dir.join(PID_FILE));
+    let at = egtqc_core::checkpoint::load_meta(&RunDir::new(&job.dir).checkpoint())
+        .ok()
+        .and_then(|m| m.progress)
+        .map_or_else(
+            || "no checkpoint".to_string(),
+            |p| format!("checkpoint at step {}", p.step),
+        );
+    eprintln!("[stopped] {}: {at}", job.point.name());
+    tally.stopped.push(job.point.name());
 }
 
 /// Records a run that ended: the tally, and its evaluations in `results`.
