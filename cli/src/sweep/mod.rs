@@ -179,10 +179,26 @@ fn check_folder(grid: &Grid, out: &Path) -> Result<()> {
 /// the process of a run's marker is training it.
 struct Sources<'a> {
     out: &'a Path,
-    records: &'a Records,
+    records: Records,
     /// The results file the records were read from, as the plan names it.
-    results: &'a Path,
+    results: PathBuf,
     alive: &'a dyn Fn(&RunMarker, &Path) -> bool,
+}
+
+impl<'a> Sources<'a> {
+    /// The sweep folder `out` and the records of the results file `results`.
+    fn read(
+        out: &'a Path,
+        results: PathBuf,
+        alive: &'a dyn Fn(&RunMarker, &Path) -> bool,
+    ) -> Result<Self> {
+        Ok(Self {
+            out,
+            records: Records::read(&results)?,
+            results,
+            alive,
+        })
+    }
 }
 
 /// The runs `points` with their configuration and state.
@@ -272,14 +288,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
     let live = live::Liveness::here();
     let alive = |m: &RunMarker, d: &Path| live.alive(m, d);
     if args.dry_run {
-        let results = args.results_file(&args.out);
-        let records = Records::read(&results)?;
-        let from = Sources {
-            out: &args.out,
-            records: &records,
-            results: &results,
-            alive: &alive,
-        };
+        let from = Sources::read(&args.out, args.results_file(&args.out), &alive)?;
         print_plan(&plan(&grid, &base, &from, args.threads, grid.points())?);
         return Ok(());
     }
@@ -289,18 +298,11 @@ pub fn run(args: SweepArgs) -> Result<()> {
     if let Some(queue) = slurm::Queue::of(&out) {
         queue.check(false)?;
     }
-    let results = args.results_file(&out);
-    let records = Records::read(&results)?;
-    let from = Sources {
-        out: &out,
-        records: &records,
-        results: &results,
-        alive: &alive,
-    };
+    let from = Sources::read(&out, args.results_file(&out), &alive)?;
     let plan = plan(&grid, &base, &from, args.threads, grid.points())?;
     refuse_running(&plan)?;
     fs::write(out.join(GRID_FILE), text)?;
-    pool::execute(&plan, args.workers.unwrap_or(1), Some(&results))?;
+    pool::execute(&plan, args.workers.unwrap_or(1), Some(&from.results))?;
     println!(
         "sweep: all {} runs of {} are done",
         plan.len(),
@@ -321,17 +323,10 @@ fn run_one(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, name: &str) -> Res
     let alive = |m: &RunMarker, d: &Path| {
         (own.is_none() || m.slurm_job != own || m.is_on(&live::this_host())) && live.alive(m, d)
     };
-    let results = args.results_file(&out);
-    let records = Records::read(&results)?;
-    let from = Sources {
-        out: &out,
-        records: &records,
-        results: &results,
-        alive: &alive,
-    };
+    let from = Sources::read(&out, args.results_file(&out), &alive)?;
     let plan = plan(grid, base, &from, args.threads, vec![point])?;
     refuse_running(&plan)?;
-    pool::execute(&plan, 1, Some(&results))
+    pool::execute(&plan, 1, Some(&from.results))
 }
 
 /// The point of `grid` (read from `grid_path`) whose name is `name`: its folder's

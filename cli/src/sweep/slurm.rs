@@ -22,9 +22,8 @@ use std::str::FromStr;
 use anyhow::{bail, Context, Result};
 
 use super::grid::{BaseRunFile, Grid};
-use super::layout::{RunState, GRID_FILE, RESULTS_FILE, SLURM_DIR};
+use super::layout::{RunMarker, RunState, GRID_FILE, RESULTS_FILE, SLURM_DIR};
 use super::live::Liveness;
-use super::record::Records;
 use super::{plan, refuse_running, Lock, Sources, SweepArgs};
 
 /// Options the script sets itself, with what to use instead.
@@ -326,13 +325,8 @@ pub fn submit(args: &SweepArgs, grid: &Grid, base: &BaseRunFile, text: &str) -> 
         None => None,
     };
     let results_file = results.clone().unwrap_or_else(|| out.join(RESULTS_FILE));
-    let records = Records::read(&results_file)?;
-    let from = Sources {
-        out: &out,
-        records: &records,
-        results: &results_file,
-        alive: &|m, d| live.alive(m, d),
-    };
+    let alive = |m: &RunMarker, d: &Path| live.alive(m, d);
+    let from = Sources::read(&out, results_file, &alive)?;
     let plan = plan(grid, base, &from, args.threads, grid.points())?;
     refuse_running(&plan)?;
     let todo: Vec<_> = plan.iter().filter(|p| p.state != RunState::Done).collect();
