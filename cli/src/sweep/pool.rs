@@ -81,7 +81,8 @@ impl Stop {
         }
         self.forwarded = true;
         eprintln!(
-            "sweep: asked to stop; {} run(s) stop at their next episode end with a checkpoint,              no new run starts",
+            "sweep: asked to stop; {} run(s) stop at their next episode end with a checkpoint, \
+             no new run starts",
             active.len()
         );
         for a in active {
