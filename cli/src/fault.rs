@@ -22,8 +22,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use egtqc_core::checkpoint::fault::{self, SavePause, Target};
 use egtqc_core::checkpoint::SaveHook;
 use egtqc_core::env::{Env, EnvError, StepResult, TaskRegistry};
-use egtqc_core::metrics::EvalRecord;
-use egtqc_core::trainer::{RoundInfo, TrainCallback, TrainSummary};
+use egtqc_core::trainer::{RoundInfo, TrainCallback};
 use egtqc_tasks::wrapper::{Layer, Wrapped};
 
 /// `EGTQC_FAULT_EVAL_PAUSE`, see the module doc.
@@ -146,57 +145,31 @@ impl Layer for PauseAt {
     }
 }
 
-/// A callback that passes everything on to `inner`, logs the marked round and holds the
-/// saves [`Hooks`] names.
-pub struct MarkedRounds<'a> {
-    inner: &'a mut dyn TrainCallback,
+/// A callback that logs the marked round and holds the saves [`Hooks`] names; it watches
+/// nothing else (a [`egtqc_core::trainer::CallbackList`] puts it beside the others).
+pub struct MarkedRounds {
     mark: Option<u64>,
     save_pause: Option<SavePause>,
 }
 
-impl<'a> MarkedRounds<'a> {
-    /// `inner`, with the round mark and save pause of `hooks`.
-    pub fn new(inner: &'a mut dyn TrainCallback, hooks: Hooks) -> Self {
+impl MarkedRounds {
+    /// The round mark and save pause of `hooks`.
+    pub fn new(hooks: Hooks) -> Self {
         Self {
-            inner,
             mark: hooks.round_mark,
             save_pause: hooks.save_pause,
         }
     }
 }
 
-impl TrainCallback for MarkedRounds<'_> {
-    fn on_start(&mut self, start_step: u64, total_steps: u64) {
-        self.inner.on_start(start_step, total_steps);
-    }
-
+impl TrainCallback for MarkedRounds {
     fn on_round(&mut self, round: &RoundInfo) {
-        self.inner.on_round(round);
         if self.mark == Some(round.step) {
             tracing::warn!("{} round {} (not paused)", fault::MARKER, round.step);
         }
     }
 
-    fn on_eval(&mut self, eval: &EvalRecord) {
-        self.inner.on_eval(eval);
-    }
-
-    fn on_checkpoint(&mut self, step: u64, dir: &Path) {
-        self.inner.on_checkpoint(step, dir);
-    }
-
-    fn on_end(&mut self, summary: &TrainSummary) {
-        self.inner.on_end(summary);
-    }
-
     fn save_hook(&self) -> Option<&dyn SaveHook> {
-        match &self.save_pause {
-            Some(p) => Some(p),
-            None => self.inner.save_hook(),
-        }
-    }
-
-    fn stop_requested(&self) -> bool {
-        self.inner.stop_requested()
+        self.save_pause.as_ref().map(|p| p as &dyn SaveHook)
     }
 }

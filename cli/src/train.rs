@@ -9,7 +9,7 @@ use egtqc_analysis::episodes::{load_session, split_episodes, RecordedEpisodes};
 use egtqc_core::checkpoint;
 use egtqc_core::env::dynamics::Dynamics;
 use egtqc_core::run_config::{Algo, Init, RunConfig, ShippedRunFile, TrainConfig};
-use egtqc_core::trainer::{train_with, Prefill, TrainOptions, TrainSummary};
+use egtqc_core::trainer::{train_with, CallbackList, Prefill, TrainOptions, TrainSummary};
 use egtqc_summary::RunDir;
 
 use crate::fault;
@@ -189,12 +189,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     tracing::info!(task = %config.train.task, algo = config.algo().name(), seed = config.train.seed, steps = config.train.steps, "training");
     let mut bar = ProgressBarCallback::new(!args.no_progress);
-    let mut stop =
-        StopOnSignal::install(&mut bar).context("installing the SIGINT/SIGTERM handlers")?;
+    let mut stop = StopOnSignal::install().context("installing the SIGINT/SIGTERM handlers")?;
     // Inert unless a fault-injection test sets its variables (see `fault`).
     let hooks = fault::Hooks::from_env(&args.out);
     let tasks = fault::HookedTasks::new(&egtqc_tasks::Registry, config.train.envs, &hooks);
-    let mut callback = fault::MarkedRounds::new(&mut stop, hooks);
+    let mut marks = fault::MarkedRounds::new(hooks);
+    let mut callback = CallbackList(vec![&mut bar, &mut marks, &mut stop]);
     let summary = train_with(config, &opts, &tasks, prefill, &mut callback)
         .with_context(|| format!("training into {}", args.out.display()))?;
     print_summary(&args, &summary);

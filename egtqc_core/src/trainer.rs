@@ -237,6 +237,52 @@ pub trait TrainCallback: Send {
 /// The callback that watches nothing.
 impl TrainCallback for () {}
 
+/// Several callbacks as one, as stable-baselines3's `CallbackList`: each event goes to every
+/// callback in order; the save hook is the first one's that has one, and the run stops when
+/// any asks it to. A concern (a progress bar, a signal, a fault test's marks) stays its own
+/// callback instead of wrapping the others.
+pub struct CallbackList<'a>(pub Vec<&'a mut dyn TrainCallback>);
+
+impl TrainCallback for CallbackList<'_> {
+    fn on_start(&mut self, start_step: u64, total_steps: u64) {
+        for c in &mut self.0 {
+            c.on_start(start_step, total_steps);
+        }
+    }
+
+    fn on_round(&mut self, round: &RoundInfo) {
+        for c in &mut self.0 {
+            c.on_round(round);
+        }
+    }
+
+    fn on_eval(&mut self, eval: &EvalRecord) {
+        for c in &mut self.0 {
+            c.on_eval(eval);
+        }
+    }
+
+    fn on_checkpoint(&mut self, step: u64, dir: &Path) {
+        for c in &mut self.0 {
+            c.on_checkpoint(step, dir);
+        }
+    }
+
+    fn on_end(&mut self, summary: &TrainSummary) {
+        for c in &mut self.0 {
+            c.on_end(summary);
+        }
+    }
+
+    fn save_hook(&self) -> Option<&dyn SaveHook> {
+        self.0.iter().find_map(|c| c.save_hook())
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.0.iter().any(|c| c.stop_requested())
+    }
+}
+
 /// What `summary.json` holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainSummary {
@@ -904,6 +950,44 @@ impl Run {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Counts the rounds it saw; asks to stop when told to.
+    #[derive(Default)]
+    struct Count {
+        rounds: usize,
+        stop: bool,
+    }
+
+    impl TrainCallback for Count {
+        fn on_round(&mut self, _round: &RoundInfo) {
+            self.rounds += 1;
+        }
+        fn stop_requested(&self) -> bool {
+            self.stop
+        }
+    }
+
+    #[test]
+    fn a_callback_list_tells_every_callback_and_stops_when_any_asks() {
+        let round = RoundInfo {
+            step: 1,
+            total: 2,
+            last_eval: f64::NAN,
+            gamma: 0.99,
+            alpha: 1.0,
+        };
+        let (mut a, mut b) = (Count::default(), Count::default());
+        {
+            let mut list = CallbackList(vec![&mut a, &mut b]);
+            list.on_round(&round);
+            list.on_round(&round);
+            assert!(!list.stop_requested());
+            assert!(list.save_hook().is_none());
+        }
+        assert_eq!((a.rounds, b.rounds), (2, 2));
+        b.stop = true;
+        assert!(CallbackList(vec![&mut a, &mut b]).stop_requested());
+    }
 
     fn summary(provenance: Option<Provenance>) -> TrainSummary {
         TrainSummary {
