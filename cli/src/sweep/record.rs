@@ -20,6 +20,7 @@ use anyhow::{Context, Result};
 use egtqc_analysis::aggregate::{default_variant, rows_of, runs_from_rows, RawRun};
 use egtqc_analysis::results::{self, ResultRow};
 use egtqc_core::run_config::RunConfig;
+use egtqc_core::trainer::Provenance;
 
 use super::grid::Point;
 
@@ -69,6 +70,13 @@ impl Records {
         Ok(Self(runs_from_rows(read(path)?)))
     }
 
+    /// The recorded run of `point`, if the file has rows of it.
+    pub fn of(&self, point: &Point) -> Option<&RawRun> {
+        self.0
+            .iter()
+            .find(|r| (&r.task, &r.variant, r.seed) == (&point.task, &point.variant, point.seed))
+    }
+
     /// Whether `point`'s run is recorded as trained with the configuration `config` gives
     /// for a thread count: the one its provenance records, else `threads` (the sweep's).
     ///
@@ -80,21 +88,33 @@ impl Records {
         threads: usize,
         config: impl Fn(usize) -> Result<RunConfig>,
     ) -> Result<bool> {
-        let Some(provenance) = self
-            .0
-            .iter()
-            .find(|r| (&r.task, &r.variant, r.seed) == (&point.task, &point.variant, point.seed))
-            .and_then(|r| r.provenance.as_ref())
-        else {
+        let Some(provenance) = self.of(point).and_then(|r| r.provenance.as_ref()) else {
             return Ok(false);
         };
-        for t in [provenance.threads, threads] {
-            if config(t)?.file_hash().as_deref() == Some(provenance.run_file_hash.as_str()) {
-                return Ok(true);
-            }
-        }
-        Ok(false)
+        let candidates = [provenance.threads, threads];
+        Ok(recorded_config(provenance, candidates, config)?.is_some())
     }
+}
+
+/// The first of the thread counts `candidates` whose configuration (what `config` gives for
+/// it) has the run file hash `provenance` records, with that configuration. The hash covers
+/// the run file's `train.threads`, which the provenance's learner count (clamped to the
+/// batch) may differ from, so the counts are tried rather than read.
+///
+/// # Errors
+/// What `config` fails with.
+pub fn recorded_config<E>(
+    provenance: &Provenance,
+    candidates: impl IntoIterator<Item = usize>,
+    config: impl Fn(usize) -> Result<RunConfig, E>,
+) -> Result<Option<(usize, RunConfig)>, E> {
+    for threads in candidates {
+        let c = config(threads)?;
+        if c.file_hash().as_deref() == Some(provenance.run_file_hash.as_str()) {
+            return Ok(Some((threads, c)));
+        }
+    }
+    Ok(None)
 }
 
 /// Writes the evaluations of `runs` into the results.csv at `path` (created with its header
@@ -131,7 +151,6 @@ pub fn record(path: &Path, runs: &[RawRun], existing: Existing) -> Result<usize>
 mod tests {
     use super::*;
     use crate::sweep::layout::RESULTS_FILE;
-    use egtqc_core::trainer::Provenance;
 
     fn run(variant: &str, seed: u64, evals: &[(u64, f64)]) -> RawRun {
         RawRun {

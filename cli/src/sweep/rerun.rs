@@ -7,14 +7,15 @@
 //! folder in DIR when it finished there, else its rows of `DIR/results.csv` (what a study
 //! commits); the rerun takes the thread count the record names, and trains exactly as the
 //! sweep's pool does (one `egtqc train` child on the grid's configuration), so nothing in
-//! DIR is touched. (With `--results FILE` the rows are FILE's.) Before training it says what may make the scores differ anyway: another
-//! kernel class or CPU model than the record's, a run file hash other than the recorded one
-//! (the grid or its run file changed), another commit.
+//! DIR is touched (with `--results FILE` the rows are FILE's). Before training it says what
+//! may make the scores differ anyway: another kernel class or CPU model than the record's, a
+//! run file hash other than the recorded one (the grid or its run file changed), another
+//! commit.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
-use egtqc_analysis::aggregate::{runs_from_rows, RawRun};
+use egtqc_analysis::aggregate::RawRun;
 use egtqc_core::nn::matmul::kernel_class;
 use egtqc_core::run_config::RunConfig;
 use egtqc_summary::RunDir;
@@ -50,9 +51,9 @@ impl Record {
                 });
             }
         }
-        let run = runs_from_rows(record::read(&csv)?)
-            .into_iter()
-            .find(|r| (&r.task, &r.variant, r.seed) == (&point.task, &point.variant, point.seed))
+        let run = record::Records::read(&csv)?
+            .of(point)
+            .cloned()
             .ok_or_else(|| {
                 anyhow!(
                     "no record of {}: {} holds no finished run and {} no rows of it",
@@ -86,16 +87,14 @@ impl Record {
             .into_iter()
             .chain(learner)
             .chain(1..=256);
+        let config = |threads| grid.config(base, point, threads);
         if let Some(p) = recorded {
-            for threads in candidates {
-                let config = grid.config(base, point, threads)?;
-                if config.file_hash().as_deref() == Some(p.run_file_hash.as_str()) {
-                    return Ok((threads, config));
-                }
+            if let Some(found) = record::recorded_config(p, candidates, config)? {
+                return Ok(found);
             }
         }
         let threads = self.run_file_threads.or(learner).unwrap_or(fallback);
-        Ok((threads, grid.config(base, point, threads)?))
+        Ok((threads, config(threads)?))
     }
 }
 
