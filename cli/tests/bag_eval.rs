@@ -157,6 +157,38 @@ fn swing(_: &[f64], t: u32) -> f64 {
     2.0 * (f64::from(t) * 0.3).sin()
 }
 
+/// `bag eval --policy run --json` over a fresh bag `name` of `episodes`: the bag, the report.
+fn judged_by(run: &Path, name: &str, episodes: &[&Recorded]) -> (Tmp, Value) {
+    let bag = tmp(name);
+    write_bag(&bag, episodes, &[]);
+    let report = json_of(&ok(&egtqc(&[
+        "bag",
+        "eval",
+        s(&bag),
+        "--policy",
+        s(run),
+        "--json",
+    ])));
+    (bag, report)
+}
+
+/// The mean over every step of `episodes` (their rewards) of the discounted return from it on.
+fn mean_return_to_go(episodes: &[Vec<f64>], gamma: f64) -> f64 {
+    let to_go = |rewards: &[f64]| -> f64 {
+        rewards
+            .iter()
+            .enumerate()
+            .map(|(k, r)| gamma.powi(k as i32) * r)
+            .sum()
+    };
+    let steps: usize = episodes.iter().map(Vec::len).sum();
+    let total: f64 = episodes
+        .iter()
+        .flat_map(|e| (0..e.len()).map(|t| to_go(&e[t..])))
+        .sum();
+    total / steps as f64
+}
+
 fn json_of(stdout: &str) -> Value {
     serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"))
 }
@@ -351,16 +383,7 @@ fn policy_divergence_and_value_calibration() {
     // Recorded with the checkpoint's own deterministic policy: no divergence.
     let mut own = |e, seed| rollout(e, seed, |obs, _| torque(&mut learner, obs));
     let (a, b) = (own(0, 11), own(1, 12));
-    let bag = tmp("own-policy");
-    write_bag(&bag, &[&a, &b], &[]);
-    let v = json_of(&ok(&egtqc(&[
-        "bag",
-        "eval",
-        s(&bag),
-        "--policy",
-        s(&run),
-        "--json",
-    ])));
+    let (bag, v) = judged_by(&run, "own-policy", &[&a, &b]);
     let p = &v["policy"];
     assert!(
         p.get("policy_steps").is_none(),
@@ -377,19 +400,7 @@ fn policy_divergence_and_value_calibration() {
         gamma,
         "γ defaults to the checkpoint's γ_H"
     );
-    let mean_actual: f64 = [&a, &b]
-        .iter()
-        .flat_map(|e| {
-            (0..e.rewards.len()).map(|t| {
-                e.rewards[t..]
-                    .iter()
-                    .enumerate()
-                    .map(|(k, r)| gamma.powi(k as i32) * r)
-                    .sum::<f64>()
-            })
-        })
-        .sum::<f64>()
-        / f64::from(2 * STEPS);
+    let mean_actual = mean_return_to_go(&[a.rewards.clone(), b.rewards.clone()], gamma);
     assert!(close(c["mean_actual"].as_f64().unwrap(), mean_actual, 1e-9));
     let corr = c["correlation"].as_f64().unwrap();
     assert!((-1.0..=1.0).contains(&corr), "{c}");
@@ -401,16 +412,7 @@ fn policy_divergence_and_value_calibration() {
 
     // A constant torque differs from the policy by a known amount per step.
     let c = rollout(0, 11, |_, _| 2.0);
-    let bag2 = tmp("constant");
-    write_bag(&bag2, &[&c], &[]);
-    let v2 = json_of(&ok(&egtqc(&[
-        "bag",
-        "eval",
-        s(&bag2),
-        "--policy",
-        s(&run),
-        "--json",
-    ])));
+    let (_, v2) = judged_by(&run, "constant", &[&c]);
     let div = v2["policy"]["divergence"]["overall"].as_f64().unwrap();
     let mut expected = 0.0;
     for m in &c.msgs[..c.msgs.len() - 1] {
@@ -453,16 +455,7 @@ fn time_feature_and_action_repeat_checkpoints_are_judged_on_their_policy_steps()
         })
     };
     let (a, b) = (own(0, 11), own(1, 12));
-    let bag = tmp("wrapped-policy");
-    write_bag(&bag, &[&a, &b], &[]);
-    let v = json_of(&ok(&egtqc(&[
-        "bag",
-        "eval",
-        s(&bag),
-        "--policy",
-        s(&run),
-        "--json",
-    ])));
+    let (bag, v) = judged_by(&run, "wrapped-policy", &[&a, &b]);
     let pairs = STEPS / 2;
     // The episodes are the robot's: every recorded step.
     assert_eq!(v["episodes"][0]["length"], STEPS, "{}", v["episodes"][0]);
@@ -480,20 +473,8 @@ fn time_feature_and_action_repeat_checkpoints_are_judged_on_their_policy_steps()
     assert_eq!(p["divergence"]["samples"], 2 * pairs, "{p}");
     assert!(p["divergence"]["overall"].as_f64().unwrap() < 1e-5, "{p}");
     let gamma = p["gamma_h"].as_f64().unwrap();
-    let mean_actual: f64 = [&a, &b]
-        .iter()
-        .flat_map(|e| {
-            let summed: Vec<f64> = e.rewards.chunks(2).map(|c| c.iter().sum()).collect();
-            (0..summed.len()).map(move |q| {
-                summed[q..]
-                    .iter()
-                    .enumerate()
-                    .map(|(k, r)| gamma.powi(k as i32) * r)
-                    .sum::<f64>()
-            })
-        })
-        .sum::<f64>()
-        / f64::from(2 * pairs);
+    let in_pairs = |e: &Recorded| e.rewards.chunks(2).map(|c| c.iter().sum()).collect();
+    let mean_actual = mean_return_to_go(&[in_pairs(&a), in_pairs(&b)], gamma);
     let c = &p["calibration"];
     assert!(
         close(c["mean_actual"].as_f64().unwrap(), mean_actual, 1e-9),
