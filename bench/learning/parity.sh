@@ -56,17 +56,22 @@ run() {
     [ -f "$out/summary.json" ] && return 0
     mkdir -p "$out"
     echo "$(date -u +%H:%M:%S) start $setting/$impl/$seed"
+    local rc=0
     if [ "$impl" = egtqc ]; then
         local resume=()
         [ -d "$out/checkpoint" ] && resume=(--resume)
         "$egtqc" train --config "bench/learning/push-$setting.toml" --seed "$seed" --out "$out" \
-            --no-progress "${resume[@]}" >>"$out/log.txt" 2>&1
+            --no-progress "${resume[@]}" >>"$out/log.txt" 2>&1 || rc=$?
     else
         "$python" bench/learning/sb3_her.py --task FetchPush-v4 --seed "$seed" --steps 100000 \
             --gamma 0.98 --eval-interval 5000 --eval-episodes 50 --learning-starts 1000 \
-            "${sb3_flags[@]}" --out "$out" >>"$out/log.txt" 2>&1
+            "${sb3_flags[@]}" --out "$out" >>"$out/log.txt" 2>&1 || rc=$?
     fi
-    echo "$(date -u +%H:%M:%S) done  $setting/$impl/$seed"
+    if [ -f "$out/summary.json" ]; then
+        echo "$(date -u +%H:%M:%S) done  $setting/$impl/$seed"
+    else
+        echo "$(date -u +%H:%M:%S) stopped $setting/$impl/$seed (status $rc; $out/log.txt says why; the same command resumes it)"
+    fi
 }
 if [ ${#one[@]} -gt 0 ]; then
     run "${one[@]}"

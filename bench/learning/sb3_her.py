@@ -17,7 +17,9 @@ It answers "does egtqc learn what the reference learns, with the same settings?"
 Written into `--out`: `evals.csv` (step, success, mean_return, wall_s: one row per
 evaluation), `summary.json` when the run is done, and `checkpoint/` (model, replay buffer,
 progress) every `--checkpoint-interval` steps, from which a rerun of the same command resumes
-(not bit-exactly: the reference only has to be statistically the same run).
+(not bit-exactly: the reference only has to be statistically the same run). SIGINT or SIGTERM
+stops the run at its next episode end with a checkpoint, as `egtqc train` does, so a run that
+takes longer than a machine is kept loses nothing when it is stopped (exit status 130).
 
 Usage (the venv of bench/learning/requirements.txt):
 
@@ -30,6 +32,7 @@ import csv
 import json
 import os
 import resource
+import signal
 import sys
 import time
 
@@ -88,6 +91,13 @@ class Progress(BaseCallback):
     def __init__(self, args, eval_env, start_wall):
         super().__init__()
         self.args, self.eval_env, self.start_wall = args, eval_env, start_wall
+        self.signalled = self.stopped = self.episode_ended = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, _frame):
+        print(f"signal {signum}: stopping at the next episode end with a checkpoint", file=sys.stderr, flush=True)
+        self.signalled = True
 
     def _on_step(self):
         step = self.num_timesteps
@@ -99,6 +109,15 @@ class Progress(BaseCallback):
             print(f"step {step:>8}  success {success:.3f}  return {ret:8.2f}  wall {wall:7.0f} s", flush=True)
         if a.checkpoint_interval and step % a.checkpoint_interval == 0 and step < a.steps:
             save_checkpoint(self.model, a.out, step, self.start_wall + time.time() - self.t0)
+        # sb3 calls this before it stores the step's transition: on the first step after an
+        # episode end the replay holds whole episodes only (HER keeps nothing to truncate), and
+        # the resumed run, which starts from a reset, misses this one transition.
+        if self.signalled and self.episode_ended and step < a.steps:
+            save_checkpoint(self.model, a.out, step, self.start_wall + time.time() - self.t0)
+            print(f"stopped at step {step} with a checkpoint", file=sys.stderr, flush=True)
+            self.stopped = True
+            return False
+        self.episode_ended = bool(self.locals["dones"][0])
         return True
 
     def _on_training_start(self):
@@ -226,6 +245,8 @@ def main(argv=None):
     cb = Progress(args, eval_env, wall)
     t0 = time.time()
     model.learn(total_timesteps=args.steps - done, callback=cb, reset_num_timesteps=(done == 0))
+    if cb.stopped:
+        sys.exit(130)
     with open(os.path.join(args.out, "evals.csv")) as f:
         rows = list(csv.DictReader(f))
     summary = {
