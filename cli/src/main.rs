@@ -42,7 +42,7 @@ struct Cli {
 enum Command {
     /// Train a policy and write metrics, evaluations and checkpoints into --out. SIGINT or
     /// SIGTERM (Ctrl-C, a batch system's preemption) stops it at the next episode end with a
-    /// checkpoint, which --resume continues bit for bit.
+    /// checkpoint, which --resume continues bit for bit; it then exits with status 130.
     Train(train::TrainArgs),
     /// Evaluate a checkpoint with its deterministic policy.
     Eval(eval::EvalArgs),
@@ -107,7 +107,10 @@ fn main() -> Result<()> {
         .with(egtqc_launch::logging::filter_from_env("info"))
         .init();
     match Cli::parse().command {
-        Command::Train(args) => train::run(args),
+        Command::Train(args) => match train::run(args)? {
+            train::Ended::Finished => Ok(()),
+            stopped => std::process::exit(stopped.exit_status()),
+        },
         Command::Eval(args) => eval::run(args),
         Command::Checkpoint(cmd) => checkpoint::run(cmd),
         Command::Bench(cmd) => bench::run(cmd),

@@ -9,7 +9,9 @@ use egtqc_analysis::episodes::{load_session, split_episodes, RecordedEpisodes};
 use egtqc_core::checkpoint;
 use egtqc_core::env::dynamics::Dynamics;
 use egtqc_core::run_config::{Algo, Init, RunConfig, ShippedRunFile, TrainConfig};
-use egtqc_core::trainer::{train_with, CallbackList, Prefill, TrainOptions, TrainSummary};
+use egtqc_core::trainer::{
+    train_with, CallbackList, Prefill, TrainError, TrainOptions, TrainSummary,
+};
 use egtqc_summary::RunDir;
 
 use crate::fault;
@@ -170,8 +172,30 @@ fn recorded(bags: &[PathBuf], train: &TrainConfig) -> Result<RecordedEpisodes> {
     Ok(RecordedEpisodes::for_run(episodes, train))
 }
 
+/// How `egtqc train` ended, when nothing failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ended {
+    /// The run trained all its steps.
+    Finished,
+    /// SIGINT or SIGTERM stopped it at an episode end with a checkpoint, which `--resume`
+    /// continues bit for bit: not an error, but not done either.
+    Stopped,
+}
+
+impl Ended {
+    /// The process's exit status: 0, or 130 for a stopped run (128 + SIGINT, what a shell
+    /// reports for an interrupted command), so scripts and the sweep's pool tell it from a
+    /// finished and from a failed run (1).
+    pub fn exit_status(self) -> i32 {
+        match self {
+            Self::Finished => 0,
+            Self::Stopped => 130,
+        }
+    }
+}
+
 /// Runs `egtqc train`.
-pub fn run(args: TrainArgs) -> Result<()> {
+pub fn run(args: TrainArgs) -> Result<Ended> {
     let config = config(&args)?;
     let recorded = if args.from_bag.is_empty() {
         None
@@ -195,10 +219,20 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let tasks = fault::HookedTasks::new(&egtqc_tasks::Registry, config.train.envs, &hooks);
     let mut marks = fault::MarkedRounds::new(hooks);
     let mut callback = CallbackList(vec![&mut bar, &mut marks, &mut stop]);
-    let summary = train_with(config, &opts, &tasks, prefill, &mut callback)
-        .with_context(|| format!("training into {}", args.out.display()))?;
+    let summary = match train_with(config, &opts, &tasks, prefill, &mut callback) {
+        Ok(summary) => summary,
+        Err(stop @ TrainError::Stopped { .. }) => {
+            tracing::warn!("{stop}");
+            return Ok(Ended::Stopped);
+        }
+        Err(e) => {
+            return Err(
+                anyhow::Error::new(e).context(format!("training into {}", args.out.display()))
+            )
+        }
+    };
     print_summary(&args, &summary);
-    Ok(())
+    Ok(Ended::Finished)
 }
 
 fn print_summary(args: &TrainArgs, summary: &TrainSummary) {

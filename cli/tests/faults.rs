@@ -526,10 +526,12 @@ fn a_signal_stops_train_at_an_episode_end_with_a_checkpoint_that_resumes_bit_for
         assert!(sent.success());
         let status = run.child.wait().unwrap();
         let said: String = run.lines.iter().collect::<Vec<_>>().join("\n");
-        assert!(
-            !status.success(),
-            "SIG{signal}: an unfinished run is not a success"
+        assert_eq!(
+            status.code(),
+            Some(130),
+            "SIG{signal}: a stopped run exits 130, neither done nor failed:\n{said}"
         );
+        assert!(!said.contains("Error"), "a stop is not an error:\n{said}");
         let step = said
             .split("stopped at step ")
             .nth(1)

@@ -71,12 +71,13 @@ mod tests {
 
     /// A plain task of 2 observations, 1 action, 3 policy steps per episode.
     fn policy_interface(time_feature: bool, repeat: usize) -> (TaskInterface, TrainConfig) {
-        let run = "[train]\ntask = \"pendulum\"\nsteps = 10\n";
-        let mut train = egtqc_core::run_config::RunConfig::parse(run, "t.toml")
+        let run = format!(
+            "[train]\ntask = \"pendulum\"\nsteps = 10\ntime_feature = {time_feature}\n\
+             action_repeat = {repeat}\n"
+        );
+        let train = egtqc_core::run_config::RunConfig::parse(&run, "t.toml")
             .unwrap()
             .train;
-        train.time_feature = time_feature;
-        train.action_repeat = repeat;
         let interface = TaskInterface {
             name: "pendulum".into(),
             obs_dim: 2 + usize::from(time_feature),

@@ -185,13 +185,13 @@ mod tests {
 
     /// The run of a plain task with these wrappers.
     fn train(time_feature: bool, repeat: usize) -> TrainConfig {
-        let run = "[train]\ntask = \"pendulum\"\nsteps = 10\n";
-        let mut train = egtqc_core::run_config::RunConfig::parse(run, "t.toml")
+        let run = format!(
+            "[train]\ntask = \"pendulum\"\nsteps = 10\ntime_feature = {time_feature}\n\
+             action_repeat = {repeat}\n"
+        );
+        egtqc_core::run_config::RunConfig::parse(&run, "t.toml")
             .unwrap()
-            .train;
-        train.time_feature = time_feature;
-        train.action_repeat = repeat;
-        train
+            .train
     }
 
     /// Episodes of 3 policy steps.
