@@ -152,10 +152,14 @@ def draw(data, setting, path, title):
     fig, ax = plt.subplots(figsize=(7.5, 4.2), dpi=130)
     for impl, seeds in sorted(data.items()):
         color = COLORS.get(impl, "gray")
-        for seed, (curve, done) in sorted(seeds.items()):
-            ax.plot([c[0] for c in curve], [c[1] for c in curve], color=color, alpha=0.25, lw=0.8,
-                    ls="-" if done else "--")
         finished = [c for c, d in seeds.values() if d]
+        for seed, (curve, done) in sorted(seeds.items()):
+            # Without a finished seed to average, the unfinished ones are the curve: drawn
+            # stronger and named, so a figure of runs in progress says what it shows.
+            label = None if done else f"{IMPLS.get(impl, impl)} seed {seed}, unfinished ({curve[-1][0]:,} steps)"
+            ax.plot([c[0] for c in curve], [c[1] for c in curve], color=color,
+                    alpha=0.25 if done or finished else 0.8, lw=0.8 if done or finished else 1.4,
+                    ls="-" if done else "--", label=label)
         if finished:
             n = min(len(c) for c in finished)
             steps = [finished[0][i][0] for i in range(n)]
@@ -169,7 +173,7 @@ def draw(data, setting, path, title):
     ax.set_xlabel("environment steps")
     ax.set_ylabel("success rate (50 deterministic episodes)")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left")
     fig.tight_layout()
